@@ -1,0 +1,37 @@
+# Two entry points: `make run` (install, then the whole pipeline on the default preset)
+# and `make test` (install, then the test suite). Everything lives in .venv in the repo.
+PYTHON ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+PRESET ?= default
+export NUMBA_CACHE_DIR ?= $(CURDIR)/.cache/numba
+
+.PHONY: install run test test-all lint bench clean
+
+$(BIN)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet torch==2.13.0
+	$(BIN)/pip install --quiet -e '.[dev]'
+	# TSB-AD is the reference VUS-PR for tests only; its own dependency list is huge.
+	$(BIN)/pip install --quiet --no-deps TSB-AD==1.5
+	touch $@
+
+install: $(BIN)/.installed
+
+run: install
+	$(BIN)/faultbed run --preset $(PRESET)
+
+test: install
+	$(BIN)/pytest -q
+
+test-all: install
+	$(BIN)/pytest -q -m ''
+
+lint: install
+	$(BIN)/ruff check . && $(BIN)/ruff format --check .
+
+bench: install
+	$(BIN)/faultbed bench
+
+clean:
+	rm -rf $(VENV) .cache build *.egg-info

@@ -1,0 +1,82 @@
+"""The ``faultbed`` command line.
+
+Each verb lives in its own module under ``detector/cli`` and is imported only when it
+is called, so ``faultbed --help`` stays fast and a verb's heavy imports (MuJoCo,
+numba, torch) are paid only by the verb that needs them.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+
+import click
+
+# verb -> (module, one-line help shown by `faultbed --help`)
+VERBS: dict[str, tuple[str, str]] = {
+    "generate": ("detector.cli.generate", "Simulate missions and write one recording each."),
+    "scenarios": ("detector.cli.scenarios", "List, show or validate scenario files."),
+    "inspect": ("detector.cli.inspect", "Print a recording's metadata, channels and faults."),
+    "plot": ("detector.cli.plot", "Plot a recording's channels with fault windows shaded."),
+    "teacher": ("detector.cli.teacher", "Fit a Teacher or score recordings with one."),
+    "distill": ("detector.cli.distill", "Augment, pseudo-label and fit the Student."),
+    "online": ("detector.cli.online", "Replay recordings through the online Student."),
+    "run": ("detector.cli.run", "Run the whole pipeline on a preset or a config file."),
+    "bench": ("detector.cli.bench", "Measure speed and memory; write BENCHMARKS.md."),
+    "export": ("detector.cli.export", "Export a Student or results for use elsewhere."),
+}
+
+
+class LazyGroup(click.Group):
+    """A click group whose sub-commands are imported on first use."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return list(VERBS)
+
+    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
+        if name not in VERBS:
+            return None
+        module = importlib.import_module(VERBS[name][0])
+        return module.command
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        # Help text comes from the table so that `--help` imports no verb module.
+        with formatter.section("Commands"):
+            formatter.write_dl([(name, text) for name, (_, text) in VERBS.items()])
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="faultbed")
+def cli() -> None:
+    """faultbed: fault-injection missions for a simulated wheeled robot, and the
+    online Teacher-Student fault detector trained and tested on them."""
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point: run the CLI, turning expected errors into one line and exit 2.
+
+    Library code raises ``ValueError`` (bad values, files or fields) or ``OSError``
+    (missing, unreadable or unwritable paths) with a message that names the culprit.
+    Set ``FAULTBED_DEBUG=1`` to see the traceback instead.
+    """
+    try:
+        cli.main(args=argv, prog_name="faultbed", standalone_mode=False)
+    except click.exceptions.Abort:
+        click.echo("faultbed: aborted", err=True)
+        sys.exit(130)
+    except click.exceptions.Exit as exc:
+        sys.exit(exc.exit_code)
+    except click.ClickException as exc:
+        exc.show()
+        sys.exit(exc.exit_code)
+    except (ValueError, OSError, KeyError) as exc:
+        if os.environ.get("FAULTBED_DEBUG"):
+            raise
+        message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        click.echo(f"faultbed: error: {message}", err=True)
+        sys.exit(2)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()
