@@ -1,0 +1,326 @@
+"""A nominal navigation mission, and running it (with faults) into a recording.
+
+:class:`MissionSpec` holds plain values (all parseable from TOML); :func:`simulate`
+builds the terrain, route, pedestrians and robot from the seed, steps the simulator
+at 50 Hz while the faults write into an :class:`~sim.effects.Effects`, and returns a
+:class:`~scenarios.recording.Recording`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from scenarios.recording import SAMPLE_RATE_HZ, Recording, package_version, time_base
+
+
+class Fault(Protocol):
+    """What :func:`simulate` needs from a fault (see ``scenarios/faults``)."""
+
+    name: str
+    kind: str
+
+    def intensity(self, t: float) -> float: ...
+
+    def apply(self, effects: Any, level: float) -> None: ...
+
+    def window(self) -> dict: ...
+
+
+@dataclass
+class MissionSpec:
+    """A nominal delivery mission in a public place; every field a plain TOML value.
+
+    Attributes
+    ----------
+    duration_s : float
+        Mission length in seconds (> 0); the recording has ``round(50 * duration_s)``
+        samples.
+    waypoints : list of [east, north] or None
+        Waypoints in metres from the start point; None draws a route from the seed.
+    route_legs : int or None
+        Number of legs of a generated route; None sizes it so the route takes about
+        90 % of the mission at the cruise speed.
+    route_leg_m : [min, max]
+        Range of a generated leg's length (m).
+    route_turn_deg : float
+        Largest heading change between two generated legs (degrees).
+    cruise_speed : float
+        Forward speed the robot cruises at (m/s).
+    max_yaw_rate : float
+        Largest commanded yaw rate (rad/s).
+    waypoint_tolerance_m : float
+        Distance at which a waypoint counts as reached (m).
+    terrain_size_m : float
+        Side of the square terrain around the start point (m); the route stays inside.
+    terrain_slope_deg : float
+        Steepest grade of the smooth hills (degrees); 0 gives flat ground.
+    terrain_bumps : int
+        Number of small bumps (kerbs, roots, speed bumps) on the terrain.
+    terrain_bump_height_m : float
+        Largest bump height (m).
+    terrain_friction_patches : int
+        Number of low-friction patches (wet grass, gravel).
+    terrain_friction : [min, max]
+        Range of a patch's friction coefficient; the rest of the ground has
+        ``terrain_base_friction``.
+    terrain_base_friction : float
+        Friction coefficient of the ordinary ground (paving).
+    pedestrian_rate_per_min : float
+        Mean rate of pedestrian encounters (Poisson); each makes the robot stop or
+        swerve for a few seconds.
+    payload_kg : [min, max]
+        Range of the nominal payload, drawn uniformly per mission (kg).
+    battery_soc : [min, max]
+        Range of the starting state of charge, drawn uniformly per mission (0..1).
+    ambient_temp_c : float
+        Ambient temperature (°C): start temperature of motors and battery.
+
+    Examples
+    --------
+    >>> MissionSpec(duration_s=20).n_samples
+    1000
+    >>> MissionSpec.from_dict({"duration_s": 30, "payload_kg": [5, 10]}).payload_kg
+    [5.0, 10.0]
+    """
+
+    duration_s: float = 60.0
+    waypoints: list[list[float]] | None = None
+    route_legs: int | None = None
+    route_leg_m: list[float] = field(default_factory=lambda: [8.0, 25.0])
+    route_turn_deg: float = 100.0
+    cruise_speed: float = 1.2
+    max_yaw_rate: float = 1.0
+    waypoint_tolerance_m: float = 1.0
+    terrain_size_m: float = 120.0
+    terrain_slope_deg: float = 4.0
+    terrain_bumps: int = 60
+    terrain_bump_height_m: float = 0.03
+    terrain_friction_patches: int = 6
+    terrain_friction: list[float] = field(default_factory=lambda: [0.45, 0.75])
+    terrain_base_friction: float = 0.95
+    pedestrian_rate_per_min: float = 1.0
+    payload_kg: list[float] = field(default_factory=lambda: [0.0, 20.0])
+    battery_soc: list[float] = field(default_factory=lambda: [0.6, 1.0])
+    ambient_temp_c: float = 20.0
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    @property
+    def n_samples(self) -> int:
+        """Number of 50 Hz samples of the mission."""
+        return round(self.duration_s * SAMPLE_RATE_HZ)
+
+    def validate(self, source: str = "mission") -> None:
+        """Check every field; ValueError naming ``source.field`` and what was expected."""
+
+        def bad(name: str, expected: str) -> None:
+            value = getattr(self, name)
+            raise ValueError(f"{source}.{name}: expected {expected}, got {value!r}")
+
+        def number(name: str, lo: float | None = None, hi: float | None = None) -> float:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                bad(name, "a finite number")
+            if (lo is not None and v < lo) or (hi is not None and v > hi):
+                bad(name, f"a number in [{lo}, {hi}]")
+            setattr(self, name, float(v))
+            return float(v)
+
+        def integer(name: str, lo: int = 0) -> None:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+                bad(name, f"an integer >= {lo}")
+
+        def pair(name: str, lo: float, hi: float) -> None:
+            v = getattr(self, name)
+            ok = (
+                isinstance(v, list | tuple)
+                and len(v) == 2
+                and all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)
+            )
+            if not ok or not (lo <= v[0] <= v[1] <= hi):
+                bad(name, f"[min, max] with {lo} <= min <= max <= {hi}")
+            setattr(self, name, [float(v[0]), float(v[1])])
+
+        number("duration_s", 0.02, 24 * 3600.0)
+        number("cruise_speed", 0.1, 2.5)
+        number("max_yaw_rate", 0.1, 3.0)
+        number("waypoint_tolerance_m", 0.2, 10.0)
+        number("terrain_size_m", 20.0, 400.0)
+        number("terrain_slope_deg", 0.0, 15.0)
+        number("terrain_bump_height_m", 0.0, 0.08)
+        number("terrain_base_friction", 0.2, 2.0)
+        number("pedestrian_rate_per_min", 0.0, 30.0)
+        number("ambient_temp_c", -30.0, 50.0)
+        number("route_turn_deg", 0.0, 180.0)
+        integer("terrain_bumps")
+        integer("terrain_friction_patches")
+        pair("route_leg_m", 1.0, 200.0)
+        pair("terrain_friction", 0.1, 2.0)
+        pair("payload_kg", 0.0, 40.0)
+        pair("battery_soc", 0.05, 1.0)
+        if self.route_legs is not None:
+            integer("route_legs", 1)
+        if self.waypoints is not None:
+            wp = self.waypoints
+            half = self.terrain_size_m / 2 - 5.0
+            ok = isinstance(wp, list | tuple) and len(wp) >= 1
+            ok = ok and all(
+                isinstance(p, list | tuple)
+                and len(p) == 2
+                and all(isinstance(x, int | float) and not isinstance(x, bool) for x in p)
+                for p in wp
+            )
+            if not ok:
+                bad("waypoints", "a list of [east, north] pairs")
+            if any(abs(x) > half for p in wp for x in p):
+                bad("waypoints", f"points within +-{half:g} m of the start (terrain_size_m)")
+            self.waypoints = [[float(p[0]), float(p[1])] for p in wp]
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any], source: str = "mission") -> MissionSpec:
+        """Build from a TOML table; unknown keys and bad values name ``source.field``."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(
+                f"{source}.{unknown[0]}: unknown mission field (known: {', '.join(sorted(known))})"
+            )
+        spec = cls.__new__(cls)
+        for f in dataclasses.fields(cls):
+            if f.name in values:
+                setattr(spec, f.name, values[f.name])
+            elif f.default is not dataclasses.MISSING:
+                setattr(spec, f.name, f.default)
+            else:
+                setattr(spec, f.name, f.default_factory())  # type: ignore[misc]
+        spec.validate(source)
+        return spec
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict (TOML/JSON-ready) of every field."""
+        return dataclasses.asdict(self)
+
+
+def simulate(
+    mission: MissionSpec,
+    seed: int,
+    faults: Iterable[Fault] = (),
+    progress: bool = False,
+    scenario: dict | None = None,
+) -> Recording:
+    """Run one mission and return its recording.
+
+    For each 50 Hz sample k at t_k = 0.02 k the effects are reset, every fault with
+    ``level = fault.intensity(t_k) > 0`` applies itself, the simulator steps, and
+    ``label[k]`` / ``fault[k]`` record which faults were active.
+
+    Parameters
+    ----------
+    mission : MissionSpec
+        What to simulate.
+    seed : int
+        Seeds every random stream (route, terrain, pedestrians, start state, sensors).
+    faults : iterable of Fault
+        Objects following the fault protocol; none for a nominal mission.
+    progress : bool
+        Show a progress bar on stderr.
+    scenario : dict, optional
+        The scenario as given, embedded in the metadata.
+    """
+    from sim.channels import CHANNELS
+    from sim.effects import Effects
+    from sim.simulator import Simulator
+
+    seed = _check_seed(seed)
+    faults = list(faults)
+    sim = Simulator.for_mission(mission, seed)
+    n = mission.n_samples
+    t = time_base(n)
+    data = np.empty((n, len(CHANNELS)), dtype=np.float64)
+    label = np.zeros(n, dtype=np.int8)
+    fault_col = [""] * n
+    effects = Effects()
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=n, desc="simulate", leave=False, unit="sample")
+    try:
+        for k in range(n):
+            tk = float(t[k])
+            if faults:
+                effects.reset()
+                active = []
+                for f in faults:
+                    level = float(f.intensity(tk))
+                    if level > 0.0:
+                        f.apply(effects, level)
+                        active.append(f.name)
+                if active:
+                    label[k] = 1
+                    fault_col[k] = "+".join(active)
+            data[k] = sim.step_auto(effects)
+            if bar is not None and k % 500 == 499:
+                bar.update(500)
+    finally:
+        if bar is not None:
+            bar.close()
+    meta = {
+        "seed": seed,
+        "sample_rate_hz": SAMPLE_RATE_HZ,
+        "package_version": package_version(),
+        "duration_s": n / SAMPLE_RATE_HZ,
+        "scenario": scenario if scenario is not None else {"mission": mission.to_dict()},
+        "mission": mission.to_dict(),
+        "robot": sim.robot_parameters(),
+        "start": sim.start_state(),
+        "channels": [c._asdict() for c in CHANNELS],
+        "faults": [f.window() for f in faults],
+        "waypoints": sim.waypoint_summary(),
+        "pedestrians": sim.pedestrian_summary(),
+    }
+    return Recording(t, data, [c.name for c in CHANNELS], label, fault_col, meta)
+
+
+def _check_seed(seed: Any) -> int:
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ValueError(f"seed: expected a non-negative integer, got {seed!r}")
+    return int(seed)
+
+
+def sim_speed(duration_s: float = 600.0, seed: int = 0) -> dict[str, float]:
+    """Time one nominal mission and report how much faster than real time it ran.
+
+    Returns a dict with ``duration_s``, ``samples``, ``build_s`` (model, terrain and
+    route), ``wall_s`` (the stepping loop), ``ms_per_sample`` and ``realtime_factor``
+    (mission seconds per wall second of the loop plus build).
+    """
+    from sim.effects import Effects
+    from sim.simulator import Simulator
+
+    mission = MissionSpec(duration_s=duration_s)
+    t0 = time.perf_counter()
+    sim = Simulator.for_mission(mission, seed)
+    t1 = time.perf_counter()
+    effects = Effects()
+    for _ in range(mission.n_samples):
+        sim.step_auto(effects)
+    t2 = time.perf_counter()
+    n = mission.n_samples
+    return {
+        "duration_s": float(duration_s),
+        "samples": float(n),
+        "build_s": t1 - t0,
+        "wall_s": t2 - t1,
+        "ms_per_sample": 1000.0 * (t2 - t1) / n,
+        "realtime_factor": duration_s / (t2 - t0),
+    }

@@ -1,0 +1,122 @@
+"""The hooks through which a fault acts on the simulated robot.
+
+The simulator knows no fault by name: a scenario-level fault writes into an
+:class:`Effects` before each 50 Hz sample, and the simulator reads every field at that
+sample. Each field has a neutral default (no effect). Per-wheel arrays are ordered
+fl, fr, rl, rr (see :data:`WHEELS`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+WHEELS: tuple[str, ...] = ("fl", "fr", "rl", "rr")
+
+
+def _ones4() -> np.ndarray:
+    return np.ones(4, dtype=np.float64)
+
+
+def _zeros(n: int):
+    return lambda: np.zeros(n, dtype=np.float64)
+
+
+@dataclass
+class Effects:
+    """Physical and sensor hooks a fault may act through; neutral by default.
+
+    Attributes
+    ----------
+    payload_extra_kg : float
+        Mass added to the payload body (kg); negative removes mass, never below a
+        small floor.
+    payload_com_offset : ndarray (3,)
+        Shift of the payload's centre of mass in the chassis frame (m).
+    motor_resistance_scale : ndarray (4,)
+        Factor on each motor's winding resistance (1 = nominal).
+    motor_kt_scale : ndarray (4,)
+        Factor on each motor's torque/back-EMF constant (1 = nominal; <1 = weakened
+        magnets).
+    wheel_friction_scale : ndarray (4,)
+        Factor on each wheel's sliding friction with the ground.
+    wheel_radius_scale : ndarray (4,)
+        Factor on each wheel's effective rolling radius (a deflated tyre < 1). It
+        scales the wheel's collision geom (the robot really rolls slower for the
+        same wheel speed) while odometry keeps assuming the nominal radius.
+    bearing_drag : ndarray (4,)
+        Extra viscous torque on each wheel axle (N·m·s/rad), opposing wheel speed.
+    parasitic_conductance : float
+        Conductance (1/ohm) of a parasitic load across the battery terminals: it
+        draws ``V * parasitic_conductance`` amperes extra.
+    battery_resistance_scale : float
+        Factor on the battery's internal (ohmic and RC) resistance.
+    imu_gyro_bias : ndarray (3,)
+        Extra gyro bias (rad/s), body frame.
+    imu_accel_bias : ndarray (3,)
+        Extra accelerometer bias (m/s^2), body frame.
+    gnss_cn0_suppression_db : float
+        Drop of the received carrier-to-noise density (dB): jamming or obstruction.
+        Fewer satellites, higher HDOP, fix 3 -> 2 -> 0 as it grows.
+    gnss_offset_enu : ndarray (3,)
+        Offset added to the reported GNSS position, east/north/up (m): spoofing.
+    encoder_dropout : ndarray (4,) of bool
+        Wheels whose encoder reads 0: ``wheel.*.speed`` is 0, and odometry, which is
+        computed from the encoders, sees a stopped wheel.
+    frozen_channels : set of str
+        Channel names that hold their last recorded value (a stuck sensor).
+
+    Examples
+    --------
+    >>> e = Effects()
+    >>> e.is_neutral()
+    True
+    >>> e.motor_kt_scale[1] = 0.5
+    >>> e.frozen_channels.add("imu.gyro.z")
+    >>> e.is_neutral()
+    False
+    >>> e.reset(); e.is_neutral()
+    True
+    """
+
+    payload_extra_kg: float = 0.0
+    payload_com_offset: np.ndarray = field(default_factory=_zeros(3))
+    motor_resistance_scale: np.ndarray = field(default_factory=_ones4)
+    motor_kt_scale: np.ndarray = field(default_factory=_ones4)
+    wheel_friction_scale: np.ndarray = field(default_factory=_ones4)
+    wheel_radius_scale: np.ndarray = field(default_factory=_ones4)
+    bearing_drag: np.ndarray = field(default_factory=_zeros(4))
+    parasitic_conductance: float = 0.0
+    battery_resistance_scale: float = 1.0
+    imu_gyro_bias: np.ndarray = field(default_factory=_zeros(3))
+    imu_accel_bias: np.ndarray = field(default_factory=_zeros(3))
+    gnss_cn0_suppression_db: float = 0.0
+    gnss_offset_enu: np.ndarray = field(default_factory=_zeros(3))
+    encoder_dropout: np.ndarray = field(default_factory=lambda: np.zeros(4, dtype=bool))
+    frozen_channels: set[str] = field(default_factory=set)
+
+    def reset(self) -> None:
+        """Restore every field to its neutral value, in place (arrays are reused)."""
+        neutral = Effects()
+        for f in fields(self):
+            value = getattr(self, f.name)
+            default = getattr(neutral, f.name)
+            if isinstance(value, np.ndarray) and value.shape == default.shape:
+                value[...] = default
+            elif isinstance(value, set):
+                value.clear()
+            else:
+                setattr(self, f.name, default)
+
+    def is_neutral(self) -> bool:
+        """True when no field differs from its neutral default."""
+        neutral = Effects()
+        for f in fields(self):
+            a, b = getattr(self, f.name), getattr(neutral, f.name)
+            if isinstance(b, np.ndarray):
+                if not np.array_equal(np.asarray(a), b):
+                    return False
+            elif a != b:
+                return False
+        return True
