@@ -1,0 +1,323 @@
+"""The configuration of ``faultbed run``: presets and user TOML files, validated.
+
+A run configuration is a TOML file with the sections below; every key has a default
+(the ``default`` preset's value), so a user file only states what it changes. Unknown
+sections or keys, wrong types and out-of-range values are refused with a one-line
+``ValueError`` naming the file and the field (``quick.toml: [student] window: ...``).
+
+``[run]``      seed, out (output directory), cache (cache directory)
+``[train]``    scenario (name or path), missions, duration_s
+``[test]``     scenario, duration_s (0 keeps each mission's own duration)
+``[augment]``  n_aug
+``[teacher]``  kinds (the first is the primary one), time_budget_s, and one
+               sub-table per kind whose keys go to ``make_teacher`` unchanged
+``[student]``  window, n_kernels, lam
+``[online]``   tau, random_p, operator, tau_sweep
+``[eval]``     every (steps between cumulative VUS-PR points)
+``[ablation]`` n_aug (list; empty skips the ablation)
+
+Examples
+--------
+>>> cfg = load_config("quick")
+>>> cfg.student.window, cfg.teachers[0]
+(100, 'tspulse')
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+PRESETS = ("quick", "default", "paper")
+TEACHER_KINDS = ("tspulse", "pca", "ensemble")
+OPERATORS = ("oracle",)
+
+
+@dataclass(frozen=True)
+class RunSection:
+    """Where the run writes and which seed everything is drawn from."""
+
+    seed: int = 0
+    out: str = "runs/default"
+    cache: str = "runs/cache"
+
+
+@dataclass(frozen=True)
+class TrainSection:
+    """Nominal training missions (unlabeled, as the paper's training set)."""
+
+    scenario: str = "nominal"
+    missions: int = 4
+    duration_s: float = 180.0
+
+
+@dataclass(frozen=True)
+class TestSection:
+    """The replayed fault missions; ``duration_s`` 0 keeps the scenario's own."""
+
+    scenario: str = "paper_test_set"
+    duration_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class TeacherSection:
+    """Teachers to compare; ``options[kind]`` goes to ``make_teacher(kind, ...)``."""
+
+    kinds: tuple[str, ...] = ("tspulse", "pca")
+    time_budget_s: float = 300.0
+    options: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class StudentSection:
+    """MiniRocket window and kernel count, RLS forgetting factor."""
+
+    window: int = 100
+    n_kernels: int = 2000
+    lam: float = 0.99
+
+
+@dataclass(frozen=True)
+class OnlineSection:
+    """Feedback strategies and the simulated operator."""
+
+    tau: float = 0.01
+    random_p: float = 0.01
+    operator: str = "oracle"
+    tau_sweep: tuple[float, ...] = ()
+
+
+@dataclass(frozen=True)
+class EvalSection:
+    """Cumulative VUS-PR every ``every`` steps of the replayed stream."""
+
+    every: int = 500
+
+
+@dataclass(frozen=True)
+class AblationSection:
+    """Student VUS-PR against the Teacher for each n_aug (empty: skipped)."""
+
+    n_aug: tuple[int, ...] = ()
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """A whole ``faultbed run`` configuration (see the module docstring)."""
+
+    name: str = "default"
+    run: RunSection = field(default_factory=RunSection)
+    train: TrainSection = field(default_factory=TrainSection)
+    test: TestSection = field(default_factory=TestSection)
+    n_aug: int = 6
+    teacher: TeacherSection = field(default_factory=TeacherSection)
+    student: StudentSection = field(default_factory=StudentSection)
+    online: OnlineSection = field(default_factory=OnlineSection)
+    eval: EvalSection = field(default_factory=EvalSection)
+    ablation: AblationSection = field(default_factory=AblationSection)
+
+    @property
+    def teachers(self) -> tuple[str, ...]:
+        """Teacher kinds, the primary one first."""
+        return self.teacher.kinds
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able form (tuples become lists)."""
+        return json.loads(json.dumps(dataclasses.asdict(self)))
+
+    def teacher_options(self, kind: str) -> dict[str, Any]:
+        """Keyword options for ``make_teacher(kind, channels, **options)``."""
+        return dict(self.teacher.options.get(kind, {}))
+
+
+def _expect(where: str, key: str, value: Any, kind: type | tuple[type, ...], what: str) -> Any:
+    # bool is an int in Python; a TOML `true` where a number is expected is an error.
+    if isinstance(value, bool) and bool not in (kind if isinstance(kind, tuple) else (kind,)):
+        raise ValueError(f"{where} {key}: expected {what}, got {value!r}")
+    if not isinstance(value, kind):
+        raise ValueError(f"{where} {key}: expected {what}, got {value!r}")
+    return value
+
+
+def _int(where: str, key: str, v: Any, lo: int, hi: int | None = None) -> int:
+    _expect(where, key, v, int, "an integer")
+    if v < lo or (hi is not None and v > hi):
+        bound = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
+        raise ValueError(f"{where} {key}: expected an integer {bound}, got {v}")
+    return int(v)
+
+
+def _num(where: str, key: str, v: Any, lo: float, hi: float | None = None, *, open_lo=False):
+    _expect(where, key, v, (int, float), "a number")
+    v = float(v)
+    bad = v <= lo if open_lo else v < lo
+    if bad or (hi is not None and v > hi):
+        left = "(" if open_lo else "["
+        bound = f"in {left}{lo}, {hi}]" if hi is not None else f"{'>' if open_lo else '>='} {lo}"
+        raise ValueError(f"{where} {key}: expected a number {bound}, got {v:g}")
+    return v
+
+
+def _str(where: str, key: str, v: Any, choices: tuple[str, ...] | None = None) -> str:
+    _expect(where, key, v, str, "a string")
+    if not v:
+        raise ValueError(f"{where} {key}: expected a non-empty string")
+    if choices is not None and v not in choices:
+        raise ValueError(f"{where} {key}: expected one of {', '.join(choices)}, got {v!r}")
+    return v
+
+
+def _list(where: str, key: str, v: Any) -> list:
+    return _expect(where, key, v, list, "a list")
+
+
+def _section(src: str, raw: dict, name: str, allowed: set[str]) -> tuple[str, dict]:
+    where = f"{src}: [{name}]"
+    sec = raw.get(name, {})
+    if not isinstance(sec, dict):
+        raise ValueError(f"{src}: [{name}] must be a table")
+    unknown = sorted(set(sec) - allowed)
+    if unknown:
+        raise ValueError(
+            f"{where} unknown key {unknown[0]!r} (expected one of {', '.join(sorted(allowed))})"
+        )
+    return where, sec
+
+
+def parse_config(raw: dict[str, Any], src: str = "<config>", name: str = "custom") -> RunConfig:
+    """Validate a parsed TOML table and build a :class:`RunConfig`.
+
+    Parameters
+    ----------
+    raw : dict
+        The parsed TOML document.
+    src : str
+        File name used in error messages.
+    name : str
+        Name of the configuration (a preset name or the file's stem).
+
+    Raises
+    ------
+    ValueError
+        Naming ``src``, the section and the key of the first problem found.
+    """
+    sections = {"run", "train", "test", "augment", "teacher", "student", "online", "eval"}
+    sections |= {"ablation"}
+    unknown = sorted(set(raw) - sections)
+    if unknown:
+        raise ValueError(
+            f"{src}: unknown section [{unknown[0]}] (expected one of {', '.join(sorted(sections))})"
+        )
+    d = RunConfig()
+
+    w, s = _section(src, raw, "run", {"seed", "out", "cache"})
+    run = RunSection(
+        seed=_int(w, "seed", s.get("seed", d.run.seed), 0, 2**63 - 1),
+        out=_str(w, "out", s.get("out", f"runs/{name}")),
+        cache=_str(w, "cache", s.get("cache", d.run.cache)),
+    )
+
+    w, s = _section(src, raw, "train", {"scenario", "missions", "duration_s"})
+    train = TrainSection(
+        scenario=_str(w, "scenario", s.get("scenario", d.train.scenario)),
+        missions=_int(w, "missions", s.get("missions", d.train.missions), 1, 1000),
+        duration_s=_num(w, "duration_s", s.get("duration_s", d.train.duration_s), 0, open_lo=True),
+    )
+
+    w, s = _section(src, raw, "test", {"scenario", "duration_s"})
+    test = TestSection(
+        scenario=_str(w, "scenario", s.get("scenario", d.test.scenario)),
+        duration_s=_num(w, "duration_s", s.get("duration_s", d.test.duration_s), 0),
+    )
+
+    w, s = _section(src, raw, "augment", {"n_aug"})
+    n_aug = _int(w, "n_aug", s.get("n_aug", d.n_aug), 0, 100)
+
+    teacher_keys = {"kinds", "time_budget_s", *TEACHER_KINDS}
+    w, s = _section(src, raw, "teacher", teacher_keys)
+    kinds = _list(w, "kinds", s.get("kinds", list(d.teacher.kinds)))
+    if not kinds:
+        raise ValueError(f"{w} kinds: expected at least one Teacher kind")
+    kinds = tuple(_str(w, "kinds", k, TEACHER_KINDS) for k in kinds)
+    if len(set(kinds)) != len(kinds):
+        raise ValueError(f"{w} kinds: a Teacher kind is listed twice: {list(kinds)}")
+    options = {}
+    for k in TEACHER_KINDS:
+        if k in s:
+            options[k] = dict(_expect(w, k, s[k], dict, "a table of make_teacher options"))
+    teacher = TeacherSection(
+        kinds=kinds,
+        time_budget_s=_num(
+            w, "time_budget_s", s.get("time_budget_s", d.teacher.time_budget_s), 0, open_lo=True
+        ),
+        options=options,
+    )
+
+    w, s = _section(src, raw, "student", {"window", "n_kernels", "lam"})
+    student = StudentSection(
+        window=_int(w, "window", s.get("window", d.student.window), 9, 100_000),
+        n_kernels=_int(w, "n_kernels", s.get("n_kernels", d.student.n_kernels), 84, 100_000),
+        lam=_num(w, "lam", s.get("lam", d.student.lam), 0, 1, open_lo=True),
+    )
+
+    w, s = _section(src, raw, "online", {"tau", "random_p", "operator", "tau_sweep"})
+    sweep = _list(w, "tau_sweep", s.get("tau_sweep", list(d.online.tau_sweep)))
+    online = OnlineSection(
+        tau=_num(w, "tau", s.get("tau", d.online.tau), 0),
+        random_p=_num(w, "random_p", s.get("random_p", d.online.random_p), 0, 1),
+        operator=_str(w, "operator", s.get("operator", d.online.operator), OPERATORS),
+        tau_sweep=tuple(sorted({_num(w, "tau_sweep", t, 0) for t in sweep})),
+    )
+
+    w, s = _section(src, raw, "eval", {"every"})
+    ev = EvalSection(every=_int(w, "every", s.get("every", d.eval.every), 10))
+
+    w, s = _section(src, raw, "ablation", {"n_aug"})
+    abl = _list(w, "n_aug", s.get("n_aug", list(d.ablation.n_aug)))
+    ablation = AblationSection(n_aug=tuple(sorted({_int(w, "n_aug", a, 0, 100) for a in abl})))
+
+    return RunConfig(
+        name=name,
+        run=run,
+        train=train,
+        test=test,
+        n_aug=n_aug,
+        teacher=teacher,
+        student=student,
+        online=online,
+        eval=ev,
+        ablation=ablation,
+    )
+
+
+def load_config(preset_or_path: str | Path) -> RunConfig:
+    """Load a preset by name (``quick``, ``default``, ``paper``) or a TOML file by path.
+
+    Raises
+    ------
+    OSError
+        When the file does not exist or cannot be read.
+    ValueError
+        When it is not valid TOML or a field is wrong (the message names both).
+    """
+    s = str(preset_or_path)
+    if s in PRESETS:
+        text = resources.files("detector").joinpath(f"presets/{s}.toml").read_text("utf-8")
+        src, name = f"{s}.toml", s
+    else:
+        path = Path(s)
+        if not path.is_file():
+            known = ", ".join(PRESETS)
+            raise OSError(f"{path}: no such config file (presets are: {known})")
+        text = path.read_text("utf-8")
+        src, name = str(path), path.stem
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{src}: not valid TOML ({exc})") from None
+    return parse_config(raw, src=src, name=name)
