@@ -1,0 +1,263 @@
+"""``faultbed generate``: simulate a scenario's missions and write one recording each.
+
+Files are named ``<scenario>[_<mission>]_seed<N>[_twin].parquet`` (the mission part
+only for multi-mission scenarios). With ``--count K`` the seeds are N..N+K-1; every
+mission of a multi-mission scenario is written for each seed. ``--twin`` also writes
+each faulty mission's fault-free twin (missions without faults are their own twin).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import click
+
+from detector.cli.common import echo, ensure_writable_dir, progress, quiet_option
+
+
+@dataclass(frozen=True)
+class Task:
+    """One recording to write: which scenario, mission and seed, and where."""
+
+    source: str
+    mission: int
+    seed: int
+    duration_s: float | None
+    twin: bool
+    path: Path
+
+
+def recording_name(scenario: str, mission: str | None, seed: int, twin: bool = False) -> str:
+    """File name of one recording.
+
+    Examples
+    --------
+    >>> recording_name("paper_test_set", "overload-a", 3, twin=True)
+    'paper_test_set_overload-a_seed3_twin.parquet'
+    >>> recording_name("power_drain", None, 0)
+    'power_drain_seed0.parquet'
+    """
+    parts = [scenario] + ([mission] if mission else []) + [f"seed{seed}"]
+    return "_".join(parts) + ("_twin" if twin else "") + ".parquet"
+
+
+def plan(
+    source: str,
+    out: Path,
+    seed: int,
+    count: int = 1,
+    duration_s: float | None = None,
+    twin: bool = False,
+) -> list[Task]:
+    """Every recording ``generate`` would write, in order (validates the scenario).
+
+    Raises
+    ------
+    ValueError
+        Unknown scenario, invalid file, bad seed, count or duration.
+    """
+    from scenarios.schema import load_scenario, scenario_path
+
+    _check_int("seed", seed, 0)
+    _check_int("count", count, 1)
+    scenario = load_scenario(source)
+    if duration_s is not None:
+        scenario = scenario.with_duration(duration_s)
+    path = scenario_path(source)
+    from scenarios.schema import LIBRARY
+
+    # Workers re-load the scenario: a built-in by name, a file by absolute path.
+    ref = scenario.name if path.parent == LIBRARY else str(path.resolve())
+    tasks = []
+    for s in range(seed, seed + count):
+        for i, m in enumerate(scenario.missions):
+            name = m.name if len(scenario.missions) > 1 else None
+            tasks.append(
+                Task(ref, i, s, duration_s, False, out / recording_name(scenario.name, name, s))
+            )
+            if twin and m.faults:
+                tasks.append(
+                    Task(
+                        ref,
+                        i,
+                        s,
+                        duration_s,
+                        True,
+                        out / recording_name(scenario.name, name, s, twin=True),
+                    )
+                )
+    return tasks
+
+
+def run_task(task: Task, show_progress: bool = False) -> Path:
+    """Simulate one task's mission and write its recording (atomically)."""
+    from scenarios.schema import load_scenario
+
+    scenario = load_scenario(task.source)
+    if task.duration_s is not None:
+        scenario = scenario.with_duration(task.duration_s)
+    if task.twin:
+        scenario = scenario.twin()
+    rec = scenario.simulate(task.seed, task.mission, progress=show_progress)
+    return rec.write(task.path)
+
+
+def generate_recordings(
+    source: str,
+    out: str | Path,
+    seed: int,
+    *,
+    count: int = 1,
+    duration_s: float | None = None,
+    twin: bool = False,
+    jobs: int = 1,
+    overwrite: bool = False,
+    quiet: bool = True,
+) -> list[Path]:
+    """Write the recordings of a scenario for seeds ``seed .. seed + count - 1``.
+
+    Parameters
+    ----------
+    source : str
+        A built-in scenario name or a scenario file path.
+    out : path
+        Output folder (created if needed).
+    jobs : int
+        Worker processes (1 runs in this process).
+    overwrite : bool
+        Replace existing files; without it an existing target is an error and
+        nothing is written.
+
+    Returns
+    -------
+    list of Path
+        The files written, in plan order.
+
+    Raises
+    ------
+    ValueError, OSError
+        Bad arguments or scenario; unwritable folder; existing files without
+        ``overwrite`` (checked before anything is simulated).
+    """
+    _check_int("jobs", jobs, 1)
+    out = Path(out)
+    tasks = plan(source, out, seed, count, duration_s, twin)
+    ensure_writable_dir(out)
+    existing = [t.path for t in tasks if t.path.exists()]
+    if existing and not overwrite:
+        more = f" (and {len(existing) - 1} more)" if len(existing) > 1 else ""
+        raise FileExistsError(f"{existing[0]}: already exists{more}; pass --overwrite to replace")
+    jobs = min(jobs, len(tasks))
+    if jobs == 1:
+        single = len(tasks) == 1 and not quiet
+        for task in progress(tasks, desc="missions", quiet=quiet or single):
+            run_task(task, show_progress=single)
+    else:
+        with cf.ProcessPoolExecutor(max_workers=jobs) as pool:
+            futures = [pool.submit(run_task, t) for t in tasks]
+            try:
+                done = cf.as_completed(futures)
+                for fut in progress(done, total=len(futures), desc="missions", quiet=quiet):
+                    fut.result()
+            except BaseException:
+                for fut in futures:
+                    fut.cancel()
+                raise
+    return [t.path for t in tasks]
+
+
+def _check_int(name: str, value: object, low: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ValueError(f"{name}: expected an integer >= {low}, got {value!r}")
+    return value
+
+
+def _parse_int(name: str, text: str, low: int) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise ValueError(f"--{name}: expected an integer >= {low}, got {text!r}") from None
+    if value < low:
+        raise ValueError(f"--{name}: expected an integer >= {low}, got {text!r}")
+    return value
+
+
+def _parse_duration(text: str | None) -> float | None:
+    if text is None:
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 0.02):
+        raise ValueError(f"--duration: expected a number of seconds >= 0.02, got {text!r}")
+    return value
+
+
+@click.command("generate")
+@click.option(
+    "--scenario",
+    "-s",
+    "source",
+    required=True,
+    metavar="NAME|FILE",
+    help="Built-in scenario name (`faultbed scenarios list`) or a .toml file.",
+)
+@click.option("--seed", required=True, metavar="N", help="First seed (integer >= 0).")
+@click.option(
+    "--duration",
+    metavar="S",
+    default=None,
+    help="Override every mission's duration (s); fault windows are rescaled.",
+)
+@click.option(
+    "--count",
+    default="1",
+    metavar="K",
+    show_default=True,
+    help="Number of seeds: N, N+1, ..., N+K-1.",
+)
+@click.option("--jobs", "-j", default="1", metavar="J", show_default=True, help="Worker processes.")
+@click.option("--twin", is_flag=True, help="Also write each faulty mission's fault-free twin.")
+@click.option("--overwrite", is_flag=True, help="Replace existing recordings.")
+@click.option(
+    "--out",
+    "-o",
+    required=True,
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Output folder (created if needed).",
+)
+@quiet_option
+def command(
+    source: str,
+    seed: str,
+    duration: str | None,
+    count: str,
+    jobs: str,
+    twin: bool,
+    overwrite: bool,
+    out: Path,
+    quiet: bool,
+) -> None:
+    """Simulate missions of a scenario and write one Parquet recording each.
+
+    Files are named SCENARIO[_MISSION]_seedN[_twin].parquet; the paths written are
+    printed on stdout.
+    """
+    paths = generate_recordings(
+        source,
+        out,
+        _parse_int("seed", seed, 0),
+        count=_parse_int("count", count, 1),
+        duration_s=_parse_duration(duration),
+        twin=twin,
+        jobs=_parse_int("jobs", jobs, 1),
+        overwrite=overwrite,
+        quiet=quiet,
+    )
+    for p in paths:
+        click.echo(str(p))
+    echo(f"wrote {len(paths)} recording(s) to {out}", quiet=quiet)
