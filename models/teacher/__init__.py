@@ -1,0 +1,102 @@
+"""Teachers: offline models that score every step of a recording.
+
+A Teacher is fitted on unlabeled nominal (T, C) arrays and scores any (T, C) array with
+the same channels, one finite value per step, higher meaning more anomalous. Three
+kinds sit behind one interface:
+
+``tspulse`` (default, :mod:`models.teacher.tspulse`)
+    TSPulse from granite-tsfm, from local pretrained weights or fitted from scratch
+    with its own masked-reconstruction objective; torch is imported only there.
+``pca`` (:mod:`models.teacher.pca`)
+    the classical reference: windowed PCA reconstruction.
+``ensemble`` (:mod:`models.teacher.ensemble`)
+    the mean of both, each z-scored on held-out nominal data.
+
+All of them scale channels globally, calibrate errors per channel on held-out nominal
+data and save to a directory with a ``faultbed.json`` manifest.
+
+Examples
+--------
+>>> import numpy as np
+>>> x = np.random.default_rng(0).normal(size=(400, 2))
+>>> t = make_teacher("pca", ("a", "b"), window=8).fit([x], seed=0)
+>>> isinstance(t, Teacher), t.score(x).shape
+(True, (400,))
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from models.teacher.artifact import read_manifest
+
+TEACHERS = ("tspulse", "pca", "ensemble")
+
+
+@runtime_checkable
+class Teacher(Protocol):
+    """What every Teacher offers."""
+
+    kind: str
+    channels: tuple[str, ...]
+
+    @property
+    def min_length(self) -> int:
+        """Shortest series it can fit on or score (its window)."""
+        ...
+
+    def fit(
+        self,
+        series: Sequence[np.ndarray],
+        *,
+        seed: int,
+        time_budget_s: float | None = None,
+        progress: bool = False,
+    ) -> Teacher:
+        """Fit on nominal (T, C) series; returns self."""
+        ...
+
+    def score(self, x: np.ndarray) -> np.ndarray:
+        """(T,) float64 score of a (T, C) series; finite; higher = more anomalous."""
+        ...
+
+    def save(self, directory: Path) -> None:
+        """Write the fitted Teacher into ``directory``."""
+        ...
+
+    @classmethod
+    def load(cls, directory: Path) -> Teacher:
+        """Read a Teacher written by :meth:`save`."""
+        ...
+
+
+def _classes() -> dict[str, Any]:
+    # Imported here so that choosing the PCA Teacher never imports torch.
+    from models.teacher.ensemble import EnsembleTeacher
+    from models.teacher.pca import PCATeacher
+    from models.teacher.tspulse import TSPulseTeacher
+
+    return {"tspulse": TSPulseTeacher, "pca": PCATeacher, "ensemble": EnsembleTeacher}
+
+
+def make_teacher(name: str, channels: Sequence[str], **cfg: Any) -> Teacher:
+    """A new, unfitted Teacher of kind ``name`` for ``channels``; ``cfg`` goes to its class."""
+    if name not in TEACHERS:
+        raise ValueError(f"unknown Teacher {name!r}; choose from {', '.join(TEACHERS)}")
+    return _classes()[name](channels, **cfg)
+
+
+def load_teacher(directory: Path) -> Teacher:
+    """Load any Teacher directory written by ``save``, whatever its kind."""
+    doc = read_manifest(Path(directory))
+    kind = doc.get("kind")
+    if kind not in TEACHERS:
+        raise ValueError(f"{Path(directory) / 'faultbed.json'}: unknown Teacher kind {kind!r}")
+    return _classes()[kind].load(Path(directory))
+
+
+__all__ = ["TEACHERS", "Teacher", "load_teacher", "make_teacher"]

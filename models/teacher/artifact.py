@@ -1,0 +1,124 @@
+"""The Teacher directory's ``faultbed.json`` manifest, and checks on Teacher inputs.
+
+Every Teacher directory holds ``faultbed.json``: ``format = "faultbed-teacher"``,
+``version``, ``kind`` (``tspulse``, ``pca``, ``ensemble``), ``channels`` and the
+Teacher's own settings. Arrays live beside it, in a file that loads without pickle.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+MANIFEST = "faultbed.json"
+FORMAT = "faultbed-teacher"
+VERSION = 1
+
+
+def write_manifest(directory: Path, kind: str, channels: Sequence[str], **fields: Any) -> Path:
+    """Write ``faultbed.json`` into ``directory`` (created if needed); returns its path."""
+    directory = Path(directory)
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OSError(
+            f"{directory}: cannot create the Teacher directory ({exc.strerror})"
+        ) from None
+    doc = {"format": FORMAT, "version": VERSION, "kind": kind, "channels": list(channels)}
+    doc.update(fields)
+    path = directory / MANIFEST
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    tmp.replace(path)
+    return path
+
+
+def read_manifest(directory: Path, kind: str | None = None) -> dict[str, Any]:
+    """Read and check ``faultbed.json``; ``kind``, when given, must match.
+
+    Raises
+    ------
+    OSError
+        The directory or its manifest is missing.
+    ValueError
+        The manifest is not a faultbed Teacher's, or of another version or kind.
+    """
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise OSError(f"{directory}: no such Teacher directory")
+    path = directory / MANIFEST
+    if not path.is_file():
+        raise OSError(f"{directory}: not a faultbed Teacher directory (no {MANIFEST})")
+    try:
+        doc = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        raise ValueError(f"{path}: field 'format' is not {FORMAT!r}; not a faultbed Teacher")
+    if doc.get("version") != VERSION:
+        raise ValueError(f"{path}: field 'version' is {doc.get('version')!r}, expected {VERSION}")
+    if kind is not None and doc.get("kind") != kind:
+        raise ValueError(f"{path}: field 'kind' is {doc.get('kind')!r}, expected {kind!r}")
+    channels = doc.get("channels")
+    if not isinstance(channels, list) or not all(isinstance(c, str) for c in channels):
+        raise ValueError(f"{path}: field 'channels' must be a list of channel names")
+    return doc
+
+
+def check_series(
+    x: np.ndarray, n_channels: int, min_length: int, what: str = "series"
+) -> np.ndarray:
+    """Return ``x`` as a (T, C) float64 array, or raise a one-line ValueError."""
+    x = np.asarray(x, dtype=np.float64)
+    if x.ndim != 2:
+        raise ValueError(f"{what}: expected a (T, C) array, got shape {x.shape}")
+    if x.shape[1] != n_channels:
+        raise ValueError(
+            f"{what}: has {x.shape[1]} channels, the Teacher was built for {n_channels}"
+        )
+    if x.shape[0] < min_length:
+        raise ValueError(
+            f"{what}: {x.shape[0]} steps is shorter than the Teacher's window of {min_length}"
+        )
+    return x
+
+
+def holdout_split(
+    series: Sequence[np.ndarray], fraction: float, min_length: int
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Split each series in time: the last ``fraction`` (at least ``min_length``
+    steps) is held out for early stopping and calibration. A series too short to
+    split goes whole to training. Raises if nothing can be held out."""
+    if not 0.0 < fraction < 1.0:
+        raise ValueError(f"holdout fraction must be in (0, 1), got {fraction}")
+    train, held = [], []
+    for x in series:
+        n_hold = max(math.ceil(fraction * x.shape[0]), min_length)
+        if x.shape[0] - n_hold >= min_length:
+            train.append(x[: x.shape[0] - n_hold])
+            held.append(x[x.shape[0] - n_hold :])
+        else:
+            train.append(x)
+    if not held:
+        longest = max(x.shape[0] for x in series)
+        raise ValueError(
+            f"training series are too short to hold out nominal data for calibration: "
+            f"the longest has {longest} steps, need at least {2 * min_length}"
+        )
+    return train, held
+
+
+def check_channels(channels: Sequence[str]) -> tuple[str, ...]:
+    """Channel names as a tuple of unique non-empty strings."""
+    ch = tuple(channels)
+    if not ch or not all(isinstance(c, str) and c for c in ch):
+        raise ValueError("channels must be a non-empty sequence of channel names")
+    if len(set(ch)) != len(ch):
+        dup = sorted({c for c in ch if ch.count(c) > 1})
+        raise ValueError(f"duplicate channel names: {dup}")
+    return ch

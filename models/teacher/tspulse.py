@@ -1,0 +1,737 @@
+"""The TSPulse Teacher (granite-tsfm), fitted from scratch or from local weights.
+
+torch and ``tsfm_public`` are imported inside this module's functions only, so the
+rest of faultbed (and the PCA Teacher) never pays for them.
+
+Three ways in
+-------------
+1. **Pretrained weights** from a local Hugging Face directory (``config.json`` +
+   ``model.safetensors``; ``weights=DIR``), read with ``local_files_only=True``; a
+   ``pytorch_model.bin`` (pickle) is refused. TSPulse in ``common_channel`` mode
+   (encoder and decoder) treats every channel alike and never mixes them, so any
+   channel count is served by folding channels into the batch and loading the model
+   with ``num_input_channels = 1``; a ``mix_channel`` model needs exactly our channel
+   count. ``fit`` then fits only the scaling and the calibration, unless
+   ``finetune=True``.
+2. **From scratch** (no weights): the model is built from a small ``TSPulseConfig``
+   (``context_length`` 256, ``d_model`` 16, ``num_layers`` 4 by default) and trained
+   with TSPulse's own masked-reconstruction objective (its loss on masked positions,
+   FFT branch included) on random windows of the nominal training data. The masks are
+   patch-heavy, drawn by us from the seed and passed as ``past_observed_mask``
+   (``mask_type = "user"``): half of the windows mask every ``mask_groups``-th patch
+   (the pattern used for scoring), half mask each patch with probability
+   ``train_mask_ratio``. With TSPulse's default point-heavy masking the time head only
+   learns the window mean in minutes of CPU. Training stops at the time budget, at
+   ``max_steps``, or early when the held-out loss has not improved for ``patience``
+   evaluations; the best state on the held-out split is kept. Seeded: weights,
+   dropout (``torch.manual_seed`` in a forked RNG state) and windows/masks (a numpy
+   Generator); with ``max_steps`` and no time budget, the same seed gives the same
+   model on the same machine.
+3. **Save/load**: ``save_pretrained`` (``config.json``, ``model.safetensors``) plus our
+   ``faultbed.json`` (channels, scaling, calibration, scoring settings); a reloaded
+   Teacher scores identically.
+
+Scoring, and how it relates to the stock pipeline
+-------------------------------------------------
+granite-tsfm's ``TimeSeriesAnomalyDetectionPipeline`` slides a window one step at a
+time, masks each of the last patches in turn (``patchwise_stitched_reconstruction``),
+takes the error of the last ``aggregation_length`` steps, and min-max rescales every
+series on its own: minutes per thousand steps on 2 cores, and scores that cannot be
+compared across recordings. Here the same reconstruction calls (time head and the
+time series rebuilt from the FFT head, under a user mask) are made on windows taken
+every ``stride`` steps (default: the context length, so windows tile the series; the
+last window is aligned with the end). Within a window, patches are masked in
+``mask_groups`` interleaved groups (group r = patches p with p mod g = r), one forward
+pass per group, and each step takes the reconstruction from the pass in which its own
+patch was hidden (stitching). A step's error per channel is the mean over the heads
+of the squared error, averaged over the windows that cover it. Equivalent to the
+stock "time" + "fft" modes evaluated once per step instead of at every offset, with
+more context visible around each masked patch (the stock pipeline masks one patch,
+we mask 1/g of them), no per-series min-max, and then:
+
+* a **global input scaling** (:class:`models.preprocess.ChannelScaler`) fitted once on
+  the training data, applied before the model; TSPulse's per-window RevIN is optional
+  (``revin``; off by default because the twin check showed it hides level shifts);
+* **per-channel calibration** of the errors on held-out nominal data and a channel
+  reduction (:mod:`models.teacher.calibration`).
+
+Channel-independent models make the work per (window, channel) unit; units already
+seen (same values) are served from a bounded in-memory cache, so the unchanged parts
+of augmented copies cost nothing (``cache=False`` turns it off). A GPU is used when
+torch sees one (``device="auto"``); CPU threads are capped at the CPUs available.
+``last_score_stats`` reports the measured throughput in channel-steps per second.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import math
+import os
+import time
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from models.preprocess import ChannelScaler
+from models.teacher.artifact import (
+    check_channels,
+    check_series,
+    holdout_split,
+    read_manifest,
+    write_manifest,
+)
+from models.teacher.calibration import ErrorCalibration
+
+HEADS = ("time", "fft")
+_HEAD_KEYS = {"time": "reconstruction_outputs", "fft": "reconstructed_ts_from_fft"}
+
+
+def available_cpus() -> int:
+    """CPUs this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+class TSPulseTeacher:
+    """TSPulse reconstruction Teacher (see the module docstring).
+
+    Parameters
+    ----------
+    channels : sequence of str
+        Channel names, in column order.
+    weights : path, optional
+        Local Hugging Face directory with pretrained TSPulse weights.
+    finetune : bool
+        With ``weights``, also train on the nominal data (default: only scale and
+        calibrate).
+    model_config : dict or TSPulseConfig, optional
+        Extra or overriding ``TSPulseConfig`` fields for a model built from scratch
+        (tests build tiny models this way).
+    context_length, patch_length, d_model, num_layers, decoder_num_layers : int
+        Model size when built from scratch.
+    mode : {"common_channel", "mix_channel"}
+        Channel-independent (folded, cached) or channel-mixing model.
+    revin : bool
+        Also normalise each window on its own (TSPulse's RevIN).
+    mask_groups : int
+        Interleaved patch groups masked per window when scoring (one pass each).
+    stride : int, optional
+        Steps between scored windows (default: the context length).
+    heads : tuple of str
+        Reconstructions whose errors are averaged: ``"time"`` and/or ``"fft"``.
+    time_budget_s : float
+        Default training budget in seconds when ``fit`` gets none.
+    max_steps, batch_size, lr, eval_every, patience, train_mask_ratio
+        Training loop settings.
+    holdout, quantile, reduce, topk
+        Held-out fraction and calibration (:mod:`models.teacher.calibration`).
+    device : str
+        ``"auto"`` (CUDA when available), ``"cpu"`` or ``"cuda"``.
+    threads : int, optional
+        torch CPU threads (default and cap: the CPUs available).
+    score_batch : int
+        Units per forward pass when scoring (times ``mask_groups``).
+    cache : bool
+        Reuse errors of (window, channel) units already scored.
+    """
+
+    kind = "tspulse"
+
+    def __init__(
+        self,
+        channels: Sequence[str],
+        *,
+        weights: str | Path | None = None,
+        finetune: bool = False,
+        model_config: Any = None,
+        context_length: int = 256,
+        patch_length: int = 8,
+        d_model: int = 16,
+        num_layers: int = 4,
+        decoder_num_layers: int = 2,
+        mode: str = "common_channel",
+        revin: bool = False,
+        mask_groups: int = 4,
+        stride: int | None = None,
+        heads: Sequence[str] = HEADS,
+        time_budget_s: float = 240.0,
+        max_steps: int | None = None,
+        batch_size: int = 256,
+        lr: float = 2e-3,
+        eval_every: int = 20,
+        patience: int = 6,
+        train_mask_ratio: float = 0.3,
+        holdout: float = 0.2,
+        quantile: float = 0.99,
+        reduce: str = "topk",
+        topk: int = 3,
+        device: str = "auto",
+        threads: int | None = None,
+        score_batch: int = 256,
+        cache: bool = True,
+    ) -> None:
+        self.channels = check_channels(channels)
+        if mode not in ("common_channel", "mix_channel"):
+            raise ValueError(f"tspulse: mode must be common_channel or mix_channel, got {mode!r}")
+        bad = [h for h in heads if h not in HEADS]
+        if bad or not heads:
+            raise ValueError(f"tspulse: unknown head(s) {bad}; choose from {HEADS}")
+        if device not in ("auto", "cpu", "cuda"):
+            raise ValueError(f"tspulse: device must be auto, cpu or cuda, got {device!r}")
+        self.weights = None if weights is None else Path(weights)
+        self.finetune = bool(finetune)
+        self.model_config = model_config
+        self.settings: dict[str, Any] = {
+            "context_length": int(context_length),
+            "patch_length": int(patch_length),
+            "d_model": int(d_model),
+            "num_layers": int(num_layers),
+            "decoder_num_layers": int(decoder_num_layers),
+            "mode": mode,
+            "revin": bool(revin),
+        }
+        self.mask_groups = int(mask_groups)
+        self.stride = None if stride is None else int(stride)
+        self.heads = tuple(heads)
+        self.time_budget_s = float(time_budget_s)
+        self.max_steps = None if max_steps is None else int(max_steps)
+        self.batch_size = int(batch_size)
+        self.lr = float(lr)
+        self.eval_every = int(eval_every)
+        self.patience = int(patience)
+        self.train_mask_ratio = float(train_mask_ratio)
+        self.holdout = float(holdout)
+        self.quantile = float(quantile)
+        self.reduce = reduce
+        self.topk = int(topk)
+        self.device = device
+        self.threads = threads
+        self.score_batch = int(score_batch)
+        self.cache = bool(cache)
+        self.model: Any = None
+        self.fold = mode == "common_channel"
+        self.scaler: ChannelScaler | None = None
+        self.calibration: ErrorCalibration | None = None
+        self.fit_summary: dict[str, Any] = {}
+        self.last_score_stats: dict[str, float] = {}
+        self._cache: dict[bytes, np.ndarray] = {}
+        self._cache_max = 65_536
+        if self.weights is not None:
+            self.model, self.fold = _load_model(self.weights, len(self.channels))
+
+    # ----------------------------------------------------------------- properties
+    @property
+    def context_length(self) -> int:
+        """The model's window length in steps."""
+        if self.model is not None:
+            return int(self.model.config.context_length)
+        cfg = self.model_config
+        if cfg is not None:
+            value = cfg.get("context_length") if isinstance(cfg, dict) else cfg.context_length
+            if value is not None:
+                return int(value)
+        return self.settings["context_length"]
+
+    @property
+    def min_length(self) -> int:
+        """Shortest series the Teacher can fit on or score."""
+        return self.context_length
+
+    # ----------------------------------------------------------------- fitting
+    def fit(
+        self,
+        series: Sequence[np.ndarray],
+        *,
+        seed: int,
+        time_budget_s: float | None = None,
+        progress: bool = False,
+    ) -> TSPulseTeacher:
+        """Fit scaling, (train the model), and calibrate on nominal (T, C) series."""
+        import torch
+
+        t0 = time.perf_counter()
+        budget = self.time_budget_s if time_budget_s is None else float(time_budget_s)
+        if len(series) == 0:
+            raise ValueError("tspulse: no training series given")
+        length = self.context_length
+        series = [
+            check_series(x, len(self.channels), length, f"training series {i}")
+            for i, x in enumerate(series)
+        ]
+        train, held = holdout_split(series, self.holdout, length)
+        self.scaler = ChannelScaler().fit(train)
+        self._cache.clear()
+        with self._torch_env(), torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            if self.model is None:
+                self.model = self._build_model()
+            self.model.to(self._device())
+            if self.weights is None or self.finetune:
+                train_z = [self.scaler.transform(x).astype(np.float32) for x in train]
+                held_z = [self.scaler.transform(x).astype(np.float32) for x in held]
+                # Keep a little of the budget for calibration (scoring the held-out part).
+                train_budget = max(budget - min(0.1 * budget, 30.0), 0.0)
+                self.fit_summary = self._train(train_z, held_z, seed, train_budget, t0, progress)
+            else:
+                self.fit_summary = {"steps": 0, "stopped": "pretrained"}
+            self.model.eval()
+        errors = [self.channel_errors(x) for x in held]
+        self.calibration = ErrorCalibration.fit(
+            errors, quantile=self.quantile, reduce=self.reduce, k=self.topk
+        )
+        self.fit_summary["seconds"] = time.perf_counter() - t0
+        return self
+
+    def _build_model(self) -> Any:
+        from tsfm_public.models.tspulse import TSPulseConfig, TSPulseForReconstruction
+
+        s = self.settings
+        fields: dict[str, Any] = {
+            "context_length": s["context_length"],
+            "patch_length": s["patch_length"],
+            "patch_stride": s["patch_length"],
+            "num_input_channels": 1 if self.fold else len(self.channels),
+            "d_model": s["d_model"],
+            "decoder_d_model": s["d_model"],
+            "num_layers": s["num_layers"],
+            "decoder_num_layers": s["decoder_num_layers"],
+            "mode": s["mode"],
+            "decoder_mode": s["mode"],
+            "fuse_fft": True,
+            "mask_type": "user",
+            "mask_block_length": s["patch_length"],
+            "scaling": "revin" if s["revin"] else None,
+            # Without RevIN the FFT branch must work on the (globally scaled) input itself.
+            "fft_applied_on": "scaled_ts" if s["revin"] else "raw_ts",
+            "dropout": 0.1,
+            "head_dropout": 0.1,
+            "loss": "mse",
+            "loss_apply_mode": "mask",
+        }
+        cfg = self.model_config
+        if cfg is not None:
+            extra = cfg if isinstance(cfg, dict) else cfg.to_dict()
+            skip = {"architectures", "transformers_version", "model_type"}
+            fields.update({k: v for k, v in extra.items() if k not in skip})
+            fields["num_input_channels"] = 1 if self.fold else len(self.channels)
+            fields["mask_type"] = "user"
+        fields["patch_stride"] = fields["patch_length"]
+        fields["mask_block_length"] = fields["patch_length"]
+        if fields["context_length"] % (fields["patch_length"] * 2):
+            raise ValueError(
+                f"tspulse: context_length {fields['context_length']} must be a multiple of "
+                f"2 x patch_length ({fields['patch_length']})"
+            )
+        self.fold = (
+            fields["mode"] == "common_channel"
+            and fields.get("decoder_mode", "common_channel") == "common_channel"
+        )
+        config = TSPulseConfig(**fields)
+        model = TSPulseForReconstruction(config)
+        _use_user_mask(model)
+        return model
+
+    def _train(
+        self,
+        train: list[np.ndarray],
+        held: list[np.ndarray],
+        seed: int,
+        budget: float,
+        t0: float,
+        progress: bool,
+    ) -> dict[str, Any]:
+        import torch
+        from tqdm.auto import tqdm
+
+        model = self.model
+        dev = self._device()
+        length = self.context_length
+        rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
+        val_x, val_obs = self._sample(held, min(256, self.batch_size), rng)
+        val_x, val_obs = torch.from_numpy(val_x).to(dev), torch.from_numpy(val_obs).to(dev)
+        opt = torch.optim.AdamW(model.parameters(), lr=self.lr, weight_decay=1e-4)
+        warmup = 10
+        best, best_state, bad, step = math.inf, None, 0, 0
+        history: list[float] = []
+        stopped = "budget"
+        total = self.max_steps if self.max_steps is not None else None
+        bar = tqdm(total=total, desc="TSPulse fit", disable=not progress, leave=False)
+        try:
+            while True:
+                if self.max_steps is not None and step >= self.max_steps:
+                    stopped = "max_steps"
+                    break
+                if time.perf_counter() - t0 >= budget:
+                    stopped = "budget"
+                    break
+                model.train()
+                xb, ob = self._sample(train, self.batch_size, rng)
+                for g in opt.param_groups:
+                    g["lr"] = self.lr * min(1.0, (step + 1) / warmup)
+                out = model(
+                    past_values=torch.from_numpy(xb).to(dev),
+                    past_observed_mask=torch.from_numpy(ob).to(dev),
+                )
+                opt.zero_grad(set_to_none=True)
+                out.loss.backward()
+                torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+                opt.step()
+                step += 1
+                bar.update(1)
+                if step % self.eval_every == 0:
+                    model.eval()
+                    with torch.no_grad():
+                        val = float(model(past_values=val_x, past_observed_mask=val_obs).loss)
+                    history.append(val)
+                    bar.set_postfix(loss=f"{out.loss.item():.3f}", val=f"{val:.3f}")
+                    if not math.isfinite(best) or val < best - 1e-4 * abs(best):
+                        best, bad = val, 0
+                        best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+                    else:
+                        bad += 1
+                        if bad >= self.patience:
+                            stopped = "early"
+                            break
+        finally:
+            bar.close()
+        if best_state is not None:
+            model.load_state_dict(best_state)
+        _ = length
+        return {
+            "steps": step,
+            "best_val_loss": None if best == math.inf else best,
+            "val_history": history,
+            "stopped": stopped,
+        }
+
+    def _sample(
+        self, series: list[np.ndarray], n: int, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """n random training windows (n, L, Cm) and their observed masks (bool)."""
+        length = self.context_length
+        p = int(self.model.config.patch_length)
+        n_patch = length // p
+        weights = np.array([x.shape[0] - length + 1 for x in series], dtype=np.float64)
+        which = rng.choice(len(series), size=n, p=weights / weights.sum())
+        starts = (rng.random(n) * weights[which]).astype(np.int64)
+        if self.fold:
+            ch = rng.integers(0, len(self.channels), size=n)
+            xb = np.stack(
+                [series[w][s : s + length, c] for w, s, c in zip(which, starts, ch, strict=True)]
+            )
+            xb = xb[:, :, None]
+        else:
+            xb = np.stack([series[w][s : s + length] for w, s in zip(which, starts, strict=True)])
+        g = max(self.mask_groups, 2)
+        grouped = rng.random(n) < 0.5
+        offset = rng.integers(0, g, size=n)
+        pid = np.arange(n_patch)
+        masked = np.where(
+            grouped[:, None],
+            (pid[None, :] % g) == offset[:, None],
+            rng.random((n, n_patch)) < self.train_mask_ratio,
+        )
+        none = ~masked.any(axis=1)
+        masked[none, rng.integers(0, n_patch, size=int(none.sum()))] = True
+        obs = np.repeat(~masked, p, axis=1)[:, :, None]
+        obs = np.broadcast_to(obs, xb.shape).copy()
+        return np.ascontiguousarray(xb, dtype=np.float32), obs
+
+    # ----------------------------------------------------------------- scoring
+    def channel_errors(self, x: np.ndarray) -> np.ndarray:
+        """(T, C) uncalibrated error per step and channel (see the module docstring)."""
+        if self.model is None or self.scaler is None:
+            raise ValueError("tspulse: the Teacher is not fitted")
+        length = self.context_length
+        x = check_series(x, len(self.channels), length)
+        z = self.scaler.transform(x).astype(np.float32)
+        n_steps, n_ch = z.shape
+        stride = self.stride or length
+        starts = list(range(0, n_steps - length + 1, stride))
+        if starts[-1] != n_steps - length:
+            starts.append(n_steps - length)
+        win = np.lib.stride_tricks.sliding_window_view(z, length, axis=0)[starts]  # (W, C, L)
+        if self.fold:
+            units = win.reshape(len(starts) * n_ch, length, 1)
+        else:
+            units = win.transpose(0, 2, 1)
+        units = np.ascontiguousarray(units)
+        errors = np.empty(units.shape, dtype=np.float64)
+        keys = [hashlib.blake2b(u.tobytes(), digest_size=16).digest() for u in units]
+        todo = []
+        for i, k in enumerate(keys):
+            hit = self._cache.get(k) if self.cache else None
+            if hit is None:
+                todo.append(i)
+            else:
+                errors[i] = hit
+        t0 = time.perf_counter()
+        if todo:
+            fresh = self._unit_errors(units[todo])
+            errors[todo] = fresh
+            if self.cache:
+                for i, e in zip(todo, fresh, strict=True):
+                    if len(self._cache) >= self._cache_max:
+                        self._cache.pop(next(iter(self._cache)))
+                    self._cache[keys[i]] = e
+        dt = time.perf_counter() - t0
+        if self.fold:
+            errors = errors.reshape(len(starts), n_ch, length).transpose(0, 2, 1)
+        total = np.zeros((n_steps, n_ch))
+        count = np.zeros(n_steps)
+        for w, s in enumerate(starts):
+            total[s : s + length] += errors[w]
+            count[s : s + length] += 1
+        per_unit = length * (1 if self.fold else n_ch)
+        computed = float(len(todo) * per_unit)
+        self.last_score_stats = {
+            "channel_steps": float(n_steps * n_ch),
+            "computed_channel_steps": computed,
+            "cached_units": float(len(keys) - len(todo)),
+            "model_seconds": dt,
+            "throughput": computed / dt if dt > 0 and computed else float("nan"),
+        }
+        return total / count[:, None]
+
+    def _unit_errors(self, units: np.ndarray) -> np.ndarray:
+        """Stitched masked reconstruction error of (N, L, Cm) units."""
+        import torch
+
+        model = self.model
+        model.eval()
+        dev = self._device()
+        length = units.shape[1]
+        p = int(model.config.patch_length)
+        g = self.mask_groups
+        group_of_step = (np.arange(length) // p) % g
+        obs = np.stack([group_of_step != r for r in range(g)])  # (g, L)
+        obs_t = torch.from_numpy(obs).to(dev)
+        gidx = torch.from_numpy(group_of_step).to(dev)
+        steps = torch.arange(length, device=dev)
+        out = np.empty(units.shape, dtype=np.float64)
+        per_batch = max(1, self.score_batch // g)
+        with self._torch_env(), torch.no_grad():
+            for a in range(0, units.shape[0], per_batch):
+                xb = torch.from_numpy(units[a : a + per_batch]).to(dev)
+                nb, _, cm = xb.shape
+                xr = xb.unsqueeze(1).expand(nb, g, length, cm).reshape(nb * g, length, cm)
+                ob = (
+                    obs_t.view(1, g, length, 1)
+                    .expand(nb, g, length, cm)
+                    .reshape(nb * g, length, cm)
+                )
+                res = model(past_values=xr, past_observed_mask=ob, return_loss=False)
+                err = torch.zeros_like(xb)
+                for head in self.heads:
+                    rec = res[_HEAD_KEYS[head]].view(nb, g, length, cm)
+                    # Each step's reconstruction from the pass that hid its own patch.
+                    stitched = rec[:, gidx, steps, :]
+                    err += (stitched - xb) ** 2
+                out[a : a + nb] = (err / len(self.heads)).double().cpu().numpy()
+        return out
+
+    def score(self, x: np.ndarray) -> np.ndarray:
+        """(T,) anomaly score, one finite value per step; higher is more anomalous."""
+        if self.calibration is None:
+            raise ValueError("tspulse: the Teacher is not fitted")
+        s = self.calibration.combine(self.channel_errors(x))
+        return np.nan_to_num(s, nan=0.0, posinf=np.finfo(np.float64).max)
+
+    # ----------------------------------------------------------------- persistence
+    def save(self, directory: Path) -> None:
+        """Write ``config.json``, ``model.safetensors`` and ``faultbed.json``."""
+        if self.model is None or self.calibration is None or self.scaler is None:
+            raise ValueError("tspulse: cannot save an unfitted Teacher")
+        directory = Path(directory)
+        try:
+            directory.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise OSError(
+                f"{directory}: cannot create the Teacher directory ({exc.strerror})"
+            ) from None
+        self.model.save_pretrained(str(directory), safe_serialization=True)
+        write_manifest(
+            directory,
+            self.kind,
+            self.channels,
+            fold=self.fold,
+            settings=self.settings,
+            scoring={
+                "mask_groups": self.mask_groups,
+                "stride": self.stride,
+                "heads": list(self.heads),
+                "score_batch": self.score_batch,
+                "cache": self.cache,
+            },
+            scaling={"mean": self.scaler.mean.tolist(), "scale": self.scaler.scale.tolist()},
+            calibration={**self.calibration.to_json(), "scale": self.calibration.scale.tolist()},
+            calibration_settings={
+                "holdout": self.holdout,
+                "quantile": self.quantile,
+                "reduce": self.reduce,
+                "topk": self.topk,
+            },
+            fit=_jsonable(self.fit_summary),
+        )
+
+    @classmethod
+    def load(
+        cls, directory: Path, *, device: str = "auto", threads: int | None = None
+    ) -> TSPulseTeacher:
+        """Load a Teacher written by :meth:`save`."""
+        directory = Path(directory)
+        doc = read_manifest(directory, cls.kind)
+        where = directory / "faultbed.json"
+        try:
+            scoring, cal, scaling = doc["scoring"], doc["calibration"], doc["scaling"]
+            cs = doc["calibration_settings"]
+            t = cls(
+                doc["channels"],
+                weights=directory,
+                mask_groups=scoring["mask_groups"],
+                stride=scoring["stride"],
+                heads=tuple(scoring["heads"]),
+                score_batch=scoring["score_batch"],
+                cache=scoring["cache"],
+                holdout=cs["holdout"],
+                quantile=cs["quantile"],
+                reduce=cs["reduce"],
+                topk=cs["topk"],
+                device=device,
+                threads=threads,
+                **doc["settings"],
+            )
+            n = len(t.channels)
+            arrays = {
+                "scaling.mean": scaling["mean"],
+                "scaling.scale": scaling["scale"],
+                "calibration.scale": cal["scale"],
+            }
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"{where}: missing or invalid field {exc}") from None
+        for name, values in arrays.items():
+            a = np.asarray(values, dtype=np.float64)
+            if a.shape != (n,) or not np.all(np.isfinite(a)):
+                raise ValueError(f"{where}: field {name!r} must be {n} finite numbers")
+        t.scaler = ChannelScaler(np.asarray(scaling["mean"]), np.asarray(scaling["scale"]))
+        t.calibration = ErrorCalibration.from_json(cal, np.asarray(cal["scale"], dtype=np.float64))
+        t.fit_summary = dict(doc.get("fit", {}))
+        return t
+
+    # ----------------------------------------------------------------- helpers
+    def _device(self) -> Any:
+        import torch
+
+        if self.device == "cuda" or (self.device == "auto" and torch.cuda.is_available()):
+            if not torch.cuda.is_available():
+                raise ValueError("tspulse: device 'cuda' asked for, but torch sees no GPU")
+            return torch.device("cuda")
+        return torch.device("cpu")
+
+    @contextlib.contextmanager
+    def _torch_env(self) -> Iterator[None]:
+        import torch
+
+        before = torch.get_num_threads()
+        n = min(self.threads or available_cpus(), available_cpus())
+        torch.set_num_threads(max(1, n))
+        try:
+            yield
+        finally:
+            torch.set_num_threads(before)
+
+
+def _use_user_mask(model: Any) -> None:
+    """Switch every sub-module's config to ``mask_type = "user"`` and check it took.
+
+    The backbone, decoder and heads keep their own deep copies of the config; a
+    training mask type left on in any of them would silently replace our mask.
+    """
+    import torch
+    from transformers import PretrainedConfig
+
+    for module in model.modules():
+        for value in vars(module).values():
+            if isinstance(value, PretrainedConfig) and hasattr(value, "mask_type"):
+                value.mask_type = "user"
+    if getattr(model.backbone, "time_masker", None) is None:
+        raise ValueError("TSPulse weights have no mask token (the model was built without masking)")
+    # Self-check: the model must report exactly the mask we pass.
+    length = int(model.config.context_length)
+    n_in = int(model.config.num_input_channels)
+    obs = torch.ones(1, length, n_in, dtype=torch.bool)
+    obs[:, : int(model.config.patch_length)] = False
+    was_training = model.training
+    model.eval()
+    dev = next(model.parameters()).device
+    with torch.no_grad():
+        out = model(
+            past_values=torch.zeros(1, length, n_in, device=dev),
+            past_observed_mask=obs.to(dev),
+            return_loss=False,
+        )
+    model.train(was_training)
+    if not torch.equal(out.mask.bool().cpu(), ~obs):
+        raise ValueError("TSPulse ignored the user mask; cannot score with this model")
+
+
+def _load_model(directory: Path, n_channels: int) -> tuple[Any, bool]:
+    """Load TSPulse weights from a local HF directory; returns (model, fold)."""
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise OSError(f"{directory}: no such weights directory")
+    cfg_path = directory / "config.json"
+    if not cfg_path.is_file():
+        raise OSError(f"{directory}: not a Hugging Face model directory (no config.json)")
+    try:
+        raw = json.loads(cfg_path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{cfg_path}: not valid JSON ({exc})") from None
+    if not isinstance(raw, dict) or raw.get("model_type") != "tspulse":
+        got = raw.get("model_type") if isinstance(raw, dict) else None
+        raise ValueError(f"{cfg_path}: field 'model_type' is {got!r}, expected 'tspulse'")
+    if not (directory / "model.safetensors").is_file():
+        raise OSError(
+            f"{directory}: no model.safetensors "
+            "(pickled weights such as pytorch_model.bin are refused)"
+        )
+    from tsfm_public.models.tspulse import TSPulseConfig, TSPulseForReconstruction
+
+    config = TSPulseConfig.from_pretrained(str(directory), local_files_only=True)
+    fold = config.mode == "common_channel" and config.decoder_mode == "common_channel"
+    if fold:
+        config.num_input_channels = 1
+    elif config.num_input_channels != n_channels:
+        raise ValueError(
+            f"{cfg_path}: a mix_channel TSPulse for {config.num_input_channels} channels "
+            f"cannot score {n_channels} channels"
+        )
+    # The loaded config may carry derived fields of another channel count; recompute them.
+    for derived in ("num_patches",):
+        if hasattr(config, derived):
+            delattr(config, derived)
+    config.init_processing = False
+    try:
+        model = TSPulseForReconstruction.from_pretrained(
+            str(directory), config=config, local_files_only=True, use_safetensors=True
+        )
+    except (OSError, RuntimeError) as exc:
+        raise ValueError(f"{directory}: cannot load the TSPulse weights ({exc})") from None
+    _use_user_mask(model)
+    model.eval()
+    return model, fold
+
+
+def _jsonable(d: dict[str, Any]) -> dict[str, Any]:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, float) and not math.isfinite(v):
+            v = None
+        out[k] = v
+    return out
