@@ -83,6 +83,25 @@ def hash_array(a: np.ndarray) -> str:
     return h.hexdigest()
 
 
+def source_hash(*packages: str) -> str:
+    """SHA-256 over the source files (.py, .xml, .toml) of top-level ``packages``.
+
+    Part of a stage's key, so that editing the code a stage runs invalidates its
+    cached outputs.
+    """
+    root = Path(__file__).resolve().parent.parent
+    h = hashlib.sha256()
+    for pkg in sorted(packages):
+        base = root / pkg
+        files = sorted(
+            p for p in base.rglob("*") if p.suffix in {".py", ".xml", ".toml"} and p.is_file()
+        )
+        for p in files:
+            h.update(str(p.relative_to(root)).encode())
+            h.update(p.read_bytes())
+    return h.hexdigest()[:24]
+
+
 class StageCache:
     """Stage outputs under ``root/<stage>/<key>/``, built atomically.
 

@@ -294,7 +294,7 @@ def plot_cumulative(results: Mapping[str, Any]) -> bytes:
     ax.set_ylabel("cumulative VUS-PR")
     ax.set_ylim(0, 1)
     ax.set_title(f"Cumulative VUS-PR over the replayed missions (Teacher: {kind})", pad=14)
-    ax.legend(fontsize=7, loc="upper left", ncol=2)
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=4)
     ax.grid(alpha=0.3)
     out = _png(fig)
     plt.close(fig)

@@ -1,0 +1,138 @@
+"""Run configuration (presets, validation), the content-addressed cache, the stages."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from detector.cache import StageCache, atomic_write_text, hash_array, source_hash
+from detector.pipeline import Pipeline, ScoreMemo
+from detector.runconfig import PRESETS, load_config, parse_config
+
+
+@pytest.mark.parametrize("name", PRESETS)
+def test_presets_load_and_follow_the_paper_where_they_say_so(name):
+    cfg = load_config(name)
+    assert cfg.name == name
+    assert cfg.teachers[0] == "tspulse"  # the paper's Teacher is the primary one
+    assert cfg.student.window == 100 and cfg.student.lam == 0.99
+    if name != "quick":
+        assert cfg.student.n_kernels == 2000 and cfg.n_aug == 6
+        assert cfg.ablation.n_aug == (0, 1, 2, 4, 6) or 8 in cfg.ablation.n_aug
+    assert cfg.online.random_p == 0.01
+
+
+def _write(tmp_path, text):
+    p = tmp_path / "my.toml"
+    p.write_text(text)
+    return p
+
+
+def test_user_file_overrides_only_what_it_states(tmp_path):
+    cfg = load_config(_write(tmp_path, "[student]\nwindow = 50\n[teacher]\nkinds = ['pca']\n"))
+    assert cfg.name == "my" and cfg.student.window == 50 and cfg.teachers == ("pca",)
+    assert cfg.student.n_kernels == 2000  # the default preset's value
+    assert cfg.run.out == "runs/my"
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [
+        ("[studnet]\nwindow = 5\n", "unknown section [studnet]"),
+        ("[student]\nwindo = 50\n", "[student] unknown key 'windo'"),
+        ("[student]\nwindow = 'long'\n", "[student] window: expected an integer"),
+        ("[student]\nwindow = 3\n", "[student] window: expected an integer in [9"),
+        ("[student]\nlam = 1.5\n", "[student] lam: expected a number in (0"),
+        ("[student]\nlam = true\n", "[student] lam: expected a number"),
+        ("[teacher]\nkinds = ['gpt']\n", "[teacher] kinds: expected one of tspulse"),
+        ("[teacher]\nkinds = []\n", "[teacher] kinds: expected at least one"),
+        ("[teacher]\nkinds = ['pca', 'pca']\n", "listed twice"),
+        ("[teacher]\npca = 3\n", "[teacher] pca: expected a table"),
+        ("[online]\ntau_sweep = 0.1\n", "[online] tau_sweep: expected a list"),
+        ("[online]\nrandom_p = -0.1\n", "[online] random_p: expected a number in [0"),
+        ("[ablation]\nn_aug = [1, -1]\n", "[ablation] n_aug: expected an integer"),
+        ("[train]\nmissions = 0\n", "[train] missions"),
+        ("student = 3\n", "[student] must be a table"),
+        ("[student\n", "not valid TOML"),
+    ],
+)
+def test_bad_config_is_one_clear_error_naming_file_and_field(tmp_path, text, needle):
+    with pytest.raises(ValueError) as err:
+        load_config(_write(tmp_path, text))
+    msg = str(err.value)
+    assert "my.toml" in msg and needle in msg and "\n" not in msg
+
+
+def test_missing_config_file_is_an_oserror(tmp_path):
+    with pytest.raises(OSError, match=r"nope\.toml: no such config file"):
+        load_config(tmp_path / "nope.toml")
+
+
+def test_parse_config_defaults_equal_the_default_preset_in_spirit():
+    cfg = parse_config({}, name="x")
+    assert cfg.student.n_kernels == load_config("default").student.n_kernels
+    assert cfg.to_dict()["student"]["window"] == 100
+
+
+def test_cache_key_depends_on_content_only():
+    k = StageCache.key
+    assert k("s", {"a": 1, "b": [1, 2]}) == k("s", {"b": [1, 2], "a": 1})
+    assert k("s", {"a": 1}) != k("s", {"a": 2})
+    assert k("s", {"a": 1}) != k("t", {"a": 1})
+    assert k("s", {"x": np.float64(0.5)}) == k("s", {"x": 0.5})
+
+
+def test_cache_build_is_atomic(tmp_path):
+    cache = StageCache(tmp_path)
+    key = cache.key("demo", {"n": 1})
+    with pytest.raises(RuntimeError), cache.build("demo", key, {"n": 1}) as tmp:
+        (tmp / "half.txt").write_text("half")
+        raise RuntimeError("killed mid-stage")
+    assert cache.get("demo", key) is None
+    assert list((tmp_path / "demo").iterdir()) == []  # no temporary left behind
+
+
+def test_pipeline_stage_hits_on_same_inputs_and_misses_on_changed_ones(tmp_path):
+    pipe = Pipeline(load_config("quick"), out=tmp_path / "out", cache=tmp_path / "cache")
+    builds = []
+
+    def build(tmp):
+        builds.append(1)
+        (tmp / "value.txt").write_text(str(len(builds)))
+
+    k1, p1 = pipe.stage("demo", "demo", {"x": 1}, build)
+    k2, p2 = pipe.stage("demo", "demo", {"x": 1}, build)
+    assert (k1, p1) == (k2, p2) and len(builds) == 1
+    assert pipe.timer.entries["demo"]["cached"] is True
+    k3, p3 = pipe.stage("demo", "demo", {"x": 2}, build)
+    assert k3 != k1 and len(builds) == 2 and (p3 / "value.txt").read_text() == "2"
+    assert (p1 / "value.txt").read_text() == "1"
+
+
+def test_score_memo_hits_by_array_content(tmp_path):
+    calls = []
+
+    class Fake:
+        kind = "fake"
+
+        def score(self, x):
+            calls.append(1)
+            return x.sum(axis=1)
+
+    memo = ScoreMemo(Fake(), tmp_path)
+    x = np.arange(12.0).reshape(6, 2)
+    a = memo.score(x)
+    b = ScoreMemo(Fake(), tmp_path).score(x.copy())  # a new process would find it too
+    assert np.array_equal(a, b) and len(calls) == 1
+    memo.score(x + 1)
+    assert len(calls) == 2 and memo.kind == "fake"
+
+
+def test_hashes_and_atomic_write(tmp_path):
+    a = np.arange(4.0)
+    assert hash_array(a) == hash_array(a.copy()) != hash_array(a.astype(np.float32))
+    assert len(source_hash("detector")) == 24
+    p = atomic_write_text(tmp_path / "f.txt", "x")
+    assert p.read_text() == "x"
+    with pytest.raises(OSError, match="nodir"):
+        atomic_write_text(tmp_path / "nodir" / "f.txt", "x")
