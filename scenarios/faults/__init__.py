@@ -2,7 +2,9 @@
 
 Every module in this package is imported here, so a new kind is one new file with a
 class decorated by :func:`register_fault`; nothing else needs editing. A kind defined
-elsewhere registers itself the same way as soon as its module is imported.
+elsewhere registers itself the same way as soon as its module is imported; the
+environment variable ``FAULTBED_FAULT_MODULES`` (comma-separated module names on
+``sys.path``) has them imported here, so that the command line knows them too.
 
 Examples
 --------
@@ -13,6 +15,7 @@ Examples
 from __future__ import annotations
 
 import importlib
+import os
 import pkgutil
 
 from scenarios.faults.base import (
@@ -37,6 +40,21 @@ from scenarios.faults.profiles import (
 for _info in pkgutil.iter_modules(__path__):
     if _info.name not in ("base", "profiles"):
         importlib.import_module(f"{__name__}.{_info.name}")
+
+
+def _import_user_modules(spec: str) -> None:
+    for module in (m.strip() for m in spec.split(",")):
+        if not module:
+            continue
+        try:
+            importlib.import_module(module)
+        except ImportError as exc:
+            raise ValueError(
+                f"FAULTBED_FAULT_MODULES: cannot import fault module {module!r} ({exc})"
+            ) from None
+
+
+_import_user_modules(os.environ.get("FAULTBED_FAULT_MODULES", ""))
 
 __all__ = [
     "PROFILES",
