@@ -1,0 +1,176 @@
+"""Simulated operators and feedback strategies."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from detector.feedback import (
+    NoFeedback,
+    RandomFeedback,
+    UncertaintyFeedback,
+    make_strategy,
+)
+from detector.operators import Answer, SimulatedOperator, make_operator
+
+# ------------------------------------------------------------------- operators
+
+
+def test_oracle_answers_the_label_at_once() -> None:
+    op = make_operator("oracle")
+    labels = [0, 1, 1, 0]
+    answers = [op.query(k, lab) for k, lab in enumerate(labels)]
+    assert [a.value for a in answers] == [0.0, 1.0, 1.0, 0.0]
+    assert [a.arrive_step for a in answers] == [0, 1, 2, 3]
+    assert op.queries == 4 and op.pending == 0 and op.remaining is None
+
+
+def test_budget_limits_answers_and_refuses_beyond() -> None:
+    op = make_operator("oracle", budget=2)
+    assert op.accepts()
+    op.query(0, 1)
+    op.query(1, 0)
+    assert not op.accepts() and op.refusal() == "budget" and op.remaining == 0
+    with pytest.raises(ValueError, match="refuses a question at step 2: budget"):
+        op.query(2, 1)
+    assert op.queries == 2
+    assert not make_operator("noisy", budget=0).accepts()
+
+
+def test_noisy_flips_at_the_given_rate_and_is_seeded() -> None:
+    labels = np.random.default_rng(1).integers(0, 2, 5000)
+
+    def run(seed: int, q: float) -> np.ndarray:
+        op = make_operator("noisy", flip_prob=q, seed=seed)
+        return np.array([op.query(k, lab).value for k, lab in enumerate(labels)])
+
+    a, b, c = run(3, 0.2), run(3, 0.2), run(4, 0.2)
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+    rate = np.mean(a != labels)
+    assert 0.18 < rate < 0.22
+    assert np.array_equal(run(3, 0.0), labels)
+    assert np.array_equal(run(3, 1.0), 1 - labels)
+
+
+def test_late_answers_arrive_after_the_delay_one_at_a_time() -> None:
+    op = make_operator("late", delay_s=0.1, sample_rate_hz=50.0)  # 5 steps
+    assert op.delay_steps == 5
+    assert op.query(10, 1) is None
+    assert op.pending == 1 and op.refusal() == "pending"
+    assert op.next_arrival() == 15
+    assert op.due(14) == []
+    assert op.due(15) == [Answer(10, 15, 1.0)]
+    assert op.accepts() and op.next_arrival() is None
+    many = SimulatedOperator("late", delay_steps=3, max_pending=3)
+    for k in (0, 1, 2):
+        many.query(k, k % 2)
+    assert not many.accepts()
+    assert [a.query_step for a in many.due(4)] == [0, 1]  # in query order
+    assert [a.query_step for a in many.due(100)] == [2]
+
+
+def test_operator_state_round_trips_through_json() -> None:
+    a = make_operator("noisy", flip_prob=0.4, seed=9)
+    a.delay_steps = 2
+    a.max_pending = 5
+    for k in range(7):
+        a.query(k, k % 2)
+        a.due(k)
+    state = json.loads(json.dumps(a.get_state()))
+    b = make_operator("noisy", flip_prob=0.4, seed=123)
+    b.delay_steps, b.max_pending = 2, 5
+    b.set_state(state)
+    for k in range(7, 40):
+        assert a.accepts() == b.accepts()
+        if a.accepts():
+            assert a.query(k, 1) == b.query(k, 1)
+        assert a.due(k) == b.due(k)
+    assert a.flipped == b.flipped and a.queries == b.queries
+    with pytest.raises(ValueError, match="checkpoint operator is 'noisy'"):
+        make_operator("oracle").set_state(state)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"flip_prob": 1.5}, "flip probability"),
+        ({"delay_steps": -1}, "delay"),
+        ({"delay_steps": 1.5}, "delay"),
+        ({"budget": -2}, "budget"),
+        ({"max_pending": 0}, "max_pending"),
+    ],
+)
+def test_bad_operator_parameters(kwargs, match) -> None:
+    with pytest.raises(ValueError, match=match):
+        SimulatedOperator("x", **kwargs)
+
+
+def test_make_operator_errors_and_label_check() -> None:
+    with pytest.raises(ValueError, match="unknown operator 'human'"):
+        make_operator("human")
+    with pytest.raises(ValueError, match="delay"):
+        make_operator("late", delay_s=-1.0)
+    with pytest.raises(ValueError, match="label at step 3 must be in"):
+        make_operator("oracle").query(3, 2)
+
+
+# ------------------------------------------------------------------ strategies
+
+
+def test_uncertainty_strategy_threshold() -> None:
+    s = UncertaintyFeedback(0.25)
+    u = np.array([0.0, 0.2499, 0.25, 3.0, np.nan])
+    assert [s.wants(v) for v in u] == [False, False, True, True, False]
+    assert s.wants_block(u).tolist() == [False, False, True, True, False]
+    assert UncertaintyFeedback(0.0).wants(0.0)
+    with pytest.raises(ValueError, match="tau"):
+        UncertaintyFeedback(-0.1)
+    with pytest.raises(ValueError, match="tau"):
+        UncertaintyFeedback(float("nan"))
+
+
+def test_none_strategy_never_asks() -> None:
+    s = make_strategy("none")
+    assert isinstance(s, NoFeedback)
+    assert not s.wants(1e9) and not s.wants_block(np.full(5, 1e9)).any()
+
+
+def test_random_strategy_rate_and_block_equals_single_draws() -> None:
+    single = RandomFeedback(0.1, seed=5)
+    a = np.array([single.wants(0.0) for _ in range(10_000)])
+    assert 0.09 < a.mean() < 0.11
+    block = RandomFeedback(0.1, seed=5)
+    got = []
+    rng = np.random.default_rng(0)
+    while len(got) < 10_000:
+        n = int(rng.integers(1, 6000))
+        n = min(n, 10_000 - len(got))
+        d = block.wants_block(np.zeros(n))
+        used = int(rng.integers(0, n + 1))  # a replay may use only part of a block
+        got.extend(d[:used].tolist())
+        block.advance(used)
+    assert np.array_equal(np.array(got), a)
+    # the draws are numpy's own stream: p compared with default_rng(seed).random()
+    assert np.array_equal(a, np.random.default_rng(5).random(10_000) < 0.1)
+
+
+def test_random_strategy_state_round_trips_mid_buffer() -> None:
+    a = RandomFeedback(0.3, seed=11)
+    for _ in range(1234):
+        a.wants(0.0)
+    b = RandomFeedback(0.3, seed=0)
+    b.set_state(json.loads(json.dumps(a.get_state())))
+    assert [a.wants(0.0) for _ in range(9000)] == [b.wants(0.0) for _ in range(9000)]
+    with pytest.raises(ValueError, match="checkpoint strategy"):
+        UncertaintyFeedback(0.1).set_state(a.get_state())
+
+
+def test_make_strategy_and_bad_p() -> None:
+    assert make_strategy("uncertainty", tau=0.3).tau == 0.3
+    assert make_strategy("random", p=0.5).p == 0.5
+    with pytest.raises(ValueError, match="unknown feedback strategy 'always'"):
+        make_strategy("always")
+    with pytest.raises(ValueError, match="probability p"):
+        make_strategy("random", p=1.2)
