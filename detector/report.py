@@ -60,7 +60,7 @@ def _fmt(v: Any, digits: int = 3) -> str:
     return str(v)
 
 
-def _table(header: list[str], rows: list[list[Any]]) -> str:
+def markdown_table(header: list[str], rows: list[list[Any]]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(_fmt(c) for c in r) + " |" for r in rows]
     return "\n".join(lines)
@@ -145,7 +145,7 @@ def render_markdown(results: Mapping[str, Any]) -> str:
     )
     lines.append("")
     lines.append(
-        _table(
+        markdown_table(
             ["#", "mission", "faults", "steps", "anomaly ratio"],
             [
                 [i + 1, ms["name"], ms["faults"] or "none", ms["end"] - ms["start"], ms["ratio"]]
@@ -171,7 +171,7 @@ def render_markdown(results: Mapping[str, Any]) -> str:
     for kind, res in results["teachers"].items():
         primary = " (primary)" if kind == results.get("primary") else ""
         lines += [f"## Teacher: {kind}{primary}", ""]
-        lines.append(_table(METHODS_HEADER, methods_rows(res)))
+        lines.append(markdown_table(METHODS_HEADER, methods_rows(res)))
         lines += [
             "",
             f"Uncertainty feedback with tau = {res['tau']:g}; random feedback with "
@@ -185,7 +185,7 @@ def render_markdown(results: Mapping[str, Any]) -> str:
             header = ["method", *names]
             rows = [[METHODS.get(k, k), *vals] for k, vals in pm.items()]
             lines += ["Per-mission VUS-PR (each mission's segment of the replay):", ""]
-            lines += [_table(header, rows), ""]
+            lines += [markdown_table(header, rows), ""]
         cl = claims(res)
         lines += ["What the issue expects, checked on these numbers:", ""]
         for text, holds, nums in cl:
@@ -196,7 +196,7 @@ def render_markdown(results: Mapping[str, Any]) -> str:
         if sweep:
             lines += ["Tau sweep (Pareto front of final VUS-PR against interventions):", ""]
             lines.append(
-                _table(
+                markdown_table(
                     ["tau", "VUS-PR", "interventions", "on the Pareto front"],
                     [[p["tau"], p["vus_pr"], p["interventions"], p["pareto"]] for p in sweep],
                 )
@@ -206,7 +206,7 @@ def render_markdown(results: Mapping[str, Any]) -> str:
         if abl:
             lines += ["Augmentation ablation (static Student distilled with n_aug copies):", ""]
             lines.append(
-                _table(
+                markdown_table(
                     ["n_aug", "Student VUS-PR", "Teacher VUS-PR", "Student - Teacher"],
                     [
                         [a["n_aug"], a["student"], a["teacher"], a["student"] - a["teacher"]]
@@ -220,7 +220,7 @@ def render_markdown(results: Mapping[str, Any]) -> str:
     if results.get("timings"):
         lines += ["## Stage times", ""]
         lines.append(
-            _table(
+            markdown_table(
                 ["stage", "seconds", "from cache"],
                 [[k, v["seconds"], v["cached"]] for k, v in results["timings"].items()],
             )

@@ -1,0 +1,401 @@
+"""The measurements of ``faultbed bench``: one function per row or table.
+
+Each returns plain dicts: ``name``, our ``mean_ms``/``median_ms``/``p99_ms``/``n``, a
+``baseline`` dict measured in the same run and the ``ratio`` of its median to ours,
+plus the paper's figure where it has one. Inputs are random arrays from the seed, or
+a short simulated mission.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from detector.benchtools import run_child, time_calls, timing_stats
+
+# The paper's Table 1 (Jetson Orin Nano): mean ms, p99 ms, peak MB.
+PAPER_TABLE1 = {
+    "student-100": (4.30, 4.50, 546.32),
+    "student-512": (25.00, 25.97, 546.78),
+    "teacher-512": (343.45, 530.64, 555.54),
+}
+# The paper's Table 2: RLS update time (ms) against k.
+PAPER_TABLE2 = {100: 0.06, 500: 0.79, 1000: 3.05, 2000: 12.08, 4000: 62.00, 8000: 242.70}
+PAPER_TABLE2[10000] = 330.27
+TARGETS = {
+    "student-100": "mean <= 0.2 ms, p99 <= 0.4 ms, >= 4x aeon",
+    "rls-2000": "median <= 1.5 ms, >= 6x plain numpy",
+    "sim": ">= 100x real time",
+    "vus": ">= 20x TSB-AD",
+    "memory": "<= 250 MB, no torch",
+}
+
+
+@dataclass(frozen=True)
+class BenchPlan:
+    """Sizes of one benchmark run; :func:`plan` gives the full and ``--quick`` ones."""
+
+    quick: bool
+    n_channels: int
+    student_windows: tuple[int, ...]
+    student_kernels: int
+    student_steps: int
+    aeon_repeats: int
+    rls_ks: tuple[int, ...]
+    rls_repeats: int
+    sim_seconds: float
+    teacher_fit_budget_s: float
+    teacher_steps: int
+    teacher_repeats: int
+    vus_points: int
+    vus_repeats: int
+    memory_steps: int
+
+
+def plan(quick: bool) -> BenchPlan:
+    """The full benchmark, or the ``--quick`` one (under two minutes on 2 cores)."""
+    if quick:
+        return BenchPlan(
+            quick=True,
+            n_channels=0,
+            student_windows=(100, 512),
+            student_kernels=2000,
+            student_steps=300,
+            aeon_repeats=20,
+            rls_ks=(100, 500, 1000, 2000, 4000),
+            rls_repeats=30,
+            sim_seconds=10.0,
+            teacher_fit_budget_s=8.0,
+            teacher_steps=1024,
+            teacher_repeats=3,
+            vus_points=50_000,
+            vus_repeats=1,
+            memory_steps=500,
+        )
+    return BenchPlan(
+        quick=False,
+        n_channels=0,
+        student_windows=(100, 512),
+        student_kernels=2000,
+        student_steps=3000,
+        aeon_repeats=100,
+        rls_ks=tuple(PAPER_TABLE2),
+        rls_repeats=200,
+        sim_seconds=60.0,
+        teacher_fit_budget_s=60.0,
+        teacher_steps=4096,
+        teacher_repeats=10,
+        vus_points=50_000,
+        vus_repeats=3,
+        memory_steps=5000,
+    )
+
+
+def plain_rls_update(w: np.ndarray, P: np.ndarray, x: np.ndarray, y: float, lam: float) -> None:
+    """The textbook RLS step in plain numpy, in place: the benchmark's baseline.
+
+    Examples
+    --------
+    >>> w, P = np.zeros(2), np.eye(2)
+    >>> plain_rls_update(w, P, np.array([1.0, 0.0]), 1.0, 1.0)
+    >>> w.tolist(), P.round(3).tolist()
+    ([0.5, 0.0], [[0.5, 0.0], [0.0, 1.0]])
+    """
+    px = P @ x
+    g = px / (lam + x @ px)
+    w += g * (y - x @ w)
+    P -= np.outer(g, px)
+    P /= lam
+
+
+def make_row(name: str, ours: dict, **extra: Any) -> dict[str, Any]:
+    row = {"name": name, **ours, **extra}
+    base = extra.get("baseline")
+    if base is not None and ours.get("median_ms"):
+        row["ratio"] = base["median_ms"] / ours["median_ms"]
+    return row
+
+
+def bench_rls(p: BenchPlan, seed: int = 0) -> list[dict[str, Any]]:
+    """Table 2: one RLS update, our head against the plain numpy formula, per k."""
+    from models.rls import RLSHead
+
+    rng = np.random.default_rng(seed)
+    rows = []
+    for k in p.rls_ks:
+        xs = rng.random((64, k)) / np.sqrt(k)
+        ys = rng.standard_normal(64)
+        head = RLSHead.from_prior(k, lam=0.99)
+        i = [0]
+
+        def fast(head=head, xs=xs, ys=ys, i=i) -> None:
+            j = i[0] = (i[0] + 1) % 64
+            head.update(xs[j], ys[j])
+
+        ours = timing_stats(time_calls(fast, repeats=p.rls_repeats, warmup=3, max_seconds=5))
+        w, P = np.zeros(k), np.eye(k)
+
+        def plain(w=w, P=P, xs=xs, ys=ys, i=i) -> None:
+            j = i[0] = (i[0] + 1) % 64
+            plain_rls_update(w, P, xs[j], ys[j], 0.99)
+
+        base_reps = max(5, p.rls_repeats // (1 if k <= 2000 else 4))
+        base = timing_stats(time_calls(plain, repeats=base_reps, warmup=2, max_seconds=8))
+        rows.append(
+            make_row(
+                f"RLS update, k = {k:,}",
+                ours,
+                k=k,
+                baseline={"name": "plain numpy", **base},
+                paper_ms=PAPER_TABLE2.get(k),
+            )
+        )
+    return rows
+
+
+def bench_vus(p: BenchPlan, seed: int = 0) -> dict[str, Any]:
+    """VUS-PR on ``vus_points`` points: ours against TSB-AD 1.5's generate_curve."""
+    from detector.vus import vus_pr, vus_pr_reference
+
+    rng = np.random.default_rng(seed)
+    n = p.vus_points
+    label = np.zeros(n)
+    for start in rng.choice(n - 2000, size=6, replace=False):
+        label[start : start + rng.integers(50, 1500)] = 1
+    score = rng.random(n) + 0.7 * label
+    window = 100
+    ours_v = vus_pr(label, score, window)
+    ours = timing_stats(
+        time_calls(lambda: vus_pr(label, score, window), repeats=5, warmup=1, max_seconds=10)
+    )
+    t_ref = []
+    ref_v = None
+    for _ in range(p.vus_repeats):
+        t0 = time.perf_counter()
+        ref_v = vus_pr_reference(label, score, window)
+        t_ref.append(time.perf_counter() - t0)
+    base = timing_stats(np.array(t_ref))
+    row = make_row(
+        f"VUS-PR, {n:,} points (window {window}, 250 thresholds)",
+        ours,
+        baseline={"name": "TSB-AD 1.5 generate_curve", **base},
+        value=ours_v,
+        reference_value=ref_v,
+        abs_diff=abs(ours_v - ref_v) if ref_v is not None else None,
+        target=TARGETS["vus"],
+    )
+    row["summary"] = f"{row['median_ms']:.1f} ms (|ours - TSB-AD| = {row['abs_diff']:.1e})"
+    row["met"] = row["ratio"] >= 20
+    return row
+
+
+def bench_sim(p: BenchPlan, seed: int = 0) -> dict[str, Any]:
+    """Simulation speed: one nominal mission, mission seconds per wall second."""
+    from scenarios.mission import sim_speed
+
+    sim_speed(2.0, seed)  # warm-up: imports, MuJoCo compilation of the model
+    r = sim_speed(p.sim_seconds, seed)
+    factor = r["realtime_factor"]
+    return {
+        "name": f"simulation speed ({p.sim_seconds:g} s nominal mission, build included)",
+        "summary": f"{factor:,.0f}x real time ({r['ms_per_sample']:.3f} ms per 50 Hz sample, "
+        f"build {r['build_s']:.2f} s)",
+        "realtime_factor": factor,
+        **r,
+        "target": TARGETS["sim"],
+        "met": factor >= 100,
+    }
+
+
+def _synthetic_series(n_steps: int, n_channels: int, seed: int) -> np.ndarray:
+    # Smooth, correlated, robot-like channels: random walks plus a few sines.
+    rng = np.random.default_rng(seed)
+    t = np.arange(n_steps)[:, None]
+    freq = rng.uniform(0.001, 0.05, size=(1, n_channels))
+    walk = np.cumsum(rng.standard_normal((n_steps, n_channels)), axis=0) * 0.02
+    return np.sin(2 * np.pi * freq * t) + walk + 0.1 * rng.standard_normal((n_steps, n_channels))
+
+
+def _n_channels(p: BenchPlan) -> int:
+    if p.n_channels:
+        return p.n_channels
+    from sim.channels import CHANNELS
+
+    return len(CHANNELS)
+
+
+def _tspulse_options(context: int, fit_steps: int) -> dict[str, Any]:
+    return {"context_length": context, "max_steps": fit_steps, "eval_every": 10**6}
+
+
+def bench_teacher_window(p: BenchPlan, tmp: Path, seed: int = 0) -> dict[str, Any]:
+    """Table 1, Teacher row: TSPulse (context 512) scoring one 512-step window on the
+    CPU, timed in a child process that also reports its peak memory."""
+    from models.teacher import make_teacher
+
+    c = _n_channels(p)
+    x = _synthetic_series(4 * 512, c, seed)
+    names = [f"c{i}" for i in range(c)]
+    t = make_teacher("tspulse", names, **_tspulse_options(512, 2), device="cpu")
+    t.fit([x], seed=seed, time_budget_s=30)
+    t.save(tmp / "teacher512")
+    code = f"""
+import numpy as np, time
+from models.teacher import load_teacher
+t = load_teacher({str(tmp / "teacher512")!r})
+rng = np.random.default_rng({seed})
+x = rng.standard_normal((512, {c}))
+ts = []
+for i in range({p.teacher_repeats} + 2):
+    x[:, 0] += 1e-3  # defeat the Teacher's cache of windows already seen
+    t0 = time.perf_counter_ns(); t.score(x); ts.append((time.perf_counter_ns() - t0) * 1e-9)
+RESULT = {{"samples": ts[2:]}}
+"""
+    child = run_child(code, timeout_s=300)
+    stats = timing_stats(np.array(child["samples"]))
+    return {
+        "name": "Teacher (TSPulse), CPU",
+        "kind": "teacher",
+        "window": 512,
+        **stats,
+        "peak_rss_mb": child["peak_rss_mb"],
+        "paper": PAPER_TABLE1["teacher-512"],
+        "note": f"one 512-step window x {c} channels, d_model 16, 4 layers, fitted from scratch",
+    }
+
+
+def bench_teacher_throughput(p: BenchPlan, seed: int = 0) -> list[dict[str, Any]]:
+    """TSPulse (the default preset's size) scoring throughput and fit speed; PCA beside."""
+    from models.teacher import make_teacher
+
+    c = _n_channels(p)
+    names = [f"c{i}" for i in range(c)]
+    train = _synthetic_series(8 * 256, c, seed)
+    x = _synthetic_series(p.teacher_steps, c, seed + 1)
+    rows = []
+    for kind, opts in (("tspulse", {"device": "cpu"}), ("pca", {})):
+        t = make_teacher(kind, names, **opts)
+        t0 = time.perf_counter()
+        t.fit([train], seed=seed, time_budget_s=p.teacher_fit_budget_s)
+        fit_s = time.perf_counter() - t0
+        t.score(x[:512])  # warm-up
+        t0 = time.perf_counter()
+        t.score(x)
+        score_s = time.perf_counter() - t0
+        rate = c * p.teacher_steps / score_s
+        rows.append(
+            {
+                "name": f"Teacher {kind}: scoring throughput and fit",
+                "summary": f"{rate:,.0f} channel-steps/s ({p.teacher_steps:,} steps x {c} "
+                f"channels in {score_s:.2f} s); fit {fit_s:.1f} s "
+                f"(budget {p.teacher_fit_budget_s:g} s, {train.shape[0]:,} steps)",
+                "channel_steps_per_s": rate,
+                "fit_s": fit_s,
+                "score_s": score_s,
+            }
+        )
+    return rows
+
+
+def _bench_student(L: int, k: int, c: int, seed: int, tmp: Path | None = None):
+    """A Student with real fitted MiniRocket parameters and a ridge-initialised head,
+    on synthetic robot-like data (its accuracy is irrelevant here, its cost is not)."""
+    from models.student import Student, StudentConfig
+
+    x = _synthetic_series(20 * L, c, seed)
+    y = np.tanh(x[:, 0])
+    cfg = StudentConfig(window=L, n_kernels=k, lam=0.99)
+    student = Student.fit_arrays([x], [y], [np.ones_like(y)], config=cfg, seed=seed)
+    return student, x
+
+
+def bench_student(p: BenchPlan, L: int, tmp: Path, seed: int = 0) -> dict[str, Any]:
+    """Table 1, Student rows: the online detector's per-step cost (newest sample ->
+    ring buffer -> streaming features -> score and uncertainty, no feedback), against
+    aeon's ``MiniRocket.transform`` on one window with the same fitted parameters."""
+    from aeon.transformations.collection.convolution_based import MiniRocket
+
+    from detector.online import OnlineDetector
+
+    c = _n_channels(p)
+    student, x = _bench_student(L, p.student_kernels, c, seed)
+    det = OnlineDetector(student, strategy="none")
+    rows = x[: L + p.student_steps + 10]
+    for r in rows[:L]:  # fill the window, compile
+        det.step(r)
+    it = iter(rows[L:])
+    samples = time_calls(lambda: det.step(next(it)), repeats=p.student_steps, warmup=5)
+    ours = timing_stats(samples)
+
+    # aeon with the very same parameters, on one (1, C, L) window.
+    mr = MiniRocket(n_kernels=p.student_kernels, random_state=seed)
+    mr.fit(np.zeros((2, c, L), dtype=np.float32) + np.arange(L, dtype=np.float32))
+    mr.parameters = student.minirocket.aeon_parameters()
+    win = np.ascontiguousarray(student.scaler.transform(x[:L]).T[None], dtype=np.float32)
+    mr.transform(win)
+    base = timing_stats(
+        time_calls(lambda: mr.transform(win), repeats=p.aeon_repeats, warmup=3, max_seconds=20)
+    )
+    path = tmp / f"student-{L}.npz"
+    student.save(path)
+    mem = run_child(
+        _memory_child_code(str(path), L, p.student_kernels, c, p.memory_steps, seed, feedback=False)
+    )
+    return make_row(
+        f"Student (MiniRocket + RLS), streaming, L = {L}",
+        ours,
+        kind="student",
+        window=L,
+        n_features=student.minirocket.n_features,
+        baseline={"name": "aeon MiniRocket.transform, one window", **base},
+        peak_rss_mb=mem["peak_rss_mb"],
+        torch_imported=mem["torch_imported"],
+        paper=PAPER_TABLE1.get(f"student-{L}"),
+    )
+
+
+def _memory_child_code(
+    path: str, L: int, k: int, c: int, steps: int, seed: int, feedback: bool
+) -> str:
+    """A child that loads a saved Student and runs the online loop (never imports aeon)."""
+    return f"""
+import numpy as np
+from models.student import Student
+from detector.online import OnlineDetector
+from detector.bench_rows import _synthetic_series
+student = Student.load({path!r})
+x = _synthetic_series({steps} + {L}, {c}, {seed})
+det = OnlineDetector(student, strategy={"'uncertainty', tau=0.0" if feedback else "'none'"})
+n_upd = 0
+for i, row in enumerate(x):
+    out = det.step(row)
+    if {feedback} and out.ask:
+        det.feedback(float(i % 7 == 0))
+        n_upd += 1
+RESULT = {{"updates": n_upd, "features": student.minirocket.n_features}}
+"""
+
+
+def bench_memory(p: BenchPlan, tmp: Path, seed: int = 0) -> dict[str, Any]:
+    """Peak resident memory of an online-detector process, k = 2,000 (a child process
+    that loads a saved Student and runs the loop with an update at every step)."""
+    c = _n_channels(p)
+    L = 100
+    student, _ = _bench_student(L, 2000, c, seed)
+    path = tmp / "student.npz"
+    student.save(path)
+    r = run_child(_memory_child_code(str(path), L, 2000, c, p.memory_steps, seed, feedback=True))
+    ok = r["peak_rss_mb"] <= 250 and not r["torch_imported"]
+    return {
+        "name": "online detector process, k = 2,000, L = 100, updates every step",
+        "summary": f"peak RSS {r['peak_rss_mb']:.0f} MB, torch imported: "
+        f"{'yes' if r['torch_imported'] else 'no'} ({r['updates']} updates, "
+        f"{r['features']} features)",
+        **r,
+        "target": TARGETS["memory"],
+        "met": ok,
+    }

@@ -1,0 +1,42 @@
+"""``faultbed bench``: measure speed and memory, write BENCHMARKS.md and benchmarks.json."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from detector.cli.common import echo, quiet_option
+
+
+@click.command(name="bench")
+@click.option("--quick", is_flag=True, help="Fewer sizes and repeats (under two minutes).")
+@click.option(
+    "--out",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=Path("BENCHMARKS.md"),
+    show_default=True,
+    help="Markdown file to write; benchmarks.json goes beside it.",
+)
+@click.option(
+    "--seed",
+    type=click.IntRange(min=0),
+    default=0,
+    show_default=True,
+    help="Seed of the random inputs.",
+)
+@quiet_option
+def command(quick: bool, out: Path, seed: int, quiet: bool) -> None:
+    """Measure the Student's streaming step, the RLS update against k, the Teacher,
+    the simulator, VUS-PR against TSB-AD and the online process's memory."""
+    from detector.bench import run_bench
+
+    if out.parent and not out.parent.exists():
+        raise OSError(f"{out.parent}: no such directory")
+    res = run_bench(quick, out=out, progress=lambda s: echo(f"bench: {s}", quiet=quiet), seed=seed)
+    failed = [r["name"] for sec in ("table1", "table2", "other") for r in res[sec] if "error" in r]
+    for c in res["checks"]:
+        echo(f"{'met    ' if c['met'] else 'NOT met'} {c['what']} ({c['detail']})", quiet=quiet)
+    click.echo(f"wrote {out} and {out.with_name('benchmarks.json')} in {res['seconds']:.0f} s")
+    if failed:
+        raise ValueError(f"{len(failed)} measurement(s) failed: {', '.join(failed)}")

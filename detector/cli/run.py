@@ -1,0 +1,79 @@
+"""``faultbed run``: the whole pipeline on a preset or a config file, cached by content."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import click
+
+from detector.cli.common import echo, ensure_writable_dir, quiet_option
+
+
+@click.command(name="run")
+@click.option(
+    "--preset",
+    type=click.Choice(["quick", "default", "paper"]),
+    default=None,
+    help="A built-in configuration (default: default).",
+)
+@click.option(
+    "--config",
+    "config_file",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="A run configuration TOML file (see detector/presets).",
+)
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Output directory for the report (default: the config's [run] out).",
+)
+@click.option(
+    "--cache",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Cache directory (default: the config's [run] cache).",
+)
+@click.option(
+    "--seed", type=click.IntRange(min=0), default=None, help="Override the config's seed."
+)
+@quiet_option
+def command(preset, config_file, out, cache, seed, quiet) -> None:
+    """Run missions -> augment -> Teacher -> distill -> online replay -> report.
+
+    Each stage's outputs are cached by the content of their inputs, so a rerun skips
+    what is done. Ends by printing the results table and the report's path.
+    """
+    from detector.pipeline import Pipeline
+    from detector.runconfig import load_config
+
+    if preset and config_file:
+        raise click.UsageError("give --preset or --config, not both")
+    cfg = load_config(config_file or preset or "default")
+    if seed is not None:
+        cfg = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, seed=seed))
+    out_dir = ensure_writable_dir(out or Path(cfg.run.out))
+    cache_dir = ensure_writable_dir(cache or Path(cfg.run.cache))
+    echo(f"faultbed run: {cfg.name} -> {out_dir} (cache {cache_dir})", quiet=quiet)
+    pipe = Pipeline(
+        cfg, out=out_dir, cache=cache_dir, say=lambda s: echo(s, quiet=quiet), progress=not quiet
+    )
+    report, results = pipe.run()
+    click.echo(summary_table(results))
+    click.echo(f"report: {report}")
+
+
+def summary_table(results: dict) -> str:
+    """The results table printed at the end: one block per Teacher."""
+    from detector.report import METHODS_HEADER, markdown_table, methods_rows
+
+    blocks = []
+    for kind, res in results["teachers"].items():
+        blocks.append(
+            f"Teacher {kind} (anomaly ratio {results['stream']['anomaly_ratio']:.3f}, "
+            f"{results['stream']['n_steps']:,} steps, {results['seconds']:.0f} s)"
+        )
+        blocks.append(markdown_table(METHODS_HEADER, methods_rows(res)))
+    return "\n".join(blocks)
