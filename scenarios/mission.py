@@ -210,6 +210,101 @@ class MissionSpec:
         return dataclasses.asdict(self)
 
 
+class MissionRun:
+    """A mission set up from its seed: simulator, follower and pedestrians.
+
+    :func:`simulate` drives it; it is public so that benchmarks and interactive use
+    can step a mission themselves.
+    """
+
+    def __init__(self, mission: MissionSpec, seed: int):
+        from scenarios.pedestrians import Pedestrians
+        from scenarios.routes import generate_route
+        from sim.controller import WaypointFollower
+        from sim.simulator import SimConfig, Simulator, seed_streams
+        from sim.terrain import TerrainParams
+
+        self.mission = mission
+        self.seed = seed = _check_seed(seed)
+        streams = seed_streams(seed)
+        if mission.waypoints is None:
+            self.waypoints, start_yaw = generate_route(
+                streams["route"],
+                mission.duration_s,
+                mission.cruise_speed,
+                mission.route_leg_m,
+                mission.route_turn_deg,
+                mission.terrain_size_m,
+                mission.route_legs,
+            )
+        else:
+            self.waypoints = [list(p) for p in mission.waypoints]
+            e, n = self.waypoints[0]
+            start_yaw = math.atan2(n, e) if (e or n) else 0.0
+        u_payload, u_soc = streams["start"].uniform(size=2)
+        lo, hi = mission.payload_kg
+        self.payload_kg = float(lo + (hi - lo) * u_payload)
+        lo, hi = mission.battery_soc
+        self.battery_soc = float(lo + (hi - lo) * u_soc)
+        self.pedestrians = Pedestrians.generate(
+            streams["pedestrians"], mission.pedestrian_rate_per_min, mission.duration_s
+        )
+        terrain = TerrainParams(
+            size_m=mission.terrain_size_m,
+            slope_deg=mission.terrain_slope_deg,
+            bumps=mission.terrain_bumps,
+            bump_height_m=mission.terrain_bump_height_m,
+            friction_patches=mission.terrain_friction_patches,
+            friction_range=tuple(mission.terrain_friction),
+            base_friction=mission.terrain_base_friction,
+        )
+        flat = mission.terrain_slope_deg == 0.0 and (
+            mission.terrain_bumps == 0 or mission.terrain_bump_height_m == 0.0
+        )
+        self.config = SimConfig(
+            terrain=terrain,
+            payload_kg=self.payload_kg,
+            battery_soc=self.battery_soc,
+            ambient_temp_c=mission.ambient_temp_c,
+            start_yaw=start_yaw,
+            flat=flat,
+        )
+        self.start_yaw = start_yaw
+        self.sim = Simulator(self.config, seed)
+        self.follower = WaypointFollower(
+            self.waypoints,
+            cruise_speed=mission.cruise_speed,
+            max_yaw_rate=mission.max_yaw_rate,
+            tolerance=mission.waypoint_tolerance_m,
+        )
+
+    def step(self, effects: Any, out: np.ndarray | None = None) -> np.ndarray:
+        """One 50 Hz sample: follower command (with pedestrians), then the simulator."""
+        sim = self.sim
+        x, y, yaw = sim.pose()
+        factor, offset = self.pedestrians.modifiers(sim.t)
+        v, w = self.follower.command(x, y, yaw, factor, offset)
+        return sim.step(v, w, effects, out)
+
+    def metadata(self) -> dict[str, Any]:
+        """Mission-level metadata: start state, waypoints reached, pedestrians."""
+        return {
+            "robot": self.sim.robot_parameters(),
+            "start": {
+                "payload_kg": self.payload_kg,
+                "battery_soc": self.battery_soc,
+                "yaw": self.start_yaw,
+                "flat": self.config.flat,
+            },
+            "waypoints": {
+                "reached": self.follower.reached,
+                "total": len(self.waypoints),
+                "points": self.waypoints,
+            },
+            "pedestrians": [e.as_dict() for e in self.pedestrians.encounters],
+        }
+
+
 def simulate(
     mission: MissionSpec,
     seed: int,
@@ -234,15 +329,13 @@ def simulate(
     progress : bool
         Show a progress bar on stderr.
     scenario : dict, optional
-        The scenario as given, embedded in the metadata.
+        The scenario as given, embedded in the metadata (default: the mission).
     """
     from sim.channels import CHANNELS
     from sim.effects import Effects
-    from sim.simulator import Simulator
 
-    seed = _check_seed(seed)
     faults = list(faults)
-    sim = Simulator.for_mission(mission, seed)
+    run = MissionRun(mission, seed)
     n = mission.n_samples
     t = time_base(n)
     data = np.empty((n, len(CHANNELS)), dtype=np.float64)
@@ -256,8 +349,8 @@ def simulate(
         bar = tqdm(total=n, desc="simulate", leave=False, unit="sample")
     try:
         for k in range(n):
-            tk = float(t[k])
             if faults:
+                tk = float(t[k])
                 effects.reset()
                 active = []
                 for f in faults:
@@ -268,26 +361,24 @@ def simulate(
                 if active:
                     label[k] = 1
                     fault_col[k] = "+".join(active)
-            data[k] = sim.step_auto(effects)
+            run.step(effects, data[k])
             if bar is not None and k % 500 == 499:
                 bar.update(500)
     finally:
         if bar is not None:
             bar.close()
-    meta = {
-        "seed": seed,
+    meta: dict[str, Any] = {
+        "format": "faultbed.recording",
+        "seed": run.seed,
         "sample_rate_hz": SAMPLE_RATE_HZ,
         "package_version": package_version(),
         "duration_s": n / SAMPLE_RATE_HZ,
         "scenario": scenario if scenario is not None else {"mission": mission.to_dict()},
         "mission": mission.to_dict(),
-        "robot": sim.robot_parameters(),
-        "start": sim.start_state(),
         "channels": [c._asdict() for c in CHANNELS],
         "faults": [f.window() for f in faults],
-        "waypoints": sim.waypoint_summary(),
-        "pedestrians": sim.pedestrian_summary(),
     }
+    meta.update(run.metadata())
     return Recording(t, data, [c.name for c in CHANNELS], label, fault_col, meta)
 
 
@@ -298,29 +389,35 @@ def _check_seed(seed: Any) -> int:
 
 
 def sim_speed(duration_s: float = 600.0, seed: int = 0) -> dict[str, float]:
-    """Time one nominal mission and report how much faster than real time it ran.
+    """Time one nominal mission (default terrain) against real time.
 
-    Returns a dict with ``duration_s``, ``samples``, ``build_s`` (model, terrain and
-    route), ``wall_s`` (the stepping loop), ``ms_per_sample`` and ``realtime_factor``
-    (mission seconds per wall second of the loop plus build).
+    Returns a dict with ``duration_s``, ``samples``, ``build_s`` (terrain, model and
+    route), ``loop_s`` (the 50 Hz loop), ``ms_per_sample`` and ``realtime_factor``
+    (mission seconds per wall second, build included).
+
+    Examples
+    --------
+    >>> r = sim_speed(1.0, seed=0)
+    >>> r["samples"], r["realtime_factor"] > 0
+    (50.0, True)
     """
     from sim.effects import Effects
-    from sim.simulator import Simulator
 
     mission = MissionSpec(duration_s=duration_s)
     t0 = time.perf_counter()
-    sim = Simulator.for_mission(mission, seed)
+    run = MissionRun(mission, seed)
     t1 = time.perf_counter()
     effects = Effects()
-    for _ in range(mission.n_samples):
-        sim.step_auto(effects)
-    t2 = time.perf_counter()
     n = mission.n_samples
+    out = np.empty(len(run.sim.row_names()))
+    for _ in range(n):
+        run.step(effects, out)
+    t2 = time.perf_counter()
     return {
         "duration_s": float(duration_s),
         "samples": float(n),
         "build_s": t1 - t0,
-        "wall_s": t2 - t1,
+        "loop_s": t2 - t1,
         "ms_per_sample": 1000.0 * (t2 - t1) / n,
         "realtime_factor": duration_s / (t2 - t0),
     }

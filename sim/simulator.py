@@ -1,0 +1,408 @@
+"""The 50 Hz simulator: physics substeps, motors, battery and sensors, one row a sample.
+
+:class:`Simulator` owns a compiled :class:`~sim.robot.RobotPhysics` and the models of
+the motors, battery, IMU and GNSS. :meth:`Simulator.step` takes a (v, w) command and
+an :class:`~sim.effects.Effects`, writes every effect into the MuJoCo model (payload
+mass and centre of mass, wheel friction and radius, bearing drag, motor gains), runs
+the wheel-speed driver, four 5 ms physics substeps, and returns the channel row in
+:data:`~sim.channels.CHANNELS` order.
+
+Random streams are spawned from ``SeedSequence(seed)`` by name (:func:`seed_streams`);
+every sample consumes the same random numbers whatever the effects, so a faulty run
+and its fault-free twin are identical to the byte until the first fault.
+
+How each effect acts:
+
+- ``payload_extra_kg`` / ``payload_com_offset``: ``model.body_mass`` /
+  ``body_inertia`` / ``body_ipos`` of the payload body (no recompile).
+- ``motor_resistance_scale`` / ``motor_kt_scale``: the motor law (actuator gain and
+  bias, the reported current and torque, copper losses).
+- ``wheel_friction_scale``: the wheel geom's sliding friction (terrain patch x scale).
+- ``wheel_radius_scale``: the wheel sphere's radius (``geom_size`` and
+  ``geom_rbound``); odometry keeps the nominal radius, so it misreads distance.
+- ``bearing_drag``: extra viscous damping of the wheel joint (``dof_damping``).
+- ``parasitic_conductance`` / ``battery_resistance_scale``: the battery circuit.
+- ``imu_*_bias``, ``gnss_*``: the sensor models; ``encoder_dropout``: the encoder
+  reads 0 (the driver and odometry see it); ``frozen_channels``: hold the last value.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from sim.battery import Battery, BatteryParams
+from sim.channels import CHANNEL_INDEX, CHANNELS
+from sim.controller import WheelDriver
+from sim.effects import Effects
+from sim.gnss import Gnss, GnssParams
+from sim.imu import Imu, ImuParams
+from sim.motor import COPPER_ALPHA, MotorParams
+from sim.noise import NormalRows
+from sim.robot import MIN_PAYLOAD_KG, RobotGeometry, RobotPhysics, make_physics, payload_inertia
+from sim.terrain import Terrain, TerrainParams
+
+DT = 0.02  # one recorded sample, s
+SUBSTEPS = 4  # physics substeps of 5 ms per sample
+SETTLE_S = 0.6  # time the robot settles on the ground before t = 0
+
+STREAM_NAMES: tuple[str, ...] = (
+    "route",
+    "terrain",
+    "pedestrians",
+    "start",
+    "imu",
+    "gnss",
+    "motor",
+)
+
+
+def seed_streams(seed: int) -> dict[str, np.random.Generator]:
+    """Independent generators, one per concern, spawned from ``SeedSequence(seed)``.
+
+    Examples
+    --------
+    >>> a, b = seed_streams(3), seed_streams(3)
+    >>> float(a["gnss"].normal()) == float(b["gnss"].normal())
+    True
+    >>> sorted(a) == sorted(STREAM_NAMES)
+    True
+    """
+    children = np.random.SeedSequence(int(seed)).spawn(len(STREAM_NAMES))
+    return {name: np.random.default_rng(s) for name, s in zip(STREAM_NAMES, children, strict=True)}
+
+
+@dataclass
+class SimConfig:
+    """Everything the simulator needs besides the seed (plain values).
+
+    Attributes
+    ----------
+    terrain : TerrainParams
+        The ground; ``None`` fields are not allowed (use ``slope_deg=0`` for flat).
+    payload_kg : float
+        Nominal payload mass (kg).
+    battery_soc : float
+        State of charge at t = 0 (0..1).
+    ambient_temp_c : float
+        Ambient temperature (°C).
+    start_yaw : float
+        Heading at t = 0 (rad, ccw from east).
+    flat : bool
+        Use an exact plane instead of a heightfield (fastest; ignores ``terrain``
+        heights, keeps its friction patches).
+    """
+
+    terrain: TerrainParams = field(default_factory=TerrainParams)
+    payload_kg: float = 10.0
+    battery_soc: float = 0.9
+    ambient_temp_c: float = 20.0
+    start_yaw: float = 0.0
+    flat: bool = False
+    geometry: RobotGeometry = field(default_factory=RobotGeometry)
+    motor: MotorParams = field(default_factory=MotorParams)
+    battery: BatteryParams = field(default_factory=BatteryParams)
+    imu: ImuParams = field(default_factory=ImuParams)
+    gnss: GnssParams = field(default_factory=GnssParams)
+
+
+class Simulator:
+    """One robot in one world, advanced one 50 Hz sample per :meth:`step`.
+
+    Examples
+    --------
+    >>> from sim.terrain import TerrainParams
+    >>> s = Simulator(SimConfig(terrain=TerrainParams(size_m=30, slope_deg=0, bumps=0)), 1)
+    >>> row = s.step(0.0, 0.0, Effects())
+    >>> row.shape == (len(CHANNELS),) and 9.5 < row[CHANNEL_INDEX["imu.accel.z"]] < 10.1
+    True
+    """
+
+    def __init__(self, config: SimConfig, seed: int):
+        self.config = cfg = config
+        self.seed = int(seed)
+        streams = seed_streams(self.seed)
+        self.terrain = Terrain.generate(cfg.terrain, streams["terrain"])
+        self.physics: RobotPhysics = make_physics(None if cfg.flat else self.terrain)
+        self.imu = Imu(streams["imu"], cfg.imu, DT)
+        self.gnss = Gnss(streams["gnss"], cfg.gnss, DT)
+        self._noise = NormalRows(streams["motor"], 11)
+        geo, mp = cfg.geometry, cfg.motor
+        self.driver = WheelDriver(
+            geo.wheel_radius,
+            geo.track_eff,
+            mp.torque_constant,
+            mp.resistance,
+            mp.current_limit,
+            dt=DT,
+        )
+        self.battery = Battery(cfg.battery, cfg.battery_soc, cfg.ambient_temp_c)
+        self.motor_temp = [cfg.ambient_temp_c] * 4
+        self._cache_indices()
+        self._place()
+        self.k = 0
+        self.t = 0.0
+        self._last_row: list[float] | None = None
+        self._frozen_idx: dict[frozenset[str], list[int]] = {}
+        self.cmd = (0.0, 0.0)
+        self._settle()
+
+    # ------------------------------------------------------------------ set-up
+    def _cache_indices(self) -> None:
+        p = self.physics
+        self.m = p.model.ptr
+        self.d = p.data.ptr
+        self._wheel_geoms = p.wheel_geom_ids()
+        self._wheel_dofs = p.wheel_dof_ids()
+        self._wheel_qpos = p.wheel_qpos_ids()
+        self._motors = p.motor_ids()
+        self._payload = p.body_id("payload")
+        self._base_payload_ipos = self.m.body_ipos[self._payload].copy()
+        self._base_damping = [float(self.m.dof_damping[i]) for i in self._wheel_dofs]
+        self._base_radius = [float(self.m.geom_size[g, 0]) for g in self._wheel_geoms]
+        self._base_rbound = [float(self.m.geom_rbound[g]) for g in self._wheel_geoms]
+        self._fric_tail = [self.m.geom_friction[g, 1:].copy() for g in self._wheel_geoms]
+        self._s_acc = p.sensor_slice("imu_accel").start
+        self._s_gyro = p.sensor_slice("imu_gyro").start
+        if self._s_gyro != self._s_acc + 3:
+            raise ValueError("robot.xml: the gyro must follow the accelerometer")
+        self._s_quat = p.sensor_slice("imu_quat").start
+        self._s_gpos = p.sensor_slice("gnss_pos").start
+        self._s_gvel = p.sensor_slice("gnss_vel").start
+        self._geom_xpos = self.d.geom_xpos
+        self._set_payload(0.0, (0.0, 0.0, 0.0))
+
+    def _place(self) -> None:
+        d = self.d
+        cfg = self.config
+        z0 = 0.0 if cfg.flat else self.terrain.height(0.0, 0.0)
+        d.qpos[:] = self.m.qpos0
+        d.qpos[0:3] = [0.0, 0.0, z0 + self.config.geometry.wheel_radius + 0.02]
+        half = 0.5 * cfg.start_yaw
+        d.qpos[3:7] = [math.cos(half), 0.0, 0.0, math.sin(half)]
+        d.qvel[:] = 0.0
+        mujoco.mj_forward(self.m, d)
+        self._counts = self._encoder_counts()
+        self._prev_qw = [float(d.qpos[i]) for i in self._wheel_qpos]
+        self._enc = [0.0, 0.0, 0.0, 0.0]
+        self._omega = [0.0, 0.0, 0.0, 0.0]
+
+    def _settle(self) -> None:
+        """Let the suspension-free robot come to rest with the motors holding."""
+        neutral = Effects()
+        for _ in range(round(SETTLE_S / DT)):
+            self._physics_step(0.0, 0.0, neutral)
+        self.driver.integ = [0.0, 0.0, 0.0, 0.0]
+
+    def _encoder_counts(self) -> list[int]:
+        c = self.config.geometry.encoder_cpr / (2.0 * math.pi)
+        return [math.floor(float(self.d.qpos[i]) * c) for i in self._wheel_qpos]
+
+    def _set_payload(self, extra_kg: float, offset) -> None:
+        m = self.m
+        mass = max(MIN_PAYLOAD_KG, self.config.payload_kg + float(extra_kg))
+        m.body_mass[self._payload] = mass
+        m.body_inertia[self._payload] = payload_inertia(mass)
+        m.body_ipos[self._payload] = self._base_payload_ipos + np.asarray(offset, dtype=float)
+
+    # ------------------------------------------------------------------ the loop
+    def _physics_step(self, cmd_v: float, cmd_w: float, e: Effects) -> tuple[list, list, list]:
+        """Write effects, run the driver and the substeps; returns substep-averaged
+        accelerometer, gyro, and the four motor voltages."""
+        m, d = self.m, self.d
+        mp = self.config.motor
+        # Payload: only touch the model when the effect changes it.
+        extra = float(e.payload_extra_kg)
+        off = e.payload_com_offset
+        key = (extra, float(off[0]), float(off[1]), float(off[2]))
+        if key != getattr(self, "_payload_key", (0.0, 0.0, 0.0, 0.0)):
+            self._set_payload(extra, off)
+            self._payload_key = key
+        # Wheels: friction under each wheel, radius, bearing drag, motor law.
+        fscale = e.wheel_friction_scale.tolist()
+        rscale = e.wheel_radius_scale.tolist()
+        drag = e.bearing_drag.tolist()
+        kscale = e.motor_kt_scale.tolist()
+        resscale = e.motor_resistance_scale.tolist()
+        gx = self._geom_xpos
+        k_now = [0.0] * 4
+        r_now = [0.0] * 4
+        for i in range(4):
+            g = self._wheel_geoms[i]
+            mu = self.terrain.friction(float(gx[g, 0]), float(gx[g, 1]))
+            m.geom_friction[g, 0] = mu * fscale[i]
+            if rscale[i] != 1.0 or m.geom_size[g, 0] != self._base_radius[i]:
+                m.geom_size[g, 0] = self._base_radius[i] * rscale[i]
+                m.geom_rbound[g] = self._base_rbound[i] * rscale[i]
+            m.dof_damping[self._wheel_dofs[i]] = self._base_damping[i] + drag[i]
+            k = mp.torque_constant * kscale[i]
+            r = mp.resistance * (1.0 + COPPER_ALPHA * (self.motor_temp[i] - 20.0)) * resscale[i]
+            k_now[i], r_now[i] = k, r
+            a = self._motors[i]
+            m.actuator_gainprm[a, 0] = k / r
+            m.actuator_biasprm[a, 2] = -k * k / r
+        self._k_now, self._r_now = k_now, r_now
+
+        volts = self.driver.voltages(cmd_v, cmd_w, self._enc, self._omega, self.battery.voltage)
+        ctrl = d.ctrl
+        for i in range(4):
+            ctrl[self._motors[i]] = volts[i]
+        sd = d.sensordata
+        sa = self._s_acc
+        acc = np.zeros(6)
+        for _ in range(SUBSTEPS):
+            mujoco.mj_step(m, d)
+            acc += sd[sa : sa + 6]  # accelerometer then gyro, contiguous
+        acc /= SUBSTEPS
+        # Exact mean wheel speed over the sample from the wheel angle change.
+        qw = [float(d.qpos[i]) for i in self._wheel_qpos]
+        prev = self._prev_qw
+        self._omega = [(qw[i] - prev[i]) / DT for i in range(4)]
+        self._prev_qw = qw
+        counts = self._encoder_counts()
+        q = 2.0 * math.pi / self.config.geometry.encoder_cpr / DT
+        drop = e.encoder_dropout.tolist()
+        self._enc = [0.0 if drop[i] else (counts[i] - self._counts[i]) * q for i in range(4)]
+        self._counts = counts
+        a = acc.tolist()
+        return a[0:3], a[3:6], volts
+
+    def step(
+        self, cmd_v: float, cmd_w: float, effects: Effects, out: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Advance one 50 Hz sample under ``effects``; return the channel row.
+
+        Parameters
+        ----------
+        cmd_v, cmd_w : float
+            Commanded forward speed (m/s) and yaw rate (rad/s).
+        effects : Effects
+            The hooks faults act through (neutral for a nominal sample).
+        out : ndarray, optional
+            A (len(CHANNELS),) float64 array to write the row into.
+        """
+        cfg = self.config
+        accel, gyro, volts = self._physics_step(cmd_v, cmd_w, effects)
+        d = self.d
+        n = self._noise.next()
+        omega = self._omega
+        k_now, r_now = self._k_now, self._r_now
+        row: list[float] = []
+        p_drive = 0.0
+        eta = cfg.battery.driver_efficiency
+        amb = cfg.ambient_temp_c
+        mp = cfg.motor
+        for i in range(4):
+            cur = (volts[i] - k_now[i] * omega[i]) / r_now[i]
+            p_el = volts[i] * cur
+            p_drive += p_el / eta if p_el > 0.0 else p_el * eta
+            temp = self.motor_temp[i]
+            temp += (
+                DT
+                * (cur * cur * r_now[i] - (temp - amb) / mp.thermal_resistance)
+                / (mp.thermal_capacity)
+            )
+            self.motor_temp[i] = temp
+            row += [
+                self._enc[i],
+                cur + 0.05 * n[i],
+                volts[i],
+                k_now[i] * cur,
+                temp + 0.05 * n[4 + i],
+            ]
+        bat = self.battery
+        bat.step(
+            p_drive + cfg.battery.electronics_w,
+            float(effects.parasitic_conductance),
+            float(effects.battery_resistance_scale),
+            amb,
+            DT,
+        )
+        bv = bat.voltage + 0.01 * n[8]
+        bi = bat.current + 0.05 * n[9]
+        row += [bv, bi, bat.soc, bv * bi, bat.temp + 0.05 * n[10]]
+        sd = d.sensordata
+        qa = self._s_quat
+        quat = [float(sd[qa]), float(sd[qa + 1]), float(sd[qa + 2]), float(sd[qa + 3])]
+        row += self.imu.sample(accel, gyro, quat, effects.imu_accel_bias, effects.imu_gyro_bias)
+        gp, gv = self._s_gpos, self._s_gvel
+        row += self.gnss.sample(
+            [float(sd[gp]), float(sd[gp + 1]), float(sd[gp + 2])],
+            [float(sd[gv]), float(sd[gv + 1]), float(sd[gv + 2])],
+            float(effects.gnss_cn0_suppression_db),
+            effects.gnss_offset_enu,
+        )
+        enc = self._enc
+        r0 = cfg.geometry.wheel_radius
+        left = 0.5 * (enc[0] + enc[2])
+        right = 0.5 * (enc[1] + enc[3])
+        row += [
+            float(cmd_v),
+            float(cmd_w),
+            r0 * 0.5 * (left + right),
+            r0 * (right - left) / cfg.geometry.track_eff,
+        ]
+        if effects.frozen_channels and self._last_row is not None:
+            last = self._last_row
+            for j in self._frozen(effects.frozen_channels):
+                row[j] = last[j]
+        self._last_row = row
+        self.cmd = (float(cmd_v), float(cmd_w))
+        self.k += 1
+        self.t = self.k * DT
+        if out is None:
+            return np.array(row, dtype=np.float64)
+        out[:] = row
+        return out
+
+    def _frozen(self, names: set[str]) -> list[int]:
+        key = frozenset(names)
+        idx = self._frozen_idx.get(key)
+        if idx is None:
+            unknown = sorted(key - set(CHANNEL_INDEX))
+            if unknown:
+                raise ValueError(f"frozen_channels: unknown channel {unknown[0]!r}")
+            idx = self._frozen_idx[key] = [CHANNEL_INDEX[c] for c in key]
+        return idx
+
+    # ------------------------------------------------------------------ queries
+    @staticmethod
+    def row_names() -> tuple[str, ...]:
+        """Channel names of a row, in order (``sim.channels.CHANNELS``)."""
+        return tuple(c.name for c in CHANNELS)
+
+    def pose(self) -> tuple[float, float, float]:
+        """True planar pose (east, north, yaw) of the chassis."""
+        q = self.d.qpos
+        w, x, y, z = float(q[3]), float(q[4]), float(q[5]), float(q[6])
+        return (
+            float(q[0]),
+            float(q[1]),
+            math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)),
+        )
+
+    def speed(self) -> float:
+        """True horizontal speed of the chassis (m/s)."""
+        v = self.d.qvel
+        return math.hypot(float(v[0]), float(v[1]))
+
+    def robot_parameters(self) -> dict:
+        """Physical parameters for the recording's metadata."""
+        cfg = self.config
+        return {
+            "geometry": cfg.geometry.as_dict(),
+            "mass_without_payload_kg": cfg.geometry.chassis_mass + 4 * cfg.geometry.wheel_mass,
+            "payload_kg": cfg.payload_kg,
+            "motor": cfg.motor.as_dict(),
+            "battery": cfg.battery.as_dict(),
+            "imu": cfg.imu.as_dict(),
+            "gnss": cfg.gnss.as_dict(),
+            "timestep_s": float(self.m.opt.timestep),
+            "substeps": SUBSTEPS,
+        }
+
+
+CHANNEL_COUNT = len(CHANNELS)
