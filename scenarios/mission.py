@@ -72,6 +72,8 @@ class MissionSpec:
         ``terrain_base_friction``.
     terrain_base_friction : float
         Friction coefficient of the ordinary ground (paving).
+    terrain_grade_deg : float
+        A constant grade rising toward east (degrees) on top of the hills; 0 for none.
     pedestrian_rate_per_min : float
         Mean rate of pedestrian encounters (Poisson); each makes the robot stop or
         swerve for a few seconds.
@@ -105,6 +107,7 @@ class MissionSpec:
     terrain_friction_patches: int = 6
     terrain_friction: list[float] = field(default_factory=lambda: [0.45, 0.75])
     terrain_base_friction: float = 0.95
+    terrain_grade_deg: float = 0.0
     pedestrian_rate_per_min: float = 1.0
     payload_kg: list[float] = field(default_factory=lambda: [0.0, 20.0])
     battery_soc: list[float] = field(default_factory=lambda: [0.6, 1.0])
@@ -158,6 +161,7 @@ class MissionSpec:
         number("terrain_slope_deg", 0.0, 15.0)
         number("terrain_bump_height_m", 0.0, 0.08)
         number("terrain_base_friction", 0.2, 2.0)
+        number("terrain_grade_deg", -10.0, 10.0)
         number("pedestrian_rate_per_min", 0.0, 30.0)
         number("ambient_temp_c", -30.0, 50.0)
         number("route_turn_deg", 0.0, 180.0)
@@ -257,9 +261,12 @@ class MissionRun:
             friction_patches=mission.terrain_friction_patches,
             friction_range=tuple(mission.terrain_friction),
             base_friction=mission.terrain_base_friction,
+            grade_deg=mission.terrain_grade_deg,
         )
-        flat = mission.terrain_slope_deg == 0.0 and (
-            mission.terrain_bumps == 0 or mission.terrain_bump_height_m == 0.0
+        flat = (
+            mission.terrain_slope_deg == 0.0
+            and mission.terrain_grade_deg == 0.0
+            and (mission.terrain_bumps == 0 or mission.terrain_bump_height_m == 0.0)
         )
         self.config = SimConfig(
             terrain=terrain,

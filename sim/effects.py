@@ -8,7 +8,7 @@ fl, fr, rl, rr (see :data:`WHEELS`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import MISSING, dataclass, field, fields
 
 import numpy as np
 
@@ -96,16 +96,31 @@ class Effects:
     encoder_dropout: np.ndarray = field(default_factory=lambda: np.zeros(4, dtype=bool))
     frozen_channels: set[str] = field(default_factory=set)
 
-    def reset(self) -> None:
-        """Restore every field to its neutral value, in place (arrays are reused)."""
-        neutral = Effects()
+    def __post_init__(self) -> None:
+        # The arrays this object owns: reset() refills these in place, so an array a
+        # caller assigned to a field is never overwritten by a reset.
+        self._owned = {}
         for f in fields(self):
             value = getattr(self, f.name)
-            default = getattr(neutral, f.name)
-            if isinstance(value, np.ndarray) and value.shape == default.shape:
-                value[...] = default
-            elif isinstance(value, set):
-                value.clear()
+            if isinstance(value, np.ndarray):
+                own = value.copy()
+                setattr(self, f.name, own)
+                self._owned[f.name] = own
+
+    def reset(self) -> None:
+        """Restore every field to its neutral value, in place (own arrays are reused)."""
+        for f in fields(self):
+            default = f.default_factory() if f.default is MISSING else f.default
+            own = self._owned.get(f.name)
+            if own is not None:
+                own[...] = default
+                setattr(self, f.name, own)
+            elif isinstance(default, set):
+                current = getattr(self, f.name)
+                if isinstance(current, set):
+                    current.clear()
+                else:
+                    setattr(self, f.name, default)
             else:
                 setattr(self, f.name, default)
 

@@ -173,6 +173,9 @@ class Simulator:
         self._s_gpos = p.sensor_slice("gnss_pos").start
         self._s_gvel = p.sensor_slice("gnss_vel").start
         self._geom_xpos = self.d.geom_xpos
+        # MuJoCo skips body_ipos for bodies whose inertial frame matched the body frame
+        # at compile time; the payload's centre of mass must move at run time.
+        self.m.body_sameframe[self._payload] = 0
         self._set_payload(0.0, (0.0, 0.0, 0.0))
 
     def _place(self) -> None:

@@ -28,6 +28,7 @@ class TerrainParams:
     friction_patches: int = 6
     friction_range: tuple[float, float] = (0.45, 0.75)
     base_friction: float = 0.95
+    grade_deg: float = 0.0  # a constant grade rising toward east (+x), on top
 
 
 class Terrain:
@@ -92,6 +93,8 @@ class Terrain:
                     -((xs - cx) ** 2 + (ys - cy) ** 2) / (2 * sigma**2)
                 )
 
+        if params.grade_deg:
+            heights += x * math.tan(math.radians(params.grade_deg))
         heights -= _bilinear(heights, 0.0, 0.0, half, HEIGHT_CELL_M)
 
         nf = round(params.size_m / FRICTION_CELL_M) + 1
