@@ -1,8 +1,11 @@
 """Per-channel calibration of reconstruction errors, and their combination per step.
 
 A Teacher produces a (T, C) error (squared reconstruction error per step and
-channel). Raw errors are not comparable across channels: a noisy wheel current has
-large errors everywhere, a battery voltage tiny ones. Each channel's error is divided
+channel). Each channel's error is first smoothed by a centred moving average of
+``smooth`` steps (25 by default, half a second at 50 Hz: a persistent shift builds up,
+an isolated nominal burst does not; 1 turns it off). Raw errors are not comparable
+across channels: a noisy wheel current has large errors everywhere, a battery voltage
+tiny ones. Each channel's error is divided
 by its nominal scale, the ``quantile`` (0.99 by default) of that channel's error on
 held-out nominal data, so a calibrated value above 1 is rarer than 1 in 100 on
 nominal data in every channel. Channels are then combined per step:
@@ -33,6 +36,7 @@ class ErrorCalibration:
     scale: np.ndarray
     reduce: str = "topk"
     k: int = 3
+    smooth: int = 25
     nominal_mean: float = 0.0
     nominal_std: float = 1.0
 
@@ -44,6 +48,7 @@ class ErrorCalibration:
         quantile: float = 0.99,
         reduce: str = "topk",
         k: int = 3,
+        smooth: int = 25,
     ) -> ErrorCalibration:
         """Fit on (T, C) errors of held-out nominal data.
 
@@ -58,13 +63,16 @@ class ErrorCalibration:
             raise ValueError(f"channel reduction must be one of {REDUCTIONS}, got {reduce!r}")
         if not 0.0 < quantile <= 1.0:
             raise ValueError(f"calibration quantile must be in (0, 1], got {quantile}")
-        stacked = np.concatenate([np.asarray(e, dtype=np.float64) for e in errors], axis=0)
+        if int(smooth) != smooth or smooth < 1:
+            raise ValueError(f"calibration smooth must be an integer >= 1, got {smooth}")
+        smooth = int(smooth)
+        stacked = np.concatenate([_smooth(e, smooth) for e in errors], axis=0)
         q = np.quantile(stacked, quantile, axis=0)
         # A channel that never errs (constant) must not turn float noise into alarms.
         positive = q[q > 0]
         floor = 1e-3 * float(np.median(positive)) if positive.size else 1.0
         scale = np.maximum(q, max(floor, 1e-12))
-        cal = cls(scale=scale, reduce=reduce, k=int(k))
+        cal = cls(scale=scale, reduce=reduce, k=int(k), smooth=smooth)
         combined = np.concatenate([cal.combine(e) for e in errors])
         cal.nominal_mean = float(combined.mean())
         std = float(combined.std())
@@ -73,7 +81,7 @@ class ErrorCalibration:
 
     def combine(self, errors: np.ndarray) -> np.ndarray:
         """(T, C) errors -> (T,) calibrated score."""
-        z = np.asarray(errors, dtype=np.float64) / self.scale
+        z = _smooth(errors, self.smooth) / self.scale
         if self.reduce == "mean":
             return z.mean(axis=1)
         if self.reduce == "max":
@@ -86,6 +94,7 @@ class ErrorCalibration:
         return {
             "reduce": self.reduce,
             "k": self.k,
+            "smooth": self.smooth,
             "nominal_mean": self.nominal_mean,
             "nominal_std": self.nominal_std,
         }
@@ -100,6 +109,17 @@ class ErrorCalibration:
             scale=np.asarray(scale, dtype=np.float64),
             reduce=reduce,
             k=int(d.get("k", 3)),
+            smooth=int(d.get("smooth", 1)),
             nominal_mean=float(d["nominal_mean"]),
             nominal_std=float(d["nominal_std"]),
         )
+
+
+def _smooth(errors: np.ndarray, n: int) -> np.ndarray:
+    """Centred moving average over ``n`` steps per column (edges: nearest value)."""
+    e = np.asarray(errors, dtype=np.float64)
+    if n <= 1:
+        return e
+    from scipy.ndimage import uniform_filter1d
+
+    return uniform_filter1d(e, n, axis=0, mode="nearest")

@@ -63,6 +63,7 @@ class PCATeacher:
         quantile: float = 0.99,
         reduce: str = "topk",
         topk: int = 3,
+        smooth: int = 25,
     ) -> None:
         self.channels = check_channels(channels)
         if int(window) != window or window < 2:
@@ -82,6 +83,7 @@ class PCATeacher:
         self.quantile = float(quantile)
         self.reduce = reduce
         self.topk = int(topk)
+        self.smooth = int(smooth)
         self.scaler: ChannelScaler | None = None
         self.mean_: np.ndarray | None = None
         self.components_: np.ndarray | None = None
@@ -141,6 +143,7 @@ class PCATeacher:
             quantile=self.quantile,
             reduce=self.reduce,
             k=self.topk,
+            smooth=self.smooth,
         )
         self.fit_seconds = time.perf_counter() - t0
         return self
@@ -206,6 +209,7 @@ class PCATeacher:
             "quantile": self.quantile,
             "reduce": self.reduce,
             "topk": self.topk,
+            "smooth": self.smooth,
             "calibration": self.calibration.to_json(),
             "fit_seconds": self.fit_seconds,
         }
@@ -226,6 +230,7 @@ class PCATeacher:
                 quantile=doc["quantile"],
                 reduce=doc["reduce"],
                 topk=doc["topk"],
+                smooth=doc["smooth"],
             )
             cal = doc["calibration"]
         except KeyError as exc:

@@ -129,7 +129,7 @@ class TSPulseTeacher:
         Default training budget in seconds when ``fit`` gets none.
     max_steps, batch_size, lr, eval_every, patience, train_mask_ratio
         Training loop settings.
-    holdout, quantile, reduce, topk
+    holdout, quantile, reduce, topk, smooth
         Held-out fraction and calibration (:mod:`models.teacher.calibration`).
     device : str
         ``"auto"`` (CUDA when available), ``"cpu"`` or ``"cuda"``.
@@ -171,6 +171,7 @@ class TSPulseTeacher:
         quantile: float = 0.99,
         reduce: str = "topk",
         topk: int = 3,
+        smooth: int = 25,
         device: str = "auto",
         threads: int | None = None,
         score_batch: int = 256,
@@ -210,6 +211,7 @@ class TSPulseTeacher:
         self.quantile = float(quantile)
         self.reduce = reduce
         self.topk = int(topk)
+        self.smooth = int(smooth)
         self.device = device
         self.threads = threads
         self.score_batch = int(score_batch)
@@ -283,7 +285,7 @@ class TSPulseTeacher:
             self.model.eval()
         errors = [self.channel_errors(x) for x in held]
         self.calibration = ErrorCalibration.fit(
-            errors, quantile=self.quantile, reduce=self.reduce, k=self.topk
+            errors, quantile=self.quantile, reduce=self.reduce, k=self.topk, smooth=self.smooth
         )
         self.fit_summary["seconds"] = time.perf_counter() - t0
         return self
@@ -500,40 +502,43 @@ class TSPulseTeacher:
         return total / count[:, None]
 
     def _unit_errors(self, units: np.ndarray) -> np.ndarray:
-        """Stitched masked reconstruction error of (N, L, Cm) units."""
+        """Stitched masked reconstruction error of (N, L, Cm) units, mean over heads."""
+        rec = self.stitched_reconstruction(units)
+        x = units.astype(np.float64)
+        return sum((rec[h] - x) ** 2 for h in self.heads) / len(self.heads)
+
+    def stitched_reconstruction(self, units: np.ndarray) -> dict[str, np.ndarray]:
+        """Reconstruction of (N, L, Cm) scaled units by each head, stitched so that
+        every step comes from the forward pass in which its own patch was masked."""
         import torch
 
         model = self.model
         model.eval()
         dev = self._device()
+        units = np.ascontiguousarray(units, dtype=np.float32)
         length = units.shape[1]
         p = int(model.config.patch_length)
         g = self.mask_groups
         group_of_step = (np.arange(length) // p) % g
-        obs = np.stack([group_of_step != r for r in range(g)])  # (g, L)
-        obs_t = torch.from_numpy(obs).to(dev)
+        obs_t = torch.from_numpy(np.stack([group_of_step != r for r in range(g)])).to(dev)
         gidx = torch.from_numpy(group_of_step).to(dev)
         steps = torch.arange(length, device=dev)
-        out = np.empty(units.shape, dtype=np.float64)
+        out = {h: np.empty(units.shape, dtype=np.float64) for h in self.heads}
         per_batch = max(1, self.score_batch // g)
         with self._torch_env(), torch.no_grad():
             for a in range(0, units.shape[0], per_batch):
                 xb = torch.from_numpy(units[a : a + per_batch]).to(dev)
                 nb, _, cm = xb.shape
                 xr = xb.unsqueeze(1).expand(nb, g, length, cm).reshape(nb * g, length, cm)
-                ob = (
-                    obs_t.view(1, g, length, 1)
-                    .expand(nb, g, length, cm)
-                    .reshape(nb * g, length, cm)
+                ob = obs_t.view(1, g, length, 1).expand(nb, g, length, cm)
+                res = model(
+                    past_values=xr,
+                    past_observed_mask=ob.reshape(nb * g, length, cm),
+                    return_loss=False,
                 )
-                res = model(past_values=xr, past_observed_mask=ob, return_loss=False)
-                err = torch.zeros_like(xb)
                 for head in self.heads:
                     rec = res[_HEAD_KEYS[head]].view(nb, g, length, cm)
-                    # Each step's reconstruction from the pass that hid its own patch.
-                    stitched = rec[:, gidx, steps, :]
-                    err += (stitched - xb) ** 2
-                out[a : a + nb] = (err / len(self.heads)).double().cpu().numpy()
+                    out[head][a : a + nb] = rec[:, gidx, steps, :].double().cpu().numpy()
         return out
 
     def score(self, x: np.ndarray) -> np.ndarray:
@@ -576,6 +581,7 @@ class TSPulseTeacher:
                 "quantile": self.quantile,
                 "reduce": self.reduce,
                 "topk": self.topk,
+                "smooth": self.smooth,
             },
             fit=_jsonable(self.fit_summary),
         )
@@ -603,6 +609,7 @@ class TSPulseTeacher:
                 quantile=cs["quantile"],
                 reduce=cs["reduce"],
                 topk=cs["topk"],
+                smooth=cs["smooth"],
                 device=device,
                 threads=threads,
                 **doc["settings"],
