@@ -1,0 +1,236 @@
+"""``faultbed teacher``: fit a Teacher on nominal recordings, or score recordings.
+
+``faultbed teacher fit --recordings DIR|FILE ... --out DIR`` fits a Teacher
+(``tspulse`` by default, ``pca`` or ``ensemble``) on every recording given (a folder
+means its ``*.parquet`` files, score files excluded) and saves it to ``--out``.
+
+``faultbed teacher score --teacher DIR RECORDING ...`` writes, for each recording
+``NAME.parquet``, a file ``NAME.scores.parquet`` beside it (or into ``--out DIR``)
+with columns ``t`` (float64 seconds, as in the recording) and ``score`` (float64, one
+finite value per step, higher = more anomalous), and Parquet metadata ``faultbed``
+naming the Teacher. Files are written atomically; an existing score file is replaced
+only once the new one is complete.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import click
+import numpy as np
+
+from detector.cli.common import echo, ensure_writable_dir, progress, quiet_option
+
+SCORES_SUFFIX = ".scores.parquet"
+
+
+def expand_recordings(paths: tuple[str, ...]) -> list[Path]:
+    """Files named, and the ``*.parquet`` recordings (not score files) of folders named."""
+    out: list[Path] = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            found = sorted(f for f in p.glob("*.parquet") if not f.name.endswith(SCORES_SUFFIX))
+            if not found:
+                raise OSError(f"{p}: no recordings (*.parquet) in this folder")
+            out.extend(found)
+        elif p.is_file():
+            out.append(p)
+        else:
+            raise OSError(f"{p}: no such file or folder")
+    if not out:
+        raise ValueError("no recordings given")
+    return out
+
+
+def read_recording(path: Path):  # -> scenarios.recording.Recording
+    """Read one recording (errors name the file)."""
+    from scenarios.recording import Recording
+
+    return Recording.read(path)
+
+
+def select_channels(rec, channels: tuple[str, ...], path: Path) -> np.ndarray:
+    """The recording's data in ``channels`` order; ValueError naming a missing channel."""
+    index = {c: i for i, c in enumerate(rec.channels)}
+    missing = [c for c in channels if c not in index]
+    if missing:
+        more = f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""
+        raise ValueError(f"{path}: has no channel {missing[0]!r}{more} that the Teacher needs")
+    return rec.data[:, [index[c] for c in channels]]
+
+
+def scores_path(recording: Path, out: Path | None) -> Path:
+    """Where the scores of ``recording`` go.
+
+    Examples
+    --------
+    >>> scores_path(Path("runs/a_seed0.parquet"), None).as_posix()
+    'runs/a_seed0.scores.parquet'
+    >>> scores_path(Path("runs/a_seed0.parquet"), Path("out")).as_posix()
+    'out/a_seed0.scores.parquet'
+    """
+    name = recording.name
+    stem = name[: -len(".parquet")] if name.endswith(".parquet") else name
+    return (out if out is not None else recording.parent) / f"{stem}{SCORES_SUFFIX}"
+
+
+def write_scores(path: Path, t: np.ndarray, score: np.ndarray, meta: dict) -> Path:
+    """Write ``t`` and ``score`` columns atomically, with ``faultbed`` metadata."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pa.table(
+        {"t": pa.array(np.asarray(t, np.float64)), "score": pa.array(np.asarray(score, np.float64))}
+    )
+    table = table.replace_schema_metadata({b"faultbed": json.dumps(meta).encode()})
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        raise OSError(f"{path}: cannot write there ({exc.strerror or exc})") from None
+    os.close(fd)
+    try:
+        pq.write_table(table, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+@click.group(name="teacher")
+def command() -> None:
+    """Fit a Teacher on nominal recordings, or score recordings with one."""
+
+
+@command.command(name="fit")
+@click.option(
+    "--recordings",
+    "recordings",
+    multiple=True,
+    required=True,
+    help="Nominal recording file or folder of recordings (repeatable).",
+)
+@click.option("--out", type=click.Path(path_type=Path), required=True, help="Teacher directory.")
+@click.option(
+    "--teacher",
+    "kind",
+    type=click.Choice(["tspulse", "pca", "ensemble"]),
+    default="tspulse",
+    show_default=True,
+    help="Which Teacher.",
+)
+@click.option(
+    "--weights",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Local Hugging Face directory with pretrained TSPulse weights.",
+)
+@click.option(
+    "--time-budget",
+    "time_budget",
+    type=float,
+    default=None,
+    help="Training budget in seconds (TSPulse; default 240).",
+)
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed.")
+@quiet_option
+def fit_command(
+    recordings: tuple[str, ...],
+    out: Path,
+    kind: str,
+    weights: Path | None,
+    time_budget: float | None,
+    seed: int,
+    quiet: bool,
+) -> None:
+    """Fit a Teacher on nominal recordings and save it to --out."""
+    from models.teacher import make_teacher
+
+    if weights is not None and kind == "pca":
+        raise ValueError("--weights applies to the tspulse and ensemble Teachers, not pca")
+    if time_budget is not None and time_budget <= 0:
+        raise ValueError(f"--time-budget must be positive, got {time_budget}")
+    files = expand_recordings(recordings)
+    series, channels = [], None
+    for path in progress(files, desc="reading", quiet=quiet):
+        rec = read_recording(path)
+        if channels is None:
+            channels = tuple(rec.channels)
+        elif tuple(rec.channels) != channels:
+            other = set(rec.channels) ^ set(channels)
+            which = f"channel {sorted(other)[0]!r}" if other else "channel order"
+            raise ValueError(f"{path}: {which} differs from {files[0]}")
+        if int(rec.label.sum()):
+            echo(
+                f"warning: {path} has {int(rec.label.sum())} faulty steps; "
+                "the Teacher treats its training data as nominal",
+                quiet=quiet,
+            )
+        series.append(rec.data)
+    # Checked before the long fit, created only once the inputs are known to be good.
+    ensure_writable_dir(out)
+    cfg = {}
+    if weights is not None:
+        cfg = {"weights": weights} if kind == "tspulse" else {"tspulse": {"weights": weights}}
+    teacher = make_teacher(kind, channels, **cfg)
+    t0 = time.perf_counter()
+    teacher.fit(series, seed=seed, time_budget_s=time_budget, progress=not quiet)
+    teacher.save(out)
+    steps = sum(x.shape[0] for x in series)
+    click.echo(
+        f"{kind} Teacher fitted on {len(series)} recordings ({steps} steps x {len(channels)} "
+        f"channels) in {time.perf_counter() - t0:.1f} s -> {out}"
+    )
+
+
+@command.command(name="score")
+@click.option(
+    "--teacher",
+    "teacher_dir",
+    type=click.Path(path_type=Path),
+    required=True,
+    help="Teacher directory written by `faultbed teacher fit`.",
+)
+@click.argument("recordings", nargs=-1, required=True)
+@click.option(
+    "--out",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Folder for the score files (default: beside each recording).",
+)
+@quiet_option
+def score_command(
+    teacher_dir: Path, recordings: tuple[str, ...], out: Path | None, quiet: bool
+) -> None:
+    """Score every step of each recording; write NAME.scores.parquet files."""
+    from models.teacher import load_teacher
+
+    teacher = load_teacher(teacher_dir)
+    files = expand_recordings(recordings)
+    if out is not None:
+        ensure_writable_dir(out)
+    t0 = time.perf_counter()
+    cells = 0
+    written = []
+    for path in progress(files, desc="scoring", quiet=quiet):
+        rec = read_recording(path)
+        x = select_channels(rec, tuple(teacher.channels), path)
+        if x.shape[0] < teacher.min_length:
+            raise ValueError(
+                f"{path}: {x.shape[0]} steps is shorter than the Teacher's window of "
+                f"{teacher.min_length}"
+            )
+        score = teacher.score(x)
+        meta = {"teacher": teacher.kind, "teacher_dir": str(teacher_dir), "recording": path.name}
+        written.append(write_scores(scores_path(path, out), rec.t, score, meta))
+        cells += x.size
+    dt = time.perf_counter() - t0
+    where = out if out is not None else "beside the recordings"
+    click.echo(
+        f"scored {len(written)} recordings with the {teacher.kind} Teacher in {dt:.1f} s "
+        f"({cells / max(dt, 1e-9):,.0f} channel-steps/s) -> {where}"
+    )
