@@ -78,7 +78,7 @@ def generate_route(
                 break
         x, y, heading = nx, ny, h
         travelled += length
-        pts.append([round(x, 3), round(y, 3)])
+        pts.append([round(float(x), 3), round(float(y), 3)])
         if travelled >= target:
             break
     return pts, start_yaw

@@ -1,0 +1,83 @@
+"""Small units: Effects, channels, battery, GNSS tables, terrain, env spec."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from sim.battery import Battery, BatteryParams
+from sim.channels import CHANNELS
+from sim.effects import Effects
+from sim.gnss import fix_for, hdop_for
+from sim.terrain import Terrain, TerrainParams
+
+DESIGN_NAMES = (
+    [
+        f"wheel.{w}.{q}"
+        for w in ("fl", "fr", "rl", "rr")
+        for q in ("speed", "current", "voltage", "torque", "temp")
+    ]
+    + [f"battery.{q}" for q in ("voltage", "current", "soc", "power", "temp")]
+    + [f"imu.accel.{a}" for a in "xyz"]
+    + [f"imu.gyro.{a}" for a in "xyz"]
+    + [f"imu.orient.{a}" for a in ("roll", "pitch", "yaw")]
+    + [
+        f"gnss.{q}"
+        for q in ("east", "north", "up", "speed", "course", "fix", "sats", "hdop", "cn0")
+    ]
+    + ["cmd.v", "cmd.w", "odom.v", "odom.w"]
+)
+
+
+def test_channels_cover_design_names_with_units():
+    names = [c.name for c in CHANNELS]
+    assert set(DESIGN_NAMES) <= set(names) and len(names) == len(set(names)) >= 40
+    assert all(c.unit and c.description for c in CHANNELS)
+    nan_ok = {c.name for c in CHANNELS if c.may_be_nan}
+    assert nan_ok == {"gnss.east", "gnss.north", "gnss.up", "gnss.speed", "gnss.course"}
+
+
+def test_effects_reset_is_in_place_and_spares_caller_arrays():
+    e = Effects()
+    arr = e.motor_kt_scale
+    mine = np.array([1.0, 2.0, 3.0])
+    e.gnss_offset_enu = mine
+    e.motor_kt_scale[0] = 0.3
+    e.parasitic_conductance = 0.1
+    e.frozen_channels.add("cmd.v")
+    e.reset()
+    assert e.is_neutral() and e.motor_kt_scale is arr
+    assert mine.tolist() == [1.0, 2.0, 3.0]
+
+
+def test_battery_sags_and_discharges_by_coulomb_counting():
+    b = Battery(BatteryParams(), 0.8, 20.0)
+    v0 = b.voltage
+    for _ in range(500):  # 10 s at 500 W
+        b.step(500.0, 0.0, 1.0, 20.0, 0.02)
+    assert b.voltage < v0 - 500 / v0 * 0.06 * 0.9
+    assert b.soc == pytest.approx(0.8 - b.current * 10 / 3600 / 20, rel=0.05)
+    # Parasitic conductance alone draws V * G.
+    c = Battery(BatteryParams(), 0.8, 20.0)
+    c.step(0.0, 0.5, 1.0, 20.0, 0.02)
+    assert c.current == pytest.approx(0.5 * c.voltage, rel=1e-9)
+
+
+def test_gnss_tables_are_monotone():
+    hd = [hdop_for(n) for n in range(3, 20)]
+    assert all(a > b for a, b in itertools.pairwise(hd))
+    assert [fix_for(n) for n in (12, 5, 4, 3, 2, 0)] == [3, 3, 2, 2, 0, 0]
+
+
+def test_terrain_is_seeded_and_respects_its_slope():
+    p = TerrainParams(size_m=60, slope_deg=5.0, bumps=0, friction_patches=4)
+    a = Terrain.generate(p, np.random.default_rng(1))
+    b = Terrain.generate(p, np.random.default_rng(1))
+    c = Terrain.generate(p, np.random.default_rng(2))
+    assert np.array_equal(a.heights, b.heights) and not np.array_equal(a.heights, c.heights)
+    gy, gx = np.gradient(a.heights, 0.2)
+    assert np.degrees(np.arctan(np.hypot(gx, gy).max())) == pytest.approx(5.0, abs=0.1)
+    assert a.height(0.0, 0.0) == pytest.approx(0.0, abs=1e-12)
+    assert set(np.unique(a.friction_grid)) - {p.base_friction}  # some patches
