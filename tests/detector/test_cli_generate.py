@@ -1,0 +1,184 @@
+"""``faultbed generate``: naming, seeds, twins, parallel jobs, overwrite guard, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from detector.cli import main
+from detector.cli.generate import plan
+from scenarios import Recording, load_scenario
+from scenarios.schema import list_scenarios
+
+
+def run(argv, capsys):
+    """Run the CLI; return (exit code, stdout, stderr)."""
+    try:
+        main(argv)
+        code = 0
+    except SystemExit as exc:
+        code = exc.code
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_single_mission_with_twin(tmp_path, capsys):
+    out = tmp_path / "rec"
+    code, stdout, _ = run(
+        [
+            "generate",
+            "--scenario",
+            "power_drain",
+            "--seed",
+            "2",
+            "--duration",
+            "6",
+            "--twin",
+            "--out",
+            str(out),
+        ],
+        capsys,
+    )
+    assert code == 0
+    files = sorted(p.name for p in out.iterdir())
+    assert files == ["power_drain_seed2.parquet", "power_drain_seed2_twin.parquet"]
+    assert stdout.split() == [str(out / f) for f in files]
+    rec = Recording.read(out / files[0])
+    twin = Recording.read(out / files[1])
+    assert rec.n_samples == 300 and rec.meta["seed"] == 2
+    assert rec.meta["scenario"]["duration_override"] == 6.0
+    (w,) = rec.fault_windows
+    assert (w["start"], w["end"]) == (2.0, 4.0)  # 60..120 of 180 s, rescaled to 6 s
+    assert rec.label.sum() == 100 and not twin.label.any()
+    assert twin.meta["scenario"]["twin"] is True
+    k0 = 100
+    assert rec.data[:k0].tobytes() == twin.data[:k0].tobytes()
+    assert not np.array_equal(
+        rec.channel("battery.current")[k0:], twin.channel("battery.current")[k0:]
+    )
+    # The same as the Python API.
+    api = load_scenario("power_drain").with_duration(6).simulate(2)
+    assert api.data.tobytes() == rec.data.tobytes()
+
+
+def test_multi_mission_count_and_parallel_jobs_match_serial(tmp_path, capsys):
+    serial, parallel = tmp_path / "serial", tmp_path / "parallel"
+    args = [
+        "generate",
+        "-s",
+        "paper_test_set",
+        "--seed",
+        "5",
+        "--count",
+        "2",
+        "--duration",
+        "3",
+        "--quiet",
+    ]
+    assert run([*args, "--out", str(serial)], capsys)[0] == 0
+    code, stdout, stderr = run([*args, "--jobs", "2", "--out", str(parallel)], capsys)
+    assert code == 0 and stderr == ""
+    names = sorted(p.name for p in parallel.iterdir())
+    missions = [m.name for m in load_scenario("paper_test_set")]
+    assert names == sorted(f"paper_test_set_{m}_seed{s}.parquet" for m in missions for s in (5, 6))
+    assert len(stdout.split()) == 12
+    for name in names:
+        a, b = Recording.read(serial / name), Recording.read(parallel / name)
+        assert a.data.tobytes() == b.data.tobytes() and a.meta == b.meta
+    seeds = {Recording.read(parallel / n).meta["seed"] for n in names}
+    assert len(seeds) == 12  # every mission of every seed its own stream
+
+
+def test_refuses_to_overwrite_without_flag(tmp_path, capsys):
+    args = [
+        "generate",
+        "-s",
+        "nominal",
+        "--seed",
+        "0",
+        "--duration",
+        "2",
+        "-q",
+        "--out",
+        str(tmp_path),
+    ]
+    assert run(args, capsys)[0] == 0
+    target = tmp_path / "nominal_seed0.parquet"
+    before = target.read_bytes()
+    target.write_bytes(b"precious")  # stands for a file someone wants to keep
+    code, _, err = run(args, capsys)
+    assert code == 2 and err.count("\n") == 1
+    assert "nominal_seed0.parquet: already exists; pass --overwrite" in err
+    assert target.read_bytes() == b"precious"
+    assert run([*args, "--overwrite"], capsys)[0] == 0
+    assert target.read_bytes() == before  # the same seed writes the same file again
+
+
+def test_plan_names_and_seeds(tmp_path):
+    tasks = plan("paper_test_set", tmp_path, seed=10, count=3, twin=True)
+    assert len(tasks) == 3 * 6 * 2
+    assert tasks[0].path.name == "paper_test_set_power_drain-a_seed10.parquet"
+    assert tasks[1].path.name == "paper_test_set_power_drain-a_seed10_twin.parquet"
+    assert len({t.path for t in tasks}) == len(tasks)
+    # Missions without faults have no twin file: they are their own twin.
+    assert len(plan("nominal", tmp_path, seed=0, twin=True)) == 1
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["-s", "no_such", "--seed", "0"], "unknown scenario 'no_such'; built-in scenarios: "),
+        (["-s", "nominal", "--seed", "-1"], "--seed: expected an integer >= 0, got '-1'"),
+        (["-s", "nominal", "--seed", "one"], "--seed: expected an integer >= 0, got 'one'"),
+        (
+            ["-s", "nominal", "--seed", "0", "--duration", "-5"],
+            "--duration: expected a number of seconds >= 0.02, got '-5'",
+        ),
+        (["-s", "nominal", "--seed", "0", "--duration", "long"], "--duration: expected"),
+        (["-s", "nominal", "--seed", "0", "--duration", "inf"], "--duration: expected"),
+        (["-s", "nominal", "--seed", "0", "--duration", "1e9"], "mission.duration_s: expected"),
+        (["-s", "nominal", "--seed", "0", "--count", "0"], "--count: expected an integer >= 1"),
+        (["-s", "nominal", "--seed", "0", "--jobs", "0"], "--jobs: expected an integer >= 1"),
+        (["-s", "missing/file.toml", "--seed", "0"], "missing/file.toml: no such scenario file"),
+    ],
+)
+def test_bad_input_one_line_nonzero_nothing_written(tmp_path, capsys, extra, message):
+    out = tmp_path / "out"
+    code, _, err = run(["generate", *extra, "--out", str(out)], capsys)
+    assert code == 2
+    assert err.startswith("faultbed: error: ") and err.count("\n") == 1, err
+    assert message in err
+    assert not out.exists() or not any(out.iterdir())
+    if "unknown scenario" in message:
+        assert all(name in err for name in list_scenarios())
+
+
+def test_unwritable_directory_and_invalid_file(tmp_path, capsys):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a directory")
+    code, _, err = run(
+        [
+            "generate",
+            "-s",
+            "nominal",
+            "--seed",
+            "0",
+            "--duration",
+            "1",
+            "--out",
+            str(blocker / "sub"),
+        ],
+        capsys,
+    )
+    assert code == 2 and err.count("\n") == 1 and "cannot write there" in err
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[[faults]]\nkind = "overload"\nstart = 1\nduration = 2\n')
+    code, _, err = run(
+        ["generate", "-s", str(bad), "--seed", "0", "--out", str(tmp_path / "o")], capsys
+    )
+    assert code == 2 and f"{bad}: faults[0].parameters.mass_kg: missing" in err
+
+
+def test_help(capsys):
+    code, stdout, _ = run(["generate", "--help"], capsys)
+    assert code == 0 and "--twin" in stdout and "--jobs" in stdout
