@@ -1,0 +1,666 @@
+"""MiniRocket features: parameters fitted by aeon, our own batch and streaming kernels.
+
+aeon's :class:`~aeon.transformations.collection.convolution_based.MiniRocket` is
+fitted once on training windows (it chooses dilations, channel combinations and
+biases); :func:`fit_minirocket` extracts those parameters into a
+:class:`MiniRocketParams`. The transform is then ours, in pure module-level numba
+kernels that take arrays:
+
+- :func:`transform_at_ends`: features of the length-L windows ending at given steps
+  of a (T, C) series (each window from scratch), equal to aeon's ``transform``;
+- :class:`MiniRocketStream`: push one sample (C,) per step, get the features of the
+  newest window, in O(combinations) work per step instead of O(combinations x L);
+- :func:`transform_series`: the features at every ``stride``-th window end of a long
+  series, by the streaming recursion (or from scratch when the stride is large), so
+  that a replay computes each step's features once.
+
+The maths (why streaming is exact). MiniRocket's kernel k at dilation d on a window
+of length L with zero padding gives, at window position i,
+``C[i] = sum_m w_m * y[i + (m - 4) d]`` (m = 0..8, weights -1 and +2, terms falling
+outside the window dropped), where ``y`` is the sum of the combination's channels
+(the convolution is linear, so summing channels first is the same thing). A feature
+is the fraction of positions with ``C > bias`` (all L positions, or only the
+interior ``4d <= i < L - 4d`` on alternating kernels). When the window slides by
+one step, position i holds the global step that was at i + 1, with the same taps,
+unless i sits on one of the 8 boundaries where a tap enters or leaves the window
+(multiples of d from either end); so per step and combination only those 8
+positions, the new one and the one leaving change, and the per-bias counts of
+positive values are updated by the difference. Every value is recomputed from its
+taps in one fixed order (float64 sums of float32 inputs), so the streaming,
+series and batch kernels give bit-identical features; they differ from aeon's
+float32 arithmetic only where a value is within rounding of its bias, which moves
+that one feature by one position (1/L).
+
+Examples
+--------
+>>> import numpy as np
+>>> x = np.random.default_rng(0).normal(size=(60, 3))
+>>> p = fit_minirocket(stack_windows(x, np.array([29, 44, 59]), 30), 84, seed=0)
+>>> p.n_features
+84
+>>> s = p.stream()
+>>> feats = [s.push(row) for row in x]
+>>> feats[28] is None, bool(np.array_equal(feats[59], transform_at_ends(p, x, [59])[0]))
+(True, True)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from itertools import combinations
+
+import numpy as np
+from numba import njit
+
+from models.windows import stack_windows
+
+__all__ = [
+    "MiniRocketParams",
+    "MiniRocketStream",
+    "fit_minirocket",
+    "stack_windows",
+    "transform_at_ends",
+    "transform_series",
+]
+
+# The 84 kernels: positions (of 9) that carry the weight +2; the other six carry -1.
+_INDICES = np.array(list(combinations(range(9), 3)), dtype=np.int64)
+_WEIGHTS = np.full((84, 9), -1.0)
+for _k, _idx in enumerate(_INDICES):
+    _WEIGHTS[_k, _idx] = 2.0
+
+# Columns of the per-combination plan handed to the kernels.
+_CH0, _CH1, _DIL, _KER, _F0, _NF, _INTERIOR = range(7)
+
+# Above this stride, windows from scratch cost less than stepping through every sample.
+_SCRATCH_STRIDE = 8
+
+
+@dataclass(frozen=True, eq=False)
+class MiniRocketParams:
+    """Fitted MiniRocket parameters, in aeon's layout.
+
+    Attributes
+    ----------
+    window : int
+        Window length L.
+    n_channels : int
+        Channels C of the input.
+    n_channels_per_combination : (84 * n_dilations,) int32
+    channel_indices : (sum of the above,) int32
+    dilations : (n_dilations,) int32
+    n_features_per_dilation : (n_dilations,) int32
+    biases : (n_features,) float32
+    """
+
+    window: int
+    n_channels: int
+    n_channels_per_combination: np.ndarray
+    channel_indices: np.ndarray
+    dilations: np.ndarray
+    n_features_per_dilation: np.ndarray
+    biases: np.ndarray
+
+    def __post_init__(self) -> None:
+        _validate(self)
+        object.__setattr__(self, "_plan", _make_plan(self))
+
+    @property
+    def n_features(self) -> int:
+        """Number of features per window (84 x features per kernel)."""
+        return int(self.biases.shape[0])
+
+    @property
+    def n_dilations(self) -> int:
+        """Number of dilations."""
+        return int(self.dilations.shape[0])
+
+    def aeon_parameters(self) -> tuple[np.ndarray, ...]:
+        """The tuple aeon's ``MiniRocket.parameters`` holds (for direct comparison)."""
+        return (
+            self.n_channels_per_combination,
+            self.channel_indices,
+            self.dilations,
+            self.n_features_per_dilation,
+            self.biases,
+        )
+
+    def to_arrays(self, prefix: str = "minirocket.") -> dict[str, np.ndarray]:
+        """Arrays to store in an artifact (keys prefixed)."""
+        return {
+            prefix + "window": np.array(self.window, dtype=np.int64),
+            prefix + "n_channels": np.array(self.n_channels, dtype=np.int64),
+            prefix + "n_channels_per_combination": self.n_channels_per_combination,
+            prefix + "channel_indices": self.channel_indices,
+            prefix + "dilations": self.dilations,
+            prefix + "n_features_per_dilation": self.n_features_per_dilation,
+            prefix + "biases": self.biases,
+        }
+
+    @classmethod
+    def from_arrays(
+        cls, arrays: dict[str, np.ndarray], prefix: str = "minirocket."
+    ) -> MiniRocketParams:
+        """Restore from :meth:`to_arrays` output; raises ValueError on bad content."""
+        expect = {
+            "window": np.int64,
+            "n_channels": np.int64,
+            "n_channels_per_combination": np.int32,
+            "channel_indices": np.int32,
+            "dilations": np.int32,
+            "n_features_per_dilation": np.int32,
+            "biases": np.float32,
+        }
+        got = {}
+        for name, dtype in expect.items():
+            key = prefix + name
+            if key not in arrays:
+                raise ValueError(f"missing array {key!r}")
+            a = np.asarray(arrays[key])
+            if a.dtype != dtype:
+                raise ValueError(f"array {key!r} has dtype {a.dtype}, expected {np.dtype(dtype)}")
+            got[name] = a
+        for name in ("window", "n_channels"):
+            if got[name].shape != ():
+                raise ValueError(f"array {prefix + name!r} must be a scalar")
+        return cls(
+            window=int(got["window"]),
+            n_channels=int(got["n_channels"]),
+            n_channels_per_combination=got["n_channels_per_combination"],
+            channel_indices=got["channel_indices"],
+            dilations=got["dilations"],
+            n_features_per_dilation=got["n_features_per_dilation"],
+            biases=got["biases"],
+        )
+
+    def stream(self) -> MiniRocketStream:
+        """A new streaming transform for these parameters."""
+        return MiniRocketStream(self)
+
+
+def _validate(p: MiniRocketParams) -> None:
+    def bad(msg: str) -> ValueError:
+        return ValueError(f"MiniRocket parameters: {msg}")
+
+    if p.n_channels < 1:
+        raise bad(f"n_channels must be >= 1, got {p.n_channels}")
+    for name, dtype in (
+        ("n_channels_per_combination", np.int32),
+        ("channel_indices", np.int32),
+        ("dilations", np.int32),
+        ("n_features_per_dilation", np.int32),
+        ("biases", np.float32),
+    ):
+        a = getattr(p, name)
+        if not isinstance(a, np.ndarray) or a.ndim != 1 or a.dtype != dtype:
+            raise bad(f"{name} must be a 1-D {np.dtype(dtype)} array")
+    n_dil = p.dilations.shape[0]
+    if n_dil < 1 or p.n_features_per_dilation.shape[0] != n_dil:
+        raise bad("dilations and n_features_per_dilation must have the same, non-zero length")
+    if np.any(p.dilations < 1) or np.any(8 * p.dilations > p.window - 1):
+        raise bad(f"dilations must lie in [1, (window - 1) / 8] for window {p.window}")
+    if np.any(p.n_features_per_dilation < 1):
+        raise bad("n_features_per_dilation must be >= 1")
+    if p.n_channels_per_combination.shape[0] != 84 * n_dil:
+        raise bad("n_channels_per_combination must have 84 entries per dilation")
+    if np.any(p.n_channels_per_combination < 1):
+        raise bad("n_channels_per_combination must be >= 1")
+    if p.channel_indices.shape[0] != int(p.n_channels_per_combination.sum()):
+        raise bad("channel_indices length does not match n_channels_per_combination")
+    if np.any(p.channel_indices < 0) or np.any(p.channel_indices >= p.n_channels):
+        raise bad(f"channel_indices must lie in [0, {p.n_channels})")
+    if p.biases.shape[0] != 84 * int(p.n_features_per_dilation.sum()):
+        raise bad("biases length does not match n_features_per_dilation")
+    if not np.all(np.isfinite(p.biases)):
+        raise bad("biases must be finite")
+
+
+def _make_plan(p: MiniRocketParams) -> np.ndarray:
+    """(n_combinations, 7) int64: channel range, dilation, kernel, feature range, mode."""
+    n_comb = p.n_channels_per_combination.shape[0]
+    plan = np.zeros((n_comb, 7), dtype=np.int64)
+    ch = np.concatenate([[0], np.cumsum(p.n_channels_per_combination, dtype=np.int64)])
+    f0 = 0
+    for j in range(p.n_dilations):
+        nf = int(p.n_features_per_dilation[j])
+        for k in range(84):
+            c = 84 * j + k
+            # aeon: features of (dilation j, kernel k) use only the unpadded interior
+            # when (j + k) is odd.
+            plan[c] = (ch[c], ch[c + 1], p.dilations[j], k, f0, nf, (j + k) % 2)
+            f0 += nf
+    return plan
+
+
+def fit_minirocket(
+    windows: np.ndarray, n_kernels: int = 2000, *, seed: int, max_dilations_per_kernel: int = 32
+) -> MiniRocketParams:
+    """Fit aeon's MiniRocket on training windows and return its parameters.
+
+    Parameters
+    ----------
+    windows : (n, C, L) array
+        Training windows (aeon's layout), finite.
+    n_kernels : int
+        aeon's ``n_kernels``; rounded down to a multiple of 84 (2,000 gives 1,932).
+    seed : int
+        aeon's ``random_state``.
+    max_dilations_per_kernel : int
+        aeon's parameter of the same name.
+
+    Notes
+    -----
+    aeon seeds numpy's global generator with ``seed``; the global state is saved and
+    restored around the fit so that callers' global state is untouched.
+    """
+    from aeon.transformations.collection.convolution_based import MiniRocket
+
+    x = np.asarray(windows)
+    if x.ndim != 3 or x.shape[0] < 1:
+        raise ValueError(f"expected windows of shape (n, C, L), got {x.shape}")
+    if x.shape[2] < 9:
+        raise ValueError(f"window length must be >= 9, got {x.shape[2]}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError("training windows contain non-finite values")
+    state = np.random.get_state()  # noqa: NPY002 (aeon seeds the global generator)
+    try:
+        mr = MiniRocket(
+            n_kernels=int(n_kernels),
+            max_dilations_per_kernel=max_dilations_per_kernel,
+            random_state=int(seed),
+        )
+        mr.fit(x.astype(np.float32))
+    finally:
+        np.random.set_state(state)  # noqa: NPY002
+    n_cpc, chans, dil, nfpd, biases = mr.parameters
+    return MiniRocketParams(
+        window=int(x.shape[2]),
+        n_channels=int(x.shape[1]),
+        n_channels_per_combination=np.ascontiguousarray(n_cpc, dtype=np.int32),
+        channel_indices=np.ascontiguousarray(chans, dtype=np.int32),
+        dilations=np.ascontiguousarray(dil, dtype=np.int32),
+        n_features_per_dilation=np.ascontiguousarray(nfpd, dtype=np.int32),
+        biases=np.ascontiguousarray(biases, dtype=np.float32),
+    )
+
+
+def _as_series(params: MiniRocketParams, x: np.ndarray) -> np.ndarray:
+    a = np.asarray(x)
+    if a.ndim != 2 or a.shape[1] != params.n_channels:
+        raise ValueError(f"expected a series of shape (T, {params.n_channels}), got {a.shape}")
+    a = np.ascontiguousarray(a, dtype=np.float32)
+    if not np.all(np.isfinite(a)):
+        raise ValueError("series contains non-finite values (scale and fill it first)")
+    return a
+
+
+def transform_at_ends(
+    params: MiniRocketParams, x: np.ndarray, ends: Sequence[int] | np.ndarray
+) -> np.ndarray:
+    """Features of the windows ``x[e - L + 1 : e + 1]`` for each end ``e``.
+
+    Parameters
+    ----------
+    params : MiniRocketParams
+    x : (T, C) array
+        Finite series (cast to float32, as aeon does).
+    ends : sequence of int
+        Window end steps, each in ``[L - 1, T)``.
+
+    Returns
+    -------
+    (len(ends), n_features) float32
+        Equal to aeon's ``transform`` of the stacked windows (see the module notes).
+    """
+    a = _as_series(params, x)
+    e = np.ascontiguousarray(ends, dtype=np.int64).reshape(-1)
+    L = params.window
+    if e.size and (e.min() < L - 1 or e.max() >= a.shape[0]):
+        raise ValueError(
+            f"window ends must lie in [{L - 1}, {a.shape[0]}), got {e.min()}..{e.max()}"
+        )
+    return _features_at_ends(a, e, L, params._plan, params.channel_indices, _WEIGHTS, params.biases)
+
+
+def transform_windows(params: MiniRocketParams, windows: np.ndarray) -> np.ndarray:
+    """Features of windows in aeon's (n, C, L) layout (a drop-in for aeon's transform)."""
+    w = np.asarray(windows)
+    L = params.window
+    if w.ndim != 3 or w.shape[1:] != (params.n_channels, L):
+        raise ValueError(f"expected windows of shape (n, {params.n_channels}, {L}), got {w.shape}")
+    series = np.ascontiguousarray(np.transpose(w, (0, 2, 1))).reshape(-1, params.n_channels)
+    return transform_at_ends(params, series, np.arange(w.shape[0]) * L + L - 1)
+
+
+def transform_series(
+    params: MiniRocketParams, x: np.ndarray, stride: int = 1, first_end: int | None = None
+) -> np.ndarray:
+    """Features at window ends ``first_end, first_end + stride, ...`` of a long series.
+
+    One pass over the series: with a small stride the streaming recursion is used
+    (each step's work is O(combinations)), with a large one each window is computed
+    from scratch. Both give the same bits as :class:`MiniRocketStream`.
+
+    Parameters
+    ----------
+    params : MiniRocketParams
+    x : (T, C) array
+        Finite series.
+    stride : int
+        Distance between consecutive window ends, >= 1.
+    first_end : int, optional
+        First window end; default ``L - 1`` (the first full window).
+
+    Returns
+    -------
+    (n, n_features) float32, row i for the window ending at ``first_end + i * stride``.
+    """
+    a = _as_series(params, x)
+    L = params.window
+    first = L - 1 if first_end is None else int(first_end)
+    if int(stride) != stride or stride < 1:
+        raise ValueError(f"stride must be an integer >= 1, got {stride}")
+    if first < L - 1:
+        raise ValueError(f"first_end must be >= {L - 1}, got {first}")
+    if first >= a.shape[0]:
+        return np.zeros((0, params.n_features), dtype=np.float32)
+    if stride >= _SCRATCH_STRIDE:
+        return transform_at_ends(params, a, np.arange(first, a.shape[0], int(stride)))
+    return _features_series(
+        a, first, int(stride), L, params._plan, params.channel_indices, _WEIGHTS, params.biases
+    )
+
+
+class MiniRocketStream:
+    """Streaming MiniRocket: one sample in, the newest window's features out.
+
+    The caller scales and fills the sample first (see :class:`models.student.Student`,
+    whose stream does). Memory: (combinations x 3L) float64.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> x = np.random.default_rng(1).normal(size=(40, 2))
+    >>> p = fit_minirocket(stack_windows(x, np.array([19, 39]), 20), 84, seed=1)
+    >>> s = p.stream()
+    >>> out = [s.push(r) for r in x]  # the same array each time, updated in place
+    >>> bool(np.array_equal(out[-1], transform_series(p, x)[-1]))
+    True
+    """
+
+    def __init__(self, params: MiniRocketParams):
+        self.params = params
+        n_comb = params._plan.shape[0]
+        L = params.window
+        self._y = np.zeros((n_comb, 2 * L))
+        self._v = np.zeros((n_comb, L))
+        self._counts = np.zeros(params.n_features, dtype=np.int64)
+        self._denom = _denoms(params._plan, L, params.n_features)
+        self._t = np.zeros(1, dtype=np.int64)
+        self._out = np.zeros(params.n_features, dtype=np.float32)
+        self._x = np.zeros(params.n_channels, dtype=np.float32)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every sample pushed so far."""
+        self._t[0] = -1
+
+    @property
+    def n_seen(self) -> int:
+        """Samples pushed since the last reset."""
+        return int(self._t[0]) + 1
+
+    def push(self, sample: np.ndarray) -> np.ndarray | None:
+        """Add one sample (C,) (finite); return the newest window's features or None.
+
+        Returns None until L samples have been pushed. The returned array is reused
+        by the next call: copy it to keep it.
+        """
+        x = self._x
+        x[:] = sample
+        if not np.isfinite(x).all():
+            raise ValueError("sample contains non-finite values (scale and fill it first)")
+        p = self.params
+        ready = _stream_push(
+            x,
+            p.window,
+            p._plan,
+            p.channel_indices,
+            _WEIGHTS,
+            p.biases,
+            self._y,
+            self._v,
+            self._counts,
+            self._denom,
+            self._t,
+            self._out,
+        )
+        return self._out if ready else None
+
+
+# ----------------------------------------------------------------------------- kernels
+# Every convolution value is computed by _taps from a row of combination sums,
+# in one order, so that all entry points produce the same bits. The stream keeps the
+# sums in a doubled ring (step tau at tau % L and tau % L + L) so that a window is a
+# contiguous slice ``base .. base + L`` with ``base = start % L``: no modulo per tap.
+
+
+@njit(cache=True, inline="always")
+def _taps(yrow, base, i, d, w, m_lo, m_hi):
+    """Sum of taps m_lo..m_hi at window position i; ``yrow[base + j]`` is sample j."""
+    v = 0.0
+    j = base + i + (m_lo - 4) * d
+    for m in range(m_lo, m_hi + 1):
+        v += w[m] * yrow[j]
+        j += d
+    return v
+
+
+@njit(cache=True, inline="always")
+def _count(counts, biases, f0, nf, v, delta):
+    # Branch-free: about half of these comparisons would be mispredicted.
+    for f in range(f0, f0 + nf):
+        counts[f] += delta * np.int64(v > biases[f])
+
+
+@njit(cache=True, inline="always")
+def _combo_sum(row, chans, c0, c1):
+    s = 0.0
+    for q in range(c0, c1):
+        s += np.float64(row[chans[q]])
+    return s
+
+
+@njit(cache=True)
+def _window_from_scratch(x, start, L, plan, chans, weights, biases, ybuf, vbuf, counts):
+    """Fill the stream state (rings, counts) for the window ``x[start : start + L]``."""
+    counts[:] = 0
+    base = start % L
+    for c in range(plan.shape[0]):
+        c0, c1, d, k, f0, nf, interior = (
+            plan[c, 0],
+            plan[c, 1],
+            plan[c, 2],
+            plan[c, 3],
+            plan[c, 4],
+            plan[c, 5],
+            plan[c, 6],
+        )
+        yrow = ybuf[c]
+        for i in range(L):
+            s = _combo_sum(x[start + i], chans, c0, c1)
+            j = base + i
+            yrow[j] = s
+            yrow[j - L if j >= L else j + L] = s
+        _window_values(yrow, base, vbuf[c], d, weights[k], L, interior, counts, biases, f0, nf)
+
+
+@njit(cache=True, inline="always")
+def _window_values(yrow, base, vrow, d, w, L, interior, counts, biases, f0, nf):
+    """All L values of one combination's window into ``vrow`` (by step mod L), counted.
+
+    Loops run tap-outer, position-inner (vectorisable); each position still adds its
+    taps in increasing order from 0.0, exactly as :func:`_taps` does.
+    """
+    split = L - base  # window positions i < split sit at vrow[base + i], the rest wrap
+    for i in range(L):
+        vrow[i] = 0.0
+    for m in range(9):
+        off = (m - 4) * d
+        lo = -off if off < 0 else 0
+        hi = L - off if off > 0 else L
+        wm = w[m]
+        for i in range(lo, min(hi, split)):
+            vrow[base + i] += wm * yrow[base + i + off]
+        for i in range(max(lo, split), hi):
+            vrow[base + i - L] += wm * yrow[base + i + off]
+    lo = 4 * d if interior else 0
+    hi = L - 4 * d if interior else L
+    for f in range(f0, f0 + nf):
+        b = biases[f]
+        n = 0
+        for i in range(lo, min(hi, split)):
+            n += np.int64(vrow[base + i] > b)
+        for i in range(max(lo, split), hi):
+            n += np.int64(vrow[base + i - L] > b)
+        counts[f] += n
+
+
+@njit(cache=True)
+def _denoms(plan, L, nfeat):
+    den = np.zeros(nfeat)
+    for c in range(plan.shape[0]):
+        for f in range(plan[c, 4], plan[c, 4] + plan[c, 5]):
+            den[f] = L - 8 * plan[c, 2] if plan[c, 6] else L
+    return den
+
+
+@njit(cache=True)
+def _features_at_ends(x, ends, L, plan, chans, weights, biases):
+    n_comb = plan.shape[0]
+    nfeat = biases.shape[0]
+    out = np.zeros((ends.shape[0], nfeat), dtype=np.float32)
+    ybuf = np.zeros((n_comb, 2 * L))
+    vbuf = np.zeros((n_comb, L))
+    counts = np.zeros(nfeat, dtype=np.int64)
+    den = _denoms(plan, L, nfeat)
+    for n in range(ends.shape[0]):
+        _window_from_scratch(
+            x, ends[n] - L + 1, L, plan, chans, weights, biases, ybuf, vbuf, counts
+        )
+        for f in range(nfeat):
+            out[n, f] = counts[f] / den[f]
+    return out
+
+
+@njit(cache=True)
+def _step(x_new, t, L, plan, chans, weights, biases, ybuf, vbuf, counts):
+    """Advance the rings and counts from the window ending at t - 1 to the one at t."""
+    s = t - L + 1  # new window start; the old one started at s - 1
+    base = s % L
+    slot = t % L  # the leaving step s - 1 and the new step t share this slot
+    for c in range(plan.shape[0]):
+        c0, c1, d, k, f0, nf, interior = (
+            plan[c, 0],
+            plan[c, 1],
+            plan[c, 2],
+            plan[c, 3],
+            plan[c, 4],
+            plan[c, 5],
+            plan[c, 6],
+        )
+        yrow = ybuf[c]
+        vrow = vbuf[c]
+        w = weights[k]
+        if not interior:
+            _count(counts, biases, f0, nf, vrow[slot], -1)
+        ysum = _combo_sum(x_new, chans, c0, c1)
+        yrow[slot] = ysum
+        yrow[slot + L] = ysum
+        # Positions whose taps change: one leaves at j*d-1 (left taps from 5-j on),
+        # one enters at L-1-j*d (right taps up to 4+j), j = 1..4.
+        for j in range(1, 5):
+            for side in range(2):
+                if side == 0:
+                    i = j * d - 1
+                    m_lo, m_hi = 5 - j, 8
+                else:
+                    i = L - 1 - j * d
+                    m_lo, m_hi = 0, 4 + j
+                jj = base + i
+                if jj >= L:
+                    jj -= L
+                old = vrow[jj]
+                new = _taps(yrow, base, i, d, w, m_lo, m_hi)
+                vrow[jj] = new
+                if interior:
+                    # Interior is [4d, L-4d): membership changes only at i = 4d-1
+                    # (leaves) and i = L-1-4d (enters); the old position was i + 1.
+                    if j == 4:
+                        if side == 0:
+                            _count(counts, biases, f0, nf, old, -1)
+                        else:
+                            _count(counts, biases, f0, nf, new, 1)
+                else:
+                    _count(counts, biases, f0, nf, old, -1)
+                    _count(counts, biases, f0, nf, new, 1)
+        v = _taps(yrow, base, L - 1, d, w, 0, 4)
+        vrow[slot] = v
+        if not interior:
+            _count(counts, biases, f0, nf, v, 1)
+
+
+@njit(cache=True)
+def _stream_push(x_new, L, plan, chans, weights, biases, ybuf, vbuf, counts, den, tstate, out):
+    t = tstate[0] + 1
+    tstate[0] = t
+    if t < L - 1:
+        # Not a full window yet: only keep the combination sums (window start 0).
+        for c in range(plan.shape[0]):
+            s = _combo_sum(x_new, chans, plan[c, 0], plan[c, 1])
+            ybuf[c, t] = s
+            ybuf[c, t + L] = s
+        return False
+    if t == L - 1:
+        _first_window(x_new, L, plan, chans, weights, biases, ybuf, vbuf, counts)
+    else:
+        _step(x_new, t, L, plan, chans, weights, biases, ybuf, vbuf, counts)
+    for f in range(out.shape[0]):
+        out[f] = counts[f] / den[f]
+    return True
+
+
+@njit(cache=True)
+def _first_window(x_new, L, plan, chans, weights, biases, ybuf, vbuf, counts):
+    """Complete the first window (start 0) from the stored sums plus the new sample."""
+    counts[:] = 0
+    for c in range(plan.shape[0]):
+        s = _combo_sum(x_new, chans, plan[c, 0], plan[c, 1])
+        ybuf[c, L - 1] = s
+        ybuf[c, 2 * L - 1] = s
+        d, k, f0, nf, interior = plan[c, 2], plan[c, 3], plan[c, 4], plan[c, 5], plan[c, 6]
+        _window_values(ybuf[c], 0, vbuf[c], d, weights[k], L, interior, counts, biases, f0, nf)
+
+
+@njit(cache=True)
+def _features_series(x, first, stride, L, plan, chans, weights, biases):
+    n_comb = plan.shape[0]
+    nfeat = biases.shape[0]
+    T = x.shape[0]
+    n_out = (T - 1 - first) // stride + 1
+    out = np.zeros((n_out, nfeat), dtype=np.float32)
+    ybuf = np.zeros((n_comb, 2 * L))
+    vbuf = np.zeros((n_comb, L))
+    counts = np.zeros(nfeat, dtype=np.int64)
+    den = _denoms(plan, L, nfeat)
+    _window_from_scratch(x, first - L + 1, L, plan, chans, weights, biases, ybuf, vbuf, counts)
+    n = 0
+    for t in range(first, T):
+        if t > first:
+            _step(x[t], t, L, plan, chans, weights, biases, ybuf, vbuf, counts)
+        if (t - first) % stride == 0:
+            for f in range(nfeat):
+                out[n, f] = counts[f] / den[f]
+            n += 1
+    return out

@@ -1,0 +1,326 @@
+"""The Student's head: recursive least squares with forgetting, kept bounded.
+
+DESIGN.md section 3, step 6. For features x (k,) and a target y, one update is
+exactly::
+
+    e     = y - x^T w                  (a priori error)
+    g     = P x / (lam + x^T P x)
+    w     = w + g e
+    P     = (P - g x^T P) / lam
+
+followed by the two documented additions below. ``predict(x) = x^T w`` and
+``uncertainty(x) = sigma2 * x^T P x``.
+
+Noise variance ``sigma2``: after each update, with the a posteriori error
+``r = y - x^T w`` (w already updated), ``sigma2 = beta * sigma2 + (1 - beta) * r**2``
+(an exponentially weighted mean of squared a posteriori errors, factor ``beta``;
+it starts from the ridge's training residual variance, see :mod:`models.student`).
+
+Boundedness (the remedy). With lam < 1 and features that do not excite every
+direction, ``P`` grows by 1/lam per update in the directions never seen, without
+bound. After each update we regularise towards the prior::
+
+    P = (1 - eta) * P + eta * p0 * I,   eta = kappa * (1 - lam) / (kappa - lam)
+
+where ``p0`` is the prior variance (``1 / alpha`` of the ridge, the value the
+initial ``P`` has in directions the training data never excited) and ``kappa > 1``
+is how far above the prior an unexcited direction may grow. ``eta`` is chosen so
+that ``kappa * p0`` is the fixed point of the growth, hence, whenever the initial
+``P <= kappa * p0 * I`` (true for a ridge initialisation), for ever after::
+
+    eta * p0 * I  <=  P  <=  kappa * p0 * I
+
+so P stays symmetric positive definite with condition number at most
+``(kappa - lam) / (1 - lam)`` (about 900 at the defaults) and trace at most
+``k * kappa * p0``. Directions that updates excite keep a small P (familiar
+windows stay certain); the others rise towards ``kappa * p0`` (novel windows stay
+uncertain). ``kappa=None`` disables the remedy (plain RLS, eta = 0).
+
+Cost. ``P`` is kept as ``c * Q`` with only the upper triangle of ``Q`` maintained:
+one update is one ``dsymv`` (Q x), one ``dsyr`` (rank-one on the upper triangle),
+and O(k) work (the 1/lam and the pull towards the prior only change the scalar
+``c`` and the diagonal); ``c`` is folded into ``Q`` when it leaves [1e-8, 1e8].
+
+Examples
+--------
+>>> import numpy as np
+>>> h = RLSHead(np.zeros(2), np.eye(2), lam=0.99, sigma2=1.0, beta=0.9)
+>>> h.update(np.array([1.0, 0.0]), 2.0)
+>>> round(h.predict(np.array([1.0, 0.0])), 4), h.is_bounded
+(1.005, True)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import blas
+
+__all__ = ["RLSHead", "rls_update_numpy"]
+
+_FOLD_LO, _FOLD_HI = 1e-8, 1e8
+
+
+class _hybridmethod:
+    """A method that receives the instance when called on one, else the class."""
+
+    def __init__(self, func):
+        self.func = func
+        self.__doc__ = func.__doc__
+
+    def __get__(self, obj, objtype=None):
+        owner = objtype if obj is None else obj
+        return lambda *args, **kwargs: self.func(owner, *args, **kwargs)
+
+
+class RLSHead:
+    """Linear head with an RLS update (see the module notes for the equations).
+
+    Parameters
+    ----------
+    w : (k,) array
+        Initial weights.
+    P : (k, k) array
+        Initial inverse information matrix, symmetric positive definite.
+    lam : float
+        Forgetting factor in (0, 1].
+    sigma2 : float
+        Initial noise variance (>= 0).
+    beta : float
+        EWMA factor of ``sigma2`` in [0, 1).
+    p0 : float, optional
+        Prior variance for the remedy; default the largest diagonal entry of ``P``.
+    kappa : float or None
+        Growth bound of the remedy (> 1); None disables it.
+    """
+
+    def __init__(
+        self,
+        w: np.ndarray,
+        P: np.ndarray,
+        lam: float = 0.99,
+        sigma2: float = 1.0,
+        beta: float = 0.99,
+        *,
+        p0: float | None = None,
+        kappa: float | None = 10.0,
+    ):
+        w = np.array(w, dtype=np.float64).reshape(-1)
+        P = np.asarray(P, dtype=np.float64)
+        k = w.shape[0]
+        if P.shape != (k, k):
+            raise ValueError(f"P must have shape ({k}, {k}) to match w, got {P.shape}")
+        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(P))):
+            raise ValueError("w and P must be finite")
+        if not 0.0 < lam <= 1.0:
+            raise ValueError(f"lam must lie in (0, 1], got {lam}")
+        if not 0.0 <= beta < 1.0:
+            raise ValueError(f"beta must lie in [0, 1), got {beta}")
+        if not (np.isfinite(sigma2) and sigma2 >= 0.0):
+            raise ValueError(f"sigma2 must be finite and >= 0, got {sigma2}")
+        if kappa is not None and not kappa > 1.0:
+            raise ValueError(f"kappa must be > 1 (or None), got {kappa}")
+        p0 = float(np.max(np.diag(P))) if p0 is None else float(p0)
+        if not (np.isfinite(p0) and p0 > 0.0):
+            raise ValueError(f"p0 must be finite and > 0, got {p0}")
+        self.w = w
+        # Upper triangle in column-major order: what dsymv/dsyr read in place.
+        self._Q = np.asfortranarray(P).copy(order="F")
+        self._diag = self._Q.reshape(-1, order="F")[:: k + 1]  # a view
+        self._c = 1.0
+        self.lam = float(lam)
+        self.beta = float(beta)
+        self.sigma2 = float(sigma2)
+        self.p0 = p0
+        self.kappa = None if kappa is None else float(kappa)
+        self.n_updates = 0
+        self._P_full: np.ndarray | None = None
+
+    @classmethod
+    def from_prior(
+        cls,
+        k: int,
+        lam: float = 0.99,
+        *,
+        p0: float = 1.0,
+        sigma2: float = 1.0,
+        beta: float = 0.99,
+        kappa: float | None = 10.0,
+    ) -> RLSHead:
+        """A head knowing nothing yet: ``w = 0``, ``P = p0 * I``."""
+        if int(k) != k or k < 1:
+            raise ValueError(f"k must be an integer >= 1, got {k}")
+        return cls(np.zeros(int(k)), p0 * np.eye(int(k)), lam, sigma2, beta, p0=p0, kappa=kappa)
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def k(self) -> int:
+        """Number of features."""
+        return self.w.shape[0]
+
+    @property
+    def eta(self) -> float:
+        """Weight of the pull towards the prior per update (0 when disabled)."""
+        if self.kappa is None:
+            return 0.0
+        return self.kappa * (1.0 - self.lam) / (self.kappa - self.lam)
+
+    @property
+    def P(self) -> np.ndarray:
+        """The current P, full and symmetric (k, k), read-only.
+
+        Built once after each update (O(k^2)) and cached, so batch evaluation of
+        frozen steps may read it as often as it likes.
+        """
+        if self._P_full is None:
+            up = np.triu(self._Q)
+            P = self._c * (up + np.triu(up, 1).T)
+            P.flags.writeable = False
+            self._P_full = P
+        return self._P_full
+
+    @property
+    def trace(self) -> float:
+        """trace(P), in O(k)."""
+        return float(self._c * np.trace(self._Q))
+
+    @property
+    def bounds(self) -> tuple[float, float] | None:
+        """(lower, upper) eigenvalue bounds the remedy guarantees, or None if disabled."""
+        if self.kappa is None:
+            return None
+        return self.eta * self.p0, self.kappa * self.p0
+
+    @property
+    def is_bounded(self) -> bool:
+        """Whether the bounded-forgetting remedy is on."""
+        return self.kappa is not None
+
+    # ------------------------------------------------------------------ inference
+    def _vec(self, x: np.ndarray) -> np.ndarray:
+        v = np.ascontiguousarray(x, dtype=np.float64).reshape(-1)
+        if v.shape[0] != self.k:
+            raise ValueError(f"expected {self.k} features, got {v.shape[0]}")
+        return v
+
+    def predict(self, x: np.ndarray) -> float:
+        """Score ``x^T w`` of one feature vector."""
+        return float(self._vec(x) @ self.w)
+
+    def uncertainty(self, x: np.ndarray) -> float:
+        """``sigma2 * x^T P x`` of one feature vector (one dsymv)."""
+        v = self._vec(x)
+        u = blas.dsymv(1.0, self._Q, v, lower=0)
+        return float(self.sigma2 * self._c * (v @ u))
+
+    def predict_many(self, X: np.ndarray) -> np.ndarray:
+        """Scores of a (n, k) batch."""
+        return np.asarray(X, dtype=np.float64) @ self.w
+
+    def uncertainty_many(self, X: np.ndarray) -> np.ndarray:
+        """Uncertainties of a (n, k) batch with the current state (one matrix product)."""
+        X = np.asarray(X, dtype=np.float64)
+        if X.ndim != 2 or X.shape[1] != self.k:
+            raise ValueError(f"expected a (n, {self.k}) batch, got {X.shape}")
+        return self.sigma2 * np.einsum("ij,ij->i", X @ self.P, X)
+
+    # ------------------------------------------------------------------ update
+    def update(self, x: np.ndarray, y: float) -> None:
+        """One RLS step towards target ``y`` for features ``x`` (module notes)."""
+        v = self._vec(x)
+        y = float(y)
+        if not (np.isfinite(y) and np.all(np.isfinite(v))):
+            raise ValueError("update needs finite features and target")
+        Q, c, lam = self._Q, self._c, self.lam
+        self._P_full = None
+        u = blas.dsymv(1.0, Q, v, lower=0)  # Q x; P x = c u
+        den = lam + c * float(v @ u)
+        e = y - float(v @ self.w)
+        self.w += (c * e / den) * u
+        # P - P x x^T P / den = c (Q - (c / den) u u^T); then / lam and the pull.
+        blas.dsyr(-c / den, u, lower=0, a=Q, overwrite_a=1)
+        eta = self.eta
+        c *= (1.0 - eta) / lam
+        if eta > 0.0:
+            self._diag += eta * self.p0 / c
+        self._c = c
+        if not _FOLD_LO <= c <= _FOLD_HI:
+            self._fold()
+        r = y - float(v @ self.w)
+        self.sigma2 = self.beta * self.sigma2 + (1.0 - self.beta) * r * r
+        self.n_updates += 1
+
+    def _fold(self) -> None:
+        """Multiply c into Q (rare: when c leaves [1e-8, 1e8], or before saving)."""
+        if self._c != 1.0:
+            self._Q *= self._c
+            self._c = 1.0
+
+    # ------------------------------------------------------------------ storage
+    def to_arrays(self, prefix: str = "rls.") -> dict[str, np.ndarray]:
+        """Arrays that restore this head exactly (P full and symmetric, float64).
+
+        The internal scale is folded first, so the saved head and this one carry the
+        same state bit for bit from here on.
+        """
+        self._fold()
+        up = np.triu(self._Q)
+        P = up + np.triu(up, 1).T
+        return {
+            prefix + "w": self.w.copy(),
+            prefix + "P": np.ascontiguousarray(P),
+            prefix + "scalars": np.array(
+                [
+                    self.lam,
+                    self.sigma2,
+                    self.beta,
+                    self.p0,
+                    np.nan if self.kappa is None else self.kappa,
+                    float(self.n_updates),
+                ],
+                dtype=np.float64,
+            ),
+        }
+
+    @_hybridmethod
+    def from_arrays(owner, arrays: dict[str, np.ndarray], prefix: str = "rls.") -> RLSHead:
+        """Restore from :meth:`to_arrays` output; raises ValueError on bad content.
+
+        ``RLSHead.from_arrays(d)`` returns a new head; ``head.from_arrays(d)`` restores
+        ``head`` itself in place (and returns it), which is how a checkpoint is
+        resumed while other objects hold the head.
+        """
+        for name, ndim in (("w", 1), ("P", 2), ("scalars", 1)):
+            key = prefix + name
+            if key not in arrays:
+                raise ValueError(f"missing array {key!r}")
+            a = np.asarray(arrays[key])
+            if a.dtype != np.float64 or a.ndim != ndim:
+                raise ValueError(f"array {key!r} must be {ndim}-D float64")
+        w = np.asarray(arrays[prefix + "w"])
+        P = np.asarray(arrays[prefix + "P"])
+        s = np.asarray(arrays[prefix + "scalars"])
+        if s.shape != (6,):
+            raise ValueError(f"array {prefix + 'scalars'!r} must hold 6 values")
+        if P.shape != (w.shape[0], w.shape[0]):
+            raise ValueError(
+                f"array {prefix + 'P'!r} has shape {P.shape}, expected {(w.shape[0],) * 2}"
+            )
+        lam, sigma2, beta, p0, kappa, n = (float(v) for v in s)
+        head = RLSHead(w, P, lam, sigma2, beta, p0=p0, kappa=None if np.isnan(kappa) else kappa)
+        head.n_updates = int(n)
+        if isinstance(owner, RLSHead):
+            owner.__dict__.update(head.__dict__)
+            return owner
+        return head
+
+
+def rls_update_numpy(w: np.ndarray, P: np.ndarray, x: np.ndarray, y: float, lam: float) -> None:
+    """The plain update on a full P, in place: the reference and the speed baseline.
+
+    Exactly DESIGN.md's equations, ``P -= outer(g, P x); P /= lam``, no remedy.
+    """
+    Px = P @ x
+    g = Px / (lam + float(x @ Px))
+    w += g * (float(y) - float(x @ w))
+    P -= np.outer(g, Px)
+    P /= lam
