@@ -1,0 +1,114 @@
+"""``faultbed inspect`` and ``faultbed plot`` on a real recording and on bad files."""
+
+from __future__ import annotations
+
+import pytest
+
+from detector.cli import main
+from scenarios.mission import MissionSpec, simulate
+
+
+class Window:
+    name, kind = "drain-1", "power_drain"
+
+    def intensity(self, t):
+        return 1.0 if 3.0 <= t < 5.0 else 0.0
+
+    def apply(self, effects, level):
+        effects.parasitic_conductance = 0.3
+
+    def window(self):
+        return {
+            "name": self.name,
+            "kind": self.kind,
+            "start": 3.0,
+            "end": 5.0,
+            "profile": "abrupt",
+            "conductance": 0.3,
+        }
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    rec = simulate(MissionSpec(duration_s=8.0), 3, faults=[Window()], scenario={"name": "cli"})
+    return rec.write(tmp_path_factory.mktemp("rec") / "m.parquet")
+
+
+def run(capsys, *args):
+    """Run the CLI entry point; returns (exit code, stdout, stderr)."""
+    try:
+        main(list(args))
+        code = 0
+    except SystemExit as exc:
+        code = exc.code
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_inspect_prints_metadata_channels_and_faults(recording, capsys):
+    code, out, _ = run(capsys, "inspect", str(recording))
+    assert code == 0
+    assert "seed 3" in out and "scenario   cli" in out
+    assert "samples    400 at 50 Hz" in out
+    assert "drain-1  kind power_drain  3 s -> 5 s  profile abrupt" in out
+    assert "conductance" in out
+    line = next(x for x in out.splitlines() if x.strip().startswith("battery.voltage"))
+    assert " V " in line and "battery terminal voltage" in line
+    assert "labelled   100 samples faulty" in out
+
+
+def test_inspect_json_is_the_metadata(recording, capsys):
+    import json
+
+    code, out, _ = run(capsys, "inspect", "--json", str(recording))
+    assert code == 0
+    assert json.loads(out)["faults"][0]["name"] == "drain-1"
+
+
+def test_inspect_and_plot_refuse_foreign_files(tmp_path, capsys):
+    bad = tmp_path / "notes.parquet"
+    bad.write_text("hello")
+    for verb in ("inspect", "plot"):
+        code, _, err = run(capsys, verb, str(bad))
+        assert code == 2
+        assert err.startswith("faultbed: error:") and "notes.parquet" in err
+        assert len(err.strip().splitlines()) == 1
+    code, _, err = run(capsys, "inspect", str(tmp_path / "absent.parquet"))
+    assert code == 2 and "absent.parquet" in err
+
+
+def test_plot_writes_a_png_beside_the_file(recording, capsys):
+    code, out, _ = run(capsys, "plot", "--quiet", str(recording))
+    png = recording.with_suffix(".png")
+    assert code == 0 and out.strip() == str(png)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+
+
+def test_plot_channel_globs_and_out(recording, tmp_path, capsys):
+    out_png = tmp_path / "few.png"
+    code, _, _ = run(
+        capsys,
+        "plot",
+        "-q",
+        "--channels",
+        "battery.*,wheel.fl.*",
+        "--out",
+        str(out_png),
+        str(recording),
+    )
+    assert code == 0 and out_png.read_bytes()[:4] == b"\x89PNG"
+    code, _, err = run(capsys, "plot", "--channels", "lidar.*", str(recording))
+    assert code == 2 and "lidar.*" in err
+    code, _, err = run(capsys, "plot", "--out", str(tmp_path / "no" / "x.png"), str(recording))
+    assert code == 2 and "x.png" in err
+
+
+def test_fault_spans_and_groups():
+    import numpy as np
+
+    from detector.cli.plot import channel_groups, fault_spans
+
+    assert fault_spans(np.zeros(4), np.arange(4) * 0.02, 0.02) == []
+    groups = channel_groups(["gnss.east", "gnss.north", "gnss.fix", "gnss.sats", "gnss.cn0"])
+    assert groups["gnss position"] == ["gnss.east", "gnss.north"]
+    assert groups["gnss fix, sats"] == ["gnss.fix", "gnss.sats"]
