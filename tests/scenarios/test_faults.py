@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from fractions import Fraction
 
@@ -190,7 +191,7 @@ def test_every_kind_moves_its_own_hook_and_nothing_else():
     for kind, fields in hooks.items():
         e = _apply(kind, 1.0)
         changed = set()
-        for name in vars(neutral):
+        for name in (f.name for f in dataclasses.fields(Effects)):
             a, b = getattr(e, name), getattr(neutral, name)
             same = np.array_equal(a, b) if isinstance(b, np.ndarray) else a == b
             if not same:
