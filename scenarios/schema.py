@@ -410,21 +410,20 @@ def scenario_path(name_or_path: str | Path) -> Path:
     text = str(name_or_path)
     path = Path(text)
     looks_like_path = isinstance(name_or_path, Path) or "/" in text or text.endswith(".toml")
-    if path.is_file() and looks_like_path:
-        return path
-    if looks_like_path or path.exists():
-        if path.is_dir():
-            raise OSError(f"{path}: is a directory, expected a scenario .toml file")
-        if path.exists():
-            return path
+    if not looks_like_path:
+        builtin = LIBRARY / f"{text}.toml"
+        if _NAME_OR_STEM.match(text) and builtin.is_file():
+            return builtin
+        if not path.is_file():
+            raise ValueError(
+                f"unknown scenario {text!r}; built-in scenarios: "
+                f"{', '.join(list_scenarios())} (or give the path of a .toml file)"
+            )
+    if path.is_dir():
+        raise OSError(f"{path}: is a directory, expected a scenario .toml file")
+    if not path.exists():
         raise OSError(f"{path}: no such scenario file")
-    builtin = LIBRARY / f"{text}.toml"
-    if _NAME_OR_STEM.match(text) and builtin.is_file():
-        return builtin
-    raise ValueError(
-        f"unknown scenario {text!r}; built-in scenarios: {', '.join(list_scenarios())} "
-        "(or give the path of a .toml file)"
-    )
+    return path
 
 
 _NAME_OR_STEM = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_-]*$")
