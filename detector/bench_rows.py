@@ -95,23 +95,6 @@ def plan(quick: bool) -> BenchPlan:
     )
 
 
-def plain_rls_update(w: np.ndarray, P: np.ndarray, x: np.ndarray, y: float, lam: float) -> None:
-    """The textbook RLS step in plain numpy, in place: the benchmark's baseline.
-
-    Examples
-    --------
-    >>> w, P = np.zeros(2), np.eye(2)
-    >>> plain_rls_update(w, P, np.array([1.0, 0.0]), 1.0, 1.0)
-    >>> w.tolist(), P.round(3).tolist()
-    ([0.5, 0.0], [[0.5, 0.0], [0.0, 1.0]])
-    """
-    px = P @ x
-    g = px / (lam + x @ px)
-    w += g * (y - x @ w)
-    P -= np.outer(g, px)
-    P /= lam
-
-
 def make_row(name: str, ours: dict, **extra: Any) -> dict[str, Any]:
     row = {"name": name, **ours, **extra}
     base = extra.get("baseline")
@@ -122,7 +105,7 @@ def make_row(name: str, ours: dict, **extra: Any) -> dict[str, Any]:
 
 def bench_rls(p: BenchPlan, seed: int = 0) -> list[dict[str, Any]]:
     """Table 2: one RLS update, our head against the plain numpy formula, per k."""
-    from models.rls import RLSHead
+    from models.rls import RLSHead, rls_update_numpy
 
     rng = np.random.default_rng(seed)
     rows = []
@@ -141,7 +124,7 @@ def bench_rls(p: BenchPlan, seed: int = 0) -> list[dict[str, Any]]:
 
         def plain(w=w, P=P, xs=xs, ys=ys, i=i) -> None:
             j = i[0] = (i[0] + 1) % 64
-            plain_rls_update(w, P, xs[j], ys[j], 0.99)
+            rls_update_numpy(w, P, xs[j], ys[j], 0.99)
 
         base_reps = max(5, p.rls_repeats // (1 if k <= 2000 else 4))
         base = timing_stats(time_calls(plain, repeats=base_reps, warmup=2, max_seconds=8))
@@ -308,8 +291,10 @@ def _bench_student(L: int, k: int, c: int, seed: int, tmp: Path | None = None):
 
     x = _synthetic_series(20 * L, c, seed)
     y = np.tanh(x[:, 0])
-    cfg = StudentConfig(window=L, n_kernels=k, lam=0.99)
-    student = Student.fit_arrays([x], [y], [np.ones_like(y)], config=cfg, seed=seed)
+    cfg = StudentConfig(
+        window=L, n_kernels=k, lam=0.99, seed=seed, channels=tuple(f"c{i}" for i in range(c))
+    )
+    student = Student.fit([x], [y], [np.ones_like(y)], cfg)
     return student, x
 
 

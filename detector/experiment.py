@@ -210,3 +210,218 @@ def evaluate_methods(
         for m in missions
     ]
     return out
+
+
+@dataclass
+class Stream:
+    """The replayed stream: the test missions one after another, and their twins.
+
+    Attributes
+    ----------
+    data, twin : (T, C) float arrays
+        Channels of the faulty missions and of their fault-free twins, concatenated.
+    label : (T,) int8
+        Ground truth of the faulty stream.
+    missions : list of MissionSpan
+        Where each mission lies.
+    window : int
+        The VUS-PR window, chosen once on the faulty stream's first channel (TSB-AD's
+        ``find_length_rank`` rule) and used for every method and prefix.
+    channels : tuple of str
+    """
+
+    data: np.ndarray
+    twin: np.ndarray
+    label: np.ndarray
+    missions: list[MissionSpan]
+    window: int
+    channels: tuple[str, ...]
+
+    @classmethod
+    def from_recordings(
+        cls,
+        faulty: Sequence[Any],
+        twins: Sequence[Any],
+        names: Sequence[str],
+        faults: Sequence[str],
+    ) -> Stream:
+        """Concatenate recordings (``scenarios.recording.Recording``) in order.
+
+        Raises
+        ------
+        ValueError
+            When a twin does not match its mission's length or channels.
+        """
+        from detector.vus import find_window
+
+        if len(faulty) != len(twins) or not faulty:
+            raise ValueError(f"{len(faulty)} missions but {len(twins)} twins")
+        channels = tuple(faulty[0].channels)
+        spans, start = [], 0
+        for rec, tw, name, f in zip(faulty, twins, names, faults, strict=True):
+            if tuple(rec.channels) != channels or tuple(tw.channels) != channels:
+                raise ValueError(f"mission {name}: channels differ from the first mission's")
+            if tw.data.shape != rec.data.shape:
+                raise ValueError(
+                    f"mission {name}: twin has shape {tw.data.shape}, mission {rec.data.shape}"
+                )
+            if np.any(np.asarray(tw.label) != 0):
+                raise ValueError(f"mission {name}: its twin has fault labels")
+            spans.append(MissionSpan(name, start, start + rec.n_samples, f))
+            start += rec.n_samples
+        data = np.concatenate([r.data for r in faulty])
+        label = np.concatenate([np.asarray(r.label) for r in faulty]).astype(np.int8)
+        if not label.any():
+            raise ValueError("the replayed missions have no fault labels: nothing to detect")
+        return cls(
+            data=data,
+            twin=np.concatenate([r.data for r in twins]),
+            label=label,
+            missions=spans,
+            window=int(find_window(data)),
+            channels=channels,
+        )
+
+    @property
+    def n_steps(self) -> int:
+        """Length of the stream."""
+        return int(self.label.shape[0])
+
+    def summary(self) -> dict[str, Any]:
+        """JSON summary for the report."""
+        return {
+            "n_steps": self.n_steps,
+            "missions": [m.to_dict(self.label) for m in self.missions],
+            "anomaly_ratio": float(self.label.mean()),
+            "vus_window": self.window,
+            "channels": len(self.channels),
+        }
+
+
+def fill_warmup(score: np.ndarray) -> np.ndarray:
+    """Replace the warm-up NaN (no full window yet) by the first finite score.
+
+    A Student scores nothing before it has seen L samples; VUS-PR needs a value per
+    step, and the first real score is the neutral choice (it neither raises nor
+    lowers an alarm). An all-NaN score is an error.
+
+    Examples
+    --------
+    >>> fill_warmup(np.array([np.nan, np.nan, 2.0, 3.0])).tolist()
+    [2.0, 2.0, 2.0, 3.0]
+    """
+    s = np.array(score, dtype=np.float64)
+    ok = np.isfinite(s)
+    if not ok.any():
+        raise ValueError("no finite score at all (the stream is shorter than the window?)")
+    first = int(np.argmax(ok))
+    s[:first] = s[first]
+    if not np.isfinite(s).all():
+        raise ValueError(f"{int((~np.isfinite(s)).sum())} non-finite scores after the warm-up")
+    return s
+
+
+def _fresh(student: Any) -> Any:
+    """A shallow copy of a Student with its own copy of the head (replays update it)."""
+    import copy
+
+    from models.rls import RLSHead
+
+    s = copy.copy(student)
+    s.head = RLSHead.from_arrays(student.head.to_arrays())
+    return s
+
+
+def replay(
+    student: Any,
+    features: np.ndarray,
+    labels: np.ndarray,
+    strategy: str,
+    *,
+    tau: float = 0.01,
+    p: float = 0.01,
+    seed: int = 0,
+    operator: str = "oracle",
+) -> MethodRun:
+    """One method over a stream of precomputed features, from the Student's offline state.
+
+    The Student itself is not changed (the replay works on a copy of its head).
+    """
+    from detector.online import OnlineDetector
+    from detector.operators import make_operator
+
+    op = None if strategy == "none" else make_operator(operator, seed=seed)
+    det = OnlineDetector(_fresh(student), strategy, op, tau=tau, p=p, seed=seed)
+    r = det.replay(features, None if op is None else labels)
+    return MethodRun(fill_warmup(r.score), r.uncertainty, np.asarray(r.asked, dtype=bool))
+
+
+def replay_methods(
+    student: Any,
+    naive: Any,
+    feats: np.ndarray,
+    twin_feats: np.ndarray,
+    raw: np.ndarray,
+    twin_raw: np.ndarray,
+    label: np.ndarray,
+    teacher_scores: Mapping[str, np.ndarray],
+    *,
+    tau: float,
+    random_p: float,
+    seed: int,
+    operator: str = "oracle",
+) -> tuple[dict[str, MethodRun], dict[str, MethodRun]]:
+    """Every method on the faulty stream and on its twin.
+
+    On the twin the operator answers from the twin's ground truth (all nominal). The
+    random strategy draws from the same seed on both streams and for the naive RLS,
+    so they are asked at the same steps (the naive RLS's first ``L - 1`` raw feature
+    rows are masked to match the Student's warm-up).
+    """
+    zeros = np.zeros_like(label)
+    L = int(student.config.window)
+    raw, twin_raw = raw.copy(), twin_raw.copy()
+    raw[: L - 1] = np.nan
+    twin_raw[: L - 1] = np.nan
+    faulty: dict[str, MethodRun] = {}
+    twin: dict[str, MethodRun] = {}
+    faulty["teacher"] = MethodRun(np.asarray(teacher_scores["faulty"], float))
+    twin["teacher"] = MethodRun(np.asarray(teacher_scores["twin"], float))
+    kw = {"tau": tau, "p": random_p, "seed": seed, "operator": operator}
+    for key, strategy in (("static", "none"), ("uncertainty", "uncertainty"), ("random", "random")):
+        faulty[key] = replay(student, feats, label, strategy, **kw)
+        twin[key] = replay(student, twin_feats, zeros, strategy, **kw)
+    faulty["naive_rls"] = replay(naive, raw, label, "random", **kw)
+    twin["naive_rls"] = replay(naive, twin_raw, zeros, "random", **kw)
+    for runs in (faulty, twin):
+        for run in runs.values():
+            if run.asked.size == 0:
+                run.asked = np.zeros(label.size, dtype=bool)
+    return faulty, twin
+
+
+def tau_sweep(
+    student: Any,
+    feats: np.ndarray,
+    label: np.ndarray,
+    window: int,
+    taus: Sequence[float],
+    *,
+    seed: int,
+    operator: str = "oracle",
+) -> list[dict[str, Any]]:
+    """Final VUS-PR and interventions of uncertainty feedback for each tau, Pareto-flagged."""
+    rows = []
+    for t in taus:
+        run = replay(student, feats, label, "uncertainty", tau=t, seed=seed, operator=operator)
+        rows.append(
+            {
+                "tau": float(t),
+                "vus_pr": vus_pr(label, run.score, window),
+                "interventions": run.interventions,
+            }
+        )
+    flags = pareto_flags([r["vus_pr"] for r in rows], [r["interventions"] for r in rows])
+    for r, f in zip(rows, flags, strict=True):
+        r["pareto"] = f
+    return rows

@@ -1,0 +1,107 @@
+"""``faultbed bench``: the harness, the child-process memory probe and a tiny real run.
+
+No assertion here is about speed: only that each row is measured, well formed and
+written (timings depend on the machine and on what else runs on it).
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from detector.bench import MEASUREMENTS, render_markdown, run_bench
+from detector.bench_rows import BenchPlan
+from detector.benchtools import machine_info, run_child, time_calls, timing_stats
+
+TINY = BenchPlan(
+    quick=True,
+    n_channels=4,
+    student_windows=(20,),
+    student_kernels=84,
+    student_steps=40,
+    aeon_repeats=3,
+    rls_ks=(50, 100),
+    rls_repeats=5,
+    sim_seconds=1.0,
+    teacher_fit_budget_s=1.0,
+    teacher_steps=256,
+    teacher_repeats=1,
+    vus_points=3000,
+    vus_repeats=1,
+    memory_steps=40,
+)
+
+
+def test_timing_stats_and_calls():
+    s = timing_stats(np.array([0.001] * 99 + [0.1]))
+    assert s["median_ms"] == pytest.approx(1.0) and s["n"] == 100
+    assert s["p99_ms"] > s["median_ms"]
+    calls = []
+    out = time_calls(lambda: calls.append(1), repeats=7, warmup=2)
+    assert out.shape == (7,) and len(calls) == 9 and np.all(out >= 0)
+    with pytest.raises(ValueError, match="no samples"):
+        timing_stats(np.array([]))
+
+
+def test_child_reports_peak_memory_and_torch_import():
+    r = run_child("import numpy as np\nx = np.ones(10_000_000)\nRESULT = {'sum': float(x.sum())}")
+    assert r["sum"] == 1e7
+    assert r["peak_rss_mb"] > 70  # 80 MB array
+    assert r["torch_imported"] is False
+    with pytest.raises(RuntimeError, match="ZeroDivisionError"):
+        run_child("1 / 0")
+
+
+def test_machine_info_names_the_cpu_and_versions():
+    m = machine_info()
+    assert m["cpu"] and m["usable_cores"] >= 1
+    assert m["versions"]["numpy"] == np.__version__
+
+
+def test_tiny_bench_writes_well_formed_files(tmp_path):
+    out = tmp_path / "BENCHMARKS.md"
+    res = run_bench(out=out, command="faultbed bench --test", only=("rls", "vus"), bench_plan=TINY)
+    back = json.loads((tmp_path / "benchmarks.json").read_text())
+    assert back["command"] == "faultbed bench --test" and back["machine"]["cpu"]
+    rows = back["table2"]
+    assert [r["k"] for r in rows] == [50, 100], rows
+    for r in rows:
+        assert r["median_ms"] > 0 and r["p99_ms"] >= r["median_ms"] and r["ratio"] > 0
+        assert r["baseline"]["name"] == "plain numpy"
+    vus = back["other"][0]
+    assert vus["abs_diff"] < 1e-9 and vus["ratio"] > 0
+    text = out.read_text()
+    assert "Table 2" in text and "| 100 |" in text and "0.06" in text  # paper column
+    assert "TSB-AD" in text
+    assert res["seconds"] > 0
+
+
+def test_failed_row_says_why_and_the_rest_is_written(tmp_path):
+    bad = BenchPlan(**{**TINY.__dict__, "rls_ks": (-1,)})
+    res = run_bench(out=tmp_path / "B.md", command="x", only=("rls",), bench_plan=bad)
+    assert "error" in res["table2"][0]
+    assert "not measured" in (tmp_path / "B.md").read_text()
+
+
+def test_unknown_measurement_is_refused(tmp_path):
+    with pytest.raises(ValueError, match="unknown measurement 'gpu'"):
+        run_bench(out=tmp_path / "B.md", only=("gpu",), bench_plan=TINY)
+    assert set(MEASUREMENTS) >= {"rls", "student", "memory"}
+
+
+def test_render_markdown_handles_every_section():
+    res = {
+        "command": "c",
+        "date": "d",
+        "quick": True,
+        "seconds": 1.0,
+        "machine": machine_info(),
+        "table1": [{"name": "Student", "error": "boom"}],
+        "table2": [],
+        "other": [{"name": "sim", "summary": "150x", "target": ">= 100x", "met": True}],
+        "checks": [{"what": "sim", "met": True, "detail": "150x"}],
+    }
+    text = render_markdown(res)
+    assert "not measured: boom" in text and "150x" in text and "- sim: met" in text
