@@ -90,6 +90,21 @@ def test_overload_raises_motor_current_with_the_mass_ratio(twin, window):
     assert mean(rec, "battery.current", window) > mean(twin, "battery.current", window) + 1.0
 
 
+def test_overload_forward_centre_of_mass_loads_the_front_wheels(twin, window):
+    rec, _ = faulty("overload", mass_kg=35.0, com_offset_m=[0.2, 0.0, 0.0])
+
+    def front_rear(r):
+        front = abs_current(r, "fl", window) + abs_current(r, "fr", window)
+        return front / (abs_current(r, "rl", window) + abs_current(r, "rr", window))
+
+    # The front axle takes the load (and the turning scrub); the chassis pitches nose
+    # down (positive pitch) on the tyres' compliance.
+    assert front_rear(twin) == pytest.approx(1.0, abs=0.15)
+    assert front_rear(rec) > 1.5
+    pitch = mean(rec, "imu.orient.pitch", window) - mean(twin, "imu.orient.pitch", window)
+    assert pitch > 0.01
+
+
 def test_gnss_jamming_degrades_then_loses_the_fix(twin, window):
     # After the first GNSS update that sees the fault (5 Hz, 0.1 s latency).
     w = window & (twin.t >= START + 0.3)
