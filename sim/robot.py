@@ -64,11 +64,29 @@ def payload_inertia(mass: float) -> np.ndarray:
 
 
 def build_model(terrain: Terrain | None = None) -> mjcf.RootElement:
-    """The robot on a terrain heightfield (or on a flat plane without terrain)."""
+    """The robot, its four wheel contact planes and (for display) the terrain.
+
+    Each wheel collides only with its own plane (collision bit 1..4), a mocap body
+    that the simulator keeps tangent to the terrain under that wheel at every sample:
+    four sphere-plane contacts are exact for smooth terrain and far cheaper than
+    sphere-heightfield collisions. The heightfield (or a flat plane) has no collision.
+    """
     root = mjcf.from_path(str(XML_PATH))
+    for i, w in enumerate(WHEELS):
+        body = root.worldbody.add("body", name=f"ground_{w}", mocap=True)
+        body.add(
+            "geom",
+            name=f"ground_{w}_plane",
+            type="plane",
+            size=[0.4, 0.4, 0.05],
+            contype=0,
+            conaffinity=1 << (i + 1),
+            rgba=[0.3, 0.3, 0.3, 0.2],
+            group=2,
+        )
     if terrain is None:
         root.worldbody.add(
-            "geom", name="ground", type="plane", size=[100, 100, 0.1], contype=0, conaffinity=1
+            "geom", name="ground", type="plane", size=[100, 100, 0.1], contype=0, conaffinity=0
         )
         return root
     n = terrain.heights.shape[0]
@@ -84,7 +102,7 @@ def build_model(terrain: Terrain | None = None) -> mjcf.RootElement:
         hfield=hfield,
         pos=[0.0, 0.0, base],
         contype=0,
-        conaffinity=1,
+        conaffinity=0,
         rgba=[0.45, 0.55, 0.4, 1],
     )
     return root
@@ -164,6 +182,10 @@ class RobotPhysics(mjcf.Physics):
         i = self.model.name2id(name, "sensor")
         adr = int(self.model.sensor_adr[i])
         return slice(adr, adr + int(self.model.sensor_dim[i]))
+
+    def ground_mocap_ids(self) -> list[int]:
+        """Mocap indices of the four wheel contact planes."""
+        return [int(self.model.body_mocapid[self.body_id(f"ground_{w}")]) for w in WHEELS]
 
     def body_id(self, name: str) -> int:
         """Id of a named body."""

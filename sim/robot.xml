@@ -4,7 +4,9 @@
   DC hub motors. Each motor is a `general` actuator whose control is the terminal
   voltage and whose force is the DC-motor law tau = K/R * V - K^2/R * omega (gain and
   bias are rewritten at run time from the motor model: resistance, torque constant,
-  temperature). The ground (heightfield) is added by sim/robot.py with dm_control.mjcf.
+  temperature). The ground is added by sim/robot.py with dm_control.mjcf: each wheel
+  collides only with its own contact plane (contype bit 1..4), a mocap plane kept
+  tangent to the terrain under that wheel; the heightfield itself is for display.
   Frames: world x east, y north, z up; body x forward, y left, z up.
 -->
 <mujoco model="delivery_robot">
@@ -48,22 +50,22 @@
       <body name="wheel_fl" pos="0.25 0.33 0">
         <joint name="wheel_fl_susp" class="suspension"/>
         <joint name="wheel_fl_joint" class="wheel"/>
-        <geom name="wheel_fl_geom" class="wheel"/>
+        <geom name="wheel_fl_geom" class="wheel" contype="2"/>
       </body>
       <body name="wheel_fr" pos="0.25 -0.33 0">
         <joint name="wheel_fr_susp" class="suspension"/>
         <joint name="wheel_fr_joint" class="wheel"/>
-        <geom name="wheel_fr_geom" class="wheel"/>
+        <geom name="wheel_fr_geom" class="wheel" contype="4"/>
       </body>
       <body name="wheel_rl" pos="-0.25 0.33 0">
         <joint name="wheel_rl_susp" class="suspension"/>
         <joint name="wheel_rl_joint" class="wheel"/>
-        <geom name="wheel_rl_geom" class="wheel"/>
+        <geom name="wheel_rl_geom" class="wheel" contype="8"/>
       </body>
       <body name="wheel_rr" pos="-0.25 -0.33 0">
         <joint name="wheel_rr_susp" class="suspension"/>
         <joint name="wheel_rr_joint" class="wheel"/>
-        <geom name="wheel_rr_geom" class="wheel"/>
+        <geom name="wheel_rr_geom" class="wheel" contype="16"/>
       </body>
     </body>
   </worldbody>

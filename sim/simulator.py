@@ -117,7 +117,7 @@ class Simulator:
     >>> from sim.terrain import TerrainParams
     >>> s = Simulator(SimConfig(terrain=TerrainParams(size_m=30, slope_deg=0, bumps=0)), 1)
     >>> row = s.step(0.0, 0.0, Effects())
-    >>> row.shape == (len(CHANNELS),) and 9.5 < row[CHANNEL_INDEX["imu.accel.z"]] < 10.1
+    >>> row.shape == (len(CHANNELS),) and 9.5 < float(row[CHANNEL_INDEX["imu.accel.z"]]) < 10.1
     True
     """
 
@@ -164,7 +164,6 @@ class Simulator:
         self._base_damping = [float(self.m.dof_damping[i]) for i in self._wheel_dofs]
         self._base_radius = [float(self.m.geom_size[g, 0]) for g in self._wheel_geoms]
         self._base_rbound = [float(self.m.geom_rbound[g]) for g in self._wheel_geoms]
-        self._fric_tail = [self.m.geom_friction[g, 1:].copy() for g in self._wheel_geoms]
         self._s_acc = p.sensor_slice("imu_accel").start
         self._s_gyro = p.sensor_slice("imu_gyro").start
         if self._s_gyro != self._s_acc + 3:
@@ -172,7 +171,28 @@ class Simulator:
         self._s_quat = p.sensor_slice("imu_quat").start
         self._s_gpos = p.sensor_slice("gnss_pos").start
         self._s_gvel = p.sensor_slice("gnss_vel").start
-        self._geom_xpos = self.d.geom_xpos
+        self._mocap = p.ground_mocap_ids()
+        m, d = self.m, self.d
+        # Views into MuJoCo's memory, built once (valid for the model's lifetime).
+        self._wheel_geoms_arr = np.array(self._wheel_geoms)
+        self._v_geom_xpos = d.geom_xpos
+        self._v_mocap_pos, self._v_mocap_quat = d.mocap_pos, d.mocap_quat
+        self._v_friction = m.geom_friction[:, 0]
+        self._v_size = m.geom_size[:, 0]
+        self._v_rbound = m.geom_rbound
+        self._v_damping = m.dof_damping
+        self._v_gain = m.actuator_gainprm[:, 0]
+        self._v_bias = m.actuator_biasprm[:, 2]
+        self._v_ctrl = d.ctrl
+        self._v_qpos = d.qpos
+        self._v_sensordata = d.sensordata
+        self._v_imu = d.sensordata[self._s_acc : self._s_acc + 6]
+        self._acc = np.zeros(6)
+        self._radius_now = [1.0, 1.0, 1.0, 1.0]
+        self._mu_now = [-1.0, -1.0, -1.0, -1.0]
+        self._drag_now = [0.0, 0.0, 0.0, 0.0]
+        self._payload_key = (0.0, 0.0, 0.0, 0.0)
+        self._time = 0.0
         # MuJoCo skips body_ipos for bodies whose inertial frame matched the body frame
         # at compile time; the payload's centre of mass must move at run time.
         self.m.body_sameframe[self._payload] = 0
@@ -188,8 +208,12 @@ class Simulator:
         d.qpos[3:7] = [math.cos(half), 0.0, 0.0, math.sin(half)]
         d.qvel[:] = 0.0
         mujoco.mj_forward(self.m, d)
-        self._counts = self._encoder_counts()
-        self._prev_qw = [float(d.qpos[i]) for i in self._wheel_qpos]
+        self._update_ground()
+        mujoco.mj_forward(self.m, d)
+        qpos = d.qpos.tolist()
+        self._qpos = qpos
+        self._counts = self._encoder_counts(qpos)
+        self._prev_qw = [qpos[i] for i in self._wheel_qpos]
         self._enc = [0.0, 0.0, 0.0, 0.0]
         self._omega = [0.0, 0.0, 0.0, 0.0]
 
@@ -200,9 +224,29 @@ class Simulator:
             self._physics_step(0.0, 0.0, neutral)
         self.driver.integ = [0.0, 0.0, 0.0, 0.0]
 
-    def _encoder_counts(self) -> list[int]:
+    def _update_ground(self) -> None:
+        """Put each wheel's contact plane tangent to the terrain under the wheel."""
+        xy = self._v_geom_xpos[self._wheel_geoms_arr, :2].tolist()
+        mpos, mquat = self._v_mocap_pos, self._v_mocap_quat
+        plane = self.terrain.contact_plane
+        flat = self.config.flat
+        for i in range(4):
+            x, y = xy[i]
+            j = self._mocap[i]
+            if flat:
+                mpos[j] = (x, y, 0.0)
+                continue
+            h, nx, ny, nz = plane(x, y)
+            mpos[j] = (x, y, h)
+            # Shortest rotation taking +z to the normal: q ~ (1 + nz, -ny, nx, 0).
+            w = 1.0 + nz
+            s = 1.0 / math.sqrt(w * w + nx * nx + ny * ny)
+            mquat[j] = (w * s, -ny * s, nx * s, 0.0)
+        self._wheel_xy = xy
+
+    def _encoder_counts(self, qpos: list[float]) -> list[int]:
         c = self.config.geometry.encoder_cpr / (2.0 * math.pi)
-        return [math.floor(float(self.d.qpos[i]) * c) for i in self._wheel_qpos]
+        return [math.floor(qpos[i] * c) for i in self._wheel_qpos]
 
     def _set_payload(self, extra_kg: float, offset) -> None:
         m = self.m
@@ -214,63 +258,88 @@ class Simulator:
     # ------------------------------------------------------------------ the loop
     def _physics_step(self, cmd_v: float, cmd_w: float, e: Effects) -> tuple[list, list, list]:
         """Write effects, run the driver and the substeps; returns substep-averaged
-        accelerometer, gyro, and the four motor voltages."""
+        accelerometer, gyro, and the four motor voltages.
+
+        Hot loop: model and data arrays are cached views (each attribute access of
+        the MuJoCo bindings builds a new array), numbers are plain Python floats.
+        """
         m, d = self.m, self.d
         mp = self.config.motor
         # Payload: only touch the model when the effect changes it.
         extra = float(e.payload_extra_kg)
-        off = e.payload_com_offset
-        key = (extra, float(off[0]), float(off[1]), float(off[2]))
-        if key != getattr(self, "_payload_key", (0.0, 0.0, 0.0, 0.0)):
+        off = e.payload_com_offset.tolist()
+        key = (extra, off[0], off[1], off[2])
+        if key != self._payload_key:
             self._set_payload(extra, off)
             self._payload_key = key
         # Wheels: friction under each wheel, radius, bearing drag, motor law.
+        self._update_ground()
         fscale = e.wheel_friction_scale.tolist()
         rscale = e.wheel_radius_scale.tolist()
         drag = e.bearing_drag.tolist()
         kscale = e.motor_kt_scale.tolist()
         resscale = e.motor_resistance_scale.tolist()
-        gx = self._geom_xpos
+        friction = self.terrain.friction
+        xy = self._wheel_xy
+        fric, size, rbound = self._v_friction, self._v_size, self._v_rbound
+        damping, gain, bias = self._v_damping, self._v_gain, self._v_bias
+        k0, r0 = mp.torque_constant, mp.resistance
+        temps = self.motor_temp
+        last_mu, last_drag = self._mu_now, self._drag_now
         k_now = [0.0] * 4
         r_now = [0.0] * 4
         for i in range(4):
             g = self._wheel_geoms[i]
-            mu = self.terrain.friction(float(gx[g, 0]), float(gx[g, 1]))
-            m.geom_friction[g, 0] = mu * fscale[i]
-            if rscale[i] != 1.0 or m.geom_size[g, 0] != self._base_radius[i]:
-                m.geom_size[g, 0] = self._base_radius[i] * rscale[i]
-                m.geom_rbound[g] = self._base_rbound[i] * rscale[i]
-            m.dof_damping[self._wheel_dofs[i]] = self._base_damping[i] + drag[i]
-            k = mp.torque_constant * kscale[i]
-            r = mp.resistance * (1.0 + COPPER_ALPHA * (self.motor_temp[i] - 20.0)) * resscale[i]
+            mu = friction(xy[i][0], xy[i][1]) * fscale[i]
+            # Write model parameters only when they change (array writes cost).
+            if mu != last_mu[i]:
+                fric[g] = last_mu[i] = mu
+            if rscale[i] != self._radius_now[i]:
+                size[g] = self._base_radius[i] * rscale[i]
+                rbound[g] = self._base_rbound[i] * rscale[i]
+                self._radius_now[i] = rscale[i]
+            if drag[i] != last_drag[i]:
+                damping[self._wheel_dofs[i]] = self._base_damping[i] + drag[i]
+                last_drag[i] = drag[i]
+            k = k0 * kscale[i]
+            r = r0 * (1.0 + COPPER_ALPHA * (temps[i] - 20.0)) * resscale[i]
             k_now[i], r_now[i] = k, r
             a = self._motors[i]
-            m.actuator_gainprm[a, 0] = k / r
-            m.actuator_biasprm[a, 2] = -k * k / r
+            gain[a] = k / r
+            bias[a] = -k * k / r
         self._k_now, self._r_now = k_now, r_now
 
         volts = self.driver.voltages(cmd_v, cmd_w, self._enc, self._omega, self.battery.voltage)
-        ctrl = d.ctrl
+        ctrl = self._v_ctrl
         for i in range(4):
             ctrl[self._motors[i]] = volts[i]
-        sd = d.sensordata
-        sa = self._s_acc
-        acc = np.zeros(6)
+        acc, imu = self._acc, self._v_imu
+        acc[:] = 0.0
+        step = mujoco.mj_step
         for _ in range(SUBSTEPS):
-            mujoco.mj_step(m, d)
-            acc += sd[sa : sa + 6]  # accelerometer then gyro, contiguous
-        acc /= SUBSTEPS
+            step(m, d)
+            np.add(acc, imu, out=acc)  # accelerometer then gyro, contiguous
+        # MuJoCo resets the state (time back to 0) if the integration diverged.
+        if d.time < self._time:
+            raise ValueError(
+                f"simulation diverged at t = {self.t:.2f} s (seed {self.seed}); "
+                "an effect or parameter is out of the physical range"
+            )
+        self._time = d.time
+        a = (acc * (1.0 / SUBSTEPS)).tolist()
         # Exact mean wheel speed over the sample from the wheel angle change.
-        qw = [float(d.qpos[i]) for i in self._wheel_qpos]
+        qpos = self._v_qpos.tolist()
+        qw = [qpos[i] for i in self._wheel_qpos]
         prev = self._prev_qw
         self._omega = [(qw[i] - prev[i]) / DT for i in range(4)]
         self._prev_qw = qw
-        counts = self._encoder_counts()
+        self._qpos = qpos
+        counts = self._encoder_counts(qpos)
         q = 2.0 * math.pi / self.config.geometry.encoder_cpr / DT
         drop = e.encoder_dropout.tolist()
-        self._enc = [0.0 if drop[i] else (counts[i] - self._counts[i]) * q for i in range(4)]
+        last = self._counts
+        self._enc = [0.0 if drop[i] else (counts[i] - last[i]) * q for i in range(4)]
         self._counts = counts
-        a = acc.tolist()
         return a[0:3], a[3:6], volts
 
     def step(
@@ -289,7 +358,6 @@ class Simulator:
         """
         cfg = self.config
         accel, gyro, volts = self._physics_step(cmd_v, cmd_w, effects)
-        d = self.d
         n = self._noise.next()
         omega = self._omega
         k_now, r_now = self._k_now, self._r_now
@@ -327,14 +395,15 @@ class Simulator:
         bv = bat.voltage + 0.01 * n[8]
         bi = bat.current + 0.05 * n[9]
         row += [bv, bi, bat.soc, bv * bi, bat.temp + 0.05 * n[10]]
-        sd = d.sensordata
+        sd = self._v_sensordata.tolist()
         qa = self._s_quat
-        quat = [float(sd[qa]), float(sd[qa + 1]), float(sd[qa + 2]), float(sd[qa + 3])]
-        row += self.imu.sample(accel, gyro, quat, effects.imu_accel_bias, effects.imu_gyro_bias)
+        row += self.imu.sample(
+            accel, gyro, sd[qa : qa + 4], effects.imu_accel_bias, effects.imu_gyro_bias
+        )
         gp, gv = self._s_gpos, self._s_gvel
         row += self.gnss.sample(
-            [float(sd[gp]), float(sd[gp + 1]), float(sd[gp + 2])],
-            [float(sd[gv]), float(sd[gv + 1]), float(sd[gv + 2])],
+            sd[gp : gp + 3],
+            sd[gv : gv + 3],
             float(effects.gnss_cn0_suppression_db),
             effects.gnss_offset_enu,
         )
@@ -379,13 +448,9 @@ class Simulator:
 
     def pose(self) -> tuple[float, float, float]:
         """True planar pose (east, north, yaw) of the chassis."""
-        q = self.d.qpos
-        w, x, y, z = float(q[3]), float(q[4]), float(q[5]), float(q[6])
-        return (
-            float(q[0]),
-            float(q[1]),
-            math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)),
-        )
+        q = self._qpos  # refreshed after every sample's substeps
+        w, x, y, z = q[3], q[4], q[5], q[6]
+        return q[0], q[1], math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
     def speed(self) -> float:
         """True horizontal speed of the chassis (m/s)."""

@@ -52,8 +52,9 @@ class Terrain:
         self.half = params.size_m / 2.0
         self._fn = friction.shape[0]
         self._hn = heights.shape[0]
-        # Plain Python rows for fast scalar lookups in the 50 Hz loop.
+        # Plain Python lists for fast scalar lookups in the 50 Hz loop.
         self._frows = friction.tolist()
+        self._hflat = heights.ravel().tolist()
 
     @classmethod
     def generate(cls, params: TerrainParams, rng: np.random.Generator) -> Terrain:
@@ -112,6 +113,41 @@ class Terrain:
     def height(self, x: float, y: float) -> float:
         """Ground height (m) at world (x, y), bilinear like MuJoCo's heightfield."""
         return _bilinear(self.heights, x, y, self.half, HEIGHT_CELL_M)
+
+    def contact_plane(self, x: float, y: float) -> tuple[float, float, float, float]:
+        """Height and unit normal ``(h, nx, ny, nz)`` of the ground under (x, y).
+
+        The plane of the bilinear patch at (x, y): height and slopes from the four
+        corner heights of the grid cell.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> p = TerrainParams(size_m=20, slope_deg=0, bumps=0, friction_patches=0,
+        ...                   grade_deg=45.0)
+        >>> t = Terrain.generate(p, np.random.default_rng(0))
+        >>> [round(v, 4) + 0.0 for v in t.contact_plane(2.0, 1.0)]
+        [2.0, -0.7071, 0.0, 0.7071]
+        """
+        g = self._hflat
+        n = self._hn
+        fx = (x + self.half) / HEIGHT_CELL_M
+        fy = (y + self.half) / HEIGHT_CELL_M
+        lim = n - 1.000001
+        fx = 0.0 if fx < 0.0 else (lim if fx > lim else fx)
+        fy = 0.0 if fy < 0.0 else (lim if fy > lim else fy)
+        c, r = int(fx), int(fy)
+        ax, ay = fx - c, fy - r
+        i = r * n + c
+        h00, h01 = g[i], g[i + 1]
+        h10, h11 = g[i + n], g[i + n + 1]
+        lo = h00 + ax * (h01 - h00)
+        hi = h10 + ax * (h11 - h10)
+        h = lo + ay * (hi - lo)
+        hx = ((1.0 - ay) * (h01 - h00) + ay * (h11 - h10)) / HEIGHT_CELL_M
+        hy = (hi - lo) / HEIGHT_CELL_M
+        inv = 1.0 / math.sqrt(1.0 + hx * hx + hy * hy)
+        return h, -hx * inv, -hy * inv, inv
 
     def friction(self, x: float, y: float) -> float:
         """Friction coefficient of the ground cell under (x, y); edges extend outward."""
