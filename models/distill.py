@@ -1,0 +1,199 @@
+"""Distillation: augment -> Teacher scores -> pseudo-labels -> Student.
+
+DESIGN.md section 3, steps 2-5, on numpy arrays:
+
+1. each training series gets ``n_aug`` augmented copies (:func:`models.augment.augment`,
+   copy seeds from ``SeedSequence(seed)``);
+2. the Teacher scores every step of the originals and the copies;
+3. pseudo-labels over the whole corpus with one global scale
+   (:func:`models.pseudolabels.pseudo_labels_many`): trailing rolling mean over
+   ``smooth`` steps (default half the Student's window), z-score, gamma;
+4. the Student is fitted on originals + copies with targets y and weights gamma
+   (:meth:`models.student.Student.fit`), its ridge penalty chosen and its quality
+   measured on the last ``holdout`` fraction of every series: the report's
+   correlation is between the Student's score and the Teacher's pseudo-label (the
+   Teacher's score smoothed as above) on those held-out windows, which share no
+   sample with the windows the ridge was fitted on (the final ridge then uses all).
+
+Examples
+--------
+>>> import numpy as np
+>>> from models.teacher import make_teacher
+>>> x = np.random.default_rng(0).normal(size=(400, 2))
+>>> t = make_teacher("pca", ("a", "b"), window=8).fit([x], seed=0)
+>>> cfg = StudentConfig(window=20, n_kernels=84, stride=4)
+>>> s, rep = distill([x], t, n_aug=1, config=cfg, seed=0)
+>>> s.channels, rep.n_series
+(('a', 'b'), 2)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from models.augment import augment
+from models.pseudolabels import pseudo_labels_many
+from models.student import Student, StudentConfig
+
+__all__ = ["DistillReport", "distill"]
+
+
+@dataclass
+class DistillReport:
+    """What a distillation did and how well the Student follows the Teacher.
+
+    Attributes
+    ----------
+    n_originals, n_aug, n_series : int
+        Training series given, copies per series, series fitted on (originals + copies).
+    n_steps : int
+        Steps over all fitted series.
+    n_segments : int
+        Injected anomaly segments over all copies.
+    smooth : int
+        Rolling-mean length of the pseudo-labels.
+    heldout_pearson, heldout_spearman : float
+        Student score vs Teacher pseudo-label on the held-out windows.
+    n_heldout : int
+        Held-out windows.
+    train_pearson : float
+        The same on every window, with the final Student.
+    seconds : dict
+        Wall time per stage (augment, teacher, fit).
+    student_fit : dict
+        The Student's ``fit_info``.
+    """
+
+    n_originals: int
+    n_aug: int
+    n_series: int
+    n_steps: int
+    n_segments: int
+    smooth: int
+    heldout_pearson: float
+    heldout_spearman: float
+    n_heldout: int
+    train_pearson: float
+    seconds: dict[str, float] = field(default_factory=dict)
+    student_fit: dict[str, Any] = field(default_factory=dict)
+
+    def summary(self) -> str:
+        """One line for a log."""
+        return (
+            f"Student vs Teacher on {self.n_heldout:,} held-out windows: Pearson "
+            f"{self.heldout_pearson:.3f}, Spearman {self.heldout_spearman:.3f} "
+            f"({self.n_originals} series + {self.n_originals * self.n_aug} augmented copies, "
+            f"{self.n_steps:,} steps)"
+        )
+
+
+def distill(
+    series: Sequence[np.ndarray],
+    teacher: Any,
+    *,
+    n_aug: int = 6,
+    config: StudentConfig | None = None,
+    seed: int = 0,
+    smooth: int | None = None,
+    holdout: float = 0.2,
+    progress: bool = False,
+) -> tuple[Student, DistillReport]:
+    """Distil ``teacher`` into a Student on nominal training ``series`` (module notes).
+
+    Parameters
+    ----------
+    series : sequence of (T, C) arrays
+        Nominal training recordings, columns in ``teacher.channels`` order.
+    teacher : Teacher
+        A fitted Teacher (:mod:`models.teacher`).
+    n_aug : int
+        Augmented copies per series (0 = originals only).
+    config : StudentConfig, optional
+        Student settings; its ``channels`` must be empty or the Teacher's.
+    seed : int
+        Seeds the augmentation and the Student (independent streams).
+    smooth : int, optional
+        Pseudo-label rolling-mean length; default ``config.window // 2``.
+    holdout : float
+        Held-out fraction at the end of every series, in (0, 0.5].
+    progress : bool
+        Progress bars on stderr.
+    """
+    cfg = config if config is not None else StudentConfig()
+    channels = tuple(teacher.channels)
+    if cfg.channels and tuple(cfg.channels) != channels:
+        raise ValueError(
+            f"Student channels {list(cfg.channels)} differ from the Teacher's {list(channels)}"
+        )
+    if int(n_aug) != n_aug or n_aug < 0:
+        raise ValueError(f"n_aug must be an integer >= 0, got {n_aug}")
+    if not 0.0 < holdout <= 0.5:
+        raise ValueError(f"holdout must be in (0, 0.5], got {holdout}")
+    if len(series) == 0:
+        raise ValueError("distill: no training series")
+    smooth = max(1, cfg.window // 2) if smooth is None else int(smooth)
+    need = max(cfg.window, int(getattr(teacher, "min_length", 1)))
+    xs = []
+    for i, x in enumerate(series):
+        x = np.asarray(x, dtype=np.float64)
+        if x.ndim != 2 or x.shape[1] != len(channels):
+            raise ValueError(
+                f"series {i}: shape {x.shape}, expected (T, {len(channels)}) for the "
+                f"Teacher's channels"
+            )
+        if x.shape[0] < need:
+            raise ValueError(f"series {i}: {x.shape[0]} steps, shorter than the window {need}")
+        xs.append(x)
+    seq_aug, seq_student = np.random.SeedSequence(seed).spawn(2)
+    aug_seeds = [int(s.generate_state(1)[0]) for s in seq_aug.spawn(len(xs))]
+
+    t0 = time.perf_counter()
+    corpus: list[np.ndarray] = []
+    n_segments = 0
+    for x, s in zip(xs, aug_seeds, strict=True):
+        corpus.append(x)
+        if n_aug:
+            for a in augment(x, int(n_aug), s):
+                corpus.append(a.data)
+                n_segments += len(a.segments)
+    t1 = time.perf_counter()
+
+    it: Any = corpus
+    if progress:
+        from tqdm.auto import tqdm
+
+        it = tqdm(corpus, desc="Teacher scores", leave=False)
+    scores = [np.asarray(teacher.score(x), dtype=np.float64) for x in it]
+    t2 = time.perf_counter()
+    pairs, _scale = pseudo_labels_many(scores, smooth)
+    ys = [y for y, _ in pairs]
+    gs = [g for _, g in pairs]
+
+    cfg = dataclasses.replace(cfg, channels=channels)
+    student_seed = int(seq_student.generate_state(1)[0] >> 1)
+    student = Student.fit(
+        corpus, ys, gs, cfg, seed=student_seed, holdout=holdout, progress=progress
+    )
+    t3 = time.perf_counter()
+    info = student.fit_info
+    report = DistillReport(
+        n_originals=len(xs),
+        n_aug=int(n_aug),
+        n_series=len(corpus),
+        n_steps=int(sum(x.shape[0] for x in corpus)),
+        n_segments=n_segments,
+        smooth=smooth,
+        heldout_pearson=float(info.get("heldout_pearson", np.nan)),
+        heldout_spearman=float(info.get("heldout_spearman", np.nan)),
+        n_heldout=int(info.get("n_heldout", 0)),
+        train_pearson=float(info.get("train_pearson", np.nan)),
+        seconds={"augment": t1 - t0, "teacher": t2 - t1, "fit": t3 - t2},
+        student_fit=dict(info),
+    )
+    return student, report

@@ -1,0 +1,132 @@
+"""MiniRocket: our kernels against aeon's transform, streaming against batch."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from aeon.transformations.collection.convolution_based import MiniRocket
+
+from models.minirocket import (
+    MiniRocketParams,
+    fit_minirocket,
+    stack_windows,
+    transform_at_ends,
+    transform_series,
+    transform_windows,
+)
+
+
+def _series(T: int, C: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    # A random walk plus noise: smooth and rough parts, like sensor channels.
+    return np.cumsum(rng.normal(size=(T, C)), axis=0) * 0.1 + rng.normal(size=(T, C))
+
+
+def _assert_close_to_aeon(ours: np.ndarray, ref: np.ndarray, L: int, p: MiniRocketParams):
+    # Rounding (aeon: float32 with fastmath; ours: float64 sums of float32 inputs) may
+    # flip a value lying within rounding of its bias: that moves one feature by one
+    # counted position, and it must be rare.
+    fewest = L - 8 * int(p.dilations.max())
+    diff = np.abs(ours.astype(np.float64) - ref.astype(np.float64))
+    assert diff.max() <= 1.0 / fewest + 1e-6
+    assert (diff > 1e-6).mean() < 1e-3
+
+
+@pytest.mark.parametrize(
+    ("C", "L", "k"),
+    [(1, 40, 84), (5, 60, 500), (12, 100, 2000)],
+)
+def test_batch_transform_equals_aeon(C, L, k):
+    x = _series(L * 12, C, seed=C)
+    ends = np.arange(L - 1, x.shape[0], 7)
+    W = stack_windows(x, ends, L)
+    p = fit_minirocket(W[:30], k, seed=3)
+    aeon = MiniRocket(n_kernels=k, random_state=3).fit(W[:30])
+    for theirs, mine in zip(aeon.parameters, p.aeon_parameters(), strict=True):
+        np.testing.assert_array_equal(theirs, mine)
+    assert p.n_features == 84 * (k // 84)
+    ref = aeon.transform(W)
+    ours = transform_at_ends(p, x, ends)
+    assert ours.dtype == np.float32 and ours.shape == ref.shape
+    _assert_close_to_aeon(ours, ref, L, p)
+    np.testing.assert_array_equal(transform_windows(p, W), ours)
+
+
+def test_fit_leaves_global_random_state_alone():
+    x = _series(200, 3, 0)
+    before = np.random.get_state()[1].copy()  # noqa: NPY002
+    fit_minirocket(stack_windows(x, np.arange(49, 200, 10), 50), 84, seed=1)
+    np.testing.assert_array_equal(np.random.get_state()[1], before)  # noqa: NPY002
+
+
+@pytest.mark.parametrize(("C", "L", "k"), [(4, 50, 1000), (3, 512, 2000)])
+def test_stream_equals_batch_and_aeon_over_a_long_stream(C, L, k):
+    T = 3 * L + 1500 if L < 200 else L + 400
+    x = _series(T, C, seed=L)
+    # A frozen channel and a step: repeated values are where orders of sums matter.
+    x[: T // 2, 0] = 0.25
+    x[T // 3 :, -1] = np.round(x[T // 3 :, -1])
+    ends = np.arange(L - 1, T)
+    p = fit_minirocket(stack_windows(x, ends[::37], L), k, seed=0)
+    s = p.stream()
+    got = []
+    for row in x:
+        f = s.push(row)
+        got.append(None if f is None else f.copy())
+    assert all(g is None for g in got[: L - 1])
+    stream = np.stack(got[L - 1 :])
+    # Bit for bit: the streaming recursion, the series pass and windows from scratch.
+    np.testing.assert_array_equal(stream, transform_series(p, x))
+    some = ends[:: max(1, len(ends) // 25)]
+    np.testing.assert_array_equal(stream[some - (L - 1)], transform_at_ends(p, x, some))
+    aeon = MiniRocket(n_kernels=k, random_state=0)
+    aeon.fit(stack_windows(x, ends[:2], L))
+    aeon.parameters = p.aeon_parameters()
+    _assert_close_to_aeon(stream[some - (L - 1)], aeon.transform(stack_windows(x, some, L)), L, p)
+    s.reset()
+    assert s.push(x[0]) is None and s.n_seen == 1
+
+
+@pytest.mark.parametrize("stride", [1, 3, 20])
+def test_series_at_a_stride_and_offset(stride):
+    L = 30
+    x = _series(400, 2, 5)
+    p = fit_minirocket(stack_windows(x, np.arange(L - 1, 400, 9), L), 168, seed=2)
+    got = transform_series(p, x, stride=stride, first_end=40)
+    ends = np.arange(40, 400, stride)
+    np.testing.assert_array_equal(got, transform_at_ends(p, x, ends))
+    assert transform_series(p, x[:20]).shape == (0, p.n_features)
+
+
+def test_parameters_round_trip_and_validation():
+    x = _series(120, 3, 1)
+    p = fit_minirocket(stack_windows(x, np.arange(29, 120, 5), 30), 84, seed=0)
+    arrays = p.to_arrays()
+    q = MiniRocketParams.from_arrays(arrays)
+    np.testing.assert_array_equal(transform_series(q, x), transform_series(p, x))
+    bad = dict(arrays, **{"minirocket.biases": arrays["minirocket.biases"].astype(np.float64)})
+    with pytest.raises(ValueError, match="minirocket.biases"):
+        MiniRocketParams.from_arrays(bad)
+    chans = arrays["minirocket.channel_indices"].copy()
+    chans[0] = 7
+    with pytest.raises(ValueError, match="channel_indices"):
+        MiniRocketParams.from_arrays(dict(arrays, **{"minirocket.channel_indices": chans}))
+    with pytest.raises(ValueError, match="missing array 'minirocket.dilations'"):
+        MiniRocketParams.from_arrays({k: v for k, v in arrays.items() if "dilations" not in k})
+
+
+def test_bad_inputs_are_refused():
+    x = _series(100, 2, 0)
+    p = fit_minirocket(stack_windows(x, np.arange(29, 100, 10), 30), 84, seed=0)
+    with pytest.raises(ValueError, match=r"shape \(T, 2\)"):
+        transform_series(p, x[:, :1])
+    y = x.copy()
+    y[50, 1] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        transform_series(p, y)
+    with pytest.raises(ValueError, match="window ends"):
+        transform_at_ends(p, x, [10])
+    with pytest.raises(ValueError, match="non-finite"):
+        p.stream().push(np.array([np.nan, 0.0]))
+    with pytest.raises(ValueError, match="window length"):
+        fit_minirocket(np.zeros((2, 2, 5)), 84, seed=0)

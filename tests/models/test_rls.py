@@ -1,0 +1,182 @@
+"""RLS head: exact against closed-form weighted least squares, fast against plain
+numpy, and bounded over a million steps."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from models.rls import RLSHead, rls_update_numpy
+
+
+def _ewls(X, y, lam, w0, P0):
+    """Closed form: argmin sum_i lam^(n-1-i) (y_i - x_i w)^2 + lam^n (w - w0) P0^-1 (w - w0)."""
+    n = X.shape[0]
+    a = lam ** (n - 1 - np.arange(n))
+    R0 = np.linalg.inv(P0)
+    A = lam**n * R0 + (X * a[:, None]).T @ X
+    b = lam**n * R0 @ w0 + (X * a[:, None]).T @ y
+    return np.linalg.solve(A, b), np.linalg.inv(A)
+
+
+@pytest.mark.parametrize("lam", [1.0, 0.99, 0.9])
+def test_plain_update_is_exponentially_weighted_least_squares(lam):
+    rng = np.random.default_rng(0)
+    k, n = 15, 1500
+    X = rng.normal(size=(n, k))
+    y = X @ rng.normal(size=k) + 0.3 * rng.normal(size=n)
+    w0, P0 = rng.normal(size=k), 3.0 * np.eye(k)
+    h = RLSHead(w0, P0, lam, sigma2=1.0, beta=0.9, kappa=None)
+    for x, t in zip(X, y, strict=True):
+        h.update(x, t)
+    w, P = _ewls(X, y, lam, w0, P0)
+    np.testing.assert_allclose(h.w, w, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(h.P, P, rtol=1e-7, atol=1e-12)
+    assert h.n_updates == n
+
+
+def test_fast_update_is_exact_through_folds_where_plain_numpy_drifts():
+    # lam = 0.9 makes the internal scale c grow by 1/0.9 per step: it is folded into
+    # Q (when it passes 1e8, every ~175 steps) twice along the way.
+    rng = np.random.default_rng(1)
+    k = 8
+    M = rng.normal(size=(k, k))
+    P0 = M @ M.T / k + np.eye(k)
+    w0 = rng.normal(size=k)
+    h = RLSHead(w0, P0, 0.9, sigma2=0.5, beta=0.8, kappa=None)
+    w, P = w0.copy(), P0.copy()
+    X, y = rng.normal(size=(400, k)), rng.normal(size=400)
+    scales = []
+    for i, (x, t) in enumerate(zip(X, y, strict=True)):
+        h.update(x, t)
+        rls_update_numpy(w, P, x, t, 0.9)
+        scales.append(h._c)
+        if i == 99:  # same equations: equal while the plain form is still accurate
+            np.testing.assert_allclose(h.w, w, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(h.P, P, rtol=1e-8)
+    assert max(scales) <= 1e8 and scales.count(1.0) >= 2
+    w_ref, P_ref = _ewls(X, y, 0.9, w0, P0)
+    np.testing.assert_allclose(h.w, w_ref, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(h.P, P_ref, rtol=1e-8)
+    # The plain form loses P's symmetry and its error grows by 1/lam per step.
+    assert np.abs(w - w_ref).max() > 1e3 * np.abs(h.w - w_ref).max()
+
+
+def test_sigma2_is_an_ewma_of_the_a_posteriori_error():
+    h = RLSHead(np.zeros(2), np.eye(2), lam=0.9, sigma2=2.0, beta=0.7)
+    x = np.array([1.0, 2.0])
+    h.update(x, 3.0)
+    r = 3.0 - x @ h.w
+    assert h.sigma2 == pytest.approx(0.7 * 2.0 + 0.3 * r * r, rel=1e-12)
+    v = np.array([0.5, -1.0])
+    assert h.uncertainty(v) == pytest.approx(h.sigma2 * v @ h.P @ v, rel=1e-12)
+    X = np.stack([x, v])
+    np.testing.assert_allclose(h.uncertainty_many(X), [h.uncertainty(x), h.uncertainty(v)])
+    np.testing.assert_allclose(h.predict_many(X), [h.predict(x), h.predict(v)])
+
+
+def test_remedy_keeps_the_spectrum_within_its_bounds():
+    rng = np.random.default_rng(2)
+    k = 30
+    h = RLSHead.from_prior(k, lam=0.95, p0=2.0, kappa=5.0)
+    lo, hi = h.bounds
+    # Features exciting only 3 directions: plain RLS would grow P by 1/0.95 per step.
+    B = rng.normal(size=(3, k))
+    for _ in range(3000):
+        h.update(rng.normal(size=3) @ B, rng.normal())
+    ev = np.linalg.eigvalsh(h.P)
+    assert ev.min() >= lo * (1 - 1e-9) and ev.max() <= hi * (1 + 1e-9)
+    assert ev.max() > 0.9 * hi  # the unexcited directions did rise to the bound
+    plain = RLSHead.from_prior(k, lam=0.95, p0=2.0, kappa=None)
+    for _ in range(600):
+        plain.update(rng.normal(size=3) @ B, rng.normal())
+    assert plain.trace > 1e12  # the failure the remedy exists for
+
+
+def _soak(k: int, n_steps: int, every: int, seed: int) -> None:
+    """A stream of MiniRocket-like features (values in [0, 1], many constant) with
+    periodic faults; the head is updated every ``every`` steps (frozen between, as
+    online), and checked along the way."""
+    rng = np.random.default_rng(seed)
+    const = (rng.random(k) < 0.3).astype(float)  # features that never move
+    moving = rng.random(k) < 0.5
+    B = rng.normal(size=(4, k)) * moving * 0.15
+    faults = rng.normal(size=(3, k)) * moving * 0.3
+    novel = np.zeros(k)
+    novel[~moving] = 0.3 * rng.choice([-1.0, 1.0], size=int((~moving).sum()))
+    head = RLSHead.from_prior(k, lam=0.99, p0=1.0, kappa=10.0)
+    lo, hi = head.bounds
+    n_upd = n_steps // every
+    block = 10_000
+    familiar = None
+    for start in range(0, n_upd, block):
+        m = min(block, n_upd - start)
+        idx = start + np.arange(m)
+        z = rng.normal(size=(m, 4))
+        X = np.where(moving, 0.5, const) + z @ B
+        # Faults: 5% of the stream, in episodes of 500 updates, one of three kinds.
+        in_fault = (idx // 500) % 20 == 7
+        kind = (idx // 10_000) % 3
+        X[in_fault] += faults[kind[in_fault]]
+        X = np.clip(X, 0.0, 1.0)
+        y = in_fault.astype(float) * 3.0 + 0.1 * rng.normal(size=m)
+        for x, t in zip(X, y, strict=True):
+            head.update(x, t)
+        P = head.P
+        assert np.all(np.isfinite(P)) and np.all(np.isfinite(head.w))
+        np.linalg.cholesky(P)  # symmetric (by construction) and positive definite
+        assert head.trace <= k * hi * (1 + 1e-9)
+        assert np.linalg.eigvalsh(P).min() >= lo * (1 - 1e-6)
+        familiar = X[~in_fault][:100]
+    fam = head.uncertainty_many(familiar).mean()
+    nov = head.uncertainty_many(np.clip(familiar + novel, 0, 1)).mean()
+    assert np.isfinite(head.sigma2) and head.sigma2 > 0
+    assert nov > 10 * fam
+    assert head.n_updates == n_upd
+
+
+def test_bounded_over_a_million_steps():
+    # 1,000,000 steps, an update every 10th (100,000 updates), k = 84.
+    _soak(k=84, n_steps=1_000_000, every=10, seed=3)
+
+
+@pytest.mark.slow
+def test_bounded_over_a_million_steps_full_size():
+    _soak(k=1933, n_steps=1_000_000, every=50, seed=4)
+
+
+def test_arrays_round_trip_bit_identical_and_in_place():
+    rng = np.random.default_rng(5)
+    h = RLSHead.from_prior(12, lam=0.97, p0=0.5)
+    for _ in range(50):
+        h.update(rng.random(12), rng.normal())
+    a = h.to_arrays()
+    g = RLSHead.from_arrays(a)
+    b = g.to_arrays()
+    assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+    x, t = rng.random(12), 0.7
+    h.update(x, t)
+    g.update(x, t)
+    assert np.array_equal(h.w, g.w) and np.array_equal(h.P, g.P) and h.sigma2 == g.sigma2
+    other = RLSHead.from_prior(12)
+    assert other.from_arrays(a) is other  # restores in place
+    np.testing.assert_array_equal(other.P, RLSHead.from_arrays(a).P)
+    with pytest.raises(ValueError, match="rls.P"):
+        RLSHead.from_arrays({**a, "rls.P": a["rls.P"][:5]})
+    with pytest.raises(ValueError, match="missing array 'rls.w'"):
+        RLSHead.from_arrays({k: v for k, v in a.items() if k != "rls.w"})
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match="P must have shape"):
+        RLSHead(np.zeros(3), np.eye(2))
+    with pytest.raises(ValueError, match="lam"):
+        RLSHead(np.zeros(2), np.eye(2), lam=1.5)
+    with pytest.raises(ValueError, match="kappa"):
+        RLSHead(np.zeros(2), np.eye(2), kappa=0.5)
+    h = RLSHead.from_prior(2)
+    with pytest.raises(ValueError, match="expected 2 features"):
+        h.predict(np.zeros(3))
+    with pytest.raises(ValueError, match="finite"):
+        h.update(np.array([np.nan, 0.0]), 1.0)
+    assert h.n_updates == 0
