@@ -79,7 +79,9 @@ class Gnss:
         self.p = p = params or GnssParams()
         self.dt = dt
         n_vis = int(rng.integers(14, 21))
-        elev = rng.uniform(math.radians(8.0), math.radians(85.0), n_vis)
+        # Elevations with sin(el) uniform: C/N0 spread evenly from the horizon up, so
+        # satellites drop out one by one as the suppression grows.
+        elev = np.arcsin(rng.uniform(0.15, 1.0, n_vis))
         spread = rng.uniform(-2.0, 2.0, n_vis)
         self.sat_cn0 = (33.0 + 14.0 * np.sin(elev) + spread).tolist()
         self._noise = NormalRows(rng, 6 + MAX_SATS)

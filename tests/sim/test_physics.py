@@ -109,3 +109,22 @@ def test_row_has_every_channel_and_is_finite_with_a_fix():
     rows = _drive(Simulator(SimConfig(), 8), _ramp(10, 50, 40))
     assert rows.shape == (100, len(CHANNELS))
     assert np.isfinite(rows).all()
+
+
+def test_fix_degrades_3_then_2_then_0_as_cn0_is_suppressed():
+    sim = Simulator(SimConfig(terrain=FLAT, flat=True), 3)
+    e = Effects()
+    rows = []
+    for k in range(1500):  # 0 -> 30 dB over 30 s
+        e.gnss_cn0_suppression_db = 30.0 * k / 1500
+        rows.append(sim.step(0.0, 0.0, e))
+    rows = np.array(rows)
+    fix, cn0 = col(rows, "gnss.fix"), col(rows, "gnss.cn0")
+    first_2d = np.argmax(fix < 3)
+    first_none = np.argmax(fix == 0)
+    assert 0 < first_2d < first_none and (fix[first_2d:first_none] == 2).any()
+    assert (fix[-100:] == 0).all() and np.isnan(col(rows, "gnss.east")[-100:]).all()
+    blocks = cn0.reshape(10, -1).mean(axis=1)
+    assert np.all(np.diff(blocks) < 0)  # C/N0 falls with the suppression
+    sats = col(rows, "gnss.sats").reshape(10, -1).mean(axis=1)
+    assert np.all(np.diff(sats) <= 0.05)
