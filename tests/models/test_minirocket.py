@@ -105,13 +105,13 @@ def test_parameters_round_trip_and_validation():
     q = MiniRocketParams.from_arrays(arrays)
     np.testing.assert_array_equal(transform_series(q, x), transform_series(p, x))
     bad = dict(arrays, **{"minirocket.biases": arrays["minirocket.biases"].astype(np.float64)})
-    with pytest.raises(ValueError, match="minirocket.biases"):
+    with pytest.raises(ValueError, match=r"minirocket\.biases"):
         MiniRocketParams.from_arrays(bad)
     chans = arrays["minirocket.channel_indices"].copy()
     chans[0] = 7
     with pytest.raises(ValueError, match="channel_indices"):
         MiniRocketParams.from_arrays(dict(arrays, **{"minirocket.channel_indices": chans}))
-    with pytest.raises(ValueError, match="missing array 'minirocket.dilations'"):
+    with pytest.raises(ValueError, match=r"missing array 'minirocket\.dilations'"):
         MiniRocketParams.from_arrays({k: v for k, v in arrays.items() if "dilations" not in k})
 
 

@@ -161,9 +161,9 @@ def test_arrays_round_trip_bit_identical_and_in_place():
     other = RLSHead.from_prior(12)
     assert other.from_arrays(a) is other  # restores in place
     np.testing.assert_array_equal(other.P, RLSHead.from_arrays(a).P)
-    with pytest.raises(ValueError, match="rls.P"):
+    with pytest.raises(ValueError, match=r"rls\.P"):
         RLSHead.from_arrays({**a, "rls.P": a["rls.P"][:5]})
-    with pytest.raises(ValueError, match="missing array 'rls.w'"):
+    with pytest.raises(ValueError, match=r"missing array 'rls\.w'"):
         RLSHead.from_arrays({k: v for k, v in a.items() if k != "rls.w"})
 
 
