@@ -61,14 +61,19 @@ def main(argv: list[str] | None = None) -> None:
     Set ``FAULTBED_DEBUG=1`` to see the traceback instead.
     """
     try:
-        cli.main(args=argv, prog_name="faultbed", standalone_mode=False)
+        status = cli.main(args=argv, prog_name="faultbed", standalone_mode=False)
     except click.exceptions.Abort:
         click.echo("faultbed: aborted", err=True)
         sys.exit(130)
     except click.exceptions.Exit as exc:
         sys.exit(exc.exit_code)
+    except click.UsageError as exc:
+        # One line, like every other error; the verb's --help has the rest.
+        command = exc.ctx.command_path if exc.ctx else "faultbed"
+        click.echo(f"faultbed: error: {exc.format_message()} (see '{command} --help')", err=True)
+        sys.exit(exc.exit_code)
     except click.ClickException as exc:
-        exc.show()
+        click.echo(f"faultbed: error: {exc.format_message()}", err=True)
         sys.exit(exc.exit_code)
     except (ValueError, OSError, KeyError) as exc:
         if os.environ.get("FAULTBED_DEBUG"):
@@ -76,6 +81,8 @@ def main(argv: list[str] | None = None) -> None:
         message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         click.echo(f"faultbed: error: {message}", err=True)
         sys.exit(2)
+    # Non-standalone click returns the exit code of --help/--version (and of `ctx.exit`).
+    sys.exit(status if isinstance(status, int) else 0)
 
 
 if __name__ == "__main__":  # pragma: no cover

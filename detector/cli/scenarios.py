@@ -94,11 +94,15 @@ def validate_cmd(files: tuple[str, ...], quiet: bool) -> None:
 
 @command.command("kinds")
 @click.option("--verbose", "-v", is_flag=True, help="Also print each kind's signature text.")
-def kinds_cmd(verbose: bool) -> None:
-    """List the registered fault kinds with their parameters and units."""
+@quiet_option
+def kinds_cmd(verbose: bool, quiet: bool) -> None:
+    """List the registered fault kinds with their parameters and units (names only if quiet)."""
     from scenarios.faults import fault_kinds
 
     for kind, cls in fault_kinds().items():
+        if quiet:
+            click.echo(kind)
+            continue
         target = f" target={cls.target_kind}" if cls.target_kind else ""
         click.echo(f"{kind}{target}: {cls.summary()}")
         required = set(cls.required())
