@@ -38,8 +38,9 @@ import json
 import os
 import sqlite3
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 
@@ -48,6 +49,7 @@ from detector.operators import Answer
 __all__ = [
     "CHECKPOINT_FORMAT",
     "AnswerJournal",
+    "atomic_write",
     "load_checkpoint",
     "save_checkpoint",
 ]
@@ -93,14 +95,31 @@ def save_checkpoint(
         payload[name] = a
     doc = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, **meta}
     payload[_META_KEY] = np.array(json.dumps(doc, sort_keys=True))
+    atomic_write(path, lambda f: np.savez(f, **payload), what="a checkpoint")
+
+
+def atomic_write(
+    path: str | os.PathLike, write: Callable[[BinaryIO], object], *, what: str = "the file"
+) -> None:
+    """Write a file atomically and durably: temp file in the same directory, fsync,
+    ``os.replace``, fsync of the directory. A failure leaves the old file untouched
+    and no temp file behind. The new file gets the usual mode (0666 less the umask).
+
+    Raises
+    ------
+    OSError
+        Naming the path when it cannot be written.
+    """
+    path = Path(path)
     directory = path.parent
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
     except OSError as exc:
-        raise OSError(f"{path}: cannot write a checkpoint there ({exc.strerror or exc})") from None
+        raise OSError(f"{path}: cannot write {what} there ({exc.strerror or exc})") from None
     try:
+        os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, "wb") as f:
-            np.savez(f, **payload)
+            write(f)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -111,6 +130,12 @@ def save_checkpoint(
             pass
         raise
     _fsync_dir(directory)
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def load_checkpoint(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict[str, Any]]:

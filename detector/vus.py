@@ -48,7 +48,6 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from scipy.signal import argrelextrema
 
 __all__ = [
     "cumulative_vus_pr",
@@ -200,7 +199,7 @@ def find_window(data: np.ndarray) -> int:
     x = x[: min(_ACF_MAX_SAMPLES, x.size)]
     with np.errstate(all="ignore"):
         auto_corr = _acf(x, _ACF_LAGS)[_ACF_BASE:]
-    local_max = argrelextrema(auto_corr, np.greater)[0]
+    local_max = _strict_local_maxima(auto_corr)
     if local_max.size == 0:
         return _FALLBACK_WINDOW
     # Same sort as find_length_rank (numpy's default argsort, reversed), so ties
@@ -320,6 +319,16 @@ def _acf(x: np.ndarray, nlags: int) -> np.ndarray:
     frf = np.fft.fft(xo, n=_next_regular(2 * nobs + 1))
     acov = (np.fft.ifft(frf * np.conjugate(frf))[:nobs] / d[nobs - 1 :]).real
     return acov[: nlags + 1] / acov[0]
+
+
+def _strict_local_maxima(a: np.ndarray) -> np.ndarray:
+    """Indices i with a[i] > a[i - 1] and a[i] > a[i + 1]: scipy's
+    ``argrelextrema(a, np.greater)`` (order 1; the ends never qualify, NaN never does),
+    without importing scipy.signal (a second of start-up)."""
+    if a.size < 3:
+        return np.zeros(0, dtype=np.int64)
+    mid = a[1:-1]
+    return np.flatnonzero((mid > a[:-2]) & (mid > a[2:])) + 1
 
 
 def _range_min_table(values: np.ndarray) -> list[np.ndarray]:

@@ -246,3 +246,19 @@ def test_find_window_bad_input() -> None:
         find_window(np.array([1.0]))
     with pytest.raises(ValueError, match="shape"):
         find_window(np.zeros((4, 3, 2)))
+
+
+def test_local_maxima_equal_scipy_argrelextrema() -> None:
+    from scipy.signal import argrelextrema
+
+    from detector.vus import _strict_local_maxima
+
+    rng = np.random.default_rng(17)
+    for n in (0, 1, 2, 3, 4, 50, 398):
+        for kind in range(3):
+            a = rng.integers(0, 3, n).astype(float) if kind == 0 else rng.normal(size=n)
+            if kind == 2 and n:
+                a[rng.integers(0, n, max(1, n // 10))] = np.nan
+            with np.errstate(invalid="ignore"):
+                ref = argrelextrema(a, np.greater)[0]
+            assert np.array_equal(_strict_local_maxima(a), ref)

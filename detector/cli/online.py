@@ -1,0 +1,358 @@
+"""``faultbed online``: replay recordings through the online Student, resumably.
+
+The recordings are replayed one after another as one stream (the Student's window
+runs across mission changes, as in the paper's replay). Written into ``--out``:
+
+- ``scores.parquet``: one row per step: ``step``, ``t`` (the mission's own time),
+  ``mission`` (the recording's file stem), ``score``, ``uncertainty``, ``asked``,
+  ``answer`` (the answer to that step's question, NaN if none), ``label``;
+- ``summary.json``: final VUS-PR (TSB-AD's rule; the window from the stream's first
+  channel), VUS-PR of a constant score beside it, interventions, answers, refusals,
+  the options, and a SHA-256 of the final head;
+- ``checkpoint.npz`` (every ``--checkpoint-every`` steps and at the end) and
+  ``answers.sqlite`` (every answer, written before it is applied): see
+  :mod:`detector.journal`. ``--resume`` continues from the checkpoint and takes the
+  answers it meets again from the journal; the result is the same, bit for bit, as
+  a run that was never interrupted (with the same ``--checkpoint-every``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Any
+
+import click
+import numpy as np
+
+from detector.cli.common import echo, ensure_writable_dir, progress, quiet_option
+
+CHECKPOINT = "checkpoint.npz"
+JOURNAL = "answers.sqlite"
+SCORES = "scores.parquet"
+SUMMARY = "summary.json"
+
+
+@click.command(name="online")
+@click.option(
+    "--student",
+    "student_file",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="The Student file written by `faultbed distill`.",
+)
+@click.option(
+    "--out",
+    required=True,
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Output directory (scores, summary, checkpoint, answer journal).",
+)
+@click.option(
+    "--strategy",
+    type=click.Choice(["uncertainty", "random", "none"]),
+    default="uncertainty",
+    show_default=True,
+    help="When to ask the operator.",
+)
+@click.option("--tau", type=float, default=0.01, show_default=True, help="Uncertainty threshold.")
+@click.option(
+    "--p", "p", type=float, default=0.01, show_default=True, help="Random feedback probability."
+)
+@click.option(
+    "--operator",
+    type=click.Choice(["oracle", "noisy", "late"]),
+    default="oracle",
+    show_default=True,
+    help="The simulated operator answering from the recordings' labels.",
+)
+@click.option(
+    "--flip-prob", type=float, default=0.1, show_default=True, help="Noisy operator flip rate."
+)
+@click.option(
+    "--delay", type=float, default=2.0, show_default=True, help="Late operator delay (s)."
+)
+@click.option(
+    "--budget", type=click.IntRange(min=0), default=None, help="Most answers (default: no limit)."
+)
+@click.option(
+    "--checkpoint-every",
+    type=click.IntRange(min=1),
+    default=5000,
+    show_default=True,
+    help="Steps between checkpoints.",
+)
+@click.option("--resume", is_flag=True, help="Continue the run in --out from its checkpoint.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
+@quiet_option
+@click.argument(
+    "recordings", nargs=-1, required=True, type=click.Path(dir_okay=False, path_type=Path)
+)
+def command(
+    student_file: Path,
+    out: Path,
+    strategy: str,
+    tau: float,
+    p: float,
+    operator: str,
+    flip_prob: float,
+    delay: float,
+    budget: int | None,
+    checkpoint_every: int,
+    resume: bool,
+    seed: int,
+    quiet: bool,
+    recordings: tuple[Path, ...],
+) -> None:
+    """Replay RECORDINGS (one stream) through the Student, asking a simulated operator.
+
+    Writes scores.parquet and summary.json into --out; prints the final VUS-PR.
+    """
+    options = {
+        "strategy": strategy,
+        "tau": tau,
+        "p": p,
+        "operator": operator,
+        "flip_prob": flip_prob,
+        "delay_s": delay,
+        "budget": budget,
+        "checkpoint_every": checkpoint_every,
+        "seed": seed,
+    }
+    summary = run_online(student_file, list(recordings), out, options, resume=resume, quiet=quiet)
+    click.echo(
+        f"VUS-PR {summary['vus_pr']:.4f} (constant score {summary['vus_pr_constant']:.4f}), "
+        f"{summary['interventions']} interventions, {summary['n_steps']} steps -> {out}"
+    )
+
+
+def _sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    try:
+        with open(path, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                h.update(block)
+    except OSError as exc:
+        raise OSError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    return h.hexdigest()
+
+
+def _load_stream(paths: list[Path], channels: tuple[str, ...]) -> dict[str, Any]:
+    """Read the recordings and stack the Student's channels into one stream."""
+    from scenarios.recording import Recording
+
+    data, label, t, mission, first, rates = [], [], [], [], [], []
+    for path in paths:
+        rec = Recording.read(path)
+        missing = [c for c in channels if c not in rec.channels]
+        if missing:
+            raise ValueError(f"{path}: recording has no channel {missing[0]!r} the Student reads")
+        cols = [rec.channels.index(c) for c in channels]
+        data.append(rec.data[:, cols])
+        first.append(rec.data[:, 0])
+        label.append(rec.label.astype(np.int8))
+        t.append(rec.t)
+        mission.append(np.full(rec.n_samples, path.stem, dtype=object))
+        rates.append(rec.sample_rate_hz)
+    if len(set(rates)) > 1:
+        raise ValueError(f"recordings have different sample rates: {sorted(set(rates))}")
+    return {
+        "data": np.concatenate(data),
+        "label": np.concatenate(label),
+        "t": np.concatenate(t),
+        "mission": np.concatenate(mission),
+        "first_channel": np.concatenate(first),
+        "rate": rates[0],
+    }
+
+
+def head_digest(head: Any) -> str:
+    """SHA-256 over the head's arrays (to compare final states bit for bit)."""
+    h = hashlib.sha256()
+    for name, a in sorted(head.to_arrays(prefix="").items()):
+        h.update(name.encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
+def run_online(
+    student_file: Path,
+    recordings: list[Path],
+    out: Path,
+    options: dict[str, Any],
+    *,
+    resume: bool = False,
+    quiet: bool = True,
+) -> dict[str, Any]:
+    """The body of ``faultbed online`` (see the module docstring); returns the summary."""
+    from detector.journal import AnswerJournal, atomic_write, load_checkpoint, save_checkpoint
+    from detector.online import OnlineDetector
+    from detector.operators import make_operator
+    from detector.vus import find_window, vus_pr
+    from models.student import Student
+
+    out = ensure_writable_dir(Path(out))
+    if not Path(student_file).is_file():
+        raise OSError(f"{student_file}: no such Student file")
+    student = Student.load(student_file)
+    stream = _load_stream([Path(r) for r in recordings], tuple(student.channels))
+    data, label = stream["data"], stream["label"]
+    n = data.shape[0]
+    every = int(options["checkpoint_every"])
+
+    fingerprint = hashlib.sha256(
+        json.dumps(
+            {
+                "student": _sha256_file(Path(student_file)),
+                "recordings": [_sha256_file(Path(r)) for r in recordings],
+                "options": options,
+            },
+            sort_keys=True,
+        ).encode()
+    ).hexdigest()
+
+    ckpt_path, journal_path = out / CHECKPOINT, out / JOURNAL
+    if not resume and (ckpt_path.exists() or journal_path.exists()):
+        raise ValueError(f"{out}: already holds an online run; use --resume or another --out")
+
+    seeds = np.random.SeedSequence(int(options["seed"])).spawn(2)
+    op = None
+    if options["strategy"] != "none":
+        op = make_operator(
+            options["operator"],
+            flip_prob=options["flip_prob"],
+            delay_s=options["delay_s"],
+            budget=options["budget"],
+            sample_rate_hz=stream["rate"],
+            seed=seeds[1],
+        )
+    journal = AnswerJournal(journal_path, fingerprint=fingerprint)
+
+    def journaled(answer):
+        known = journal.lookup(answer.query_step)
+        if known is None:
+            journal.append(answer)  # on disk before it touches the head
+            return answer
+        if known != answer:
+            raise ValueError(
+                f"{journal_path}: journal answer for step {answer.query_step} is "
+                f"{known.value} (arriving at {known.arrive_step}), the operator now gives "
+                f"{answer.value} (at {answer.arrive_step}): not the same run"
+            )
+        return known
+
+    det = OnlineDetector(
+        student,
+        options["strategy"],
+        op,
+        tau=options["tau"],
+        p=options["p"],
+        seed=seeds[0],
+        on_answer=journaled,
+    )
+    score = np.full(n, np.nan)
+    unc = np.full(n, np.nan)
+    asked = np.zeros(n, dtype=bool)
+    answer = np.full(n, np.nan)
+    start = 0
+    if resume and ckpt_path.exists():
+        arrays, meta = load_checkpoint(ckpt_path)
+        if meta.get("fingerprint") != fingerprint:
+            raise ValueError(
+                f"{ckpt_path}: checkpoint of another run (different student, recordings or options)"
+            )
+        rows = {k[5:]: arrays.pop(k) for k in list(arrays) if k.startswith("rows.")}
+        det.set_state(arrays, meta["detector"])
+        start = int(meta["step"])
+        score[:start], unc[:start] = rows["score"], rows["uncertainty"]
+        asked[:start], answer[:start] = rows["asked"], rows["answer"]
+        echo(f"resuming at step {start:,} of {n:,}", quiet=quiet)
+    elif resume:
+        echo(f"{ckpt_path}: no checkpoint yet, starting over (the journal is kept)", quiet=quiet)
+
+    def checkpoint(step: int) -> None:
+        arrays, meta = det.get_state()
+        arrays.update(
+            {
+                "rows.score": score[:step],
+                "rows.uncertainty": unc[:step],
+                "rows.asked": asked[:step],
+                "rows.answer": answer[:step],
+            }
+        )
+        save_checkpoint(
+            ckpt_path,
+            arrays,
+            {"step": step, "n_steps": n, "fingerprint": fingerprint, "detector": meta},
+        )
+
+    try:
+        for k in progress(range(start, n), total=n - start, desc="online", quiet=quiet):
+            res = det.step(data[k], label[k])
+            score[k], unc[k], asked[k] = res.score, res.uncertainty, res.ask
+            for a in res.answers:
+                answer[a.query_step] = a.value
+            if (k + 1) % every == 0 or k + 1 == n:
+                checkpoint(k + 1)
+    finally:
+        journal.close()
+
+    window = find_window(stream["first_channel"])
+    scored = np.isfinite(score)
+    # VUS-PR over the scored steps (the warm-up has no score), as the paper's replay.
+    lab_s, sc_s = label[scored], score[scored]
+    final = vus_pr(lab_s, sc_s, window, undefined="nan") if scored.any() else float("nan")
+    const = (
+        vus_pr(lab_s, np.zeros(lab_s.size), window, undefined="nan")
+        if scored.any()
+        else float("nan")
+    )
+    summary = {
+        "vus_pr": final,
+        "vus_pr_constant": const,
+        "vus_window": window,
+        "interventions": int(asked.sum()),
+        "answers": int(np.isfinite(answer).sum()),
+        "unanswered": int(asked.sum() - np.isfinite(answer).sum()),
+        "n_steps": n,
+        "n_scored": int(scored.sum()),
+        "anomaly_ratio": float(label.mean()) if n else float("nan"),
+        "missions": list(dict.fromkeys(stream["mission"].tolist())),
+        "recordings": [str(r) for r in recordings],
+        "student": str(student_file),
+        "options": options,
+        "stats": det.stats,
+        "head_sha256": head_digest(det.head),
+        "head_updates": int(getattr(det.head, "n_updates", 0)),
+    }
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pa.table(
+        {
+            "step": pa.array(np.arange(n, dtype=np.int64)),
+            "t": pa.array(stream["t"]),
+            "mission": pa.array(stream["mission"].tolist(), type=pa.string()),
+            "score": pa.array(score),
+            "uncertainty": pa.array(unc),
+            "asked": pa.array(asked),
+            "answer": pa.array(answer),
+            "label": pa.array(label),
+        }
+    )
+    atomic_write(out / SCORES, lambda f: pq.write_table(table, f), what="the scores")
+    text = json.dumps(_no_nan(summary), indent=2, allow_nan=False) + "\n"
+    atomic_write(out / SUMMARY, lambda f: f.write(text.encode()), what="the summary")
+    return summary
+
+
+def _no_nan(obj: Any) -> Any:
+    """NaN becomes null (JSON has no NaN)."""
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _no_nan(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_no_nan(v) for v in obj]
+    return obj

@@ -1,0 +1,486 @@
+"""The online detector: one 50 Hz sample in; anomaly score, uncertainty and "ask?" out.
+
+This is the deployed half of the method (DESIGN.md section 3, step 6). Per step:
+
+1. the sample (a dict ``{channel: value}`` or an array in ``student.channels`` order)
+   is checked and filled by the missing-value rule below;
+2. answers of a late operator that arrive at this step are applied (before scoring);
+3. the Student's stream turns the last L samples into features ``x``;
+   ``score = x^T w`` and ``uncertainty = sigma^2 x^T P x`` from the RLS head;
+4. the feedback strategy says whether it wants an answer; the detector **asks** only
+   if the operator also accepts (budget, one question at a time for a late one);
+5. an answer ``v`` in [0, 1] updates the head with ``y = student.answer_to_target(v)``
+   on the features of the step that was asked. Without an answer the head is frozen:
+   no update of ``w`` or ``P`` happens on a step that does not ask (the paper's rule:
+   the O(k^2) P update only when uncertainty >= tau).
+
+Rules and values, documented:
+
+- **Warm-up.** Until L samples have been seen there are no features: the score and
+  the uncertainty are NaN and the detector never asks.
+- **Missing values.** A channel missing from a dict sample, or a non-finite value
+  (NaN such as GNSS without a fix, or +-inf), holds that channel's last valid value;
+  before any valid value it is passed on as NaN and the Student's stream applies its
+  own rule (the training mean, see :mod:`models.preprocess`). So no NaN ever reaches
+  the features, and features that are not finite anyway are never scored nor learned
+  from (the step gets a NaN score; ``stats["nonfinite_features"]`` counts them): the
+  head's ``w`` and ``P`` cannot be corrupted by input.
+- **Bad samples** (wrong shape, unknown channel, a value that is not a number) raise
+  ``ValueError`` naming the channel or the shape; the detector state is unchanged.
+- **Memory.** The stream keeps its own ring of L samples; the detector keeps a
+  second, preallocated ring of the last L *filled raw* samples so that a checkpoint
+  can rebuild the stream exactly (push them into a fresh stream). Nothing grows per
+  step; features of asked steps wait in a preallocated table of ``max_pending`` rows.
+- **No torch.** Importing this module imports neither torch nor granite-tsfm.
+
+Without an operator (a person in the loop) ``step`` only reports ``ask``, and
+:meth:`OnlineDetector.feedback` applies an answer whenever it comes, to the latest
+question (or a given step's); up to ``max_pending`` questions wait, the oldest is
+dropped beyond. With a simulated operator (``detector.operators``) ``step`` needs the
+step's ground-truth ``label`` and runs the whole exchange itself.
+
+:meth:`OnlineDetector.replay` is the fast path for long streams: it takes the
+features of every step, computed once (the expensive MiniRocket pass), and runs the
+same protocol with scores and uncertainties computed for whole blocks of frozen
+steps at once (a matrix product instead of one P x per step), so a tau sweep costs
+one feature pass. It asks at the same steps, applies the same answers and ends in
+the same head state as the per-sample loop; scores agree to rounding (tested).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from detector.feedback import Strategy, make_strategy
+from detector.operators import Answer, SimulatedOperator
+
+__all__ = ["OnlineDetector", "ReplayResult", "StepResult"]
+
+# Replay block sizes: grow while nothing is asked, shrink back after a question.
+_BLOCK_MIN = 16
+_BLOCK_MAX = 2048
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """What one step reports.
+
+    Attributes
+    ----------
+    step : int
+        Index of the step in the stream (0-based, counted since the detector started).
+    score : float
+        Anomaly score ``x^T w`` (higher = more anomalous); NaN during warm-up.
+    uncertainty : float
+        ``sigma^2 x^T P x``; NaN during warm-up.
+    ask : bool
+        Whether the detector asked the operator at this step.
+    answers : tuple of Answer
+        Operator answers applied during this step (late ones for earlier steps, then
+        the immediate answer to this step's question).
+    """
+
+    step: int
+    score: float
+    uncertainty: float
+    ask: bool
+    answers: tuple[Answer, ...] = ()
+
+
+@dataclass
+class ReplayResult:
+    """Per-step output of :meth:`OnlineDetector.replay` (arrays of length T)."""
+
+    score: np.ndarray
+    uncertainty: np.ndarray
+    asked: np.ndarray
+    answer: np.ndarray
+    stats: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def interventions(self) -> int:
+        """Number of questions asked."""
+        return int(self.asked.sum())
+
+
+class OnlineDetector:
+    """A Student deployed online, with a feedback strategy and an optional operator.
+
+    Parameters
+    ----------
+    student : models.student.Student
+        The distilled Student; its head is updated in place by answers.
+    strategy : Strategy or str
+        ``"none"``, ``"uncertainty"``, ``"random"`` or a :class:`~detector.feedback.Strategy`.
+    operator : SimulatedOperator, optional
+        A simulated operator answering from ground truth; without one, answers come
+        through :meth:`feedback`.
+    tau, p, seed :
+        Parameters of a strategy given by name (``seed`` drives random feedback).
+    max_pending : int
+        Questions that may wait for :meth:`feedback` at once (no operator).
+    on_answer : callable, optional
+        Called with every operator answer before it is applied and returns the
+        answer to apply (the answer journal hooks in here).
+    """
+
+    def __init__(
+        self,
+        student: Any,
+        strategy: Strategy | str = "none",
+        operator: SimulatedOperator | None = None,
+        *,
+        tau: float = 0.01,
+        p: float = 0.01,
+        seed: int | np.random.SeedSequence = 0,
+        max_pending: int = 16,
+        on_answer: Callable[[Answer], Answer] | None = None,
+    ):
+        self.student = student
+        self.strategy = (
+            make_strategy(strategy, tau=tau, p=p, seed=seed)
+            if isinstance(strategy, str)
+            else strategy
+        )
+        self.operator = operator
+        self.on_answer = on_answer
+        self.channels: tuple[str, ...] = tuple(student.channels)
+        self.window = int(student.config.window)
+        self._index = {name: i for i, name in enumerate(self.channels)}
+        n_ch = len(self.channels)
+        self._stream = student.stream()
+        self._x = np.empty(n_ch)
+        self._last = np.full(n_ch, np.nan)
+        self._ring = np.zeros((self.window, n_ch))
+        self._n_seen = 0
+        self.step_index = 0
+        cap = operator.max_pending if operator is not None else int(max_pending)
+        if cap < 1:
+            raise ValueError(f"max_pending must be >= 1, got {cap}")
+        self._pend_step = np.full(cap, -1, dtype=np.int64)
+        self._pend_x: np.ndarray | None = None  # (cap, F), allocated at the first ask
+        self._P: np.ndarray | None = None  # replay's full copy of the head's P
+        self.stats = {
+            "scored": 0,
+            "queries": 0,
+            "answers": 0,
+            "refused_budget": 0,
+            "refused_pending": 0,
+            "dropped_questions": 0,
+            "nonfinite_features": 0,
+        }
+
+    # ------------------------------------------------------------------ samples
+    @property
+    def head(self) -> Any:
+        """The Student's RLS head (updated in place by answers)."""
+        return self.student.head
+
+    def _parse(self, sample: Mapping[str, float] | np.ndarray) -> np.ndarray:
+        x = self._x
+        if isinstance(sample, Mapping):
+            vals = np.full(x.size, np.nan)
+            for name, value in sample.items():
+                i = self._index.get(name)
+                if i is None:
+                    raise ValueError(
+                        f"unknown channel {name!r}: the Student reads {', '.join(self.channels)}"
+                    )
+                try:
+                    vals[i] = float(value)
+                except (TypeError, ValueError):
+                    raise ValueError(f"channel {name!r}: {value!r} is not a number") from None
+            x[:] = vals
+            return x
+        try:
+            a = np.asarray(sample, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError("sample is not an array of numbers") from None
+        if a.shape != (x.size,):
+            raise ValueError(
+                f"sample has shape {a.shape}, expected ({x.size},) in the order of student.channels"
+            )
+        x[:] = a
+        return x
+
+    def _fill(self, x: np.ndarray) -> None:
+        ok = np.isfinite(x)
+        self._last[ok] = x[ok]
+        x[~ok] = self._last[~ok]  # NaN where no valid value was ever seen
+        self._ring[self._n_seen % self.window] = x
+        self._n_seen += 1
+
+    # ------------------------------------------------------------------ the step
+    def step(
+        self, sample: Mapping[str, float] | np.ndarray, label: float | None = None
+    ) -> StepResult:
+        """Process one sample; see the module docstring for the rules.
+
+        Parameters
+        ----------
+        sample : dict or (C,) array
+            One 50 Hz sample of the Student's channels.
+        label : float, optional
+            Ground truth of this step (0/1); needed when a simulated operator is
+            attached and the detector asks.
+        """
+        k = self.step_index
+        x = self._parse(sample)
+        if self.operator is not None and label is None and self.strategy.name != "none":
+            raise ValueError(f"step {k}: a simulated operator needs the step's ground-truth label")
+        self._fill(x)
+        applied: list[Answer] = []
+        if self.operator is not None:
+            for a in self.operator.due(k):
+                applied.append(self._apply(a))
+        feats = self._stream.push(x)
+        score = uncertainty = float("nan")
+        ask = False
+        if feats is not None:
+            if not np.all(np.isfinite(feats)):
+                self.stats["nonfinite_features"] += 1
+            else:
+                self.stats["scored"] += 1
+                score = float(self.head.predict(feats))
+                uncertainty = float(self.head.uncertainty(feats))
+                if self.strategy.wants(uncertainty) and self._accepts():
+                    ask = True
+                    self._ask(k, feats)
+                    if self.operator is not None:
+                        a = self.operator.query(k, label)
+                        if a is not None:
+                            applied.append(self._apply(a))
+        self.step_index = k + 1
+        return StepResult(k, score, uncertainty, ask, tuple(applied))
+
+    def _accepts(self) -> bool:
+        if self.operator is None:
+            return True
+        why = self.operator.refusal()
+        if why is not None:
+            self.stats[f"refused_{why}"] += 1
+            return False
+        return True
+
+    def _ask(self, k: int, feats: np.ndarray) -> None:
+        if self._pend_x is None:
+            self._pend_x = np.zeros((self._pend_step.size, feats.size))
+        free = np.flatnonzero(self._pend_step < 0)
+        if free.size:
+            slot = int(free[0])
+        else:  # only without an operator (one accepts no more than it can hold)
+            slot = int(np.argmin(self._pend_step))
+            self.stats["dropped_questions"] += 1
+        self._pend_step[slot] = k
+        self._pend_x[slot] = feats
+        self.stats["queries"] += 1
+
+    def _apply(self, answer: Answer) -> Answer:
+        if self.on_answer is not None:
+            answer = self.on_answer(answer)
+        self._learn(answer.query_step, answer.value)
+        return answer
+
+    def _learn(self, step: int, value: float) -> None:
+        value = float(value)
+        if not (np.isfinite(value) and 0.0 <= value <= 1.0):
+            raise ValueError(f"operator answer for step {step} must be in [0, 1], got {value}")
+        hit = np.flatnonzero(self._pend_step == step)
+        if hit.size == 0:
+            raise ValueError(f"no question of step {step} is waiting for an answer")
+        slot = int(hit[0])
+        y = float(self.student.answer_to_target(value))
+        if not np.isfinite(y):
+            raise ValueError(f"answer {value} maps to a non-finite target {y}")
+        self.head.update(self._pend_x[slot], y)
+        self._P = None  # the replay's copy of P is stale now
+        self._pend_step[slot] = -1
+        self.stats["answers"] += 1
+
+    def feedback(self, value: float, step: int | None = None) -> None:
+        """Apply an operator's answer ``value`` in [0, 1] (0 nominal, 1 fault).
+
+        It goes to the question of ``step``, by default the latest one still waiting.
+
+        Raises
+        ------
+        ValueError
+            When no such question waits, or the value is not in [0, 1].
+        """
+        if step is None:
+            if not (self._pend_step >= 0).any():
+                raise ValueError("no question is waiting for an answer")
+            step = int(self._pend_step.max())
+        self._learn(int(step), value)
+
+    @property
+    def pending_steps(self) -> list[int]:
+        """Steps whose question still waits for an answer, oldest first."""
+        return sorted(int(s) for s in self._pend_step if s >= 0)
+
+    # ------------------------------------------------------------------ replay
+    def replay(self, features: np.ndarray, labels: np.ndarray | None = None) -> ReplayResult:
+        """Run the protocol over precomputed features of T consecutive steps.
+
+        Parameters
+        ----------
+        features : (T, F) array
+            The Student's features of each step, as its stream would give them; a
+            row with any non-finite value (e.g. NaN during warm-up) is not scored.
+        labels : (T,) array, optional
+            Ground truth per step; needed with a simulated operator.
+
+        Returns
+        -------
+        ReplayResult
+            ``answer[k]`` is the answer applied to the question of step k (NaN if
+            none, or still on its way at the end).
+
+        Notes
+        -----
+        The stream's sample ring is not touched: replay stands for whole streams,
+        it does not continue the one fed to :meth:`step`. The step counter, the
+        head, the strategy and the operator advance exactly as ``T`` calls of
+        :meth:`step` would move them.
+        """
+        X = np.asarray(features)
+        if X.ndim != 2:
+            raise ValueError(f"features must be a (T, F) array, got shape {X.shape}")
+        T = X.shape[0]
+        if labels is not None:
+            labels = np.asarray(labels, dtype=np.float64)
+            if labels.shape != (T,):
+                raise ValueError(f"labels have shape {labels.shape}, expected ({T},)")
+        if self.operator is not None and labels is None and self.strategy.name != "none":
+            raise ValueError("replay with a simulated operator needs the ground-truth labels")
+        base = self.step_index
+        score = np.full(T, np.nan)
+        unc = np.full(T, np.nan)
+        asked = np.zeros(T, dtype=bool)
+        answer = np.full(T, np.nan)
+        valid = np.isfinite(X).all(axis=1)
+
+        def apply_due(step_global: int) -> None:
+            for a in self.operator.due(step_global):
+                a = self._apply(a)
+                if 0 <= a.query_step - base < T:
+                    answer[a.query_step - base] = a.value
+
+        k = 0
+        block = _BLOCK_MIN
+        while k < T:
+            if self.operator is not None:
+                apply_due(base + k)
+            end = min(T, k + block)
+            if self.operator is not None:
+                nxt = self.operator.next_arrival()
+                if nxt is not None and nxt - base < end:
+                    end = max(k + 1, nxt - base)
+            rows = k + np.flatnonzero(valid[k:end])
+            if rows.size == 0:
+                k = end
+                continue
+            s, u = self._block_eval(X[rows])
+            wants = self.strategy.wants_block(u)
+            refusal = self.operator.refusal() if self.operator is not None else None
+            hit = np.flatnonzero(wants)
+            if refusal is not None or hit.size == 0:
+                score[rows], unc[rows] = s, u
+                self.strategy.advance(rows.size)
+                self.stats["scored"] += rows.size
+                if refusal is not None:
+                    self.stats[f"refused_{refusal}"] += int(hit.size)
+                k = end
+                block = min(2 * block, _BLOCK_MAX)
+                continue
+            i = int(hit[0])
+            used = rows[: i + 1]
+            score[used], unc[used] = s[: i + 1], u[: i + 1]
+            self.strategy.advance(i + 1)
+            self.stats["scored"] += i + 1
+            q = int(rows[i])
+            asked[q] = True
+            self._ask(base + q, np.asarray(X[q], dtype=np.float64))
+            if self.operator is not None:
+                a = self.operator.query(base + q, labels[q])
+                if a is not None:
+                    a = self._apply(a)
+                    answer[q] = a.value
+            k = q + 1
+            block = max(_BLOCK_MIN, 2 * (i + 1))
+        self.step_index = base + T
+        return ReplayResult(score, unc, asked, answer, dict(self.stats))
+
+    def _block_eval(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Scores and uncertainties of frozen steps: one matrix product for the block.
+
+        The head's full P is built once per head state (it changes only on answers).
+        """
+        X = np.asarray(X, dtype=np.float64)
+        if self._P is None:
+            self._P = np.asarray(self.head.P, dtype=np.float64)
+        s = X @ np.asarray(self.head.w, dtype=np.float64)
+        u = float(self.head.sigma2) * np.einsum("ij,ij->i", X @ self._P, X)
+        return s, u
+
+    # ------------------------------------------------------------------ state
+    def get_state(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Everything needed to continue exactly: arrays and JSON-able metadata."""
+        n_keep = min(self._n_seen, self.window)
+        order = (np.arange(self._n_seen - n_keep, self._n_seen)) % self.window
+        arrays = {f"head.{k}": np.asarray(v) for k, v in self.head.to_arrays(prefix="").items()}
+        arrays.update(
+            {
+                "ring": self._ring[order].copy(),
+                "last_valid": self._last.copy(),
+                "pending_step": self._pend_step.copy(),
+            }
+        )
+        if self._pend_x is not None:
+            arrays["pending_x"] = self._pend_x.copy()
+        meta = {
+            "step_index": self.step_index,
+            "n_seen": self._n_seen,
+            "channels": list(self.channels),
+            "strategy": self.strategy.get_state(),
+            "operator": None if self.operator is None else self.operator.get_state(),
+            "stats": dict(self.stats),
+        }
+        return arrays, meta
+
+    def set_state(self, arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> None:
+        """Restore :meth:`get_state` output (the stream is rebuilt from the ring)."""
+        if list(meta["channels"]) != list(self.channels):
+            raise ValueError("checkpoint was made for a Student with other channels")
+        if (meta["operator"] is None) != (self.operator is None):
+            raise ValueError("checkpoint and this run disagree on having an operator")
+        head = {k[5:]: np.asarray(v) for k, v in arrays.items() if k.startswith("head.")}
+        self.student.head = type(self.head).from_arrays(head, prefix="")
+        self._P = None
+        self.strategy.set_state(meta["strategy"])
+        if self.operator is not None:
+            self.operator.set_state(meta["operator"])
+        ring = np.asarray(arrays["ring"], dtype=np.float64)
+        n_seen = int(meta["n_seen"])
+        if ring.shape != (min(n_seen, self.window), len(self.channels)):
+            raise ValueError(f"checkpoint ring has shape {ring.shape}")
+        self._stream = self.student.stream()
+        self._ring[:] = 0.0
+        for j, row in enumerate(ring):
+            self._stream.push(row.copy())
+            self._ring[(n_seen - ring.shape[0] + j) % self.window] = row
+        self._n_seen = n_seen
+        self._last[:] = arrays["last_valid"]
+        pend = np.asarray(arrays["pending_step"], dtype=np.int64)
+        if pend.shape != self._pend_step.shape:
+            raise ValueError("checkpoint holds a different number of pending questions")
+        self._pend_step[:] = pend
+        self._pend_x = (
+            np.array(arrays["pending_x"], dtype=np.float64) if "pending_x" in arrays else None
+        )
+        self.step_index = int(meta["step_index"])
+        self.stats = {k: int(v) for k, v in meta["stats"].items()}

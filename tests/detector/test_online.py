@@ -1,0 +1,365 @@
+"""The online detector on a tiny real Student (MiniRocket k = 84, L = 16)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from detector.online import OnlineDetector
+from detector.operators import make_operator
+from models.student import Student, StudentConfig
+
+CHANNELS = ("a", "b", "c")
+L = 16
+
+
+def make_series(seed: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """A 3-channel series with a fault (offset + noise on channel b) and its labels."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n)
+    x = np.c_[
+        np.sin(2 * np.pi * t / 40) + 0.1 * rng.normal(size=n),
+        0.05 * np.cumsum(rng.normal(size=n)),
+        rng.normal(size=n),
+    ]
+    label = np.zeros(n, dtype=np.int8)
+    for s in range(n // 5, n, n // 3):
+        label[s : s + n // 12] = 1
+    x[label == 1, 1] += 2.0 + 0.5 * rng.normal(size=int(label.sum()))
+    return x, label
+
+
+def build_student(path: Path, seed: int = 0) -> Path:
+    """Fit a tiny Student on nominal data with a smoothed |x| target and save it."""
+    x, _ = make_series(seed + 100, 800)
+    y = np.convolve(np.abs(x[:, 1]) + 0.1 * np.abs(x[:, 2]), np.ones(8) / 8, "same")
+    cfg = StudentConfig(window=L, n_kernels=84, stride=2, fit_windows=64, channels=CHANNELS)
+    Student.fit([x], [y], [np.ones(len(y))], cfg, seed=seed).save(path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def student_file(tmp_path_factory) -> Path:
+    return build_student(tmp_path_factory.mktemp("student") / "student.npz")
+
+
+def clone_head(head):
+    """An independent copy (deepcopy would break RLSHead's diagonal view of Q)."""
+    return type(head).from_arrays(head.to_arrays(prefix=""), prefix="")
+
+
+def head_arrays(det: OnlineDetector) -> dict[str, np.ndarray]:
+    return {k: v.copy() for k, v in det.head.to_arrays(prefix="").items()}
+
+
+def run_loop(det: OnlineDetector, x: np.ndarray, label: np.ndarray | None) -> dict[str, np.ndarray]:
+    n = x.shape[0]
+    out = {
+        "score": np.full(n, np.nan),
+        "uncertainty": np.full(n, np.nan),
+        "asked": np.zeros(n, dtype=bool),
+        "answer": np.full(n, np.nan),
+    }
+    for k in range(n):
+        r = det.step(x[k], None if label is None else label[k])
+        out["score"][k], out["uncertainty"][k], out["asked"][k] = r.score, r.uncertainty, r.ask
+        for a in r.answers:
+            out["answer"][a.query_step - (det.step_index - 1 - k)] = a.value
+    return out
+
+
+# ------------------------------------------------------------------- basics
+
+
+def test_warm_up_then_scores_equal_the_head_on_batch_features(student_file) -> None:
+    st = Student.load(student_file)
+    x, _ = make_series(1, 200)
+    det = OnlineDetector(st, "none")
+    res = [det.step(row) for row in x]
+    assert all(np.isnan(r.score) and np.isnan(r.uncertainty) and not r.ask for r in res[: L - 1])
+    feats = st.stream_features(x).astype(np.float64)  # an independent batch path
+    w, P, s2 = st.head.w, st.head.P, st.head.sigma2
+    for k in (L - 1, 50, 199):
+        assert res[k].score == pytest.approx(feats[k] @ w, rel=1e-12, abs=1e-12)
+        assert res[k].uncertainty == pytest.approx(s2 * feats[k] @ P @ feats[k], rel=1e-10)
+    assert [r.step for r in res] == list(range(200))
+
+
+def test_dict_samples_missing_channels_and_nan_hold_the_last_value(student_file) -> None:
+    x, _ = make_series(2, 300)
+    holes = x.copy()
+    holes[40:120, 1] = np.nan  # GNSS-like outage
+    holes[:30, 2] = np.nan  # no value at all at the start
+    holes[200, :] = np.inf
+    filled = holes.copy()
+    for j in range(3):  # the documented rule, written out independently
+        last = np.nan
+        for k in range(len(filled)):
+            if np.isfinite(filled[k, j]):
+                last = filled[k, j]
+            else:
+                filled[k, j] = last
+    a = OnlineDetector(Student.load(student_file), "none")
+    b = OnlineDetector(Student.load(student_file), "none")
+    c = OnlineDetector(Student.load(student_file), "none")
+    for k in range(len(x)):
+        sample = {ch: v for ch, v in zip(CHANNELS, holes[k], strict=True) if np.isfinite(v)}
+        ra, rb, rc = a.step(sample), b.step(holes[k]), c.step(filled[k])
+        assert ra.score == rb.score or (np.isnan(ra.score) and np.isnan(rb.score))
+        assert rb.score == rc.score or (np.isnan(rb.score) and np.isnan(rc.score))
+    assert np.isfinite(rb.score)
+
+
+def test_nan_never_reaches_the_head(student_file) -> None:
+    x, label = make_series(3, 400)
+    x[::7, 0] = np.nan
+    x[100:300, 1] = np.nan
+    x[:50, 2] = np.nan
+    st = Student.load(student_file)
+    det = OnlineDetector(st, "uncertainty", make_operator("oracle"), tau=0.0)
+    out = run_loop(det, x, label)
+    assert out["asked"][L - 1 :].all()  # tau = 0: every scored step updates the head
+    assert det.head.n_updates == len(x) - L + 1
+    arrays = head_arrays(det)
+    assert all(np.isfinite(v).all() for v in arrays.values())
+    assert np.isfinite(out["score"][L - 1 :]).all()
+
+
+@pytest.mark.parametrize(
+    ("sample", "match"),
+    [
+        (np.zeros(2), r"shape \(2,\), expected \(3,\)"),
+        (np.zeros((1, 3)), r"shape \(1, 3\)"),
+        ({"a": 1.0, "gnss.east": 2.0}, "unknown channel 'gnss.east'"),
+        ({"a": "fast"}, "channel 'a': 'fast' is not a number"),
+        (["x", "y", "z"], "not an array of numbers"),
+    ],
+)
+def test_bad_samples_raise_and_change_nothing(student_file, sample, match) -> None:
+    x, _ = make_series(4, 60)
+    det = OnlineDetector(Student.load(student_file), "none")
+    ref = OnlineDetector(Student.load(student_file), "none")
+    for k in range(30):
+        det.step(x[k])
+        ref.step(x[k])
+    with pytest.raises(ValueError, match=match):
+        det.step(sample)
+    assert det.step_index == 30
+    for k in range(30, 60):
+        assert det.step(x[k]).score == ref.step(x[k]).score
+
+
+def test_operator_needs_labels(student_file) -> None:
+    det = OnlineDetector(Student.load(student_file), "uncertainty", make_operator("oracle"))
+    with pytest.raises(ValueError, match="needs the step's ground-truth label"):
+        det.step(np.zeros(3))
+
+
+# ------------------------------------------------------------- the paper's rule
+
+
+def test_frozen_unless_asked_and_asks_exactly_when_uncertain(student_file) -> None:
+    x, label = make_series(5, 900)
+    st = Student.load(student_file)
+    before = head_arrays(OnlineDetector(st, "none"))
+    static = OnlineDetector(st, "none")
+    run_loop(static, x, label)
+    after = head_arrays(static)
+    assert all(np.array_equal(before[k], after[k]) for k in before)  # static: frozen
+
+    static_u = run_loop(OnlineDetector(Student.load(student_file), "none"), x, None)["uncertainty"]
+    tau = float(np.quantile(static_u[L - 1 :], 0.8))
+    oracle = make_operator("oracle")
+    det = OnlineDetector(Student.load(student_file), "uncertainty", oracle, tau=tau)
+    w_prev = det.head.w.copy()
+    n_changes = 0
+    for k in range(len(x)):
+        r = det.step(x[k], label[k])
+        changed = not np.array_equal(det.head.w, w_prev)
+        assert r.ask == (bool(r.uncertainty >= tau) if np.isfinite(r.uncertainty) else False)
+        assert changed == r.ask  # w moves exactly on the steps that asked
+        n_changes += changed
+        w_prev = det.head.w.copy()
+    assert 0 < n_changes == det.stats["answers"] == det.head.n_updates
+    assert n_changes < len(x) - L  # it did not ask every step
+
+
+def test_answers_update_the_head_as_rls_on_the_asked_features(student_file) -> None:
+    x, label = make_series(6, 120)
+    st = Student.load(student_file)
+    feats = st.stream_features(x).astype(np.float64)
+    det = OnlineDetector(st, "random", p=0.2, seed=3)  # no operator: answers by hand
+    shadow = clone_head(st.head)
+    asked = []
+    for k in range(len(x)):
+        if det.step(x[k]).ask:
+            asked.append(k)
+            if k % 2:
+                det.feedback(float(label[k]))
+                shadow.update(feats[k], st.answer_to_target(float(label[k])))
+    assert len(asked) > 6
+    assert np.array_equal(det.head.w, shadow.w) and np.array_equal(det.head.P, shadow.P)
+    # an answer for an older question, by step
+    waiting = det.pending_steps
+    det.feedback(0.5, step=waiting[0])
+    shadow.update(feats[waiting[0]], st.answer_to_target(0.5))
+    assert np.array_equal(det.head.w, shadow.w)
+    with pytest.raises(ValueError, match="no question of step 3"):
+        det.feedback(1.0, step=3)
+    with pytest.raises(ValueError, match=r"must be in \[0, 1\]"):
+        det.feedback(1.5, step=det.pending_steps[-1])
+    fresh = OnlineDetector(Student.load(student_file), "none")
+    with pytest.raises(ValueError, match="no question is waiting"):
+        fresh.feedback(1.0)
+
+
+def test_late_answers_apply_to_the_queried_features_and_budget_stops_asking(student_file) -> None:
+    x, label = make_series(7, 400)
+    st = Student.load(student_file)
+    feats = st.stream_features(x).astype(np.float64)
+    op = make_operator("late", delay_s=0.1, budget=5, sample_rate_hz=50.0)  # 5 steps late
+    det = OnlineDetector(st, "uncertainty", op, tau=0.0)
+    shadow = clone_head(st.head)
+    queries = []
+    for k in range(len(x)):
+        r = det.step(x[k], label[k])
+        for a in r.answers:
+            assert a.arrive_step == k == a.query_step + 5
+            shadow.update(feats[a.query_step], st.answer_to_target(label[a.query_step]))
+        if r.ask:
+            queries.append(k)
+    # one question at a time: the next is asked the step its answer arrived
+    assert queries == [L - 1 + 5 * i for i in range(5)]
+    assert det.stats["answers"] == 5 and op.remaining == 0
+    # waiting for an answer refuses 4 steps after each of the first 4 questions; after
+    # the 5th the budget is spent (it is checked first)
+    assert det.stats["refused_pending"] == 4 * 4
+    assert det.stats["refused_budget"] == len(x) - (L - 1) - 5 - 4 * 4
+    assert np.array_equal(det.head.w, shadow.w) and np.array_equal(det.head.P, shadow.P)
+
+
+# ---------------------------------------------------------------- fast replay
+
+
+@pytest.mark.parametrize(
+    ("strategy", "operator", "kw"),
+    [
+        ("uncertainty", "oracle", {}),
+        ("uncertainty", "noisy", {"flip_prob": 0.3}),
+        ("uncertainty", "late", {"delay_s": 0.2, "budget": 40}),
+        ("random", "oracle", {}),
+        ("none", "oracle", {}),
+    ],
+)
+def test_replay_equals_the_per_sample_loop(student_file, strategy, operator, kw) -> None:
+    x, label = make_series(8, 1500)
+    ref_u = run_loop(OnlineDetector(Student.load(student_file), "none"), x, None)["uncertainty"]
+    tau = float(np.nanquantile(ref_u, 0.9))
+
+    def make() -> OnlineDetector:
+        op = make_operator(operator, seed=11, sample_rate_hz=50.0, **kw)
+        return OnlineDetector(Student.load(student_file), strategy, op, tau=tau, p=0.05, seed=5)
+
+    loop_det = make()
+    loop = run_loop(loop_det, x, label)
+    fast_det = make()
+    feats = fast_det.student.stream_features(x)
+    fast = fast_det.replay(feats, label)
+    assert np.array_equal(fast.asked, loop["asked"])
+    assert np.array_equal(fast.answer, loop["answer"], equal_nan=True)
+    assert np.allclose(fast.score, loop["score"], rtol=1e-9, atol=1e-12, equal_nan=True)
+    assert np.allclose(fast.uncertainty, loop["uncertainty"], rtol=1e-9, atol=1e-15, equal_nan=True)
+    a, b = head_arrays(loop_det), head_arrays(fast_det)
+    assert all(np.array_equal(a[k], b[k]) for k in a)  # the same updates, bit for bit
+    assert fast.stats == loop_det.stats and fast_det.step_index == loop_det.step_index
+    if strategy != "none":
+        assert fast.interventions > 5
+    if operator == "oracle" and strategy != "none":
+        assert fast.interventions < (len(x) - L) / 2  # frozen stretches: blocks were used
+
+
+def test_replay_checks_its_inputs(student_file) -> None:
+    det = OnlineDetector(Student.load(student_file), "uncertainty", make_operator("oracle"))
+    with pytest.raises(ValueError, match=r"\(T, F\)"):
+        det.replay(np.zeros(10))
+    with pytest.raises(ValueError, match="labels have shape"):
+        det.replay(np.zeros((10, 85)), np.zeros(9))
+    with pytest.raises(ValueError, match="needs the ground-truth labels"):
+        det.replay(np.zeros((10, 85)))
+
+
+# ------------------------------------------------------------ state and memory
+
+
+@pytest.mark.parametrize("operator", ["noisy", "late"])
+def test_state_round_trip_continues_bit_for_bit(student_file, operator) -> None:
+    x, label = make_series(9, 700)
+    x[300:420, 1] = np.nan  # a hold in progress at the cut
+
+    def make() -> OnlineDetector:
+        op = make_operator(operator, flip_prob=0.2, delay_s=0.1, seed=2, sample_rate_hz=50.0)
+        return OnlineDetector(Student.load(student_file), "random", op, p=0.1, seed=4)
+
+    # The uninterrupted run takes its checkpoint at 350 too: saving the head folds its
+    # internal scale into Q (models.rls), which both runs must do at the same step.
+    full = make()
+    run_loop(full, x[:350], label[:350])
+    arrays, meta = full.get_state()
+    ref = run_loop(full, x[350:], label[350:])
+    meta = json.loads(json.dumps(meta))  # what a checkpoint keeps
+    second = make()
+    second.set_state(arrays, meta)
+    rest = run_loop(second, x[350:], label[350:])
+    assert np.array_equal(rest["score"], ref["score"], equal_nan=True)
+    assert np.array_equal(rest["asked"], ref["asked"])
+    assert ref["asked"].sum() > 5 and np.isfinite(ref["answer"]).sum() > 5
+    a, b = head_arrays(full), head_arrays(second)
+    assert all(np.array_equal(a[k], b[k]) for k in a)
+    assert second.stats == full.stats
+
+
+def test_no_memory_growth_per_step(student_file) -> None:
+    x, label = make_series(10, 3000)
+    det = OnlineDetector(Student.load(student_file), "uncertainty", make_operator("late"), tau=0.0)
+    for k in range(300):
+        det.step(x[k], label[k])
+    tracemalloc.start()
+    for k in range(300, 800):
+        det.step(x[k], label[k])
+    base, _ = tracemalloc.get_traced_memory()
+    for k in range(800, 3000):
+        det.step(x[k], label[k])
+    now, _ = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    assert now - base < 4096  # nothing kept per step (2,200 more steps)
+
+
+def test_no_torch_in_the_online_runtime(student_file) -> None:
+    code = textwrap.dedent(
+        f"""
+        import sys
+        import numpy as np
+        from detector.online import OnlineDetector
+        from detector.operators import make_operator
+        from detector import vus, journal, feedback
+        from models.student import Student
+        det = OnlineDetector(Student.load({str(student_file)!r}), "uncertainty",
+                             make_operator("oracle"), tau=0.0)
+        for k in range(40):
+            det.step(np.full(3, 0.1 * k), k % 2)
+        bad = sorted(m for m in sys.modules if m.split(".")[0] in
+                     ("torch", "tsfm_public", "transformers", "TSB_AD"))
+        print(",".join(bad) or "clean", det.stats["answers"])
+        """
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120
+    )
+    assert out.stdout.split() == ["clean", str(40 - L + 1)]

@@ -1,0 +1,225 @@
+"""`faultbed online`: a run killed with SIGKILL and resumed ends as if never interrupted."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from detector.cli import main
+from detector.journal import load_checkpoint
+from scenarios.recording import Recording, time_base
+from tests.detector.test_online import CHANNELS, build_student, make_series
+
+OPTIONS = [
+    "--strategy", "uncertainty", "--tau", "0.05", "--operator", "late", "--delay", "0.1",
+    "--seed", "3", "--quiet",
+]  # fmt: skip
+
+
+def write_recordings(folder: Path, lengths: tuple[int, ...]) -> list[Path]:
+    paths = []
+    for i, n in enumerate(lengths):
+        x, label = make_series(50 + i, n)
+        x[n // 2 : n // 2 + 300, 1] = np.nan  # an outage: the hold rule crosses checkpoints
+        data = np.c_[np.ones(n), x]  # the Student's channels are not the first columns
+        rec = Recording(
+            time_base(n), data, ["extra", *CHANNELS], label, ["f" if v else "" for v in label],
+            {"seed": i},
+        )  # fmt: skip
+        paths.append(rec.write(folder / f"mission{i}.parquet"))
+    return paths
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    d = tmp_path_factory.mktemp("online")
+    student = build_student(d / "student.npz")
+    return d, student, write_recordings(d, (24_000, 21_000))
+
+
+def cli(out: Path, student: Path, recs: list[Path], *extra: str) -> list[str]:
+    return [
+        sys.executable, "-c", "from detector.cli import main; main()", "online",
+        "--student", str(student), "--out", str(out), "--checkpoint-every", "1500",
+        *OPTIONS, *extra, *map(str, recs),
+    ]  # fmt: skip
+
+
+def same_table(a, b) -> bool:
+    """Same schema and every column bit for bit (NaN included, unlike Table.equals)."""
+    if a.schema != b.schema:
+        return False
+    for name in a.column_names:
+        x, y = a.column(name).to_numpy(), b.column(name).to_numpy()
+        if x.dtype.kind == "f":
+            x, y = x.view(np.uint64), y.view(np.uint64)
+        if x.dtype == object:
+            x, y = x.astype(str), y.astype(str)
+        if not np.array_equal(x, y):
+            return False
+    return True
+
+
+def wait_for(pred, proc: subprocess.Popen, timeout: float = 120.0) -> None:
+    t0 = time.monotonic()
+    while not pred():
+        if proc.poll() is not None:
+            raise AssertionError(f"the run ended (rc {proc.returncode}) before it could be killed")
+        if time.monotonic() - t0 > timeout:
+            raise AssertionError("timed out waiting for the run")
+        time.sleep(0.005)
+
+
+def kill_after_a_checkpoint(cmd: list[str], out: Path, rng: np.random.Generator) -> int:
+    """Start the run, wait for a new checkpoint, SIGKILL at a random moment; its step."""
+    ckpt = out / "checkpoint.npz"
+    before = ckpt.stat().st_mtime_ns if ckpt.exists() else None
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        wait_for(lambda: ckpt.exists() and ckpt.stat().st_mtime_ns != before, proc)
+        time.sleep(rng.uniform(0.0, 0.8))
+        assert proc.poll() is None, "the run finished before the kill: make the stream longer"
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    assert not (out / "summary.json").exists()
+    return int(load_checkpoint(ckpt)[1]["step"])
+
+
+def test_sigkill_and_resume_equal_an_uninterrupted_run(setup, tmp_path) -> None:
+    _, student, recs = setup
+    rng = np.random.default_rng(int.from_bytes(os.urandom(4), "little"))
+    ref, cut = tmp_path / "ref", tmp_path / "cut"
+    subprocess.run(cli(ref, student, recs), check=True, capture_output=True)
+
+    step1 = kill_after_a_checkpoint(cli(cut, student, recs), cut, rng)
+    step2 = kill_after_a_checkpoint(cli(cut, student, recs, "--resume"), cut, rng)
+    assert 0 < step1 < step2 < 45_000
+    done = subprocess.run(
+        cli(cut, student, recs, "--resume"), check=True, capture_output=True, text=True
+    )
+    assert "VUS-PR" in done.stdout
+
+    a = pq.read_table(ref / "scores.parquet")
+    b = pq.read_table(cut / "scores.parquet")
+    assert same_table(a, b)  # every column, bit for bit
+    sa = json.loads((ref / "summary.json").read_text())
+    sb = json.loads((cut / "summary.json").read_text())
+    assert sa == sb and sa["head_sha256"] == sb["head_sha256"]
+    assert sa["interventions"] > 20 and sa["answers"] > 20  # the operator was used
+    ca, ma = load_checkpoint(ref / "checkpoint.npz")
+    cb, mb = load_checkpoint(cut / "checkpoint.npz")
+    assert ma == mb and set(ca) == set(cb)
+    # the whole final state, bit for bit
+    assert all(ca[k].dtype == cb[k].dtype and ca[k].tobytes() == cb[k].tobytes() for k in ca)
+    # the journal holds every answer once, the same in both runs
+    with sqlite3.connect(ref / "answers.sqlite") as x, sqlite3.connect(cut / "answers.sqlite") as y:
+        q = "SELECT query_step, arrive_step, value FROM answers ORDER BY query_step"
+        ja, jb = x.execute(q).fetchall(), y.execute(q).fetchall()
+    assert ja == jb and len(ja) == sa["answers"]
+
+
+def run_cli(args: list[str], capsys) -> tuple[int, str, str]:
+    try:
+        main(["online", *args])
+        code = 0
+    except SystemExit as exc:
+        code = int(exc.code or 0)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def small_args(out: Path, student: Path, recs: list[Path], *extra: str) -> list[str]:
+    return [
+        "--student", str(student), "--out", str(out), "--checkpoint-every", "400",
+        *OPTIONS, *extra, *map(str, recs),
+    ]  # fmt: skip
+
+
+def test_resume_uses_the_journal_and_refuses_another_run(setup, tmp_path, capsys, monkeypatch):
+    _, student, _ = setup
+    recs = write_recordings(tmp_path, (1500, 900))
+    out = tmp_path / "run"
+    code, stdout, _ = run_cli(small_args(out, student, recs), capsys)
+    assert code == 0 and "interventions" in stdout
+    first = (out / "scores.parquet").read_bytes()
+
+    # a second run into the same folder without --resume is refused
+    code, _, err = run_cli(small_args(out, student, recs), capsys)
+    assert code == 2 and "already holds an online run" in err
+    # resuming with other options is refused (checkpoint and journal know the run)
+    code, _, err = run_cli(small_args(out, student, recs, "--tau", "0.2", "--resume"), capsys)
+    assert code == 2 and "another run" in err
+    # resuming a finished run rewrites the same results
+    code, _, _ = run_cli(small_args(out, student, recs, "--resume"), capsys)
+    assert code == 0 and (out / "scores.parquet").read_bytes() == first
+
+    # a run that dies at step 1000: checkpoint at 800, answers journaled up to 999
+    from detector.online import OnlineDetector
+
+    real_step = OnlineDetector.step
+
+    def dying_step(self, sample, label=None):
+        if self.step_index == 1000:
+            raise RuntimeError("power cut")
+        return real_step(self, sample, label)
+
+    crashed = tmp_path / "crashed"
+    monkeypatch.setattr(OnlineDetector, "step", dying_step)
+    with pytest.raises(RuntimeError, match="power cut"):
+        run_cli(small_args(crashed, student, recs), capsys)
+    monkeypatch.undo()
+    assert load_checkpoint(crashed / "checkpoint.npz")[1]["step"] == 800
+    with sqlite3.connect(crashed / "answers.sqlite") as db:
+        after = db.execute(
+            "SELECT query_step FROM answers WHERE arrive_step >= 800 ORDER BY query_step"
+        ).fetchall()
+    assert after and max(q for (q,) in after) < 1000  # journaled past the checkpoint
+
+    # a journal that disagrees with the operator is caught, not silently used
+    tampered = tmp_path / "tampered"
+    shutil.copytree(crashed, tampered)
+    with sqlite3.connect(tampered / "answers.sqlite") as db:
+        db.execute("UPDATE answers SET value = 1 - value WHERE query_step = ?", after[-1])
+    code, _, err = run_cli(small_args(tampered, student, recs, "--resume"), capsys)
+    assert code == 2 and f"journal answer for step {after[-1][0]}" in err
+    assert "not the same run" in err
+
+    # the true journal: the resumed run equals the uninterrupted one
+    code, _, _ = run_cli(small_args(crashed, student, recs, "--resume"), capsys)
+    assert code == 0
+    assert same_table(
+        pq.read_table(crashed / "scores.parquet"), pq.read_table(out / "scores.parquet")
+    )
+
+
+def test_bad_inputs_are_one_line_errors(setup, tmp_path, capsys) -> None:
+    _, student, recs = setup
+    code, _, err = run_cli(small_args(tmp_path / "a", tmp_path / "nope.npz", recs[:1]), capsys)
+    assert code == 2 and "nope.npz: no such Student file" in err
+    x, label = make_series(1, 100)
+    bad = Recording(time_base(100), x[:, :2], ["a", "b"], label, [""] * 100, {}).write(
+        tmp_path / "two.parquet"
+    )
+    code, _, err = run_cli(small_args(tmp_path / "b", student, [bad]), capsys)
+    assert code == 2 and "two.parquet: recording has no channel 'c'" in err
+    (tmp_path / "junk.parquet").write_bytes(b"nope")
+    code, _, err = run_cli(small_args(tmp_path / "c", student, [tmp_path / "junk.parquet"]), capsys)
+    assert code == 2 and "junk.parquet" in err
+    code, _, err = run_cli(
+        small_args(tmp_path / "d", student, recs[:1], "--operator", "late", "--delay", "-1"),
+        capsys,
+    )
+    assert code == 2 and "delay" in err
