@@ -83,7 +83,7 @@ class Gnss:
         # satellites drop out one by one as the suppression grows.
         elev = np.arcsin(rng.uniform(0.15, 1.0, n_vis))
         spread = rng.uniform(-2.0, 2.0, n_vis)
-        self.sat_cn0 = (33.0 + 14.0 * np.sin(elev) + spread).tolist()
+        self.sat_cn0 = (35.0 + 14.0 * np.sin(elev) + spread).tolist()
         self._noise = NormalRows(rng, 6 + MAX_SATS)
         self.every = max(1, round(1.0 / (p.rate_hz * dt)))
         self.lag = max(0, round(p.latency_s / dt))
