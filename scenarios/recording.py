@@ -145,7 +145,7 @@ class Recording:
         if not any(isinstance(c, dict) for c in meta.get("channels", [])):
             meta["channels"] = [{"name": n} for n in self.channels]
         try:
-            text = json.dumps(meta, allow_nan=False, sort_keys=False)
+            text = json.dumps(meta, allow_nan=False, default=_plain)
         except (TypeError, ValueError) as exc:
             raise ValueError(f"{path}: recording metadata is not plain JSON ({exc})") from None
 
@@ -244,6 +244,17 @@ class Recording:
         if t.shape[0] and not np.array_equal(t, time_base(t.shape[0], rate)):
             raise ValueError(f"{path}: time column is not an exact {rate:g} Hz time base")
         return cls(t, data, names, label, fault, meta)
+
+
+def _plain(value: Any) -> Any:
+    """JSON fallback for numpy scalars and arrays in metadata (fault parameters)."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, set | frozenset | tuple):
+        return sorted(value) if isinstance(value, set | frozenset) else list(value)
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
 
 
 def _is_float64(dtype: Any) -> bool:

@@ -15,6 +15,19 @@ import numpy as np
 WHEELS: tuple[str, ...] = ("fl", "fr", "rl", "rr")
 
 
+def as_floats(x) -> list:
+    """Plain Python list of an effect's array (an ndarray, or a list a fault assigned).
+
+    Examples
+    --------
+    >>> as_floats(np.array([1.0, 2.0])), as_floats((3, 4))
+    ([1.0, 2.0], [3.0, 4.0])
+    """
+    if type(x) is np.ndarray:
+        return x.tolist()
+    return [float(v) for v in x]
+
+
 def _ones4() -> np.ndarray:
     return np.ones(4, dtype=np.float64)
 

@@ -19,6 +19,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from sim.effects import as_floats
 from sim.noise import NormalRows
 
 MAX_SATS = 24
@@ -145,11 +146,12 @@ class Gnss:
         if fix == 0:
             self.out = [NAN, NAN, NAN, NAN, NAN, 0.0, float(used), hdop, cn0]
             return self.out
+        ox, oy, oz = as_floats(offset)
         scale = hdop / p.hdop_nominal
-        east = ex + scale * err[0] + float(offset[0])
-        north = ey + scale * err[1] + float(offset[1])
+        east = ex + scale * err[0] + ox
+        north = ey + scale * err[1] + oy
         if fix == 3 or self._up != self._up:
-            self._up = ez + scale * err[2] + float(offset[2])
+            self._up = ez + scale * err[2] + oz
         up = self._up  # a 2-D fix holds the last height
         sve = ve + scale * p.velocity_sd * n[3]
         svn = vn + scale * p.velocity_sd * n[4]

@@ -16,6 +16,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from sim.effects import as_floats
 from sim.noise import NormalRows
 
 GRAVITY = 9.81
@@ -88,16 +89,8 @@ class Imu:
         p = self.p
         n = self._noise.next()
         ab, gb = self.accel_bias, self.gyro_bias
-        ebx, eby, ebz = (
-            float(extra_accel_bias[0]),
-            float(extra_accel_bias[1]),
-            float(extra_accel_bias[2]),
-        )
-        egx, egy, egz = (
-            float(extra_gyro_bias[0]),
-            float(extra_gyro_bias[1]),
-            float(extra_gyro_bias[2]),
-        )
+        ebx, eby, ebz = as_floats(extra_accel_bias)
+        egx, egy, egz = as_floats(extra_gyro_bias)
         ax = accel[0] + ab[0] + ebx + p.accel_noise * n[0]
         ay = accel[1] + ab[1] + eby + p.accel_noise * n[1]
         az = accel[2] + ab[2] + ebz + p.accel_noise * n[2]

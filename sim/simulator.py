@@ -37,7 +37,7 @@ import numpy as np
 from sim.battery import Battery, BatteryParams
 from sim.channels import CHANNEL_INDEX, CHANNELS
 from sim.controller import WheelDriver
-from sim.effects import Effects
+from sim.effects import Effects, as_floats
 from sim.gnss import Gnss, GnssParams
 from sim.imu import Imu, ImuParams
 from sim.motor import COPPER_ALPHA, MotorParams
@@ -267,18 +267,18 @@ class Simulator:
         mp = self.config.motor
         # Payload: only touch the model when the effect changes it.
         extra = float(e.payload_extra_kg)
-        off = e.payload_com_offset.tolist()
+        off = as_floats(e.payload_com_offset)
         key = (extra, off[0], off[1], off[2])
         if key != self._payload_key:
             self._set_payload(extra, off)
             self._payload_key = key
         # Wheels: friction under each wheel, radius, bearing drag, motor law.
         self._update_ground()
-        fscale = e.wheel_friction_scale.tolist()
-        rscale = e.wheel_radius_scale.tolist()
-        drag = e.bearing_drag.tolist()
-        kscale = e.motor_kt_scale.tolist()
-        resscale = e.motor_resistance_scale.tolist()
+        fscale = as_floats(e.wheel_friction_scale)
+        rscale = as_floats(e.wheel_radius_scale)
+        drag = as_floats(e.bearing_drag)
+        kscale = as_floats(e.motor_kt_scale)
+        resscale = as_floats(e.motor_resistance_scale)
         friction = self.terrain.friction
         xy = self._wheel_xy
         fric, size, rbound = self._v_friction, self._v_size, self._v_rbound
@@ -336,7 +336,7 @@ class Simulator:
         self._qpos = qpos
         counts = self._encoder_counts(qpos)
         q = 2.0 * math.pi / self.config.geometry.encoder_cpr / DT
-        drop = e.encoder_dropout.tolist()
+        drop = as_floats(e.encoder_dropout)
         last = self._counts
         self._enc = [0.0 if drop[i] else (counts[i] - last[i]) * q for i in range(4)]
         self._counts = counts
