@@ -400,7 +400,9 @@ def sim_speed(duration_s: float = 600.0, seed: int = 0) -> dict[str, float]:
 
     Returns a dict with ``duration_s``, ``samples``, ``build_s`` (terrain, model and
     route), ``loop_s`` (the 50 Hz loop), ``ms_per_sample`` and ``realtime_factor``
-    (mission seconds per wall second, build included).
+    (mission seconds per wall second, build included), and ``cpu_s`` /
+    ``realtime_factor_cpu``, the same on this process's CPU time (less sensitive to
+    other processes sharing the cores).
 
     Examples
     --------
@@ -411,6 +413,7 @@ def sim_speed(duration_s: float = 600.0, seed: int = 0) -> dict[str, float]:
     from sim.effects import Effects
 
     mission = MissionSpec(duration_s=duration_s)
+    c0 = time.process_time()
     t0 = time.perf_counter()
     run = MissionRun(mission, seed)
     t1 = time.perf_counter()
@@ -420,6 +423,7 @@ def sim_speed(duration_s: float = 600.0, seed: int = 0) -> dict[str, float]:
     for _ in range(n):
         run.step(effects, out)
     t2 = time.perf_counter()
+    cpu = time.process_time() - c0
     return {
         "duration_s": float(duration_s),
         "samples": float(n),
@@ -427,4 +431,6 @@ def sim_speed(duration_s: float = 600.0, seed: int = 0) -> dict[str, float]:
         "loop_s": t2 - t1,
         "ms_per_sample": 1000.0 * (t2 - t1) / n,
         "realtime_factor": duration_s / (t2 - t0),
+        "cpu_s": cpu,
+        "realtime_factor_cpu": duration_s / max(cpu, 1e-9),
     }
