@@ -132,8 +132,14 @@ class RobotPhysics(mjcf.Physics):
         return float(self.named.model.body_mass["payload"])
 
     def total_mass(self) -> float:
-        """Mass of the whole robot including payload (kg)."""
-        return float(self.named.model.body_subtreemass["chassis"])
+        """Mass of the whole robot including the payload as it is now (kg).
+
+        Summed from ``body_mass`` (``body_subtreemass`` is fixed at compile time and
+        misses run-time payload changes).
+        """
+        root = self.body_id("chassis")
+        mask = self.model.body_rootid == root
+        return float(self.model.body_mass[mask].sum())
 
     def imu_accel(self) -> np.ndarray:
         """MuJoCo accelerometer at the IMU site, body frame (m/s^2)."""

@@ -81,3 +81,36 @@ def test_terrain_is_seeded_and_respects_its_slope():
     assert np.degrees(np.arctan(np.hypot(gx, gy).max())) == pytest.approx(5.0, abs=0.1)
     assert a.height(0.0, 0.0) == pytest.approx(0.0, abs=1e-12)
     assert set(np.unique(a.friction_grid)) - {p.base_friction}  # some patches
+
+
+def test_model_elements_are_named_and_accessors_follow_runtime_changes():
+    import mujoco
+
+    from sim.simulator import SimConfig, Simulator
+
+    sim = Simulator(
+        SimConfig(
+            terrain=TerrainParams(size_m=30, slope_deg=0, bumps=0), flat=True, payload_kg=10.0
+        ),
+        0,
+    )
+    m = sim.physics.model.ptr
+    for kind, count in (
+        (mujoco.mjtObj.mjOBJ_BODY, m.nbody),
+        (mujoco.mjtObj.mjOBJ_JOINT, m.njnt),
+        (mujoco.mjtObj.mjOBJ_ACTUATOR, m.nu),
+        (mujoco.mjtObj.mjOBJ_SITE, m.nsite),
+        (mujoco.mjtObj.mjOBJ_SENSOR, m.nsensor),
+    ):
+        start = 1 if kind == mujoco.mjtObj.mjOBJ_BODY else 0  # body 0 is the world
+        for i in range(start, count):
+            assert mujoco.mj_id2name(m, kind, i), (kind, i)
+    assert sim.physics.total_mass() == pytest.approx(48.0 + 10.0)
+    e = Effects()
+    e.payload_extra_kg = 7.5
+    sim.step(0.0, 0.0, e)
+    assert sim.physics.payload_mass() == pytest.approx(17.5)
+    assert sim.physics.total_mass() == pytest.approx(48.0 + 17.5)
+    e.reset()
+    sim.step(0.0, 0.0, e)
+    assert sim.physics.payload_mass() == pytest.approx(10.0)
