@@ -14,7 +14,7 @@ from pathlib import Path
 
 import click
 
-from detector.cli.common import echo, progress, quiet_option
+from detector.cli.common import echo, quiet_option
 
 
 @click.command(name="distill")
@@ -39,16 +39,41 @@ from detector.cli.common import echo, progress, quiet_option
     type=click.Path(dir_okay=False, path_type=Path),
     help="The Student file to write (.npz).",
 )
-@click.option("--n-aug", type=click.IntRange(min=0), default=6, show_default=True,
-              help="Augmented copies per recording.")
-@click.option("--window", type=click.IntRange(min=9), default=100, show_default=True,
-              help="Student window length L (steps).")
-@click.option("--kernels", type=click.IntRange(min=84), default=2000, show_default=True,
-              help="MiniRocket kernels (rounded down to a multiple of 84).")
-@click.option("--lam", type=click.FloatRange(0.0, 1.0, min_open=True), default=0.99,
-              show_default=True, help="RLS forgetting factor.")
-@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
-              help="Seed of the augmentation and of the Student.")
+@click.option(
+    "--n-aug",
+    type=click.IntRange(min=0),
+    default=6,
+    show_default=True,
+    help="Augmented copies per recording.",
+)
+@click.option(
+    "--window",
+    type=click.IntRange(min=9),
+    default=100,
+    show_default=True,
+    help="Student window length L (steps).",
+)
+@click.option(
+    "--kernels",
+    type=click.IntRange(min=84),
+    default=2000,
+    show_default=True,
+    help="MiniRocket kernels (rounded down to a multiple of 84).",
+)
+@click.option(
+    "--lam",
+    type=click.FloatRange(0.0, 1.0, min_open=True),
+    default=0.99,
+    show_default=True,
+    help="RLS forgetting factor.",
+)
+@click.option(
+    "--seed",
+    type=click.IntRange(min=0),
+    default=0,
+    show_default=True,
+    help="Seed of the augmentation and of the Student.",
+)
 @quiet_option
 def command(
     recordings: tuple[Path, ...],
@@ -78,7 +103,7 @@ def command(
     channels = tuple(teacher.channels)
     need = max(window, int(getattr(teacher, "min_length", 1)))
     series = []
-    for path in progress(files, desc="Reading recordings", quiet=quiet):
+    for path in files:
         rec = read_recording(path)
         x = select_channels(rec, channels, path)
         if x.shape[0] < need:
