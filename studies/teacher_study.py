@@ -159,13 +159,50 @@ def evaluate(teacher, held, pairs) -> dict:
     return res
 
 
+def cost(budget: float, kind: str = "tspulse") -> dict:
+    """The default preset's Teacher work: fit on 4 x 9,000 steps, score those and 6
+    augmented copies of each; wall time and throughput."""
+    train = [synthetic_mission(s, 9000)[0] for s in range(4)]
+    names = synthetic_mission(0, 100)[2]
+    t0 = time.perf_counter()
+    teacher = make_teacher(kind, names)
+    teacher.fit(train, seed=0, time_budget_s=budget)
+    fit_s = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    cells = computed = model_s = 0.0
+    for i, x in enumerate(train):
+        for data in [x] + [a.data for a in augment(x, 6, seed=i)]:
+            teacher.score(data)
+            cells += data.size
+            st = teacher.last_score_stats
+            computed += st.get("computed_channel_steps", data.size)
+            model_s += st.get("model_seconds", st.get("seconds", 0.0))
+    score_s = time.perf_counter() - t1
+    return {
+        "channels": len(names),
+        "fit_seconds": fit_s,
+        "score_seconds": score_s,
+        "total_seconds": fit_s + score_s,
+        "channel_steps_scored": cells,
+        "effective_channel_steps_per_s": cells / score_s,
+        "model_channel_steps_per_s": computed / max(model_s, 1e-9),
+        "fit": getattr(teacher, "fit_summary", {}),
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--budget", type=float, default=240.0, help="TSPulse training budget (s)")
     ap.add_argument("--quick", action="store_true", help="small data, short budget")
     ap.add_argument("--teachers", default="pca,tspulse,tspulse-revin", help="comma list")
     ap.add_argument("--out", default=None, help="write the results as JSON here")
+    ap.add_argument("--cost", action="store_true", help="time the default preset's Teacher work")
     args = ap.parse_args()
+    if args.cost:
+        r = cost(args.budget)
+        r["fit"].pop("val_history", None)
+        print(json.dumps(r, indent=1, default=float))
+        return
     n = 3000 if args.quick else 9000
     train = [synthetic_mission(s, n)[0] for s in range(4)]
     names = synthetic_mission(0, 100)[2]
@@ -186,6 +223,10 @@ def main() -> None:
             kind, cfg = "pca", {"reduce": "mean"}
         elif spec == "tspulse-mean":
             kind, cfg = "tspulse", {"reduce": "mean"}
+        elif spec == "tspulse-mix":
+            kind, cfg = "tspulse", {"mode": "mix_channel"}
+        elif spec == "ensemble":
+            kind, cfg = "ensemble", {}
         teacher = make_teacher(kind, names, **cfg)
         t0 = time.perf_counter()
         budget = 20.0 if args.quick else args.budget

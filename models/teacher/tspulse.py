@@ -51,7 +51,10 @@ we mask 1/g of them), no per-series min-max, and then:
 
 * a **global input scaling** (:class:`models.preprocess.ChannelScaler`) fitted once on
   the training data, applied before the model; TSPulse's per-window RevIN is optional
-  (``revin``; off by default because the twin check showed it hides level shifts);
+  (``revin``, off by default: in the twin study ``studies/teacher_study.py``, on
+  synthetic robot-like data with a 4-minute fit, RevIN lowered VUS-PR on injected
+  anomalies from 0.79 to 0.65 and on GNSS jamming from 1.00 to 0.78; it did better on
+  overload, 0.52 against 0.22, twins 0.20; neither caught power drain);
 * **per-channel calibration** of the errors on held-out nominal data and a channel
   reduction (:mod:`models.teacher.calibration`).
 
@@ -223,7 +226,7 @@ class TSPulseTeacher:
         self.fit_summary: dict[str, Any] = {}
         self.last_score_stats: dict[str, float] = {}
         self._cache: dict[bytes, np.ndarray] = {}
-        self._cache_max = 65_536
+        self.cache_bytes = 64 * 2**20
         if self.weights is not None:
             self.model, self.fold = _load_model(self.weights, len(self.channels))
 
@@ -271,15 +274,14 @@ class TSPulseTeacher:
         self._cache.clear()
         with self._torch_env(), torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
-            if self.model is None:
+            if self.weights is None:
+                # A fresh model each fit: fitting twice does not continue training.
                 self.model = self._build_model()
             self.model.to(self._device())
             if self.weights is None or self.finetune:
                 train_z = [self.scaler.transform(x).astype(np.float32) for x in train]
                 held_z = [self.scaler.transform(x).astype(np.float32) for x in held]
-                # Keep a little of the budget for calibration (scoring the held-out part).
-                train_budget = max(budget - min(0.1 * budget, 30.0), 0.0)
-                self.fit_summary = self._train(train_z, held_z, seed, train_budget, t0, progress)
+                self.fit_summary = self._train(train_z, held_z, seed, budget, t0, progress)
             else:
                 self.fit_summary = {"steps": 0, "stopped": "pretrained"}
             self.model.eval()
@@ -321,7 +323,6 @@ class TSPulseTeacher:
             extra = cfg if isinstance(cfg, dict) else cfg.to_dict()
             skip = {"architectures", "transformers_version", "model_type"}
             fields.update({k: v for k, v in extra.items() if k not in skip})
-            fields["num_input_channels"] = 1 if self.fold else len(self.channels)
             fields["mask_type"] = "user"
         fields["patch_stride"] = fields["patch_length"]
         fields["mask_block_length"] = fields["patch_length"]
@@ -334,6 +335,7 @@ class TSPulseTeacher:
             fields["mode"] == "common_channel"
             and fields.get("decoder_mode", "common_channel") == "common_channel"
         )
+        fields["num_input_channels"] = 1 if self.fold else len(self.channels)
         config = TSPulseConfig(**fields)
         model = TSPulseForReconstruction(config)
         _use_user_mask(model)
@@ -353,10 +355,16 @@ class TSPulseTeacher:
 
         model = self.model
         dev = self._device()
-        length = self.context_length
         rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
         val_x, val_obs = self._sample(held, min(256, self.batch_size), rng)
         val_x, val_obs = torch.from_numpy(val_x).to(dev), torch.from_numpy(val_obs).to(dev)
+        # Calibration scores every held-out window once per mask group: in units of
+        # the validation forward pass, that is cal_passes passes (timed at each eval).
+        length, stride = self.context_length, self.stride or self.context_length
+        windows = sum(math.ceil((x.shape[0] - length) / stride) + 1 for x in held)
+        sequences = windows * self.mask_groups * (len(self.channels) if self.fold else 1)
+        cal_passes = sequences / val_x.shape[0]
+        reserve = min(0.1 * budget, 30.0)
         opt = torch.optim.AdamW(model.parameters(), lr=self.lr, weight_decay=1e-4)
         warmup = 10
         best, best_state, bad, step = math.inf, None, 0, 0
@@ -369,7 +377,8 @@ class TSPulseTeacher:
                 if self.max_steps is not None and step >= self.max_steps:
                     stopped = "max_steps"
                     break
-                if time.perf_counter() - t0 >= budget:
+                # Stop in time to calibrate (score the held-out part) within the budget.
+                if time.perf_counter() - t0 + reserve >= budget:
                     stopped = "budget"
                     break
                 model.train()
@@ -389,7 +398,9 @@ class TSPulseTeacher:
                 if step % self.eval_every == 0:
                     model.eval()
                     with torch.no_grad():
+                        tv = time.perf_counter()
                         val = float(model(past_values=val_x, past_observed_mask=val_obs).loss)
+                        reserve = 1.5 * cal_passes * (time.perf_counter() - tv)
                     history.append(val)
                     bar.set_postfix(loss=f"{out.loss.item():.3f}", val=f"{val:.3f}")
                     if not math.isfinite(best) or val < best - 1e-4 * abs(best):
@@ -404,7 +415,6 @@ class TSPulseTeacher:
             bar.close()
         if best_state is not None:
             model.load_state_dict(best_state)
-        _ = length
         return {
             "steps": step,
             "best_val_loss": None if best == math.inf else best,
@@ -478,8 +488,10 @@ class TSPulseTeacher:
             fresh = self._unit_errors(units[todo])
             errors[todo] = fresh
             if self.cache:
+                # Bounded: the oldest units go first.
+                cache_max = max(1, self.cache_bytes // fresh[0].nbytes)
                 for i, e in zip(todo, fresh, strict=True):
-                    if len(self._cache) >= self._cache_max:
+                    if len(self._cache) >= cache_max:
                         self._cache.pop(next(iter(self._cache)))
                     self._cache[keys[i]] = e
         dt = time.perf_counter() - t0

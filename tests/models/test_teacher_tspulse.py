@@ -221,3 +221,20 @@ def test_mix_channel_weights_need_their_channel_count(train, tmp_path):
     t.model.save_pretrained(str(tmp_path / "mix"))
     with pytest.raises(ValueError, match="mix_channel TSPulse for 6 channels cannot score 4"):
         TSPulseTeacher(CHANNELS[:4], weights=tmp_path / "mix")
+
+
+@pytest.mark.slow
+def test_default_model_quality_on_injected_faults():
+    """The default architecture, one minute of training: far above a constant score."""
+    from TSB_AD.evaluation.basic_metrics import generate_curve
+
+    t = make_teacher("tspulse", CHANNELS, time_budget_s=60.0, device="cpu")
+    t.fit([correlated(6000, s) for s in range(3)], seed=0)
+    scores, labels = [], []
+    for a in augment(correlated(4000, 12), 2, seed=3):
+        scores.append(t.score(a.data))
+        labels.append(a.label())
+    s, lab = np.concatenate(scores), np.concatenate(labels).astype(int)
+    vus = generate_curve(lab, s, 25, version="opt", thre=250)[-1]
+    const = generate_curve(lab, np.zeros_like(s), 25, version="opt", thre=250)[-1]
+    assert vus > max(0.4, 3 * const)
