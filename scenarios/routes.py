@@ -14,7 +14,7 @@ import numpy as np
 
 # Share of the mission the robot is expected to spend driving at cruise speed; the
 # rest goes to turns, slowing at waypoints and pedestrian stops.
-DRIVING_SHARE = 0.65
+DRIVING_SHARE = 0.82
 MARGIN_M = 8.0
 TRIES = 16
 
@@ -25,7 +25,7 @@ def route_length_target(duration_s: float, cruise_speed: float) -> float:
     Examples
     --------
     >>> route_length_target(100.0, 1.0)
-    65.0
+    82.0
     """
     return DRIVING_SHARE * duration_s * cruise_speed
 

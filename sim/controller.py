@@ -100,6 +100,11 @@ class WaypointFollower:
 class WheelDriver:
     """Four PI wheel-speed loops producing motor terminal voltages.
 
+    One loop per hub motor, as with four independent motor controllers: a fault on
+    one wheel shows first in that wheel's current and voltage. On a rigid skid-steer
+    chassis the loops also push against each other a little through the ground
+    (after turns, currents of a side's two wheels can differ for a few seconds).
+
     Parameters
     ----------
     radius : float
