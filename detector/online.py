@@ -62,7 +62,7 @@ __all__ = ["OnlineDetector", "ReplayResult", "StepResult"]
 
 # Replay block sizes: grow while nothing is asked, shrink back after a question.
 _BLOCK_MIN = 16
-_BLOCK_MAX = 2048
+_BLOCK_MAX = 512
 
 
 @dataclass(frozen=True)
@@ -163,7 +163,6 @@ class OnlineDetector:
             raise ValueError(f"max_pending must be >= 1, got {cap}")
         self._pend_step = np.full(cap, -1, dtype=np.int64)
         self._pend_x: np.ndarray | None = None  # (cap, F), allocated at the first ask
-        self._P: np.ndarray | None = None  # replay's full copy of the head's P
         self.stats = {
             "scored": 0,
             "queries": 0,
@@ -297,7 +296,6 @@ class OnlineDetector:
         if not np.isfinite(y):
             raise ValueError(f"answer {value} maps to a non-finite target {y}")
         self.head.update(self._pend_x[slot], y)
-        self._P = None  # the replay's copy of P is stale now
         self._pend_step[slot] = -1
         self.stats["answers"] += 1
 
@@ -381,51 +379,106 @@ class OnlineDetector:
                 if nxt is not None and nxt - base < end:
                     end = max(k + 1, nxt - base)
             rows = k + np.flatnonzero(valid[k:end])
-            if rows.size == 0:
-                k = end
-                continue
-            s, u = self._block_eval(X[rows])
-            wants = self.strategy.wants_block(u)
-            refusal = self.operator.refusal() if self.operator is not None else None
-            hit = np.flatnonzero(wants)
-            if refusal is not None or hit.size == 0:
-                score[rows], unc[rows] = s, u
-                self.strategy.advance(rows.size)
-                self.stats["scored"] += rows.size
-                if refusal is not None:
-                    self.stats[f"refused_{refusal}"] += int(hit.size)
-                k = end
-                block = min(2 * block, _BLOCK_MAX)
-                continue
-            i = int(hit[0])
-            used = rows[: i + 1]
-            score[used], unc[used] = s[: i + 1], u[: i + 1]
-            self.strategy.advance(i + 1)
-            self.stats["scored"] += i + 1
-            q = int(rows[i])
-            asked[q] = True
-            self._ask(base + q, np.asarray(X[q], dtype=np.float64))
-            if self.operator is not None:
-                a = self.operator.query(base + q, labels[q])
-                if a is not None:
-                    a = self._apply(a)
-                    answer[q] = a.value
-            k = q + 1
-            block = max(_BLOCK_MIN, 2 * (i + 1))
+            k_next, n_asked = end, 0
+            if rows.size:
+                k_next, n_asked = self._replay_block(
+                    X, rows, labels, base, score, unc, asked, answer, end
+                )
+            k = k_next
+            block = min(2 * block, _BLOCK_MAX) if n_asked == 0 else max(_BLOCK_MIN, block)
         self.step_index = base + T
         return ReplayResult(score, unc, asked, answer, dict(self.stats))
 
-    def _block_eval(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Scores and uncertainties of frozen steps: one matrix product for the block.
+    def _replay_block(
+        self,
+        X: np.ndarray,
+        rows: np.ndarray,
+        labels: np.ndarray | None,
+        base: int,
+        score: np.ndarray,
+        unc: np.ndarray,
+        asked: np.ndarray,
+        answer: np.ndarray,
+        end: int,
+    ) -> tuple[int, int]:
+        """Scored rows of one block: decisions, questions and immediate answers.
 
-        The head's full P is built once per head state (it changes only on answers).
+        The block's ``G = X P`` (transposed: ``GT = P X^T``) is computed once; after an
+        immediate answer the head's update ``P' = a (P - P x x^T P / den) + b I``
+        (a = (1 - eta) / lam, b = eta p0, den = lam + x^T P x: :mod:`models.rls`) is
+        applied to the rest of the block as a rank-one correction of GT, instead of
+        another pass over P. Returns the next step to process and the questions asked.
         """
-        X = np.asarray(X, dtype=np.float64)
-        if self._P is None:
-            self._P = np.asarray(self.head.P, dtype=np.float64)
-        s = X @ np.asarray(self.head.w, dtype=np.float64)
-        u = float(self.head.sigma2) * np.einsum("ij,ij->i", X @ self._P, X)
-        return s, u
+        head, op = self.head, self.operator
+        Xb = np.ascontiguousarray(X[rows], dtype=np.float64)
+        XT = Xb.T  # (F, n), Fortran order: column j is row j
+        GT = self._p_times(XT)
+        s = Xb @ np.asarray(head.w, dtype=np.float64)
+        eta = getattr(head, "eta", None)
+        n, pos, n_asked = rows.size, 0, 0
+        while pos < n:
+            q = np.einsum("ij,ij->j", GT[:, pos:], XT[:, pos:])
+            u = float(head.sigma2) * q
+            wants = self.strategy.wants_block(u)
+            refusal = op.refusal() if op is not None else None
+            hit = np.flatnonzero(wants)
+            if refusal is not None or hit.size == 0:
+                score[rows[pos:]], unc[rows[pos:]] = s[pos:], u
+                self.strategy.advance(n - pos)
+                self.stats["scored"] += n - pos
+                if refusal is not None:
+                    self.stats[f"refused_{refusal}"] += int(hit.size)
+                return end, n_asked
+            i = int(hit[0])
+            j = pos + i  # the asking row, in block coordinates
+            score[rows[pos : j + 1]], unc[rows[pos : j + 1]] = s[pos : j + 1], u[: i + 1]
+            self.strategy.advance(i + 1)
+            self.stats["scored"] += i + 1
+            r = int(rows[j])
+            asked[r] = True
+            n_asked += 1
+            self._ask(base + r, Xb[j])
+            pos = j + 1
+            if op is None:
+                continue
+            a = op.query(base + r, labels[r])
+            if a is None:  # a late answer: its arrival cuts the block (outer loop)
+                return r + 1, n_asked
+            px = GT[:, j].copy()
+            den = float(head.lam) + float(q[i])
+            a = self._apply(a)
+            answer[r] = a.value
+            if pos < n:
+                if eta is None:  # an unknown head: recompute the rest exactly
+                    GT[:, pos:] = self._p_times(XT[:, pos:])
+                else:
+                    fa = (1.0 - float(eta)) / float(head.lam)
+                    fb = float(eta) * float(head.p0)
+                    t = px @ XT[:, pos:]
+                    rest = GT[:, pos:]
+                    rest -= np.outer(px, t / den)
+                    rest *= fa
+                    if fb:
+                        rest += fb * XT[:, pos:]
+                s[pos:] = Xb[pos:] @ np.asarray(head.w, dtype=np.float64)
+        return end, n_asked
+
+    def _p_times(self, XT: np.ndarray) -> np.ndarray:
+        """``P X^T`` for (F, n) columns, with the head's current P.
+
+        With :class:`models.rls.RLSHead` this reads the head's own upper triangle
+        (``P = c Q``) through ``dsymm``, as its ``dsymv`` does for one step, so no full
+        copy of P is built; another head gives its ``P``.
+        """
+        head = self.head
+        Q, c = getattr(head, "_Q", None), getattr(head, "_c", None)
+        if isinstance(Q, np.ndarray) and Q.flags.f_contiguous and isinstance(c, float):
+            from scipy.linalg import blas
+
+            out = blas.dsymm(c, Q, XT, side=0, lower=0)
+        else:
+            out = np.asarray(head.P, dtype=np.float64) @ XT
+        return np.asfortranarray(out)
 
     # ------------------------------------------------------------------ state
     def get_state(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
@@ -460,7 +513,6 @@ class OnlineDetector:
             raise ValueError("checkpoint and this run disagree on having an operator")
         head = {k[5:]: np.asarray(v) for k, v in arrays.items() if k.startswith("head.")}
         self.student.head = type(self.head).from_arrays(head, prefix="")
-        self._P = None
         self.strategy.set_state(meta["strategy"])
         if self.operator is not None:
             self.operator.set_state(meta["operator"])
