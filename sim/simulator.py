@@ -293,14 +293,24 @@ class Simulator:
             mu = friction(xy[i][0], xy[i][1]) * fscale[i]
             # Write model parameters only when they change (array writes cost).
             if mu != last_mu[i]:
+                if not mu >= 0.0:
+                    _bad("wheel_friction_scale", i, fscale[i], ">= 0")
                 fric[g] = last_mu[i] = mu
             if rscale[i] != self._radius_now[i]:
+                if not 0.3 <= rscale[i] <= 1.5:
+                    _bad("wheel_radius_scale", i, rscale[i], "in [0.3, 1.5]")
                 size[g] = self._base_radius[i] * rscale[i]
                 rbound[g] = self._base_rbound[i] * rscale[i]
                 self._radius_now[i] = rscale[i]
             if drag[i] != last_drag[i]:
+                if not drag[i] >= 0.0:
+                    _bad("bearing_drag", i, drag[i], ">= 0")
                 damping[self._wheel_dofs[i]] = self._base_damping[i] + drag[i]
                 last_drag[i] = drag[i]
+            if not (kscale[i] > 0.01 and resscale[i] > 0.05):
+                if not kscale[i] > 0.01:
+                    _bad("motor_kt_scale", i, kscale[i], "> 0.01")
+                _bad("motor_resistance_scale", i, resscale[i], "> 0.05")
             k = k0 * kscale[i]
             r = r0 * (1.0 + COPPER_ALPHA * (temps[i] - 20.0)) * resscale[i]
             k_now[i], r_now[i] = k, r
@@ -385,10 +395,16 @@ class Simulator:
                 temp + 0.05 * n[4 + i],
             ]
         bat = self.battery
+        g_par = float(effects.parasitic_conductance)
+        r_bat = float(effects.battery_resistance_scale)
+        if not (g_par >= 0.0 and r_bat > 0.05):
+            if not g_par >= 0.0:
+                _bad("parasitic_conductance", None, g_par, ">= 0")
+            _bad("battery_resistance_scale", None, r_bat, "> 0.05")
         bat.step(
             p_drive + cfg.battery.electronics_w,
-            float(effects.parasitic_conductance),
-            float(effects.battery_resistance_scale),
+            g_par,
+            r_bat,
             amb,
             DT,
         )
@@ -474,3 +490,8 @@ class Simulator:
 
 
 CHANNEL_COUNT = len(CHANNELS)
+
+
+def _bad(field: str, index: int | None, value: float, expected: str) -> None:
+    where = field if index is None else f"{field}[{index}]"
+    raise ValueError(f"effects.{where}: expected {expected}, got {value!r}")

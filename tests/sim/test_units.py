@@ -114,3 +114,34 @@ def test_model_elements_are_named_and_accessors_follow_runtime_changes():
     e.reset()
     sim.step(0.0, 0.0, e)
     assert sim.physics.payload_mass() == pytest.approx(10.0)
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("wheel_radius_scale", -1.0),
+        ("bearing_drag", -0.1),
+        ("motor_kt_scale", 0.0),
+        ("motor_resistance_scale", 0.0),
+        ("wheel_friction_scale", float("nan")),
+    ],
+)
+def test_out_of_range_wheel_effects_are_named(field, value):
+    from sim.simulator import SimConfig, Simulator
+
+    sim = Simulator(SimConfig(terrain=TerrainParams(size_m=30, slope_deg=0, bumps=0), flat=True), 0)
+    e = Effects()
+    getattr(e, field)[2] = value
+    with pytest.raises(ValueError, match=rf"effects\.{field}\[2\]"):
+        sim.step(0.0, 0.0, e)
+
+
+def test_out_of_range_battery_effects_are_named():
+    from sim.simulator import SimConfig, Simulator
+
+    sim = Simulator(SimConfig(terrain=TerrainParams(size_m=30, slope_deg=0, bumps=0), flat=True), 0)
+    for field, value in (("parasitic_conductance", -1.0), ("battery_resistance_scale", 0.0)):
+        e = Effects()
+        setattr(e, field, value)
+        with pytest.raises(ValueError, match=rf"effects\.{field}"):
+            sim.step(0.0, 0.0, e)
