@@ -45,6 +45,8 @@ class Strategy:
     """Base class: ``wants`` for one step, ``wants_block`` for a replay block."""
 
     name = "strategy"
+    #: whether decisions read the uncertainty (a replay may skip computing it otherwise)
+    needs_uncertainty = False
 
     def wants(self, uncertainty: float) -> bool:
         """Whether to ask at this scored step (consumes this step's random draw)."""
@@ -92,6 +94,7 @@ class UncertaintyFeedback(Strategy):
     """Ask when ``uncertainty >= tau`` (NaN uncertainty never asks)."""
 
     name = "uncertainty"
+    needs_uncertainty = True
 
     def __init__(self, tau: float):
         tau = float(tau)

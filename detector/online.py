@@ -40,11 +40,16 @@ dropped beyond. With a simulated operator (``detector.operators``) ``step`` need
 step's ground-truth ``label`` and runs the whole exchange itself.
 
 :meth:`OnlineDetector.replay` is the fast path for long streams: it takes the
-features of every step, computed once (the expensive MiniRocket pass), and runs the
-same protocol with scores and uncertainties computed for whole blocks of frozen
-steps at once (a matrix product instead of one P x per step), so a tau sweep costs
-one feature pass. It asks at the same steps, applies the same answers and ends in
-the same head state as the per-sample loop; scores agree to rounding (tested).
+features of every step, computed once (the expensive MiniRocket pass, e.g.
+``student.stream_features``), and runs the same protocol block by block: one matrix
+product ``P X^T`` per block of frozen steps instead of one ``P x`` per step, and after
+an answer a rank-one correction of the rest of the block (the RLS update of P is
+rank one plus a scaling and the remedy's identity pull) instead of another pass over
+P. So a tau sweep costs one feature pass, and a replay's cost is the head's own
+updates. It asks at the same steps, applies the same answers and ends in the same
+head state, bit for bit, as the per-sample loop; scores and uncertainties agree to
+rounding (tested). A step whose uncertainty lies within rounding of tau could in
+principle be decided differently by the two paths; it never happened in the tests.
 """
 
 from __future__ import annotations
@@ -321,7 +326,13 @@ class OnlineDetector:
         return sorted(int(s) for s in self._pend_step if s >= 0)
 
     # ------------------------------------------------------------------ replay
-    def replay(self, features: np.ndarray, labels: np.ndarray | None = None) -> ReplayResult:
+    def replay(
+        self,
+        features: np.ndarray,
+        labels: np.ndarray | None = None,
+        *,
+        with_uncertainty: bool = True,
+    ) -> ReplayResult:
         """Run the protocol over precomputed features of T consecutive steps.
 
         Parameters
@@ -331,6 +342,10 @@ class OnlineDetector:
             row with any non-finite value (e.g. NaN during warm-up) is not scored.
         labels : (T,) array, optional
             Ground truth per step; needed with a simulated operator.
+        with_uncertainty : bool
+            False skips the O(k^2)-per-step uncertainty where the strategy does not
+            read it (``none``, ``random``): ``uncertainty`` is then all NaN, and a
+            static replay costs one ``X w``. Ignored for ``uncertainty`` feedback.
 
         Returns
         -------
@@ -361,6 +376,7 @@ class OnlineDetector:
         asked = np.zeros(T, dtype=bool)
         answer = np.full(T, np.nan)
         valid = np.isfinite(X).all(axis=1)
+        need_u = bool(with_uncertainty or self.strategy.needs_uncertainty)
 
         def apply_due(step_global: int) -> None:
             for a in self.operator.due(step_global):
@@ -382,7 +398,7 @@ class OnlineDetector:
             k_next, n_asked = end, 0
             if rows.size:
                 k_next, n_asked = self._replay_block(
-                    X, rows, labels, base, score, unc, asked, answer, end
+                    X, rows, labels, base, score, unc, asked, answer, end, need_u
                 )
             k = k_next
             block = min(2 * block, _BLOCK_MAX) if n_asked == 0 else max(_BLOCK_MIN, block)
@@ -400,6 +416,7 @@ class OnlineDetector:
         asked: np.ndarray,
         answer: np.ndarray,
         end: int,
+        need_u: bool = True,
     ) -> tuple[int, int]:
         """Scored rows of one block: decisions, questions and immediate answers.
 
@@ -412,13 +429,16 @@ class OnlineDetector:
         head, op = self.head, self.operator
         Xb = np.ascontiguousarray(X[rows], dtype=np.float64)
         XT = Xb.T  # (F, n), Fortran order: column j is row j
-        GT = self._p_times(XT)
+        GT = self._p_times(XT) if need_u else None
         s = Xb @ np.asarray(head.w, dtype=np.float64)
         eta = getattr(head, "eta", None)
         n, pos, n_asked = rows.size, 0, 0
         while pos < n:
-            q = np.einsum("ij,ij->j", GT[:, pos:], XT[:, pos:])
-            u = float(head.sigma2) * q
+            if GT is None:
+                q = u = np.full(n - pos, np.nan)
+            else:
+                q = np.einsum("ij,ij->j", GT[:, pos:], XT[:, pos:])
+                u = float(head.sigma2) * q
             wants = self.strategy.wants_block(u)
             refusal = op.refusal() if op is not None else None
             hit = np.flatnonzero(wants)
@@ -444,11 +464,11 @@ class OnlineDetector:
             a = op.query(base + r, labels[r])
             if a is None:  # a late answer: its arrival cuts the block (outer loop)
                 return r + 1, n_asked
-            px = GT[:, j].copy()
+            px = None if GT is None else GT[:, j].copy()
             den = float(head.lam) + float(q[i])
             a = self._apply(a)
             answer[r] = a.value
-            if pos < n:
+            if pos < n and GT is not None:
                 if eta is None:  # an unknown head: recompute the rest exactly
                     GT[:, pos:] = self._p_times(XT[:, pos:])
                 else:
@@ -460,6 +480,7 @@ class OnlineDetector:
                     rest *= fa
                     if fb:
                         rest += fb * XT[:, pos:]
+            if pos < n:
                 s[pos:] = Xb[pos:] @ np.asarray(head.w, dtype=np.float64)
         return end, n_asked
 

@@ -281,6 +281,15 @@ def test_replay_equals_the_per_sample_loop(student_file, strategy, operator, kw)
     assert fast.stats == loop_det.stats and fast_det.step_index == loop_det.step_index
     if strategy != "none":
         assert fast.interventions > 5
+    if strategy != "uncertainty":  # decisions that do not read it: it may be skipped
+        lean_det = make()
+        lean = lean_det.replay(feats, label, with_uncertainty=False)
+        assert np.isnan(lean.uncertainty).all()
+        assert np.array_equal(lean.asked, loop["asked"])
+        assert np.array_equal(lean.answer, loop["answer"], equal_nan=True)
+        assert np.allclose(lean.score, loop["score"], rtol=1e-9, atol=1e-12, equal_nan=True)
+        c = head_arrays(lean_det)
+        assert all(np.array_equal(a[k], c[k]) for k in a)
     if operator == "oracle" and strategy != "none":
         assert fast.interventions < (len(x) - L) / 2  # frozen stretches: blocks were used
 
