@@ -102,6 +102,8 @@ class SimConfig:
     ambient_temp_c: float = 20.0
     start_yaw: float = 0.0
     flat: bool = False
+    # Robot parameters: geometry describes robot.xml (not a way to change it); the
+    # motor, battery and sensor parameters are the models' own and may be changed.
     geometry: RobotGeometry = field(default_factory=RobotGeometry)
     motor: MotorParams = field(default_factory=MotorParams)
     battery: BatteryParams = field(default_factory=BatteryParams)
@@ -163,6 +165,12 @@ class Simulator:
         self._base_payload_ipos = self.m.body_ipos[self._payload].copy()
         self._base_damping = [float(self.m.dof_damping[i]) for i in self._wheel_dofs]
         self._base_radius = [float(self.m.geom_size[g, 0]) for g in self._wheel_geoms]
+        # RobotGeometry describes robot.xml (odometry and kinematics use it): they agree.
+        if any(abs(r - self.config.geometry.wheel_radius) > 1e-9 for r in self._base_radius):
+            raise ValueError(
+                f"geometry.wheel_radius: {self.config.geometry.wheel_radius} differs from "
+                f"robot.xml's wheel radius {self._base_radius[0]}"
+            )
         self._base_rbound = [float(self.m.geom_rbound[g]) for g in self._wheel_geoms]
         self._s_acc = p.sensor_slice("imu_accel").start
         self._s_gyro = p.sensor_slice("imu_gyro").start
