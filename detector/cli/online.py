@@ -214,6 +214,8 @@ def run_online(
     ckpt_path, journal_path = out / CHECKPOINT, out / JOURNAL
     if not resume and (ckpt_path.exists() or journal_path.exists()):
         raise ValueError(f"{out}: already holds an online run; use --resume or another --out")
+    for stale in out.glob(f".{CHECKPOINT}.*.tmp"):  # a checkpoint write cut by a kill
+        stale.unlink(missing_ok=True)
 
     seeds = np.random.SeedSequence(int(options["seed"])).spawn(2)
     op = None
