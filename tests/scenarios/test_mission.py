@@ -134,3 +134,15 @@ def test_sim_speed_reports_its_measurement():
     r = sim_speed(2.0, seed=1)
     assert r["samples"] == 100.0
     assert r["realtime_factor"] == pytest.approx(2.0 / (r["build_s"] + r["loop_s"]), rel=1e-6)
+
+
+@pytest.mark.slow
+def test_ten_minute_mission_stays_physical():
+    rec = simulate(MissionSpec(duration_s=600.0), 21)
+    wp = rec.meta["waypoints"]
+    assert wp["reached"] == wp["total"] >= 10
+    nan_ok = [c.may_be_nan for c in CHANNELS]
+    assert np.isfinite(rec.data[:, [not x for x in nan_ok]]).all()
+    soc = rec.channel("battery.soc")
+    assert 0.005 < soc[0] - soc[-1] < 0.1  # tens of watts for ten minutes on 520 Wh
+    assert rec.channel("wheel.fl.temp").max() < 60.0
