@@ -36,7 +36,7 @@ def _zeros(n: int):
     return lambda: np.zeros(n, dtype=np.float64)
 
 
-@dataclass
+@dataclass(eq=False)
 class Effects:
     """Physical and sensor hooks a fault may act through; neutral by default.
 
@@ -89,8 +89,8 @@ class Effects:
     >>> e.frozen_channels.add("imu.gyro.z")
     >>> e.is_neutral()
     False
-    >>> e.reset(); e.is_neutral()
-    True
+    >>> e.reset(); e.is_neutral(), e == Effects()
+    (True, True)
     """
 
     payload_extra_kg: float = 0.0
@@ -139,12 +139,19 @@ class Effects:
 
     def is_neutral(self) -> bool:
         """True when no field differs from its neutral default."""
-        neutral = Effects()
+        return self == Effects()
+
+    def __eq__(self, other: object) -> bool:
+        """Field-by-field equality (arrays compared element-wise)."""
+        if not isinstance(other, Effects):
+            return NotImplemented
         for f in fields(self):
-            a, b = getattr(self, f.name), getattr(neutral, f.name)
-            if isinstance(b, np.ndarray):
-                if not np.array_equal(np.asarray(a), b):
+            a, b = getattr(self, f.name), getattr(other, f.name)
+            if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+                if not np.array_equal(np.asarray(a), np.asarray(b)):
                     return False
             elif a != b:
                 return False
         return True
+
+    __hash__ = None  # mutable
