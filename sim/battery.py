@@ -99,8 +99,9 @@ class Battery:
         tau = r1 * p.c1
         decay = math.exp(-dt / tau)
         self.v_rc = self.v_rc * decay + r1 * i * (1.0 - decay)
-        # Coulomb counting; an empty pack stays at 0 (the BMS floor), never below.
-        self.soc = max(0.0, self.soc - i * dt / (3600.0 * p.capacity_ah))
+        # Coulomb counting, kept in [0, 1]: the BMS stops discharge when empty and
+        # regenerative charge when full.
+        self.soc = min(1.0, max(0.0, self.soc - i * dt / (3600.0 * p.capacity_ah)))
         heat = i * i * r0 + self.v_rc * self.v_rc / r1
         self.temp += (
             dt * (heat - (self.temp - ambient_c) / p.thermal_resistance) / (p.thermal_capacity)
