@@ -81,8 +81,9 @@ def main(argv: list[str] | None = None) -> None:
         message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         click.echo(f"faultbed: error: {message}", err=True)
         sys.exit(2)
-    # Non-standalone click returns the exit code of --help/--version (and of `ctx.exit`).
-    sys.exit(status if isinstance(status, int) else 0)
+    # Non-standalone click returns the exit code of `ctx.exit`; success just returns.
+    if isinstance(status, int) and status != 0:
+        sys.exit(status)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -13,10 +13,13 @@ from detector.cli import VERBS, main
 
 
 def run_main(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
-    with pytest.raises(SystemExit) as exc:
+    try:
         main(args)
+        code = 0
+    except SystemExit as exc:
+        code = exc.code
     out, err = capsys.readouterr()
-    return exc.value.code, out, err
+    return code, out, err
 
 
 def leaf_commands(verb: str) -> list[list[str]]:
