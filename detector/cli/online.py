@@ -83,7 +83,13 @@ SUMMARY = "summary.json"
     help="Steps between checkpoints.",
 )
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its checkpoint.")
-@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
+@click.option(
+    "--seed",
+    type=click.IntRange(min=0),
+    default=0,
+    show_default=True,
+    help="Seed of random feedback and of the noisy operator.",
+)
 @quiet_option
 @click.argument(
     "recordings", nargs=-1, required=True, type=click.Path(dir_okay=False, path_type=Path)

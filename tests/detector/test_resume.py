@@ -81,21 +81,33 @@ def wait_for(pred, proc: subprocess.Popen, timeout: float = 120.0) -> None:
         time.sleep(0.005)
 
 
-def kill_after_a_checkpoint(cmd: list[str], out: Path, rng: np.random.Generator) -> int:
-    """Start the run, wait for a new checkpoint, SIGKILL at a random moment; its step."""
+def checkpoint_step(path: Path) -> int:
+    """Step of the checkpoint on disk (reads only its metadata), -1 if none yet."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return int(json.loads(str(z["__meta__"]))["step"])
+    except (OSError, KeyError, ValueError):
+        return -1
+
+
+def kill_after_a_checkpoint(
+    cmd: list[str], out: Path, rng: np.random.Generator, lo: int, hi: int
+) -> int:
+    """Start the run; SIGKILL it at a random moment once its checkpoint reaches a random
+    step in [lo, hi) (plus a random few milliseconds); return the checkpoint's step."""
     ckpt = out / "checkpoint.npz"
-    before = ckpt.stat().st_mtime_ns if ckpt.exists() else None
+    target = int(rng.integers(lo, hi))
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        wait_for(lambda: ckpt.exists() and ckpt.stat().st_mtime_ns != before, proc)
-        time.sleep(rng.uniform(0.0, 0.8))
+        wait_for(lambda: checkpoint_step(ckpt) >= target, proc)
+        time.sleep(rng.uniform(0.0, 0.05))
         assert proc.poll() is None, "the run finished before the kill: make the stream longer"
         proc.send_signal(signal.SIGKILL)
     finally:
         proc.wait()
     assert proc.returncode == -signal.SIGKILL
     assert not (out / "summary.json").exists()
-    return int(load_checkpoint(ckpt)[1]["step"])
+    return checkpoint_step(ckpt)
 
 
 def test_sigkill_and_resume_equal_an_uninterrupted_run(setup, tmp_path) -> None:
@@ -104,9 +116,11 @@ def test_sigkill_and_resume_equal_an_uninterrupted_run(setup, tmp_path) -> None:
     ref, cut = tmp_path / "ref", tmp_path / "cut"
     subprocess.run(cli(ref, student, recs), check=True, capture_output=True)
 
-    step1 = kill_after_a_checkpoint(cli(cut, student, recs), cut, rng)
-    step2 = kill_after_a_checkpoint(cli(cut, student, recs, "--resume"), cut, rng)
-    assert 0 < step1 < step2 < 45_000
+    step1 = kill_after_a_checkpoint(cli(cut, student, recs), cut, rng, 1500, 15_000)
+    step2 = kill_after_a_checkpoint(
+        cli(cut, student, recs, "--resume"), cut, rng, step1 + 1500, 30_000
+    )
+    assert 1500 <= step1 < step2 < 45_000
     done = subprocess.run(
         cli(cut, student, recs, "--resume"), check=True, capture_output=True, text=True
     )
