@@ -63,6 +63,8 @@ _ACF_LAGS = 400
 _ACF_MAX_SAMPLES = 20_000
 _ACF_BASE = 3
 _FALLBACK_WINDOW = 125
+# Soft-label matrix elements computed at once (widths x nearby samples).
+_CHUNK_ELEMENTS = 1 << 21
 
 
 def vus_pr(
@@ -404,15 +406,18 @@ def _vus_pr_core(
 
     table = _range_min_table(first.astype(np.int16 if thre < 32767 else np.int32))
 
-    ap = []
-    for w in range(window + 1):
-        h = w // 2
-        if w == 0 or first_near.size == 0:
-            soft_pred = np.zeros(thre)
-        else:
+    # All widths at once, in chunks of rows to bound memory: row r is width w = w0 + r.
+    widths = np.arange(window + 1, dtype=np.int64)
+    soft_pred = np.zeros((window + 1, thre))
+    if first_near.size:
+        chunk = max(1, _CHUNK_ELEMENTS // first_near.size)
+        for w0 in range(1, window + 1, chunk):
+            w = widths[w0 : w0 + chunk, None]
+            h = w // 2
             after, before = d_after1 <= h, d_before1 <= h
             full = (d_after2 <= h) | (d_before2 <= h) | (after & before)
             with np.errstate(invalid="ignore"):
+                # sqrt(1 - d / w): the soft label of a sample d steps outside a segment
                 soft = np.where(
                     full,
                     1.0,
@@ -422,22 +427,37 @@ def _vus_pr_core(
                         np.where(before, np.sqrt(1 - d_before1 / w), 0.0),
                     ),
                 )
-            soft_pred = np.cumsum(np.bincount(first_near, weights=soft, minlength=thre)[:thre])
+            m = w.shape[0]
+            idx = first_near[None, :] + thre * np.arange(m)[:, None]
+            counts = np.bincount(idx.ravel(), weights=soft.ravel(), minlength=m * thre)
+            soft_pred[w0 : w0 + m] = np.cumsum(counts.reshape(m, thre), axis=1)
 
-        # Buffered ranges [start - h, end + h], merged where they overlap (TSB-AD's
-        # new_sequence: a break where end_k + h < start_{k+1} - h).
-        brk = np.flatnonzero(ends[:-1] + h < starts[1:] - h)
-        lo = np.concatenate([[max(starts[0] - h, 0)], starts[brk + 1] - h])
-        hi = np.concatenate([ends[brk] + h, [min(ends[-1] + h, n - 1)]])
-        range_first = _range_min(table, lo, hi).astype(np.int64)
-        existence = np.cumsum(np.bincount(range_first, minlength=thre)[:thre])
+    # Buffered ranges [start - h, end + h], merged where they overlap (TSB-AD's
+    # new_sequence: a break where end_k + h < start_{k+1} - h), for every width.
+    h_all = (widths // 2)[:, None]
+    brk = ends[None, :-1] + h_all < starts[None, 1:] - h_all  # (W + 1, nseg - 1)
+    opens = np.concatenate([np.ones((window + 1, 1), dtype=bool), brk], axis=1)
+    closes = np.concatenate([brk, np.ones((window + 1, 1), dtype=bool)], axis=1)
+    w_lo, seg_lo = np.nonzero(opens)
+    _, seg_hi = np.nonzero(closes)  # row-major: pairs up with the opens
+    half = widths[w_lo] // 2
+    lo = np.maximum(starts[seg_lo] - half, 0)
+    hi = np.minimum(ends[seg_hi] + half, n - 1)
+    range_first = _range_min(table, lo, hi).astype(np.int64)
+    existence = np.cumsum(
+        np.bincount(range_first + thre * w_lo, minlength=(window + 1) * thre).reshape(
+            window + 1, thre
+        ),
+        axis=1,
+    )
+    n_ranges = opens.sum(axis=1)[:, None]
 
-        tp = pos_pred + soft_pred
-        n_labels = n_pos + soft_pred
-        p_new = (n_pos + n_labels) / 2
-        recall = np.minimum(tp / p_new, 1)
-        tpr = recall * (existence / lo.size)
-        precision = tp / n_pred
-        width = np.diff(tpr, prepend=0.0)
-        ap.append(float(np.dot(width, precision)))
+    tp = pos_pred[None, :] + soft_pred
+    n_labels = n_pos + soft_pred
+    p_new = (n_pos + n_labels) / 2
+    recall = np.minimum(tp / p_new, 1)
+    tpr = recall * (existence / n_ranges)
+    precision = tp / n_pred[None, :]
+    width = np.diff(tpr, prepend=0.0, axis=1)
+    ap = np.einsum("ij,ij->i", width, precision).tolist()
     return sum(ap) / (window + 1)
