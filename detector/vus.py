@@ -427,10 +427,11 @@ def _vus_pr_core(
                         np.where(before, np.sqrt(1 - d_before1 / w), 0.0),
                     ),
                 )
+            # index thre (thre + 1 bins per row) = never predicted (only when thre == 1)
             m = w.shape[0]
-            idx = first_near[None, :] + thre * np.arange(m)[:, None]
-            counts = np.bincount(idx.ravel(), weights=soft.ravel(), minlength=m * thre)
-            soft_pred[w0 : w0 + m] = np.cumsum(counts.reshape(m, thre), axis=1)
+            idx = first_near[None, :] + (thre + 1) * np.arange(m)[:, None]
+            counts = np.bincount(idx.ravel(), weights=soft.ravel(), minlength=m * (thre + 1))
+            soft_pred[w0 : w0 + m] = np.cumsum(counts.reshape(m, thre + 1)[:, :thre], axis=1)
 
     # Buffered ranges [start - h, end + h], merged where they overlap (TSB-AD's
     # new_sequence: a break where end_k + h < start_{k+1} - h), for every width.
@@ -445,9 +446,9 @@ def _vus_pr_core(
     hi = np.minimum(ends[seg_hi] + half, n - 1)
     range_first = _range_min(table, lo, hi).astype(np.int64)
     existence = np.cumsum(
-        np.bincount(range_first + thre * w_lo, minlength=(window + 1) * thre).reshape(
-            window + 1, thre
-        ),
+        np.bincount(range_first + (thre + 1) * w_lo, minlength=(window + 1) * (thre + 1)).reshape(
+            window + 1, thre + 1
+        )[:, :thre],
         axis=1,
     )
     n_ranges = opens.sum(axis=1)[:, None]
