@@ -94,6 +94,10 @@ class SimConfig:
     flat : bool
         Use an exact plane instead of a heightfield (fastest; ignores ``terrain``
         heights, keeps its friction patches).
+    rolling_resistance : float
+        Rolling-resistance coefficient C_rr of the tyres (pneumatic tyres on paving,
+        0.01-0.03). Each wheel is resisted by C_rr * (M g / 4) * r, M the total mass
+        with payload, so extra load costs current even when driving straight.
     """
 
     terrain: TerrainParams = field(default_factory=TerrainParams)
@@ -102,6 +106,7 @@ class SimConfig:
     ambient_temp_c: float = 20.0
     start_yaw: float = 0.0
     flat: bool = False
+    rolling_resistance: float = 0.015
     # Robot parameters: geometry describes robot.xml (not a way to change it); the
     # motor, battery and sensor parameters are the models' own and may be changed.
     geometry: RobotGeometry = field(default_factory=RobotGeometry)
@@ -192,6 +197,7 @@ class Simulator:
         self._v_gain = m.actuator_gainprm[:, 0]
         self._v_bias = m.actuator_biasprm[:, 2]
         self._v_ctrl = d.ctrl
+        self._v_qfrc = d.qfrc_applied
         self._v_qpos = d.qpos
         self._v_sensordata = d.sensordata
         self._v_imu = d.sensordata[self._s_acc : self._s_acc + 6]
@@ -263,6 +269,17 @@ class Simulator:
         m.body_inertia[self._payload] = payload_inertia(mass)
         m.body_ipos[self._payload] = self._base_payload_ipos + np.asarray(offset, dtype=float)
 
+    def _apply_rolling_resistance(self) -> None:
+        # Static load share per wheel; tanh keeps the torque smooth through zero speed
+        # (a sign() would chatter at rest). Held over the substeps of the sample.
+        geo = self.config.geometry
+        mass = geo.chassis_mass + 4 * geo.wheel_mass + float(self.m.body_mass[self._payload])
+        torque = self.config.rolling_resistance * mass * 9.81 / 4.0
+        qfrc, radius = self._v_qfrc, self._v_size
+        for i in range(4):
+            r = radius[self._wheel_geoms[i]]
+            qfrc[self._wheel_dofs[i]] = -torque * r * math.tanh(self._omega[i] / 0.5)
+
     # ------------------------------------------------------------------ the loop
     def _physics_step(self, cmd_v: float, cmd_w: float, e: Effects) -> tuple[list, list, list]:
         """Write effects, run the driver and the substeps; returns substep-averaged
@@ -280,6 +297,7 @@ class Simulator:
         if key != self._payload_key:
             self._set_payload(extra, off)
             self._payload_key = key
+        self._apply_rolling_resistance()
         # Wheels: friction under each wheel, radius, bearing drag, motor law.
         self._update_ground()
         fscale = as_floats(e.wheel_friction_scale)
@@ -488,6 +506,7 @@ class Simulator:
             "geometry": cfg.geometry.as_dict(),
             "mass_without_payload_kg": cfg.geometry.chassis_mass + 4 * cfg.geometry.wheel_mass,
             "payload_kg": cfg.payload_kg,
+            "rolling_resistance": cfg.rolling_resistance,
             "motor": cfg.motor.as_dict(),
             "battery": cfg.battery.as_dict(),
             "imu": cfg.imu.as_dict(),
