@@ -62,6 +62,7 @@ import numpy as np
 
 from detector.feedback import Strategy, make_strategy
 from detector.operators import Answer, SimulatedOperator
+from models.preprocess import forward_fill
 
 __all__ = ["OnlineDetector", "ReplayResult", "StepResult"]
 
@@ -501,6 +502,59 @@ class OnlineDetector:
             out = np.asarray(head.P, dtype=np.float64) @ XT
         return np.asfortranarray(out)
 
+    def replay_samples(
+        self,
+        samples: np.ndarray,
+        labels: np.ndarray | None = None,
+        *,
+        with_uncertainty: bool = True,
+    ) -> ReplayResult:
+        """:meth:`replay` on raw samples that continue this detector's stream.
+
+        The features of the T samples are computed in one batch (the Student's
+        ``stream_features``, bit-identical to its stream) from the detector's last L
+        samples plus these, with the same missing-value rule as :meth:`step`; the
+        sample state (ring, last valid values, stream) then moves on, so ``step``,
+        ``replay_samples`` and checkpoints can follow in any order.
+
+        Parameters
+        ----------
+        samples : (T, C) array
+            Raw samples in ``student.channels`` order (NaN allowed).
+        labels, with_uncertainty :
+            As in :meth:`replay`.
+        """
+        x = np.asarray(samples, dtype=np.float64)
+        if x.ndim != 2 or x.shape[1] != len(self.channels):
+            raise ValueError(
+                f"samples have shape {x.shape}, expected (T, {len(self.channels)}) in the "
+                "order of student.channels"
+            )
+        x = np.where(np.isfinite(x), x, np.nan)
+        filled = forward_fill(np.vstack([self._last[None, :], x]), fill=np.nan)[1:]
+        n_keep = min(self._n_seen, self.window)
+        order = np.arange(self._n_seen - n_keep, self._n_seen) % self.window
+        history = np.vstack([self._ring[order], filled])
+        feats = self.student.stream_features(history)[n_keep:]
+        result = self.replay(feats, labels, with_uncertainty=with_uncertainty)
+        if filled.shape[0]:
+            ok = np.isfinite(filled[-1])
+            self._last[ok] = filled[-1][ok]
+            tail = history[-self.window :]
+            n_seen = self._n_seen + filled.shape[0]
+            self._rebuild_stream(tail, n_seen)
+        return result
+
+    def _rebuild_stream(self, rows: np.ndarray, n_seen: int) -> None:
+        """A fresh stream fed with the last ``len(rows)`` filled samples (exact: the
+        Student's features depend on the last L samples only)."""
+        self._stream = self.student.stream()
+        self._ring[:] = 0.0
+        for j, row in enumerate(rows):
+            self._stream.push(row.copy())
+            self._ring[(n_seen - rows.shape[0] + j) % self.window] = row
+        self._n_seen = n_seen
+
     # ------------------------------------------------------------------ state
     def get_state(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Everything needed to continue exactly: arrays and JSON-able metadata."""
@@ -541,12 +595,7 @@ class OnlineDetector:
         n_seen = int(meta["n_seen"])
         if ring.shape != (min(n_seen, self.window), len(self.channels)):
             raise ValueError(f"checkpoint ring has shape {ring.shape}")
-        self._stream = self.student.stream()
-        self._ring[:] = 0.0
-        for j, row in enumerate(ring):
-            self._stream.push(row.copy())
-            self._ring[(n_seen - ring.shape[0] + j) % self.window] = row
-        self._n_seen = n_seen
+        self._rebuild_stream(ring, n_seen)
         self._last[:] = arrays["last_valid"]
         pend = np.asarray(arrays["pending_step"], dtype=np.int64)
         if pend.shape != self._pend_step.shape:

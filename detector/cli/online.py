@@ -82,6 +82,12 @@ SUMMARY = "summary.json"
     show_default=True,
     help="Steps between checkpoints.",
 )
+@click.option(
+    "--fast",
+    is_flag=True,
+    help="Batch replay between checkpoints (same questions and answers; scores equal to "
+    "rounding; much faster for a large Student).",
+)
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its checkpoint.")
 @click.option(
     "--seed",
@@ -105,6 +111,7 @@ def command(
     delay: float,
     budget: int | None,
     checkpoint_every: int,
+    fast: bool,
     resume: bool,
     seed: int,
     quiet: bool,
@@ -124,6 +131,7 @@ def command(
         "budget": budget,
         "checkpoint_every": checkpoint_every,
         "seed": seed,
+        "fast": fast,
     }
     summary = run_online(student_file, list(recordings), out, options, resume=resume, quiet=quiet)
     click.echo(
@@ -236,18 +244,18 @@ def run_online(
         )
     journal = AnswerJournal(journal_path, fingerprint=fingerprint)
 
-    def journaled(answer):
-        known = journal.lookup(answer.query_step)
+    def journaled(a):
+        known = journal.lookup(a.query_step)
         if known is None:
-            journal.append(answer)  # on disk before it touches the head
-            return answer
-        if known != answer:
+            journal.append(a)  # on disk before it touches the head
+        elif known != a:
             raise ValueError(
-                f"{journal_path}: journal answer for step {answer.query_step} is "
+                f"{journal_path}: journal answer for step {a.query_step} is "
                 f"{known.value} (arriving at {known.arrive_step}), the operator now gives "
-                f"{answer.value} (at {answer.arrive_step}): not the same run"
+                f"{a.value} (at {a.arrive_step}): not the same run"
             )
-        return known
+        answer[a.query_step] = a.value
+        return a
 
     det = OnlineDetector(
         student,
@@ -295,13 +303,22 @@ def run_online(
         )
 
     try:
-        for k in progress(range(start, n), total=n - start, desc="online", quiet=quiet):
-            res = det.step(data[k], label[k])
-            score[k], unc[k], asked[k] = res.score, res.uncertainty, res.ask
-            for a in res.answers:
-                answer[a.query_step] = a.value
-            if (k + 1) % every == 0 or k + 1 == n:
-                checkpoint(k + 1)
+        if options.get("fast"):
+            # One batch replay per checkpoint interval: both an uninterrupted and a
+            # resumed run cut the stream at the same steps, so they stay identical.
+            bounds = [*range((start // every + 1) * every, n, every), n] if start < n else []
+            k = start
+            for k1 in progress(bounds, desc="online (batch)", quiet=quiet):
+                res = det.replay_samples(data[k:k1], label[k:k1])
+                score[k:k1], unc[k:k1], asked[k:k1] = res.score, res.uncertainty, res.asked
+                checkpoint(k1)
+                k = k1
+        else:
+            for k in progress(range(start, n), total=n - start, desc="online", quiet=quiet):
+                res = det.step(data[k], label[k])
+                score[k], unc[k], asked[k] = res.score, res.uncertainty, res.ask
+                if (k + 1) % every == 0 or k + 1 == n:
+                    checkpoint(k + 1)
     finally:
         journal.close()
 

@@ -294,6 +294,39 @@ def test_replay_equals_the_per_sample_loop(student_file, strategy, operator, kw)
         assert fast.interventions < (len(x) - L) / 2  # frozen stretches: blocks were used
 
 
+def test_replay_samples_continues_the_stream_like_steps(student_file) -> None:
+    x, label = make_series(12, 1600)
+    x[300:700, 1] = np.nan  # a hold that spans the switches between the two paths
+    x[:40, 2] = np.nan
+
+    def make() -> OnlineDetector:
+        op = make_operator("late", delay_s=0.1, seed=1, sample_rate_hz=50.0)
+        return OnlineDetector(Student.load(student_file), "uncertainty", op, tau=0.03)
+
+    loop_det = make()
+    loop = run_loop(loop_det, x, label)
+    mixed = make()
+    parts = []
+    for a, b, fast in ((0, 10, True), (10, 400, False), (400, 1100, True), (1100, 1600, False)):
+        if fast:
+            r = mixed.replay_samples(x[a:b], label[a:b])
+            parts.append({"score": r.score, "asked": r.asked, "answer": r.answer})
+        else:
+            parts.append(run_loop(mixed, x[a:b], label[a:b]))
+    score = np.concatenate([p["score"] for p in parts])
+    asked = np.concatenate([p["asked"] for p in parts])
+    assert np.array_equal(asked, loop["asked"]) and asked.sum() > 10
+    assert np.allclose(score, loop["score"], rtol=1e-9, atol=1e-12, equal_nan=True)
+    a, b = head_arrays(loop_det), head_arrays(mixed)
+    assert all(np.array_equal(a[k], b[k]) for k in a)
+    assert mixed.step_index == loop_det.step_index == len(x)
+    # the sample state moved on too: the next step scores the same
+    nxt = np.array([0.3, -0.2, 0.1])
+    assert mixed.step(nxt, 0).score == pytest.approx(loop_det.step(nxt, 0).score, rel=1e-12)
+    with pytest.raises(ValueError, match=r"samples have shape \(4, 2\)"):
+        mixed.replay_samples(np.zeros((4, 2)))
+
+
 def test_replay_checks_its_inputs(student_file) -> None:
     det = OnlineDetector(Student.load(student_file), "uncertainty", make_operator("oracle"))
     with pytest.raises(ValueError, match=r"\(T, F\)"):

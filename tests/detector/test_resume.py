@@ -237,3 +237,39 @@ def test_bad_inputs_are_one_line_errors(setup, tmp_path, capsys) -> None:
         capsys,
     )
     assert code == 2 and "delay" in err
+
+
+def test_fast_mode_matches_the_loop_and_resumes_exactly(setup, tmp_path, capsys, monkeypatch):
+    _, student, _ = setup
+    recs = write_recordings(tmp_path, (1700, 900))
+    loop, fast, cut = tmp_path / "loop", tmp_path / "fast", tmp_path / "cut"
+    assert run_cli(small_args(loop, student, recs), capsys)[0] == 0
+    assert run_cli(small_args(fast, student, recs, "--fast"), capsys)[0] == 0
+    a, b = pq.read_table(loop / "scores.parquet"), pq.read_table(fast / "scores.parquet")
+    for col in ("step", "asked", "answer", "label"):
+        assert np.array_equal(a[col].to_numpy(), b[col].to_numpy(), equal_nan=col == "answer")
+    assert np.allclose(a["score"].to_numpy(), b["score"].to_numpy(), rtol=1e-9, equal_nan=True)
+    sa = json.loads((loop / "summary.json").read_text())
+    sb = json.loads((fast / "summary.json").read_text())
+    assert sa["head_sha256"] == sb["head_sha256"] and sa["interventions"] == sb["interventions"]
+
+    # interrupted inside the third batch (checkpoint at 800), then resumed
+    from detector.online import OnlineDetector
+
+    real = OnlineDetector.replay_samples
+
+    def dying(self, samples, labels=None, **kw):
+        if self.step_index >= 800:
+            raise RuntimeError("power cut")
+        return real(self, samples, labels, **kw)
+
+    monkeypatch.setattr(OnlineDetector, "replay_samples", dying)
+    with pytest.raises(RuntimeError, match="power cut"):
+        run_cli(small_args(cut, student, recs, "--fast"), capsys)
+    monkeypatch.undo()
+    assert checkpoint_step(cut / "checkpoint.npz") == 800
+    code, _, err = run_cli(small_args(cut, student, recs, "--resume"), capsys)
+    assert code == 2 and "another run" in err  # loop mode may not resume a fast run
+    assert run_cli(small_args(cut, student, recs, "--fast", "--resume"), capsys)[0] == 0
+    assert same_table(pq.read_table(cut / "scores.parquet"), b)
+    assert json.loads((cut / "summary.json").read_text()) == sb
