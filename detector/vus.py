@@ -192,7 +192,7 @@ def find_window(data: np.ndarray) -> int:
     125
     """
     x = np.asarray(data, dtype=np.float64)
-    if x.ndim == 2:
+    if x.ndim == 2 and x.shape[1] >= 1:
         x = x[:, 0]
     elif x.ndim != 1:
         raise ValueError(f"find_window: expected (n,) or (n, C) data, got shape {x.shape}")

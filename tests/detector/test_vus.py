@@ -246,6 +246,8 @@ def test_find_window_bad_input() -> None:
         find_window(np.array([1.0]))
     with pytest.raises(ValueError, match="shape"):
         find_window(np.zeros((4, 3, 2)))
+    with pytest.raises(ValueError, match="shape"):
+        find_window(np.zeros((4, 0)))
 
 
 def test_local_maxima_equal_scipy_argrelextrema() -> None:
