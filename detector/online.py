@@ -376,7 +376,9 @@ class OnlineDetector:
         unc = np.full(T, np.nan)
         asked = np.zeros(T, dtype=bool)
         answer = np.full(T, np.nan)
-        valid = np.isfinite(X).all(axis=1)
+        valid = np.empty(T, dtype=bool)
+        for a in range(0, T, 4096):  # in chunks: no (T, F) temporary for a long stream
+            valid[a : a + 4096] = np.isfinite(X[a : a + 4096]).all(axis=1)
         need_u = bool(with_uncertainty or self.strategy.needs_uncertainty)
 
         def apply_due(step_global: int) -> None:
