@@ -8,6 +8,18 @@ DESIGN.md section 3, steps 2-5, on numpy arrays:
 3. pseudo-labels over the whole corpus with one global scale
    (:func:`models.pseudolabels.pseudo_labels_many`): trailing rolling mean over
    ``smooth`` steps (default half the Student's window), z-score, gamma;
+   two documented choices the paper leaves open come first and last:
+
+   - ``score_transform="log"`` (default): the Teacher's scores are first compressed,
+     ``s' = log1p((s - min s) / (median s - min s))`` over the corpus (monotone, so
+     rankings are the Teacher's; nominal steps sit near log 2). Calibrated
+     reconstruction errors are heavy-tailed: on simulated missions the PCA Teacher's
+     median is 0.6 and its maximum 146,000, so the z-score squeezes every nominal
+     step onto one value and gamma reaches 7e11: the ridge then fits a handful of
+     windows (held-out Pearson 0.00). ``"none"`` keeps the scores as they are;
+   - ``max_weight`` (default e^3, about 20): gamma is capped there, which keeps the
+     paper's exponential emphasis over the usual z range (0 to 3) without letting a
+     few windows outweigh all others. None applies the paper's weights as they are;
 4. the Student is fitted on originals + copies with targets y and weights gamma
    (:meth:`models.student.Student.fit`), its ridge penalty chosen and its quality
    measured on the last ``holdout`` fraction of every series: the report's
@@ -30,6 +42,7 @@ Examples
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -41,7 +54,7 @@ from models.augment import augment
 from models.pseudolabels import pseudo_labels_many
 from models.student import Student, StudentConfig
 
-__all__ = ["DistillReport", "distill"]
+__all__ = ["DistillReport", "compress_scores", "distill"]
 
 
 @dataclass
@@ -102,6 +115,8 @@ def distill(
     seed: int = 0,
     smooth: int | None = None,
     holdout: float = 0.2,
+    score_transform: str = "log",
+    max_weight: float | None = math.exp(3.0),
     progress: bool = False,
 ) -> tuple[Student, DistillReport]:
     """Distil ``teacher`` into a Student on nominal training ``series`` (module notes).
@@ -122,6 +137,10 @@ def distill(
         Pseudo-label rolling-mean length; default ``config.window // 2``.
     holdout : float
         Held-out fraction at the end of every series, in (0, 0.5].
+    score_transform : {"log", "none"}
+        Compression of the Teacher's scores before the pseudo-labels (module notes).
+    max_weight : float or None
+        Cap on gamma (>= 1); None: the paper's weights unchanged.
     progress : bool
         Progress bars on stderr.
     """
@@ -137,6 +156,10 @@ def distill(
         raise ValueError(f"holdout must be in (0, 0.5], got {holdout}")
     if len(series) == 0:
         raise ValueError("distill: no training series")
+    if score_transform not in ("log", "none"):
+        raise ValueError(f"score_transform must be 'log' or 'none', got {score_transform!r}")
+    if max_weight is not None and not max_weight >= 1.0:
+        raise ValueError(f"max_weight must be >= 1 or None, got {max_weight}")
     smooth = max(1, cfg.window // 2) if smooth is None else int(smooth)
     need = max(cfg.window, int(getattr(teacher, "min_length", 1)))
     xs = []
@@ -171,9 +194,11 @@ def distill(
         it = tqdm(corpus, desc="Teacher scores", leave=False)
     scores = [np.asarray(teacher.score(x), dtype=np.float64) for x in it]
     t2 = time.perf_counter()
+    if score_transform == "log":
+        scores = compress_scores(scores)
     pairs, _scale = pseudo_labels_many(scores, smooth)
     ys = [y for y, _ in pairs]
-    gs = [g for _, g in pairs]
+    gs = [g if max_weight is None else np.minimum(g, max_weight) for _, g in pairs]
 
     cfg = dataclasses.replace(cfg, channels=channels)
     student_seed = int(seq_student.generate_state(1)[0] >> 1)
@@ -197,3 +222,20 @@ def distill(
         student_fit=dict(info),
     )
     return student, report
+
+
+def compress_scores(scores: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """``log1p((s - min) / (median - min))`` with the corpus minimum and median.
+
+    Monotone; identity (a copy) when the scores have no spread.
+
+    Examples
+    --------
+    >>> [a.round(3).tolist() for a in compress_scores([np.array([0.0, 1.0, 1000.0])])]
+    [[0.0, 0.693, 6.909]]
+    """
+    allv = np.concatenate([np.asarray(s, dtype=np.float64) for s in scores])
+    lo, med = float(allv.min()), float(np.median(allv))
+    if not med - lo > 0:
+        return [np.array(s, dtype=np.float64) for s in scores]
+    return [np.log1p((np.asarray(s, dtype=np.float64) - lo) / (med - lo)) for s in scores]

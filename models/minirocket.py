@@ -46,6 +46,7 @@ Examples
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import combinations
@@ -270,7 +271,11 @@ def fit_minirocket(
             max_dilations_per_kernel=max_dilations_per_kernel,
             random_state=int(seed),
         )
-        mr.fit(x.astype(np.float32))
+        with warnings.catch_warnings():
+            # aeon warns about constant channels (a frozen sensor, a fixed command):
+            # they are valid input here and give constant features.
+            warnings.filterwarnings("ignore", message=".*very little variation.*")
+            mr.fit(x.astype(np.float32))
     finally:
         np.random.set_state(state)  # noqa: NPY002
     n_cpc, chans, dil, nfpd, biases = mr.parameters
