@@ -14,6 +14,14 @@ runs across mission changes, as in the paper's replay). Written into ``--out``:
   :mod:`detector.journal`. ``--resume`` continues from the checkpoint and takes the
   answers it meets again from the journal; the result is the same, bit for bit, as
   a run that was never interrupted (with the same ``--checkpoint-every``).
+
+By default every sample goes through :meth:`detector.online.OnlineDetector.step`, as
+on the robot. ``--fast`` replays each checkpoint interval in one batch
+(:meth:`~detector.online.OnlineDetector.replay_samples`): the same questions, answers
+and final head, scores equal to rounding, several times faster with a large Student;
+a fast run resumes only as a fast run (the option is part of the run's identity).
+The final VUS-PR is computed over the scored steps (the L - 1 warm-up steps have no
+score).
 """
 
 from __future__ import annotations
