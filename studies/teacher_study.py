@@ -190,6 +190,30 @@ def cost(budget: float, kind: str = "tspulse") -> dict:
     }
 
 
+def load_simulated(root: str) -> tuple[list, list, dict, list[str]]:
+    """Recordings written by ``faultbed generate`` under ``root``: ``train/`` and
+    ``held/`` (nominal), ``test/`` (faulty missions and their ``_twin`` files)."""
+    from pathlib import Path
+
+    from scenarios.recording import Recording
+
+    base = Path(root)
+
+    def read(d: str) -> list:
+        return [Recording.read(p) for p in sorted((base / d).glob("*.parquet"))]
+
+    train, held = read("train"), read("held")
+    names = list(train[0].channels)
+    pairs = {}
+    for p in sorted((base / "test").glob("*.parquet")):
+        if p.stem.endswith("_twin"):
+            continue
+        twin = p.with_name(p.stem + "_twin.parquet")
+        rf, rt = Recording.read(p), Recording.read(twin)
+        pairs[p.stem] = (rf.data, rt.data, rf.label)
+    return [r.data for r in train], [r.data for r in held], pairs, names
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--budget", type=float, default=240.0, help="TSPulse training budget (s)")
@@ -197,6 +221,7 @@ def main() -> None:
     ap.add_argument("--teachers", default="pca,tspulse,tspulse-revin", help="comma list")
     ap.add_argument("--out", default=None, help="write the results as JSON here")
     ap.add_argument("--cost", action="store_true", help="time the default preset's Teacher work")
+    ap.add_argument("--sim", default=None, help="simulated recordings folder (load_simulated)")
     args = ap.parse_args()
     if args.cost:
         r = cost(args.budget)
@@ -204,15 +229,18 @@ def main() -> None:
         print(json.dumps(r, indent=1, default=float))
         return
     n = 3000 if args.quick else 9000
-    train = [synthetic_mission(s, n)[0] for s in range(4)]
-    names = synthetic_mission(0, 100)[2]
-    held = [synthetic_mission(s, n)[0] for s in (20, 21)]
-    pairs = {}
-    for k, fault in enumerate(("power_drain", "overload", "gnss_jamming")):
-        start, length = (n * 4) // 9, n // 4
-        xf, lab, _ = synthetic_mission(40 + k, n, fault, start, length)
-        xt, _, _ = synthetic_mission(40 + k, n, None, start, length)
-        pairs[fault] = (xf, xt, lab)
+    if args.sim:
+        train, held, pairs, names = load_simulated(args.sim)
+    else:
+        train = [synthetic_mission(s, n)[0] for s in range(4)]
+        names = synthetic_mission(0, 100)[2]
+        held = [synthetic_mission(s, n)[0] for s in (20, 21)]
+        pairs = {}
+        for k, fault in enumerate(("power_drain", "overload", "gnss_jamming")):
+            start, length = (n * 4) // 9, n // 4
+            xf, lab, _ = synthetic_mission(40 + k, n, fault, start, length)
+            xt, _, _ = synthetic_mission(40 + k, n, None, start, length)
+            pairs[fault] = (xf, xt, lab)
     results = {}
     for spec in args.teachers.split(","):
         cfg: dict = {}

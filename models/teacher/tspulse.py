@@ -365,6 +365,7 @@ class TSPulseTeacher:
         sequences = windows * self.mask_groups * (len(self.channels) if self.fold else 1)
         cal_passes = sequences / val_x.shape[0]
         reserve = min(0.1 * budget, 30.0)
+        step_s = 0.0  # the last step's duration: a step must fit before the deadline too
         opt = torch.optim.AdamW(model.parameters(), lr=self.lr, weight_decay=1e-4)
         warmup = 10
         best, best_state, bad, step = math.inf, None, 0, 0
@@ -378,9 +379,10 @@ class TSPulseTeacher:
                     stopped = "max_steps"
                     break
                 # Stop in time to calibrate (score the held-out part) within the budget.
-                if time.perf_counter() - t0 + reserve >= budget:
+                if time.perf_counter() - t0 + reserve + step_s >= budget:
                     stopped = "budget"
                     break
+                ts = time.perf_counter()
                 model.train()
                 xb, ob = self._sample(train, self.batch_size, rng)
                 for g in opt.param_groups:
@@ -393,6 +395,7 @@ class TSPulseTeacher:
                 out.loss.backward()
                 torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
                 opt.step()
+                step_s = time.perf_counter() - ts
                 step += 1
                 bar.update(1)
                 if step % self.eval_every == 0:
