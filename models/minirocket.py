@@ -75,7 +75,7 @@ for _k, _idx in enumerate(_INDICES):
 _CH0, _CH1, _DIL, _KER, _F0, _NF, _INTERIOR = range(7)
 
 # Above this stride, windows from scratch cost less than stepping through every sample.
-_SCRATCH_STRIDE = 8
+_SCRATCH_STRIDE = 16
 
 
 @dataclass(frozen=True, eq=False)
@@ -176,8 +176,14 @@ class MiniRocketParams:
         )
 
     def stream(self) -> MiniRocketStream:
-        """A new streaming transform for these parameters."""
+        """A new streaming transform for these parameters (scaled, finite samples)."""
         return MiniRocketStream(self)
+
+    def stream_with(
+        self, mean: np.ndarray, scale: np.ndarray, constant: bool = False
+    ) -> MiniRocketStream:
+        """A streaming transform that scales raw samples and holds missing values."""
+        return MiniRocketStream(self, mean, scale, constant)
 
 
 def _validate(p: MiniRocketParams) -> None:
@@ -380,8 +386,20 @@ def transform_series(
 class MiniRocketStream:
     """Streaming MiniRocket: one sample in, the newest window's features out.
 
-    The caller scales and fills the sample first (see :class:`models.student.Student`,
-    whose stream does). Memory: (combinations x 3L) float64.
+    Without ``mean``/``scale`` the samples must already be scaled and finite (a
+    non-finite value raises). With them (what :class:`models.student.Student`'s
+    stream does) each raw sample is scaled as ``(x - mean) / scale`` and a
+    non-finite value holds the channel's last scaled value (0 before any), the rule
+    of :func:`models.preprocess.forward_fill`, all inside one compiled call.
+    Memory: (combinations x 3L) float64.
+
+    Parameters
+    ----------
+    params : MiniRocketParams
+    mean, scale : (C,) arrays, optional
+        Channel scaling applied to each sample.
+    constant : bool
+        Append a constant 1 to the feature vector (the head's intercept).
 
     Examples
     --------
@@ -394,22 +412,38 @@ class MiniRocketStream:
     True
     """
 
-    def __init__(self, params: MiniRocketParams):
+    def __init__(
+        self,
+        params: MiniRocketParams,
+        mean: np.ndarray | None = None,
+        scale: np.ndarray | None = None,
+        constant: bool = False,
+    ):
         self.params = params
         n_comb = params._plan.shape[0]
-        L = params.window
+        L, C = params.window, params.n_channels
+        self._fill = mean is not None
+        self._mean = np.zeros(C) if mean is None else np.array(mean, dtype=np.float64)
+        self._scale = np.ones(C) if scale is None else np.array(scale, dtype=np.float64)
+        if self._mean.shape != (C,) or self._scale.shape != (C,):
+            raise ValueError(f"mean and scale must have shape ({C},)")
+        self._shape = (C,)
+        self._last = np.zeros(C)
         self._y = np.zeros((n_comb, 2 * L))
         self._v = np.zeros((n_comb, L))
         self._counts = np.zeros(params.n_features, dtype=np.int64)
         self._denom = _denoms(params._plan, L, params.n_features)
         self._t = np.zeros(1, dtype=np.int64)
-        self._out = np.zeros(params.n_features, dtype=np.float32)
-        self._x = np.zeros(params.n_channels, dtype=np.float32)
+        self._out = np.zeros(params.n_features + int(constant))
+        if constant:
+            self._out[-1] = 1.0
+        self._x = np.zeros(C, dtype=np.float32)
         self.reset()
 
     def reset(self) -> None:
         """Forget every sample pushed so far."""
         self._t[0] = -1
+        self._last[:] = 0.0
 
     @property
     def n_seen(self) -> int:
@@ -417,18 +451,23 @@ class MiniRocketStream:
         return int(self._t[0]) + 1
 
     def push(self, sample: np.ndarray) -> np.ndarray | None:
-        """Add one sample (C,) (finite); return the newest window's features or None.
+        """Add one (C,) sample; return the newest window's features or None.
 
-        Returns None until L samples have been pushed. The returned array is reused
-        by the next call: copy it to keep it.
+        Returns None until L samples have been pushed. The features are float64
+        holding the float32 values of the batch kernels; the array is reused by the
+        next call: copy it to keep it.
         """
-        x = self._x
-        x[:] = sample
-        if not np.isfinite(x).all():
-            raise ValueError("sample contains non-finite values (scale and fill it first)")
+        x = np.asarray(sample, dtype=np.float64)
+        if x.shape != self._shape:
+            raise ValueError(f"sample has shape {x.shape}, expected {self._shape}")
         p = self.params
-        ready = _stream_push(
+        state = _push(
             x,
+            self._mean,
+            self._scale,
+            self._last,
+            self._fill,
+            self._x,
             p.window,
             p._plan,
             p.channel_indices,
@@ -441,7 +480,9 @@ class MiniRocketStream:
             self._t,
             self._out,
         )
-        return self._out if ready else None
+        if state < 0:
+            raise ValueError("sample contains non-finite values (scale and fill it first)")
+        return self._out if state else None
 
 
 # ----------------------------------------------------------------------------- kernels
@@ -617,23 +658,34 @@ def _step(x_new, t, L, plan, chans, weights, biases, ybuf, vbuf, counts):
 
 
 @njit(cache=True)
-def _stream_push(x_new, L, plan, chans, weights, biases, ybuf, vbuf, counts, den, tstate, out):
+def _push(x_in, mean, scale, last, fill, x32, L, plan, chans, weights, biases, ybuf, vbuf,
+          counts, den, tstate, out):  # fmt: skip
+    """One stream step; returns -1 (non-finite input, nothing changed), 0 or 1 (ready)."""
+    for j in range(x_in.shape[0]):
+        z = (x_in[j] - mean[j]) / scale[j]
+        if not np.isfinite(z):
+            if not fill:
+                return -1
+            z = last[j]  # hold the last valid value (0 before any)
+        last[j] = z
+        x32[j] = np.float32(z)
     t = tstate[0] + 1
     tstate[0] = t
     if t < L - 1:
         # Not a full window yet: only keep the combination sums (window start 0).
         for c in range(plan.shape[0]):
-            s = _combo_sum(x_new, chans, plan[c, 0], plan[c, 1])
+            s = _combo_sum(x32, chans, plan[c, 0], plan[c, 1])
             ybuf[c, t] = s
             ybuf[c, t + L] = s
-        return False
+        return 0
     if t == L - 1:
-        _first_window(x_new, L, plan, chans, weights, biases, ybuf, vbuf, counts)
+        _first_window(x32, L, plan, chans, weights, biases, ybuf, vbuf, counts)
     else:
-        _step(x_new, t, L, plan, chans, weights, biases, ybuf, vbuf, counts)
-    for f in range(out.shape[0]):
-        out[f] = counts[f] / den[f]
-    return True
+        _step(x32, t, L, plan, chans, weights, biases, ybuf, vbuf, counts)
+    for f in range(den.shape[0]):
+        # The float32 value of the batch kernels, held in float64.
+        out[f] = np.float32(counts[f] / den[f])
+    return 1
 
 
 @njit(cache=True)

@@ -183,13 +183,9 @@ class StudentStream:
     """
 
     def __init__(self, student: Student):
-        self._mean = student.scaler.mean
-        self._scale = student.scaler.scale
-        self._last = np.zeros(self._mean.shape[0])
-        self._z = np.zeros(self._mean.shape[0])
-        self._mr = student.minirocket.stream()
-        self._out = np.zeros(student.n_features)
-        self._out[-1] = 1.0
+        self._mr = student.minirocket.stream_with(
+            student.scaler.mean, student.scaler.scale, constant=True
+        )
 
     @property
     def n_seen(self) -> int:
@@ -198,21 +194,7 @@ class StudentStream:
 
     def push(self, sample: np.ndarray) -> np.ndarray | None:
         """Add one (C,) raw sample; the (F + 1,) feature vector, or None in the warm-up."""
-        x = np.asarray(sample, dtype=np.float64)
-        if x.shape != self._mean.shape:
-            raise ValueError(f"sample has shape {x.shape}, expected {self._mean.shape}")
-        z = self._z
-        np.subtract(x, self._mean, out=z)
-        np.divide(z, self._scale, out=z)
-        bad = ~np.isfinite(z)
-        if bad.any():
-            z[bad] = self._last[bad]
-        self._last[:] = z
-        f = self._mr.push(z)
-        if f is None:
-            return None
-        self._out[:-1] = f
-        return self._out
+        return self._mr.push(sample)
 
 
 class Student:

@@ -59,7 +59,7 @@ def test_fit_leaves_global_random_state_alone():
     np.testing.assert_array_equal(np.random.get_state()[1], before)  # noqa: NPY002
 
 
-@pytest.mark.parametrize(("C", "L", "k"), [(4, 50, 1000), (3, 512, 2000)])
+@pytest.mark.parametrize(("C", "L", "k"), [(2, 9, 840), (4, 50, 1000), (3, 512, 2000)])
 def test_stream_equals_batch_and_aeon_over_a_long_stream(C, L, k):
     T = 3 * L + 1500 if L < 200 else L + 400
     x = _series(T, C, seed=L)
@@ -126,7 +126,11 @@ def test_bad_inputs_are_refused():
         transform_series(p, y)
     with pytest.raises(ValueError, match="window ends"):
         transform_at_ends(p, x, [10])
+    s = p.stream()
     with pytest.raises(ValueError, match="non-finite"):
-        p.stream().push(np.array([np.nan, 0.0]))
+        s.push(np.array([np.nan, 0.0]))
+    assert s.n_seen == 0  # a refused sample changes nothing
+    with pytest.raises(ValueError, match=r"shape \(3,\)"):
+        s.push(np.zeros(3))
     with pytest.raises(ValueError, match="window length"):
         fit_minirocket(np.zeros((2, 2, 5)), 84, seed=0)
