@@ -29,7 +29,13 @@ positive values are updated by the difference. Every value is recomputed from it
 taps in one fixed order (float64 sums of float32 inputs), so the streaming,
 series and batch kernels give bit-identical features; they differ from aeon's
 float32 arithmetic only where a value is within rounding of its bias, which moves
-that one feature by one position (1/L).
+that one feature by one position (1/L): about 1 feature value in 10,000 at 50
+channels, none on most windows.
+
+Cost here (2 shared cores, L = 100, 1,932 features, 47 channels): about 0.08 ms per
+streaming step (median; 0.27 ms at L = 512), against 1.3 ms for aeon's transform
+of one window; a window from scratch costs about 1.5 ms, so :func:`transform_series`
+steps through the series unless the stride is 16 or more.
 
 Examples
 --------
@@ -63,6 +69,7 @@ __all__ = [
     "stack_windows",
     "transform_at_ends",
     "transform_series",
+    "transform_windows",
 ]
 
 # The 84 kernels: positions (of 9) that carry the weight +2; the other six carry -1.
@@ -70,9 +77,6 @@ _INDICES = np.array(list(combinations(range(9), 3)), dtype=np.int64)
 _WEIGHTS = np.full((84, 9), -1.0)
 for _k, _idx in enumerate(_INDICES):
     _WEIGHTS[_k, _idx] = 2.0
-
-# Columns of the per-combination plan handed to the kernels.
-_CH0, _CH1, _DIL, _KER, _F0, _NF, _INTERIOR = range(7)
 
 # Above this stride, windows from scratch cost less than stepping through every sample.
 _SCRATCH_STRIDE = 16

@@ -15,7 +15,17 @@ per-step targets (the pseudo-labels) and per-step weights (gamma):
 - weighted ridge: ``A = X^T G X + alpha I``, ``w = A^{-1} X^T G y``; the RLS head
   starts from that ``w`` and ``P = A^{-1}`` (the regularised inverse Gram matrix,
   so an RLS step with lam = 1 from here is exactly the ridge on one more window),
-  ``sigma2`` = the mean squared training residual, prior ``p0 = 1 / alpha``.
+  ``sigma2`` = the mean squared training residual, prior ``p0 = 1 / alpha``;
+- ``alpha`` is given, or (``alpha=None``, the default) chosen by the weighted error
+  on the last 20 % (or ``holdout``) of every series among 1e-3 .. 1e2 times the mean
+  diagonal of ``X^T G X`` (a scale-free grid), after which the final ridge uses
+  every window; the file records the chosen value.
+
+The file (:meth:`Student.save`) is one ``.npz`` read with ``allow_pickle=False``:
+``format`` ("faultbed.student"), ``version``, ``config`` (JSON as uint8),
+``scaler.mean``/``scaler.scale``, ``answer_scale``, the ``minirocket.*`` parameters
+and the head's ``rls.w``, ``rls.P`` (full, symmetric) and ``rls.scalars``; loading
+checks every key, dtype, shape and the version, and names the file when it refuses.
 
 Online, :meth:`Student.stream` turns one raw sample at a time into the head's feature
 vector (scaled, NaN held at the last valid value, 0 before any), and
@@ -177,9 +187,11 @@ class StudentStream:
 
     The sample is scaled with the Student's scaler; a non-finite value holds the
     channel's last valid scaled value (0, the training mean, before any), exactly
-    as :meth:`models.preprocess.ChannelScaler.transform` fills a whole series. The
-    vector is MiniRocket's features followed by the constant 1; it is reused by the
-    next call (copy it to keep it).
+    as :meth:`models.preprocess.ChannelScaler.transform` fills a whole series (one
+    compiled call does scaling, filling and the MiniRocket step). The vector is
+    MiniRocket's features followed by the constant 1, float64 holding the float32
+    values of :meth:`Student.stream_features`; it is reused by the next call (copy
+    it to keep it).
     """
 
     def __init__(self, student: Student):
