@@ -488,21 +488,13 @@ class OnlineDetector:
         return end, n_asked
 
     def _p_times(self, XT: np.ndarray) -> np.ndarray:
-        """``P X^T`` for (F, n) columns, with the head's current P.
+        """``P X^T`` for (F, n) columns with the head's current (full, symmetric) P.
 
-        With :class:`models.rls.RLSHead` this reads the head's own upper triangle
-        (``P = c Q``) through ``dsymm``, as its ``dsymv`` does for one step, so no full
-        copy of P is built; another head gives its ``P``.
+        One full copy of P per block (the head keeps one triangle); a general matrix
+        product on it measured faster here than ``dsymm`` on the triangle.
         """
-        head = self.head
-        Q, c = getattr(head, "_Q", None), getattr(head, "_c", None)
-        if isinstance(Q, np.ndarray) and Q.flags.f_contiguous and isinstance(c, float):
-            from scipy.linalg import blas
-
-            out = blas.dsymm(c, Q, XT, side=0, lower=0)
-        else:
-            out = np.asarray(head.P, dtype=np.float64) @ XT
-        return np.asfortranarray(out)
+        P = np.asarray(self.head.P, dtype=np.float64)
+        return np.asfortranarray(P @ XT)
 
     def replay_samples(
         self,
