@@ -54,7 +54,7 @@ from models.augment import augment
 from models.pseudolabels import pseudo_labels_many
 from models.student import Student, StudentConfig
 
-__all__ = ["DistillReport", "compress_scores", "distill"]
+__all__ = ["DistillReport", "compress_scores", "distill", "pseudo_targets"]
 
 
 @dataclass
@@ -71,6 +71,10 @@ class DistillReport:
         Injected anomaly segments over all copies.
     smooth : int
         Rolling-mean length of the pseudo-labels.
+    score_transform : str
+        Compression of the Teacher's scores ("log" or "none").
+    max_weight : float or None
+        Cap on gamma.
     heldout_pearson, heldout_spearman : float
         Student score vs Teacher pseudo-label on the held-out windows.
     n_heldout : int
@@ -89,6 +93,8 @@ class DistillReport:
     n_steps: int
     n_segments: int
     smooth: int
+    score_transform: str
+    max_weight: float | None
     heldout_pearson: float
     heldout_spearman: float
     n_heldout: int
@@ -156,10 +162,7 @@ def distill(
         raise ValueError(f"holdout must be in (0, 0.5], got {holdout}")
     if len(series) == 0:
         raise ValueError("distill: no training series")
-    if score_transform not in ("log", "none"):
-        raise ValueError(f"score_transform must be 'log' or 'none', got {score_transform!r}")
-    if max_weight is not None and not max_weight >= 1.0:
-        raise ValueError(f"max_weight must be >= 1 or None, got {max_weight}")
+    _check_target_options(score_transform, max_weight)
     smooth = max(1, cfg.window // 2) if smooth is None else int(smooth)
     need = max(cfg.window, int(getattr(teacher, "min_length", 1)))
     xs = []
@@ -194,11 +197,9 @@ def distill(
         it = tqdm(corpus, desc="Teacher scores", leave=False)
     scores = [np.asarray(teacher.score(x), dtype=np.float64) for x in it]
     t2 = time.perf_counter()
-    if score_transform == "log":
-        scores = compress_scores(scores)
-    pairs, _scale = pseudo_labels_many(scores, smooth)
+    pairs = pseudo_targets(scores, smooth, score_transform=score_transform, max_weight=max_weight)
     ys = [y for y, _ in pairs]
-    gs = [g if max_weight is None else np.minimum(g, max_weight) for _, g in pairs]
+    gs = [g for _, g in pairs]
 
     cfg = dataclasses.replace(cfg, channels=channels)
     student_seed = int(seq_student.generate_state(1)[0] >> 1)
@@ -214,6 +215,8 @@ def distill(
         n_steps=int(sum(x.shape[0] for x in corpus)),
         n_segments=n_segments,
         smooth=smooth,
+        score_transform=score_transform,
+        max_weight=max_weight,
         heldout_pearson=float(info.get("heldout_pearson", np.nan)),
         heldout_spearman=float(info.get("heldout_spearman", np.nan)),
         n_heldout=int(info.get("n_heldout", 0)),
@@ -239,3 +242,36 @@ def compress_scores(scores: Sequence[np.ndarray]) -> list[np.ndarray]:
     if not med - lo > 0:
         return [np.array(s, dtype=np.float64) for s in scores]
     return [np.log1p((np.asarray(s, dtype=np.float64) - lo) / (med - lo)) for s in scores]
+
+
+def pseudo_targets(
+    scores: Sequence[np.ndarray],
+    smooth: int,
+    *,
+    score_transform: str = "log",
+    max_weight: float | None = math.exp(3.0),
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The Student's targets and weights from Teacher scores, exactly as :func:`distill`
+    makes them: optional compression, pseudo-labels with one corpus-wide scale, capped
+    gamma. For a baseline that must learn the very same targets.
+
+    Examples
+    --------
+    >>> (y, g), = pseudo_targets([np.array([1.0, 1.0, 1.0, 50.0])], 1, max_weight=2.0)
+    >>> y.round(2).tolist(), g.tolist()
+    ([-0.58, -0.58, -0.58, 1.73], [1.0, 1.0, 1.0, 2.0])
+    """
+    _check_target_options(score_transform, max_weight)
+    if score_transform == "log":
+        scores = compress_scores(scores)
+    pairs, _ = pseudo_labels_many(scores, smooth)
+    if max_weight is None:
+        return pairs
+    return [(y, np.minimum(g, max_weight)) for y, g in pairs]
+
+
+def _check_target_options(score_transform: str, max_weight: float | None) -> None:
+    if score_transform not in ("log", "none"):
+        raise ValueError(f"score_transform must be 'log' or 'none', got {score_transform!r}")
+    if max_weight is not None and not max_weight >= 1.0:
+        raise ValueError(f"max_weight must be >= 1 or None, got {max_weight}")

@@ -77,3 +77,19 @@ def test_distill_refuses_bad_input(distilled):
         distill(train, teacher, config=StudentConfig(window=30, channels=("a", "b", "c", "d")))
     with pytest.raises(ValueError, match="n_aug"):
         distill(train, teacher, n_aug=-1, config=cfg)
+
+
+def test_pseudo_targets_are_what_the_student_learned():
+    # The targets a baseline gets from pseudo_targets are the distillation's own.
+    from models.distill import pseudo_targets
+    from models.pseudolabels import pseudo_labels_many
+
+    scores = [np.array([0.5, 0.6, 0.7, 80.0, 0.5]), np.array([0.6, 0.5, 9000.0, 0.4, 0.5])]
+    (y, g), _ = pseudo_targets(scores, 1, max_weight=3.0)
+    logs = [np.log1p((s - 0.4) / (0.55 - 0.4)) for s in scores]
+    (y_ref, g_ref), _ = pseudo_labels_many(logs, 1)[0]
+    np.testing.assert_allclose(y, y_ref)
+    np.testing.assert_allclose(g, np.minimum(g_ref, 3.0))
+    assert g.max() == 3.0
+    (raw, _), _ = pseudo_targets(scores, 1, score_transform="none", max_weight=None)
+    np.testing.assert_allclose(raw, pseudo_labels_many(scores, 1)[0][0][0])
