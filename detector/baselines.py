@@ -172,3 +172,37 @@ class NaiveRLSStudent:
     def answer_to_target(self, value: float) -> float:
         """An operator answer in [0, 1] on the target scale (the Student's mapping)."""
         return float(self._answer(value))
+
+
+def naive_to_arrays(b: NaiveRLSStudent) -> dict[str, np.ndarray]:
+    """Arrays that restore a naive RLS baseline (with its answer mapping's two ends)."""
+    arrays = {f"rls.{k}": v for k, v in b.head.to_arrays(prefix="").items()}
+    arrays["scaler.mean"] = b.scaler.mean
+    arrays["scaler.scale"] = b.scaler.scale
+    arrays["answer_scale"] = np.array([b.answer_to_target(0.0), b.answer_to_target(1.0)])
+    return arrays
+
+
+def naive_from_arrays(arrays: dict[str, np.ndarray], channels: Sequence[str]) -> NaiveRLSStudent:
+    """Inverse of :func:`naive_to_arrays` (ValueError on missing or bad arrays).
+
+    Examples
+    --------
+    >>> x = np.random.default_rng(0).normal(size=(50, 2))
+    >>> b = NaiveRLSStudent.fit([x], [x[:, 0]], [np.ones(50)], channels=("a", "b"),
+    ...                         answer_to_target=lambda v: 2 * v)
+    >>> c = naive_from_arrays(naive_to_arrays(b), ("a", "b"))
+    >>> bool(np.array_equal(c.head.w, b.head.w)), c.answer_to_target(0.5)
+    (True, 1.0)
+    """
+    for key in ("scaler.mean", "scaler.scale", "answer_scale"):
+        if key not in arrays:
+            raise ValueError(f"naive RLS: missing array {key!r}")
+    head = RLSHead.from_arrays(arrays, prefix="rls.")
+    scaler = ChannelScaler(mean=arrays["scaler.mean"], scale=arrays["scaler.scale"])
+    if scaler.n_channels != len(channels) or head.k != len(channels) + 1:
+        raise ValueError(
+            f"naive RLS: arrays are for {scaler.n_channels} channels, not {len(channels)}"
+        )
+    lo, hi = (float(v) for v in np.asarray(arrays["answer_scale"], dtype=np.float64))
+    return NaiveRLSStudent(channels, scaler, head, lambda v: lo + float(v) * (hi - lo))

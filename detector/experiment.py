@@ -20,7 +20,7 @@ against the twin's own labels is undefined. What we report instead, per method:
   This is what the method's output earns on those labels when nothing happened; a
   method detects faults only where ``final`` stands clearly above ``twin``;
 - ``separation``: (mean faulty score - mean twin score) over the fault samples,
-  divided by the standard deviation of the twin's scores over the whole stream;
+  divided by the standard deviation of both streams' scores pooled over all steps;
 - ``win_rate``: the fraction of fault samples where the faulty stream's score is
   above the twin's at the same step (0.5: the fault did not move the score).
 
@@ -102,8 +102,9 @@ def separation(faulty: np.ndarray, twin: np.ndarray, label: np.ndarray) -> tuple
     Returns
     -------
     sep : float
-        (mean faulty - mean twin) over fault samples / std of the twin over all steps
-        (NaN without fault samples; the std falls back to 1 for a constant twin score).
+        (mean faulty - mean twin) over fault samples / the standard deviation of both
+        streams' scores pooled over all steps (NaN without fault samples; 1 replaces
+        a zero standard deviation).
     win_rate : float
         Fraction of fault samples where faulty > twin (ties count one half).
 
@@ -112,13 +113,13 @@ def separation(faulty: np.ndarray, twin: np.ndarray, label: np.ndarray) -> tuple
     >>> lab = np.array([0, 1, 1, 0])
     >>> sep, win = separation(np.array([0.0, 2.0, 2.0, 0.0]), np.array([1.0, 0.0, 0.0, -1.0]), lab)
     >>> round(sep, 3), win
-    (2.828, 1.0)
+    (2.0, 1.0)
     """
     lab = np.asarray(label) > 0
     if not lab.any():
         return float("nan"), float("nan")
     f, t = np.asarray(faulty, float), np.asarray(twin, float)
-    sd = float(t.std())
+    sd = float(np.concatenate([f, t]).std())
     sd = sd if sd > 1e-12 else 1.0
     sep = float((f[lab].mean() - t[lab].mean()) / sd)
     diff = f[lab] - t[lab]
@@ -298,6 +299,16 @@ class Stream:
         }
 
 
+def training_uncertainty(student: Any, series: Sequence[np.ndarray]) -> np.ndarray:
+    """The Student's offline uncertainty on every full window of ``series`` (nominal)."""
+    out = []
+    for x in series:
+        f = student.stream_features(x)
+        ok = np.isfinite(f).all(axis=1)
+        out.append(student.head.uncertainty_many(f[ok].astype(np.float64)))
+    return np.concatenate(out)
+
+
 def fill_warmup(score: np.ndarray) -> np.ndarray:
     """Replace the warm-up NaN (no full window yet) by the first finite score.
 
@@ -342,15 +353,17 @@ def replay(
     p: float = 0.01,
     seed: int = 0,
     operator: str = "oracle",
+    budget: int | None = None,
 ) -> MethodRun:
     """One method over a stream of precomputed features, from the Student's offline state.
 
     The Student itself is not changed (the replay works on a copy of its head).
+    ``budget`` caps the operator's answers (None: no cap).
     """
     from detector.online import OnlineDetector
     from detector.operators import make_operator
 
-    op = None if strategy == "none" else make_operator(operator, seed=seed)
+    op = None if strategy == "none" else make_operator(operator, seed=seed, budget=budget)
     det = OnlineDetector(_fresh(student), strategy, op, tau=tau, p=p, seed=seed)
     r = det.replay(features, None if op is None else labels)
     return MethodRun(fill_warmup(r.score), r.uncertainty, np.asarray(r.asked, dtype=bool))
@@ -370,10 +383,13 @@ def replay_methods(
     random_p: float,
     seed: int,
     operator: str = "oracle",
+    budget: int | None = None,
 ) -> tuple[dict[str, MethodRun], dict[str, MethodRun]]:
     """Every method on the faulty stream and on its twin.
 
-    On the twin the operator answers from the twin's ground truth (all nominal). The
+    On the twin the operator answers from the twin's ground truth (all nominal).
+    ``budget`` caps the answers of uncertainty feedback only (random feedback asks
+    ``random_p`` of the steps by construction). The
     random strategy draws from the same seed on both streams and for the naive RLS,
     so they are asked at the same steps (the naive RLS's first ``L - 1`` raw feature
     rows are masked to match the Student's warm-up).
@@ -389,8 +405,9 @@ def replay_methods(
     twin["teacher"] = MethodRun(np.asarray(teacher_scores["twin"], float))
     kw = {"tau": tau, "p": random_p, "seed": seed, "operator": operator}
     for key, strategy in (("static", "none"), ("uncertainty", "uncertainty"), ("random", "random")):
-        faulty[key] = replay(student, feats, label, strategy, **kw)
-        twin[key] = replay(student, twin_feats, zeros, strategy, **kw)
+        b = budget if strategy == "uncertainty" else None
+        faulty[key] = replay(student, feats, label, strategy, budget=b, **kw)
+        twin[key] = replay(student, twin_feats, zeros, strategy, budget=b, **kw)
     faulty["naive_rls"] = replay(naive, raw, label, "random", **kw)
     twin["naive_rls"] = replay(naive, twin_raw, zeros, "random", **kw)
     for runs in (faulty, twin):
@@ -409,14 +426,31 @@ def tau_sweep(
     *,
     seed: int,
     operator: str = "oracle",
+    scales: Sequence[float | None] | None = None,
+    budget: int | None = None,
 ) -> list[dict[str, Any]]:
-    """Final VUS-PR and interventions of uncertainty feedback for each tau, Pareto-flagged."""
+    """Final VUS-PR and interventions of uncertainty feedback for each tau, Pareto-flagged.
+
+    ``scales`` (optional, one per tau) records the multiple of the training
+    uncertainty each tau was set from.
+    """
     rows = []
-    for t in taus:
-        run = replay(student, feats, label, "uncertainty", tau=t, seed=seed, operator=operator)
+    qs = list(scales) if scales is not None else [None] * len(taus)
+    for t, q in zip(taus, qs, strict=True):
+        run = replay(
+            student,
+            feats,
+            label,
+            "uncertainty",
+            tau=t,
+            seed=seed,
+            operator=operator,
+            budget=budget,
+        )
         rows.append(
             {
                 "tau": float(t),
+                "scale": q,
                 "vus_pr": vus_pr(label, run.score, window),
                 "interventions": run.interventions,
             }

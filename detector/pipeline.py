@@ -21,6 +21,8 @@ pass. The report is rewritten every run (it is cheap).
 
 from __future__ import annotations
 
+import dataclasses
+import io
 import json
 import time
 from collections.abc import Callable, Sequence
@@ -31,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from detector.cache import StageCache, atomic_write_bytes, hash_array, source_hash
+from detector.experiment import Stream
 from detector.runconfig import RunConfig
 
 Say = Callable[[str], None]
@@ -244,19 +247,234 @@ class Pipeline:
         _, path = self.stage("teacher-scores", f"teacher {kind}: score test + twins", inputs, build)
         return _load_npz(path / "scores.npz")
 
+    # -- student, naive baseline ----------------------------------------------------------
+    def student(
+        self, kind: str, teacher_key: str, teacher_dir: Path, train: Missions, n_aug: int
+    ) -> tuple[str, Path]:
+        """Distil the Teacher into a Student with ``n_aug`` copies; with the run's own
+        ``n_aug`` the naive RLS baseline is fitted on the same corpus and targets."""
+        from detector.baselines import NaiveRLSStudent, naive_to_arrays
+        from models.distill import distill
+        from models.pseudolabels import pseudo_labels_many
+        from models.student import StudentConfig
+        from models.teacher import load_teacher
+
+        c = self.cfg
+        main = n_aug == c.n_aug
+        inputs = {
+            "teacher": teacher_key,
+            "train": train.key,
+            "n_aug": n_aug,
+            "student": dataclasses.asdict(c.student),
+            "seed": c.run.seed,
+            "naive": main,
+            "src": self.src("models", "detector"),
+        }
+
+        def build(tmp: Path) -> None:
+            memo = ScoreMemo(
+                load_teacher(teacher_dir / "teacher"), self.cache.root / "scores" / teacher_key
+            )
+            series = [r.data for r in train.load()]
+            cfg = StudentConfig(
+                window=c.student.window, n_kernels=c.student.n_kernels, lam=c.student.lam
+            )
+            student, rep = distill(
+                series, memo, n_aug=n_aug, config=cfg, seed=c.run.seed, progress=self.progress
+            )
+            student.save(tmp / "student.npz")
+            info = dataclasses.asdict(rep)
+            info["teacher_memo"] = {"hits": memo.hits, "misses": memo.misses}
+            (tmp / "distill.json").write_text(json.dumps(info, indent=1, default=float))
+            self.say(f"  {rep.summary()}")
+            if main:
+                # The very corpus distill scored (originals + copies, in call order).
+                corpus = [x for x, _ in memo.calls]
+                pairs, _ = pseudo_labels_many([s for _, s in memo.calls], rep.smooth)
+                naive = NaiveRLSStudent.fit(
+                    corpus,
+                    [y for y, _ in pairs],
+                    [g for _, g in pairs],
+                    channels=student.channels,
+                    answer_to_target=student.answer_to_target,
+                    lam=c.student.lam,
+                    alpha=student.config.alpha,
+                    beta=student.config.beta,
+                    kappa=student.config.kappa,
+                    nominal=series,
+                )
+                _save_npz(tmp / "naive.npz", **naive_to_arrays(naive))
+
+        label = f"student ({kind} Teacher, n_aug = {n_aug}): distil"
+        return self.stage("student", label, inputs, build)
+
+    # -- replay ---------------------------------------------------------------------------
+    def replay(
+        self,
+        kind: str,
+        student_key: str,
+        student_dir: Path,
+        train: Missions,
+        test: Missions,
+        stream: Stream,
+        teacher_scores: dict[str, np.ndarray],
+    ) -> dict[str, Any]:
+        """Every method on the replayed stream and its twin, the tau sweep, metrics."""
+        from detector.baselines import naive_from_arrays
+        from detector.experiment import (
+            evaluate_methods,
+            replay_methods,
+            tau_sweep,
+            training_uncertainty,
+        )
+        from models.student import Student
+
+        c = self.cfg
+        inputs = {
+            "student": student_key,
+            "train": train.key,
+            "test": test.key,
+            "teacher_scores": hash_array(teacher_scores["faulty"]),
+            "twin_scores": hash_array(teacher_scores["twin"]),
+            "online": dataclasses.asdict(c.online),
+            "every": c.eval.every,
+            "seed": c.run.seed,
+            "src": self.src("models", "detector"),
+        }
+
+        def build(tmp: Path) -> None:
+            student = Student.load(student_dir / "student.npz")
+            naive = naive_from_arrays(_load_npz(student_dir / "naive.npz"), student.channels)
+            on = c.online
+            u_train = training_uncertainty(student, [r.data for r in train.load()])
+            ref = float(np.quantile(u_train, on.tau_quantile))
+            tau = on.tau if on.tau is not None else on.tau_scale * ref
+            if on.tau_sweep:
+                taus, qs = list(on.tau_sweep), [None] * len(on.tau_sweep)
+            else:
+                qs = list(on.tau_sweep_scales)
+                taus = [q * ref for q in qs]
+            budget = (
+                int(np.ceil(on.budget_factor * on.random_p * stream.n_steps))
+                if on.budget_factor > 0
+                else None
+            )
+            self.say(
+                f"  tau = {tau:.4g} (training uncertainty: median {np.median(u_train):.3g}, "
+                f"max {u_train.max():.3g})"
+            )
+            self.say("  features of the replayed stream and its twin")
+            feats = student.stream_features(stream.data)
+            twin_feats = student.stream_features(stream.twin)
+            self.say("  replaying every method")
+            faulty, twin = replay_methods(
+                student,
+                naive,
+                feats,
+                twin_feats,
+                naive.features(stream.data),
+                naive.features(stream.twin),
+                stream.label,
+                teacher_scores,
+                tau=tau,
+                random_p=c.online.random_p,
+                seed=c.run.seed,
+                operator=c.online.operator,
+                budget=budget,
+            )
+            ev = evaluate_methods(
+                stream.label, faulty, twin, stream.window, c.eval.every, stream.missions
+            )
+            self.say(f"  tau sweep over {len(taus)} values")
+            ev["tau_sweep"] = tau_sweep(
+                student,
+                feats,
+                stream.label,
+                stream.window,
+                taus,
+                seed=c.run.seed,
+                operator=c.online.operator,
+                scales=qs,
+                budget=budget,
+            )
+            ev["tau"], ev["random_p"] = tau, c.online.random_p
+            ev["tau_rule"] = (
+                "absolute"
+                if on.tau is not None
+                else f"{on.tau_scale:g} x the {on.tau_quantile:g}-quantile of training uncertainty"
+            )
+            ev["budget"] = budget
+            ev["training_uncertainty"] = {
+                "median": float(np.median(u_train)),
+                "q99": float(np.quantile(u_train, 0.99)),
+                "max": float(u_train.max()),
+                "n": int(u_train.size),
+            }
+            ev["distill"] = json.loads((student_dir / "distill.json").read_text())
+            (tmp / "metrics.json").write_text(json.dumps(ev, default=float))
+            u = faulty["uncertainty"]
+            _save_npz(
+                tmp / "stream.npz",
+                label=stream.label,
+                score=u.score,
+                static_score=faulty["static"].score,
+                uncertainty=np.nan_to_num(u.uncertainty, nan=0.0),
+                asked=u.asked,
+                teacher_score=faulty["teacher"].score,
+            )
+
+        _, path = self.stage("replay", f"replay ({kind} Teacher)", inputs, build)
+        res = json.loads((path / "metrics.json").read_text())
+        res["_stream_npz"] = str(path / "stream.npz")
+        return res
+
+    def ablation(
+        self,
+        kind: str,
+        teacher_key: str,
+        teacher_dir: Path,
+        train: Missions,
+        test: Missions,
+        stream: Stream,
+        teacher_vus: float,
+        main: tuple[str, Path],
+    ) -> list[dict[str, Any]]:
+        """Static Student VUS-PR on the replayed stream for each n_aug of the ablation."""
+        from detector.experiment import fill_warmup
+        from detector.vus import vus_pr
+        from models.student import Student
+
+        rows = []
+        for n in self.cfg.ablation.n_aug:
+            key, path = (
+                main
+                if n == self.cfg.n_aug
+                else self.student(kind, teacher_key, teacher_dir, train, n)
+            )
+            inputs = {"student": key, "test": test.key, "src": self.src("models", "detector")}
+
+            def build(tmp: Path, path: Path = path) -> None:
+                s = Student.load(path / "student.npz")
+                score = fill_warmup(s.score(stream.data))
+                v = vus_pr(stream.label, score, stream.window)
+                (tmp / "vus.json").write_text(json.dumps({"vus_pr": v}))
+
+            _, p = self.stage("ablation", f"ablation ({kind}, n_aug = {n}): score", inputs, build)
+            v = json.loads((p / "vus.json").read_text())["vus_pr"]
+            rows.append({"n_aug": n, "student": v, "teacher": teacher_vus})
+        return rows
+
     # -- the whole chain ------------------------------------------------------------------
     def run(self) -> tuple[Path, dict[str, Any]]:
         """Run every stage and write the report; returns (report.md path, results)."""
-        from detector import stages
         from detector.report import write_report
 
         t_start = time.perf_counter()
         c = self.cfg
         train = self.train_missions()
         test, twins = self.test_missions()
-        test_recs, twin_recs = test.load(), twins.load()
-        channels = tuple(test_recs[0].channels)
-        stream = stages.Stream.from_recordings(test_recs, twin_recs, test.names, test.faults)
+        stream = Stream.from_recordings(test.load(), twins.load(), test.names, test.faults)
+        channels = stream.channels
         results: dict[str, Any] = {
             "name": c.name,
             "seed": c.run.seed,
@@ -270,12 +488,23 @@ class Pipeline:
         for kind in c.teachers:
             t_key, t_dir = self.teacher(kind, train, channels)
             t_scores = self.teacher_scores(kind, t_key, t_dir, test, twins)
-            res, arrays = stages.teacher_experiment(
-                self, kind, t_key, t_dir, train, test, stream, t_scores
-            )
+            main = self.student(kind, t_key, t_dir, train, c.n_aug)
+            res = self.replay(kind, main[0], main[1], train, test, stream, t_scores)
+            npz = Path(res.pop("_stream_npz"))
+            if c.ablation.n_aug and kind in (c.ablation.teachers or c.teachers):
+                res["ablation"] = self.ablation(
+                    kind,
+                    t_key,
+                    t_dir,
+                    train,
+                    test,
+                    stream,
+                    res["methods"]["teacher"]["final"],
+                    main,
+                )
             results["teachers"][kind] = res
             if kind == c.teachers[0]:
-                stream_arrays = arrays
+                stream_arrays = _load_npz(npz)
         results["stream"] = stream.summary()
         results["curve_steps"] = results["teachers"][c.teachers[0]]["curve_steps"]
         results["timings"] = self.timer.entries
@@ -286,8 +515,6 @@ class Pipeline:
 
 
 def _save_npz(path: Path, **arrays: np.ndarray) -> None:
-    import io
-
     buf = io.BytesIO()
     np.savez(buf, **arrays)
     atomic_write_bytes(path, buf.getvalue())
@@ -312,6 +539,7 @@ class ScoreMemo:
         self.directory.mkdir(parents=True, exist_ok=True)
         self.hits = 0
         self.misses = 0
+        self.calls: list[tuple[np.ndarray, np.ndarray]] = []  # (x, score) in call order
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.teacher, name)
@@ -321,14 +549,14 @@ class ScoreMemo:
         path = self.directory / f"{hash_array(np.asarray(x))[:32]}.npy"
         if path.is_file():
             self.hits += 1
-            return np.load(path, allow_pickle=False)
-        self.misses += 1
-        s = np.asarray(self.teacher.score(x), dtype=np.float64)
-        import io
-
-        buf = io.BytesIO()
-        np.save(buf, s)
-        atomic_write_bytes(path, buf.getvalue())
+            s = np.load(path, allow_pickle=False)
+        else:
+            self.misses += 1
+            s = np.asarray(self.teacher.score(x), dtype=np.float64)
+            buf = io.BytesIO()
+            np.save(buf, s)
+            atomic_write_bytes(path, buf.getvalue())
+        self.calls.append((np.asarray(x), s))
         return s
 
 

@@ -162,8 +162,8 @@ def render_markdown(results: Mapping[str, Any]) -> str:
         "nominal everywhere), scored against the faulty missions' labels: what the "
         "method's output earns on those labels when there is nothing to detect. "
         "**separation** is the mean score on the faulty stream's fault samples minus the "
-        "mean score on the twin at the same samples, in units of the twin's score "
-        "standard deviation (0: the fault changed nothing in the score). **constant "
+        "mean score on the twin at the same samples, in units of the standard deviation "
+        "of both streams' scores (0: the fault changed nothing in the score). **constant "
         "score** is the VUS-PR of a constant output, about the anomaly ratio. A method is "
         "detecting faults only where its VUS-PR stands clearly above both.",
         "",
@@ -172,11 +172,16 @@ def render_markdown(results: Mapping[str, Any]) -> str:
         primary = " (primary)" if kind == results.get("primary") else ""
         lines += [f"## Teacher: {kind}{primary}", ""]
         lines.append(markdown_table(METHODS_HEADER, methods_rows(res)))
+        rule = res.get("tau_rule")
+        budget = res.get("budget")
         lines += [
             "",
-            f"Uncertainty feedback with tau = {res['tau']:g}; random feedback with "
-            f"p = {res['random_p']:g} per step. Paper figures are from a real robot and "
-            "a different, longer stream: compare them in kind.",
+            f"Uncertainty feedback with tau = {res['tau']:.4g}"
+            + (f" ({rule})" if rule else "")
+            + (f", operator budget {budget:,} answers" if budget else "")
+            + f"; random feedback with p = {res['random_p']:g} per step; the naive RLS "
+            "learns from the same answers as random feedback. Paper figures are from a "
+            "real robot and a different, longer stream: compare them in kind.",
             "",
         ]
         pm = res.get("per_mission")
@@ -197,8 +202,17 @@ def render_markdown(results: Mapping[str, Any]) -> str:
             lines += ["Tau sweep (Pareto front of final VUS-PR against interventions):", ""]
             lines.append(
                 markdown_table(
-                    ["tau", "VUS-PR", "interventions", "on the Pareto front"],
-                    [[p["tau"], p["vus_pr"], p["interventions"], p["pareto"]] for p in sweep],
+                    ["tau", "tau scale", "VUS-PR", "interventions", "on the Pareto front"],
+                    [
+                        [
+                            f"{p['tau']:.4g}",
+                            p.get("scale"),
+                            p["vus_pr"],
+                            p["interventions"],
+                            p["pareto"],
+                        ]
+                        for p in sweep
+                    ],
                 )
             )
             lines.append("")
@@ -318,7 +332,7 @@ def plot_pareto(results: Mapping[str, Any]) -> bytes:
         ax.scatter(x, y, color="tab:green", zorder=3, label="uncertainty feedback (tau)")
         for p, xi, yi in zip(sweep, x, y, strict=True):
             ax.annotate(
-                f"{p['tau']:g}", (xi, yi), textcoords="offset points", xytext=(4, 4), fontsize=7
+                f"{p['tau']:.3g}", (xi, yi), textcoords="offset points", xytext=(4, 4), fontsize=7
             )
         front = sorted((p for p in sweep if p["pareto"]), key=lambda p: p["interventions"])
         if front:
@@ -419,9 +433,10 @@ def plot_stream(results: Mapping[str, Any], stream: Mapping[str, np.ndarray]) ->
     ax.legend(fontsize=7, loc="upper right")
     ax = axes[1]
     u = np.asarray(stream["uncertainty"], dtype=float)
-    ax.plot(tmin, np.maximum(u, 1e-12), color="tab:gray", lw=0.6)
+    u = np.where(u > 0, u, np.nan)  # the warm-up has no uncertainty
+    ax.plot(tmin, u, color="tab:gray", lw=0.6)
     tau = results["teachers"][results["primary"]]["tau"]
-    ax.axhline(tau, color="k", ls="--", lw=0.8, label=f"tau = {tau:g}")
+    ax.axhline(tau, color="k", ls="--", lw=0.8, label=f"tau = {tau:.3g}")
     ax.set_yscale("log")
     ax.set_ylabel("uncertainty")
     ax.legend(fontsize=7, loc="upper right")

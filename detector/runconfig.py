@@ -12,9 +12,26 @@ sections or keys, wrong types and out-of-range values are refused with a one-lin
 ``[teacher]``  kinds (the first is the primary one), time_budget_s, and one
                sub-table per kind whose keys go to ``make_teacher`` unchanged
 ``[student]``  window, n_kernels, lam
-``[online]``   tau, random_p, operator, tau_sweep
+``[online]``   tau, tau_quantile, tau_scale, random_p, budget_factor, operator,
+               tau_sweep, tau_sweep_scales
+
+How tau is set. The uncertainty ``sigma^2 x' P x`` has no natural unit (it depends
+on the features and on the training residual), so an absolute tau that suits one
+Student does not suit another. By default tau is ``tau_scale`` times the
+``tau_quantile``-quantile of the Student's own uncertainty on its nominal training
+missions (1.0 and 1.0: "ask when a window is more novel than anything it was
+trained on"), a rule fixed before the test set is seen. An absolute ``tau``
+overrides it; the sweep takes ``tau_sweep`` (absolute values) or else
+``tau_sweep_scales`` (multipliers of that quantile).
+
+The operator's budget. ``budget_factor = f`` gives every feedback strategy's
+operator a budget of ``f * random_p * T`` answers (T the replayed steps): with
+f = 1, uncertainty feedback may use as many answers as random feedback is expected
+to; 0 means no budget. (With lambda < 1 every update inflates P in the directions it
+does not touch, so once the Student starts asking it tends to keep asking; a budget
+is how a real operator would bound that.)
 ``[eval]``     every (steps between cumulative VUS-PR points)
-``[ablation]`` n_aug (list; empty skips the ablation)
+``[ablation]`` n_aug (list; empty skips the ablation), teachers (default: all)
 
 Examples
 --------
@@ -86,10 +103,14 @@ class StudentSection:
 class OnlineSection:
     """Feedback strategies and the simulated operator."""
 
-    tau: float = 0.01
+    tau: float | None = None
+    tau_quantile: float = 1.0
+    tau_scale: float = 1.0
     random_p: float = 0.01
+    budget_factor: float = 1.0
     operator: str = "oracle"
     tau_sweep: tuple[float, ...] = ()
+    tau_sweep_scales: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -101,9 +122,11 @@ class EvalSection:
 
 @dataclass(frozen=True)
 class AblationSection:
-    """Student VUS-PR against the Teacher for each n_aug (empty: skipped)."""
+    """Student VUS-PR against the Teacher for each n_aug (empty: skipped), for the
+    Teachers in ``teachers`` (empty: every Teacher of the run)."""
 
     n_aug: tuple[int, ...] = ()
+    teachers: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -265,10 +288,19 @@ def parse_config(raw: dict[str, Any], src: str = "<config>", name: str = "custom
         lam=_num(w, "lam", s.get("lam", d.student.lam), 0, 1, open_lo=True),
     )
 
-    w, s = _section(src, raw, "online", {"tau", "random_p", "operator", "tau_sweep"})
+    keys = {"tau", "tau_quantile", "tau_scale", "random_p", "budget_factor", "operator"}
+    keys |= {"tau_sweep", "tau_sweep_scales"}
+    w, s = _section(src, raw, "online", keys)
     sweep = _list(w, "tau_sweep", s.get("tau_sweep", list(d.online.tau_sweep)))
+    scales = _list(w, "tau_sweep_scales", s.get("tau_sweep_scales", []))
     online = OnlineSection(
-        tau=_num(w, "tau", s.get("tau", d.online.tau), 0),
+        tau=_num(w, "tau", s["tau"], 0) if "tau" in s else None,
+        tau_quantile=_num(w, "tau_quantile", s.get("tau_quantile", d.online.tau_quantile), 0, 1),
+        tau_scale=_num(w, "tau_scale", s.get("tau_scale", d.online.tau_scale), 0, open_lo=True),
+        budget_factor=_num(w, "budget_factor", s.get("budget_factor", d.online.budget_factor), 0),
+        tau_sweep_scales=tuple(
+            sorted({_num(w, "tau_sweep_scales", q, 0, open_lo=True) for q in scales})
+        ),
         random_p=_num(w, "random_p", s.get("random_p", d.online.random_p), 0, 1),
         operator=_str(w, "operator", s.get("operator", d.online.operator), OPERATORS),
         tau_sweep=tuple(sorted({_num(w, "tau_sweep", t, 0) for t in sweep})),
@@ -277,9 +309,16 @@ def parse_config(raw: dict[str, Any], src: str = "<config>", name: str = "custom
     w, s = _section(src, raw, "eval", {"every"})
     ev = EvalSection(every=_int(w, "every", s.get("every", d.eval.every), 10))
 
-    w, s = _section(src, raw, "ablation", {"n_aug"})
+    w, s = _section(src, raw, "ablation", {"n_aug", "teachers"})
     abl = _list(w, "n_aug", s.get("n_aug", list(d.ablation.n_aug)))
-    ablation = AblationSection(n_aug=tuple(sorted({_int(w, "n_aug", a, 0, 100) for a in abl})))
+    abl_t = _list(w, "teachers", s.get("teachers", []))
+    abl_t = tuple(_str(w, "teachers", k, TEACHER_KINDS) for k in abl_t)
+    missing = [k for k in abl_t if k not in kinds]
+    if missing:
+        raise ValueError(f"{w} teachers: {missing[0]!r} is not in [teacher] kinds")
+    ablation = AblationSection(
+        n_aug=tuple(sorted({_int(w, "n_aug", a, 0, 100) for a in abl})), teachers=abl_t
+    )
 
     return RunConfig(
         name=name,

@@ -112,7 +112,8 @@ def test_evaluation_numbers_follow_the_scores():
     assert m["uncertainty"]["final"] > 0.9 > m["uncertainty"]["twin"]
     assert abs(m["uncertainty"]["twin"] - const) < 0.15
     assert ratio <= const < ratio + 0.1
-    assert m["uncertainty"]["separation"] == pytest.approx(4.0, abs=0.3)
+    # shift 4 on 20 % of the steps: pooled std sqrt(1 + 16 * 0.1 * 0.9) = 1.56 -> 2.56
+    assert m["uncertainty"]["separation"] == pytest.approx(4.0 / np.sqrt(1 + 1.44), abs=0.2)
     assert m["uncertainty"]["win_rate"] > 0.9
     assert m["random"]["interventions"] > 100 and m["uncertainty"]["interventions"] == 3
     assert len(m["static"]["curve"]) == len(results["curve_steps"]) == 8
