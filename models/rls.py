@@ -103,6 +103,7 @@ class RLSHead:
         *,
         p0: float | None = None,
         kappa: float | None = 10.0,
+        _take: bool = False,
     ):
         w = np.array(w, dtype=np.float64).reshape(-1)
         P = np.asarray(P, dtype=np.float64)
@@ -124,7 +125,14 @@ class RLSHead:
             raise ValueError(f"p0 must be finite and > 0, got {p0}")
         self.w = w
         # Upper triangle in column-major order: what dsymv/dsyr read in place.
-        self._Q = np.asfortranarray(P).copy(order="F")
+        if _take and P.flags.writeable and P.flags.c_contiguous:
+            # A symmetric array nobody else holds: its transpose is column-major
+            # with the same upper triangle, so no 8 k^2-byte copy is needed.
+            self._Q = P.T
+        elif _take and P.flags.writeable and P.flags.f_contiguous:
+            self._Q = P
+        else:
+            self._Q = np.array(P, dtype=np.float64, order="F")
         self._diag = self._Q.reshape(-1, order="F")[:: k + 1]  # a view
         self._c = 1.0
         self.lam = float(lam)
@@ -172,8 +180,9 @@ class RLSHead:
         frozen steps may read it as often as it likes.
         """
         if self._P_full is None:
-            up = np.triu(self._Q)
-            P = self._c * (up + np.triu(up, 1).T)
+            P = _symmetric_copy(self._Q)
+            if self._c != 1.0:
+                P *= self._c
             P.flags.writeable = False
             self._P_full = P
         return self._P_full
@@ -263,11 +272,9 @@ class RLSHead:
         same state bit for bit from here on.
         """
         self._fold()
-        up = np.triu(self._Q)
-        P = up + np.triu(up, 1).T
         return {
             prefix + "w": self.w.copy(),
-            prefix + "P": np.ascontiguousarray(P),
+            prefix + "P": _symmetric_copy(self._Q),
             prefix + "scalars": np.array(
                 [
                     self.lam,
@@ -282,12 +289,15 @@ class RLSHead:
         }
 
     @_hybridmethod
-    def from_arrays(owner, arrays: dict[str, np.ndarray], prefix: str = "rls.") -> RLSHead:
+    def from_arrays(
+        owner, arrays: dict[str, np.ndarray], prefix: str = "rls.", *, take: bool = False
+    ) -> RLSHead:
         """Restore from :meth:`to_arrays` output; raises ValueError on bad content.
 
         ``RLSHead.from_arrays(d)`` returns a new head; ``head.from_arrays(d)`` restores
         ``head`` itself in place (and returns it), which is how a checkpoint is
-        resumed while other objects hold the head.
+        resumed while other objects hold the head. ``take=True`` lets the head use the
+        given P array as its own storage (no copy; the caller must not use it again).
         """
         for name, ndim in (("w", 1), ("P", 2), ("scalars", 1)):
             key = prefix + name
@@ -306,12 +316,22 @@ class RLSHead:
                 f"array {prefix + 'P'!r} has shape {P.shape}, expected {(w.shape[0],) * 2}"
             )
         lam, sigma2, beta, p0, kappa, n = (float(v) for v in s)
-        head = RLSHead(w, P, lam, sigma2, beta, p0=p0, kappa=None if np.isnan(kappa) else kappa)
+        kappa_ = None if np.isnan(kappa) else kappa
+        head = RLSHead(w, P, lam, sigma2, beta, p0=p0, kappa=kappa_, _take=take)
         head.n_updates = int(n)
         if isinstance(owner, RLSHead):
             owner.__dict__.update(head.__dict__)
             return owner
         return head
+
+
+def _symmetric_copy(Q: np.ndarray) -> np.ndarray:
+    """A full symmetric C-order copy of Q's upper triangle (one k x k allocation)."""
+    k = Q.shape[0]
+    P = np.array(Q, order="C")
+    for i in range(1, k):  # row i, left of the diagonal, from column i above it
+        P[i, :i] = P[:i, i]
+    return P
 
 
 def rls_update_numpy(w: np.ndarray, P: np.ndarray, x: np.ndarray, y: float, lam: float) -> None:

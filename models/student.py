@@ -494,13 +494,16 @@ class Student:
         except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
             raise ValueError(f"{path}: not a readable Student file ({exc})") from None
         try:
-            return cls.from_arrays(arrays)
+            return cls.from_arrays(arrays, take=True)
         except ValueError as exc:
             raise ValueError(f"{path}: {exc}") from None
 
     @classmethod
-    def from_arrays(cls, arrays: dict[str, np.ndarray]) -> Student:
-        """Build from :meth:`to_arrays` output, checking keys, dtypes, shapes, version."""
+    def from_arrays(cls, arrays: dict[str, np.ndarray], *, take: bool = False) -> Student:
+        """Build from :meth:`to_arrays` output, checking keys, dtypes, shapes, version.
+
+        ``take=True``: the arrays are the Student's from now on (no copy of P).
+        """
         fmt = arrays.get("format")
         if fmt is None or fmt.shape != () or fmt.dtype.kind != "U" or str(fmt) != FORMAT:
             raise ValueError("not a faultbed Student file (no 'format' marker)")
@@ -541,7 +544,7 @@ class Student:
         ans = arrays["answer_scale"]
         if ans.dtype != np.float64 or ans.shape != (2,) or not np.all(np.isfinite(ans)):
             raise ValueError("array 'answer_scale' must be (2,) finite float64")
-        head = RLSHead.from_arrays(arrays, "rls.")
+        head = RLSHead.from_arrays(arrays, "rls.", take=take)
         scaler = ChannelScaler(arrays["scaler.mean"], arrays["scaler.scale"])
         return cls(cfg, scaler, params, head, ans)
 
