@@ -14,9 +14,13 @@ non-overlapping segments, each of one of four kinds, on a few randomly chosen ch
 ``noise``
     added Gaussian noise with a standard deviation of 1 to 3 robust scales.
 
-The *robust scale* of a channel is 1.4826 x its median absolute deviation over the
-finite samples, falling back to its standard deviation, then to 1 for a constant
-channel, so a magnitude means the same on a battery voltage and on a yaw rate.
+The *robust scale* of a channel is its 5-95 % inter-quantile range over the finite
+samples divided by 3.29 (the standard deviation for normal data), falling back to
+1.4826 x the median absolute deviation, its standard deviation, then 1 for a constant
+channel, so a magnitude means the same on a battery voltage and on a yaw rate. Not the
+MAD first: robot channels sit on plateaus (cruise speed, commanded speed), where the
+MAD is the sensor noise and anomalies of a few MADs would be invisible next to the
+channel's normal range.
 
 Defaults, for 50 Hz recordings: segments cover about ``anomaly_fraction = 0.1`` of
 the steps; non-spike segments last ``min_length = 25`` to ``max_length = 250`` steps
@@ -83,17 +87,20 @@ def robust_scale(x: np.ndarray) -> np.ndarray:
     Examples
     --------
     >>> robust_scale(np.array([[0.0, 5.0], [1.0, 5.0], [2.0, 5.0]])).round(4).tolist()
-    [1.4826, 1.0]
+    [0.5471, 1.0]
     """
     x = np.asarray(x, dtype=np.float64)
     # An all-NaN channel warns; it gets the fallback scale below.
     with np.errstate(all="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
+        q05, q95 = np.nanquantile(x, [0.05, 0.95], axis=0)
         med = np.nanmedian(x, axis=0)
         mad = 1.4826 * np.nanmedian(np.abs(x - med), axis=0)
         std = np.nanstd(x, axis=0)
     tiny = 1e-9
-    scale = np.where(np.isfinite(mad) & (mad > tiny), mad, std)
+    scale = (q95 - q05) / 3.29
+    for fallback in (mad, std):
+        scale = np.where(np.isfinite(scale) & (scale > tiny), scale, fallback)
     return np.where(np.isfinite(scale) & (scale > tiny), scale, 1.0)
 
 
