@@ -30,6 +30,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from threadpoolctl import threadpool_limits
+
 from detector.bench_rows import (
     TARGETS,
     BenchPlan,
@@ -82,7 +84,10 @@ def render_markdown(res: dict[str, Any]) -> str:
         "Times are per call after warm-up: median and 99th percentile over n calls; "
         "*ratio* is the baseline's median over ours, both measured in this run. The "
         "paper's figures were measured on an NVIDIA Jetson Orin Nano (ARM CPU), a "
-        "different and slower machine: compare in kind.",
+        "different and slower machine: compare in kind. The Student and RLS rows run with "
+        "BLAS limited to one thread (as the online detector should: these operations are "
+        "too small to share, and spinning BLAS threads on a busy machine cost ~10x); "
+        "other processes shared this machine's cores during the run.",
         "",
     ]
     t1 = res.get("table1", [])
@@ -196,19 +201,28 @@ def run_bench(
         "table2": [],
         "other": [],
     }
+
+    # The per-step rows run with BLAS on one thread, as the online detector should:
+    # a symv/syr at k = 2,000 is too small to share, and on a busy machine OpenBLAS
+    # threads that spin for each other make it an order of magnitude slower.
+    def one_thread():
+        return threadpool_limits(1, user_api="blas")
+
     with tempfile.TemporaryDirectory(prefix="faultbed-bench-") as tmp:
         if "rls" in only:
             say("RLS update against k")
-            res["table2"] = _guard("RLS update", lambda: bench_rls(p, seed), many=True)
+            with one_thread():
+                res["table2"] = _guard("RLS update", lambda: bench_rls(p, seed), many=True)
         if "student" in only:
             for L in p.student_windows:
                 say(f"Student streaming step, L = {L}")
-                res["table1"].append(
-                    _guard(
-                        f"Student (MiniRocket), L = {L}",
-                        lambda L=L: bench_student(p, L, Path(tmp), seed),
+                with one_thread():
+                    res["table1"].append(
+                        _guard(
+                            f"Student (MiniRocket), L = {L}",
+                            lambda L=L: bench_student(p, L, Path(tmp), seed),
+                        )
                     )
-                )
         if "teacher" in only:
             say("Teacher on the CPU")
             res["table1"].append(

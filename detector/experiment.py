@@ -352,18 +352,21 @@ def replay(
     tau: float = 0.01,
     p: float = 0.01,
     seed: int = 0,
-    operator: str = "oracle",
+    operator: str | Mapping[str, Any] = "oracle",
     budget: int | None = None,
 ) -> MethodRun:
     """One method over a stream of precomputed features, from the Student's offline state.
 
     The Student itself is not changed (the replay works on a copy of its head).
+    ``operator`` is a name or a dict ``{"name": ..., **make_operator options}``;
     ``budget`` caps the operator's answers (None: no cap).
     """
     from detector.online import OnlineDetector
     from detector.operators import make_operator
 
-    op = None if strategy == "none" else make_operator(operator, seed=seed, budget=budget)
+    spec = {"name": operator} if isinstance(operator, str) else dict(operator)
+    name = spec.pop("name")
+    op = None if strategy == "none" else make_operator(name, seed=seed, budget=budget, **spec)
     det = OnlineDetector(_fresh(student), strategy, op, tau=tau, p=p, seed=seed)
     r = det.replay(features, None if op is None else labels)
     return MethodRun(fill_warmup(r.score), r.uncertainty, np.asarray(r.asked, dtype=bool))
@@ -382,7 +385,7 @@ def replay_methods(
     tau: float,
     random_p: float,
     seed: int,
-    operator: str = "oracle",
+    operator: str | Mapping[str, Any] = "oracle",
     budget: int | None = None,
 ) -> tuple[dict[str, MethodRun], dict[str, MethodRun]]:
     """Every method on the faulty stream and on its twin.
@@ -425,7 +428,7 @@ def tau_sweep(
     taus: Sequence[float],
     *,
     seed: int,
-    operator: str = "oracle",
+    operator: str | Mapping[str, Any] = "oracle",
     scales: Sequence[float | None] | None = None,
     budget: int | None = None,
 ) -> list[dict[str, Any]]:

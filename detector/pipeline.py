@@ -139,11 +139,10 @@ class Pipeline:
                 "a training scenario has one (it is repeated with different seeds)"
             )
         # Training seeds from their own stream, so they never equal a test mission's seed.
+        n_all = c.train.missions + c.train.calibration_missions
         seeds = [
             int(s)
-            for s in np.random.SeedSequence([c.run.seed, 1]).generate_state(
-                c.train.missions, dtype=np.uint32
-            )
+            for s in np.random.SeedSequence([c.run.seed, 1]).generate_state(n_all, dtype=np.uint32)
         ]
         inputs = {
             "scenario": scen.raw,
@@ -151,16 +150,27 @@ class Pipeline:
             "seeds": seeds,
             "src": self.src("sim", "scenarios"),
         }
-        names = tuple(f"train-{i:02d}" for i in range(c.train.missions))
+        names = tuple(f"train-{i:02d}" for i in range(c.train.missions)) + tuple(
+            f"calib-{i:02d}" for i in range(c.train.calibration_missions)
+        )
 
         def build(tmp: Path) -> None:
             for name, seed in zip(names, seeds, strict=True):
                 self.say(f"  simulating {name} ({c.train.duration_s:g} s, seed {seed})")
                 scen.simulate(seed, progress=self.progress).write(tmp / f"{name}.parquet")
 
-        key, path = self.stage("train-missions", "train missions", inputs, build)
+        key, path = self.stage("train-missions", "train + calibration missions", inputs, build)
         paths = tuple(path / f"{n}.parquet" for n in names)
         return Missions(key, paths, names, ("",) * len(names))
+
+    def split_train(self, train: Missions) -> tuple[Missions, Missions | None]:
+        """The missions to train on, and the held-out nominal ones that calibrate tau."""
+        n = self.cfg.train.missions
+        fit = Missions(train.key, train.paths[:n], train.names[:n], train.faults[:n])
+        if len(train.paths) == n:
+            return fit, None
+        cal = Missions(train.key + "-cal", train.paths[n:], train.names[n:], train.faults[n:])
+        return fit, cal
 
     def test_missions(self) -> tuple[Missions, Missions]:
         """The replayed fault missions and their twins, in scenario order."""
@@ -254,8 +264,7 @@ class Pipeline:
         """Distil the Teacher into a Student with ``n_aug`` copies; with the run's own
         ``n_aug`` the naive RLS baseline is fitted on the same corpus and targets."""
         from detector.baselines import NaiveRLSStudent, naive_to_arrays
-        from models.distill import distill
-        from models.pseudolabels import pseudo_labels_many
+        from models.distill import distill, pseudo_targets
         from models.student import StudentConfig
         from models.teacher import load_teacher
 
@@ -290,7 +299,12 @@ class Pipeline:
             if main:
                 # The very corpus distill scored (originals + copies, in call order).
                 corpus = [x for x, _ in memo.calls]
-                pairs, _ = pseudo_labels_many([s for _, s in memo.calls], rep.smooth)
+                pairs = pseudo_targets(
+                    [s for _, s in memo.calls],
+                    rep.smooth,
+                    score_transform=rep.score_transform,
+                    max_weight=rep.max_weight,
+                )
                 naive = NaiveRLSStudent.fit(
                     corpus,
                     [y for y, _ in pairs],
@@ -314,12 +328,14 @@ class Pipeline:
         kind: str,
         student_key: str,
         student_dir: Path,
-        train: Missions,
+        calib: Missions,
         test: Missions,
         stream: Stream,
         teacher_scores: dict[str, np.ndarray],
     ) -> dict[str, Any]:
         """Every method on the replayed stream and its twin, the tau sweep, metrics."""
+        from threadpoolctl import threadpool_limits
+
         from detector.baselines import naive_from_arrays
         from detector.experiment import (
             evaluate_methods,
@@ -332,7 +348,7 @@ class Pipeline:
         c = self.cfg
         inputs = {
             "student": student_key,
-            "train": train.key,
+            "calibration": [*calib.names, calib.key],
             "test": test.key,
             "teacher_scores": hash_array(teacher_scores["faulty"]),
             "twin_scores": hash_array(teacher_scores["twin"]),
@@ -343,10 +359,16 @@ class Pipeline:
         }
 
         def build(tmp: Path) -> None:
+            # Per-step RLS work (symv, syr, small blocks) is too small to share between
+            # BLAS threads; on a busy 2-core machine threads make it ~10x slower.
+            with threadpool_limits(1, user_api="blas"):
+                replay_build(tmp)
+
+        def replay_build(tmp: Path) -> None:
             student = Student.load(student_dir / "student.npz")
             naive = naive_from_arrays(_load_npz(student_dir / "naive.npz"), student.channels)
             on = c.online
-            u_train = training_uncertainty(student, [r.data for r in train.load()])
+            u_train = training_uncertainty(student, [r.data for r in calib.load()])
             ref = float(np.quantile(u_train, on.tau_quantile))
             tau = on.tau if on.tau is not None else on.tau_scale * ref
             if on.tau_sweep:
@@ -354,14 +376,19 @@ class Pipeline:
             else:
                 qs = list(on.tau_sweep_scales)
                 taus = [q * ref for q in qs]
+            op_spec = {"name": on.operator}
+            if on.operator == "late":
+                op_spec["delay_s"] = on.operator_delay_s
+            if on.operator == "noisy":
+                op_spec["flip_prob"] = on.operator_flip_prob
             budget = (
                 int(np.ceil(on.budget_factor * on.random_p * stream.n_steps))
                 if on.budget_factor > 0
                 else None
             )
             self.say(
-                f"  tau = {tau:.4g} (training uncertainty: median {np.median(u_train):.3g}, "
-                f"max {u_train.max():.3g})"
+                f"  tau = {tau:.4g} (uncertainty on {', '.join(calib.names)}: median "
+                f"{np.median(u_train):.3g}, max {u_train.max():.3g})"
             )
             self.say("  features of the replayed stream and its twin")
             feats = student.stream_features(stream.data)
@@ -379,7 +406,7 @@ class Pipeline:
                 tau=tau,
                 random_p=c.online.random_p,
                 seed=c.run.seed,
-                operator=c.online.operator,
+                operator=op_spec,
                 budget=budget,
             )
             ev = evaluate_methods(
@@ -393,7 +420,7 @@ class Pipeline:
                 stream.window,
                 taus,
                 seed=c.run.seed,
-                operator=c.online.operator,
+                operator=op_spec,
                 scales=qs,
                 budget=budget,
             )
@@ -401,10 +428,12 @@ class Pipeline:
             ev["tau_rule"] = (
                 "absolute"
                 if on.tau is not None
-                else f"{on.tau_scale:g} x the {on.tau_quantile:g}-quantile of training uncertainty"
+                else f"{on.tau_scale:g} x the {on.tau_quantile:g}-quantile of the uncertainty on "
+                f"{', '.join(calib.names)}"
             )
             ev["budget"] = budget
-            ev["training_uncertainty"] = {
+            ev["operator"] = op_spec
+            ev["calibration_uncertainty"] = {
                 "median": float(np.median(u_train)),
                 "q99": float(np.quantile(u_train, 0.99)),
                 "max": float(u_train.max()),
@@ -471,7 +500,8 @@ class Pipeline:
 
         t_start = time.perf_counter()
         c = self.cfg
-        train = self.train_missions()
+        train, calib = self.split_train(self.train_missions())
+        calib = calib or train
         test, twins = self.test_missions()
         stream = Stream.from_recordings(test.load(), twins.load(), test.names, test.faults)
         channels = stream.channels
@@ -489,7 +519,7 @@ class Pipeline:
             t_key, t_dir = self.teacher(kind, train, channels)
             t_scores = self.teacher_scores(kind, t_key, t_dir, test, twins)
             main = self.student(kind, t_key, t_dir, train, c.n_aug)
-            res = self.replay(kind, main[0], main[1], train, test, stream, t_scores)
+            res = self.replay(kind, main[0], main[1], calib, test, stream, t_scores)
             npz = Path(res.pop("_stream_npz"))
             if c.ablation.n_aug and kind in (c.ablation.teachers or c.teachers):
                 res["ablation"] = self.ablation(

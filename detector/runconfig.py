@@ -6,7 +6,7 @@ sections or keys, wrong types and out-of-range values are refused with a one-lin
 ``ValueError`` naming the file and the field (``quick.toml: [student] window: ...``).
 
 ``[run]``      seed, out (output directory), cache (cache directory)
-``[train]``    scenario (name or path), missions, duration_s
+``[train]``    scenario (name or path), missions, duration_s, calibration_missions
 ``[test]``     scenario, duration_s (0 keeps each mission's own duration)
 ``[augment]``  n_aug
 ``[teacher]``  kinds (the first is the primary one), time_budget_s, and one
@@ -18,18 +18,26 @@ sections or keys, wrong types and out-of-range values are refused with a one-lin
 How tau is set. The uncertainty ``sigma^2 x' P x`` has no natural unit (it depends
 on the features and on the training residual), so an absolute tau that suits one
 Student does not suit another. By default tau is ``tau_scale`` times the
-``tau_quantile``-quantile of the Student's own uncertainty on its nominal training
-missions (1.0 and 1.0: "ask when a window is more novel than anything it was
-trained on"), a rule fixed before the test set is seen. An absolute ``tau``
+``tau_quantile``-quantile of the Student's own uncertainty on held-out nominal
+missions (``[train] calibration_missions`` of them, simulated with their own seeds and
+never trained on; the training missions when 0): with 1.0 and 1.0, "ask when a window
+is more novel than any nominal window seen after training". The rule is fixed before
+the test set is seen. An absolute ``tau``
 overrides it; the sweep takes ``tau_sweep`` (absolute values) or else
 ``tau_sweep_scales`` (multipliers of that quantile).
 
 The operator's budget. ``budget_factor = f`` gives every feedback strategy's
 operator a budget of ``f * random_p * T`` answers (T the replayed steps): with
 f = 1, uncertainty feedback may use as many answers as random feedback is expected
-to; 0 means no budget. (With lambda < 1 every update inflates P in the directions it
-does not touch, so once the Student starts asking it tends to keep asking; a budget
-is how a real operator would bound that.)
+to; 0 (the presets) means no budget.
+
+The operator (``operator``: oracle, noisy with ``operator_flip_prob``, late with
+``operator_delay_s``). The presets use ``late`` with a 1 s delay: the operator
+answers one question at a time, after a second (the time to look at the robot's
+camera), and the detector does not ask again while it waits. With an instant oracle
+the uncertainty strategy asks at every step of a novel stretch (consecutive windows
+are nearly the same, and with lambda < 1 each update inflates P a little in the
+directions it does not touch), so its answers come in bursts of near-duplicates.
 ``[eval]``     every (steps between cumulative VUS-PR points)
 ``[ablation]`` n_aug (list; empty skips the ablation), teachers (default: all)
 
@@ -52,7 +60,7 @@ from typing import Any
 
 PRESETS = ("quick", "default", "paper")
 TEACHER_KINDS = ("tspulse", "pca", "ensemble")
-OPERATORS = ("oracle",)
+OPERATORS = ("oracle", "noisy", "late")
 
 
 @dataclass(frozen=True)
@@ -71,6 +79,7 @@ class TrainSection:
     scenario: str = "nominal"
     missions: int = 4
     duration_s: float = 180.0
+    calibration_missions: int = 1
 
 
 @dataclass(frozen=True)
@@ -107,8 +116,10 @@ class OnlineSection:
     tau_quantile: float = 1.0
     tau_scale: float = 1.0
     random_p: float = 0.01
-    budget_factor: float = 1.0
-    operator: str = "oracle"
+    budget_factor: float = 0.0
+    operator: str = "late"
+    operator_delay_s: float = 1.0
+    operator_flip_prob: float = 0.0
     tau_sweep: tuple[float, ...] = ()
     tau_sweep_scales: tuple[float, ...] = ()
 
@@ -245,11 +256,16 @@ def parse_config(raw: dict[str, Any], src: str = "<config>", name: str = "custom
         cache=_str(w, "cache", s.get("cache", d.run.cache)),
     )
 
-    w, s = _section(src, raw, "train", {"scenario", "missions", "duration_s"})
+    w, s = _section(
+        src, raw, "train", {"scenario", "missions", "duration_s", "calibration_missions"}
+    )
     train = TrainSection(
         scenario=_str(w, "scenario", s.get("scenario", d.train.scenario)),
         missions=_int(w, "missions", s.get("missions", d.train.missions), 1, 1000),
         duration_s=_num(w, "duration_s", s.get("duration_s", d.train.duration_s), 0, open_lo=True),
+        calibration_missions=_int(
+            w, "calibration_missions", s.get("calibration_missions", 1), 0, 100
+        ),
     )
 
     w, s = _section(src, raw, "test", {"scenario", "duration_s"})
@@ -289,6 +305,7 @@ def parse_config(raw: dict[str, Any], src: str = "<config>", name: str = "custom
     )
 
     keys = {"tau", "tau_quantile", "tau_scale", "random_p", "budget_factor", "operator"}
+    keys |= {"operator_delay_s", "operator_flip_prob"}
     keys |= {"tau_sweep", "tau_sweep_scales"}
     w, s = _section(src, raw, "online", keys)
     sweep = _list(w, "tau_sweep", s.get("tau_sweep", list(d.online.tau_sweep)))
@@ -303,6 +320,12 @@ def parse_config(raw: dict[str, Any], src: str = "<config>", name: str = "custom
         ),
         random_p=_num(w, "random_p", s.get("random_p", d.online.random_p), 0, 1),
         operator=_str(w, "operator", s.get("operator", d.online.operator), OPERATORS),
+        operator_delay_s=_num(
+            w, "operator_delay_s", s.get("operator_delay_s", d.online.operator_delay_s), 0
+        ),
+        operator_flip_prob=_num(
+            w, "operator_flip_prob", s.get("operator_flip_prob", d.online.operator_flip_prob), 0, 1
+        ),
         tau_sweep=tuple(sorted({_num(w, "tau_sweep", t, 0) for t in sweep})),
     )
 

@@ -136,3 +136,35 @@ def test_hashes_and_atomic_write(tmp_path):
     assert p.read_text() == "x"
     with pytest.raises(OSError, match="nodir"):
         atomic_write_text(tmp_path / "nodir" / "f.txt", "x")
+
+
+def test_mission_stage_is_keyed_by_the_scenario_content(tmp_path):
+    scen = tmp_path / "mine.toml"
+    scen.write_text('description = "tiny"\n[mission]\nduration_s = 2.0\n')
+    cfg_file = tmp_path / "cfg.toml"
+    cfg_file.write_text(
+        f'[train]\nscenario = "{scen}"\nmissions = 1\nduration_s = 1.0\ncalibration_missions = 1\n'
+    )
+    cfg = load_config(cfg_file)
+    pipe = Pipeline(cfg, out=tmp_path / "out", cache=tmp_path / "cache")
+    first = pipe.train_missions()
+    assert [p.name for p in first.paths] == ["train-00.parquet", "calib-00.parquet"]
+    assert pipe.timer.entries["train + calibration missions"]["cached"] is False
+    again = Pipeline(cfg, out=tmp_path / "out", cache=tmp_path / "cache")
+    assert again.train_missions().key == first.key
+    assert again.timer.entries["train + calibration missions"]["cached"] is True
+    fit, cal = again.split_train(first)
+    assert fit.names == ("train-00",) and cal.names == ("calib-00",)
+    # Same file name, new content (a parameter that --duration does not override): rebuilt.
+    scen.write_text('description = "tiny"\n[mission]\nduration_s = 2.0\ncruise_speed = 0.8\n')
+    third = Pipeline(cfg, out=tmp_path / "out", cache=tmp_path / "cache")
+    assert third.train_missions().key != first.key
+    assert third.timer.entries["train + calibration missions"]["cached"] is False
+
+
+def test_a_scenario_with_several_missions_cannot_train(tmp_path):
+    cfg_file = tmp_path / "cfg.toml"
+    cfg_file.write_text('[train]\nscenario = "paper_test_set"\n')
+    pipe = Pipeline(load_config(cfg_file), cache=tmp_path / "cache")
+    with pytest.raises(ValueError, match=r"\[train\] scenario: 'paper_test_set' has 6 missions"):
+        pipe.train_missions()
