@@ -60,6 +60,9 @@ from itertools import combinations
 import numpy as np
 from numba import njit
 
+# numba's cache does not see edits to a callee in another module: after changing
+# models/features.py's kernel, touch this file (or clear NUMBA_CACHE_DIR).
+from models.features import FeatureLayout, level_window
 from models.windows import stack_windows
 
 __all__ = [
@@ -184,10 +187,18 @@ class MiniRocketParams:
         return MiniRocketStream(self)
 
     def stream_with(
-        self, mean: np.ndarray, scale: np.ndarray, constant: bool = False
+        self,
+        mean: np.ndarray,
+        scale: np.ndarray,
+        constant: bool = False,
+        layout: FeatureLayout | None = None,
     ) -> MiniRocketStream:
-        """A streaming transform that scales raw samples and holds missing values."""
-        return MiniRocketStream(self, mean, scale, constant)
+        """A streaming transform that scales raw samples and holds missing values.
+
+        With ``layout`` the output is that layout's whole vector (level block and
+        constant included, :mod:`models.features`).
+        """
+        return MiniRocketStream(self, mean, scale, constant, layout)
 
 
 def _validate(p: MiniRocketParams) -> None:
@@ -404,6 +415,9 @@ class MiniRocketStream:
         Channel scaling applied to each sample.
     constant : bool
         Append a constant 1 to the feature vector (the head's intercept).
+    layout : models.features.FeatureLayout, optional
+        Return this layout's vector instead: MiniRocket block, level block (from a
+        ring of the last L scaled samples, O(L x C) per step) and the constant.
 
     Examples
     --------
@@ -422,8 +436,14 @@ class MiniRocketStream:
         mean: np.ndarray | None = None,
         scale: np.ndarray | None = None,
         constant: bool = False,
+        layout: FeatureLayout | None = None,
     ):
         self.params = params
+        if layout is not None and (
+            layout.n_rocket != params.n_features or layout.n_channels != params.n_channels
+        ):
+            raise ValueError("feature layout does not match the MiniRocket parameters")
+        self.layout = layout
         n_comb = params._plan.shape[0]
         L, C = params.window, params.n_channels
         self._fill = mean is not None
@@ -438,10 +458,19 @@ class MiniRocketStream:
         self._counts = np.zeros(params.n_features, dtype=np.int64)
         self._denom = _denoms(params._plan, L, params.n_features)
         self._t = np.zeros(1, dtype=np.int64)
-        self._out = np.zeros(params.n_features + int(constant))
-        if constant:
-            self._out[-1] = 1.0
+        if layout is not None:
+            self._out = np.zeros(layout.n_features)
+            self._out[layout.constant_index] = 1.0
+        else:
+            self._out = np.zeros(params.n_features + int(constant))
+            if constant:
+                self._out[-1] = 1.0
         self._x = np.zeros(C, dtype=np.float32)
+        # Level block: a ring of the last L scaled samples (slot t % L), or nothing.
+        self._levels = layout is not None and layout.levels
+        self._ring = np.zeros((L if self._levels else 1, C), dtype=np.float32)
+        self._acc = np.zeros(C)
+        self._lev = (layout.level_start, layout.clip) if self._levels else (0, 1.0)
         self.reset()
 
     def reset(self) -> None:
@@ -483,6 +512,11 @@ class MiniRocketStream:
             self._denom,
             self._t,
             self._out,
+            self._levels,
+            self._ring,
+            self._acc,
+            self._lev[0],
+            self._lev[1],
         )
         if state < 0:
             raise ValueError("sample contains non-finite values (scale and fill it first)")
@@ -663,8 +697,12 @@ def _step(x_new, t, L, plan, chans, weights, biases, ybuf, vbuf, counts):
 
 @njit(cache=True)
 def _push(x_in, mean, scale, last, fill, x32, L, plan, chans, weights, biases, ybuf, vbuf,
-          counts, den, tstate, out):  # fmt: skip
-    """One stream step; returns -1 (non-finite input, nothing changed), 0 or 1 (ready)."""
+          counts, den, tstate, out, levels, ring, acc, lev0, clip):  # fmt: skip
+    """One stream step; returns -1 (non-finite input, nothing changed), 0 or 1 (ready).
+
+    With ``levels`` the scaled sample also enters ``ring`` (slot t % L) and the level
+    block of the window is written at ``out[lev0:]`` by the batch path's own kernel.
+    """
     for j in range(x_in.shape[0]):
         z = (x_in[j] - mean[j]) / scale[j]
         if not np.isfinite(z):
@@ -675,6 +713,9 @@ def _push(x_in, mean, scale, last, fill, x32, L, plan, chans, weights, biases, y
         x32[j] = np.float32(z)
     t = tstate[0] + 1
     tstate[0] = t
+    if levels:
+        for j in range(x32.shape[0]):
+            ring[t % L, j] = x32[j]
     if t < L - 1:
         # Not a full window yet: only keep the combination sums (window start 0).
         for c in range(plan.shape[0]):
@@ -689,6 +730,9 @@ def _push(x_in, mean, scale, last, fill, x32, L, plan, chans, weights, biases, y
     for f in range(den.shape[0]):
         # The float32 value of the batch kernels, held in float64.
         out[f] = np.float32(counts[f] / den[f])
+    if levels:
+        # The window's oldest sample (step t - L + 1) sits in slot (t + 1) % L.
+        level_window(ring, (t + 1) % L, L, clip, acc, out, lev0)
     return 1
 
 

@@ -133,7 +133,6 @@ class RLSHead:
             self._Q = P
         else:
             self._Q = np.array(P, dtype=np.float64, order="F")
-        self._diag = self._Q.reshape(-1, order="F")[:: k + 1]  # a view
         self._c = 1.0
         self.lam = float(lam)
         self.beta = float(beta)
@@ -226,11 +225,38 @@ class RLSHead:
         return np.asarray(X, dtype=np.float64) @ self.w
 
     def uncertainty_many(self, X: np.ndarray) -> np.ndarray:
-        """Uncertainties of a (n, k) batch with the current state (one matrix product)."""
+        """Uncertainties of a (n, k) batch with the current state.
+
+        One ``dsymm`` on the stored upper triangle (no full copy of P is built).
+        """
         X = np.asarray(X, dtype=np.float64)
         if X.ndim != 2 or X.shape[1] != self.k:
             raise ValueError(f"expected a (n, {self.k}) batch, got {X.shape}")
-        return self.sigma2 * np.einsum("ij,ij->i", X @ self.P, X)
+        if X.shape[0] == 0:
+            return np.zeros(0)
+        Xt = np.asfortranarray(X.T)  # a view when X is C-ordered
+        QXt = blas.dsymm(1.0, self._Q, Xt, side=0, lower=0)  # (k, n) = Q X^T
+        return (self.sigma2 * self._c) * np.einsum("ij,ij->j", QXt, Xt)
+
+    def __deepcopy__(self, memo: dict) -> RLSHead:
+        """An independent head; Q stays column-major, as BLAS updates it in place."""
+        new = object.__new__(RLSHead)
+        memo[id(self)] = new
+        for name, value in self.__dict__.items():
+            if name == "_Q":
+                value = np.array(value, order="F")
+            elif name == "_P_full":
+                value = None
+            elif isinstance(value, np.ndarray):
+                value = value.copy()
+            new.__dict__[name] = value
+        return new
+
+    def copy(self) -> RLSHead:
+        """An independent copy (same as ``copy.deepcopy``)."""
+        import copy
+
+        return copy.deepcopy(self)
 
     # ------------------------------------------------------------------ update
     def update(self, x: np.ndarray, y: float) -> None:
@@ -250,7 +276,8 @@ class RLSHead:
         eta = self.eta
         c *= (1.0 - eta) / lam
         if eta > 0.0:
-            self._diag += eta * self.p0 / c
+            # A fresh diagonal view each time (a stored one would not survive a copy).
+            np.einsum("ii->i", Q)[:] += eta * self.p0 / c
         self._c = c
         if not _FOLD_LO <= c <= _FOLD_HI:
             self._fold()

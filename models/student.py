@@ -8,10 +8,14 @@ per-step targets (the pseudo-labels) and per-step weights (gamma):
 - windows are taken every ``stride`` steps; when that would exceed ``max_windows`` in
   all, the stride grows uniformly until it does not (memory is bounded);
 - aeon's MiniRocket is fitted on ``fit_windows`` of them drawn at random (seeded);
-- features are our batch kernels' (:mod:`models.minirocket`), followed by a constant
-  1: the **intercept is a constant feature**, penalised like the others (with
-  thousands of windows of weight >= 1 the shrinkage of the intercept is negligible),
-  so that the online RLS adapts the level too;
+- features are our batch kernels' (:mod:`models.minirocket`), then (with
+  ``level_features``, the default) each channel's window mean and standard deviation
+  of the scaled values, clipped to ``[-level_clip, level_clip]`` (MiniRocket's
+  zero-sum kernels cannot see a level shift; :mod:`models.features` defines the
+  layout ``[PPV | means | stds | 1]``), followed by a constant 1: the **intercept is
+  a constant feature**, penalised like the others (with thousands of windows of
+  weight >= 1 the shrinkage of the intercept is negligible), so that the online RLS
+  adapts the level too;
 - weighted ridge: ``A = X^T G X + alpha I``, ``w = A^{-1} X^T G y``; the RLS head
   starts from that ``w`` and ``P = A^{-1}`` (the regularised inverse Gram matrix,
   so an RLS step with lam = 1 from here is exactly the ridge on one more window),
@@ -26,6 +30,8 @@ The file (:meth:`Student.save`) is one ``.npz`` read with ``allow_pickle=False``
 ``scaler.mean``/``scaler.scale``, ``answer_scale``, the ``minirocket.*`` parameters
 and the head's ``rls.w``, ``rls.P`` (full, symmetric) and ``rls.scalars``; loading
 checks every key, dtype, shape and the version, and names the file when it refuses.
+A file whose config has no ``level_features`` key (written before level features
+existed) loads with them off, which is the layout it was fitted with.
 
 Online, :meth:`Student.stream` turns one raw sample at a time into the head's feature
 vector (scaled, NaN held at the last valid value, 0 before any), and
@@ -42,8 +48,8 @@ Examples
 >>> y = np.convolve(x[:, 0] ** 2, np.ones(10) / 10, "same")
 >>> cfg = StudentConfig(window=20, n_kernels=84, stride=2, channels=("a", "b"))
 >>> s = Student.fit([x], [y], [np.ones(300)], cfg)
->>> s.n_features, s.stream().push(x[0]) is None
-(85, True)
+>>> s.n_features, s.stream().push(x[0]) is None  # 84 PPV + 2 means + 2 stds + 1
+(89, True)
 """
 
 from __future__ import annotations
@@ -62,7 +68,8 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
-from models.minirocket import MiniRocketParams, fit_minirocket, transform_series
+from models.features import LEVEL_CLIP, FeatureLayout
+from models.minirocket import MiniRocketParams, fit_minirocket
 from models.preprocess import ChannelScaler
 from models.rls import RLSHead
 from models.windows import stack_windows, window_ends
@@ -106,6 +113,11 @@ class StudentConfig:
         Target quantile an answer of 1 maps to.
     channels : tuple of str
         Channel names, in column order.
+    level_features : bool
+        Append each channel's window mean and std (scaled) to the features
+        (:mod:`models.features`); files without this key load with it False.
+    level_clip : float
+        Level features are clipped to ``[-level_clip, level_clip]`` (> 0).
     """
 
     window: int = 100
@@ -120,6 +132,8 @@ class StudentConfig:
     fit_windows: int = 1024
     answer_quantile: float = 0.99
     channels: tuple[str, ...] = field(default=())
+    level_features: bool = True
+    level_clip: float = LEVEL_CLIP
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "channels", tuple(self.channels))
@@ -142,6 +156,11 @@ class StudentConfig:
             raise ValueError(
                 f"StudentConfig.kappa: expected a number > 1 or None, got {self.kappa!r}"
             )
+        if not isinstance(self.level_features, bool):
+            raise ValueError(
+                f"StudentConfig.level_features: expected true or false, got {self.level_features!r}"
+            )
+        _check_num(self.level_clip, "level_clip", 0.0, math.inf, lo_open=True, hi_open=True)
         if not all(isinstance(c, str) and c for c in self.channels):
             raise ValueError("StudentConfig.channels: expected non-empty channel names")
         if len(set(self.channels)) != len(self.channels):
@@ -188,15 +207,16 @@ class StudentStream:
     The sample is scaled with the Student's scaler; a non-finite value holds the
     channel's last valid scaled value (0, the training mean, before any), exactly
     as :meth:`models.preprocess.ChannelScaler.transform` fills a whole series (one
-    compiled call does scaling, filling and the MiniRocket step). The vector is
-    MiniRocket's features followed by the constant 1, float64 holding the float32
-    values of :meth:`Student.stream_features`; it is reused by the next call (copy
-    it to keep it).
+    compiled call does scaling, filling, the MiniRocket step and the level block).
+    The vector follows :attr:`Student.layout` (MiniRocket features, level block,
+    constant 1), float64 holding the float32 values of
+    :meth:`Student.stream_features`; it is reused by the next call (copy it to keep
+    it).
     """
 
     def __init__(self, student: Student):
         self._mr = student.minirocket.stream_with(
-            student.scaler.mean, student.scaler.scale, constant=True
+            student.scaler.mean, student.scaler.scale, layout=student.layout
         )
 
     @property
@@ -218,8 +238,7 @@ class Student:
     scaler : ChannelScaler
     minirocket : MiniRocketParams
     head : RLSHead
-        Over ``n_features = minirocket.n_features + 1`` inputs (the last is the
-        constant 1).
+        Over ``layout.n_features`` inputs (MiniRocket, level block, constant 1).
     answer_scale : (2,) float64
         Targets an answer of 0 and of 1 map to.
     fit_info : dict
@@ -241,10 +260,14 @@ class Student:
         self.head = head
         self.answer_scale = np.asarray(answer_scale, dtype=np.float64)
         self.fit_info = dict(fit_info or {})
-        if head.k != minirocket.n_features + 1:
+        self.layout = FeatureLayout(
+            minirocket.n_features, minirocket.n_channels, config.level_features, config.level_clip
+        )
+        if head.k != self.layout.n_features:
             raise ValueError(
-                f"head has {head.k} inputs, expected {minirocket.n_features + 1} "
-                "(MiniRocket features + constant)"
+                f"head has {head.k} inputs, expected {self.layout.n_features} "
+                f"(MiniRocket features{' + level block' if config.level_features else ''}"
+                " + constant)"
             )
 
     # ------------------------------------------------------------------ basics
@@ -255,8 +278,8 @@ class Student:
 
     @property
     def n_features(self) -> int:
-        """Length of the head's feature vector (MiniRocket features + 1)."""
-        return self.minirocket.n_features + 1
+        """Length of the head's feature vector (see :attr:`layout`)."""
+        return self.layout.n_features
 
     def stream(self) -> StudentStream:
         """A new streaming feature extractor (its own state; the head is shared)."""
@@ -301,7 +324,7 @@ class Student:
         if first < stop:
             # The fill rule looks at the whole past: fill on the full prefix.
             z = self.scaler.transform(a[:stop])[first - L + 1 :]
-            out[first - start :, :-1] = transform_series(self.minirocket, z)
+            out[first - start :, :-1] = self.layout.series(self.minirocket, z)
             out[first - start :, -1] = 1.0
         return out
 
@@ -388,8 +411,9 @@ class Student:
             from tqdm.auto import tqdm
 
             it = tqdm(it, desc="Student features", leave=False)
+        layout = FeatureLayout(mr.n_features, C, cfg.level_features, cfg.level_clip)
         for i in it:
-            feats.append(transform_series(mr, zs[i], stride))
+            feats.append(layout.series(mr, zs[i], stride))
         t_feat = time.perf_counter()
 
         # Masks: training part and held-out part (no window shares a sample with both).
@@ -400,7 +424,7 @@ class Student:
             split = math.floor(x.shape[0] * (1.0 - h)) if h > 0 else x.shape[0]
             train_m.append(es < split)
             held_m.append(es >= split + L - 1)
-        k = mr.n_features + 1
+        k = layout.n_features
         info: dict[str, Any] = {"stride": stride, "n_windows": int(sum(e.size for e in ends))}
         A, b = _gram(feats, ys, gs, ends, train_m, k)
         if h > 0:
@@ -529,7 +553,10 @@ class Student:
         if raw.dtype != np.uint8 or raw.ndim != 1:
             raise ValueError("array 'config' must be 1-D uint8 (JSON text)")
         try:
-            cfg = StudentConfig.from_dict(json.loads(raw.tobytes().decode()))
+            d = json.loads(raw.tobytes().decode())
+            if isinstance(d, dict):
+                d.setdefault("level_features", False)  # files from before level features
+            cfg = StudentConfig.from_dict(d)
         except (UnicodeDecodeError, json.JSONDecodeError, TypeError) as exc:
             raise ValueError(f"config is not valid: {exc}") from None
         C = len(cfg.channels)

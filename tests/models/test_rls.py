@@ -167,6 +167,37 @@ def test_arrays_round_trip_bit_identical_and_in_place():
         RLSHead.from_arrays({k: v for k, v in a.items() if k != "rls.w"})
 
 
+def test_deepcopy_is_independent_and_updates_like_the_original():
+    import copy
+
+    rng = np.random.default_rng(8)
+    k = 10
+    h = RLSHead.from_prior(k, lam=0.95, p0=0.5, kappa=5.0)
+    for _ in range(30):
+        h.update(rng.random(k), rng.normal())
+    ref = RLSHead.from_arrays(h.to_arrays())  # an independent rebuild (folds c first)
+    h.P  # noqa: B018 (fills the cache, which the copy must not share)
+    g = copy.deepcopy(h)
+    X = rng.random((40, k))
+    for i in range(40):
+        g.update(X[i], float(i % 3))
+        ref.update(X[i], float(i % 3))
+    # The copy's prior pull reaches its own Q (a stale view would leave P unbounded).
+    np.testing.assert_array_equal(g.P, ref.P)
+    np.testing.assert_array_equal(g.w, ref.w)
+    assert np.linalg.eigvalsh(g.P).min() >= 0.999 * h.bounds[0]
+    assert not np.array_equal(h.P, g.P) and h.n_updates == 30
+    # Batch uncertainty (no copy of P) equals the per-row one, for an old and new state.
+    for head in (h, g):
+        np.testing.assert_allclose(
+            head.uncertainty_many(X), [head.uncertainty(v) for v in X], rtol=1e-12
+        )
+        np.testing.assert_allclose(
+            head.uncertainty_many(X), head.sigma2 * np.einsum("ij,jk,ik->i", X, head.P, X)
+        )
+    assert head.uncertainty_many(X[:0]).shape == (0,)
+
+
 def test_bad_arguments():
     with pytest.raises(ValueError, match="P must have shape"):
         RLSHead(np.zeros(3), np.eye(2))

@@ -57,7 +57,8 @@ def test_ridge_initialised_head_predicts_what_the_ridge_predicts(fitted):
 
     student, (xs, ys, gs) = fitted
     X, y, g = _training_matrix(student, xs, ys, gs)
-    assert np.all(X[:, -1] == 1.0) and X.shape[1] == student.n_features == 169
+    # 168 PPV + 3 means + 3 stds + the constant.
+    assert np.all(X[:, -1] == 1.0) and X.shape[1] == student.n_features == 175
     ridge = Ridge(alpha=student.config.alpha, fit_intercept=False, solver="cholesky")
     ridge.fit(X, y, sample_weight=g)
     np.testing.assert_allclose(student.head.w, ridge.coef_, rtol=1e-6, atol=1e-8)
