@@ -51,10 +51,12 @@ we mask 1/g of them), no per-series min-max, and then:
 
 * a **global input scaling** (:class:`models.preprocess.ChannelScaler`) fitted once on
   the training data, applied before the model; TSPulse's per-window RevIN is optional
-  (``revin``, off by default: in the twin study ``studies/teacher_study.py``, on
-  synthetic robot-like data with a 4-minute fit, RevIN lowered VUS-PR on injected
-  anomalies from 0.79 to 0.65 and on GNSS jamming from 1.00 to 0.78; it did better on
-  overload, 0.52 against 0.22, twins 0.20; neither caught power drain);
+  (``revin``, off by default). Twin study (``studies/teacher_study.py``, simulated
+  paper test set, 4-minute fits on a shared 2-core CPU): RevIN raised VUS-PR on
+  injected anomalies from 0.26 to 0.43, but lowered GNSS jamming from 0.99 / 1.00 to
+  0.54 / 0.71 (twins 0.33-0.47) and overload-b from 0.65 to 0.49 (twins 0.35-0.37);
+  the physical faults decide. Power drain is at best weakly separated (a: 0.47
+  against its twin's 0.32 without RevIN; b: equal to its twin either way);
 * **per-channel calibration** of the errors on held-out nominal data and a channel
   reduction (:mod:`models.teacher.calibration`).
 
