@@ -40,7 +40,11 @@ def build_student(path: Path, seed: int = 0) -> Path:
     """Fit a tiny Student on nominal data with a smoothed |x| target and save it."""
     x, _ = make_series(seed + 100, 800)
     y = np.convolve(np.abs(x[:, 1]) + 0.1 * np.abs(x[:, 2]), np.ones(8) / 8, "same")
-    cfg = StudentConfig(window=L, n_kernels=84, stride=2, fit_windows=64, channels=CHANNELS)
+    # The smoothed-|x| target is almost a level feature: with level features the tiny head
+    # fits it so well that the fixed taus below never ask. These tests are about asking.
+    cfg = StudentConfig(
+        window=L, n_kernels=84, stride=2, fit_windows=64, channels=CHANNELS, level_features=False
+    )
     Student.fit([x], [y], [np.ones(len(y))], cfg, seed=seed).save(path)
     return path
 
@@ -51,7 +55,7 @@ def student_file(tmp_path_factory) -> Path:
 
 
 def clone_head(head):
-    """An independent copy (deepcopy would break RLSHead's diagonal view of Q)."""
+    """An independent copy, through the saved arrays (what a checkpoint restores)."""
     return type(head).from_arrays(head.to_arrays(prefix=""), prefix="")
 
 
