@@ -109,6 +109,20 @@ def render_markdown(res: dict[str, Any]) -> str:
             f"{b.get('name', '')} | {_ms(b.get('median_ms'))} | {_ratio(r)} | "
             f"{f'{pm[0]} / {pm[1]}' if pm else ''} | {pm[2] if pm else ''} |"
         )
+    parts = [
+        f"{r['window']}: {r['features_only']['median_ms']:.3f} ms median, "
+        f"{r['features_only']['p99_ms']:.3f} ms p99"
+        for r in t1
+        if "features_only" in r
+    ]
+    if parts:
+        lines += [
+            "",
+            "Of which the feature stream alone (scaling + streaming MiniRocket), L = "
+            + "; L = ".join(parts)
+            + ". The rest is the head's score and uncertainty "
+            "(x' P x: one symv over the k x k matrix).",
+        ]
     lines += ["", "## Table 2: one RLS update against k (float64)", ""]
     lines += [
         "| k | median ms | p99 ms | n | plain numpy median ms | ratio | paper ms |",

@@ -8,6 +8,7 @@ a short simulated mission.
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -284,7 +285,8 @@ def bench_teacher_throughput(p: BenchPlan, seed: int = 0) -> list[dict[str, Any]
     return rows
 
 
-def _bench_student(L: int, k: int, c: int, seed: int, tmp: Path | None = None):
+@functools.lru_cache(maxsize=4)
+def _bench_student(L: int, k: int, c: int, seed: int):
     """A Student with real fitted MiniRocket parameters and a ridge-initialised head,
     on synthetic robot-like data (its accuracy is irrelevant here, its cost is not)."""
     from models.student import Student, StudentConfig
@@ -315,6 +317,14 @@ def bench_student(p: BenchPlan, L: int, tmp: Path, seed: int = 0) -> dict[str, A
     it = iter(rows[L:])
     samples = time_calls(lambda: det.step(next(it)), repeats=p.student_steps, warmup=5)
     ours = timing_stats(samples)
+    # Where the time goes: the feature stream alone (scaling + streaming MiniRocket).
+    stream = student.stream()
+    for r in rows[:L]:
+        stream.push(r)
+    it2 = iter(rows[L:])
+    feat_only = timing_stats(
+        time_calls(lambda: stream.push(next(it2)), repeats=p.student_steps, warmup=5)
+    )
 
     # aeon with the very same parameters, on one (1, C, L) window.
     mr = MiniRocket(n_kernels=p.student_kernels, random_state=seed)
@@ -340,6 +350,7 @@ def bench_student(p: BenchPlan, L: int, tmp: Path, seed: int = 0) -> dict[str, A
         peak_rss_mb=mem["peak_rss_mb"],
         torch_imported=mem["torch_imported"],
         paper=PAPER_TABLE1.get(f"student-{L}"),
+        features_only=feat_only,
     )
 
 

@@ -431,25 +431,30 @@ def tau_sweep(
     operator: str | Mapping[str, Any] = "oracle",
     scales: Sequence[float | None] | None = None,
     budget: int | None = None,
+    known: Mapping[float, MethodRun] | None = None,
 ) -> list[dict[str, Any]]:
     """Final VUS-PR and interventions of uncertainty feedback for each tau, Pareto-flagged.
 
     ``scales`` (optional, one per tau) records the multiple of the training
-    uncertainty each tau was set from.
+    uncertainty each tau was set from; ``known`` holds runs already made with the same
+    settings (the main run's tau), which are reused instead of replayed again.
     """
     rows = []
     qs = list(scales) if scales is not None else [None] * len(taus)
+    known = dict(known or {})
     for t, q in zip(taus, qs, strict=True):
-        run = replay(
-            student,
-            feats,
-            label,
-            "uncertainty",
-            tau=t,
-            seed=seed,
-            operator=operator,
-            budget=budget,
-        )
+        run = known.get(float(t))
+        if run is None:
+            run = replay(
+                student,
+                feats,
+                label,
+                "uncertainty",
+                tau=t,
+                seed=seed,
+                operator=operator,
+                budget=budget,
+            )
         rows.append(
             {
                 "tau": float(t),

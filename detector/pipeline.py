@@ -423,13 +423,15 @@ class Pipeline:
                 operator=op_spec,
                 scales=qs,
                 budget=budget,
+                known={float(tau): faulty["uncertainty"]},
             )
             ev["tau"], ev["random_p"] = tau, c.online.random_p
             ev["tau_rule"] = (
                 "absolute"
                 if on.tau is not None
-                else f"{on.tau_scale:g} x the {on.tau_quantile:g}-quantile of the uncertainty on "
-                f"{', '.join(calib.names)}"
+                else f"{on.tau_scale:g} x the "
+                + ("maximum" if on.tau_quantile == 1 else f"{on.tau_quantile:g}-quantile")
+                + f" of the Student's uncertainty on {', '.join(calib.names)}"
             )
             ev["budget"] = budget
             ev["operator"] = op_spec

@@ -133,6 +133,18 @@ def claims(res: Mapping[str, Any]) -> list[tuple[str, bool | None, str]]:
     return out
 
 
+def _operator_text(op: Mapping[str, Any] | None) -> str:
+    if not op:
+        return ""
+    if op.get("name") == "late":
+        return (
+            f"; a late operator (answers after {op.get('delay_s', 0):g} s, one question at a time)"
+        )
+    if op.get("name") == "noisy":
+        return f"; a noisy operator (answers flipped with probability {op.get('flip_prob'):g})"
+    return "; an exact, immediate operator"
+
+
 def render_markdown(results: Mapping[str, Any]) -> str:
     """The report's Markdown text (tables only; figures are referenced by file name)."""
     st = results["stream"]
@@ -179,6 +191,7 @@ def render_markdown(results: Mapping[str, Any]) -> str:
             f"Uncertainty feedback with tau = {res['tau']:.4g}"
             + (f" ({rule})" if rule else "")
             + (f", operator budget {budget:,} answers" if budget else "")
+            + _operator_text(res.get("operator"))
             + f"; random feedback with p = {res['random_p']:g} per step; the naive RLS "
             "learns from the same answers as random feedback. Paper figures are from a "
             "real robot and a different, longer stream: compare them in kind.",

@@ -168,3 +168,19 @@ def test_a_scenario_with_several_missions_cannot_train(tmp_path):
     pipe = Pipeline(load_config(cfg_file), cache=tmp_path / "cache")
     with pytest.raises(ValueError, match=r"\[train\] scenario: 'paper_test_set' has 6 missions"):
         pipe.train_missions()
+
+
+def test_run_cli_bad_config_is_one_line_and_exit_2(tmp_path, capsys):
+    from detector.cli import main
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[student]\nwindow = 'x'\n")
+    with pytest.raises(SystemExit) as exc:
+        main(["run", "--config", str(bad), "--cache", str(tmp_path / "c")])
+    err = capsys.readouterr().err.strip()
+    assert exc.value.code == 2
+    assert err.startswith("faultbed: error:") and "bad.toml" in err and "window" in err
+    assert len(err.splitlines()) == 1
+    with pytest.raises(SystemExit) as exc:
+        main(["run", "--preset", "quick", "--config", str(bad)])
+    assert exc.value.code != 0
