@@ -133,7 +133,8 @@ class TSPulseTeacher:
     time_budget_s : float
         Default training budget in seconds when ``fit`` gets none.
     max_steps, batch_size, lr, eval_every, patience, train_mask_ratio
-        Training loop settings.
+        Training loop settings; ``batch_size`` counts single-channel sequences (a
+        ``mix_channel`` batch holds ``batch_size // C`` windows of all channels).
     holdout, quantile, reduce, topk, smooth
         Held-out fraction and calibration (:mod:`models.teacher.calibration`).
     device : str
@@ -358,7 +359,9 @@ class TSPulseTeacher:
         model = self.model
         dev = self._device()
         rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
-        val_x, val_obs = self._sample(held, min(256, self.batch_size), rng)
+        # batch_size counts channel sequences: a mix_channel window holds all channels.
+        per_batch = self.batch_size if self.fold else max(1, self.batch_size // len(self.channels))
+        val_x, val_obs = self._sample(held, min(256, per_batch), rng)
         val_x, val_obs = torch.from_numpy(val_x).to(dev), torch.from_numpy(val_obs).to(dev)
         # Calibration scores every held-out window once per mask group: in units of
         # the validation forward pass, that is cal_passes passes (timed at each eval).
@@ -386,7 +389,7 @@ class TSPulseTeacher:
                     break
                 ts = time.perf_counter()
                 model.train()
-                xb, ob = self._sample(train, self.batch_size, rng)
+                xb, ob = self._sample(train, per_batch, rng)
                 for g in opt.param_groups:
                     g["lr"] = self.lr * min(1.0, (step + 1) / warmup)
                 out = model(
