@@ -372,6 +372,20 @@ def replay(
     return MethodRun(fill_warmup(r.score), r.uncertainty, np.asarray(r.asked, dtype=bool))
 
 
+def static_run(student: Any, features: np.ndarray) -> MethodRun:
+    """The static Student: ``x' w`` of the offline head on every scored row (what a
+    replay with no feedback gives, without computing uncertainties)."""
+    X = np.asarray(features)
+    ok = np.isfinite(X).all(axis=1)
+    score = np.full(X.shape[0], np.nan)
+    w = np.asarray(student.head.w, dtype=np.float64)
+    for s in range(0, X.shape[0], 8192):
+        blk = X[s : s + 8192]
+        m = ok[s : s + 8192]
+        score[s : s + 8192][m] = blk[m].astype(np.float64) @ w
+    return MethodRun(fill_warmup(score), None, np.zeros(X.shape[0], dtype=bool))
+
+
 def replay_methods(
     student: Any,
     naive: Any,
@@ -407,7 +421,10 @@ def replay_methods(
     faulty["teacher"] = MethodRun(np.asarray(teacher_scores["faulty"], float))
     twin["teacher"] = MethodRun(np.asarray(teacher_scores["twin"], float))
     kw = {"tau": tau, "p": random_p, "seed": seed, "operator": operator}
-    for key, strategy in (("static", "none"), ("uncertainty", "uncertainty"), ("random", "random")):
+    # The static Student never updates: its score is the offline head on each row.
+    faulty["static"] = static_run(student, feats)
+    twin["static"] = static_run(student, twin_feats)
+    for key, strategy in (("uncertainty", "uncertainty"), ("random", "random")):
         b = budget if strategy == "uncertainty" else None
         faulty[key] = replay(student, feats, label, strategy, budget=b, **kw)
         twin[key] = replay(student, twin_feats, zeros, strategy, budget=b, **kw)

@@ -145,3 +145,13 @@ def test_bad_scores_are_refused():
         evaluate_methods(label, {"x": MethodRun(np.zeros(90))}, {"x": ok}, 10, 50, [])
     with pytest.raises(ValueError, match="no finite score"):
         fill_warmup(np.full(5, np.nan))
+
+
+def test_static_run_equals_a_replay_without_feedback(setup):
+    from detector.experiment import static_run
+
+    student, _, x, _, label = setup
+    feats = student.stream_features(x)
+    a = static_run(student, feats)
+    b = replay(student, feats, label, "none")
+    assert np.allclose(a.score, b.score, atol=1e-9) and a.interventions == 0

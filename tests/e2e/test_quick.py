@@ -76,8 +76,12 @@ def _check_results(out: Path, proc: subprocess.CompletedProcess) -> dict:
         expected = r["random_p"] * n
         # one question at a time (the late operator) asks somewhat less than p per step
         assert 0.3 * expected < r["methods"]["random"]["interventions"] < 1.2 * expected
-        assert r["methods"]["uncertainty"]["interventions"] >= 0
         assert len(r["tau_sweep"]) == 3
+        # the sweep's point at the main tau is the main uncertainty-feedback run
+        main = [p for p in r["tau_sweep"] if p["tau"] == r["tau"]]
+        assert len(main) == 1
+        assert main[0]["interventions"] == r["methods"]["uncertainty"]["interventions"]
+        assert main[0]["vus_pr"] == pytest.approx(r["methods"]["uncertainty"]["final"])
         assert [a["n_aug"] for a in r["ablation"]] == [0, 2]
     for f in FIGURES:
         assert (out / f).read_bytes().startswith(b"\x89PNG"), f
