@@ -332,8 +332,10 @@ class Pipeline:
         test: Missions,
         stream: Stream,
         teacher_scores: dict[str, np.ndarray],
+        sweep: bool = True,
     ) -> dict[str, Any]:
-        """Every method on the replayed stream and its twin, the tau sweep, metrics."""
+        """Every method on the replayed stream and its twin, the tau sweep (when
+        ``sweep``; the Pareto front is drawn for the primary Teacher), metrics."""
         from threadpoolctl import threadpool_limits
 
         from detector.baselines import naive_from_arrays
@@ -355,6 +357,7 @@ class Pipeline:
             "online": dataclasses.asdict(c.online),
             "every": c.eval.every,
             "seed": c.run.seed,
+            "sweep": sweep,
             "src": self.src("models", "detector"),
         }
 
@@ -412,6 +415,8 @@ class Pipeline:
             ev = evaluate_methods(
                 stream.label, faulty, twin, stream.window, c.eval.every, stream.missions
             )
+            if not sweep:
+                taus, qs = [tau], [None if on.tau is not None else on.tau_scale]
             self.say(f"  tau sweep over {len(taus)} values")
             ev["tau_sweep"] = tau_sweep(
                 student,
@@ -521,7 +526,16 @@ class Pipeline:
             t_key, t_dir = self.teacher(kind, train, channels)
             t_scores = self.teacher_scores(kind, t_key, t_dir, test, twins)
             main = self.student(kind, t_key, t_dir, train, c.n_aug)
-            res = self.replay(kind, main[0], main[1], calib, test, stream, t_scores)
+            res = self.replay(
+                kind,
+                main[0],
+                main[1],
+                calib,
+                test,
+                stream,
+                t_scores,
+                sweep=kind == c.teachers[0],
+            )
             npz = Path(res.pop("_stream_npz"))
             if c.ablation.n_aug and kind in (c.ablation.teachers or c.teachers):
                 res["ablation"] = self.ablation(

@@ -76,7 +76,7 @@ def _check_results(out: Path, proc: subprocess.CompletedProcess) -> dict:
         expected = r["random_p"] * n
         # one question at a time (the late operator) asks somewhat less than p per step
         assert 0.3 * expected < r["methods"]["random"]["interventions"] < 1.2 * expected
-        assert len(r["tau_sweep"]) == 3
+        assert len(r["tau_sweep"]) == (3 if kind == res["primary"] else 1)
         # the sweep's point at the main tau is the main uncertainty-feedback run
         main = [p for p in r["tau_sweep"] if p["tau"] == r["tau"]]
         assert len(main) == 1
