@@ -69,7 +69,7 @@ def plan(quick: bool) -> BenchPlan:
             aeon_repeats=20,
             rls_ks=(100, 500, 1000, 2000, 4000),
             rls_repeats=30,
-            sim_seconds=10.0,
+            sim_seconds=60.0,
             teacher_fit_budget_s=8.0,
             teacher_steps=1024,
             teacher_repeats=3,
@@ -186,8 +186,9 @@ def bench_sim(p: BenchPlan, seed: int = 0) -> dict[str, Any]:
     factor = r["realtime_factor"]
     return {
         "name": f"simulation speed ({p.sim_seconds:g} s nominal mission, build included)",
-        "summary": f"{factor:,.0f}x real time ({r['ms_per_sample']:.3f} ms per 50 Hz sample, "
-        f"build {r['build_s']:.2f} s)",
+        "summary": f"{factor:,.0f}x real time with the build, "
+        f"{20.0 / r['ms_per_sample']:,.0f}x for the stepping loop alone "
+        f"({r['ms_per_sample']:.3f} ms per 50 Hz sample, build {r['build_s']:.2f} s)",
         "realtime_factor": factor,
         **r,
         "target": TARGETS["sim"],

@@ -107,10 +107,17 @@ def machine_info() -> dict[str, Any]:
 
 
 # Appended to a child's code: report its peak RSS and whether torch got imported.
+# VmHWM is this process's own high-water mark; getrusage's ru_maxrss survives execve on
+# Linux, so a child forked from a big parent would report the parent's peak.
 _EPILOGUE = """
 import json as _j, resource as _r, sys as _s
 _out = dict(globals().get("RESULT", {}))
-_out["peak_rss_mb"] = _r.getrusage(_r.RUSAGE_SELF).ru_maxrss / 1024.0
+try:
+    with open("/proc/self/status") as _f:
+        _hwm = [l for l in _f if l.startswith("VmHWM:")][0]
+    _out["peak_rss_mb"] = int(_hwm.split()[1]) / 1024.0
+except (OSError, IndexError):
+    _out["peak_rss_mb"] = _r.getrusage(_r.RUSAGE_SELF).ru_maxrss / 1024.0
 _out["torch_imported"] = "torch" in _s.modules
 print("FAULTBED-RESULT " + _j.dumps(_out))
 """
@@ -120,7 +127,7 @@ def run_child(code: str, *, timeout_s: float = 300.0, env: dict | None = None) -
     """Run ``code`` in a fresh Python process and return what it reports.
 
     The child may set a global ``RESULT`` dict; to it are added ``peak_rss_mb`` (the
-    child's own peak resident set size, from ``getrusage``, MiB) and
+    child's own peak resident set size, VmHWM from /proc, MiB) and
     ``torch_imported``. A child that fails raises ``RuntimeError`` with its stderr tail.
     """
     full_env = dict(os.environ)
