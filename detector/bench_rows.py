@@ -312,7 +312,8 @@ def bench_student(p: BenchPlan, L: int, tmp: Path, seed: int = 0) -> dict[str, A
     c = _n_channels(p)
     student, x = _bench_student(L, p.student_kernels, c, seed)
     det = OnlineDetector(student, strategy="none")
-    rows = x[: L + p.student_steps + 10]
+    # Fresh samples, long enough for the warm-up, the warm-up calls and every timed step.
+    rows = _synthetic_series(L + p.student_steps + 20, c, seed + 7)
     for r in rows[:L]:  # fill the window, compile
         det.step(r)
     it = iter(rows[L:])
