@@ -236,7 +236,7 @@ rng = np.random.default_rng({seed})
 x = rng.standard_normal((512, {c}))
 ts = []
 for i in range({p.teacher_repeats} + 2):
-    x[:, 0] += 1e-3  # defeat the Teacher's cache of windows already seen
+    x += 1e-3  # defeat the Teacher's cache of (window, channel) units already seen
     t0 = time.perf_counter_ns(); t.score(x); ts.append((time.perf_counter_ns() - t0) * 1e-9)
 RESULT = {{"samples": ts[2:]}}
 """
