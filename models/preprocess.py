@@ -53,9 +53,7 @@ class ChannelScaler:
         """Scale a (T, C) array, filling NaN by the forward-fill rule. Returns float64."""
         x = np.asarray(x, dtype=np.float64)
         if x.ndim != 2 or x.shape[1] != self.n_channels:
-            raise ValueError(
-                f"expected an array of shape (T, {self.n_channels}), got {x.shape}"
-            )
+            raise ValueError(f"expected an array of shape (T, {self.n_channels}), got {x.shape}")
         z = (x - self.mean) / self.scale
         return forward_fill(z, fill=0.0)
 
