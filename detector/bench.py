@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import shlex
 import sys
 import tempfile
@@ -86,8 +87,9 @@ def render_markdown(res: dict[str, Any]) -> str:
         "paper's figures were measured on an NVIDIA Jetson Orin Nano (ARM CPU), a "
         "different and slower machine: compare in kind. The Student and RLS rows run with "
         "BLAS limited to one thread (as the online detector should: these operations are "
-        "too small to share, and spinning BLAS threads on a busy machine cost ~10x); "
-        "other processes shared this machine's cores during the run.",
+        "too small to share, and spinning BLAS threads on a busy machine cost ~10x). "
+        f"1-minute load average when the run started: {res.get('load_average_at_start', 'n/a')}"
+        f" on {m['usable_cores']} cores.",
         "",
     ]
     t1 = res.get("table1", [])
@@ -209,6 +211,8 @@ def run_bench(
         "command": command or " ".join(shlex.quote(a) for a in ["faultbed", *sys.argv[1:]]),
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "quick": p.quick,
+        # Other work on the cores skews every row: say how busy the machine was.
+        "load_average_at_start": round(os.getloadavg()[0], 2),
         "machine": machine_info(),
         "plan": dataclasses.asdict(p),
         "table1": [],
