@@ -84,6 +84,9 @@ for _k, _idx in enumerate(_INDICES):
 # Above this stride, windows from scratch cost less than stepping through every sample.
 _SCRATCH_STRIDE = 16
 
+# Kernels per dilation: the lanes that the stream's kernels update together.
+_K = 84
+
 
 @dataclass(frozen=True, eq=False)
 class MiniRocketParams:
@@ -113,6 +116,7 @@ class MiniRocketParams:
     def __post_init__(self) -> None:
         _validate(self)
         object.__setattr__(self, "_plan", _make_plan(self))
+        object.__setattr__(self, "_lanes", _make_lanes(self, self._plan))
 
     @property
     def n_features(self) -> int:
@@ -255,6 +259,33 @@ def _make_plan(p: MiniRocketParams) -> np.ndarray:
     return plan
 
 
+def _make_lanes(p: MiniRocketParams, plan: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The lane layout of the stream and series kernels (see the lane kernels).
+
+    Returns ``groups`` ((n_dilations, 5) int64: first lane, lanes counting all
+    positions, dilation, features per kernel, first count), ``weights`` ((9, lanes)
+    float64), ``cptr``/``cchan`` (each lane's channels), and, per count (index
+    ``first count + f * 84 + lane``), ``biases`` (float64), ``fmap`` (its feature)
+    and ``den`` (its number of positions).
+    """
+    groups = np.zeros((p.n_dilations, 5), dtype=np.int64)
+    cols = np.zeros(plan.shape[0], dtype=np.int64)
+    fmap = np.zeros(p.n_features, dtype=np.int64)
+    for j in range(p.n_dilations):
+        c = _K * j + np.arange(_K)
+        order = c[np.argsort(plan[c, 6], kind="stable")]  # all-position lanes first
+        cols[c] = order
+        nf, q0 = int(plan[c[0], 5]), int(plan[c[0], 4])
+        groups[j] = (_K * j, int(np.sum(plan[c, 6] == 0)), plan[c[0], 2], nf, q0)
+        fmap[q0 : q0 + _K * nf] = (plan[order, 4][None, :] + np.arange(nf)[:, None]).ravel()
+    weights = np.ascontiguousarray(_WEIGHTS[plan[cols, 3]].T)
+    cptr = np.concatenate([[0], np.cumsum(plan[cols, 1] - plan[cols, 0])])
+    cchan = np.concatenate([p.channel_indices[plan[c, 0] : plan[c, 1]] for c in cols])
+    biases = p.biases[fmap].astype(np.float64)
+    den = _denoms(plan, p.window, p.n_features)[fmap]
+    return groups, weights, cptr, cchan.astype(np.int64), biases, fmap, den
+
+
 def fit_minirocket(
     windows: np.ndarray, n_kernels: int = 2000, *, seed: int, max_dilations_per_kernel: int = 32
 ) -> MiniRocketParams:
@@ -393,9 +424,7 @@ def transform_series(
         return np.zeros((0, params.n_features), dtype=np.float32)
     if stride >= _SCRATCH_STRIDE:
         return transform_at_ends(params, a, np.arange(first, a.shape[0], int(stride)))
-    return _features_series(
-        a, first, int(stride), L, params._plan, params.channel_indices, _WEIGHTS, params.biases
-    )
+    return _features_series(a, first, int(stride), L, *params._lanes)
 
 
 class MiniRocketStream:
@@ -453,10 +482,10 @@ class MiniRocketStream:
             raise ValueError(f"mean and scale must have shape ({C},)")
         self._shape = (C,)
         self._last = np.zeros(C)
-        self._y = np.zeros((n_comb, 2 * L))
-        self._v = np.zeros((n_comb, L))
+        self._y = np.zeros((2 * L, n_comb))
+        self._v = np.zeros((L, n_comb))
         self._counts = np.zeros(params.n_features, dtype=np.int64)
-        self._denom = _denoms(params._plan, L, params.n_features)
+        self._new = np.zeros(_K)
         self._t = np.zeros(1, dtype=np.int64)
         if layout is not None:
             self._out = np.zeros(layout.n_features)
@@ -502,14 +531,11 @@ class MiniRocketStream:
             self._fill,
             self._x,
             p.window,
-            p._plan,
-            p.channel_indices,
-            _WEIGHTS,
-            p.biases,
+            *p._lanes,
             self._y,
             self._v,
             self._counts,
-            self._denom,
+            self._new,
             self._t,
             self._out,
             self._levels,
@@ -524,28 +550,12 @@ class MiniRocketStream:
 
 
 # ----------------------------------------------------------------------------- kernels
-# Every convolution value is computed by _taps from a row of combination sums,
-# in one order, so that all entry points produce the same bits. The stream keeps the
-# sums in a doubled ring (step tau at tau % L and tau % L + L) so that a window is a
-# contiguous slice ``base .. base + L`` with ``base = start % L``: no modulo per tap.
-
-
-@njit(cache=True, inline="always")
-def _taps(yrow, base, i, d, w, m_lo, m_hi):
-    """Sum of taps m_lo..m_hi at window position i; ``yrow[base + j]`` is sample j."""
-    v = 0.0
-    j = base + i + (m_lo - 4) * d
-    for m in range(m_lo, m_hi + 1):
-        v += w[m] * yrow[j]
-        j += d
-    return v
-
-
-@njit(cache=True, inline="always")
-def _count(counts, biases, f0, nf, v, delta):
-    # Branch-free: about half of these comparisons would be mispredicted.
-    for f in range(f0, f0 + nf):
-        counts[f] += delta * np.int64(v > biases[f])
+# Every convolution value, in every kernel, is the float64 sum of its in-window taps
+# ``w_m * y``, added in increasing m starting from 0.0, so that all entry points
+# produce the same bits. Sums are kept in a doubled ring (step tau at tau % L and
+# tau % L + L) so that a window is a contiguous slice ``base .. base + L`` with
+# ``base = start % L``: no modulo per tap. The kernels below (combination-major)
+# serve windows from scratch; the lane kernels further down, the stream and series.
 
 
 @njit(cache=True, inline="always")
@@ -558,7 +568,7 @@ def _combo_sum(row, chans, c0, c1):
 
 @njit(cache=True)
 def _window_from_scratch(x, start, L, plan, chans, weights, biases, ybuf, vbuf, counts):
-    """Fill the stream state (rings, counts) for the window ``x[start : start + L]``."""
+    """Rings and counts (combination-major) of the window ``x[start : start + L]``."""
     counts[:] = 0
     base = start % L
     for c in range(plan.shape[0]):
@@ -585,7 +595,7 @@ def _window_values(yrow, base, vrow, d, w, L, interior, counts, biases, f0, nf):
     """All L values of one combination's window into ``vrow`` (by step mod L), counted.
 
     Loops run tap-outer, position-inner (vectorisable); each position still adds its
-    taps in increasing order from 0.0, exactly as :func:`_taps` does.
+    taps in increasing order from 0.0.
     """
     split = L - base  # window positions i < split sit at vrow[base + i], the rest wrap
     for i in range(L):
@@ -638,66 +648,135 @@ def _features_at_ends(x, ends, L, plan, chans, weights, biases):
     return out
 
 
+# ----------------------------------------------------------------------- lane kernels
+# The stream and the series pass keep their state time-major, one lane per
+# combination: ``y[slot, col]`` (doubled ring of combination sums), ``v[slot, col]``
+# (values by step mod L), so that the 84 combinations of one dilation, which share
+# every tap index, are updated by loops over contiguous lanes that LLVM vectorises.
+# Lanes are the combinations reordered within each dilation, those counting all
+# positions first (see _make_lanes); per-lane slices keep the inner index a bare
+# range variable (no negative-index fix-up, which would block vectorisation).
+
+
 @njit(cache=True)
-def _step(x_new, t, L, plan, chans, weights, biases, ybuf, vbuf, counts):
-    """Advance the rings and counts from the window ending at t - 1 to the one at t."""
-    s = t - L + 1  # new window start; the old one started at s - 1
-    base = s % L
-    slot = t % L  # the leaving step s - 1 and the new step t share this slot
-    for c in range(plan.shape[0]):
-        c0, c1, d, k, f0, nf, interior = (
-            plan[c, 0],
-            plan[c, 1],
-            plan[c, 2],
-            plan[c, 3],
-            plan[c, 4],
-            plan[c, 5],
-            plan[c, 6],
-        )
-        yrow = ybuf[c]
-        vrow = vbuf[c]
-        w = weights[k]
-        if not interior:
-            _count(counts, biases, f0, nf, vrow[slot], -1)
-        ysum = _combo_sum(x_new, chans, c0, c1)
-        yrow[slot] = ysum
-        yrow[slot + L] = ysum
-        # Positions whose taps change: one leaves at j*d-1 (left taps from 5-j on),
-        # one enters at L-1-j*d (right taps up to 4+j), j = 1..4.
+def _lane_sums(x, cptr, cchan, y, slot, L):
+    """Combination sums of the sample ``x`` into both copies of ring slot ``slot``."""
+    for col in range(y.shape[1]):
+        s = 0.0
+        for q in range(cptr[col], cptr[col + 1]):
+            s += np.float64(x[cchan[q]])
+        y[slot, col] = s
+        y[slot + L, col] = s
+
+
+@njit(cache=True, inline="always")
+def _lane_add(acc, w, yr):
+    for r in range(acc.shape[0]):
+        acc[r] += w[r] * yr[r]
+
+
+@njit(cache=True, inline="always")
+def _lane_count(counts, biases, q0, nf, lo, hi, val, sign):
+    """``counts += sign * (val > bias)`` on lanes lo..hi of each of the nf biases."""
+    vv = val[lo:hi]
+    for f in range(nf):
+        o = q0 + f * _K
+        c = counts[o + lo : o + hi]
+        b = biases[o + lo : o + hi]
+        for r in range(hi - lo):
+            c[r] += sign * np.int64(vv[r] > b[r])
+
+
+@njit(cache=True, inline="always")
+def _lane_delta(counts, biases, q0, nf, n, new, old):
+    """``counts += (new > bias) - (old > bias)`` on lanes 0..n."""
+    for f in range(nf):
+        o = q0 + f * _K
+        c = counts[o : o + n]
+        b = biases[o : o + n]
+        for r in range(n):
+            c[r] += np.int64(new[r] > b[r]) - np.int64(old[r] > b[r])
+
+
+@njit(cache=True)
+def _lane_window(base, L, groups, weights, biases, y, v, counts):
+    """All values and counts of the window whose sums sit at ``y[base : base + L]``.
+
+    Each value adds its in-window taps in increasing order from 0.0.
+    """
+    counts[:] = 0
+    for g in range(groups.shape[0]):
+        a, n0, d, nf, q0 = groups[g, 0], groups[g, 1], groups[g, 2], groups[g, 3], groups[g, 4]
+        e = a + _K
+        for i in range(L):
+            row = base + i - L if base + i >= L else base + i
+            vr = v[row, a:e]
+            vr[:] = 0.0
+            for m in range(9):
+                jj = i + (m - 4) * d
+                if 0 <= jj < L:
+                    _lane_add(vr, weights[m, a:e], y[base + jj, a:e])
+            hi = _K if 4 * d <= i < L - 4 * d else n0
+            _lane_count(counts, biases, q0, nf, 0, hi, vr, 1)
+
+
+@njit(cache=True)
+def _lane_step(x_new, t, L, groups, weights, cptr, cchan, biases, y, v, counts, new):
+    """Advance lane state from the window ending at t - 1 to the one at t.
+
+    Per dilation: the leaving value is replaced by the new last one (taps 0..4); the
+    4 positions losing their first tap are recomputed; the 4 gaining a last tap are
+    the old value plus that tap, which is the same sum in the same order.
+    """
+    base = (t - L + 1) % L  # new window start
+    slot = t % L  # the leaving step and the new step share this slot
+    _lane_sums(x_new, cptr, cchan, y, slot, L)
+    for g in range(groups.shape[0]):
+        a, n0, d, nf, q0 = groups[g, 0], groups[g, 1], groups[g, 2], groups[g, 3], groups[g, 4]
+        e = a + _K
+        yn = y[slot, a:e]
+        vs = v[slot, a:e]
+        _lane_count(counts, biases, q0, nf, 0, n0, vs, -1)
+        vs[:] = 0.0
+        for m in range(5):
+            _lane_add(vs, weights[m, a:e], y[base + L - 1 + (m - 4) * d, a:e])
+        _lane_count(counts, biases, q0, nf, 0, n0, vs, 1)
         for j in range(1, 5):
-            for side in range(2):
-                if side == 0:
-                    i = j * d - 1
-                    m_lo, m_hi = 5 - j, 8
-                else:
-                    i = L - 1 - j * d
-                    m_lo, m_hi = 0, 4 + j
-                jj = base + i
-                if jj >= L:
-                    jj -= L
-                old = vrow[jj]
-                new = _taps(yrow, base, i, d, w, m_lo, m_hi)
-                vrow[jj] = new
-                if interior:
-                    # Interior is [4d, L-4d): membership changes only at i = 4d-1
-                    # (leaves) and i = L-1-4d (enters); the old position was i + 1.
-                    if j == 4:
-                        if side == 0:
-                            _count(counts, biases, f0, nf, old, -1)
-                        else:
-                            _count(counts, biases, f0, nf, new, 1)
-                else:
-                    _count(counts, biases, f0, nf, old, -1)
-                    _count(counts, biases, f0, nf, new, 1)
-        v = _taps(yrow, base, L - 1, d, w, 0, 4)
-        vrow[slot] = v
-        if not interior:
-            _count(counts, biases, f0, nf, v, 1)
+            # Position j*d - 1 (old position j*d) loses its first tap 4 - j.
+            i = j * d - 1
+            row = base + i - L if base + i >= L else base + i
+            old = v[row, a:e]
+            new[:] = 0.0
+            for m in range(5 - j, 9):
+                _lane_add(new, weights[m, a:e], y[base + i + (m - 4) * d, a:e])
+            _lane_delta(counts, biases, q0, nf, n0, new, old)
+            if j == 4:
+                # Interior lanes count [4d, L - 4d): this value leaves it.
+                _lane_count(counts, biases, q0, nf, n0, _K, old, -1)
+            old[:] = new
+            # Position L-1-j*d (old position L-j*d) gains its last tap 4 + j.
+            i = L - 1 - j * d
+            row = base + i - L if base + i >= L else base + i
+            old = v[row, a:e]
+            w = weights[4 + j, a:e]
+            for r in range(_K):
+                new[r] = old[r] + w[r] * yn[r]
+            _lane_delta(counts, biases, q0, nf, n0, new, old)
+            if j == 4:
+                _lane_count(counts, biases, q0, nf, n0, _K, new, 1)
+            old[:] = new
+
+
+@njit(cache=True, inline="always")
+def _lane_out(counts, den, fmap, out):
+    for q in range(counts.shape[0]):
+        # The float32 value of the batch kernels, held in float64.
+        out[fmap[q]] = np.float32(counts[q] / den[q])
 
 
 @njit(cache=True)
-def _push(x_in, mean, scale, last, fill, x32, L, plan, chans, weights, biases, ybuf, vbuf,
-          counts, den, tstate, out, levels, ring, acc, lev0, clip):  # fmt: skip
+def _push(x_in, mean, scale, last, fill, x32, L, groups, weights, cptr, cchan, biases, fmap,
+          den, y, v, counts, new, tstate, out, levels, ring, acc, lev0, clip):  # fmt: skip
     """One stream step; returns -1 (non-finite input, nothing changed), 0 or 1 (ready).
 
     With ``levels`` the scaled sample also enters ``ring`` (slot t % L) and the level
@@ -716,20 +795,15 @@ def _push(x_in, mean, scale, last, fill, x32, L, plan, chans, weights, biases, y
     if levels:
         for j in range(x32.shape[0]):
             ring[t % L, j] = x32[j]
-    if t < L - 1:
-        # Not a full window yet: only keep the combination sums (window start 0).
-        for c in range(plan.shape[0]):
-            s = _combo_sum(x32, chans, plan[c, 0], plan[c, 1])
-            ybuf[c, t] = s
-            ybuf[c, t + L] = s
-        return 0
-    if t == L - 1:
-        _first_window(x32, L, plan, chans, weights, biases, ybuf, vbuf, counts)
+    if t < L:
+        # Until the first full window only the sums are kept (window start 0).
+        _lane_sums(x32, cptr, cchan, y, t, L)
+        if t < L - 1:
+            return 0
+        _lane_window(0, L, groups, weights, biases, y, v, counts)
     else:
-        _step(x32, t, L, plan, chans, weights, biases, ybuf, vbuf, counts)
-    for f in range(den.shape[0]):
-        # The float32 value of the batch kernels, held in float64.
-        out[f] = np.float32(counts[f] / den[f])
+        _lane_step(x32, t, L, groups, weights, cptr, cchan, biases, y, v, counts, new)
+    _lane_out(counts, den, fmap, out)
     if levels:
         # The window's oldest sample (step t - L + 1) sits in slot (t + 1) % L.
         level_window(ring, (t + 1) % L, L, clip, acc, out, lev0)
@@ -737,35 +811,24 @@ def _push(x_in, mean, scale, last, fill, x32, L, plan, chans, weights, biases, y
 
 
 @njit(cache=True)
-def _first_window(x_new, L, plan, chans, weights, biases, ybuf, vbuf, counts):
-    """Complete the first window (start 0) from the stored sums plus the new sample."""
-    counts[:] = 0
-    for c in range(plan.shape[0]):
-        s = _combo_sum(x_new, chans, plan[c, 0], plan[c, 1])
-        ybuf[c, L - 1] = s
-        ybuf[c, 2 * L - 1] = s
-        d, k, f0, nf, interior = plan[c, 2], plan[c, 3], plan[c, 4], plan[c, 5], plan[c, 6]
-        _window_values(ybuf[c], 0, vbuf[c], d, weights[k], L, interior, counts, biases, f0, nf)
-
-
-@njit(cache=True)
-def _features_series(x, first, stride, L, plan, chans, weights, biases):
-    n_comb = plan.shape[0]
-    nfeat = biases.shape[0]
+def _features_series(x, first, stride, L, groups, weights, cptr, cchan, biases, fmap, den):
+    n_comb = weights.shape[1]
     T = x.shape[0]
     n_out = (T - 1 - first) // stride + 1
-    out = np.zeros((n_out, nfeat), dtype=np.float32)
-    ybuf = np.zeros((n_comb, 2 * L))
-    vbuf = np.zeros((n_comb, L))
-    counts = np.zeros(nfeat, dtype=np.int64)
-    den = _denoms(plan, L, nfeat)
-    _window_from_scratch(x, first - L + 1, L, plan, chans, weights, biases, ybuf, vbuf, counts)
+    out = np.zeros((n_out, biases.shape[0]), dtype=np.float32)
+    y = np.zeros((2 * L, n_comb))
+    v = np.zeros((L, n_comb))
+    counts = np.zeros(biases.shape[0], dtype=np.int64)
+    new = np.zeros(_K)
+    start = first - L + 1
+    for t in range(start, first + 1):
+        _lane_sums(x[t], cptr, cchan, y, t % L, L)
+    _lane_window(start % L, L, groups, weights, biases, y, v, counts)
     n = 0
     for t in range(first, T):
         if t > first:
-            _step(x[t], t, L, plan, chans, weights, biases, ybuf, vbuf, counts)
+            _lane_step(x[t], t, L, groups, weights, cptr, cchan, biases, y, v, counts, new)
         if (t - first) % stride == 0:
-            for f in range(nfeat):
-                out[n, f] = counts[f] / den[f]
+            _lane_out(counts, den, fmap, out[n])
             n += 1
     return out

@@ -87,6 +87,24 @@ def test_stream_equals_batch_and_aeon_over_a_long_stream(C, L, k):
     assert s.push(x[0]) is None and s.n_seen == 1
 
 
+@pytest.mark.parametrize(("C", "L", "k"), [(1, 17, 168), (7, 33, 840), (47, 100, 2000)])
+def test_stream_equals_windows_from_scratch_at_every_step(C, L, k):
+    # The stream and the series pass share the lane kernels; windows from scratch
+    # (transform_at_ends) are the independent, combination-major path.
+    T = L + 700
+    x = _series(T, C, seed=C + L)
+    x[T // 4 : T // 2, 0] = -0.5
+    p = fit_minirocket(stack_windows(x, np.arange(L - 1, T, 23), L), k, seed=4)
+    assert 8 * int(p.dilations.max()) > L - 1 - 8  # the widest dilation nearly spans the window
+    s = p.stream()
+    got = np.stack([f.copy() for f in map(s.push, x) if f is not None])
+    np.testing.assert_array_equal(got, transform_at_ends(p, x, np.arange(L - 1, T)))
+    np.testing.assert_array_equal(got, transform_series(p, x))
+    s.reset()
+    again = np.stack([f.copy() for f in map(s.push, x[100:]) if f is not None])
+    np.testing.assert_array_equal(again, got[100:])
+
+
 @pytest.mark.parametrize("stride", [1, 3, 20])
 def test_series_at_a_stride_and_offset(stride):
     L = 30
