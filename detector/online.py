@@ -63,6 +63,7 @@ import numpy as np
 from detector.feedback import Strategy, make_strategy
 from detector.operators import Answer, SimulatedOperator
 from models.preprocess import forward_fill
+from models.uncertainty import StreamingUncertainty
 
 __all__ = ["OnlineDetector", "ReplayResult", "StepResult"]
 
@@ -169,6 +170,7 @@ class OnlineDetector:
             raise ValueError(f"max_pending must be >= 1, got {cap}")
         self._pend_step = np.full(cap, -1, dtype=np.int64)
         self._pend_x: np.ndarray | None = None  # (cap, F), allocated at the first ask
+        self._unc: StreamingUncertainty | None = None  # built at the first scored step
         self.stats = {
             "scored": 0,
             "queries": 0,
@@ -251,7 +253,7 @@ class OnlineDetector:
             else:
                 self.stats["scored"] += 1
                 score = float(self.head.predict(feats))
-                uncertainty = float(self.head.uncertainty(feats))
+                uncertainty = self._uncertainty(feats)
                 if self.strategy.wants(uncertainty) and self._accepts():
                     ask = True
                     self._ask(k, feats)
@@ -261,6 +263,26 @@ class OnlineDetector:
                             applied.append(self._apply(a))
         self.step_index = k + 1
         return StepResult(k, score, uncertainty, ask, tuple(applied))
+
+    def _uncertainty(self, feats: np.ndarray) -> float:
+        unc = self._unc
+        if unc is None or unc.head is not self.head:
+            if not hasattr(self.head, "scaled_triangle"):  # another kind of head
+                return float(self.head.uncertainty(feats))
+            unc = self._unc = StreamingUncertainty(self.head, self._change_order())
+        return unc(feats)
+
+    def _change_order(self) -> np.ndarray:
+        """Features by how often they are expected to change between steps: the level
+        block (every step), then the rest as laid out, the constant last. The tracker
+        replaces this by counted changes after its first few hundred steps."""
+        k = int(self.head.k)
+        layout = getattr(self.student, "layout", None)
+        if layout is None or layout.n_features != k:
+            return np.arange(k)
+        level = np.arange(layout.level_start, layout.constant_index)
+        rest = np.setdiff1d(np.arange(k), np.r_[level, layout.constant_index])
+        return np.r_[level, rest, layout.constant_index].astype(np.int64)
 
     def _accepts(self) -> bool:
         if self.operator is None:
@@ -301,7 +323,9 @@ class OnlineDetector:
         y = float(self.student.answer_to_target(value))
         if not np.isfinite(y):
             raise ValueError(f"answer {value} maps to a non-finite target {y}")
-        self.head.update(self._pend_x[slot], y)
+        change = self.head.update(self._pend_x[slot], y)
+        if self._unc is not None and self._unc.head is self.head:
+            self._unc.on_update(change)
         self._pend_step[slot] = -1
         self.stats["answers"] += 1
 
@@ -564,6 +588,8 @@ class OnlineDetector:
         )
         if self._pend_x is not None:
             arrays["pending_x"] = self._pend_x.copy()
+        if self._unc is not None and self._unc.head is self.head:
+            arrays.update(self._unc.get_state(prefix="unc."))
         meta = {
             "step_index": self.step_index,
             "n_seen": self._n_seen,
@@ -598,5 +624,8 @@ class OnlineDetector:
         self._pend_x = (
             np.array(arrays["pending_x"], dtype=np.float64) if "pending_x" in arrays else None
         )
+        self._unc = None
+        if "unc.R" in arrays:
+            self._unc = StreamingUncertainty.from_state(self.head, arrays, prefix="unc.")
         self.step_index = int(meta["step_index"])
         self.stats = {k: int(v) for k, v in meta["stats"].items()}

@@ -52,12 +52,27 @@ Examples
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from scipy.linalg import blas
 
-__all__ = ["RLSHead", "rls_update_numpy"]
+__all__ = ["RLSHead", "RankOneChange", "rls_update_numpy"]
 
 _FOLD_LO, _FOLD_HI = 1e-8, 1e8
+
+
+class RankOneChange(NamedTuple):
+    """How one update moved P: ``P_new = f * (P - h h^T / den) + b * I``.
+
+    ``h = P x`` with the P before the update, ``den = lam + x^T P x``,
+    ``f = (1 - eta) / lam`` and ``b = eta * p0`` (the pull towards the prior).
+    """
+
+    h: np.ndarray
+    den: float
+    f: float
+    b: float
 
 
 class _hybridmethod:
@@ -186,6 +201,13 @@ class RLSHead:
             self._P_full = P
         return self._P_full
 
+    def scaled_triangle(self) -> tuple[np.ndarray, float]:
+        """``(Q, c)`` with ``P = c * Q``; only Q's upper triangle is meaningful.
+
+        Q is the head's own (column-major) storage: read it, never write it.
+        """
+        return self._Q, self._c
+
     @property
     def trace(self) -> float:
         """trace(P), in O(k)."""
@@ -259,8 +281,11 @@ class RLSHead:
         return copy.deepcopy(self)
 
     # ------------------------------------------------------------------ update
-    def update(self, x: np.ndarray, y: float) -> None:
-        """One RLS step towards target ``y`` for features ``x`` (module notes)."""
+    def update(self, x: np.ndarray, y: float) -> RankOneChange:
+        """One RLS step towards target ``y`` for features ``x`` (module notes).
+
+        Returns how P moved (:class:`RankOneChange`), for whoever tracks P.
+        """
         v = self._vec(x)
         y = float(y)
         if not (np.isfinite(y) and np.all(np.isfinite(v))):
@@ -274,6 +299,7 @@ class RLSHead:
         # P - P x x^T P / den = c (Q - (c / den) u u^T); then / lam and the pull.
         blas.dsyr(-c / den, u, lower=0, a=Q, overwrite_a=1)
         eta = self.eta
+        Q_scale = c  # P x = c u with the c before this update
         c *= (1.0 - eta) / lam
         if eta > 0.0:
             # A fresh diagonal view each time (a stored one would not survive a copy).
@@ -284,6 +310,7 @@ class RLSHead:
         r = y - float(v @ self.w)
         self.sigma2 = self.beta * self.sigma2 + (1.0 - self.beta) * r * r
         self.n_updates += 1
+        return RankOneChange(Q_scale * u, den, (1.0 - eta) / lam, eta * self.p0)
 
     def _fold(self) -> None:
         """Multiply c into Q (rare: when c leaves [1e-8, 1e8], or before saving)."""

@@ -92,7 +92,8 @@ def test_warm_up_then_scores_equal_the_head_on_batch_features(student_file) -> N
     w, P, s2 = st.head.w, st.head.P, st.head.sigma2
     for k in (L - 1, 50, 199):
         assert res[k].score == pytest.approx(feats[k] @ w, rel=1e-12, abs=1e-12)
-        assert res[k].uncertainty == pytest.approx(s2 * feats[k] @ P @ feats[k], rel=1e-10)
+        # The step's uncertainty comes from a float32 factor (models/uncertainty.py).
+        assert res[k].uncertainty == pytest.approx(s2 * feats[k] @ P @ feats[k], rel=1e-5)
     assert [r.step for r in res] == list(range(200))
 
 
@@ -279,7 +280,8 @@ def test_replay_equals_the_per_sample_loop(student_file, strategy, operator, kw)
     assert np.array_equal(fast.asked, loop["asked"])
     assert np.array_equal(fast.answer, loop["answer"], equal_nan=True)
     assert np.allclose(fast.score, loop["score"], rtol=1e-9, atol=1e-12, equal_nan=True)
-    assert np.allclose(fast.uncertainty, loop["uncertainty"], rtol=1e-9, atol=1e-15, equal_nan=True)
+    # loop: float32 factor of P (models/uncertainty.py); replay: dense float64
+    assert np.allclose(fast.uncertainty, loop["uncertainty"], rtol=1e-5, atol=1e-15, equal_nan=True)
     a, b = head_arrays(loop_det), head_arrays(fast_det)
     assert all(np.array_equal(a[k], b[k]) for k in a)  # the same updates, bit for bit
     assert fast.stats == loop_det.stats and fast_det.step_index == loop_det.step_index
