@@ -366,6 +366,9 @@ def test_state_round_trip_continues_bit_for_bit(student_file, operator) -> None:
     second.set_state(arrays, meta)
     rest = run_loop(second, x[350:], label[350:])
     assert np.array_equal(rest["score"], ref["score"], equal_nan=True)
+    # the uncertainty tracker's state travels with the checkpoint (models/uncertainty.py)
+    assert "unc.R" in arrays
+    assert np.array_equal(rest["uncertainty"], ref["uncertainty"], equal_nan=True)
     assert np.array_equal(rest["asked"], ref["asked"])
     assert ref["asked"].sum() > 5 and np.isfinite(ref["answer"]).sum() > 5
     a, b = head_arrays(full), head_arrays(second)
