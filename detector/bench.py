@@ -111,20 +111,26 @@ def render_markdown(res: dict[str, Any]) -> str:
             f"{b.get('name', '')} | {_ms(b.get('median_ms'))} | {_ratio(r)} | "
             f"{f'{pm[0]} / {pm[1]}' if pm else ''} | {pm[2] if pm else ''} |"
         )
-    parts = [
-        f"{r['window']}: {r['features_only']['median_ms']:.3f} ms median, "
-        f"{r['features_only']['p99_ms']:.3f} ms p99"
-        for r in t1
-        if "features_only" in r
-    ]
-    if parts:
-        lines += [
-            "",
-            "Of which the feature stream alone (scaling + streaming MiniRocket), L = "
-            + "; L = ".join(parts)
-            + ". The rest is the head's score and uncertainty "
-            "(x' P x: one symv over the k x k matrix).",
-        ]
+    for r in t1:
+        if "features_only" not in r:
+            continue
+        f, u = r["features_only"], r.get("uncertainty_only")
+        text = (
+            f"Student, L = {r['window']} ({r.get('head_features', '?')} head features): "
+            f"the feature stream alone (scaling + streaming MiniRocket + level block) "
+            f"{f['median_ms']:.3f} ms median, {f['p99_ms']:.3f} ms p99"
+        )
+        if u:
+            fac = r.get("factorisation") or {}
+            text += (
+                f"; the uncertainty alone (x' P x from the float32 factor, updated by the "
+                f"features that changed) {u['median_ms']:.3f} ms median, "
+                f"{u['p99_ms']:.3f} ms p99; one factorisation of P "
+                f"{fac.get('median_ms', float('nan')):.0f} ms (after 32 updates, at most "
+                f"once per 256 steps; once more after the first 512 steps, before the "
+                f"{r.get('warm_steps', '?')} warm-up steps end)"
+            )
+        lines += ["", text + "."]
     lines += ["", "## Table 2: one RLS update against k (float64)", ""]
     lines += [
         "| k | median ms | p99 ms | n | plain numpy median ms | ratio | paper ms |",

@@ -286,6 +286,10 @@ def bench_teacher_throughput(p: BenchPlan, seed: int = 0) -> list[dict[str, Any]
     return rows
 
 
+# Scored steps before timing: past the tracker's one-time reordering (adapt_after).
+_WARM_STEPS = 700
+
+
 @functools.lru_cache(maxsize=4)
 def _bench_student(L: int, k: int, c: int, seed: int):
     """A Student with real fitted MiniRocket parameters and a ridge-initialised head,
@@ -304,29 +308,46 @@ def _bench_student(L: int, k: int, c: int, seed: int):
 def bench_student(p: BenchPlan, L: int, tmp: Path, seed: int = 0) -> dict[str, Any]:
     """Table 1, Student rows: the online detector's per-step cost (newest sample ->
     ring buffer -> streaming features -> score and uncertainty, no feedback), against
-    aeon's ``MiniRocket.transform`` on one window with the same fitted parameters."""
+    aeon's ``MiniRocket.transform`` on one window with the same fitted parameters.
+
+    The detector first runs ``_WARM_STEPS`` scored steps: the uncertainty tracker
+    (models/uncertainty.py) factors P once more after its first few hundred steps, in
+    the order of the changes it counted (a one-time 0.1 s); the timed steps are the
+    steady state after it. The factorisation itself is timed and reported beside.
+    """
     from aeon.transformations.collection.convolution_based import MiniRocket
 
     from detector.online import OnlineDetector
+    from models.uncertainty import StreamingUncertainty
 
     c = _n_channels(p)
     student, x = _bench_student(L, p.student_kernels, c, seed)
     det = OnlineDetector(student, strategy="none")
     # Fresh samples, long enough for the warm-up, the warm-up calls and every timed step.
-    rows = _synthetic_series(L + p.student_steps + 20, c, seed + 7)
-    for r in rows[:L]:  # fill the window, compile
+    warm = L - 1 + _WARM_STEPS
+    rows = _synthetic_series(warm + p.student_steps + 20, c, seed + 7)
+    for r in rows[:warm]:  # fill the window, compile, settle the tracker's order
         det.step(r)
-    it = iter(rows[L:])
+    it = iter(rows[warm:])
     samples = time_calls(lambda: det.step(next(it)), repeats=p.student_steps, warmup=5)
     ours = timing_stats(samples)
-    # Where the time goes: the feature stream alone (scaling + streaming MiniRocket).
+    # Where the time goes: the feature stream alone (scaling + streaming MiniRocket),
+    # then the tracker's uncertainty alone on those features.
     stream = student.stream()
-    for r in rows[:L]:
+    for r in rows[: warm - 1]:
         stream.push(r)
-    it2 = iter(rows[L:])
+    it2 = iter(rows[warm - 1 :])
     feat_only = timing_stats(
         time_calls(lambda: stream.push(next(it2)), repeats=p.student_steps, warmup=5)
     )
+    stream = student.stream()
+    feats = [f.copy() for r in rows if (f := stream.push(r)) is not None]
+    track = StreamingUncertainty(student.head, det._change_order())
+    for f in feats[:_WARM_STEPS]:
+        track(f)
+    it3 = iter(feats[_WARM_STEPS:])
+    unc_only = timing_stats(time_calls(lambda: track(next(it3)), repeats=p.student_steps, warmup=5))
+    factor = timing_stats(time_calls(track._factor, repeats=3, warmup=1))
 
     # aeon with the very same parameters, on one (1, C, L) window.
     mr = MiniRocket(n_kernels=p.student_kernels, random_state=seed)
@@ -348,11 +369,15 @@ def bench_student(p: BenchPlan, L: int, tmp: Path, seed: int = 0) -> dict[str, A
         kind="student",
         window=L,
         n_features=student.minirocket.n_features,
+        head_features=int(student.head.k),
+        warm_steps=_WARM_STEPS,
         baseline={"name": "aeon MiniRocket.transform, one window", **base},
         peak_rss_mb=mem["peak_rss_mb"],
         torch_imported=mem["torch_imported"],
         paper=PAPER_TABLE1.get(f"student-{L}"),
         features_only=feat_only,
+        uncertainty_only=unc_only,
+        factorisation=factor,
     )
 
 

@@ -59,7 +59,7 @@ from typing import Any
 
 import numpy as np
 from numba import njit
-from scipy.linalg import lapack
+from scipy.linalg import blas, lapack
 
 __all__ = ["StreamingUncertainty"]
 
@@ -161,13 +161,7 @@ class StreamingUncertainty:
         if self._counts.any():
             self._perm = np.argsort(-self._counts, kind="stable").astype(np.int64)
         Q, c = self.head.scaled_triangle()
-        buf = np.empty((self.k, self.k), order="F")
-        _gather_upper(Q, float(c), self._perm, buf)
-        R, info = lapack.dpotrf(buf, lower=0, clean=0, overwrite_a=1)
-        if info != 0:
-            raise ValueError(f"P is not positive definite (dpotrf info {info})")
-        _pack_upper(R, self._offs, self._R)
-        del buf, R
+        _cholesky_packed(Q, float(c), self._perm, self._offs, self._R)
         self._alpha, self._gamma, self._r = 1.0, 0.0, 0
         self._mode = _FAST
         self._since_factor = 0
@@ -301,24 +295,65 @@ class StreamingUncertainty:
 
 
 # ----------------------------------------------------------------------------- kernels
-@njit(cache=True)
-def _gather_upper(Q, c, perm, out):
-    """``out[a, b] = c * P[perm[a], perm[b]]`` for a <= b, from Q's upper triangle."""
+_BLOCKS = 8
+
+
+def _cholesky_packed(Q: np.ndarray, c: float, perm: np.ndarray, offs: np.ndarray, out: np.ndarray):
+    """Upper Cholesky factor of ``P[perm][:, perm]`` (``P = c Q``) into packed float32.
+
+    Blocked and right-looking, so that each finished block row goes to ``out`` and
+    its float64 storage is released: the work space starts at about 9/16 of a full
+    k x k float64 matrix and shrinks (the online process stays within its memory
+    budget), while every operation is a level-3 BLAS/LAPACK call.
+    """
     k = perm.shape[0]
-    for b in range(k):
-        pb = perm[b]
-        for a in range(b + 1):
-            pa = perm[a]
+    edges = np.linspace(0, k, min(_BLOCKS, k) + 1).astype(np.int64)
+    n = edges.size - 1
+    S: dict[tuple[int, int], np.ndarray] = {}
+    for i in range(n):
+        for j in range(i, n):
+            blk = np.empty((edges[i + 1] - edges[i], edges[j + 1] - edges[j]), order="F")
+            _gather_block(Q, c, perm, edges[i], edges[j], blk)
+            S[i, j] = blk
+    for i in range(n):
+        Rii, info = lapack.dpotrf(S[i, i], lower=0, clean=0, overwrite_a=1)
+        if info != 0:
+            raise ValueError(f"P is not positive definite (leading minor {edges[i] + info})")
+        _pack_block(Rii, edges[i], edges[i], offs, out, True)
+        row = {}
+        for j in range(i + 1, n):
+            row[j] = blas.dtrsm(1.0, Rii, S[i, j], side=0, lower=0, trans_a=1, overwrite_b=1)
+            _pack_block(row[j], edges[i], edges[j], offs, out, False)
+        for j in range(i + 1, n):
+            S[j, j] = blas.dsyrk(-1.0, row[j], beta=1.0, c=S[j, j], trans=1, lower=0, overwrite_c=1)
+            for m in range(j + 1, n):
+                S[j, m] = blas.dgemm(
+                    -1.0, row[j], row[m], beta=1.0, c=S[j, m], trans_a=1, overwrite_c=1
+                )
+        for j in range(i, n):
+            del S[i, j]
+        del row, Rii
+
+
+@njit(cache=True)
+def _gather_block(Q, c, perm, r0, c0, out):
+    """``out[a, b] = c * P[perm[r0 + a], perm[c0 + b]]``, from Q's upper triangle."""
+    for b in range(out.shape[1]):
+        pb = perm[c0 + b]
+        for a in range(out.shape[0]):
+            pa = perm[r0 + a]
             out[a, b] = c * (Q[pa, pb] if pa <= pb else Q[pb, pa])
 
 
 @njit(cache=True)
-def _pack_upper(R, offs, out):
-    """Column j of the upper triangle, rows 0..j, at ``out[offs[j]:offs[j + 1]]``."""
-    for j in range(R.shape[0]):
-        o = offs[j]
-        for i in range(j + 1):
-            out[o + i] = np.float32(R[i, j])
+def _pack_block(B, r0, c0, offs, out, diagonal):
+    """Block ``B`` of R at (r0, c0) into the packed columns (upper part only on the
+    diagonal blocks)."""
+    for b in range(B.shape[1]):
+        o = offs[c0 + b] + r0
+        rows = min(B.shape[0], b + 1) if diagonal else B.shape[0]
+        for a in range(rows):
+            out[o + a] = np.float32(B[a, b])
 
 
 @njit(cache=True)
