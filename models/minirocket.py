@@ -263,10 +263,10 @@ def _make_lanes(p: MiniRocketParams, plan: np.ndarray) -> tuple[np.ndarray, ...]
     """The lane layout of the stream and series kernels (see the lane kernels).
 
     Returns ``groups`` ((n_dilations, 5) int64: first lane, lanes counting all
-    positions, dilation, features per kernel, first count), ``weights`` ((9, lanes)
-    float64), ``cptr``/``cchan`` (each lane's channels), and, per count (index
-    ``first count + f * 84 + lane``), ``biases`` (float64), ``fmap`` (its feature)
-    and ``den`` (its number of positions).
+    positions, dilation, features per kernel, first count), ``weights`` (float64,
+    (dilation, tap, lane) flattened), ``cptr``/``cchan`` (each lane's channels) and,
+    per count (index ``first count + f * 84 + lane``), ``biases`` (float64), ``fmap``
+    (its feature) and ``den`` (its number of positions).
     """
     groups = np.zeros((p.n_dilations, 5), dtype=np.int64)
     cols = np.zeros(plan.shape[0], dtype=np.int64)
@@ -278,7 +278,10 @@ def _make_lanes(p: MiniRocketParams, plan: np.ndarray) -> tuple[np.ndarray, ...]
         nf, q0 = int(plan[c[0], 5]), int(plan[c[0], 4])
         groups[j] = (_K * j, int(np.sum(plan[c, 6] == 0)), plan[c[0], 2], nf, q0)
         fmap[q0 : q0 + _K * nf] = (plan[order, 4][None, :] + np.arange(nf)[:, None]).ravel()
-    weights = np.ascontiguousarray(_WEIGHTS[plan[cols, 3]].T)
+    # One tap's weights for one dilation's lanes are contiguous.
+    weights = np.ascontiguousarray(
+        _WEIGHTS[plan[cols, 3]].reshape(-1, _K, 9).transpose(0, 2, 1)
+    ).ravel()
     cptr = np.concatenate([[0], np.cumsum(plan[cols, 1] - plan[cols, 0])])
     cchan = np.concatenate([p.channel_indices[plan[c, 0] : plan[c, 1]] for c in cols])
     biases = p.biases[fmap].astype(np.float64)
@@ -485,7 +488,7 @@ class MiniRocketStream:
         self._y = np.zeros((2 * L, n_comb))
         self._v = np.zeros((L, n_comb))
         self._counts = np.zeros(params.n_features, dtype=np.int64)
-        self._new = np.zeros(_K)
+        self._buf = np.zeros(31 * _K)
         self._t = np.zeros(1, dtype=np.int64)
         if layout is not None:
             self._out = np.zeros(layout.n_features)
@@ -535,7 +538,7 @@ class MiniRocketStream:
             self._y,
             self._v,
             self._counts,
-            self._new,
+            self._buf,
             self._t,
             self._out,
             self._levels,
@@ -687,17 +690,6 @@ def _lane_count(counts, biases, q0, nf, lo, hi, val, sign):
             c[r] += sign * np.int64(vv[r] > b[r])
 
 
-@njit(cache=True, inline="always")
-def _lane_delta(counts, biases, q0, nf, n, new, old):
-    """``counts += (new > bias) - (old > bias)`` on lanes 0..n."""
-    for f in range(nf):
-        o = q0 + f * _K
-        c = counts[o : o + n]
-        b = biases[o : o + n]
-        for r in range(n):
-            c[r] += np.int64(new[r] > b[r]) - np.int64(old[r] > b[r])
-
-
 @njit(cache=True)
 def _lane_window(base, L, groups, weights, biases, y, v, counts):
     """All values and counts of the window whose sums sit at ``y[base : base + L]``.
@@ -715,56 +707,139 @@ def _lane_window(base, L, groups, weights, biases, y, v, counts):
             for m in range(9):
                 jj = i + (m - 4) * d
                 if 0 <= jj < L:
-                    _lane_add(vr, weights[m, a:e], y[base + jj, a:e])
+                    _lane_add(
+                        vr, weights[(9 * g + m) * _K : (9 * g + m + 1) * _K], y[base + jj, a:e]
+                    )
             hi = _K if 4 * d <= i < L - 4 * d else n0
             _lane_count(counts, biases, q0, nf, 0, hi, vr, 1)
 
 
+@njit(cache=True, inline="always")
+def _lane_gt(buf, k, r, b):
+    return np.int64(buf[np.uint64(k * _K + r)] > b)
+
+
 @njit(cache=True)
-def _lane_step(x_new, t, L, groups, weights, cptr, cchan, biases, y, v, counts, new):
+def _lane_step(x_new, t, L, groups, weights, cptr, cchan, biases, y, v, counts, buf):
     """Advance lane state from the window ending at t - 1 to the one at t.
 
-    Per dilation: the leaving value is replaced by the new last one (taps 0..4); the
-    4 positions losing their first tap are recomputed; the 4 gaining a last tap are
-    the old value plus that tap, which is the same sum in the same order.
+    Per dilation and lane: the leaving value is replaced by the new last one (taps
+    0..4); the 4 positions losing their first tap are recomputed; the 4 gaining a
+    last tap are the old value plus that tap (the same sum in the same order).
+
+    The rows involved are first copied into ``buf`` (31 x 84 scratch), so that the
+    loops that compute and count read one or two arrays at fixed offsets: LLVM
+    vectorises those, not a loop over many runtime-offset rows (too many alias checks).
     """
+    u = np.uint64  # unsigned indices: no negative-index fix-up, so loops vectorise
     base = (t - L + 1) % L  # new window start
     slot = t % L  # the leaving step and the new step share this slot
     _lane_sums(x_new, cptr, cchan, y, slot, L)
     for g in range(groups.shape[0]):
         a, n0, d, nf, q0 = groups[g, 0], groups[g, 1], groups[g, 2], groups[g, 3], groups[g, 4]
-        e = a + _K
-        yn = y[slot, a:e]
-        vs = v[slot, a:e]
-        _lane_count(counts, biases, q0, nf, 0, n0, vs, -1)
-        vs[:] = 0.0
-        for m in range(5):
-            _lane_add(vs, weights[m, a:e], y[base + L - 1 + (m - 4) * d, a:e])
-        _lane_count(counts, biases, q0, nf, 0, n0, vs, 1)
+        # buf rows 0..7: y of window samples k*d - 1 (k = 1..8); 8..11: y of samples
+        # L - 1 - k*d (k = 1..4); 12: the new sample's sums.
+        for k in range(8):
+            _lane_copy(buf, k, y, base + (k + 1) * d - 1, a)
+        for k in range(4):
+            _lane_copy(buf, 8 + k, y, base + L - 1 - (k + 1) * d, a)
+        _lane_copy(buf, 12, y, slot, a)
+        # 13..21: old values at the positions that change, by step mod L: the slot,
+        # then j*d - 1 (j = 1..4), then L - 1 - j*d; 22..30 get their new values.
+        _lane_copy(buf, 13, v, slot, a)
         for j in range(1, 5):
-            # Position j*d - 1 (old position j*d) loses its first tap 4 - j.
-            i = j * d - 1
-            row = base + i - L if base + i >= L else base + i
-            old = v[row, a:e]
-            new[:] = 0.0
-            for m in range(5 - j, 9):
-                _lane_add(new, weights[m, a:e], y[base + i + (m - 4) * d, a:e])
-            _lane_delta(counts, biases, q0, nf, n0, new, old)
-            if j == 4:
-                # Interior lanes count [4d, L - 4d): this value leaves it.
-                _lane_count(counts, biases, q0, nf, n0, _K, old, -1)
-            old[:] = new
-            # Position L-1-j*d (old position L-j*d) gains its last tap 4 + j.
-            i = L - 1 - j * d
-            row = base + i - L if base + i >= L else base + i
-            old = v[row, a:e]
-            w = weights[4 + j, a:e]
+            _lane_copy(buf, 13 + j, v, (base + j * d - 1) % L, a)
+            _lane_copy(buf, 17 + j, v, (base + L - 1 - j * d) % L, a)
+        w = weights[9 * _K * g : 9 * _K * (g + 1)]
+        for r in range(_K):
+            w0, w1, w2, w3, w4 = w[r], w[_K + r], w[2 * _K + r], w[3 * _K + r], w[4 * _K + r]
+            w5, w6, w7, w8 = w[5 * _K + r], w[6 * _K + r], w[7 * _K + r], w[8 * _K + r]
+            y1, y2, y3, y4 = buf[r], buf[_K + r], buf[2 * _K + r], buf[3 * _K + r]
+            y5, y6, y7, y8 = buf[4 * _K + r], buf[5 * _K + r], buf[6 * _K + r], buf[7 * _K + r]
+            yn = buf[12 * _K + r]
+            # New last position L - 1: taps 0..4.
+            z = 0.0
+            z += w0 * buf[11 * _K + r]
+            z += w1 * buf[10 * _K + r]
+            z += w2 * buf[9 * _K + r]
+            z += w3 * buf[8 * _K + r]
+            z += w4 * yn
+            buf[22 * _K + r] = z
+            # Position j*d - 1 holds taps 5 - j .. 8 (samples d - 1, 2d - 1, ...).
+            z = 0.0
+            z += w4 * y1
+            z += w5 * y2
+            z += w6 * y3
+            z += w7 * y4
+            z += w8 * y5
+            buf[23 * _K + r] = z
+            z = 0.0
+            z += w3 * y1
+            z += w4 * y2
+            z += w5 * y3
+            z += w6 * y4
+            z += w7 * y5
+            z += w8 * y6
+            buf[24 * _K + r] = z
+            z = 0.0
+            z += w2 * y1
+            z += w3 * y2
+            z += w4 * y3
+            z += w5 * y4
+            z += w6 * y5
+            z += w7 * y6
+            z += w8 * y7
+            buf[25 * _K + r] = z
+            z = 0.0
+            z += w1 * y1
+            z += w2 * y2
+            z += w3 * y3
+            z += w4 * y4
+            z += w5 * y5
+            z += w6 * y6
+            z += w7 * y7
+            z += w8 * y8
+            buf[26 * _K + r] = z
+            # Position L - 1 - j*d gains tap 4 + j, the new sample.
+            buf[27 * _K + r] = buf[18 * _K + r] + w5 * yn
+            buf[28 * _K + r] = buf[19 * _K + r] + w6 * yn
+            buf[29 * _K + r] = buf[20 * _K + r] + w7 * yn
+            buf[30 * _K + r] = buf[21 * _K + r] + w8 * yn
+        _lane_store(v, slot, a, buf, 22)
+        for j in range(1, 5):
+            _lane_store(v, (base + j * d - 1) % L, a, buf, 22 + j)
+            _lane_store(v, (base + L - 1 - j * d) % L, a, buf, 26 + j)
+        for f in range(nf):
+            o = q0 + f * _K
             for r in range(_K):
-                new[r] = old[r] + w[r] * yn[r]
-            _lane_delta(counts, biases, q0, nf, n0, new, old)
-            if j == 4:
-                _lane_count(counts, biases, q0, nf, n0, _K, new, 1)
-            old[:] = new
+                b = biases[u(o + r)]
+                # Lanes counting all positions see every change; interior lanes only
+                # the value leaving [4d, L - 4d) (old at 4d - 1) and the one entering
+                # (new at L - 1 - 4d).
+                every = _lane_gt(buf, 22, r, b) - _lane_gt(buf, 13, r, b) + _lane_gt(buf, 26, r, b)
+                for j in range(1, 4):
+                    every += _lane_gt(buf, 22 + j, r, b) - _lane_gt(buf, 13 + j, r, b)
+                    every += _lane_gt(buf, 26 + j, r, b) - _lane_gt(buf, 17 + j, r, b)
+                every -= _lane_gt(buf, 21, r, b)
+                counts[u(o + r)] += (
+                    np.int64(r < n0) * every + _lane_gt(buf, 30, r, b) - _lane_gt(buf, 17, r, b)
+                )
+
+
+@njit(cache=True, inline="always")
+def _lane_copy(buf, k, src, row, a):
+    """``buf`` row k = ``src[row, a : a + 84]``."""
+    u = np.uint64
+    for r in range(_K):
+        buf[u(k * _K + r)] = src[u(row), u(a + r)]
+
+
+@njit(cache=True, inline="always")
+def _lane_store(dst, row, a, buf, k):
+    """``dst[row, a : a + 84]`` = ``buf`` row k."""
+    u = np.uint64
+    for r in range(_K):
+        dst[u(row), u(a + r)] = buf[u(k * _K + r)]
 
 
 @njit(cache=True, inline="always")
@@ -776,7 +851,7 @@ def _lane_out(counts, den, fmap, out):
 
 @njit(cache=True)
 def _push(x_in, mean, scale, last, fill, x32, L, groups, weights, cptr, cchan, biases, fmap,
-          den, y, v, counts, new, tstate, out, levels, ring, acc, lev0, clip):  # fmt: skip
+          den, y, v, counts, buf, tstate, out, levels, ring, acc, lev0, clip):  # fmt: skip
     """One stream step; returns -1 (non-finite input, nothing changed), 0 or 1 (ready).
 
     With ``levels`` the scaled sample also enters ``ring`` (slot t % L) and the level
@@ -802,7 +877,7 @@ def _push(x_in, mean, scale, last, fill, x32, L, groups, weights, cptr, cchan, b
             return 0
         _lane_window(0, L, groups, weights, biases, y, v, counts)
     else:
-        _lane_step(x32, t, L, groups, weights, cptr, cchan, biases, y, v, counts, new)
+        _lane_step(x32, t, L, groups, weights, cptr, cchan, biases, y, v, counts, buf)
     _lane_out(counts, den, fmap, out)
     if levels:
         # The window's oldest sample (step t - L + 1) sits in slot (t + 1) % L.
@@ -812,14 +887,14 @@ def _push(x_in, mean, scale, last, fill, x32, L, groups, weights, cptr, cchan, b
 
 @njit(cache=True)
 def _features_series(x, first, stride, L, groups, weights, cptr, cchan, biases, fmap, den):
-    n_comb = weights.shape[1]
+    n_comb = weights.shape[0] // 9
     T = x.shape[0]
     n_out = (T - 1 - first) // stride + 1
     out = np.zeros((n_out, biases.shape[0]), dtype=np.float32)
     y = np.zeros((2 * L, n_comb))
     v = np.zeros((L, n_comb))
     counts = np.zeros(biases.shape[0], dtype=np.int64)
-    new = np.zeros(_K)
+    buf = np.zeros(31 * _K)
     start = first - L + 1
     for t in range(start, first + 1):
         _lane_sums(x[t], cptr, cchan, y, t % L, L)
@@ -827,7 +902,7 @@ def _features_series(x, first, stride, L, groups, weights, cptr, cchan, biases, 
     n = 0
     for t in range(first, T):
         if t > first:
-            _lane_step(x[t], t, L, groups, weights, cptr, cchan, biases, y, v, counts, new)
+            _lane_step(x[t], t, L, groups, weights, cptr, cchan, biases, y, v, counts, buf)
         if (t - first) % stride == 0:
             _lane_out(counts, den, fmap, out[n])
             n += 1
