@@ -485,8 +485,8 @@ class MiniRocketStream:
             raise ValueError(f"mean and scale must have shape ({C},)")
         self._shape = (C,)
         self._last = np.zeros(C)
-        self._y = np.zeros((2 * L, n_comb))
-        self._v = np.zeros((L, n_comb))
+        self._y = np.zeros((n_comb // _K, 2 * L, _K))
+        self._v = np.zeros((n_comb // _K, L, _K))
         self._counts = np.zeros(params.n_features, dtype=np.int64)
         self._buf = np.zeros(31 * _K)
         self._t = np.zeros(1, dtype=np.int64)
@@ -652,24 +652,26 @@ def _features_at_ends(x, ends, L, plan, chans, weights, biases):
 
 
 # ----------------------------------------------------------------------- lane kernels
-# The stream and the series pass keep their state time-major, one lane per
-# combination: ``y[slot, col]`` (doubled ring of combination sums), ``v[slot, col]``
-# (values by step mod L), so that the 84 combinations of one dilation, which share
-# every tap index, are updated by loops over contiguous lanes that LLVM vectorises.
-# Lanes are the combinations reordered within each dilation, those counting all
-# positions first (see _make_lanes); per-lane slices keep the inner index a bare
-# range variable (no negative-index fix-up, which would block vectorisation).
+# The stream and the series pass keep their state per dilation, time-major, one
+# lane per combination: ``y[g, slot, lane]`` (doubled ring of combination sums),
+# ``v[g, slot, lane]`` (values by step mod L), so that the 84 combinations of one
+# dilation, which share every tap index, are updated by loops over contiguous lanes
+# that LLVM vectorises, and a slot's lanes sit next to the next step's. Lanes are
+# the combinations reordered within each dilation, those counting all positions
+# first (see _make_lanes).
 
 
 @njit(cache=True)
 def _lane_sums(x, cptr, cchan, y, slot, L):
     """Combination sums of the sample ``x`` into both copies of ring slot ``slot``."""
-    for col in range(y.shape[1]):
-        s = 0.0
-        for q in range(cptr[col], cptr[col + 1]):
-            s += np.float64(x[cchan[q]])
-        y[slot, col] = s
-        y[slot + L, col] = s
+    for g in range(y.shape[0]):
+        for r in range(_K):
+            col = g * _K + r
+            s = 0.0
+            for q in range(cptr[col], cptr[col + 1]):
+                s += np.float64(x[cchan[q]])
+            y[g, slot, r] = s
+            y[g, slot + L, r] = s
 
 
 @njit(cache=True, inline="always")
@@ -692,24 +694,21 @@ def _lane_count(counts, biases, q0, nf, lo, hi, val, sign):
 
 @njit(cache=True)
 def _lane_window(base, L, groups, weights, biases, y, v, counts):
-    """All values and counts of the window whose sums sit at ``y[base : base + L]``.
+    """All values and counts of the window whose sums sit at ``y[:, base : base + L]``.
 
     Each value adds its in-window taps in increasing order from 0.0.
     """
     counts[:] = 0
     for g in range(groups.shape[0]):
-        a, n0, d, nf, q0 = groups[g, 0], groups[g, 1], groups[g, 2], groups[g, 3], groups[g, 4]
-        e = a + _K
+        n0, d, nf, q0 = groups[g, 1], groups[g, 2], groups[g, 3], groups[g, 4]
         for i in range(L):
             row = base + i - L if base + i >= L else base + i
-            vr = v[row, a:e]
+            vr = v[g, row]
             vr[:] = 0.0
             for m in range(9):
                 jj = i + (m - 4) * d
                 if 0 <= jj < L:
-                    _lane_add(
-                        vr, weights[(9 * g + m) * _K : (9 * g + m + 1) * _K], y[base + jj, a:e]
-                    )
+                    _lane_add(vr, weights[(9 * g + m) * _K : (9 * g + m + 1) * _K], y[g, base + jj])
             hi = _K if 4 * d <= i < L - 4 * d else n0
             _lane_count(counts, biases, q0, nf, 0, hi, vr, 1)
 
@@ -736,20 +735,20 @@ def _lane_step(x_new, t, L, groups, weights, cptr, cchan, biases, y, v, counts, 
     slot = t % L  # the leaving step and the new step share this slot
     _lane_sums(x_new, cptr, cchan, y, slot, L)
     for g in range(groups.shape[0]):
-        a, n0, d, nf, q0 = groups[g, 0], groups[g, 1], groups[g, 2], groups[g, 3], groups[g, 4]
+        n0, d, nf, q0 = groups[g, 1], groups[g, 2], groups[g, 3], groups[g, 4]
         # buf rows 0..7: y of window samples k*d - 1 (k = 1..8); 8..11: y of samples
         # L - 1 - k*d (k = 1..4); 12: the new sample's sums.
         for k in range(8):
-            _lane_copy(buf, k, y, base + (k + 1) * d - 1, a)
+            _lane_copy(buf, k, y, g, base + (k + 1) * d - 1)
         for k in range(4):
-            _lane_copy(buf, 8 + k, y, base + L - 1 - (k + 1) * d, a)
-        _lane_copy(buf, 12, y, slot, a)
+            _lane_copy(buf, 8 + k, y, g, base + L - 1 - (k + 1) * d)
+        _lane_copy(buf, 12, y, g, slot)
         # 13..21: old values at the positions that change, by step mod L: the slot,
         # then j*d - 1 (j = 1..4), then L - 1 - j*d; 22..30 get their new values.
-        _lane_copy(buf, 13, v, slot, a)
+        _lane_copy(buf, 13, v, g, slot)
         for j in range(1, 5):
-            _lane_copy(buf, 13 + j, v, (base + j * d - 1) % L, a)
-            _lane_copy(buf, 17 + j, v, (base + L - 1 - j * d) % L, a)
+            _lane_copy(buf, 13 + j, v, g, (base + j * d - 1) % L)
+            _lane_copy(buf, 17 + j, v, g, (base + L - 1 - j * d) % L)
         w = weights[9 * _K * g : 9 * _K * (g + 1)]
         for r in range(_K):
             w0, w1, w2, w3, w4 = w[r], w[_K + r], w[2 * _K + r], w[3 * _K + r], w[4 * _K + r]
@@ -805,10 +804,10 @@ def _lane_step(x_new, t, L, groups, weights, cptr, cchan, biases, y, v, counts, 
             buf[28 * _K + r] = buf[19 * _K + r] + w6 * yn
             buf[29 * _K + r] = buf[20 * _K + r] + w7 * yn
             buf[30 * _K + r] = buf[21 * _K + r] + w8 * yn
-        _lane_store(v, slot, a, buf, 22)
+        _lane_store(v, g, slot, buf, 22)
         for j in range(1, 5):
-            _lane_store(v, (base + j * d - 1) % L, a, buf, 22 + j)
-            _lane_store(v, (base + L - 1 - j * d) % L, a, buf, 26 + j)
+            _lane_store(v, g, (base + j * d - 1) % L, buf, 22 + j)
+            _lane_store(v, g, (base + L - 1 - j * d) % L, buf, 26 + j)
         for f in range(nf):
             o = q0 + f * _K
             for r in range(_K):
@@ -827,19 +826,19 @@ def _lane_step(x_new, t, L, groups, weights, cptr, cchan, biases, y, v, counts, 
 
 
 @njit(cache=True, inline="always")
-def _lane_copy(buf, k, src, row, a):
-    """``buf`` row k = ``src[row, a : a + 84]``."""
+def _lane_copy(buf, k, src, g, row):
+    """``buf`` row k = ``src[g, row]``."""
     u = np.uint64
     for r in range(_K):
-        buf[u(k * _K + r)] = src[u(row), u(a + r)]
+        buf[u(k * _K + r)] = src[u(g), u(row), u(r)]
 
 
 @njit(cache=True, inline="always")
-def _lane_store(dst, row, a, buf, k):
-    """``dst[row, a : a + 84]`` = ``buf`` row k."""
+def _lane_store(dst, g, row, buf, k):
+    """``dst[g, row]`` = ``buf`` row k."""
     u = np.uint64
     for r in range(_K):
-        dst[u(row), u(a + r)] = buf[u(k * _K + r)]
+        dst[u(g), u(row), u(r)] = buf[u(k * _K + r)]
 
 
 @njit(cache=True, inline="always")
@@ -891,8 +890,8 @@ def _features_series(x, first, stride, L, groups, weights, cptr, cchan, biases, 
     T = x.shape[0]
     n_out = (T - 1 - first) // stride + 1
     out = np.zeros((n_out, biases.shape[0]), dtype=np.float32)
-    y = np.zeros((2 * L, n_comb))
-    v = np.zeros((L, n_comb))
+    y = np.zeros((n_comb // _K, 2 * L, _K))
+    v = np.zeros((n_comb // _K, L, _K))
     counts = np.zeros(biases.shape[0], dtype=np.int64)
     buf = np.zeros(31 * _K)
     start = first - L + 1
