@@ -438,7 +438,7 @@ class MiniRocketStream:
     stream does) each raw sample is scaled as ``(x - mean) / scale`` and a
     non-finite value holds the channel's last scaled value (0 before any), the rule
     of :func:`models.preprocess.forward_fill`, all inside one compiled call.
-    Memory: (combinations x 3L) float64.
+    Memory: (combinations x 2L) float64.
 
     Parameters
     ----------
@@ -485,7 +485,7 @@ class MiniRocketStream:
             raise ValueError(f"mean and scale must have shape ({C},)")
         self._shape = (C,)
         self._last = np.zeros(C)
-        self._y = np.zeros((n_comb // _K, 2 * L, _K))
+        self._y = np.zeros((n_comb // _K, L, _K))
         self._v = np.zeros((n_comb // _K, L, _K))
         self._counts = np.zeros(params.n_features, dtype=np.int64)
         self._buf = np.zeros(31 * _K)
@@ -555,10 +555,10 @@ class MiniRocketStream:
 # ----------------------------------------------------------------------------- kernels
 # Every convolution value, in every kernel, is the float64 sum of its in-window taps
 # ``w_m * y``, added in increasing m starting from 0.0, so that all entry points
-# produce the same bits. Sums are kept in a doubled ring (step tau at tau % L and
-# tau % L + L) so that a window is a contiguous slice ``base .. base + L`` with
-# ``base = start % L``: no modulo per tap. The kernels below (combination-major)
-# serve windows from scratch; the lane kernels further down, the stream and series.
+# produce the same bits. The kernels below (combination-major) serve windows from
+# scratch; they keep sums in a doubled ring (step tau at tau % L and tau % L + L) so
+# that a window is a contiguous slice ``base .. base + L`` with ``base = start % L``:
+# no modulo per tap. The lane kernels further down serve the stream and series.
 
 
 @njit(cache=True, inline="always")
@@ -653,8 +653,8 @@ def _features_at_ends(x, ends, L, plan, chans, weights, biases):
 
 # ----------------------------------------------------------------------- lane kernels
 # The stream and the series pass keep their state per dilation, time-major, one
-# lane per combination: ``y[g, slot, lane]`` (doubled ring of combination sums),
-# ``v[g, slot, lane]`` (values by step mod L), so that the 84 combinations of one
+# lane per combination: ``y[g, slot, lane]`` (combination sums), ``v[g, slot, lane]``
+# (values), both by step mod L, so that the 84 combinations of one
 # dilation, which share every tap index, are updated by loops over contiguous lanes
 # that LLVM vectorises, and a slot's lanes sit next to the next step's. Lanes are
 # the combinations reordered within each dilation, those counting all positions
@@ -662,8 +662,8 @@ def _features_at_ends(x, ends, L, plan, chans, weights, biases):
 
 
 @njit(cache=True)
-def _lane_sums(x, cptr, cchan, y, slot, L):
-    """Combination sums of the sample ``x`` into both copies of ring slot ``slot``."""
+def _lane_sums(x, cptr, cchan, y, slot):
+    """Combination sums of the sample ``x`` into ring slot ``slot``."""
     for g in range(y.shape[0]):
         for r in range(_K):
             col = g * _K + r
@@ -671,7 +671,6 @@ def _lane_sums(x, cptr, cchan, y, slot, L):
             for q in range(cptr[col], cptr[col + 1]):
                 s += np.float64(x[cchan[q]])
             y[g, slot, r] = s
-            y[g, slot + L, r] = s
 
 
 @njit(cache=True, inline="always")
@@ -694,7 +693,7 @@ def _lane_count(counts, biases, q0, nf, lo, hi, val, sign):
 
 @njit(cache=True)
 def _lane_window(base, L, groups, weights, biases, y, v, counts):
-    """All values and counts of the window whose sums sit at ``y[:, base : base + L]``.
+    """All values and counts of the window starting at ring slot ``base``.
 
     Each value adds its in-window taps in increasing order from 0.0.
     """
@@ -708,7 +707,8 @@ def _lane_window(base, L, groups, weights, biases, y, v, counts):
             for m in range(9):
                 jj = i + (m - 4) * d
                 if 0 <= jj < L:
-                    _lane_add(vr, weights[(9 * g + m) * _K : (9 * g + m + 1) * _K], y[g, base + jj])
+                    w = weights[(9 * g + m) * _K : (9 * g + m + 1) * _K]
+                    _lane_add(vr, w, y[g, (base + jj) % L])
             hi = _K if 4 * d <= i < L - 4 * d else n0
             _lane_count(counts, biases, q0, nf, 0, hi, vr, 1)
 
@@ -733,15 +733,15 @@ def _lane_step(x_new, t, L, groups, weights, cptr, cchan, biases, y, v, counts, 
     u = np.uint64  # unsigned indices: no negative-index fix-up, so loops vectorise
     base = (t - L + 1) % L  # new window start
     slot = t % L  # the leaving step and the new step share this slot
-    _lane_sums(x_new, cptr, cchan, y, slot, L)
+    _lane_sums(x_new, cptr, cchan, y, slot)
     for g in range(groups.shape[0]):
         n0, d, nf, q0 = groups[g, 1], groups[g, 2], groups[g, 3], groups[g, 4]
         # buf rows 0..7: y of window samples k*d - 1 (k = 1..8); 8..11: y of samples
         # L - 1 - k*d (k = 1..4); 12: the new sample's sums.
         for k in range(8):
-            _lane_copy(buf, k, y, g, base + (k + 1) * d - 1)
+            _lane_copy(buf, k, y, g, (base + (k + 1) * d - 1) % L)
         for k in range(4):
-            _lane_copy(buf, 8 + k, y, g, base + L - 1 - (k + 1) * d)
+            _lane_copy(buf, 8 + k, y, g, (base + L - 1 - (k + 1) * d) % L)
         _lane_copy(buf, 12, y, g, slot)
         # 13..21: old values at the positions that change, by step mod L: the slot,
         # then j*d - 1 (j = 1..4), then L - 1 - j*d; 22..30 get their new values.
@@ -871,7 +871,7 @@ def _push(x_in, mean, scale, last, fill, x32, L, groups, weights, cptr, cchan, b
             ring[t % L, j] = x32[j]
     if t < L:
         # Until the first full window only the sums are kept (window start 0).
-        _lane_sums(x32, cptr, cchan, y, t, L)
+        _lane_sums(x32, cptr, cchan, y, t)
         if t < L - 1:
             return 0
         _lane_window(0, L, groups, weights, biases, y, v, counts)
@@ -890,13 +890,13 @@ def _features_series(x, first, stride, L, groups, weights, cptr, cchan, biases, 
     T = x.shape[0]
     n_out = (T - 1 - first) // stride + 1
     out = np.zeros((n_out, biases.shape[0]), dtype=np.float32)
-    y = np.zeros((n_comb // _K, 2 * L, _K))
+    y = np.zeros((n_comb // _K, L, _K))
     v = np.zeros((n_comb // _K, L, _K))
     counts = np.zeros(biases.shape[0], dtype=np.int64)
     buf = np.zeros(31 * _K)
     start = first - L + 1
     for t in range(start, first + 1):
-        _lane_sums(x[t], cptr, cchan, y, t % L, L)
+        _lane_sums(x[t], cptr, cchan, y, t % L)
     _lane_window(start % L, L, groups, weights, biases, y, v, counts)
     n = 0
     for t in range(first, T):
