@@ -262,31 +262,41 @@ def _make_plan(p: MiniRocketParams) -> np.ndarray:
 def _make_lanes(p: MiniRocketParams, plan: np.ndarray) -> tuple[np.ndarray, ...]:
     """The lane layout of the stream and series kernels (see the lane kernels).
 
-    Returns ``groups`` ((n_dilations, 5) int64: first lane, lanes counting all
-    positions, dilation, features per kernel, first count), ``weights`` (float64,
-    (dilation, tap, lane) flattened), ``cptr``/``cchan`` (each lane's channels) and,
-    per count (index ``first count + f * 84 + lane``), ``biases`` (float64), ``fmap``
-    (its feature) and ``den`` (its number of positions).
+    Returns ``groups`` ((n_dilations, 23) int64: first lane, lanes counting all
+    positions (n0), dilation, features per kernel, first count, then for q = 0..8
+    the lanes among the first n0, then among the others, with more than q
+    channels), ``weights`` (float64, (dilation, tap, lane) flattened), ``chans``
+    ((n_dilations, 9, 84) int64: lane's q-th channel) and, per count (index ``first
+    count + f * 84 + lane``), ``biases`` (float64), ``fmap`` (its feature) and
+    ``den`` (its number of positions).
     """
-    groups = np.zeros((p.n_dilations, 5), dtype=np.int64)
+    groups = np.zeros((p.n_dilations, 23), dtype=np.int64)
     cols = np.zeros(plan.shape[0], dtype=np.int64)
     fmap = np.zeros(p.n_features, dtype=np.int64)
+    chans = np.zeros((p.n_dilations, 9, _K), dtype=np.int64)
+    n_ch = plan[:, 1] - plan[:, 0]
     for j in range(p.n_dilations):
         c = _K * j + np.arange(_K)
-        order = c[np.argsort(plan[c, 6], kind="stable")]  # all-position lanes first
+        # All-position lanes first; within each part, most channels first, so that
+        # the lanes with a q-th channel are a prefix of the part (see _lane_sums).
+        order = c[np.lexsort((-n_ch[c], plan[c, 6]))]
         cols[c] = order
+        n0 = int(np.sum(plan[c, 6] == 0))
         nf, q0 = int(plan[c[0], 5]), int(plan[c[0], 4])
-        groups[j] = (_K * j, int(np.sum(plan[c, 6] == 0)), plan[c[0], 2], nf, q0)
+        groups[j, :5] = (_K * j, n0, plan[c[0], 2], nf, q0)
+        for q in range(9):
+            groups[j, 5 + q] = np.sum(n_ch[order[:n0]] > q)
+            groups[j, 14 + q] = np.sum(n_ch[order[n0:]] > q)
+        for r, comb in enumerate(order):
+            chans[j, : n_ch[comb], r] = p.channel_indices[plan[comb, 0] : plan[comb, 1]]
         fmap[q0 : q0 + _K * nf] = (plan[order, 4][None, :] + np.arange(nf)[:, None]).ravel()
     # One tap's weights for one dilation's lanes are contiguous.
     weights = np.ascontiguousarray(
         _WEIGHTS[plan[cols, 3]].reshape(-1, _K, 9).transpose(0, 2, 1)
     ).ravel()
-    cptr = np.concatenate([[0], np.cumsum(plan[cols, 1] - plan[cols, 0])])
-    cchan = np.concatenate([p.channel_indices[plan[c, 0] : plan[c, 1]] for c in cols])
     biases = p.biases[fmap].astype(np.float64)
     den = _denoms(plan, p.window, p.n_features)[fmap]
-    return groups, weights, cptr, cchan.astype(np.int64), biases, fmap, den
+    return groups, weights, chans, biases, fmap, den
 
 
 def fit_minirocket(
@@ -662,15 +672,22 @@ def _features_at_ends(x, ends, L, plan, chans, weights, biases):
 
 
 @njit(cache=True)
-def _lane_sums(x, cptr, cchan, y, slot):
-    """Combination sums of the sample ``x`` into ring slot ``slot``."""
+def _lane_sums(x, groups, chans, y, slot):
+    """Combination sums of the sample ``x`` into ring slot ``slot``.
+
+    Channel by channel over the lanes that have one more (a prefix of each part), so
+    that each sum still adds its channels in aeon's order from 0.0.
+    """
+    u = np.uint64
     for g in range(y.shape[0]):
+        n0 = groups[g, 1]
         for r in range(_K):
-            col = g * _K + r
-            s = 0.0
-            for q in range(cptr[col], cptr[col + 1]):
-                s += np.float64(x[cchan[q]])
-            y[g, slot, r] = s
+            y[u(g), u(slot), u(r)] = 0.0
+        for q in range(9):
+            for r in range(groups[g, 5 + q]):
+                y[u(g), u(slot), u(r)] += np.float64(x[chans[u(g), u(q), u(r)]])
+            for r in range(n0, n0 + groups[g, 14 + q]):
+                y[u(g), u(slot), u(r)] += np.float64(x[chans[u(g), u(q), u(r)]])
 
 
 @njit(cache=True, inline="always")
@@ -719,7 +736,7 @@ def _lane_gt(buf, k, r, b):
 
 
 @njit(cache=True)
-def _lane_step(x_new, t, L, groups, weights, cptr, cchan, biases, y, v, counts, buf):
+def _lane_step(x_new, t, L, groups, weights, chans, biases, y, v, counts, buf):
     """Advance lane state from the window ending at t - 1 to the one at t.
 
     Per dilation and lane: the leaving value is replaced by the new last one (taps
@@ -733,7 +750,7 @@ def _lane_step(x_new, t, L, groups, weights, cptr, cchan, biases, y, v, counts, 
     u = np.uint64  # unsigned indices: no negative-index fix-up, so loops vectorise
     base = (t - L + 1) % L  # new window start
     slot = t % L  # the leaving step and the new step share this slot
-    _lane_sums(x_new, cptr, cchan, y, slot)
+    _lane_sums(x_new, groups, chans, y, slot)
     for g in range(groups.shape[0]):
         n0, d, nf, q0 = groups[g, 1], groups[g, 2], groups[g, 3], groups[g, 4]
         # buf rows 0..7: y of window samples k*d - 1 (k = 1..8); 8..11: y of samples
@@ -849,7 +866,7 @@ def _lane_out(counts, den, fmap, out):
 
 
 @njit(cache=True)
-def _push(x_in, mean, scale, last, fill, x32, L, groups, weights, cptr, cchan, biases, fmap,
+def _push(x_in, mean, scale, last, fill, x32, L, groups, weights, chans, biases, fmap,
           den, y, v, counts, buf, tstate, out, levels, ring, acc, lev0, clip):  # fmt: skip
     """One stream step; returns -1 (non-finite input, nothing changed), 0 or 1 (ready).
 
@@ -871,12 +888,12 @@ def _push(x_in, mean, scale, last, fill, x32, L, groups, weights, cptr, cchan, b
             ring[t % L, j] = x32[j]
     if t < L:
         # Until the first full window only the sums are kept (window start 0).
-        _lane_sums(x32, cptr, cchan, y, t)
+        _lane_sums(x32, groups, chans, y, t)
         if t < L - 1:
             return 0
         _lane_window(0, L, groups, weights, biases, y, v, counts)
     else:
-        _lane_step(x32, t, L, groups, weights, cptr, cchan, biases, y, v, counts, buf)
+        _lane_step(x32, t, L, groups, weights, chans, biases, y, v, counts, buf)
     _lane_out(counts, den, fmap, out)
     if levels:
         # The window's oldest sample (step t - L + 1) sits in slot (t + 1) % L.
@@ -885,7 +902,7 @@ def _push(x_in, mean, scale, last, fill, x32, L, groups, weights, cptr, cchan, b
 
 
 @njit(cache=True)
-def _features_series(x, first, stride, L, groups, weights, cptr, cchan, biases, fmap, den):
+def _features_series(x, first, stride, L, groups, weights, chans, biases, fmap, den):
     n_comb = weights.shape[0] // 9
     T = x.shape[0]
     n_out = (T - 1 - first) // stride + 1
@@ -896,12 +913,12 @@ def _features_series(x, first, stride, L, groups, weights, cptr, cchan, biases, 
     buf = np.zeros(31 * _K)
     start = first - L + 1
     for t in range(start, first + 1):
-        _lane_sums(x[t], cptr, cchan, y, t % L)
+        _lane_sums(x[t], groups, chans, y, t % L)
     _lane_window(start % L, L, groups, weights, biases, y, v, counts)
     n = 0
     for t in range(first, T):
         if t > first:
-            _lane_step(x[t], t, L, groups, weights, cptr, cchan, biases, y, v, counts, buf)
+            _lane_step(x[t], t, L, groups, weights, chans, biases, y, v, counts, buf)
         if (t - first) % stride == 0:
             _lane_out(counts, den, fmap, out[n])
             n += 1
