@@ -513,6 +513,27 @@ class MiniRocketStream:
         self._ring = np.zeros((L if self._levels else 1, C), dtype=np.float32)
         self._acc = np.zeros(C)
         self._lev = (layout.level_start, layout.clip) if self._levels else (0, 1.0)
+        # _push's arguments after the sample, gathered once: the arrays are updated in
+        # place, and at a few microseconds a step the attribute look-ups would show.
+        self._args = (
+            self._mean,
+            self._scale,
+            self._last,
+            self._fill,
+            self._x,
+            L,
+            *params._lanes,
+            self._y,
+            self._v,
+            self._counts,
+            self._buf,
+            self._t,
+            self._out,
+            self._levels,
+            self._ring,
+            self._acc,
+            *self._lev,
+        )
         self.reset()
 
     def reset(self) -> None:
@@ -535,28 +556,7 @@ class MiniRocketStream:
         x = np.asarray(sample, dtype=np.float64)
         if x.shape != self._shape:
             raise ValueError(f"sample has shape {x.shape}, expected {self._shape}")
-        p = self.params
-        state = _push(
-            x,
-            self._mean,
-            self._scale,
-            self._last,
-            self._fill,
-            self._x,
-            p.window,
-            *p._lanes,
-            self._y,
-            self._v,
-            self._counts,
-            self._buf,
-            self._t,
-            self._out,
-            self._levels,
-            self._ring,
-            self._acc,
-            self._lev[0],
-            self._lev[1],
-        )
+        state = _push(x, *self._args)
         if state < 0:
             raise ValueError("sample contains non-finite values (scale and fill it first)")
         return self._out if state else None
