@@ -81,9 +81,6 @@ _WEIGHTS = np.full((84, 9), -1.0)
 for _k, _idx in enumerate(_INDICES):
     _WEIGHTS[_k, _idx] = 2.0
 
-# Above this stride, windows from scratch cost less than stepping through every sample.
-_SCRATCH_STRIDE = 16
-
 # Kernels per dilation: the lanes that the stream's kernels update together.
 _K = 84
 
@@ -435,7 +432,8 @@ def transform_series(
         raise ValueError(f"first_end must be >= {L - 1}, got {first}")
     if first >= a.shape[0]:
         return np.zeros((0, params.n_features), dtype=np.float32)
-    if stride >= _SCRATCH_STRIDE:
+    # A window from scratch costs about 0.6 L steps of the recursion (L = 100, 512).
+    if stride > L // 2:
         return transform_at_ends(params, a, np.arange(first, a.shape[0], int(stride)))
     return _features_series(a, first, int(stride), L, *params._lanes)
 
