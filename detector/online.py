@@ -6,7 +6,10 @@ This is the deployed half of the method (DESIGN.md section 3, step 6). Per step:
    is checked and filled by the missing-value rule below;
 2. answers of a late operator that arrive at this step are applied (before scoring);
 3. the Student's stream turns the last L samples into features ``x``;
-   ``score = x^T w`` and ``uncertainty = sigma^2 x^T P x`` from the RLS head;
+   ``score = x^T w`` and ``uncertainty = sigma^2 x^T P x`` from the RLS head (the
+   latter through :class:`models.uncertainty.StreamingUncertainty`, which reads only
+   the part of a float32 factor of P that the features that changed touch: equal to
+   the dense float64 value within float32 rounding, relative 1e-5 at worst);
 4. the feedback strategy says whether it wants an answer; the detector **asks** only
    if the operator also accepts (budget, one question at a time for a late one);
 5. an answer ``v`` in [0, 1] updates the head with ``y = student.answer_to_target(v)``
@@ -47,9 +50,10 @@ an answer a rank-one correction of the rest of the block (the RLS update of P is
 rank one plus a scaling and the remedy's identity pull) instead of another pass over
 P. So a tau sweep costs one feature pass, and a replay's cost is the head's own
 updates. It asks at the same steps, applies the same answers and ends in the same
-head state, bit for bit, as the per-sample loop; scores and uncertainties agree to
-rounding (tested). A step whose uncertainty lies within rounding of tau could in
-principle be decided differently by the two paths; it never happened in the tests.
+head state, bit for bit, as the per-sample loop; scores agree to float64 rounding,
+uncertainties to the loop's float32 rounding (tested). A step whose uncertainty lies
+within that rounding of tau could in principle be decided differently by the two
+paths; it never happened in the tests.
 """
 
 from __future__ import annotations
