@@ -825,19 +825,19 @@ def _lane_step(x_new, t, L, groups, weights, chans, biases, y, v, counts, buf):
             _lane_store(v, g, (base + L - 1 - j * d) % L, buf, 26 + j)
         for f in range(nf):
             o = q0 + f * _K
-            for r in range(_K):
+            # Lanes counting all positions see every change (new minus old, 9 values).
+            for r in range(n0):
                 b = biases[u(o + r)]
-                # Lanes counting all positions see every change; interior lanes only
-                # the value leaving [4d, L - 4d) (old at 4d - 1) and the one entering
-                # (new at L - 1 - 4d).
-                every = _lane_gt(buf, 22, r, b) - _lane_gt(buf, 13, r, b) + _lane_gt(buf, 26, r, b)
-                for j in range(1, 4):
-                    every += _lane_gt(buf, 22 + j, r, b) - _lane_gt(buf, 13 + j, r, b)
-                    every += _lane_gt(buf, 26 + j, r, b) - _lane_gt(buf, 17 + j, r, b)
-                every -= _lane_gt(buf, 21, r, b)
-                counts[u(o + r)] += (
-                    np.int64(r < n0) * every + _lane_gt(buf, 30, r, b) - _lane_gt(buf, 17, r, b)
-                )
+                n = _lane_gt(buf, 22, r, b) - _lane_gt(buf, 13, r, b)
+                for j in range(1, 5):
+                    n += _lane_gt(buf, 22 + j, r, b) - _lane_gt(buf, 13 + j, r, b)
+                    n += _lane_gt(buf, 26 + j, r, b) - _lane_gt(buf, 17 + j, r, b)
+                counts[u(o + r)] += n
+            # Interior lanes count [4d, L - 4d): the old value at 4d - 1 leaves it and
+            # the new one at L - 1 - 4d enters.
+            for r in range(n0, _K):
+                b = biases[u(o + r)]
+                counts[u(o + r)] += _lane_gt(buf, 30, r, b) - _lane_gt(buf, 17, r, b)
 
 
 @njit(cache=True, inline="always")
