@@ -25,17 +25,21 @@ one step, position i holds the global step that was at i + 1, with the same taps
 unless i sits on one of the 8 boundaries where a tap enters or leaves the window
 (multiples of d from either end); so per step and combination only those 8
 positions, the new one and the one leaving change, and the per-bias counts of
-positive values are updated by the difference. Every value is recomputed from its
-taps in one fixed order (float64 sums of float32 inputs), so the streaming,
+positive values are updated by the difference. Every value is the sum of its taps
+in one fixed order, increasing m from 0.0 (float64 sums of float32 inputs): the 4
+positions at the right end only gain a last tap, so their new value is the old
+one plus that tap, the same sum; the others are recomputed. So the streaming,
 series and batch kernels give bit-identical features; they differ from aeon's
 float32 arithmetic only where a value is within rounding of its bias, which moves
 that one feature by one position (1/L): about 1 feature value in 10,000 at 50
 channels, none on most windows.
 
-Cost here (2 shared cores, L = 100, 1,932 features, 47 channels): about 0.08 ms per
-streaming step (median; 0.27 ms at L = 512), against 1.3 ms for aeon's transform
-of one window; a window from scratch costs about 1.5 ms, so :func:`transform_series`
-steps through the series unless the stride is 16 or more.
+Cost here (2 shared cores, L = 100, 1,932 features, 47 channels): about 0.018 ms
+per step of the Student's stream (median, level block included; 0.037 ms at
+L = 512), against 1.3 ms for aeon's transform of one window. The stream's kernels
+update the 84 combinations of one dilation together (vectorised, see the lane
+kernels). A window from scratch costs about 1.2 ms, some 0.6 L steps, so
+:func:`transform_series` steps through the series unless the stride exceeds L / 2.
 
 Examples
 --------
@@ -660,13 +664,12 @@ def _features_at_ends(x, ends, L, plan, chans, weights, biases):
 
 
 # ----------------------------------------------------------------------- lane kernels
-# The stream and the series pass keep their state per dilation, time-major, one
-# lane per combination: ``y[g, slot, lane]`` (combination sums), ``v[g, slot, lane]``
-# (values), both by step mod L, so that the 84 combinations of one
-# dilation, which share every tap index, are updated by loops over contiguous lanes
-# that LLVM vectorises, and a slot's lanes sit next to the next step's. Lanes are
-# the combinations reordered within each dilation, those counting all positions
-# first (see _make_lanes).
+# The stream and the series pass keep their state per dilation g, time-major, one
+# lane per combination: ``y[g, slot, lane]`` (combination sums) and ``v[g, slot,
+# lane]`` (values), slot = step mod L. The 84 combinations of one dilation share
+# every tap index, so they are updated by loops over contiguous lanes, which LLVM
+# vectorises; the next step's rows sit next to this step's. Lanes are each
+# dilation's combinations reordered (all-position ones first, see _make_lanes).
 
 
 @njit(cache=True)
