@@ -263,19 +263,21 @@ def _make_plan(p: MiniRocketParams) -> np.ndarray:
 def _make_lanes(p: MiniRocketParams, plan: np.ndarray) -> tuple[np.ndarray, ...]:
     """The lane layout of the stream and series kernels (see the lane kernels).
 
-    Returns ``groups`` ((n_dilations, 23) int64: first lane, lanes counting all
-    positions (n0), dilation, features per kernel, first count, then for q = 0..8
-    the lanes among the first n0, then among the others, with more than q
-    channels), ``weights`` (float64, (dilation, tap, lane) flattened), ``chans``
-    ((n_dilations, 9, 84) int64: lane's q-th channel) and, per count (index ``first
-    count + f * 84 + lane``), ``biases`` (float64), ``fmap`` (its feature) and
-    ``den`` (its number of positions).
+    Returns ``groups`` ((n_dilations, 5 + 2Q) int64, Q the most channels of a
+    combination (9 from aeon): first lane, lanes counting all positions (n0),
+    dilation, features per kernel, first count, then for q = 0..Q-1 the lanes among
+    the first n0, then among the others, with more than q channels), ``weights``
+    (float64, (dilation, tap, lane) flattened), ``chans`` ((n_dilations, Q, 84)
+    int64: lane's q-th channel) and, per count (index ``first count + f * 84 +
+    lane``), ``biases`` (float64), ``fmap`` (its feature) and ``den`` (its number
+    of positions).
     """
-    groups = np.zeros((p.n_dilations, 23), dtype=np.int64)
+    n_ch = plan[:, 1] - plan[:, 0]
+    Q = int(n_ch.max())
+    groups = np.zeros((p.n_dilations, 5 + 2 * Q), dtype=np.int64)
     cols = np.zeros(plan.shape[0], dtype=np.int64)
     fmap = np.zeros(p.n_features, dtype=np.int64)
-    chans = np.zeros((p.n_dilations, 9, _K), dtype=np.int64)
-    n_ch = plan[:, 1] - plan[:, 0]
+    chans = np.zeros((p.n_dilations, Q, _K), dtype=np.int64)
     for j in range(p.n_dilations):
         c = _K * j + np.arange(_K)
         # All-position lanes first; within each part, most channels first, so that
@@ -285,9 +287,9 @@ def _make_lanes(p: MiniRocketParams, plan: np.ndarray) -> tuple[np.ndarray, ...]
         n0 = int(np.sum(plan[c, 6] == 0))
         nf, q0 = int(plan[c[0], 5]), int(plan[c[0], 4])
         groups[j, :5] = (_K * j, n0, plan[c[0], 2], nf, q0)
-        for q in range(9):
+        for q in range(Q):
             groups[j, 5 + q] = np.sum(n_ch[order[:n0]] > q)
-            groups[j, 14 + q] = np.sum(n_ch[order[n0:]] > q)
+            groups[j, 5 + Q + q] = np.sum(n_ch[order[n0:]] > q)
         for r, comb in enumerate(order):
             chans[j, : n_ch[comb], r] = p.channel_indices[plan[comb, 0] : plan[comb, 1]]
         fmap[q0 : q0 + _K * nf] = (plan[order, 4][None, :] + np.arange(nf)[:, None]).ravel()
@@ -680,14 +682,15 @@ def _lane_sums(x, groups, chans, y, slot):
     that each sum still adds its channels in aeon's order from 0.0.
     """
     u = np.uint64
+    Q = chans.shape[1]
     for g in range(y.shape[0]):
         n0 = groups[g, 1]
         for r in range(_K):
             y[u(g), u(slot), u(r)] = 0.0
-        for q in range(9):
+        for q in range(Q):
             for r in range(groups[g, 5 + q]):
                 y[u(g), u(slot), u(r)] += np.float64(x[chans[u(g), u(q), u(r)]])
-            for r in range(n0, n0 + groups[g, 14 + q]):
+            for r in range(n0, n0 + groups[g, 5 + Q + q]):
                 y[u(g), u(slot), u(r)] += np.float64(x[chans[u(g), u(q), u(r)]])
 
 

@@ -105,6 +105,22 @@ def test_stream_equals_windows_from_scratch_at_every_step(C, L, k):
     np.testing.assert_array_equal(again, got[100:])
 
 
+def test_stream_with_more_channels_per_combination_than_aeon_draws():
+    # aeon draws at most 9 channels per combination; parameters from elsewhere may
+    # have more, and the stream's channel-by-channel sums must keep their order.
+    C, L = 14, 40
+    x = _series(L + 300, C, seed=9)
+    p = fit_minirocket(stack_windows(x, np.arange(L - 1, x.shape[0], 17), L), 168, seed=1)
+    n_cpc = p.n_channels_per_combination.copy()
+    first = np.random.default_rng(0).permutation(C).astype(np.int32)
+    chans = np.concatenate([first, p.channel_indices[n_cpc[0] :]])
+    n_cpc[0] = C
+    q = MiniRocketParams(L, C, n_cpc, chans, p.dilations, p.n_features_per_dilation, p.biases)
+    s = q.stream()
+    got = np.stack([f.copy() for f in map(s.push, x) if f is not None])
+    np.testing.assert_array_equal(got, transform_at_ends(q, x, np.arange(L - 1, x.shape[0])))
+
+
 @pytest.mark.parametrize("stride", [1, 3, 20])
 def test_series_at_a_stride_and_offset(stride):
     L = 30
