@@ -45,7 +45,7 @@ Examples
 --------
 >>> import numpy as np
 >>> h = RLSHead(np.zeros(2), np.eye(2), lam=0.99, sigma2=1.0, beta=0.9)
->>> h.update(np.array([1.0, 0.0]), 2.0)
+>>> change = h.update(np.array([1.0, 0.0]), 2.0)  # how P moved, for a tracker
 >>> round(h.predict(np.array([1.0, 0.0])), 4), h.is_bounded
 (1.005, True)
 """
