@@ -63,6 +63,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from detector.feedback import Strategy, make_strategy
 from detector.operators import Answer, SimulatedOperator
@@ -219,10 +220,7 @@ class OnlineDetector:
         return x
 
     def _fill(self, x: np.ndarray) -> None:
-        ok = np.isfinite(x)
-        self._last[ok] = x[ok]
-        x[~ok] = self._last[~ok]  # NaN where no valid value was ever seen
-        self._ring[self._n_seen % self.window] = x
+        _hold_last(x, self._last, self._ring[self._n_seen % self.window])
         self._n_seen += 1
 
     # ------------------------------------------------------------------ the step
@@ -252,12 +250,11 @@ class OnlineDetector:
         score = uncertainty = float("nan")
         ask = False
         if feats is not None:
-            if not np.all(np.isfinite(feats)):
+            score, uncertainty = self._evaluate(feats)
+            if not np.isfinite(score):
                 self.stats["nonfinite_features"] += 1
             else:
                 self.stats["scored"] += 1
-                score = float(self.head.predict(feats))
-                uncertainty = self._uncertainty(feats)
                 if self.strategy.wants(uncertainty) and self._accepts():
                     ask = True
                     self._ask(k, feats)
@@ -268,13 +265,17 @@ class OnlineDetector:
         self.step_index = k + 1
         return StepResult(k, score, uncertainty, ask, tuple(applied))
 
-    def _uncertainty(self, feats: np.ndarray) -> float:
+    def _evaluate(self, feats: np.ndarray) -> tuple[float, float]:
+        """(score, uncertainty) of the newest features; NaN, NaN if any is not finite."""
+        head = self.head
         unc = self._unc
-        if unc is None or unc.head is not self.head:
-            if not hasattr(self.head, "scaled_triangle"):  # another kind of head
-                return float(self.head.uncertainty(feats))
-            unc = self._unc = StreamingUncertainty(self.head, self._change_order())
-        return unc(feats)
+        if unc is None or unc.head is not head:
+            if not hasattr(head, "scaled_triangle"):  # another kind of head: dense
+                if not np.all(np.isfinite(feats)):
+                    return float("nan"), float("nan")
+                return float(head.predict(feats)), float(head.uncertainty(feats))
+            unc = self._unc = StreamingUncertainty(head, self._change_order())
+        return unc.evaluate(feats, head.w)
 
     def _change_order(self) -> np.ndarray:
         """Features by how often they are expected to change between steps: the level
@@ -633,3 +634,16 @@ class OnlineDetector:
             self._unc = StreamingUncertainty.from_state(self.head, arrays, prefix="unc.")
         self.step_index = int(meta["step_index"])
         self.stats = {k: int(v) for k, v in meta["stats"].items()}
+
+
+@njit(cache=True)
+def _hold_last(x, last, ring_row):
+    """Non-finite values of ``x`` take the channel's last valid one (NaN before any);
+    ``last`` learns the valid ones; the filled ``x`` goes to ``ring_row``. One compiled
+    call: a handful of small numpy calls here cost more than the whole step's work."""
+    for j in range(x.shape[0]):
+        if np.isfinite(x[j]):
+            last[j] = x[j]
+        else:
+            x[j] = last[j]
+        ring_row[j] = x[j]

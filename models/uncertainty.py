@@ -29,9 +29,10 @@ module turns that into a smaller read, exactly up to float32 rounding of a facto
   orders the features by the changes counted so far. After ``adapt_after`` steps in
   the first order, one factorisation adopts the counted order.
 - **Rounding.** ``z`` is rebuilt from scratch at each factorisation and every
-  ``resync_every`` steps, so float64 rounding never accumulates. The value differs
-  from the dense float64 one by float32 rounding of R: relative 1e-7 to 1e-5
-  (tested against the dense formula along streams with updates).
+  ``resync_every`` steps, so rounding never accumulates for long. Each step's
+  increment ``R[:, J] d`` is summed in float32 (R's precision; half the work of
+  float64). The value differs from the dense float64 one by this float32 rounding:
+  relative 2e-7 measured at k = 2,027, below 1e-5 tested along streams with updates.
 
 The state (factor, order, pending terms, counters) is saved by :meth:`get_state`
 and restored by :meth:`set_state`, so a resumed run continues bit for bit.
@@ -128,7 +129,9 @@ class StreamingUncertainty:
         self._H = np.zeros((self.max_pending, k))
         self._beta = np.zeros(self.max_pending)
         self._nzbuf = np.zeros(k, dtype=np.int64)
-        self._dbuf = np.zeros(k)
+        self._dbuf = np.zeros(k, dtype=np.float32)
+        self._dz = np.zeros(k, dtype=np.float32)
+        self._no_w = np.zeros(k)
         self.stats = {"factorisations": 0, "dense_steps": 0}
         self.head = head
         self._seen = int(head.n_updates)
@@ -195,36 +198,54 @@ class StreamingUncertainty:
     # ------------------------------------------------------------------ the step
     def __call__(self, x: np.ndarray) -> float:
         """The uncertainty of ``x``, the stream's next (finite, (k,)) feature vector."""
+        return self.evaluate(x)[1]
+
+    def evaluate(self, x: np.ndarray, w: np.ndarray | None = None) -> tuple[float, float]:
+        """``(x^T w, sigma2 x^T P x)`` of the stream's next feature vector in one pass.
+
+        Without ``w`` the score is NaN. A vector with a non-finite value gives
+        ``(nan, nan)`` and leaves the tracker as it was.
+        """
         head = self.head
+        v = np.asarray(x, dtype=np.float64)
+        if v.shape != (self.k,):
+            raise ValueError(f"expected {self.k} features, got shape {v.shape}")
+        ww = self._no_w if w is None else w
         if int(head.n_updates) != self._seen:
             self._factor()  # updated behind our back (a replay, a restored head)
-        self._since_factor += 1
-        if self._mode == _DENSE:
-            if self._since_factor < self.min_gap:
-                self.stats["dense_steps"] += 1
-                return float(head.uncertainty(x))
+        if self._mode == _DENSE and self._since_factor + 1 >= self.min_gap:
             self._factor()
         elif (
-            self.adapt_after
+            self._mode == _FAST
+            and self.adapt_after
             and self.stats["factorisations"] == 1
-            and self._since_factor > self.adapt_after
+            and self._since_factor >= self.adapt_after
         ):
             self._factor()
+        if self._mode == _DENSE:
+            score, ok = _score(v, ww)
+            if not ok:
+                return float("nan"), float("nan")
+            self._since_factor += 1
+            self.stats["dense_steps"] += 1
+            return (score if w is not None else float("nan")), float(head.uncertainty(v))
         if self._since_sync >= self.resync_every:
             self._z[:] = 0.0
             self._xprev[:] = 0.0
             self._since_sync = 0
-        self._since_sync += 1
-        v = np.asarray(x, dtype=np.float64)
-        zz, xx = _advance(
-            self._R, self._offs, self._perm, v, self._xprev, self._z, self._counts,
-            self._nzbuf, self._dbuf,
+        zz, xx, score, ok = _advance(
+            self._R, self._offs, self._perm, v, ww, self._xprev, self._z, self._counts,
+            self._nzbuf, self._dbuf, self._dz,
         )  # fmt: skip
+        if not ok:
+            return float("nan"), float("nan")
+        self._since_factor += 1
+        self._since_sync += 1
         q = self._alpha * zz + self._gamma * xx
         if self._r:
             a = self._H[: self._r] @ v
             q += float(self._beta[: self._r] @ (a * a))
-        return float(head.sigma2) * q
+        return (score if w is not None else float("nan")), float(head.sigma2) * q
 
     def get_state(self, prefix: str = "unc.") -> dict[str, np.ndarray]:
         """Arrays that let :meth:`set_state` continue exactly from here."""
@@ -357,9 +378,29 @@ def _pack_block(B, r0, c0, offs, out, diagonal):
 
 
 @njit(cache=True)
-def _advance(R, offs, perm, x, xprev, z, counts, nzbuf, dbuf):
-    """Move ``z = R x`` from the previous x to this one; returns (||z||^2, ||x||^2)."""
+def _score(x, w):
+    """(x^T w, whether every x is finite)."""
+    s = 0.0
+    ok = True
+    for j in range(x.shape[0]):
+        ok &= np.isfinite(x[j])
+        s += x[j] * w[j]
+    return s, ok
+
+
+@njit(cache=True)
+def _advance(R, offs, perm, x, w, xprev, z, counts, nzbuf, dbuf, dz):
+    """Move ``z = R x`` from the previous x to this one.
+
+    Returns ``(||z||^2, ||x||^2, x^T w, ok)``; with a non-finite x nothing changes
+    and ``ok`` is False. The step's increment ``R[:, J] d`` is summed in float32
+    (R's own precision) and added to ``z``, which stays float64: float32 rounding
+    enters through the small increments only (and ``z`` is rebuilt now and then).
+    """
     k = perm.shape[0]
+    score, ok = _score(x, w)
+    if not ok:
+        return 0.0, 0.0, score, False
     m = 0
     xx = 0.0
     for j in range(k):
@@ -369,10 +410,13 @@ def _advance(R, offs, perm, x, xprev, z, counts, nzbuf, dbuf):
         if d != 0.0:
             xprev[j] = v
             nzbuf[m] = j
-            dbuf[m] = d
+            dbuf[m] = np.float32(d)
             counts[perm[j]] += 1
             m += 1
-    # Four columns per pass over z: a quarter of the loads and stores of z.
+    top = nzbuf[m - 1] + 1 if m else 0  # nzbuf is increasing: the longest column
+    for i in range(top):
+        dz[i] = np.float32(0.0)
+    # Four columns per pass over dz: a quarter of its loads and stores.
     q = 0
     while q + 4 <= m:
         j0, j1, j2, j3 = nzbuf[q], nzbuf[q + 1], nzbuf[q + 2], nzbuf[q + 3]
@@ -382,21 +426,23 @@ def _advance(R, offs, perm, x, xprev, z, counts, nzbuf, dbuf):
         s2 = R[offs[j2] : offs[j2] + j2 + 1]
         s3 = R[offs[j3] : offs[j3] + j3 + 1]
         for i in range(j0 + 1):
-            z[i] += a0 * s0[i] + a1 * s1[i] + a2 * s2[i] + a3 * s3[i]
+            dz[i] += a0 * s0[i] + a1 * s1[i] + a2 * s2[i] + a3 * s3[i]
         for i in range(j0 + 1, j1 + 1):
-            z[i] += a1 * s1[i] + a2 * s2[i] + a3 * s3[i]
+            dz[i] += a1 * s1[i] + a2 * s2[i] + a3 * s3[i]
         for i in range(j1 + 1, j2 + 1):
-            z[i] += a2 * s2[i] + a3 * s3[i]
+            dz[i] += a2 * s2[i] + a3 * s3[i]
         for i in range(j2 + 1, j3 + 1):
-            z[i] += a3 * s3[i]
+            dz[i] += a3 * s3[i]
         q += 4
     while q < m:
         j, a = nzbuf[q], dbuf[q]
         s = R[offs[j] : offs[j] + j + 1]
         for i in range(j + 1):
-            z[i] += a * s[i]
+            dz[i] += a * s[i]
         q += 1
+    for i in range(top):
+        z[i] += np.float64(dz[i])
     zz = 0.0
     for i in range(k):
         zz += z[i] * z[i]
-    return zz, xx
+    return zz, xx, score, True
