@@ -34,6 +34,9 @@ Rules and values, documented:
   second, preallocated ring of the last L *filled raw* samples so that a checkpoint
   can rebuild the stream exactly (push them into a fresh stream). Nothing grows per
   step; features of asked steps wait in a preallocated table of ``max_pending`` rows.
+  The uncertainty tracker, built at the first scored step, holds a float32 factor of
+  P (k^2 / 2 floats: 8 MB at k = 2,027) and, while it factors P again, a float64
+  work space that starts at 9/16 of P and shrinks; its state goes into checkpoints.
 - **No torch.** Importing this module imports neither torch nor granite-tsfm.
 
 Without an operator (a person in the loop) ``step`` only reports ``ask``, and
