@@ -133,18 +133,26 @@ def render_markdown(res: dict[str, Any]) -> str:
         lines += ["", text + "."]
     lines += ["", "## Table 2: one RLS update against k (float64)", ""]
     lines += [
-        "| k | median ms | p99 ms | n | plain numpy median ms | ratio | paper ms |",
-        "|---|---|---|---|---|---|---|",
+        "| k | mean ms | median ms | p99 ms | n | plain numpy median ms | ratio | paper ms |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in res.get("table2", []):
         if "error" in r:
-            lines.append(f"| {r['name']} | not measured: {r['error']} ||||||")
+            lines.append(f"| {r['name']} | not measured: {r['error']} |||||||")
             continue
         b = r["baseline"]
         lines.append(
-            f"| {r['k']:,} | {_ms(r['median_ms'])} | {_ms(r['p99_ms'])} | {r['n']} | "
+            f"| {r['k']:,} | {_ms(r['mean_ms'])} | {_ms(r['median_ms'])} | {_ms(r['p99_ms'])} | "
+            f"{r['n']} | "
             f"{_ms(b['median_ms'])} | {_ratio(r)} | {_ms(r.get('paper_ms'))} |"
         )
+    if res.get("table2"):
+        lines += [
+            "",
+            "The head applies its rank-one downdates to P eight at a time (models/rls.py): "
+            "seven updates in eight read half of P once (one symv), the eighth also "
+            "writes it (one rank-8 syrk). The mean and p99 include those.",
+        ]
     lines += ["", "## Other budgets", ""]
     lines += [
         "| measurement | result | baseline | ratio | target | met |",

@@ -273,7 +273,7 @@ class OnlineDetector:
         head = self.head
         unc = self._unc
         if unc is None or unc.head is not head:
-            if not hasattr(head, "scaled_triangle"):  # another kind of head: dense
+            if not hasattr(head, "scaled_parts"):  # another kind of head: dense
                 if not np.all(np.isfinite(feats)):
                     return float("nan"), float("nan")
                 return float(head.predict(feats)), float(head.uncertainty(feats))

@@ -36,10 +36,15 @@ so P stays symmetric positive definite with condition number at most
 windows stay certain); the others rise towards ``kappa * p0`` (novel windows stay
 uncertain). ``kappa=None`` disables the remedy (plain RLS, eta = 0).
 
-Cost. ``P`` is kept as ``c * Q`` with only the upper triangle of ``Q`` maintained:
-one update is one ``dsymv`` (Q x), one ``dsyr`` (rank-one on the upper triangle),
-and O(k) work (the 1/lam and the pull towards the prior only change the scalar
-``c`` and the diagonal); ``c`` is folded into ``Q`` when it leaves [1e-8, 1e8].
+Cost. ``P`` is kept as ``c * (Q + U S U^T + d I)``: only the upper triangle of ``Q``
+is stored and read; the update's rank-one downdates wait as columns of ``U``
+(weights ``S``) and are applied to ``Q`` eight at a time (one ``dsyrk``), and the
+pull towards the prior waits in the scalar ``d``. One update is then one ``dsymv``
+(``Q x``, reading half of Q) and O(k) work; every eighth one also writes Q once. At
+k = 2,000 that halves the memory traffic of a ``dsymv`` + ``dsyr`` per update (the
+update is memory bound). ``c`` (the 1/lam scalings) is folded in when it leaves
+[1e-8, 1e8]. The waiting terms are applied at fixed update counts (and on saving),
+so two heads given the same updates hold the same bits.
 
 Examples
 --------
@@ -60,6 +65,7 @@ from scipy.linalg import blas
 __all__ = ["RLSHead", "RankOneChange", "rls_update_numpy"]
 
 _FOLD_LO, _FOLD_HI = 1e-8, 1e8
+_DEFER = 8  # rank-one downdates kept aside before one rank-8 update of Q
 
 
 class RankOneChange(NamedTuple):
@@ -149,6 +155,10 @@ class RLSHead:
         else:
             self._Q = np.array(P, dtype=np.float64, order="F")
         self._c = 1.0
+        self._U = np.zeros((k, _DEFER), order="F")  # waiting downdates, columns
+        self._s = np.zeros(_DEFER)  # their weights (in Q units)
+        self._r = 0  # how many wait
+        self._d = 0.0  # waiting pull towards the prior (in Q units)
         self.lam = float(lam)
         self.beta = float(beta)
         self.sigma2 = float(sigma2)
@@ -195,23 +205,36 @@ class RLSHead:
         """
         if self._P_full is None:
             P = _symmetric_copy(self._Q)
+            if self._r:
+                # In place on the column-major view (the term is symmetric): no k x k
+                # temporary.
+                U = self._U[:, : self._r]
+                blas.dgemm(
+                    1.0, U * self._s[: self._r], U, beta=1.0, c=P.T, trans_b=1, overwrite_c=1
+                )
+            if self._d:
+                np.einsum("ii->i", P)[:] += self._d
             if self._c != 1.0:
                 P *= self._c
             P.flags.writeable = False
             self._P_full = P
         return self._P_full
 
-    def scaled_triangle(self) -> tuple[np.ndarray, float]:
-        """``(Q, c)`` with ``P = c * Q``; only Q's upper triangle is meaningful.
+    def scaled_parts(self) -> tuple[np.ndarray, float, np.ndarray, np.ndarray, float]:
+        """``(Q, c, U, s, d)`` with ``P = c (Q + U diag(s) U^T + d I)``.
 
-        Q is the head's own (column-major) storage: read it, never write it.
+        Only Q's upper triangle is meaningful. Q and U are the head's own storage:
+        read them, never write them.
         """
-        return self._Q, self._c
+        r = self._r
+        return self._Q, self._c, self._U[:, :r], self._s[:r], self._d
 
     @property
     def trace(self) -> float:
         """trace(P), in O(k)."""
-        return float(self._c * np.trace(self._Q))
+        r = self._r
+        low = float(np.sum(self._s[:r] * np.einsum("ij,ij->j", self._U[:, :r], self._U[:, :r])))
+        return float(self._c * (np.trace(self._Q) + low + self.k * self._d))
 
     @property
     def bounds(self) -> tuple[float, float] | None:
@@ -236,11 +259,20 @@ class RLSHead:
         """Score ``x^T w`` of one feature vector."""
         return float(self._vec(x) @ self.w)
 
+    def _qx(self, v: np.ndarray) -> np.ndarray:
+        """``(Q + U S U^T + d I) v``: one dsymv and O(k) for the waiting terms."""
+        u = blas.dsymv(1.0, self._Q, v, lower=0)
+        if self._r:
+            U = self._U[:, : self._r]
+            u += U @ (self._s[: self._r] * (v @ U))
+        if self._d:
+            u += self._d * v
+        return u
+
     def uncertainty(self, x: np.ndarray) -> float:
         """``sigma2 * x^T P x`` of one feature vector (one dsymv)."""
         v = self._vec(x)
-        u = blas.dsymv(1.0, self._Q, v, lower=0)
-        return float(self.sigma2 * self._c * (v @ u))
+        return float(self.sigma2 * self._c * (v @ self._qx(v)))
 
     def predict_many(self, X: np.ndarray) -> np.ndarray:
         """Scores of a (n, k) batch."""
@@ -258,6 +290,11 @@ class RLSHead:
             return np.zeros(0)
         Xt = np.asfortranarray(X.T)  # a view when X is C-ordered
         QXt = blas.dsymm(1.0, self._Q, Xt, side=0, lower=0)  # (k, n) = Q X^T
+        if self._r:
+            U = self._U[:, : self._r]
+            QXt += U @ (self._s[: self._r, None] * (U.T @ Xt))
+        if self._d:
+            QXt += self._d * Xt
         return (self.sigma2 * self._c) * np.einsum("ij,ij->j", QXt, Xt)
 
     def __deepcopy__(self, memo: dict) -> RLSHead:
@@ -265,7 +302,7 @@ class RLSHead:
         new = object.__new__(RLSHead)
         memo[id(self)] = new
         for name, value in self.__dict__.items():
-            if name == "_Q":
+            if name in ("_Q", "_U"):  # column-major, as BLAS reads them
                 value = np.array(value, order="F")
             elif name == "_P_full":
                 value = None
@@ -290,21 +327,23 @@ class RLSHead:
         y = float(y)
         if not (np.isfinite(y) and np.all(np.isfinite(v))):
             raise ValueError("update needs finite features and target")
-        Q, c, lam = self._Q, self._c, self.lam
+        c, lam = self._c, self.lam
         self._P_full = None
-        u = blas.dsymv(1.0, Q, v, lower=0)  # Q x; P x = c u
+        u = self._qx(v)  # P x = c u
         den = lam + c * float(v @ u)
         e = y - float(v @ self.w)
         self.w += (c * e / den) * u
-        # P - P x x^T P / den = c (Q - (c / den) u u^T); then / lam and the pull.
-        blas.dsyr(-c / den, u, lower=0, a=Q, overwrite_a=1)
+        # P - P x x^T P / den = c (Q - (c / den) u u^T): the downdate waits in U.
+        self._U[:, self._r] = u
+        self._s[self._r] = -c / den
+        self._r += 1
         eta = self.eta
         Q_scale = c  # P x = c u with the c before this update
         c *= (1.0 - eta) / lam
-        if eta > 0.0:
-            # A fresh diagonal view each time (a stored one would not survive a copy).
-            np.einsum("ii->i", Q)[:] += eta * self.p0 / c
+        self._d += eta * self.p0 / c  # the pull: P += eta p0 I
         self._c = c
+        if self._r == _DEFER:
+            self._apply_waiting()
         if not _FOLD_LO <= c <= _FOLD_HI:
             self._fold()
         r = y - float(v @ self.w)
@@ -312,8 +351,26 @@ class RLSHead:
         self.n_updates += 1
         return RankOneChange(Q_scale * u, den, (1.0 - eta) / lam, eta * self.p0)
 
+    def _apply_waiting(self) -> None:
+        """Apply the waiting downdates and pull to Q (one dsyrk, one diagonal pass)."""
+        r = self._r
+        if r:
+            s = self._s[:r]
+            for sign in (-1.0, 1.0):
+                pick = np.flatnonzero(s * sign > 0)
+                if pick.size:
+                    V = np.asfortranarray(self._U[:, pick] * np.sqrt(np.abs(s[pick])))
+                    blas.dsyrk(sign, V, beta=1.0, c=self._Q, trans=0, lower=0, overwrite_c=1)
+            self._r = 0
+        if self._d:
+            # A fresh diagonal view each time (a stored one would not survive a copy).
+            np.einsum("ii->i", self._Q)[:] += self._d
+            self._d = 0.0
+
     def _fold(self) -> None:
-        """Multiply c into Q (rare: when c leaves [1e-8, 1e8], or before saving)."""
+        """Apply what waits and multiply c into Q (rare: when c leaves [1e-8, 1e8],
+        or before saving)."""
+        self._apply_waiting()
         if self._c != 1.0:
             self._Q *= self._c
             self._c = 1.0

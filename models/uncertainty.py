@@ -163,8 +163,7 @@ class StreamingUncertainty:
         """Factor the head's current P in the counted (or given) order."""
         if self._counts.any():
             self._perm = np.argsort(-self._counts, kind="stable").astype(np.int64)
-        Q, c = self.head.scaled_triangle()
-        _cholesky_packed(Q, float(c), self._perm, self._offs, self._R)
+        _cholesky_packed(self.head.scaled_parts(), self._perm, self._offs, self._R)
         self._alpha, self._gamma, self._r = 1.0, 0.0, 0
         self._mode = _FAST
         self._since_factor = 0
@@ -319,14 +318,18 @@ class StreamingUncertainty:
 _BLOCKS = 8
 
 
-def _cholesky_packed(Q: np.ndarray, c: float, perm: np.ndarray, offs: np.ndarray, out: np.ndarray):
-    """Upper Cholesky factor of ``P[perm][:, perm]`` (``P = c Q``) into packed float32.
+def _cholesky_packed(parts: tuple, perm: np.ndarray, offs: np.ndarray, out: np.ndarray) -> None:
+    """Upper Cholesky factor of ``P[perm][:, perm]`` into packed float32, where
+    ``P = c (Q + U diag(s) U^T + d I)`` (:meth:`models.rls.RLSHead.scaled_parts`).
 
     Blocked and right-looking, so that each finished block row goes to ``out`` and
     its float64 storage is released: the work space starts at about 9/16 of a full
     k x k float64 matrix and shrinks (the online process stays within its memory
     budget), while every operation is a level-3 BLAS/LAPACK call.
     """
+    Q, c, U, s, d = parts
+    c = float(c)
+    Us = np.ascontiguousarray(U[perm])  # waiting terms, rows in the factor's order
     k = perm.shape[0]
     edges = np.linspace(0, k, min(_BLOCKS, k) + 1).astype(np.int64)
     n = edges.size - 1
@@ -335,6 +338,11 @@ def _cholesky_packed(Q: np.ndarray, c: float, perm: np.ndarray, offs: np.ndarray
         for j in range(i, n):
             blk = np.empty((edges[i + 1] - edges[i], edges[j + 1] - edges[j]), order="F")
             _gather_block(Q, c, perm, edges[i], edges[j], blk)
+            if Us.shape[1]:
+                a, b = Us[edges[i] : edges[i + 1]], Us[edges[j] : edges[j + 1]]
+                blk += c * ((a * s) @ b.T)
+            if i == j and d:
+                np.einsum("ii->i", blk)[:] += c * d
             S[i, j] = blk
     for i in range(n):
         Rii, info = lapack.dpotrf(S[i, i], lower=0, clean=0, overwrite_a=1)

@@ -211,3 +211,24 @@ def test_bad_arguments():
     with pytest.raises(ValueError, match="finite"):
         h.update(np.array([np.nan, 0.0]), 1.0)
     assert h.n_updates == 0
+
+
+def test_waiting_downdates_are_read_exactly_and_reading_changes_nothing():
+    # Downdates wait in U and are applied to Q every eighth update (module notes):
+    # every read must include them, and reading must not change what follows.
+    rng = np.random.default_rng(7)
+    k = 12
+    a = RLSHead.from_prior(k, lam=0.97, p0=2.0, kappa=10.0)
+    b = a.copy()
+    X = rng.normal(size=(21, k))
+    for i, x in enumerate(X):
+        a.update(x, 0.3 * i)
+        b.update(x, 0.3 * i)
+        P = np.asarray(a.P)  # only a is read
+        assert a.uncertainty(x) == pytest.approx(a.sigma2 * x @ P @ x, rel=1e-12)
+        want = a.sigma2 * np.einsum("ij,jk,ik->i", X, P, X)
+        np.testing.assert_allclose(a.uncertainty_many(X), want, rtol=1e-12)
+        assert a.trace == pytest.approx(np.trace(P), rel=1e-12)
+    assert a._r == 21 % 8  # five downdates still wait at the end
+    assert a.w.tobytes() == b.w.tobytes()
+    assert np.asarray(a.P).tobytes() == np.asarray(b.P).tobytes()
