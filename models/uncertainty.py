@@ -20,8 +20,9 @@ module turns that into a smaller read, exactly up to float32 rounding of a facto
       P = alpha P_f + gamma I + sum_i beta_i h_i h_i^T
 
   and ``x^T P x = alpha ||z||^2 + gamma ||x||^2 + sum_i beta_i (h_i^T x)^2``. Up to
-  ``max_pending`` terms are kept; then P is factored again (``dpotrf``, O(k^3 / 3):
-  about 0.1 s at k = 2,027), at most once every ``min_gap`` steps. If more
+  ``max_pending`` terms are kept; then P is factored again (a blocked Cholesky whose
+  float64 work space starts at 9/16 of P and shrinks; O(k^3 / 3), about 0.1 s at
+  k = 2,027), at most once every ``min_gap`` steps. If more
   updates arrive in between, the exact dense formula (float64, the head's own
   :meth:`~models.rls.RLSHead.uncertainty`) is used until the next factorisation.
 - **Order.** The first factorisation uses the order given (the detector puts the
