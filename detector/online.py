@@ -288,9 +288,9 @@ class OnlineDetector:
         layout = getattr(self.student, "layout", None)
         if layout is None or layout.n_features != k:
             return np.arange(k)
+        # The layout is [MiniRocket | level block | constant].
         level = np.arange(layout.level_start, layout.constant_index)
-        rest = np.setdiff1d(np.arange(k), np.r_[level, layout.constant_index])
-        return np.r_[level, rest, layout.constant_index].astype(np.int64)
+        return np.r_[level, np.arange(layout.level_start), layout.constant_index].astype(np.int64)
 
     def _accepts(self) -> bool:
         if self.operator is None:

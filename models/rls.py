@@ -338,7 +338,7 @@ class RLSHead:
         self._s[self._r] = -c / den
         self._r += 1
         eta = self.eta
-        Q_scale = c  # P x = c u with the c before this update
+        c_before = c  # P x = c u with the c before this update
         c *= (1.0 - eta) / lam
         self._d += eta * self.p0 / c  # the pull: P += eta p0 I
         self._c = c
@@ -349,18 +349,15 @@ class RLSHead:
         r = y - float(v @ self.w)
         self.sigma2 = self.beta * self.sigma2 + (1.0 - self.beta) * r * r
         self.n_updates += 1
-        return RankOneChange(Q_scale * u, den, (1.0 - eta) / lam, eta * self.p0)
+        return RankOneChange(c_before * u, den, (1.0 - eta) / lam, eta * self.p0)
 
     def _apply_waiting(self) -> None:
         """Apply the waiting downdates and pull to Q (one dsyrk, one diagonal pass)."""
         r = self._r
         if r:
-            s = self._s[:r]
-            for sign in (-1.0, 1.0):
-                pick = np.flatnonzero(s * sign > 0)
-                if pick.size:
-                    V = np.asfortranarray(self._U[:, pick] * np.sqrt(np.abs(s[pick])))
-                    blas.dsyrk(sign, V, beta=1.0, c=self._Q, trans=0, lower=0, overwrite_c=1)
+            # Every weight is -c / den < 0 (den = lam + x^T P x > 0): Q -= V V^T.
+            V = np.asfortranarray(self._U[:, :r] * np.sqrt(-self._s[:r]))
+            blas.dsyrk(-1.0, V, beta=1.0, c=self._Q, trans=0, lower=0, overwrite_c=1)
             self._r = 0
         if self._d:
             # A fresh diagonal view each time (a stored one would not survive a copy).
