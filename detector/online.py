@@ -179,6 +179,7 @@ class OnlineDetector:
         self._pend_step = np.full(cap, -1, dtype=np.int64)
         self._pend_x: np.ndarray | None = None  # (cap, F), allocated at the first ask
         self._unc: StreamingUncertainty | None = None  # built at the first scored step
+        self._last_change: Any = None  # how the last answer moved P (RankOneChange)
         self.stats = {
             "scored": 0,
             "queries": 0,
@@ -332,6 +333,7 @@ class OnlineDetector:
         if not np.isfinite(y):
             raise ValueError(f"answer {value} maps to a non-finite target {y}")
         change = self.head.update(self._pend_x[slot], y)
+        self._last_change = change
         if self._unc is not None and self._unc.head is self.head:
             self._unc.on_update(change)
         self._pend_step[slot] = -1
@@ -456,8 +458,8 @@ class OnlineDetector:
         """Scored rows of one block: decisions, questions and immediate answers.
 
         The block's ``G = X P`` (transposed: ``GT = P X^T``) is computed once; after an
-        immediate answer the head's update ``P' = a (P - P x x^T P / den) + b I``
-        (a = (1 - eta) / lam, b = eta p0, den = lam + x^T P x: :mod:`models.rls`) is
+        immediate answer the head's update ``P' = f (P - h h^T / den) + b I`` (the
+        :class:`models.rls.RankOneChange` the update returns, any variant) is
         applied to the rest of the block as a rank-one correction of GT, instead of
         another pass over P. Returns the next step to process and the questions asked.
         """
@@ -466,7 +468,6 @@ class OnlineDetector:
         XT = Xb.T  # (F, n), Fortran order: column j is row j
         GT = self._p_times(XT) if need_u else None
         s = Xb @ np.asarray(head.w, dtype=np.float64)
-        eta = getattr(head, "eta", None)
         n, pos, n_asked = rows.size, 0, 0
         while pos < n:
             if GT is None:
@@ -499,22 +500,26 @@ class OnlineDetector:
             a = op.query(base + r, labels[r])
             if a is None:  # a late answer: its arrival cuts the block (outer loop)
                 return r + 1, n_asked
-            px = None if GT is None else GT[:, j].copy()
-            den = float(head.lam) + float(q[i])
+            self._last_change = None
             a = self._apply(a)
             answer[r] = a.value
+            change = self._last_change
             if pos < n and GT is not None:
-                if eta is None:  # an unknown head: recompute the rest exactly
+                if change is None or not hasattr(change, "f"):
+                    # an unknown head: recompute the rest exactly
                     GT[:, pos:] = self._p_times(XT[:, pos:])
                 else:
-                    fa = (1.0 - float(eta)) / float(head.lam)
-                    fb = float(eta) * float(head.p0)
-                    t = px @ XT[:, pos:]
+                    # P' = f (P - h h^T / den) + b I (models.rls.RankOneChange), applied
+                    # to the rest of the block's P X^T.
+                    h = np.asarray(change.h, dtype=np.float64)
+                    t = h @ XT[:, pos:]
                     rest = GT[:, pos:]
-                    rest -= np.outer(px, t / den)
-                    rest *= fa
-                    if fb:
-                        rest += fb * XT[:, pos:]
+                    if np.isfinite(change.den):
+                        rest -= np.outer(h, t / float(change.den))
+                    if change.f != 1.0:
+                        rest *= float(change.f)
+                    if change.b:
+                        rest += float(change.b) * XT[:, pos:]
             if pos < n:
                 s[pos:] = Xb[pos:] @ np.asarray(head.w, dtype=np.float64)
         return end, n_asked

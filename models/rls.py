@@ -32,9 +32,34 @@ that ``kappa * p0`` is the fixed point of the growth, hence, whenever the initia
 
 so P stays symmetric positive definite with condition number at most
 ``(kappa - lam) / (1 - lam)`` (about 900 at the defaults) and trace at most
-``k * kappa * p0``. Directions that updates excite keep a small P (familiar
-windows stay certain); the others rise towards ``kappa * p0`` (novel windows stay
-uncertain). ``kappa=None`` disables the remedy (plain RLS, eta = 0).
+``k * kappa * p0``. Directions that updates excite keep a small P; the others rise
+towards ``kappa * p0``. The price: every update adds ``eta * p0 * I`` to P, so the
+uncertainty of a *familiar* window (one the training data made certain) rises with
+each answer too, whatever direction the answer was about.
+
+Three variants of the forgetting, one option (``variant``):
+
+``paper``
+    plain RLS with forgetting factor lam, exactly the equations above (eta = 0):
+    every direction of P grows by 1/lam per update, so P is unbounded over an
+    unbounded number of updates.
+``bounded``
+    the pull towards the prior above (``kappa``).
+``directional``
+    forgetting only along the direction the update excites (Bittanti, Bolzern and
+    Campi, "Convergence and exponential convergence of identification algorithms
+    with directional forgetting factor", Automatica 1990). With ``s = x^T P x``::
+
+        eps = lam - (1 - lam) / s
+        w   = w + P x e / (lam (1 + s))
+        P   = P - P x x^T P / (1 / eps + s)
+
+    P changes only along ``P x``: a window P-orthogonal to every answered one keeps
+    its uncertainty exactly, directions the data never excited never grow, and P
+    stays positive definite (``1 + eps s = lam (1 + s) > 0``). Along a direction
+    answered again and again ``s`` tends to ``(1 - lam) / lam``, from either side,
+    which is how it forgets: information along ``x`` beyond that level is
+    discounted, and the direction grows back to that level when it had less.
 
 Cost. ``P`` is kept as ``c * (Q + U S U^T + d I)``: only the upper triangle of ``Q``
 is stored and read; the update's rank-one downdates wait as columns of ``U``
@@ -62,7 +87,10 @@ from typing import NamedTuple
 import numpy as np
 from scipy.linalg import blas
 
-__all__ = ["RLSHead", "RankOneChange", "rls_update_numpy"]
+__all__ = ["VARIANTS", "RLSHead", "RankOneChange", "rls_update_numpy"]
+
+#: the forgetting variants (module notes), in the order of their code in ``rls.scalars``
+VARIANTS = ("paper", "bounded", "directional")
 
 _FOLD_LO, _FOLD_HI = 1e-8, 1e8
 _DEFER = 8  # rank-one downdates kept aside before one rank-8 update of Q
@@ -111,7 +139,11 @@ class RLSHead:
     p0 : float, optional
         Prior variance for the remedy; default the largest diagonal entry of ``P``.
     kappa : float or None
-        Growth bound of the remedy (> 1); None disables it.
+        Growth bound of the ``bounded`` remedy (> 1); None disables it.
+    variant : str, optional
+        ``paper``, ``bounded`` or ``directional`` (module notes); by default
+        ``bounded`` when ``kappa`` is given, else ``paper``. ``kappa`` is ignored
+        (set to None) unless the variant is ``bounded``.
     """
 
     def __init__(
@@ -124,6 +156,7 @@ class RLSHead:
         *,
         p0: float | None = None,
         kappa: float | None = 10.0,
+        variant: str | None = None,
         _take: bool = False,
     ):
         w = np.array(w, dtype=np.float64).reshape(-1)
@@ -139,6 +172,14 @@ class RLSHead:
             raise ValueError(f"beta must lie in [0, 1), got {beta}")
         if not (np.isfinite(sigma2) and sigma2 >= 0.0):
             raise ValueError(f"sigma2 must be finite and >= 0, got {sigma2}")
+        if variant is None:
+            variant = "paper" if kappa is None else "bounded"
+        if variant not in VARIANTS:
+            raise ValueError(f"unknown RLS variant {variant!r} (expected one of {VARIANTS})")
+        if variant != "bounded":
+            kappa = None
+        elif kappa is None:
+            raise ValueError("the bounded RLS variant needs kappa > 1")
         if kappa is not None and not kappa > 1.0:
             raise ValueError(f"kappa must be > 1 (or None), got {kappa}")
         p0 = float(np.max(np.diag(P))) if p0 is None else float(p0)
@@ -164,6 +205,7 @@ class RLSHead:
         self.sigma2 = float(sigma2)
         self.p0 = p0
         self.kappa = None if kappa is None else float(kappa)
+        self.variant = variant
         self.n_updates = 0
         self._P_full: np.ndarray | None = None
 
@@ -177,11 +219,40 @@ class RLSHead:
         sigma2: float = 1.0,
         beta: float = 0.99,
         kappa: float | None = 10.0,
+        variant: str | None = None,
     ) -> RLSHead:
         """A head knowing nothing yet: ``w = 0``, ``P = p0 * I``."""
         if int(k) != k or k < 1:
             raise ValueError(f"k must be an integer >= 1, got {k}")
-        return cls(np.zeros(int(k)), p0 * np.eye(int(k)), lam, sigma2, beta, p0=p0, kappa=kappa)
+        return cls(
+            np.zeros(int(k)),
+            p0 * np.eye(int(k)),
+            lam,
+            sigma2,
+            beta,
+            p0=p0,
+            kappa=kappa,
+            variant=variant,
+        )
+
+    def with_variant(self, variant: str, kappa: float = 10.0) -> RLSHead:
+        """An independent copy of this head that forgets by ``variant`` from now on.
+
+        Same w, P, sigma2 and counters; ``kappa`` is used by ``bounded`` only.
+        """
+        self._fold()
+        new = RLSHead(
+            self.w,
+            _symmetric_copy(self._Q),
+            self.lam,
+            self.sigma2,
+            self.beta,
+            p0=self.p0,
+            kappa=kappa if variant == "bounded" else None,
+            variant=variant,
+        )
+        new.n_updates = self.n_updates
+        return new
 
     # ------------------------------------------------------------------ properties
     @property
@@ -245,8 +316,9 @@ class RLSHead:
 
     @property
     def is_bounded(self) -> bool:
-        """Whether the bounded-forgetting remedy is on."""
-        return self.kappa is not None
+        """Whether P stays bounded however many updates come (``bounded`` and
+        ``directional``; plain ``paper`` RLS grows without bound)."""
+        return self.variant != "paper"
 
     # ------------------------------------------------------------------ inference
     def _vec(self, x: np.ndarray) -> np.ndarray:
@@ -330,17 +402,28 @@ class RLSHead:
         c, lam = self._c, self.lam
         self._P_full = None
         u = self._qx(v)  # P x = c u
-        den = lam + c * float(v @ u)
+        sx = c * float(v @ u)  # x^T P x
         e = y - float(v @ self.w)
-        self.w += (c * e / den) * u
-        # P - P x x^T P / den = c (Q - (c / den) u u^T): the downdate waits in U.
-        self._U[:, self._r] = u
-        self._s[self._r] = -c / den
-        self._r += 1
-        eta = self.eta
         c_before = c  # P x = c u with the c before this update
-        c *= (1.0 - eta) / lam
-        self._d += eta * self.p0 / c  # the pull: P += eta p0 I
+        if self.variant == "directional":
+            eps = lam - (1.0 - lam) / sx if sx > 0.0 else lam
+            self.w += (c * e / (lam * (1.0 + sx))) * u
+            # P - eps P x x^T P / (1 + eps s); 1 + eps s = lam (1 + s) > 0.
+            den = (1.0 + eps * sx) / eps if eps != 0.0 else np.inf
+            f, b = 1.0, 0.0
+        else:
+            den = lam + sx
+            self.w += (c * e / den) * u
+            eta = self.eta
+            f, b = (1.0 - eta) / lam, eta * self.p0
+        if np.isfinite(den):
+            # P - P x x^T P / den = c (Q - (c / den) u u^T): the rank-one term waits in U.
+            self._U[:, self._r] = u
+            self._s[self._r] = -c / den
+            self._r += 1
+        c *= f
+        if b:
+            self._d += b / c  # the pull: P += eta p0 I
         self._c = c
         if self._r == _DEFER:
             self._apply_waiting()
@@ -349,15 +432,19 @@ class RLSHead:
         r = y - float(v @ self.w)
         self.sigma2 = self.beta * self.sigma2 + (1.0 - self.beta) * r * r
         self.n_updates += 1
-        return RankOneChange(c_before * u, den, (1.0 - eta) / lam, eta * self.p0)
+        return RankOneChange(c_before * u, den, f, b)
 
     def _apply_waiting(self) -> None:
         """Apply the waiting downdates and pull to Q (one dsyrk, one diagonal pass)."""
         r = self._r
         if r:
-            # Every weight is -c / den < 0 (den = lam + x^T P x > 0): Q -= V V^T.
-            V = np.asfortranarray(self._U[:, :r] * np.sqrt(-self._s[:r]))
-            blas.dsyrk(-1.0, V, beta=1.0, c=self._Q, trans=0, lower=0, overwrite_c=1)
+            # Weights -c / den: negative for the paper and bounded variants (den =
+            # lam + x^T P x > 0), either sign for the directional one. Q += sign V V^T.
+            sv = self._s[:r]
+            for sign, m in ((-1.0, sv < 0), (1.0, sv > 0)):
+                if m.any():
+                    V = np.asfortranarray(self._U[:, :r][:, m] * np.sqrt(np.abs(sv[m])))
+                    blas.dsyrk(sign, V, beta=1.0, c=self._Q, trans=0, lower=0, overwrite_c=1)
             self._r = 0
         if self._d:
             # A fresh diagonal view each time (a stored one would not survive a copy).
@@ -391,6 +478,7 @@ class RLSHead:
                     self.p0,
                     np.nan if self.kappa is None else self.kappa,
                     float(self.n_updates),
+                    float(VARIANTS.index(self.variant)),
                 ],
                 dtype=np.float64,
             ),
@@ -417,15 +505,21 @@ class RLSHead:
         w = np.asarray(arrays[prefix + "w"])
         P = np.asarray(arrays[prefix + "P"])
         s = np.asarray(arrays[prefix + "scalars"])
-        if s.shape != (6,):
-            raise ValueError(f"array {prefix + 'scalars'!r} must hold 6 values")
+        if s.shape not in ((6,), (7,)):
+            raise ValueError(f"array {prefix + 'scalars'!r} must hold 7 values")
         if P.shape != (w.shape[0], w.shape[0]):
             raise ValueError(
                 f"array {prefix + 'P'!r} has shape {P.shape}, expected {(w.shape[0],) * 2}"
             )
-        lam, sigma2, beta, p0, kappa, n = (float(v) for v in s)
+        lam, sigma2, beta, p0, kappa, n = (float(v) for v in s[:6])
         kappa_ = None if np.isnan(kappa) else kappa
-        head = RLSHead(w, P, lam, sigma2, beta, p0=p0, kappa=kappa_, _take=take)
+        # Six values: a head saved before the variants existed (kappa decides).
+        code = s[6] if s.shape == (7,) else (0.0 if kappa_ is None else 1.0)
+        if code not in (0.0, 1.0, 2.0):
+            raise ValueError(f"array {prefix + 'scalars'!r}: unknown RLS variant code {code}")
+        head = RLSHead(
+            w, P, lam, sigma2, beta, p0=p0, kappa=kappa_, variant=VARIANTS[int(code)], _take=take
+        )
         head.n_updates = int(n)
         if isinstance(owner, RLSHead):
             owner.__dict__.update(head.__dict__)

@@ -263,14 +263,22 @@ def test_late_answers_apply_to_the_queried_features_and_budget_stops_asking(stud
         ("none", "oracle", {}),
     ],
 )
-def test_replay_equals_the_per_sample_loop(student_file, strategy, operator, kw) -> None:
+@pytest.mark.parametrize("variant", ["bounded", "paper", "directional"])
+def test_replay_equals_the_per_sample_loop(student_file, strategy, operator, kw, variant) -> None:
+    if variant != "bounded" and (strategy, operator) not in {
+        ("uncertainty", "oracle"),
+        ("uncertainty", "late"),
+    }:
+        pytest.skip("the other variants are checked on the two asking uncertainty cases")
     x, label = make_series(8, 1500)
     ref_u = run_loop(OnlineDetector(Student.load(student_file), "none"), x, None)["uncertainty"]
     tau = float(np.nanquantile(ref_u, 0.9))
 
     def make() -> OnlineDetector:
         op = make_operator(operator, seed=11, sample_rate_hz=50.0, **kw)
-        return OnlineDetector(Student.load(student_file), strategy, op, tau=tau, p=0.05, seed=5)
+        st = Student.load(student_file)
+        st.head = st.head.with_variant(variant)
+        return OnlineDetector(st, strategy, op, tau=tau, p=0.05, seed=5)
 
     loop_det = make()
     loop = run_loop(loop_det, x, label)
@@ -283,7 +291,7 @@ def test_replay_equals_the_per_sample_loop(student_file, strategy, operator, kw)
     # loop: float32 factor of P (models/uncertainty.py); replay: dense float64
     assert np.allclose(fast.uncertainty, loop["uncertainty"], rtol=1e-5, atol=1e-15, equal_nan=True)
     a, b = head_arrays(loop_det), head_arrays(fast_det)
-    assert all(np.array_equal(a[k], b[k]) for k in a)  # the same updates, bit for bit
+    assert all(np.array_equal(a[k], b[k], equal_nan=True) for k in a)  # the same updates, bit for bit
     assert fast.stats == loop_det.stats and fast_det.step_index == loop_det.step_index
     if strategy != "none":
         assert fast.interventions > 5
@@ -295,8 +303,9 @@ def test_replay_equals_the_per_sample_loop(student_file, strategy, operator, kw)
         assert np.array_equal(lean.answer, loop["answer"], equal_nan=True)
         assert np.allclose(lean.score, loop["score"], rtol=1e-9, atol=1e-12, equal_nan=True)
         c = head_arrays(lean_det)
-        assert all(np.array_equal(a[k], c[k]) for k in a)
-    if operator == "oracle" and strategy != "none":
+        assert all(np.array_equal(a[k], c[k], equal_nan=True) for k in a)
+    if operator == "oracle" and strategy != "none" and variant != "paper":
+        # (plain RLS inflates every direction by 1 / lam per answer: it may ask on)
         assert fast.interventions < (len(x) - L) / 2  # frozen stretches: blocks were used
 
 
@@ -324,7 +333,7 @@ def test_replay_samples_continues_the_stream_like_steps(student_file) -> None:
     assert np.array_equal(asked, loop["asked"]) and asked.sum() > 10
     assert np.allclose(score, loop["score"], rtol=1e-9, atol=1e-12, equal_nan=True)
     a, b = head_arrays(loop_det), head_arrays(mixed)
-    assert all(np.array_equal(a[k], b[k]) for k in a)
+    assert all(np.array_equal(a[k], b[k], equal_nan=True) for k in a)
     assert mixed.step_index == loop_det.step_index == len(x)
     # the sample state moved on too: the next step scores the same
     nxt = np.array([0.3, -0.2, 0.1])
@@ -372,7 +381,7 @@ def test_state_round_trip_continues_bit_for_bit(student_file, operator) -> None:
     assert np.array_equal(rest["asked"], ref["asked"])
     assert ref["asked"].sum() > 5 and np.isfinite(ref["answer"]).sum() > 5
     a, b = head_arrays(full), head_arrays(second)
-    assert all(np.array_equal(a[k], b[k]) for k in a)
+    assert all(np.array_equal(a[k], b[k], equal_nan=True) for k in a)
     assert second.stats == full.stats
 
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from models.rls import RLSHead, rls_update_numpy
+from models.rls import VARIANTS, RLSHead, rls_update_numpy
 
 
 def _ewls(X, y, lam, w0, P0):
@@ -232,3 +232,93 @@ def test_waiting_downdates_are_read_exactly_and_reading_changes_nothing():
     assert a._r == 21 % 8  # five downdates still wait at the end
     assert a.w.tobytes() == b.w.tobytes()
     assert np.asarray(a.P).tobytes() == np.asarray(b.P).tobytes()
+
+
+def _dense_directional(w, P, x, y, lam):
+    """Bittanti-Bolzern-Campi directional forgetting on a full P (the reference)."""
+    s = float(x @ P @ x)
+    eps = lam - (1.0 - lam) / s
+    Px = P @ x
+    w = w + Px * (y - float(x @ w)) / (lam * (1.0 + s))
+    P = P - eps * np.outer(Px, Px) / (1.0 + eps * s)
+    return w, P
+
+
+def test_directional_variant_matches_the_dense_equations():
+    rng = np.random.default_rng(3)
+    k, lam = 10, 0.97
+    A = rng.normal(size=(k, k))
+    P0 = A @ A.T / k + 0.1 * np.eye(k)
+    h = RLSHead(np.zeros(k), P0, lam, 1.0, 0.9, variant="directional")
+    w, P = np.zeros(k), P0.copy()
+    for _ in range(60):  # more than _DEFER: waiting terms of both signs are applied
+        x = rng.normal(size=k) * (rng.random(k) < 0.4)
+        x[0] += 1.0
+        y = float(rng.normal())
+        w, P = _dense_directional(w, P, x, y, lam)
+        h.update(x, y)
+    assert np.allclose(h.P, P, rtol=1e-10, atol=1e-12)
+    assert np.allclose(h.w, w, rtol=1e-10, atol=1e-12)
+    assert np.linalg.eigvalsh(h.P).min() > 0
+
+
+def test_directional_variant_leaves_p_orthogonal_windows_alone_the_others_raise_them():
+    rng = np.random.default_rng(4)
+    k = 8
+    # directions 5..7 were made certain by training (small P), the rest sit at the prior
+    P0 = np.diag([1.0] * 5 + [1e-3] * 3)
+    base = {v: RLSHead(np.zeros(k), P0, 0.99, 1.0, 0.9, p0=1.0, variant=v) for v in VARIANTS}
+    x = np.zeros(k)
+    x[:3] = rng.normal(size=3)  # the answered window
+    familiar = np.zeros(k)
+    familiar[5:] = rng.normal(size=3)  # P-orthogonal to it (P is diagonal)
+    before = {v: float(familiar @ h.P @ familiar) for v, h in base.items()}
+    for h in base.values():
+        for _ in range(20):
+            h.update(x, 1.0)
+    after = {v: float(familiar @ h.P @ familiar) for v, h in base.items()}
+    assert after["directional"] == pytest.approx(before["directional"], rel=1e-12)
+    assert after["bounded"] > 1.5 * before["bounded"]  # the pull adds to every direction
+    assert after["paper"] > 1.15 * before["paper"]  # 1 / lam per update everywhere
+    # along the answered direction it settles at (1 - lam) / lam, whichever side
+    for _ in range(2000):
+        base["directional"].update(x, 1.0)
+    s = float(x @ base["directional"].P @ x)
+    assert s == pytest.approx(0.01 / 0.99, rel=1e-6)
+
+
+def test_directional_variant_stays_bounded_without_excitation():
+    rng = np.random.default_rng(5)
+    k = 20
+    h = RLSHead.from_prior(k, lam=0.95, p0=1.0, variant="directional")
+    # features that only ever excite 3 of 20 directions: plain RLS would grow 1/lam^n
+    for _ in range(3000):
+        x = np.zeros(k)
+        x[:3] = rng.normal(size=3)
+        h.update(x, float(rng.normal()))
+    ev = np.linalg.eigvalsh(h.P)
+    assert ev.min() > 0 and ev.max() <= 1.0 + 1e-9  # unexcited directions never grow
+    paper = RLSHead.from_prior(k, lam=0.95, p0=1.0, variant="paper")
+    for _ in range(300):
+        x = np.zeros(k)
+        x[:3] = rng.normal(size=3)
+        paper.update(x, 0.0)
+    assert np.linalg.eigvalsh(paper.P).max() > 1e5  # what the bounded variants prevent
+
+
+def test_variants_round_trip_and_refuse_unknown():
+    for v in VARIANTS:
+        h = RLSHead.from_prior(4, variant=v)
+        h.update(np.ones(4), 1.0)
+        g = RLSHead.from_arrays(h.to_arrays())
+        assert g.variant == v and np.array_equal(g.P, h.P)
+        assert g.is_bounded == (v != "paper")
+    old = RLSHead.from_prior(4, kappa=None).to_arrays()
+    old["rls.scalars"] = old["rls.scalars"][:6]  # a head saved before the variants
+    assert RLSHead.from_arrays(old).variant == "paper"
+    with pytest.raises(ValueError, match="unknown RLS variant"):
+        RLSHead.from_prior(4, variant="magic")
+    bad = RLSHead.from_prior(4).to_arrays()
+    bad["rls.scalars"][6] = 7.0
+    with pytest.raises(ValueError, match="variant code"):
+        RLSHead.from_arrays(bad)
