@@ -254,22 +254,21 @@ def test_late_answers_apply_to_the_queried_features_and_budget_stops_asking(stud
 
 
 @pytest.mark.parametrize(
-    ("strategy", "operator", "kw"),
+    ("strategy", "operator", "kw", "variant"),
     [
-        ("uncertainty", "oracle", {}),
-        ("uncertainty", "noisy", {"flip_prob": 0.3}),
-        ("uncertainty", "late", {"delay_s": 0.2, "budget": 40}),
-        ("random", "oracle", {}),
-        ("none", "oracle", {}),
+        ("uncertainty", "oracle", {}, "bounded"),
+        ("uncertainty", "noisy", {"flip_prob": 0.3}, "bounded"),
+        ("uncertainty", "late", {"delay_s": 0.2, "budget": 40}, "bounded"),
+        ("random", "oracle", {}, "bounded"),
+        ("none", "oracle", {}, "bounded"),
+        # the other forgetting variants on the two asking uncertainty cases
+        ("uncertainty", "oracle", {}, "paper"),
+        ("uncertainty", "late", {"delay_s": 0.2, "budget": 40}, "paper"),
+        ("uncertainty", "oracle", {}, "directional"),
+        ("uncertainty", "late", {"delay_s": 0.2, "budget": 40}, "directional"),
     ],
 )
-@pytest.mark.parametrize("variant", ["bounded", "paper", "directional"])
 def test_replay_equals_the_per_sample_loop(student_file, strategy, operator, kw, variant) -> None:
-    if variant != "bounded" and (strategy, operator) not in {
-        ("uncertainty", "oracle"),
-        ("uncertainty", "late"),
-    }:
-        pytest.skip("the other variants are checked on the two asking uncertainty cases")
     x, label = make_series(8, 1500)
     ref_u = run_loop(OnlineDetector(Student.load(student_file), "none"), x, None)["uncertainty"]
     tau = float(np.nanquantile(ref_u, 0.9))
