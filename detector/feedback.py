@@ -5,7 +5,12 @@ Three strategies, the paper's comparison (DESIGN.md section 3, steps 6-7):
 - ``none``: the static Student, it never asks, the head never changes;
 - ``uncertainty``: ask when the uncertainty ``sigma^2 x^T P x`` is at least ``tau``
   (the paper's method; ``tau = 0`` asks at every step);
-- ``random``: ask with probability ``p`` at each step (1% in the paper), seeded.
+- ``random``: ask with probability ``p`` at each step (1% in the paper), seeded;
+- ``scheduled``: ask at given scored steps. The evaluation uses it for random
+  feedback at an exact budget (:func:`random_schedule`: ``round(p * n)`` of the ``n``
+  scored steps, drawn without replacement, so "p of the scored steps" is what is
+  answered whatever the operator) and to give a baseline the very steps another
+  strategy asked at.
 
 A strategy is consulted once per *scored* step (a step with features, that is after
 the L-sample warm-up), and only says whether it *wants* to ask; the detector asks
@@ -33,9 +38,11 @@ __all__ = [
     "STRATEGIES",
     "NoFeedback",
     "RandomFeedback",
+    "ScheduledFeedback",
     "Strategy",
     "UncertaintyFeedback",
     "make_strategy",
+    "random_schedule",
 ]
 
 STRATEGIES = ("none", "uncertainty", "random")
@@ -170,6 +177,102 @@ class RandomFeedback(Strategy):
 
     def describe(self) -> dict[str, Any]:
         return {"strategy": self.name, "p": self.p}
+
+
+class ScheduledFeedback(Strategy):
+    """Ask at the scored steps where ``mask`` is True (``mask[i]``: the i-th scored step).
+
+    Examples
+    --------
+    >>> s = ScheduledFeedback([False, True, False, True])
+    >>> s.wants_block(np.zeros(3)).tolist()
+    [False, True, False]
+    >>> s.advance(3); [s.wants(0.0), s.wants(0.0)]
+    [True, False]
+    """
+
+    name = "scheduled"
+
+    def __init__(self, mask: np.ndarray | list[bool]):
+        self.mask = np.asarray(mask, dtype=bool).reshape(-1)
+        self._pos = 0
+
+    def wants(self, uncertainty: float) -> bool:
+        v = bool(self._pos < self.mask.size and self.mask[self._pos])
+        self._pos += 1
+        return v
+
+    def wants_block(self, uncertainty: np.ndarray) -> np.ndarray:
+        out = np.zeros(len(uncertainty), dtype=bool)
+        seg = self.mask[self._pos : self._pos + out.size]
+        out[: seg.size] = seg
+        return out
+
+    def advance(self, n: int) -> None:
+        self._pos += int(n)
+
+    def get_state(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "pos": self._pos,
+            "n": int(self.mask.size),
+            "at": np.flatnonzero(self.mask).tolist(),
+        }
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        super().set_state(state)
+        mask = np.zeros(int(state["n"]), dtype=bool)
+        mask[np.asarray(state["at"], dtype=np.int64)] = True
+        self.mask, self._pos = mask, int(state["pos"])
+
+    def describe(self) -> dict[str, Any]:
+        return {"strategy": self.name, "asks": int(self.mask.sum())}
+
+
+def random_schedule(
+    scored: np.ndarray, p: float, delay_steps: int, seed: int | np.random.SeedSequence
+) -> np.ndarray:
+    """Mask over the scored steps for random feedback that is answered ``p`` of the time.
+
+    Parameters
+    ----------
+    scored : (T,) bool array
+        The steps that are scored (have features).
+    p : float
+        Share of the scored steps to ask, in [0, 1].
+    delay_steps : int
+        The operator's delay: steps whose answer would arrive after the stream's end
+        are never drawn, so every question asked is answered.
+    seed : int or SeedSequence
+
+    Returns
+    -------
+    (n_scored,) bool array
+        ``round(p * n_scored)`` True entries, drawn without replacement (uniformly
+        among the eligible scored steps); for :class:`ScheduledFeedback`.
+
+    Examples
+    --------
+    >>> m = random_schedule(np.ones(1000, dtype=bool), 0.01, 0, seed=0)
+    >>> int(m.sum()), m.size
+    (10, 1000)
+    """
+    scored = np.asarray(scored, dtype=bool)
+    if not 0.0 <= float(p) <= 1.0:
+        raise ValueError(f"random feedback share p must be in [0, 1], got {p}")
+    T = scored.size
+    idx = np.flatnonzero(scored)
+    eligible = np.flatnonzero(idx + int(delay_steps) < T)
+    n = round(float(p) * idx.size)
+    if n > eligible.size:
+        raise ValueError(
+            f"p = {p} asks {n} questions but only {eligible.size} scored steps can be "
+            "answered before the stream ends"
+        )
+    pick = np.random.default_rng(seed).choice(eligible, size=n, replace=False)
+    mask = np.zeros(idx.size, dtype=bool)
+    mask[pick] = True
+    return mask
 
 
 def make_strategy(

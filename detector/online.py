@@ -47,16 +47,17 @@ step's ground-truth ``label`` and runs the whole exchange itself.
 
 :meth:`OnlineDetector.replay` is the fast path for long streams: it takes the
 features of every step, computed once (the expensive MiniRocket pass, e.g.
-``student.stream_features``), and runs the same protocol block by block: one matrix
-product ``P X^T`` per block of frozen steps instead of one ``P x`` per step, and after
-an answer a rank-one correction of the rest of the block (the RLS update of P is
-rank one plus a scaling and the remedy's identity pull) instead of another pass over
-P. So a tau sweep costs one feature pass, and a replay's cost is the head's own
-updates. It asks at the same steps, applies the same answers and ends in the same
-head state, bit for bit, as the per-sample loop; scores agree to float64 rounding,
-uncertainties to the loop's float32 rounding (tested). A step whose uncertainty lies
-within that rounding of tau could in principle be decided differently by the two
-paths; it never happened in the tests.
+``student.stream_features``), and runs the same protocol block by block. The
+uncertainty needs ``x^T P x``: the replay computes ``x^T P_0 x`` of every row once
+(:func:`quadratic_forms`, shareable between replays from the same head: a tau sweep
+costs one such pass), and after m answers evaluates
+``alpha x^T P_0 x + gamma ||x||^2 + sum_i beta_i (h_i^T x)^2`` (the RLS update of P
+is rank one plus a scaling and an identity term, for every variant), O(m k) per
+row instead of O(k^2). It asks at the same steps, applies the same answers and ends
+in the same head state, bit for bit, as the per-sample loop; scores agree to
+float64 rounding, uncertainties to the loop's float32 rounding (tested). A step
+whose uncertainty lies within that rounding of tau could in principle be decided
+differently by the two paths; it never happened in the tests.
 """
 
 from __future__ import annotations
@@ -73,7 +74,7 @@ from detector.operators import Answer, SimulatedOperator
 from models.preprocess import forward_fill
 from models.uncertainty import StreamingUncertainty
 
-__all__ = ["OnlineDetector", "ReplayResult", "StepResult"]
+__all__ = ["OnlineDetector", "ReplayResult", "StepResult", "quadratic_forms"]
 
 # Replay block sizes: grow while nothing is asked, shrink back after a question.
 _BLOCK_MIN = 16
@@ -179,7 +180,7 @@ class OnlineDetector:
         self._pend_step = np.full(cap, -1, dtype=np.int64)
         self._pend_x: np.ndarray | None = None  # (cap, F), allocated at the first ask
         self._unc: StreamingUncertainty | None = None  # built at the first scored step
-        self._last_change: Any = None  # how the last answer moved P (RankOneChange)
+        self._lowrank: _LowRankQuadratic | None = None  # during a replay only
         self.stats = {
             "scored": 0,
             "queries": 0,
@@ -333,7 +334,8 @@ class OnlineDetector:
         if not np.isfinite(y):
             raise ValueError(f"answer {value} maps to a non-finite target {y}")
         change = self.head.update(self._pend_x[slot], y)
-        self._last_change = change
+        if self._lowrank is not None:
+            self._lowrank.on_update(change)
         if self._unc is not None and self._unc.head is self.head:
             self._unc.on_update(change)
         self._pend_step[slot] = -1
@@ -367,6 +369,7 @@ class OnlineDetector:
         labels: np.ndarray | None = None,
         *,
         with_uncertainty: bool = True,
+        prior_q: np.ndarray | None = None,
     ) -> ReplayResult:
         """Run the protocol over precomputed features of T consecutive steps.
 
@@ -381,6 +384,11 @@ class OnlineDetector:
             False skips the O(k^2)-per-step uncertainty where the strategy does not
             read it (``none``, ``random``): ``uncertainty`` is then all NaN, and a
             static replay costs one ``X w``. Ignored for ``uncertainty`` feedback.
+        prior_q : (T,) array, optional
+            ``x^T P x`` of every row with the head's P at the start of the replay
+            (:func:`quadratic_forms`), to share that O(k^2 T) pass between replays
+            of one stream from the same head (a tau sweep, the RLS variants). It is
+            checked on a few rows; computed here when not given.
 
         Returns
         -------
@@ -414,6 +422,7 @@ class OnlineDetector:
         for a in range(0, T, 4096):  # in chunks: no (T, F) temporary for a long stream
             valid[a : a + 4096] = np.isfinite(X[a : a + 4096]).all(axis=1)
         need_u = bool(with_uncertainty or self.strategy.needs_uncertainty)
+        self._lowrank = _LowRankQuadratic(self.head, X, valid, prior_q) if need_u else None
 
         def apply_due(step_global: int) -> None:
             for a in self.operator.due(step_global):
@@ -435,10 +444,11 @@ class OnlineDetector:
             k_next, n_asked = end, 0
             if rows.size:
                 k_next, n_asked = self._replay_block(
-                    X, rows, labels, base, score, unc, asked, answer, end, need_u
+                    X, rows, labels, base, score, unc, asked, answer, end
                 )
             k = k_next
             block = min(2 * block, _BLOCK_MAX) if n_asked == 0 else max(_BLOCK_MIN, block)
+        self._lowrank = None
         self.step_index = base + T
         return ReplayResult(score, unc, asked, answer, dict(self.stats))
 
@@ -453,27 +463,23 @@ class OnlineDetector:
         asked: np.ndarray,
         answer: np.ndarray,
         end: int,
-        need_u: bool = True,
     ) -> tuple[int, int]:
         """Scored rows of one block: decisions, questions and immediate answers.
 
-        The block's ``G = X P`` (transposed: ``GT = P X^T``) is computed once; after an
-        immediate answer the head's update ``P' = f (P - h h^T / den) + b I`` (the
-        :class:`models.rls.RankOneChange` the update returns, any variant) is
-        applied to the rest of the block as a rank-one correction of GT, instead of
-        another pass over P. Returns the next step to process and the questions asked.
+        ``x^T P x`` of the block comes from :class:`_LowRankQuadratic` (the start's
+        quadratic forms plus the updates since, O(k) per update and row); after an
+        immediate answer the rest of the block is evaluated again with the updated
+        head. Returns the next step to process and the questions asked.
         """
-        head, op = self.head, self.operator
+        head, op, lr = self.head, self.operator, self._lowrank
         Xb = np.ascontiguousarray(X[rows], dtype=np.float64)
-        XT = Xb.T  # (F, n), Fortran order: column j is row j
-        GT = self._p_times(XT) if need_u else None
         s = Xb @ np.asarray(head.w, dtype=np.float64)
         n, pos, n_asked = rows.size, 0, 0
         while pos < n:
-            if GT is None:
+            if lr is None:
                 q = u = np.full(n - pos, np.nan)
             else:
-                q = np.einsum("ij,ij->j", GT[:, pos:], XT[:, pos:])
+                q = lr.quadratic(rows[pos:], Xb[pos:])
                 u = float(head.sigma2) * q
             wants = self.strategy.wants_block(u)
             refusal = op.refusal() if op is not None else None
@@ -500,38 +506,11 @@ class OnlineDetector:
             a = op.query(base + r, labels[r])
             if a is None:  # a late answer: its arrival cuts the block (outer loop)
                 return r + 1, n_asked
-            self._last_change = None
             a = self._apply(a)
             answer[r] = a.value
-            change = self._last_change
-            if pos < n and GT is not None:
-                if change is None or not hasattr(change, "f"):
-                    # an unknown head: recompute the rest exactly
-                    GT[:, pos:] = self._p_times(XT[:, pos:])
-                else:
-                    # P' = f (P - h h^T / den) + b I (models.rls.RankOneChange), applied
-                    # to the rest of the block's P X^T.
-                    h = np.asarray(change.h, dtype=np.float64)
-                    t = h @ XT[:, pos:]
-                    rest = GT[:, pos:]
-                    if np.isfinite(change.den):
-                        rest -= np.outer(h, t / float(change.den))
-                    if change.f != 1.0:
-                        rest *= float(change.f)
-                    if change.b:
-                        rest += float(change.b) * XT[:, pos:]
             if pos < n:
                 s[pos:] = Xb[pos:] @ np.asarray(head.w, dtype=np.float64)
         return end, n_asked
-
-    def _p_times(self, XT: np.ndarray) -> np.ndarray:
-        """``P X^T`` for (F, n) columns with the head's current (full, symmetric) P.
-
-        One full copy of P per block (the head keeps one triangle); a general matrix
-        product on it measured faster here than ``dsymm`` on the triangle.
-        """
-        P = np.asarray(self.head.P, dtype=np.float64)
-        return np.asfortranarray(P @ XT)
 
     def replay_samples(
         self,
@@ -539,6 +518,7 @@ class OnlineDetector:
         labels: np.ndarray | None = None,
         *,
         with_uncertainty: bool = True,
+        prior_q: np.ndarray | None = None,
     ) -> ReplayResult:
         """:meth:`replay` on raw samples that continue this detector's stream.
 
@@ -642,6 +622,90 @@ class OnlineDetector:
             self._unc = StreamingUncertainty.from_state(self.head, arrays, prefix="unc.")
         self.step_index = int(meta["step_index"])
         self.stats = {k: int(v) for k, v in meta["stats"].items()}
+
+
+def quadratic_forms(P: np.ndarray, X: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
+    """``x^T P x`` of every row of ``X`` (NaN where ``valid`` is False), in blocks.
+
+    One O(k^2) pass per row: what a replay would otherwise redo for every tau.
+    """
+    P = np.asarray(P, dtype=np.float64)
+    X = np.asarray(X)
+    T = X.shape[0]
+    if valid is None:
+        valid = np.isfinite(X).all(axis=1)
+    out = np.full(T, np.nan)
+    for a in range(0, T, 2048):
+        m = valid[a : a + 2048]
+        if m.any():
+            Xb = np.asarray(X[a : a + 2048][m], dtype=np.float64)
+            out[a : a + 2048][m] = np.einsum("ij,ij->i", Xb @ P, Xb)
+    return out
+
+
+class _LowRankQuadratic:
+    """``x^T P x`` along a replay, from the start's quadratic forms and the updates.
+
+    Every RLS update moves P to ``f (P - h h^T / den) + b I``
+    (:class:`models.rls.RankOneChange`), so after m of them, exactly::
+
+        P = alpha P_0 + gamma I + sum_i beta_i h_i h_i^T
+
+    and ``x^T P x = alpha q0(x) + gamma ||x||^2 + sum_i beta_i (h_i^T x)^2`` with
+    ``q0(x) = x^T P_0 x`` computed once for the whole stream. A block of n rows then
+    costs O(n m k) instead of O(n k^2). When m reaches ``cap`` the current P becomes
+    the new P_0 (the quadratic forms of the rows not yet replayed are recomputed).
+    """
+
+    def __init__(self, head: Any, X: np.ndarray, valid: np.ndarray, prior_q: np.ndarray | None):
+        self.head, self.X, self.valid = head, X, valid
+        P = np.asarray(head.P, dtype=np.float64)
+        k = P.shape[0]
+        if prior_q is None:
+            self.q0 = quadratic_forms(P, X, valid)
+        else:
+            self.q0 = np.asarray(prior_q, dtype=np.float64)
+            if self.q0.shape != (X.shape[0],):
+                raise ValueError(f"prior_q has shape {self.q0.shape}, expected ({X.shape[0]},)")
+            probe = np.flatnonzero(valid)[:: max(1, int(valid.sum()) // 4)][:4]
+            ref = quadratic_forms(P, X[probe])
+            if not np.allclose(self.q0[probe], ref, rtol=1e-9, atol=1e-300):
+                raise ValueError("prior_q does not hold x^T P x of this head's P")
+        self.cap = max(64, k // 4)
+        self.H = np.zeros((self.cap, k))
+        self.beta = np.zeros(self.cap)
+        self.m = 0
+        self.alpha, self.gamma = 1.0, 0.0
+        self.next_row = 0
+
+    def quadratic(self, rows: np.ndarray, Xb: np.ndarray) -> np.ndarray:
+        """``x^T P x`` of the given rows (their float64 features ``Xb``)."""
+        if rows.size:
+            self.next_row = int(rows[0])
+        q = self.alpha * self.q0[rows]
+        if self.gamma:
+            q += self.gamma * np.einsum("ij,ij->i", Xb, Xb)
+        if self.m:
+            Z = Xb @ self.H[: self.m].T
+            q += (Z * Z) @ self.beta[: self.m]
+        return q
+
+    def on_update(self, change: Any) -> None:
+        """Take in one update of the head."""
+        f, b, den = float(change.f), float(change.b), float(change.den)
+        if self.m == self.cap:  # rebase on the current P (it already holds this update)
+            rest = np.zeros(self.X.shape[0], dtype=bool)
+            rest[self.next_row :] = self.valid[self.next_row :]
+            self.q0 = quadratic_forms(self.head.P, self.X, rest)
+            self.m, self.alpha, self.gamma = 0, 1.0, 0.0
+            return
+        self.alpha *= f
+        self.gamma = f * self.gamma + b
+        self.beta[: self.m] *= f
+        if np.isfinite(den):
+            self.H[self.m] = change.h
+            self.beta[self.m] = -f / den
+            self.m += 1
 
 
 @njit(cache=True)

@@ -2,11 +2,14 @@
 
 An answer is 0 (nominal) or 1 (fault): the recording's label at the queried step.
 
-- ``oracle``: the exact label, at once;
+- ``instant`` (also ``oracle``): the exact label, at once;
 - ``noisy``: the label flipped with probability ``flip_prob`` (one seeded uniform draw
   per answer, in query order);
 - ``late``: the exact label, arriving ``delay_s`` seconds (``round(delay_s * rate)``
-  steps) after the question;
+  steps) after the question. Its queue rule is ``max_pending``: with 1 it answers one
+  question at a time and takes no new one meanwhile (the detector's wish to ask is
+  then refused, not queued: counted as ``refused_pending``); with n it holds up to
+  n questions at once, each answered ``delay_s`` after it was asked;
 - every operator may have a ``budget``: the most answers it will ever give.
 
 How this meets the detector's ``ask`` flag (see :mod:`detector.online`):
@@ -45,7 +48,7 @@ import numpy as np
 
 __all__ = ["OPERATORS", "Answer", "SimulatedOperator", "make_operator"]
 
-OPERATORS = ("oracle", "noisy", "late")
+OPERATORS = ("instant", "oracle", "noisy", "late")
 
 
 @dataclass(frozen=True)
@@ -213,7 +216,7 @@ def make_operator(
 ) -> SimulatedOperator:
     """Build a simulated operator by name: ``oracle``, ``noisy`` (``flip_prob``), ``late``
     (``delay_s``); each with an optional ``budget``."""
-    if name == "oracle":
+    if name in ("oracle", "instant"):
         return SimulatedOperator(name, budget=budget, max_pending=max_pending, seed=seed)
     if name == "noisy":
         return SimulatedOperator(

@@ -5,13 +5,24 @@ Each stage's outputs are cached in ``<cache>/<stage>/<key>/`` (see
 stages it reads and the source code it runs, so a rerun skips what is done and a
 change anywhere upstream rebuilds exactly what depends on it. Stages:
 
-``train-missions``  the nominal training missions (Parquet recordings)
-``test-missions``   the replayed fault missions and their fault-free twins
+``train-missions``  the nominal training and calibration missions (Parquet)
+``fault-missions``  the test scenario's missions and their fault-free twins at one
+                    seed (validation and test seeds alike)
 ``teacher``         one fitted Teacher per kind in ``[teacher] kinds``
-``teacher-scores``  the Teacher's scores of the test and twin streams
+``teacher-scores``  a Teacher's scores of one seed's missions and twins, mission by
+                    mission (and of the calibration missions)
 ``student``         the distilled Student for one Teacher and one n_aug
-``replay``          every method on the replayed stream and on its twin, the tau
-                    sweep, the naive RLS baseline (arrays + metrics)
+``calibration``     tau's reference and the alarm thresholds, from the calibration
+                    missions only
+``validation``      each RLS variant's tau sweep on the validation seeds: the
+                    selection of the variant and of tau
+``seed-replay``     every method on one test seed's stream and its twins
+``ablation``        the static Student of each n_aug on every test seed
+
+The protocol (splits, seams, seeds and intervals, equal budgets) is described in
+:mod:`detector.protocol` and docs/evaluation.md. Only the training missions reach a
+fit, only the calibration missions reach tau and the alarm thresholds, only the
+validation seeds reach a selection; each is recorded in ``results.json``.
 
 Teacher scores of training and augmented recordings are memoised by the content of
 the scored array (``<cache>/scores/<teacher key>/``), so the augmentation ablation,
@@ -33,7 +44,6 @@ from typing import Any
 import numpy as np
 
 from detector.cache import StageCache, atomic_write_bytes, hash_array, source_hash
-from detector.experiment import Stream
 from detector.runconfig import RunConfig
 
 Say = Callable[[str], None]
@@ -99,6 +109,11 @@ class Pipeline:
         self.progress = progress
         self.timer = StageTimer()
         self._src: dict[tuple[str, ...], str] = {}
+        #: which recordings reached which kind of code: "fit", "calibrate", "select",
+        #: "test" (what the protocol test reads)
+        self.access: dict[str, set[str]] = {
+            k: set() for k in ("fit", "calibrate", "select", "test")
+        }
 
     # -- helpers ------------------------------------------------------------------------
     def src(self, *packages: str) -> str:
@@ -115,7 +130,7 @@ class Pipeline:
         t0 = time.perf_counter()
         hit = self.cache.get(stage, key)
         if hit is not None:
-            self.say(f"{label}: cached ({hit})")
+            self.say(f"{label}: cached")
             self.timer.add(label, time.perf_counter() - t0, True)
             return key, hit
         self.say(f"{label} ...")
@@ -126,9 +141,13 @@ class Pipeline:
         self.say(f"{label}: done in {dt:.1f} s")
         return key, self.cache.path(stage, key)
 
+    def _load(self, missions: Missions, use: str) -> list:
+        self.access[use].update(str(p) for p in missions.paths)
+        return missions.load()
+
     # -- missions -----------------------------------------------------------------------
-    def train_missions(self) -> Missions:
-        """The nominal training missions (seeds drawn from the run seed)."""
+    def train_missions(self) -> tuple[Missions, Missions]:
+        """The nominal training missions and the held-out calibration ones."""
         from scenarios.schema import load_scenario
 
         c = self.cfg
@@ -138,48 +157,68 @@ class Pipeline:
                 f"[train] scenario: {c.train.scenario!r} has {len(scen.missions)} missions; "
                 "a training scenario has one (it is repeated with different seeds)"
             )
-        # Training seeds from their own stream, so they never equal a test mission's seed.
-        n_all = c.train.missions + c.train.calibration_missions
-        seeds = [
-            int(s)
-            for s in np.random.SeedSequence([c.run.seed, 1]).generate_state(n_all, dtype=np.uint32)
-        ]
-        inputs = {
-            "scenario": scen.raw,
-            "duration_s": c.train.duration_s,
-            "seeds": seeds,
-            "src": self.src("sim", "scenarios"),
-        }
+        seeds = c.split_seeds()
         names = tuple(f"train-{i:02d}" for i in range(c.train.missions)) + tuple(
             f"calib-{i:02d}" for i in range(c.train.calibration_missions)
         )
+        all_seeds = seeds["train"] + seeds["calibration"]
+        inputs = {
+            "scenario": scen.raw,
+            "duration_s": c.train.duration_s,
+            "seeds": all_seeds,
+            "src": self.src("sim", "scenarios"),
+        }
 
         def build(tmp: Path) -> None:
-            for name, seed in zip(names, seeds, strict=True):
+            for name, seed in zip(names, all_seeds, strict=True):
                 self.say(f"  simulating {name} ({c.train.duration_s:g} s, seed {seed})")
                 scen.simulate(seed, progress=self.progress).write(tmp / f"{name}.parquet")
 
         key, path = self.stage("train-missions", "train + calibration missions", inputs, build)
-        paths = tuple(path / f"{n}.parquet" for n in names)
-        return Missions(key, paths, names, ("",) * len(names))
-
-    def split_train(self, train: Missions) -> tuple[Missions, Missions | None]:
-        """The missions to train on, and the held-out nominal ones that calibrate tau."""
-        n = self.cfg.train.missions
-        fit = Missions(train.key, train.paths[:n], train.names[:n], train.faults[:n])
-        if len(train.paths) == n:
-            return fit, None
-        cal = Missions(train.key + "-cal", train.paths[n:], train.names[n:], train.faults[n:])
+        n = c.train.missions
+        paths = tuple(path / f"{nm}.parquet" for nm in names)
+        fit = Missions(key, paths[:n], names[:n], ("",) * n)
+        cal = Missions(key + "-cal", paths[n:], names[n:], ("",) * (len(names) - n))
         return fit, cal
 
-    def test_missions(self) -> tuple[Missions, Missions]:
-        """The replayed fault missions and their twins, in scenario order."""
+    def _test_scenario(self):
         from scenarios.schema import load_scenario
 
         c = self.cfg
         scen = load_scenario(c.test.scenario)
         if c.test.duration_s > 0:
             scen = scen.with_duration(c.test.duration_s)
+        return scen
+
+    def simulator_seeds(self) -> dict[str, list[int]]:
+        """The simulator seed of every mission of every split (checked disjoint)."""
+        from scenarios.schema import load_scenario
+
+        c = self.cfg
+        seeds = c.split_seeds()
+        train = load_scenario(c.train.scenario)
+        test = self._test_scenario()
+        out = {
+            "train": [m.seed(s) for s in seeds["train"] for m in train.missions],
+            "calibration": [m.seed(s) for s in seeds["calibration"] for m in train.missions],
+            "validation": [m.seed(s) for s in seeds["validation"] for m in test.missions],
+            "test": [m.seed(s) for s in seeds["test"] for m in test.missions],
+        }
+        names = list(out)
+        for i, a in enumerate(names):
+            for b in names[i + 1 :]:
+                both = sorted(set(out[a]) & set(out[b]))
+                if both:
+                    raise ValueError(
+                        f"[splits] {a} and {b} missions share simulator seed {both[0]}: "
+                        "move one split's first seed further away"
+                    )
+        return out
+
+    def fault_missions(self, seed: int, split: str) -> tuple[Missions, Missions]:
+        """The test scenario's missions and their twins at ``seed``."""
+        c = self.cfg
+        scen = self._test_scenario()
         twin = scen.twin()
         names = tuple(m.name or f"mission-{i}" for i, m in enumerate(scen.missions))
         kinds = tuple("+".join(sorted({f.kind for f in m.faults})) for m in scen.missions)
@@ -188,28 +227,33 @@ class Pipeline:
         inputs = {
             "scenario": scen.raw,
             "duration_s": c.test.duration_s,
-            "seed": c.run.seed,
+            "seed": seed,
             "src": self.src("sim", "scenarios"),
         }
 
         def build(tmp: Path) -> None:
             for i, name in enumerate(names):
-                self.say(f"  simulating {name} and its twin")
-                scen.simulate(c.run.seed, i, progress=self.progress).write(
-                    tmp / f"test-{i:02d}.parquet"
-                )
-                twin.simulate(c.run.seed, i, progress=self.progress).write(
-                    tmp / f"twin-{i:02d}.parquet"
-                )
+                self.say(f"  simulating {name} and its twin (seed {seed})")
+                scen.simulate(seed, i, progress=self.progress).write(tmp / f"test-{i:02d}.parquet")
+                twin.simulate(seed, i, progress=self.progress).write(tmp / f"twin-{i:02d}.parquet")
 
-        key, path = self.stage("test-missions", "test missions + twins", inputs, build)
+        key, path = self.stage("fault-missions", f"{split} missions, seed {seed}", inputs, build)
         n = len(names)
-        paths = tuple(path / f"test-{i:02d}.parquet" for i in range(n))
-        faulty = Missions(key, paths, names, kinds)
+        faulty = Missions(
+            key, tuple(path / f"test-{i:02d}.parquet" for i in range(n)), names, kinds
+        )
         twins = Missions(
-            key, tuple(path / f"twin-{i:02d}.parquet" for i in range(n)), names, ("",) * n
+            key + "-twin", tuple(path / f"twin-{i:02d}.parquet" for i in range(n)), names, ("",) * n
         )
         return faulty, twins
+
+    def seed_stream(self, faulty: Missions, twins: Missions, use: str):
+        """A :class:`~detector.protocol.SeedStream` of one seed's missions."""
+        from detector.protocol import SeedStream
+
+        return SeedStream.from_recordings(
+            self._load(faulty, use), self._load(twins, use), faulty.names, faulty.faults
+        )
 
     # -- teacher ------------------------------------------------------------------------
     def teacher(self, kind: str, train: Missions, channels: Sequence[str]) -> tuple[str, Path]:
@@ -228,7 +272,7 @@ class Pipeline:
         }
 
         def build(tmp: Path) -> None:
-            series = [r.data for r in train.load()]
+            series = [r.data for r in self._load(train, "fit")]
             t = make_teacher(kind, channels, **opts)
             t.fit(
                 series,
@@ -241,21 +285,23 @@ class Pipeline:
         return self.stage("teacher", f"teacher {kind}: fit", inputs, build)
 
     def teacher_scores(
-        self, kind: str, teacher_key: str, teacher_dir: Path, test: Missions, twins: Missions
-    ) -> dict[str, np.ndarray]:
-        """The Teacher's scores of each test mission and each twin, concatenated."""
+        self, kind: str, teacher_key: str, teacher_dir: Path, missions: Missions, use: str
+    ) -> np.ndarray:
+        """The Teacher's scores of ``missions``, mission by mission, concatenated."""
         from models.teacher import load_teacher
 
-        inputs = {"teacher": teacher_key, "test": test.key, "src": self.src("models")}
+        inputs = {"teacher": teacher_key, "missions": missions.key, "src": self.src("models")}
 
         def build(tmp: Path) -> None:
             t = load_teacher(teacher_dir / "teacher")
-            faulty = np.concatenate([t.score(r.data) for r in test.load()])
-            twin = np.concatenate([t.score(r.data) for r in twins.load()])
-            _save_npz(tmp / "scores.npz", faulty=faulty, twin=twin)
+            s = np.concatenate([t.score(r.data) for r in self._load(missions, use)])
+            _save_npz(tmp / "scores.npz", score=s)
 
-        _, path = self.stage("teacher-scores", f"teacher {kind}: score test + twins", inputs, build)
-        return _load_npz(path / "scores.npz")
+        _, path = self.stage(
+            "teacher-scores", f"teacher {kind}: score {missions.key[:8]}", inputs, build
+        )
+        self.access[use].update(str(p) for p in missions.paths)
+        return _load_npz(path / "scores.npz")["score"]
 
     # -- student, naive baseline ----------------------------------------------------------
     def student(
@@ -284,7 +330,7 @@ class Pipeline:
             memo = ScoreMemo(
                 load_teacher(teacher_dir / "teacher"), self.cache.root / "scores" / teacher_key
             )
-            series = [r.data for r in train.load()]
+            series = [r.data for r in self._load(train, "fit")]
             cfg = StudentConfig(
                 window=c.student.window, n_kernels=c.student.n_kernels, lam=c.student.lam
             )
@@ -297,7 +343,6 @@ class Pipeline:
             (tmp / "distill.json").write_text(json.dumps(info, indent=1, default=float))
             self.say(f"  {rep.summary()}")
             if main:
-                # The very corpus distill scored (originals + copies, in call order).
                 corpus = [x for x, _ in memo.calls]
                 pairs = pseudo_targets(
                     [s for _, s in memo.calls],
@@ -322,147 +367,225 @@ class Pipeline:
         label = f"student ({kind} Teacher, n_aug = {n_aug}): distil"
         return self.stage("student", label, inputs, build)
 
-    # -- replay ---------------------------------------------------------------------------
-    def replay(
-        self,
-        kind: str,
-        student_key: str,
-        student_dir: Path,
-        calib: Missions,
-        test: Missions,
-        stream: Stream,
-        teacher_scores: dict[str, np.ndarray],
-        sweep: bool = True,
+    # -- calibration, validation, test ----------------------------------------------------
+    def calibration(
+        self, student_key: str, student_dir: Path, calib: Missions, teacher_calib: np.ndarray
     ) -> dict[str, Any]:
-        """Every method on the replayed stream and its twin, the tau sweep (when
-        ``sweep``; the Pareto front is drawn for the primary Teacher), metrics."""
-        from threadpoolctl import threadpool_limits
-
+        """Tau's reference (the Student's uncertainty on the calibration missions) and
+        every method's alarm threshold, from the calibration missions only."""
         from detector.baselines import naive_from_arrays
-        from detector.experiment import (
-            evaluate_methods,
-            replay_methods,
-            tau_sweep,
-            training_uncertainty,
-        )
+        from detector.experiment import training_uncertainty
+        from detector.protocol import ALARM_QUANTILE, static_scores
         from models.student import Student
 
-        c = self.cfg
         inputs = {
             "student": student_key,
-            "calibration": [*calib.names, calib.key],
-            "test": test.key,
-            "teacher_scores": hash_array(teacher_scores["faulty"]),
-            "twin_scores": hash_array(teacher_scores["twin"]),
-            "online": dataclasses.asdict(c.online),
-            "every": c.eval.every,
-            "seed": c.run.seed,
-            "sweep": sweep,
+            "calibration": calib.key,
+            "teacher": hash_array(teacher_calib),
             "src": self.src("models", "detector"),
         }
 
         def build(tmp: Path) -> None:
-            # Per-step RLS work (symv, syr, small blocks) is too small to share between
-            # BLAS threads; on a busy 2-core machine threads make it ~10x slower.
-            with threadpool_limits(1, user_api="blas"):
-                replay_build(tmp)
-
-        def replay_build(tmp: Path) -> None:
             student = Student.load(student_dir / "student.npz")
             naive = naive_from_arrays(_load_npz(student_dir / "naive.npz"), student.channels)
-            on = c.online
-            u_train = training_uncertainty(student, [r.data for r in calib.load()])
-            ref = float(np.quantile(u_train, on.tau_quantile))
-            tau = on.tau if on.tau is not None else on.tau_scale * ref
-            if on.tau_sweep:
-                taus, qs = list(on.tau_sweep), [None] * len(on.tau_sweep)
-            else:
-                qs = list(on.tau_sweep_scales)
-                taus = [q * ref for q in qs]
-            op_spec = {"name": on.operator}
-            if on.operator == "late":
-                op_spec["delay_s"] = on.operator_delay_s
-            if on.operator == "noisy":
-                op_spec["flip_prob"] = on.operator_flip_prob
-            budget = (
-                int(np.ceil(on.budget_factor * on.random_p * stream.n_steps))
-                if on.budget_factor > 0
-                else None
+            series = [r.data for r in self._load(calib, "calibrate")]
+            u = training_uncertainty(student, series)
+            st = np.concatenate(
+                [static_scores(student, student.stream_features(x)) for x in series]
             )
-            self.say(
-                f"  tau = {tau:.4g} (uncertainty on {', '.join(calib.names)}: median "
-                f"{np.median(u_train):.3g}, max {u_train.max():.3g})"
-            )
-            self.say("  features of the replayed stream and its twin")
-            feats = student.stream_features(stream.data)
-            twin_feats = student.stream_features(stream.twin)
-            self.say("  replaying every method")
-            faulty, twin = replay_methods(
-                student,
-                naive,
-                feats,
-                twin_feats,
-                naive.features(stream.data),
-                naive.features(stream.twin),
-                stream.label,
-                teacher_scores,
-                tau=tau,
-                random_p=c.online.random_p,
-                seed=c.run.seed,
-                operator=op_spec,
-                budget=budget,
-            )
-            ev = evaluate_methods(
-                stream.label, faulty, twin, stream.window, c.eval.every, stream.missions
-            )
-            if not sweep:
-                taus, qs = [tau], [None if on.tau is not None else on.tau_scale]
-            self.say(f"  tau sweep over {len(taus)} values")
-            ev["tau_sweep"] = tau_sweep(
-                student,
-                feats,
-                stream.label,
-                stream.window,
-                taus,
-                seed=c.run.seed,
-                operator=op_spec,
-                scales=qs,
-                budget=budget,
-                known={float(tau): faulty["uncertainty"]},
-            )
-            ev["tau"], ev["random_p"] = tau, c.online.random_p
-            ev["tau_rule"] = (
-                "absolute"
-                if on.tau is not None
-                else f"{on.tau_scale:g} x the "
-                + ("maximum" if on.tau_quantile == 1 else f"{on.tau_quantile:g}-quantile")
-                + f" of the Student's uncertainty on {', '.join(calib.names)}"
-            )
-            ev["budget"] = budget
-            ev["operator"] = op_spec
-            ev["calibration_uncertainty"] = {
-                "median": float(np.median(u_train)),
-                "q99": float(np.quantile(u_train, 0.99)),
-                "max": float(u_train.max()),
-                "n": int(u_train.size),
+            nv = np.concatenate([static_scores(naive, naive.features(x)) for x in series])
+            q = ALARM_QUANTILE
+            info = {
+                "uncertainty": {
+                    "median": float(np.median(u)),
+                    "q99": float(np.quantile(u, 0.99)),
+                    "max": float(u.max()),
+                    "n": int(u.size),
+                    "quantile": float(np.quantile(u, self.cfg.online.tau_quantile)),
+                },
+                "thresholds": {
+                    "teacher": float(np.quantile(teacher_calib[np.isfinite(teacher_calib)], q)),
+                    "student": float(np.nanquantile(st, q)),
+                    "naive": float(np.nanquantile(nv, q)),
+                },
+                "missions": list(calib.names),
             }
-            ev["distill"] = json.loads((student_dir / "distill.json").read_text())
-            (tmp / "metrics.json").write_text(json.dumps(ev, default=float))
-            u = faulty["uncertainty"]
-            _save_npz(
-                tmp / "stream.npz",
-                label=stream.label,
-                score=u.score,
-                static_score=faulty["static"].score,
-                uncertainty=np.nan_to_num(u.uncertainty, nan=0.0),
-                asked=u.asked,
-                teacher_score=faulty["teacher"].score,
-            )
+            (tmp / "calibration.json").write_text(json.dumps(info))
 
-        _, path = self.stage("replay", f"replay ({kind} Teacher)", inputs, build)
-        res = json.loads((path / "metrics.json").read_text())
-        res["_stream_npz"] = str(path / "stream.npz")
-        return res
+        _, path = self.stage(
+            "calibration", "calibration (tau reference, alarm thresholds)", inputs, build
+        )
+        self.access["calibrate"].update(str(p) for p in calib.paths)
+        return json.loads((path / "calibration.json").read_text())
+
+    def operator_spec(self) -> dict[str, Any]:
+        """The simulated operator of every replay."""
+        on = self.cfg.online
+        op: dict[str, Any] = {"name": on.operator}
+        if on.operator == "late":
+            op["delay_s"] = on.operator_delay_s
+        if on.operator == "noisy":
+            op["flip_prob"] = on.operator_flip_prob
+        return op
+
+    def tau_grid(self, ref: float) -> list[tuple[float, float]]:
+        """(scale, tau) of the sweep: absolute taus (scale NaN) or scales x ``ref``."""
+        on = self.cfg.online
+        if on.tau_sweep:
+            return [(float("nan"), float(t)) for t in on.tau_sweep]
+        return [(float(q), float(q) * ref) for q in on.tau_sweep_scales]
+
+    def validation(
+        self,
+        student_key: str,
+        student_dir: Path,
+        streams: list[tuple[int, Missions, Missions]],
+        ref: float,
+    ) -> dict[str, Any]:
+        """Each variant's tau sweep on the validation seeds, and what it selects.
+
+        The selection rule, fixed before any test seed is seen: the budget ``B`` is
+        what random feedback at ``random_p`` is answered on a validation stream; the
+        variant is the one with the best VUS-PR reachable with at most ``B`` answers
+        along its front (mean over validation seeds), and each variant's tau scale is
+        the sweep point with the best mean VUS-PR among those whose mean answers stay
+        within ``B`` (the fewest answers when none does).
+        """
+        from detector.protocol import best_within, validate_seed
+        from models.rls import VARIANTS
+        from models.student import Student
+
+        c = self.cfg
+        grid = self.tau_grid(ref)
+        inputs = {
+            "student": student_key,
+            "seeds": [m.key for _, m, _ in streams],
+            "grid": grid,
+            "operator": self.operator_spec(),
+            "seed": c.run.seed,
+            "src": self.src("models", "detector"),
+        }
+
+        def build(tmp: Path) -> None:
+            from threadpoolctl import threadpool_limits
+
+            student = Student.load(student_dir / "student.npz")
+            rows = []
+            with threadpool_limits(1, user_api="blas"):
+                for seed, faulty, twins in streams:
+                    self.say(
+                        f"  validation seed {seed}: {len(VARIANTS)} variants x {len(grid)} tau"
+                    )
+                    st = self.seed_stream(faulty, twins, "select")
+                    rows.append(
+                        validate_seed(
+                            st,
+                            student,
+                            variants=VARIANTS,
+                            sweep=grid,
+                            operator=self.operator_spec(),
+                            seed=c.run.seed,
+                        )
+                    )
+            (tmp / "validation.json").write_text(json.dumps(rows))
+
+        _, path = self.stage("validation", "validation: RLS variants x tau sweep", inputs, build)
+        for _, m, t in streams:
+            self.access["select"].update(str(p) for p in (*m.paths, *t.paths))
+        rows = json.loads((path / "validation.json").read_text())
+        budget = float(np.mean([round(c.online.random_p * r["n_scored"]) for r in rows]))
+        per_variant: dict[str, Any] = {}
+        for v in VARIANTS:
+            pts = np.array([[p[1] for p in r["fronts"][v]] for r in rows], float)  # answers
+            vus = np.array([[p[2] for p in r["fronts"][v]] for r in rows], float)
+            scales = [p[0] for p in rows[0]["fronts"][v]]
+            best = [
+                best_within([(0, r["static"]), *[(p[1], p[2]) for p in r["fronts"][v]]], budget)
+                for r in rows
+            ]
+            mean_n, mean_v = pts.mean(axis=0), vus.mean(axis=0)
+            within = np.flatnonzero(mean_n <= budget)
+            pick = int(within[np.argmax(mean_v[within])]) if within.size else int(np.argmin(mean_n))
+            per_variant[v] = {
+                "score_at_budget": float(np.mean(best)),
+                "tau_index": pick,
+                "scale": scales[pick],
+                "tau": grid[pick][1],
+                "front": [
+                    {"scale": scales[i], "answered": float(mean_n[i]), "vus_pr": float(mean_v[i])}
+                    for i in range(len(scales))
+                ],
+            }
+        if c.online.variant == "select":
+            chosen = max(VARIANTS, key=lambda v: per_variant[v]["score_at_budget"])
+            why = (
+                f"best validation VUS-PR reachable with at most {budget:.0f} answers "
+                f"(random feedback's at p = {c.online.random_p:g})"
+            )
+        else:
+            chosen, why = c.online.variant, "fixed in the configuration"
+        return {
+            "budget": budget,
+            "variants": per_variant,
+            "chosen": chosen,
+            "why": why,
+            "static": [r["static"] for r in rows],
+            "seeds": [s for s, _, _ in streams],
+        }
+
+    def seed_replays(
+        self,
+        student_key: str,
+        student_dir: Path,
+        jobs: list[dict[str, Any]],
+    ) -> list[dict[str, Any]]:
+        """Every method on each test seed (cached per seed; misses run in parallel)."""
+        todo, keys = [], []
+        for job in jobs:
+            inputs = {k: v for k, v in job.items() if k not in ("paths", "teacher_npz")}
+            inputs["student"] = student_key
+            inputs["src"] = self.src("models", "detector", "scenarios")
+            key = self.cache.key("seed-replay", inputs)
+            keys.append((key, inputs))
+            if self.cache.get("seed-replay", key) is None:
+                todo.append(job)
+        done: dict[int, dict[str, Any]] = {}
+        if todo:
+            n = min(self.cfg.run.jobs, len(todo))
+            self.say(f"test replays: {len(todo)} seeds on {n} process(es)")
+            t0 = time.perf_counter()
+            args = [(str(student_dir), job) for job in todo]
+            if n > 1:
+                import multiprocessing as mp
+                from concurrent.futures import ProcessPoolExecutor
+
+                with ProcessPoolExecutor(n, mp_context=mp.get_context("spawn")) as ex:
+                    for job, res in zip(todo, ex.map(_seed_job, args), strict=True):
+                        done[job["seed"]] = res
+                        self.say(f"  seed {job['seed']}: done")
+            else:
+                for a in args:
+                    done[a[1]["seed"]] = _seed_job(a)
+                    self.say(f"  seed {a[1]['seed']}: done")
+            self.timer.add("test replays", time.perf_counter() - t0, False)
+        out = []
+        for job, (_, inputs) in zip(jobs, keys, strict=True):
+            res = done.get(job["seed"])
+
+            def build(tmp: Path, res=res) -> None:
+                arrays = res.pop("arrays", None)
+                (tmp / "seed.json").write_text(json.dumps(res, default=float))
+                if arrays is not None:
+                    _save_npz(tmp / "stream.npz", **arrays)
+
+            _, path = self.stage("seed-replay", f"test seed {job['seed']}", inputs, build)
+            r = json.loads((path / "seed.json").read_text())
+            if (path / "stream.npz").is_file():
+                r["_stream_npz"] = str(path / "stream.npz")
+            out.append(r)
+        for job in jobs:
+            self.access["test"].update(job["paths"])
+        return out
 
     def ablation(
         self,
@@ -470,14 +593,14 @@ class Pipeline:
         teacher_key: str,
         teacher_dir: Path,
         train: Missions,
-        test: Missions,
-        stream: Stream,
-        teacher_vus: float,
+        tests: list[tuple[int, Missions, Missions]],
+        vals: list[tuple[int, Missions, Missions]],
+        val_teacher: list[np.ndarray],
         main: tuple[str, Path],
     ) -> list[dict[str, Any]]:
-        """Static Student VUS-PR on the replayed stream for each n_aug of the ablation."""
-        from detector.experiment import fill_warmup
-        from detector.vus import vus_pr
+        """Static Student of each n_aug on every test seed, and its rank correlation
+        with the Teacher on the validation seeds' (unaugmented, held-out) windows."""
+        from detector.protocol import spearman, static_scores, student_features
         from models.student import Student
 
         rows = []
@@ -487,77 +610,178 @@ class Pipeline:
                 if n == self.cfg.n_aug
                 else self.student(kind, teacher_key, teacher_dir, train, n)
             )
-            inputs = {"student": key, "test": test.key, "src": self.src("models", "detector")}
+            inputs = {
+                "student": key,
+                "tests": [m.key for _, m, _ in tests],
+                "vals": [m.key for _, m, _ in vals],
+                "src": self.src("models", "detector"),
+            }
 
             def build(tmp: Path, path: Path = path) -> None:
-                s = Student.load(path / "student.npz")
-                score = fill_warmup(s.score(stream.data))
-                v = vus_pr(stream.label, score, stream.window)
-                (tmp / "vus.json").write_text(json.dumps({"vus_pr": v}))
+                from detector.vus import vus_pr
 
-            _, p = self.stage("ablation", f"ablation ({kind}, n_aug = {n}): score", inputs, build)
-            v = json.loads((p / "vus.json").read_text())["vus_pr"]
-            rows.append({"n_aug": n, "student": v, "teacher": teacher_vus})
+                s = Student.load(path / "student.npz")
+                vus, vus_m, rho = [], [], []
+                for _, faulty, twins in tests:
+                    st = self.seed_stream(faulty, twins, "test")
+                    sc = st.scored(s.config.window)
+                    f = static_scores(s, student_features(s, st))
+                    vus.append(vus_pr(st.label[sc], f[sc], st.window))
+                    per = []
+                    for sp in st.missions:
+                        m = np.zeros(st.n_steps, bool)
+                        m[sp.start : sp.end] = True
+                        m &= sc
+                        per.append(vus_pr(st.label[m], f[m], st.window, undefined="nan"))
+                    vus_m.append(float(np.nanmean(per)))
+                for (_, faulty, twins), tsc in zip(vals, val_teacher, strict=True):
+                    st = self.seed_stream(faulty, twins, "select")
+                    sc = st.scored(s.config.window)
+                    f = static_scores(s, student_features(s, st))
+                    rho.append(spearman(f[sc], tsc[sc]))
+                d = json.loads((path / "distill.json").read_text())
+                info = {
+                    "vus_pr": vus,
+                    "mission_mean": vus_m,
+                    "spearman_heldout": rho,
+                    "spearman_augmented": d.get("spearman"),
+                }
+                (tmp / "ablation.json").write_text(json.dumps(info, default=float))
+
+            _, p = self.stage("ablation", f"ablation ({kind}, n_aug = {n})", inputs, build)
+            info = json.loads((p / "ablation.json").read_text())
+            rows.append({"n_aug": n, **info})
         return rows
 
     # -- the whole chain ------------------------------------------------------------------
     def run(self) -> tuple[Path, dict[str, Any]]:
         """Run every stage and write the report; returns (report.md path, results)."""
         from detector.report import write_report
+        from detector.summary import summarise
 
         t_start = time.perf_counter()
         c = self.cfg
-        train, calib = self.split_train(self.train_missions())
-        calib = calib or train
-        test, twins = self.test_missions()
-        stream = Stream.from_recordings(test.load(), twins.load(), test.names, test.faults)
-        channels = stream.channels
+        sim_seeds = self.simulator_seeds()
+        train, calib = self.train_missions()
+        if not calib.paths:
+            raise ValueError(
+                "[train] calibration_missions: at least one is needed (tau and alarms)"
+            )
+        seeds = c.split_seeds()
+        vals = [(s, *self.fault_missions(s, "validation")) for s in seeds["validation"]]
+        tests = [(s, *self.fault_missions(s, "test")) for s in seeds["test"]]
+        channels = tuple(train.load()[0].channels)
         results: dict[str, Any] = {
             "name": c.name,
             "seed": c.run.seed,
             "config": c.to_dict(),
+            "splits": {"seeds": seeds, "simulator_seeds": sim_seeds},
             "primary": c.teachers[0],
             "eval_every": c.eval.every,
+            "operator": self.operator_spec(),
             "teachers": {},
-            "notes": [],
         }
         stream_arrays = None
         for kind in c.teachers:
             t_key, t_dir = self.teacher(kind, train, channels)
-            t_scores = self.teacher_scores(kind, t_key, t_dir, test, twins)
+            t_calib = self.teacher_scores(kind, t_key, t_dir, calib, "calibrate")
+            val_t = [self.teacher_scores(kind, t_key, t_dir, m, "select") for _, m, _ in vals]
             main = self.student(kind, t_key, t_dir, train, c.n_aug)
-            res = self.replay(
-                kind,
-                main[0],
-                main[1],
-                calib,
-                test,
-                stream,
-                t_scores,
-                sweep=kind == c.teachers[0],
-            )
-            npz = Path(res.pop("_stream_npz"))
-            if c.ablation.n_aug and kind in (c.ablation.teachers or c.teachers):
-                res["ablation"] = self.ablation(
-                    kind,
-                    t_key,
-                    t_dir,
-                    train,
-                    test,
-                    stream,
-                    res["methods"]["teacher"]["final"],
-                    main,
+            cal = self.calibration(main[0], main[1], calib, t_calib)
+            ref = cal["uncertainty"]["quantile"]
+            val = self.validation(main[0], main[1], vals, ref)
+            chosen = val["chosen"]
+            taus = {
+                v: (c.online.tau if c.online.tau is not None else info["tau"])
+                for v, info in val["variants"].items()
+            }
+            sweep = self.tau_grid(ref)
+            jobs = []
+            for i, (s, faulty, twins) in enumerate(tests):
+                tf = self.teacher_scores(kind, t_key, t_dir, faulty, "test")
+                tt = self.teacher_scores(kind, t_key, t_dir, twins, "test")
+                npz = self.cache.root / "tmp-teacher" / f"{t_key[:16]}-{faulty.key[:16]}.npz"
+                npz.parent.mkdir(parents=True, exist_ok=True)
+                _save_npz(npz, faulty=tf, twin=tt)
+                jobs.append(
+                    {
+                        "seed": s,
+                        "missions": faulty.key,
+                        "teacher": hash_array(np.r_[tf, tt]),
+                        "variant": chosen,
+                        "taus": taus,
+                        "sweep": sweep,
+                        "random_p": c.online.random_p,
+                        "p_sweep": list(c.online.random_p_sweep),
+                        "operator": self.operator_spec(),
+                        "thresholds": cal["thresholds"],
+                        "run_seed": c.run.seed,
+                        "every": c.eval.every,
+                        "keep_arrays": i == 0 and kind == c.teachers[0],
+                        "paths": [str(p) for p in (*faulty.paths, *twins.paths)],
+                        "names": list(faulty.names),
+                        "kinds": list(faulty.faults),
+                        "teacher_npz": str(npz),
+                    }
                 )
+            per_seed = self.seed_replays(main[0], main[1], jobs)
+            res: dict[str, Any] = {
+                "calibration": cal,
+                "validation": val,
+                "variant": chosen,
+                "taus": taus,
+                "per_seed": per_seed,
+                "test_seeds": seeds["test"],
+            }
+            if c.ablation.n_aug and kind in (c.ablation.teachers or c.teachers):
+                res["ablation"] = self.ablation(kind, t_key, t_dir, train, tests, vals, val_t, main)
+            npz = per_seed[0].pop("_stream_npz", None)
+            for r in per_seed:
+                r.pop("_stream_npz", None)
+            res["summary"] = summarise(res, c)
             results["teachers"][kind] = res
-            if kind == c.teachers[0]:
-                stream_arrays = _load_npz(npz)
-        results["stream"] = stream.summary()
-        results["curve_steps"] = results["teachers"][c.teachers[0]]["curve_steps"]
+            if kind == c.teachers[0] and npz:
+                stream_arrays = _load_npz(Path(npz))
         results["timings"] = self.timer.entries
         results["seconds"] = round(time.perf_counter() - t_start, 1)
         self.say("writing the report")
         report = write_report(results, self.out, stream_arrays)
         return report, results
+
+
+def _seed_job(arg: tuple[str, dict[str, Any]]) -> dict[str, Any]:
+    """One test seed's replays (runs in a worker process; BLAS on one thread)."""
+    from threadpoolctl import threadpool_limits
+
+    from detector.baselines import naive_from_arrays
+    from detector.protocol import SeedStream, run_seed
+    from models.student import Student
+    from scenarios.recording import Recording
+
+    student_dir, job = arg
+    with threadpool_limits(1, user_api="blas"):
+        student = Student.load(Path(student_dir) / "student.npz")
+        naive = naive_from_arrays(_load_npz(Path(student_dir) / "naive.npz"), student.channels)
+        recs = [Recording.read(p) for p in job["paths"]]
+        n = len(recs) // 2
+        stream = SeedStream.from_recordings(recs[:n], recs[n:], job["names"], job["kinds"])
+        teacher = _load_npz(Path(job["teacher_npz"]))
+        return run_seed(
+            stream,
+            student,
+            naive,
+            teacher,
+            variant=job["variant"],
+            taus=job["taus"],
+            sweep=[tuple(x) for x in job["sweep"]],
+            random_p=job["random_p"],
+            p_sweep=job["p_sweep"],
+            operator=job["operator"],
+            thresholds=job["thresholds"],
+            seed=job["run_seed"],
+            every=job["every"],
+            keep_arrays=job["keep_arrays"],
+        )
 
 
 def _save_npz(path: Path, **arrays: np.ndarray) -> None:

@@ -21,31 +21,39 @@ from typing import Any
 import numpy as np
 
 from detector.cache import atomic_write_bytes, atomic_write_text
+from detector.summary import METHODS
 
-# Method keys in display order, with their labels and the paper's figures (real robot).
-METHODS: dict[str, str] = {
-    "teacher": "Teacher alone",
-    "static": "Static Student",
-    "uncertainty": "Adaptive Student, uncertainty feedback",
-    "random": "Adaptive Student, random feedback",
-    "naive_rls": "Naive RLS on raw channels",
-}
+#: results.json layout version (bump on any change of its keys)
+SCHEMA_VERSION = 2
+
+# The paper's figures (its robot was real, ours is simulated: a comparison in kind).
 PAPER_VUS: dict[str, str] = {
     "teacher": "0.26",
     "static": "0.35",
     "uncertainty": "0.75",
     "random": "0.52",
-    "naive_rls": "0.41",
+    "naive_random": "0.41",
 }
-PAPER_INTERVENTIONS: dict[str, str] = {"random": "~12,000", "uncertainty": "1,224-1,833*"}
+PAPER_INTERVENTIONS: dict[str, str] = {"random": "~12,000", "uncertainty": "1,224-1,833"}
 COLORS: dict[str, str] = {
+    "constant": "0.6",
     "teacher": "tab:purple",
     "static": "tab:blue",
     "uncertainty": "tab:green",
     "random": "tab:orange",
-    "naive_rls": "tab:red",
+    "naive_uncertainty": "tab:red",
+    "naive_random": "tab:brown",
 }
 FIGURES = ("cumulative.png", "pareto.png", "ablation.png", "stream.png")
+HEADLINE = (
+    "constant",
+    "teacher",
+    "static",
+    "uncertainty",
+    "random",
+    "naive_uncertainty",
+    "naive_random",
+)
 
 
 def _fmt(v: Any, digits: int = 3) -> str:
@@ -60,204 +68,333 @@ def _fmt(v: Any, digits: int = 3) -> str:
     return str(v)
 
 
+def _ci(c: Mapping[str, Any] | None, digits: int = 3) -> str:
+    """``mean [lo, hi]`` (just the mean with one seed)."""
+    if not c or c.get("n", 0) == 0 or not math.isfinite(c.get("mean", float("nan"))):
+        return "n/a"
+    m = f"{c['mean']:.{digits}f}"
+    lo, hi = c.get("lo"), c.get("hi")
+    if lo is None or hi is None or not (math.isfinite(lo) and math.isfinite(hi)):
+        return m
+    return f"{m} [{lo:.{digits}f}, {hi:.{digits}f}]"
+
+
+def _count(c: Mapping[str, Any] | None) -> str:
+    """A mean count over seeds (one decimal when the seeds disagree)."""
+    if not c or c.get("n", 0) == 0 or not math.isfinite(c.get("mean", float("nan"))):
+        return "n/a"
+    m = c["mean"]
+    return f"{m:,.0f}" if float(m).is_integer() else f"{m:,.1f}"
+
+
 def markdown_table(header: list[str], rows: list[list[Any]]) -> str:
+    """A GitHub markdown table."""
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(_fmt(c) for c in r) + " |" for r in rows]
+    lines += ["| " + " | ".join(_fmt(v) for v in r) + " |" for r in rows]
     return "\n".join(lines)
-
-
-def methods_rows(res: Mapping[str, Any]) -> list[list[Any]]:
-    """Rows of the main table for one Teacher's results (used by the CLI summary too)."""
-    const = res["constant"]["final"]
-    rows = []
-    for key, label in METHODS.items():
-        m = res["methods"].get(key)
-        if m is None:
-            continue
-        rows.append(
-            [
-                label,
-                m["final"],
-                m["twin"],
-                m["separation"],
-                const,
-                m["interventions"],
-                PAPER_VUS[key],
-            ]
-        )
-    return rows
-
-
-METHODS_HEADER = [
-    "method",
-    "VUS-PR",
-    "VUS-PR on twins",
-    "separation",
-    "constant score",
-    "interventions",
-    "paper VUS-PR",
-]
-
-
-def claims(res: Mapping[str, Any]) -> list[tuple[str, bool | None, str]]:
-    """The issue's expected ordering, checked on one Teacher's results.
-
-    Returns (claim, holds, numbers) triples; ``holds`` is None when a method is missing.
-    """
-    m = res["methods"]
-    out: list[tuple[str, bool | None, str]] = []
-
-    def v(k: str) -> float:
-        return float(m[k]["final"]) if k in m and m[k]["final"] is not None else float("nan")
-
-    if not all(k in m for k in ("uncertainty", "static", "teacher", "random")):
-        return [("adaptive Student beats the baselines", None, "a method is missing")]
-    u, s, t, r = v("uncertainty"), v("static"), v("teacher"), v("random")
-    nu, nr = m["uncertainty"]["interventions"], m["random"]["interventions"]
-    out.append(("adaptive (uncertainty) > static Student", u > s, f"{_fmt(u)} vs {_fmt(s)}"))
-    out.append(("adaptive (uncertainty) > Teacher alone", u > t, f"{_fmt(u)} vs {_fmt(t)}"))
-    out.append(
-        (
-            "adaptive (uncertainty) >= random feedback",
-            u >= r,
-            f"{_fmt(u)} vs {_fmt(r)}",
-        )
-    )
-    out.append(
-        (
-            "with at most a fifth of random's interventions",
-            nu * 5 <= nr,
-            f"{nu:,} vs {nr:,} (a fifth: {nr / 5:,.0f})",
-        )
-    )
-    return out
 
 
 def _operator_text(op: Mapping[str, Any] | None) -> str:
     if not op:
-        return ""
-    if op.get("name") == "late":
-        return (
-            f"; a late operator (answers after {op.get('delay_s', 0):g} s, one question at a time)"
+        return "none"
+    name = op.get("name", "?")
+    if name == "late":
+        return f"late (answers {op.get('delay_s', 0):g} s after each question)"
+    if name == "noisy":
+        return f"noisy (flips an answer with probability {op.get('flip_prob', 0):g})"
+    return f"{name} (answers at once)"
+
+
+def _teacher_section(kind: str, res: Mapping[str, Any], primary: bool) -> list[str]:
+    S = res["summary"]
+    n = S["n_seeds"]
+    out = [f"## Teacher `{kind}`", ""]
+    val = res["validation"]
+    out += [
+        "### Settings chosen on the validation seeds",
+        "",
+        f"Validation seeds {', '.join(map(str, val['seeds']))} (never a test seed). Budget "
+        f"B = {val['budget']:.0f} answers (random feedback at p = "
+        f"{res['per_seed'][0]['methods']['random'].get('p', 0):g} of the scored steps). "
+        f"Chosen RLS variant: **{val['chosen']}** ({val['why']}).",
+        "",
+    ]
+    rows = []
+    for v, info in val["variants"].items():
+        front = ", ".join(
+            f"{p['scale']:g}x: {p['answered']:.0f} / {p['vus_pr']:.3f}" for p in info["front"]
         )
-    if op.get("name") == "noisy":
-        return f"; a noisy operator (answers flipped with probability {op.get('flip_prob'):g})"
-    return "; an exact, immediate operator"
+        rows.append([v, info["score_at_budget"], f"{info['scale']:g}", info["tau"], front])
+    out += [
+        markdown_table(
+            [
+                "variant",
+                "best VUS-PR within B",
+                "tau scale chosen",
+                "tau",
+                "sweep (scale: answers / VUS-PR)",
+            ],
+            rows,
+        ),
+        "",
+    ]
+    cal = res["calibration"]
+    out += [
+        f"Tau reference and alarm thresholds come from the calibration missions "
+        f"({', '.join(cal['missions'])}) only: uncertainty median "
+        f"{cal['uncertainty']['median']:.3g}, max {cal['uncertainty']['max']:.3g}; "
+        "alarm threshold = the 99.9 % quantile of each method's calibration scores.",
+        "",
+        f"### Results on {n} test seed{'s' if n != 1 else ''} (mean [95 % interval])",
+        "",
+        f"Scored steps per seed: {_count(S['n_scored'])}; anomaly ratio {_ci(S['anomaly_ratio'])}. "
+        "VUS-PR is pooled over a seed's scored steps; the mission mean is the mean of "
+        'per-mission VUS-PR. "On twins" is the same method run on the fault-free twins, '
+        "scored against the same labels.",
+        "",
+    ]
+    out += [
+        headline_table(S),
+        "",
+        "### Claims (paired differences over seeds)",
+        "",
+    ]
+    out += [claims_table(S), ""]
+    eb = S["equal_budget"]
+    out += [
+        "### Equal budgets",
+        "",
+        f"Uncertainty feedback answered {_ci(eb['budget'], 0)} questions for VUS-PR "
+        f"{_ci(eb['uncertainty'])}; random feedback's front at that many answers gives "
+        f"{_ci(eb['random_at_budget'])}, and it needs {_ci(eb['random_answers_to_match'], 0)} "
+        "answers to reach the same VUS-PR (n/a where its front never does). Asks on the "
+        f"twins per ask on the faulty stream: {_ci(S['twin_ask_ratio'])}.",
+        "",
+        "### Targeting and alarms",
+        "",
+        "Share of questions inside fault windows against the anomaly ratio; detection "
+        "delay after onset and false alarms per hour on the twins, at each method's "
+        "calibrated threshold.",
+        "",
+    ]
+    rows = []
+    for m in HEADLINE:
+        r = S["methods"].get(m)
+        if r is None or m == "constant":
+            continue
+        rows.append(
+            [
+                METHODS[m],
+                _ci(r["asked_in_fault"]),
+                _ci(S["anomaly_ratio"]),
+                _ci(r["detected"]),
+                _ci(r["delay_s"], 1),
+                _ci(r["false_alarms_per_h"], 1),
+            ]
+        )
+    out += [
+        markdown_table(
+            [
+                "method",
+                "questions in faults",
+                "anomaly ratio",
+                "fault windows detected",
+                "delay (s)",
+                "false alarms / h (twins)",
+            ],
+            rows,
+        ),
+        "",
+        "### Per fault kind (mission-mean VUS-PR; twin beside it)",
+        "",
+    ]
+    kinds = sorted({k for m in S["per_kind"].values() for k in m})
+    shown = [
+        m
+        for m in ("teacher", "static", "uncertainty", "random", "naive_uncertainty")
+        if m in S["per_kind"]
+    ]
+    rows = []
+    for k in kinds:
+        row = [k]
+        for m in shown:
+            e = S["per_kind"][m].get(k)
+            if e is None:
+                row.append("n/a")
+            else:
+                verdict = e["minus_twin"]["verdict"]
+                row.append(f"{_ci(e['vus_pr'])} / {_ci(e['twin'])} ({verdict})")
+        rows.append(row)
+    out += [
+        markdown_table(["fault kind", *[METHODS[m] for m in shown]], rows),
+        "",
+        "Each cell: faulty / twin (verdict of faulty - twin).",
+        "",
+        "### The three RLS variants on the same stream",
+        "",
+    ]
+    rows = []
+    for v in ("paper", "bounded", "directional"):
+        key = "uncertainty" if res["variant"] == v else f"uncertainty_{v}"
+        r = S["methods"].get(key)
+        if r is None:
+            continue
+        rows.append(
+            [
+                v + (" (chosen)" if res["variant"] == v else ""),
+                f"{r.get('tau', float('nan')):.4g}",
+                _ci(r["vus_pr"]),
+                _ci(r["twin_vus_pr"]),
+                _count(r["answered"]),
+                _count(r["twin_asked"]),
+                _ci(r["asked_in_fault"]),
+            ]
+        )
+    out += [
+        markdown_table(
+            [
+                "variant",
+                "tau",
+                "VUS-PR",
+                "on twins",
+                "answered",
+                "asked on twins",
+                "questions in faults",
+            ],
+            rows,
+        ),
+        "",
+    ]
+    if res.get("ablation"):
+        out += ["### Augmentation ablation (static Student)", ""]
+        rows = []
+        for a in res["ablation"]:
+            rows.append(
+                [
+                    a["n_aug"],
+                    _ci(_mc(a["vus_pr"])),
+                    _ci(_mc(a["mission_mean"])),
+                    _ci(_mc(a["spearman_heldout"])),
+                    a.get("spearman_augmented"),
+                ]
+            )
+        out += [
+            markdown_table(
+                [
+                    "n_aug",
+                    "VUS-PR",
+                    "mission mean",
+                    "Spearman with Teacher, held-out validation windows",
+                    "Spearman, augmented held-out windows",
+                ],
+                rows,
+            ),
+            "",
+            _ablation_reading(res["ablation"]),
+            "",
+        ]
+    return out
+
+
+def headline_table(S: Mapping[str, Any]) -> str:
+    """The main table of a Teacher's summary: every method, mean [95 % interval]."""
+    rows = []
+    for m in HEADLINE:
+        r = S["methods"].get(m)
+        if r is None:
+            continue
+        adaptive = m not in ("constant", "teacher", "static")
+        asks = (
+            f"{_count(r['asked'])} / {_count(r['answered'])} / {_count(r['dropped'])}"
+            if adaptive
+            else "0"
+        )
+        rows.append(
+            [
+                METHODS[m],
+                _ci(r["vus_pr"]),
+                _ci(r["twin_vus_pr"]),
+                _ci(r["mission_mean"]),
+                asks,
+                _count(r["twin_asked"]) if adaptive else "0",
+                PAPER_VUS.get(m, ""),
+            ]
+        )
+    header = ["method", "VUS-PR", "on twins", "mission mean", "asked / answered / dropped"]
+    return markdown_table([*header, "asked on twins", "paper"], rows)
+
+
+def claims_table(S: Mapping[str, Any]) -> str:
+    """The claims of a Teacher's summary with their paired intervals and verdicts."""
+    rows = [[c["claim"], _ci(c), c["verdict"]] for c in S["claims"]]
+    return markdown_table(["claim", "difference [95 % interval]", "verdict"], rows)
+
+
+def _mc(values):
+    from detector.stats import mean_ci
+
+    return mean_ci([v if v is not None else float("nan") for v in values])
+
+
+def _ablation_reading(rows: list[Mapping[str, Any]]) -> str:
+    """One paragraph reading the ablation from its own numbers."""
+    from detector.stats import claim
+
+    if len(rows) < 2:
+        return ""
+    first, last = rows[0], rows[-1]
+    d = claim(last["vus_pr"], first["vus_pr"])
+    r = claim(
+        [v if v is not None else float("nan") for v in last["spearman_heldout"]],
+        [v if v is not None else float("nan") for v in first["spearman_heldout"]],
+    )
+    return (
+        f"From n_aug = {first['n_aug']} to {last['n_aug']}: VUS-PR changes by {_ci(d)} "
+        f"({d['verdict']}), and the Student's rank agreement with its Teacher on held-out, "
+        f"unaugmented windows by {_ci(r)} ({r['verdict']}). Augmented copies teach the "
+        "Student to score injected spikes, cutoffs, drifts and noise as its Teacher does; "
+        "whether that transfers to the physical faults depends on whether the Teacher "
+        "itself ranks them, which the Teacher's own rows above show."
+    )
 
 
 def render_markdown(results: Mapping[str, Any]) -> str:
-    """The report's Markdown text (tables only; figures are referenced by file name)."""
-    st = results["stream"]
-    lines = [f"# faultbed run: {results.get('name', '')}", ""]
-    lines.append(
-        f"Replayed stream: {st['n_steps']:,} steps ({st['n_steps'] / 50 / 60:.1f} min at 50 Hz), "
-        f"{len(st['missions'])} missions one after another, anomaly ratio "
-        f"{_fmt(st['anomaly_ratio'])}, VUS-PR window {st['vus_window']}, cumulative "
-        f"VUS-PR every {results['eval_every']} steps. Seed {results.get('seed', 0)}."
-    )
-    lines.append("")
-    lines.append(
-        markdown_table(
-            ["#", "mission", "faults", "steps", "anomaly ratio"],
-            [
-                [i + 1, ms["name"], ms["faults"] or "none", ms["end"] - ms["start"], ms["ratio"]]
-                for i, ms in enumerate(st["missions"])
-            ],
-        )
-    )
-    lines += [
+    """The report as markdown."""
+    lines = [
+        f"# faultbed run: {results['name']}",
         "",
-        "How to read the columns. **VUS-PR** is the method's score on the replayed fault "
-        "missions against their labels (TSB-AD 1.5's VUS-PR). **VUS-PR on twins** is the "
-        "same method run the same way on the fault-free twins (same scenarios and seeds, "
-        "faults removed; the operator answers from the twins' own ground truth, which is "
-        "nominal everywhere), scored against the faulty missions' labels: what the "
-        "method's output earns on those labels when there is nothing to detect. "
-        "**separation** is the mean score on the faulty stream's fault samples minus the "
-        "mean score on the twin at the same samples, in units of the standard deviation "
-        "of both streams' scores (0: the fault changed nothing in the score). **constant "
-        "score** is the VUS-PR of a constant output, about the anomaly ratio. A method is "
-        "detecting faults only where its VUS-PR stands clearly above both.",
+        f"faultbed {results.get('version', '?')} (commit {results.get('commit', 'unknown')}), "
+        f"{results.get('seconds', 0):.0f} s. Teacher(s): {', '.join(results['teachers'])}; "
+        f"the first is the primary one. Operator: {_operator_text(results.get('operator'))}.",
+        "",
+        "## Protocol",
+        "",
+        "Training, calibration, validation and test missions come from disjoint seed "
+        "ranges (their simulator seeds are checked disjoint). Only training missions "
+        "reach a fit, only calibration missions reach tau and the alarm thresholds, only "
+        "validation missions reach a selection. No window crosses a mission boundary; "
+        "the first L - 1 steps of every mission are not scored, for any method. Every "
+        "value is a mean over test seeds with its 95 % t interval, and every claim a "
+        "paired difference: it holds when its interval lies above zero, fails when "
+        "below, and is not resolved otherwise.",
         "",
     ]
-    for kind, res in results["teachers"].items():
-        primary = " (primary)" if kind == results.get("primary") else ""
-        lines += [f"## Teacher: {kind}{primary}", ""]
-        lines.append(markdown_table(METHODS_HEADER, methods_rows(res)))
-        rule = res.get("tau_rule")
-        budget = res.get("budget")
-        lines += [
-            "",
-            f"Uncertainty feedback with tau = {res['tau']:.4g}"
-            + (f" ({rule})" if rule else "")
-            + (f", operator budget {budget:,} answers" if budget else "")
-            + _operator_text(res.get("operator"))
-            + f"; random feedback with p = {res['random_p']:g} per step; the naive RLS "
-            "learns from the same answers as random feedback. Paper figures are from a "
-            "real robot and a different, longer stream: compare them in kind.",
-            "",
-        ]
-        pm = res.get("per_mission")
-        if pm:
-            names = [ms["name"] for ms in st["missions"]]
-            header = ["method", *names]
-            rows = [[METHODS.get(k, k), *vals] for k, vals in pm.items()]
-            lines += ["Per-mission VUS-PR (each mission's segment of the replay):", ""]
-            lines += [markdown_table(header, rows), ""]
-        cl = claims(res)
-        lines += ["What the issue expects, checked on these numbers:", ""]
-        for text, holds, nums in cl:
-            mark = "holds" if holds else ("n/a" if holds is None else "does NOT hold")
-            lines.append(f"- {text}: **{mark}** ({nums})")
-        lines.append("")
-        sweep = res.get("tau_sweep") or []
-        if sweep:
-            lines += ["Tau sweep (Pareto front of final VUS-PR against interventions):", ""]
-            lines.append(
-                markdown_table(
-                    ["tau", "tau scale", "VUS-PR", "interventions", "on the Pareto front"],
-                    [
-                        [
-                            f"{p['tau']:.4g}",
-                            p.get("scale"),
-                            p["vus_pr"],
-                            p["interventions"],
-                            p["pareto"],
-                        ]
-                        for p in sweep
-                    ],
-                )
-            )
-            lines.append("")
-        abl = res.get("ablation") or []
-        if abl:
-            lines += ["Augmentation ablation (static Student distilled with n_aug copies):", ""]
-            lines.append(
-                markdown_table(
-                    ["n_aug", "Student VUS-PR", "Teacher VUS-PR", "Student - Teacher"],
-                    [
-                        [a["n_aug"], a["student"], a["teacher"], a["student"] - a["teacher"]]
-                        for a in abl
-                    ],
-                )
-            )
-            lines.append("")
-    if results.get("notes"):
-        lines += ["## Notes", ""] + [f"- {n}" for n in results["notes"]] + [""]
-    if results.get("timings"):
-        lines += ["## Stage times", ""]
-        lines.append(
-            markdown_table(
-                ["stage", "seconds", "from cache"],
-                [[k, v["seconds"], v["cached"]] for k, v in results["timings"].items()],
-            )
-        )
-        lines.append("")
+    sp = results["splits"]["seeds"]
+    lines += [
+        markdown_table(
+            ["split", "seeds", "missions"],
+            [
+                [k, f"{v[0]}..{v[-1]}" if v else "-", len(results["splits"]["simulator_seeds"][k])]
+                for k, v in sp.items()
+            ],
+        ),
+        "",
+    ]
+    for i, (kind, res) in enumerate(results["teachers"].items()):
+        lines += _teacher_section(kind, res, i == 0)
     lines += ["## Figures", ""]
-    for f in FIGURES:
-        lines.append(f"![{f}]({f})")
-    lines.append("")
-    return "\n".join(lines)
+    lines += [f"![{f}]({f})" for f in FIGURES]
+    return "\n".join(lines) + "\n"
 
 
 def _png(fig) -> bytes:
@@ -292,37 +429,39 @@ def _mission_lines(ax, missions: list[dict], scale: float, label_top: bool = Fal
             )
 
 
+def _primary(results: Mapping[str, Any]) -> Mapping[str, Any]:
+    return results["teachers"][results["primary"]]
+
+
 def plot_cumulative(results: Mapping[str, Any]) -> bytes:
-    """Figure 4: cumulative VUS-PR every ``eval_every`` steps, twins dashed."""
+    """Cumulative VUS-PR over the replayed stream, mean over test seeds, per method."""
     plt = _plt()
-    kind = results["primary"]
-    res = results["teachers"][kind]
-    steps = np.asarray(results["curve_steps"], dtype=float)
-    scale = 1 / 50 / 60  # steps -> minutes
+    res = _primary(results)
+    S = res["summary"]
+    every = results["eval_every"]
     fig, ax = plt.subplots(figsize=(9, 4.2))
-    for key, label in METHODS.items():
-        m = res["methods"].get(key)
-        if m is None:
+    first = res["per_seed"][0]["stream"]
+    for m in ("teacher", "static", "uncertainty", "random", "naive_uncertainty", "constant"):
+        r = S["methods"].get(m)
+        if r is None or "curve_mean" not in r:
             continue
-        c = COLORS[key]
-        ax.plot(steps * scale, _nan(m["curve"]), color=c, lw=1.6, label=label)
-        ax.plot(steps * scale, _nan(m["twin_curve"]), color=c, lw=0.9, ls="--", alpha=0.7)
-    ax.plot(
-        steps * scale,
-        _nan(res["constant"]["curve"]),
-        color="0.3",
-        lw=1,
-        ls="-.",
-        label="constant score",
-    )
-    ax.plot([], [], color="0.4", ls="--", lw=0.9, label="same method on the twins")
-    _mission_lines(ax, results["stream"]["missions"], scale, label_top=True)
-    ax.set_xlabel("replayed stream (minutes)")
+        y = _nan(r["curve_mean"])
+        x = np.minimum(np.arange(1, y.size + 1) * every, first["n_scored"]) / 50 / 60
+        ax.plot(
+            x,
+            y,
+            color=COLORS.get(m, "k"),
+            lw=1.2,
+            label=METHODS[m],
+            ls="--" if m == "constant" else "-",
+        )
+    ax.set_xlabel("scored steps of the replayed stream (minutes)")
     ax.set_ylabel("cumulative VUS-PR")
     ax.set_ylim(0, 1)
-    ax.set_title(f"Cumulative VUS-PR over the replayed missions (Teacher: {kind})", pad=14)
-    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=4)
-    ax.grid(alpha=0.3)
+    ax.set_title(
+        f"Cumulative VUS-PR, mean over {S['n_seeds']} test seeds ({results['primary']} Teacher)"
+    )
+    ax.legend(fontsize=7, loc="lower right")
     out = _png(fig)
     plt.close(fig)
     return out
@@ -333,97 +472,121 @@ def _nan(values: list) -> np.ndarray:
 
 
 def plot_pareto(results: Mapping[str, Any]) -> bytes:
-    """Figure 5: final VUS-PR against interventions over the tau sweep."""
+    """VUS-PR against answered interventions: the tau sweep and the p sweep, with
+    95 % intervals over test seeds (symlog axis: 0 answers is the static Student)."""
     plt = _plt()
-    kind = results["primary"]
-    res = results["teachers"][kind]
-    sweep = res.get("tau_sweep") or []
-    fig, ax = plt.subplots(figsize=(6, 4.2))
-    if sweep:
-        x = np.array([max(p["interventions"], 1) for p in sweep], dtype=float)
-        y = _nan([p["vus_pr"] for p in sweep])
-        ax.scatter(x, y, color="tab:green", zorder=3, label="uncertainty feedback (tau)")
-        for p, xi, yi in zip(sweep, x, y, strict=True):
-            ax.annotate(
-                f"{p['tau']:.3g}", (xi, yi), textcoords="offset points", xytext=(4, 4), fontsize=7
-            )
-        front = sorted((p for p in sweep if p["pareto"]), key=lambda p: p["interventions"])
-        if front:
-            ax.plot(
-                [max(p["interventions"], 1) for p in front],
-                [p["vus_pr"] for p in front],
-                color="tab:green",
-                lw=1,
-                label="Pareto front",
-            )
-    rnd = res["methods"].get("random")
-    if rnd:
-        ax.scatter(
-            [max(rnd["interventions"], 1)],
-            [rnd["final"]],
-            marker="s",
-            color=COLORS["random"],
-            label="random feedback",
+    res = _primary(results)
+    S = res["summary"]
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    for key, color, what in (
+        ("uncertainty", COLORS["uncertainty"], "tau"),
+        ("random", COLORS["random"], "p"),
+    ):
+        pts = S["fronts"][key]
+        x = np.array([p["answered"]["mean"] for p in pts])
+        y = np.array([p["vus_pr"]["mean"] for p in pts])
+        lo = np.array(
+            [p["vus_pr"]["lo"] if p["vus_pr"]["lo"] is not None else np.nan for p in pts], float
         )
-    st = res["methods"].get("static")
-    if st and st["final"] is not None:
-        ax.axhline(st["final"], color=COLORS["static"], ls="--", lw=1, label="static Student")
-    ax.axhline(res["constant"]["final"], color="0.3", ls="-.", lw=1, label="constant score")
-    ax.set_xscale("log")
-    ax.set_xlabel("operator interventions")
-    ax.set_ylabel("final VUS-PR")
-    ax.set_ylim(0, 1)
-    ax.set_title(f"Pareto front over tau (Teacher: {kind})")
-    ax.legend(fontsize=7)
-    ax.grid(alpha=0.3, which="both")
+        hi = np.array(
+            [p["vus_pr"]["hi"] if p["vus_pr"]["hi"] is not None else np.nan for p in pts], float
+        )
+        o = np.argsort(x)
+        yerr = np.vstack([y - lo, hi - y])
+        yerr = np.where(np.isfinite(yerr), yerr, 0)
+        name = (
+            "uncertainty feedback (tau sweep)"
+            if key == "uncertainty"
+            else "random feedback (p sweep)"
+        )
+        ax.errorbar(
+            x[o],
+            y[o],
+            yerr=yerr[:, o],
+            color=color,
+            marker="o",
+            ms=4,
+            capsize=3,
+            lw=1.2,
+            label=name,
+        )
+        for p, xx, yy in zip(pts, x, y, strict=True):
+            if p["setting"] is not None:
+                txt = f"{p['setting']:g}x" if what == "tau" else f"{100 * p['setting']:g}%"
+                ax.annotate(
+                    txt,
+                    (xx, yy),
+                    textcoords="offset points",
+                    xytext=(4, -10 if key == "random" else 5),
+                    fontsize=6,
+                    color=color,
+                )
+    t = S["methods"]["teacher"]["vus_pr"]["mean"]
+    c = S["methods"]["constant"]["vus_pr"]["mean"]
+    ax.axhline(t, color=COLORS["teacher"], ls="--", lw=0.8, label="Teacher alone")
+    ax.axhline(c, color="0.5", ls=":", lw=0.8, label="constant score")
+    ax.set_xscale("symlog", linthresh=10)
+    ax.set_xlim(left=-1)
+    ax.set_xlabel("answered interventions per test seed (0 = static Student)")
+    ax.set_ylabel("VUS-PR")
+    ax.set_title("VUS-PR against operator answers (mean, 95 % interval)")
+    ax.legend(fontsize=7, loc="best")
     out = _png(fig)
     plt.close(fig)
     return out
 
 
 def plot_ablation(results: Mapping[str, Any]) -> bytes:
-    """Figure 3: static Student VUS-PR against n_aug, each Teacher's VUS-PR beside it."""
+    """Static Student VUS-PR and its rank agreement with the Teacher, per n_aug."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(6, 4.2))
-    colors = ["tab:blue", "tab:brown", "tab:cyan"]
-    for (kind, res), c in zip(results["teachers"].items(), colors, strict=False):
-        abl = res.get("ablation") or []
-        if not abl:
-            continue
-        n = [a["n_aug"] for a in abl]
-        ax.plot(
-            n,
-            _nan([a["student"] for a in abl]),
-            marker="o",
-            color=c,
-            label=f"Student ({kind} Teacher)",
+    res = _primary(results)
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    rows = res.get("ablation") or []
+    if rows:
+        n = [r["n_aug"] for r in rows]
+        for key, color, name in (
+            ("vus_pr", COLORS["static"], "static Student VUS-PR"),
+            ("spearman_heldout", "tab:gray", "Spearman with Teacher (held-out)"),
+        ):
+            cis = [_mc(r[key]) for r in rows]
+            y = np.array([c["mean"] for c in cis])
+            lo = np.array([c["lo"] for c in cis], float)
+            hi = np.array([c["hi"] for c in cis], float)
+            err = np.where(np.isfinite(np.vstack([y - lo, hi - y])), np.vstack([y - lo, hi - y]), 0)
+            ax.errorbar(n, y, yerr=err, marker="o", capsize=3, color=color, label=name)
+        ax.axhline(
+            res["summary"]["methods"]["teacher"]["vus_pr"]["mean"],
+            color=COLORS["teacher"],
+            ls="--",
+            lw=0.8,
+            label="Teacher VUS-PR",
         )
-        ax.axhline(abl[0]["teacher"], color=c, ls="--", lw=1, label=f"Teacher {kind}")
-    first = next(iter(results["teachers"].values()))
-    ax.axhline(first["constant"]["final"], color="0.3", ls="-.", lw=1, label="constant score")
-    ax.set_xlabel("n_aug (augmented copies per training mission)")
-    ax.set_ylabel("VUS-PR on the replayed missions")
-    ax.set_ylim(0, 1)
-    ax.set_title("Augmentation ablation")
+        ax.axhline(
+            res["summary"]["methods"]["constant"]["vus_pr"]["mean"],
+            color="0.5",
+            ls=":",
+            lw=0.8,
+            label="constant score",
+        )
+    ax.set_xlabel("augmented copies per training recording (n_aug)")
+    ax.set_ylabel("value")
+    ax.set_title("Augmentation ablation (mean, 95 % interval over test seeds)")
     ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
     out = _png(fig)
     plt.close(fig)
     return out
 
 
 def plot_stream(results: Mapping[str, Any], stream: Mapping[str, np.ndarray]) -> bytes:
-    """Score, uncertainty, queries and ground truth of the adaptive Student over the stream.
-
-    ``stream`` holds equal-length arrays: ``label``, ``score`` (adaptive, uncertainty
-    feedback), ``static_score``, ``uncertainty``, ``asked`` (bool) and optionally
-    ``teacher_score``.
-    """
+    """The first test seed: scores, uncertainty against tau on the faulty stream and
+    on its twins, and where the operator was asked."""
     plt = _plt()
+    res = _primary(results)
     label = np.asarray(stream["label"], dtype=float)
     n = label.shape[0]
     tmin = np.arange(n) / 50 / 60
-    fig, axes = plt.subplots(3, 1, figsize=(10, 6.5), sharex=True)
+    missions = res["per_seed"][0]["stream"]["missions"]
+    fig, axes = plt.subplots(3, 1, figsize=(10, 7), sharex=True)
     for ax in axes:
         ax.fill_between(
             tmin,
@@ -435,40 +598,41 @@ def plot_stream(results: Mapping[str, Any], stream: Mapping[str, np.ndarray]) ->
             lw=0,
             transform=ax.get_xaxis_transform(),
         )
-        _mission_lines(ax, results["stream"]["missions"], 1 / 50 / 60)
+        _mission_lines(ax, missions, 1 / 50 / 60, label_top=ax is axes[0])
     ax = axes[0]
-    ax.plot(tmin, stream["score"], color=COLORS["uncertainty"], lw=0.6, label="adaptive")
-    if "static_score" in stream:
-        ax.plot(
-            tmin, stream["static_score"], color=COLORS["static"], lw=0.6, alpha=0.7, label="static"
-        )
+    ax.plot(tmin, stream["score"], color=COLORS["uncertainty"], lw=0.6, label="adaptive Student")
+    ax.plot(
+        tmin, stream["static"], color=COLORS["static"], lw=0.6, alpha=0.7, label="static Student"
+    )
     ax.set_ylabel("Student score")
     ax.legend(fontsize=7, loc="upper right")
     ax = axes[1]
-    u = np.asarray(stream["uncertainty"], dtype=float)
-    u = np.where(u > 0, u, np.nan)  # the warm-up has no uncertainty
-    ax.plot(tmin, u, color="tab:gray", lw=0.6)
-    tau = results["teachers"][results["primary"]]["tau"]
+    tau = res["taus"][res["variant"]]
+    for key, color, name in (
+        ("uncertainty", "tab:gray", "faulty stream"),
+        ("twin_uncertainty", "tab:cyan", "twins"),
+    ):
+        u = np.asarray(stream[key], dtype=float)
+        ax.plot(tmin, np.where(u > 0, u, np.nan), color=color, lw=0.5, label=name, alpha=0.8)
     ax.axhline(tau, color="k", ls="--", lw=0.8, label=f"tau = {tau:.3g}")
     ax.set_yscale("log")
     ax.set_ylabel("uncertainty")
     ax.legend(fontsize=7, loc="upper right")
     ax = axes[2]
-    asked = np.flatnonzero(np.asarray(stream["asked"], dtype=bool))
     ax.step(tmin, label, where="post", color="tab:red", lw=0.8, label="ground truth")
-    ax.scatter(
-        tmin[asked],
-        np.full(asked.size, 0.5),
-        marker="|",
-        s=60,
-        color="k",
-        label=f"operator queries ({asked.size:,})",
-    )
+    for key, y, color, name in (
+        ("asked", 0.6, "k", "questions"),
+        ("twin_asked", 0.4, "tab:cyan", "questions on twins"),
+    ):
+        a = np.flatnonzero(np.asarray(stream[key], dtype=bool))
+        ax.scatter(
+            tmin[a], np.full(a.size, y), marker="|", s=60, color=color, label=f"{name} ({a.size:,})"
+        )
     ax.set_ylim(-0.1, 1.1)
-    ax.set_ylabel("label / queries")
+    ax.set_ylabel("label / questions")
     ax.set_xlabel("replayed stream (minutes)")
     ax.legend(fontsize=7, loc="upper right")
-    axes[0].set_title("Adaptive Student on the replayed stream (fault windows shaded)")
+    axes[0].set_title(f"First test seed, {res['variant']} RLS (fault windows shaded)", pad=14)
     out = _png(fig)
     plt.close(fig)
     return out
@@ -498,6 +662,7 @@ def write_report(
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    results = {"schema_version": SCHEMA_VERSION, **provenance(), **results}
     text = json.dumps(_clean(results), indent=1, allow_nan=False)
     atomic_write_text(out / "results.json", text)
     atomic_write_bytes(out / "cumulative.png", plot_cumulative(results))
@@ -506,6 +671,32 @@ def write_report(
     if stream is not None:
         atomic_write_bytes(out / "stream.png", plot_stream(results, stream))
     return atomic_write_text(out / "report.md", render_markdown(results))
+
+
+def provenance() -> dict[str, str]:
+    """The faultbed version and, from a git checkout, its commit ("unknown" else)."""
+    import subprocess
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        ver = version("faultbed")
+    except PackageNotFoundError:
+        ver = "unknown"
+    commit = "unknown"
+    try:
+        r = subprocess.run(
+            ["git", "rev-parse", "--short=12", "HEAD"],
+            cwd=Path(__file__).resolve().parent,
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=False,
+        )
+        if r.returncode == 0 and r.stdout.strip():
+            commit = r.stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return {"version": ver, "commit": commit}
 
 
 def _clean(obj: Any) -> Any:

@@ -5,15 +5,21 @@ A run configuration is a TOML file with the sections below; every key has a defa
 sections or keys, wrong types and out-of-range values are refused with a one-line
 ``ValueError`` naming the file and the field (``quick.toml: [student] window: ...``).
 
-``[run]``      seed, out (output directory), cache (cache directory)
+``[run]``      seed (of every fit and random draw), out (output directory), cache
+               (cache directory), jobs (processes for the per-seed work)
+``[splits]``   train_seed, calibration_seed, validation_seed, test_seed: the first
+               mission seed of each split; a split of n seeds uses [first, first + n),
+               and the four ranges must not overlap (checked)
 ``[train]``    scenario (name or path), missions, duration_s, calibration_missions
-``[test]``     scenario, duration_s (0 keeps each mission's own duration)
+``[validation]`` seeds (how many seeds of the test scenario choose the settings)
+``[test]``     scenario, duration_s (0 keeps each mission's own duration), seeds
 ``[augment]``  n_aug
 ``[teacher]``  kinds (the first is the primary one), time_budget_s, and one
                sub-table per kind whose keys go to ``make_teacher`` unchanged
 ``[student]``  window, n_kernels, lam
 ``[online]``   tau, tau_quantile, tau_scale, random_p, budget_factor, operator,
-               tau_sweep, tau_sweep_scales
+               tau_sweep, tau_sweep_scales, random_p_sweep, variant (``select``:
+               chosen on the validation seeds, or one of paper, bounded, directional)
 
 How tau is set. The uncertainty ``sigma^2 x' P x`` has no natural unit (it depends
 on the features and on the training residual), so an absolute tau that suits one
@@ -41,6 +47,9 @@ directions it does not touch), so its answers come in bursts of near-duplicates.
 ``[eval]``     every (steps between cumulative VUS-PR points)
 ``[ablation]`` n_aug (list; empty skips the ablation), teachers (default: all)
 
+A user file is read over the ``default`` preset: every key it leaves out keeps the
+default preset's value (the dataclass defaults below are the same values).
+
 Examples
 --------
 >>> cfg = load_config("quick")
@@ -51,6 +60,7 @@ Examples
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import tomllib
 from dataclasses import dataclass, field
@@ -60,7 +70,8 @@ from typing import Any
 
 PRESETS = ("quick", "default", "paper")
 TEACHER_KINDS = ("tspulse", "pca", "ensemble")
-OPERATORS = ("oracle", "noisy", "late")
+OPERATORS = ("instant", "oracle", "noisy", "late")
+RLS_VARIANTS = ("paper", "bounded", "directional")
 
 
 @dataclass(frozen=True)
@@ -70,6 +81,25 @@ class RunSection:
     seed: int = 0
     out: str = "runs/default"
     cache: str = "runs/cache"
+    jobs: int = 2
+
+
+@dataclass(frozen=True)
+class SplitsSection:
+    """First mission seed of each split (a split of n missions or seeds uses
+    ``[first, first + n)``); the ranges are disjoint by construction (checked)."""
+
+    train_seed: int = 1_000_000
+    calibration_seed: int = 2_000_000
+    validation_seed: int = 3_000_000
+    test_seed: int = 4_000_000
+
+
+@dataclass(frozen=True)
+class ValidationSection:
+    """Seeds of the test scenario on which every setting is chosen (never the test's)."""
+
+    seeds: int = 1
 
 
 @dataclass(frozen=True)
@@ -88,13 +118,14 @@ class TestSection:
 
     scenario: str = "paper_test_set"
     duration_s: float = 0.0
+    seeds: int = 5
 
 
 @dataclass(frozen=True)
 class TeacherSection:
     """Teachers to compare; ``options[kind]`` goes to ``make_teacher(kind, ...)``."""
 
-    kinds: tuple[str, ...] = ("tspulse", "pca")
+    kinds: tuple[str, ...] = ("tspulse",)
     time_budget_s: float = 300.0
     options: dict[str, dict[str, Any]] = field(default_factory=dict)
 
@@ -118,10 +149,12 @@ class OnlineSection:
     random_p: float = 0.01
     budget_factor: float = 0.0
     operator: str = "late"
-    operator_delay_s: float = 1.0
+    operator_delay_s: float = 2.0
     operator_flip_prob: float = 0.0
     tau_sweep: tuple[float, ...] = ()
-    tau_sweep_scales: tuple[float, ...] = ()
+    tau_sweep_scales: tuple[float, ...] = (1.0, 1.5, 2.0, 3.0)
+    random_p_sweep: tuple[float, ...] = (0.0025, 0.005, 0.01, 0.02)
+    variant: str = "select"
 
 
 @dataclass(frozen=True)
@@ -136,7 +169,7 @@ class AblationSection:
     """Student VUS-PR against the Teacher for each n_aug (empty: skipped), for the
     Teachers in ``teachers`` (empty: every Teacher of the run)."""
 
-    n_aug: tuple[int, ...] = ()
+    n_aug: tuple[int, ...] = (0, 1, 2, 4, 6)
     teachers: tuple[str, ...] = ()
 
 
@@ -146,7 +179,9 @@ class RunConfig:
 
     name: str = "default"
     run: RunSection = field(default_factory=RunSection)
+    splits: SplitsSection = field(default_factory=SplitsSection)
     train: TrainSection = field(default_factory=TrainSection)
+    validation: ValidationSection = field(default_factory=ValidationSection)
     test: TestSection = field(default_factory=TestSection)
     n_aug: int = 6
     teacher: TeacherSection = field(default_factory=TeacherSection)
@@ -167,6 +202,20 @@ class RunConfig:
     def teacher_options(self, kind: str) -> dict[str, Any]:
         """Keyword options for ``make_teacher(kind, channels, **options)``."""
         return dict(self.teacher.options.get(kind, {}))
+
+    def split_seeds(self) -> dict[str, list[int]]:
+        """The mission seeds of every split, by construction disjoint."""
+        sp = self.splits
+        return {
+            "train": list(range(sp.train_seed, sp.train_seed + self.train.missions)),
+            "calibration": list(
+                range(sp.calibration_seed, sp.calibration_seed + self.train.calibration_missions)
+            ),
+            "validation": list(
+                range(sp.validation_seed, sp.validation_seed + self.validation.seeds)
+            ),
+            "test": list(range(sp.test_seed, sp.test_seed + self.test.seeds)),
+        }
 
 
 def _expect(where: str, key: str, value: Any, kind: type | tuple[type, ...], what: str) -> Any:
@@ -241,7 +290,7 @@ def parse_config(raw: dict[str, Any], src: str = "<config>", name: str = "custom
         Naming ``src``, the section and the key of the first problem found.
     """
     sections = {"run", "train", "test", "augment", "teacher", "student", "online", "eval"}
-    sections |= {"ablation"}
+    sections |= {"ablation", "splits", "validation"}
     unknown = sorted(set(raw) - sections)
     if unknown:
         raise ValueError(
@@ -249,12 +298,21 @@ def parse_config(raw: dict[str, Any], src: str = "<config>", name: str = "custom
         )
     d = RunConfig()
 
-    w, s = _section(src, raw, "run", {"seed", "out", "cache"})
+    w, s = _section(src, raw, "run", {"seed", "out", "cache", "jobs"})
     run = RunSection(
         seed=_int(w, "seed", s.get("seed", d.run.seed), 0, 2**63 - 1),
         out=_str(w, "out", s.get("out", f"runs/{name}")),
         cache=_str(w, "cache", s.get("cache", d.run.cache)),
+        jobs=_int(w, "jobs", s.get("jobs", d.run.jobs), 1, 64),
     )
+
+    keys = {"train_seed", "calibration_seed", "validation_seed", "test_seed"}
+    w, s = _section(src, raw, "splits", keys)
+    splits = SplitsSection(
+        **{k: _int(w, k, s.get(k, getattr(d.splits, k)), 0, 2**31 - 1) for k in sorted(keys)}
+    )
+    w, s = _section(src, raw, "validation", {"seeds"})
+    validation = ValidationSection(seeds=_int(w, "seeds", s.get("seeds", 1), 1, 100))
 
     w, s = _section(
         src, raw, "train", {"scenario", "missions", "duration_s", "calibration_missions"}
@@ -268,10 +326,11 @@ def parse_config(raw: dict[str, Any], src: str = "<config>", name: str = "custom
         ),
     )
 
-    w, s = _section(src, raw, "test", {"scenario", "duration_s"})
+    w, s = _section(src, raw, "test", {"scenario", "duration_s", "seeds"})
     test = TestSection(
         scenario=_str(w, "scenario", s.get("scenario", d.test.scenario)),
         duration_s=_num(w, "duration_s", s.get("duration_s", d.test.duration_s), 0),
+        seeds=_int(w, "seeds", s.get("seeds", d.test.seeds), 1, 1000),
     )
 
     w, s = _section(src, raw, "augment", {"n_aug"})
@@ -306,10 +365,14 @@ def parse_config(raw: dict[str, Any], src: str = "<config>", name: str = "custom
 
     keys = {"tau", "tau_quantile", "tau_scale", "random_p", "budget_factor", "operator"}
     keys |= {"operator_delay_s", "operator_flip_prob"}
-    keys |= {"tau_sweep", "tau_sweep_scales"}
+    keys |= {"tau_sweep", "tau_sweep_scales", "random_p_sweep", "variant"}
     w, s = _section(src, raw, "online", keys)
     sweep = _list(w, "tau_sweep", s.get("tau_sweep", list(d.online.tau_sweep)))
-    scales = _list(w, "tau_sweep_scales", s.get("tau_sweep_scales", []))
+    scales = _list(
+        w, "tau_sweep_scales", s.get("tau_sweep_scales", list(d.online.tau_sweep_scales))
+    )
+    p_sweep = _list(w, "random_p_sweep", s.get("random_p_sweep", list(d.online.random_p_sweep)))
+    variant = _str(w, "variant", s.get("variant", d.online.variant), ("select", *RLS_VARIANTS))
     online = OnlineSection(
         tau=_num(w, "tau", s["tau"], 0) if "tau" in s else None,
         tau_quantile=_num(w, "tau_quantile", s.get("tau_quantile", d.online.tau_quantile), 0, 1),
@@ -327,7 +390,11 @@ def parse_config(raw: dict[str, Any], src: str = "<config>", name: str = "custom
             w, "operator_flip_prob", s.get("operator_flip_prob", d.online.operator_flip_prob), 0, 1
         ),
         tau_sweep=tuple(sorted({_num(w, "tau_sweep", t, 0) for t in sweep})),
+        random_p_sweep=tuple(sorted({_num(w, "random_p_sweep", q, 0, 1) for q in p_sweep})),
+        variant=variant,
     )
+    if not online.tau_sweep and not online.tau_sweep_scales:
+        raise ValueError(f"{w} tau_sweep_scales: expected at least one scale")
 
     w, s = _section(src, raw, "eval", {"every"})
     ev = EvalSection(every=_int(w, "every", s.get("every", d.eval.every), 10))
@@ -343,10 +410,12 @@ def parse_config(raw: dict[str, Any], src: str = "<config>", name: str = "custom
         n_aug=tuple(sorted({_int(w, "n_aug", a, 0, 100) for a in abl})), teachers=abl_t
     )
 
-    return RunConfig(
+    cfg = RunConfig(
         name=name,
         run=run,
+        splits=splits,
         train=train,
+        validation=validation,
         test=test,
         n_aug=n_aug,
         teacher=teacher,
@@ -355,6 +424,16 @@ def parse_config(raw: dict[str, Any], src: str = "<config>", name: str = "custom
         eval=ev,
         ablation=ablation,
     )
+    ranges = sorted(
+        (seeds[0], seeds[-1], split) for split, seeds in cfg.split_seeds().items() if seeds
+    )
+    for (_, hi, a), (lo, _, b) in itertools.pairwise(ranges):
+        if lo <= hi:
+            raise ValueError(
+                f"{src}: [splits] the {a} seeds overlap the {b} seeds (seed {lo}); "
+                "every split needs its own range"
+            )
+    return cfg
 
 
 def load_config(preset_or_path: str | Path) -> RunConfig:
@@ -382,4 +461,19 @@ def load_config(preset_or_path: str | Path) -> RunConfig:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{src}: not valid TOML ({exc})") from None
+    if s not in PRESETS:
+        # A user file states what it changes; the rest is the default preset's.
+        base = tomllib.loads(
+            resources.files("detector").joinpath("presets/default.toml").read_text("utf-8")
+        )
+        base.get("run", {}).pop("out", None)  # the output folder follows the file's name
+        raw = _merge(base, raw)
     return parse_config(raw, src=src, name=name)
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """``over`` laid on ``base``, table by table (non-table values replace)."""
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out

@@ -66,14 +66,16 @@ def command(preset, config_file, out, cache, seed, quiet) -> None:
 
 
 def summary_table(results: dict) -> str:
-    """The results table printed at the end: one block per Teacher."""
-    from detector.report import METHODS_HEADER, markdown_table, methods_rows
+    """The results printed at the end: per Teacher, the headline table and the claims."""
+    from detector.report import claims_table, headline_table
 
     blocks = []
     for kind, res in results["teachers"].items():
+        S = res["summary"]
         blocks.append(
-            f"Teacher {kind} (anomaly ratio {results['stream']['anomaly_ratio']:.3f}, "
-            f"{results['stream']['n_steps']:,} steps, {results['seconds']:.0f} s)"
+            f"Teacher {kind}: {S['n_seeds']} test seeds, mean [95 % interval], "
+            f"RLS variant {res['variant']} (chosen on validation), {results['seconds']:.0f} s"
         )
-        blocks.append(markdown_table(METHODS_HEADER, methods_rows(res)))
+        blocks.append(headline_table(S))
+        blocks.append(claims_table(S))
     return "\n".join(blocks)

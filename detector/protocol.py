@@ -1,0 +1,618 @@
+"""The evaluation protocol of ``faultbed run``: one test seed's stream, every method.
+
+What one seed is. The test scenario's missions, simulated at one seed, are replayed
+one after another; so are their fault-free twins (same scenario and seed, faults
+removed). The rules (docs/evaluation.md has the full protocol):
+
+- **Mission boundaries.** Every mission starts its windows afresh: the Student's
+  features, the naive baseline's rows and the Teacher's windows are computed mission
+  by mission, so no window holds samples of two missions. The first ``L - 1`` steps
+  of each mission have no full Student window; they are *not scored*: every method
+  is evaluated, asks and is counted on the scored steps only (the same steps for
+  every method). The head's learning carries across missions (the lifelong case).
+- **VUS-PR** (TSB-AD 1.5's, :mod:`detector.vus`) with one window per seed, chosen by
+  TSB-AD's rule on the faulty stream's first channel: pooled over the seed's scored
+  steps, and per mission (reported as the mean over missions).
+- **Interventions** are answered questions. Uncertainty feedback asks when its
+  uncertainty reaches tau and the operator is free (a late operator holds one
+  question at a time; wishes while it is busy are counted as ``suppressed``).
+  Random feedback at p asks exactly ``round(p * scored steps)`` questions, drawn
+  without replacement among the scored steps whose answer can arrive before the
+  stream ends, and its operator holds as many questions as it is asked, so every
+  one is answered: answered = p x scored steps, whatever the operator.
+- **Twins.** Each method runs the same way on the twin stream (the operator answers
+  "nominal" there); its twin VUS-PR is scored against the faulty stream's labels.
+  Questions asked on the twins are false asks.
+- **Alarms.** Each method's alarm threshold is the 99.9 % quantile of its score on
+  the nominal calibration missions (held out, fixed before any test mission is
+  seen; adaptive methods use their offline head's). Detection delay is the time
+  from a fault window's onset to the first alarm inside it; false alarms per hour
+  count the alarm onsets on the twin stream.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from detector.experiment import MissionSpan
+from detector.vus import cumulative_vus_pr, find_window, vus_pr
+
+__all__ = [
+    "ALARM_QUANTILE",
+    "SeedStream",
+    "alarm_metrics",
+    "answers_to_reach",
+    "best_within",
+    "envelope",
+    "front_at",
+    "method_metrics",
+]
+
+#: quantile of a method's nominal calibration scores that sets its alarm threshold
+ALARM_QUANTILE = 0.999
+
+
+@dataclass
+class SeedStream:
+    """The missions of one seed, their twins, and where each lies in the stream.
+
+    Attributes
+    ----------
+    faulty, twin : list of (T_m, C) arrays
+        Channels of each mission and of its twin.
+    label : (T,) int8
+        Ground truth of the faulty stream (all missions, in order).
+    missions : list of MissionSpan
+    window : int
+        The seed's VUS-PR window.
+    rate_hz : float
+        Sample rate.
+    """
+
+    faulty: list[np.ndarray]
+    twin: list[np.ndarray]
+    label: np.ndarray
+    missions: list[MissionSpan]
+    window: int
+    rate_hz: float = 50.0
+
+    @classmethod
+    def from_recordings(
+        cls,
+        faulty: Sequence[Any],
+        twins: Sequence[Any],
+        names: Sequence[str],
+        kinds: Sequence[str],
+    ) -> SeedStream:
+        """From ``scenarios.recording.Recording`` objects (missions in order)."""
+        if len(faulty) != len(twins) or not faulty:
+            raise ValueError(f"{len(faulty)} missions but {len(twins)} twins")
+        channels = tuple(faulty[0].channels)
+        spans, start = [], 0
+        for rec, tw, name, kind in zip(faulty, twins, names, kinds, strict=True):
+            if tuple(rec.channels) != channels or tuple(tw.channels) != channels:
+                raise ValueError(f"mission {name}: channels differ from the first mission's")
+            if tw.data.shape != rec.data.shape:
+                raise ValueError(
+                    f"mission {name}: twin has shape {tw.data.shape}, mission {rec.data.shape}"
+                )
+            if np.any(np.asarray(tw.label) != 0):
+                raise ValueError(f"mission {name}: its twin has fault labels")
+            spans.append(MissionSpan(name, start, start + rec.n_samples, kind))
+            start += rec.n_samples
+        label = np.concatenate([np.asarray(r.label) for r in faulty]).astype(np.int8)
+        if not label.any():
+            raise ValueError("the replayed missions have no fault labels: nothing to detect")
+        data = [np.asarray(r.data, dtype=np.float64) for r in faulty]
+        return cls(
+            faulty=data,
+            twin=[np.asarray(r.data, dtype=np.float64) for r in twins],
+            label=label,
+            missions=spans,
+            window=int(find_window(np.concatenate(data[:3]))),
+            rate_hz=float(getattr(faulty[0], "sample_rate_hz", 50.0)),
+        )
+
+    @property
+    def n_steps(self) -> int:
+        """Steps of the whole stream."""
+        return int(self.label.size)
+
+    def per_mission(self, fn, which: str = "faulty") -> np.ndarray:
+        """``fn(mission array)`` for each mission, rows concatenated (no window
+        crosses a seam because each call starts afresh)."""
+        arrays = self.faulty if which == "faulty" else self.twin
+        return np.concatenate([np.asarray(fn(x)) for x in arrays])
+
+    def scored(self, L: int) -> np.ndarray:
+        """True on the steps with a full window of length ``L`` in their own mission."""
+        m = np.ones(self.n_steps, dtype=bool)
+        for sp in self.missions:
+            m[sp.start : min(sp.end, sp.start + L - 1)] = False
+        return m
+
+    def summary(self, scored: np.ndarray) -> dict[str, Any]:
+        """JSON summary: steps, scored steps, missions and their anomaly ratios."""
+        return {
+            "n_steps": self.n_steps,
+            "n_scored": int(scored.sum()),
+            "anomaly_ratio": float(self.label[scored].mean()),
+            "vus_window": self.window,
+            "missions": [m.to_dict(self.label) for m in self.missions],
+        }
+
+
+def _segments(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Starts and ends (exclusive) of the runs of True in ``mask``."""
+    m = np.r_[False, np.asarray(mask, dtype=bool), False].astype(np.int8)
+    d = np.diff(m)
+    return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+
+
+def alarm_metrics(
+    score: np.ndarray,
+    twin_score: np.ndarray,
+    label: np.ndarray,
+    scored: np.ndarray,
+    missions: Sequence[MissionSpan],
+    threshold: float,
+    rate_hz: float,
+) -> dict[str, float]:
+    """Detection delay after onset and false alarms per hour on the twins.
+
+    Returns ``detected`` (share of fault windows with an alarm inside), ``delay_s``
+    (mean delay of the detected ones, NaN if none), ``false_alarms_per_h`` (alarm
+    onsets on the twin's scored steps per hour of them) and ``threshold``.
+    """
+    delays, n_windows = [], 0
+    for sp in missions:
+        sl = slice(sp.start, sp.end)
+        lab = (np.asarray(label[sl]) > 0) & scored[sl]
+        alarm = (np.asarray(score[sl]) >= threshold) & scored[sl]
+        for a, b in zip(*_segments(lab), strict=True):
+            n_windows += 1
+            hit = np.flatnonzero(alarm[a:b])
+            if hit.size:
+                delays.append(hit[0] / rate_hz)
+    onsets = 0
+    for sp in missions:
+        sl = slice(sp.start, sp.end)
+        alarm = (np.asarray(twin_score[sl]) >= threshold) & scored[sl]
+        onsets += _segments(alarm)[0].size
+    hours = float(scored.sum()) / rate_hz / 3600.0
+    return {
+        "threshold": float(threshold),
+        "detected": len(delays) / n_windows if n_windows else float("nan"),
+        "delay_s": float(np.mean(delays)) if delays else float("nan"),
+        "false_alarms_per_h": onsets / hours if hours > 0 else float("nan"),
+    }
+
+
+def method_metrics(
+    stream: SeedStream,
+    scored: np.ndarray,
+    score: np.ndarray,
+    twin_score: np.ndarray,
+    *,
+    asked: np.ndarray | None = None,
+    answer: np.ndarray | None = None,
+    twin_asked: np.ndarray | None = None,
+    suppressed: int = 0,
+    threshold: float | None = None,
+    every: int | None = None,
+) -> dict[str, Any]:
+    """Everything reported for one method on one seed.
+
+    ``score`` / ``twin_score`` are (T,) with finite values on every scored step.
+    """
+    lab = stream.label
+    sc = scored
+    s, tw = np.asarray(score, float), np.asarray(twin_score, float)
+    for what, v in (("score", s), ("twin score", tw)):
+        bad = ~np.isfinite(v[sc])
+        if bad.any():
+            raise ValueError(f"{what}: {int(bad.sum())} non-finite values on scored steps")
+    w = stream.window
+    out: dict[str, Any] = {
+        "vus_pr": vus_pr(lab[sc], s[sc], w),
+        "twin_vus_pr": vus_pr(lab[sc], tw[sc], w),
+    }
+    per, per_twin = [], []
+    for sp in stream.missions:
+        m = np.zeros(lab.size, dtype=bool)
+        m[sp.start : sp.end] = True
+        m &= sc
+        per.append(vus_pr(lab[m], s[m], w, undefined="nan"))
+        per_twin.append(vus_pr(lab[m], tw[m], w, undefined="nan"))
+    out["per_mission"] = per
+    out["per_mission_twin"] = per_twin
+    out["mission_mean"] = float(np.nanmean(per)) if np.isfinite(per).any() else float("nan")
+    out["mission_mean_twin"] = (
+        float(np.nanmean(per_twin)) if np.isfinite(per_twin).any() else float("nan")
+    )
+    if asked is not None:
+        a = np.asarray(asked, dtype=bool)
+        answered = int(np.isfinite(answer).sum()) if answer is not None else int(a.sum())
+        out["asked"] = int(a.sum())
+        out["answered"] = answered
+        out["dropped"] = int(a.sum()) - answered
+        out["suppressed"] = int(suppressed)
+        out["twin_asked"] = int(np.count_nonzero(twin_asked)) if twin_asked is not None else 0
+        out["asked_in_fault"] = float(lab[a].mean()) if a.any() else float("nan")
+    else:
+        out.update(asked=0, answered=0, dropped=0, suppressed=0, twin_asked=0)
+        out["asked_in_fault"] = float("nan")
+    if threshold is not None:
+        out["alarms"] = alarm_metrics(s, tw, lab, sc, stream.missions, threshold, stream.rate_hz)
+    if every:
+        _, curve = cumulative_vus_pr(lab[sc], s[sc], w, every)
+        out["curve"] = curve.tolist()
+    return out
+
+
+def envelope(points: Sequence[tuple[float, float]]) -> tuple[np.ndarray, np.ndarray]:
+    """The front's upper envelope: best VUS-PR with at most n answers, at each n.
+
+    ``points`` are (answers, VUS-PR); returns the sorted answers and the running
+    maximum of VUS-PR (non-decreasing), NaN points left out.
+    """
+    pts = sorted((float(n), float(v)) for n, v in points if np.isfinite(v) and np.isfinite(n))
+    if not pts:
+        return np.zeros(0), np.zeros(0)
+    n = np.array([p[0] for p in pts])
+    v = np.maximum.accumulate(np.array([p[1] for p in pts]))
+    return n, v
+
+
+def front_at(points: Sequence[tuple[float, float]], budget: float) -> float:
+    """VUS-PR along the front at ``budget`` answers (linear between points of its
+    envelope; NaN outside the answers it covers).
+
+    Examples
+    --------
+    >>> front_at([(0, 0.4), (100, 0.6), (200, 0.7)], 50)
+    0.5
+    >>> import math; math.isnan(front_at([(0, 0.4), (100, 0.6)], 150))
+    True
+    """
+    n, v = envelope(points)
+    if n.size == 0 or not n[0] <= budget <= n[-1]:
+        return float("nan")
+    return float(np.interp(budget, n, v))
+
+
+def best_within(points: Sequence[tuple[float, float]], budget: float) -> float:
+    """Best VUS-PR reachable with at most ``budget`` answers (NaN if no point is).
+
+    Examples
+    --------
+    >>> best_within([(0, 0.4), (100, 0.6), (300, 0.7)], 200)
+    0.6
+    """
+    n, v = envelope(points)
+    ok = n <= budget
+    return float(v[ok][-1]) if ok.any() else float("nan")
+
+
+def answers_to_reach(points: Sequence[tuple[float, float]], target: float) -> float:
+    """Fewest answers at which the front's envelope reaches ``target`` VUS-PR
+    (linear between points; NaN if it never does).
+
+    Examples
+    --------
+    >>> answers_to_reach([(0, 0.4), (100, 0.6), (200, 0.7)], 0.65)
+    150.0
+    """
+    n, v = envelope(points)
+    if n.size == 0 or not np.isfinite(target) or v[-1] < target:
+        return float("nan")
+    if v[0] >= target:
+        return float(n[0])
+    j = int(np.argmax(v >= target))
+    # v is non-decreasing: invert the segment [j - 1, j]
+    v0, v1, n0, n1 = v[j - 1], v[j], n[j - 1], n[j]
+    return float(n0 + (target - v0) / (v1 - v0) * (n1 - n0)) if v1 > v0 else float(n1)
+
+
+def group_by_kind(missions: Sequence[MissionSpan], values: Sequence[float]) -> dict[str, float]:
+    """Mean of per-mission values for each fault kind (missions' ``faults``)."""
+    out: dict[str, list[float]] = {}
+    for sp, v in zip(missions, values, strict=True):
+        out.setdefault(sp.faults or "nominal", []).append(float(v))
+    return {
+        k: float(np.nanmean(v)) if np.isfinite(v).any() else float("nan") for k, v in out.items()
+    }
+
+
+def spearman(a: np.ndarray, b: np.ndarray) -> float:
+    """Spearman rank correlation (NaN for a constant input)."""
+    from scipy.stats import spearmanr
+
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if a.size < 3 or np.ptp(a) == 0 or np.ptp(b) == 0:
+        return float("nan")
+    return float(spearmanr(a, b).statistic)
+
+
+def mapping_mean(rows: Sequence[Mapping[str, float]]) -> dict[str, list[float]]:
+    """Values of each key across rows (for per-seed aggregation)."""
+    keys = sorted({k for r in rows for k in r})
+    return {k: [float(r.get(k, float("nan"))) for r in rows] for k in keys}
+
+
+# ---------------------------------------------------------------------------- replays
+def with_variant(student: Any, variant: str) -> Any:
+    """A shallow copy of a Student (or naive baseline) whose own head forgets by
+    ``variant`` (:mod:`models.rls`); the original is untouched."""
+    import copy
+
+    s = copy.copy(student)
+    s.head = student.head.with_variant(variant)
+    return s
+
+
+def _operator(spec: Mapping[str, Any], seed: int, max_pending: int):
+    from detector.operators import make_operator
+
+    spec = dict(spec)
+    name = spec.pop("name")
+    return make_operator(name, seed=seed, max_pending=max_pending, **spec)
+
+
+def replay_strategy(
+    student: Any,
+    features: np.ndarray,
+    labels: np.ndarray,
+    strategy: Any,
+    operator: Mapping[str, Any],
+    seed: int,
+    *,
+    max_pending: int = 1,
+    prior_q: np.ndarray | None = None,
+) -> Any:
+    """One replay from the Student's offline state (its head is copied first).
+
+    ``prior_q`` is ``x^T P x`` of every row with the offline P
+    (:func:`detector.online.quadratic_forms`), shared by the replays of a stream.
+    Returns :class:`detector.online.ReplayResult`.
+    """
+    from detector.online import OnlineDetector
+
+    s = with_variant(student, student.head.variant)  # a fresh head of the same kind
+    op = _operator(operator, seed, max_pending)
+    det = OnlineDetector(s, strategy, op, seed=seed)
+    need = strategy.needs_uncertainty
+    return det.replay(features, labels, with_uncertainty=need, prior_q=prior_q if need else None)
+
+
+def static_scores(student: Any, features: np.ndarray) -> np.ndarray:
+    """``x' w`` of the offline head on every finite row (NaN elsewhere)."""
+    X = np.asarray(features)
+    out = np.full(X.shape[0], np.nan)
+    w = np.asarray(student.head.w, dtype=np.float64)
+    for s in range(0, X.shape[0], 8192):
+        blk = X[s : s + 8192]
+        ok = np.isfinite(blk).all(axis=1)
+        out[s : s + 8192][ok] = blk[ok].astype(np.float64) @ w
+    return out
+
+
+def student_features(student: Any, stream: SeedStream, which: str = "faulty") -> np.ndarray:
+    """The Student's features, mission by mission (NaN in each mission's warm-up)."""
+    return stream.per_mission(student.stream_features, which)
+
+
+def naive_features(naive: Any, stream: SeedStream, scored: np.ndarray, which: str) -> np.ndarray:
+    """The naive baseline's raw rows, mission by mission, unscored where the Student
+    is not (so both are scored, asked and counted on the same steps)."""
+    X = stream.per_mission(naive.features, which).astype(np.float64, copy=True)
+    X[~scored] = np.nan
+    return X
+
+
+def _suppressed(stats: Mapping[str, int]) -> int:
+    return int(stats.get("refused_pending", 0)) + int(stats.get("refused_budget", 0))
+
+
+def run_seed(
+    stream: SeedStream,
+    student: Any,
+    naive: Any,
+    teacher: Mapping[str, np.ndarray],
+    *,
+    variant: str,
+    taus: Mapping[str, float],
+    sweep: Sequence[tuple[float, float]],
+    random_p: float,
+    p_sweep: Sequence[float],
+    operator: Mapping[str, Any],
+    thresholds: Mapping[str, float],
+    seed: int,
+    every: int,
+    keep_arrays: bool = False,
+) -> dict[str, Any]:
+    """Every method on one seed's stream and its twins (module notes).
+
+    Parameters
+    ----------
+    variant : str
+        The RLS variant of the adaptive rows (``uncertainty``, ``random``).
+    taus : mapping variant -> tau
+        Tau of each variant's uncertainty row (all three are run on the same stream).
+    sweep : sequence of (scale, tau)
+        The tau sweep of ``variant`` (faulty stream only).
+    random_p, p_sweep :
+        Random feedback's share of answered scored steps, and its sweep.
+    operator : mapping
+        ``{"name": ..., **make_operator options}`` (without ``max_pending``).
+    thresholds : mapping
+        Alarm thresholds: ``teacher``, ``student`` (static and adaptive Student
+        rows) and ``naive``.
+    """
+    from detector.feedback import ScheduledFeedback, UncertaintyFeedback, random_schedule
+
+    L = int(student.config.window)
+    scored = stream.scored(L)
+    lab = stream.label.astype(np.float64)
+    zeros = np.zeros_like(lab)
+    delay = round(float(operator.get("delay_s", 0.0)) * stream.rate_hz)
+    if operator["name"] != "late":
+        delay = 0
+    feats = student_features(student, stream, "faulty")
+    twin_feats = student_features(student, stream, "twin")
+    ok = np.isfinite(feats).all(axis=1)
+    if not np.array_equal(ok, scored):
+        raise ValueError("the Student's features are not finite exactly on the scored steps")
+    from detector.online import quadratic_forms
+
+    P0 = student.head.P  # every variant starts from the offline P
+    q_f, q_t = quadratic_forms(P0, feats, scored), quadratic_forms(P0, twin_feats, scored)
+    out: dict[str, Any] = {"stream": stream.summary(scored), "methods": {}, "fronts": {}}
+    M = out["methods"]
+    kw = {"every": every}
+
+    def record(key, f_score, t_score, thr, run=None, twin_run=None):
+        M[key] = method_metrics(
+            stream,
+            scored,
+            f_score,
+            t_score,
+            asked=None if run is None else run.asked,
+            answer=None if run is None else run.answer,
+            twin_asked=None if twin_run is None else twin_run.asked,
+            suppressed=0 if run is None else _suppressed(run.stats),
+            threshold=thr,
+            **kw,
+        )
+
+    record("constant", zeros, zeros, None)
+    record("teacher", teacher["faulty"], teacher["twin"], thresholds["teacher"])
+    st_f, st_t = static_scores(student, feats), static_scores(student, twin_feats)
+    record("static", st_f, st_t, thresholds["student"])
+
+    runs: dict[str, Any] = {}
+    twin_runs: dict[str, Any] = {}
+    for v, tau in taus.items():
+        sv = with_variant(student, v)
+        f = replay_strategy(sv, feats, lab, UncertaintyFeedback(tau), operator, seed, prior_q=q_f)
+        t = replay_strategy(
+            sv, twin_feats, zeros, UncertaintyFeedback(tau), operator, seed, prior_q=q_t
+        )
+        runs[v], twin_runs[v] = f, t
+        key = "uncertainty" if v == variant else f"uncertainty_{v}"
+        record(key, f.score, t.score, thresholds["student"], f, t)
+        M[key]["tau"] = float(tau)
+        M[key]["variant"] = v
+        if v == variant and keep_arrays:
+            out["arrays"] = {
+                "label": stream.label,
+                "scored": scored,
+                "teacher": np.asarray(teacher["faulty"], float),
+                "static": st_f,
+                "score": f.score,
+                "uncertainty": f.uncertainty,
+                "asked": f.asked,
+                "twin_uncertainty": t.uncertainty,
+                "twin_asked": t.asked,
+            }
+    sv = with_variant(student, variant)
+    n_q = int(scored.sum()) + 1
+
+    def random_run(p, X, labels, s=sv):
+        mask = random_schedule(scored, p, delay, seed)
+        return replay_strategy(
+            s, X, labels, ScheduledFeedback(mask), operator, seed, max_pending=n_q
+        )
+
+    rf, rt = random_run(random_p, feats, lab), random_run(random_p, twin_feats, zeros)
+    record("random", rf.score, rt.score, thresholds["student"], rf, rt)
+    M["random"]["p"] = float(random_p)
+
+    # The naive baseline, answered at random feedback's steps and at uncertainty's.
+    nf = naive_features(naive, stream, scored, "faulty")
+    nt = naive_features(naive, stream, scored, "twin")
+    nv = with_variant(naive, variant)
+    mask = random_schedule(scored, random_p, delay, seed)
+    for key, fm, tm in (
+        ("naive_random", mask, mask),
+        ("naive_uncertainty", runs[variant].asked[scored], twin_runs[variant].asked[scored]),
+    ):
+        a = replay_strategy(nv, nf, lab, ScheduledFeedback(fm), operator, seed, max_pending=n_q)
+        b = replay_strategy(nv, nt, zeros, ScheduledFeedback(tm), operator, seed, max_pending=n_q)
+        record(key, a.score, b.score, thresholds["naive"], a, b)
+
+    # Fronts (faulty stream): (answered, VUS-PR, setting), the static Student at 0.
+    base = (0, M["static"]["vus_pr"], None)
+    front = [base]
+    for scale, tau in sweep:
+        if np.isclose(tau, taus[variant], rtol=1e-12):
+            r = runs[variant]
+        else:
+            r = replay_strategy(
+                sv, feats, lab, UncertaintyFeedback(tau), operator, seed, prior_q=q_f
+            )
+        front.append(
+            (
+                int(np.isfinite(r.answer).sum()),
+                vus_pr(stream.label[scored], r.score[scored], stream.window),
+                scale,
+            )
+        )
+    out["fronts"]["uncertainty"] = front
+    front = [base]
+    for p in p_sweep:
+        r = rf if np.isclose(p, random_p) else random_run(p, feats, lab)
+        front.append(
+            (
+                int(np.isfinite(r.answer).sum()),
+                vus_pr(stream.label[scored], r.score[scored], stream.window),
+                float(p),
+            )
+        )
+    out["fronts"]["random"] = front
+    return out
+
+
+def validate_seed(
+    stream: SeedStream,
+    student: Any,
+    *,
+    variants: Sequence[str],
+    sweep: Sequence[tuple[float, float]],
+    operator: Mapping[str, Any],
+    seed: int,
+) -> dict[str, Any]:
+    """Each variant's uncertainty front on one validation seed (faulty stream).
+
+    Returns ``{"n_scored", "static", "fronts": {variant: [(scale, answered, vus)]}}``.
+    """
+    from detector.feedback import UncertaintyFeedback
+
+    L = int(student.config.window)
+    scored = stream.scored(L)
+    lab = stream.label.astype(np.float64)
+    feats = student_features(student, stream, "faulty")
+    from detector.online import quadratic_forms
+
+    q0 = quadratic_forms(student.head.P, feats, scored)
+    w = stream.window
+    out: dict[str, Any] = {
+        "n_scored": int(scored.sum()),
+        "static": vus_pr(stream.label[scored], static_scores(student, feats)[scored], w),
+        "fronts": {},
+    }
+    for v in variants:
+        sv = with_variant(student, v)
+        rows = []
+        for scale, tau in sweep:
+            r = replay_strategy(
+                sv, feats, lab, UncertaintyFeedback(tau), operator, seed, prior_q=q0
+            )
+            vus = vus_pr(stream.label[scored], r.score[scored], w)
+            rows.append((float(scale), int(np.isfinite(r.answer).sum()), vus))
+        out["fronts"][v] = rows
+    return out

@@ -1,0 +1,181 @@
+"""Per-seed results of ``faultbed run`` turned into means, intervals and verdicts.
+
+Input: the per-seed dictionaries of :func:`detector.protocol.run_seed`. Output: every
+method's figures as mean and 95 % interval over test seeds (:mod:`detector.stats`),
+per fault kind, the targeting figures, the equal-budget comparison of uncertainty and
+random feedback along their fronts, and the paper's claims as paired differences,
+each with its verdict (``holds`` / ``fails`` / ``not resolved``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from detector.protocol import answers_to_reach, front_at
+from detector.stats import claim, mean_ci
+
+__all__ = ["METHODS", "summarise"]
+
+#: rows of the headline table, in order, with the name a reader sees
+METHODS = {
+    "constant": "Constant score",
+    "teacher": "Teacher alone",
+    "static": "Static Student",
+    "uncertainty": "Adaptive Student, uncertainty feedback",
+    "random": "Adaptive Student, random feedback",
+    "naive_uncertainty": "Naive RLS on raw channels, uncertainty's answers",
+    "naive_random": "Naive RLS on raw channels, random's answers",
+    "uncertainty_paper": "Uncertainty feedback, RLS variant paper",
+    "uncertainty_bounded": "Uncertainty feedback, RLS variant bounded",
+    "uncertainty_directional": "Uncertainty feedback, RLS variant directional",
+}
+
+_FIELDS = (
+    "vus_pr",
+    "twin_vus_pr",
+    "mission_mean",
+    "mission_mean_twin",
+    "asked",
+    "answered",
+    "dropped",
+    "suppressed",
+    "twin_asked",
+    "asked_in_fault",
+)
+
+
+def _col(seeds: Sequence[Mapping[str, Any]], method: str, field: str) -> list[float]:
+    out = []
+    for s in seeds:
+        m = s["methods"].get(method)
+        if m is None:
+            out.append(float("nan"))
+        elif field in ("detected", "delay_s", "false_alarms_per_h"):
+            out.append(float(m.get("alarms", {}).get(field, float("nan"))))
+        else:
+            out.append(float(m.get(field, float("nan"))))
+    return out
+
+
+def _pts(front: Sequence[Sequence[Any]]) -> list[tuple[float, float]]:
+    return [(float(p[0]), float(p[1])) for p in front]
+
+
+def summarise(res: Mapping[str, Any], cfg: Any = None) -> dict[str, Any]:
+    """Aggregate one Teacher's per-seed results (``res["per_seed"]``)."""
+    seeds = res["per_seed"]
+    n = len(seeds)
+    methods = [m for m in METHODS if m in seeds[0]["methods"]]
+    out: dict[str, Any] = {"n_seeds": n, "methods": {}, "per_kind": {}, "claims": []}
+    out["anomaly_ratio"] = mean_ci([s["stream"]["anomaly_ratio"] for s in seeds])
+    out["n_scored"] = mean_ci([s["stream"]["n_scored"] for s in seeds])
+    for m in methods:
+        row = {f: mean_ci(_col(seeds, m, f)) for f in _FIELDS}
+        for f in ("detected", "delay_s", "false_alarms_per_h"):
+            row[f] = mean_ci(_col(seeds, m, f))
+        first = seeds[0]["methods"][m]
+        for k in ("tau", "variant", "p"):
+            if k in first:
+                row[k] = first[k]
+        curves = [s["methods"][m].get("curve") for s in seeds]
+        if all(c is not None for c in curves) and len({len(c) for c in curves}) == 1:
+            arr = np.asarray(curves, float)
+            row["curve_mean"] = np.nanmean(arr, axis=0).tolist() if arr.size else []
+        out["methods"][m] = row
+        kinds: dict[str, list[list[float]]] = {}
+        for s in seeds:
+            per = s["methods"][m]["per_mission"]
+            per_t = s["methods"][m]["per_mission_twin"]
+            by: dict[str, list[tuple[float, float]]] = {}
+            for sp, v, vt in zip(s["stream"]["missions"], per, per_t, strict=True):
+                by.setdefault(sp["faults"] or "nominal", []).append((v, vt))
+            for k, vals in by.items():
+                kinds.setdefault(k, [[], []])
+                kinds[k][0].append(float(np.nanmean([a for a, _ in vals])))
+                kinds[k][1].append(float(np.nanmean([b for _, b in vals])))
+        out["per_kind"][m] = {
+            k: {"vus_pr": mean_ci(a), "twin": mean_ci(b), "minus_twin": claim(a, b)}
+            for k, (a, b) in kinds.items()
+        }
+    # Fronts and the equal-budget comparison, seed by seed.
+    fronts = {k: [s["fronts"][k] for s in seeds] for k in ("uncertainty", "random")}
+    out["fronts"] = {
+        k: [
+            {
+                "setting": f[i][2],
+                "answered": mean_ci([ff[i][0] for ff in fs]),
+                "vus_pr": mean_ci([ff[i][1] for ff in fs]),
+            }
+            for i in range(len(fs[0]))
+        ]
+        for k, fs in fronts.items()
+        for f in [fs[0]]
+    }
+    unc_n = _col(seeds, "uncertainty", "answered")
+    unc_v = _col(seeds, "uncertainty", "vus_pr")
+    rnd_at = [front_at(_pts(f), b) for f, b in zip(fronts["random"], unc_n, strict=True)]
+    rnd_need = [answers_to_reach(_pts(f), v) for f, v in zip(fronts["random"], unc_v, strict=True)]
+    out["equal_budget"] = {
+        "budget": mean_ci(unc_n),
+        "uncertainty": mean_ci(unc_v),
+        "random_at_budget": mean_ci(rnd_at),
+        "random_answers_to_match": mean_ci(rnd_need),
+        "random_answers_to_match_per_seed": rnd_need,
+    }
+    twin_ratio = [
+        t / a if a > 0 else float("nan")
+        for t, a in zip(
+            _col(seeds, "uncertainty", "twin_asked"),
+            _col(seeds, "uncertainty", "asked"),
+            strict=True,
+        )
+    ]
+    out["twin_ask_ratio"] = mean_ci(twin_ratio)
+
+    def add(name: str, text: str, a: list[float], b: list[float]) -> None:
+        out["claims"].append({"name": name, "claim": text, **claim(a, b)})
+
+    v = {m: _col(seeds, m, "vus_pr") for m in methods}
+    add(
+        "adaptive-static",
+        "Adaptive Student (uncertainty feedback) above the static Student",
+        v["uncertainty"],
+        v["static"],
+    )
+    add(
+        "adaptive-teacher",
+        "Adaptive Student (uncertainty feedback) above the Teacher alone",
+        v["uncertainty"],
+        v["teacher"],
+    )
+    add(
+        "uncertainty-random",
+        "Uncertainty feedback above random feedback at the same number of answers",
+        unc_v,
+        rnd_at,
+    )
+    add(
+        "adaptive-naive",
+        "Adaptive Student above the naive RLS given the same answers",
+        v["uncertainty"],
+        v["naive_uncertainty"],
+    )
+    add(
+        "asks-target-faults",
+        "Uncertainty feedback asks more on the faulty stream than on its fault-free twins",
+        _col(seeds, "uncertainty", "asked"),
+        _col(seeds, "uncertainty", "twin_asked"),
+    )
+    for m in methods:
+        if m == "constant":
+            continue
+        add(
+            f"{m}-twin",
+            f"{METHODS[m]} scores the faulty stream above its twins",
+            v[m],
+            _col(seeds, m, "twin_vus_pr"),
+        )
+    return out
