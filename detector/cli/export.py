@@ -1,7 +1,18 @@
-"""``faultbed export``: a Student's arrays as plain files, or a run's results as CSV.
+"""``faultbed export``: recordings for other tools, a Student's arrays, a run's results.
 
-``--student FILE --out DIR`` writes what an embedded (C, C++, Rust) implementation
-of the online Student needs, in formats any of them reads without Python:
+Recordings (``docs/export.md`` has the formats, topics, fields, units and conventions):
+
+- ``rosbag REC... --out DIR``: one ROS 2 bag folder per recording (MCAP storage, CDR,
+  standard messages), for Foxglove, PlotJuggler and ``ros2 bag play``;
+- ``csv REC... --out DIR``: the recording's columns as CSV, metadata in a JSON sidecar;
+- ``tsb-ad REC... --out DIR``: TSB-AD's CSV layout (channels, then ``Label``).
+
+Every output is written under a temporary name and renamed when complete; an
+existing output is refused unless ``--force``.
+
+``student FILE --out DIR`` (also ``--student FILE --out DIR``) writes what an
+embedded (C, C++, Rust) implementation of the online Student needs, in formats any
+of them reads without Python:
 
 - ``manifest.json``: format, version, window L, channels in order, feature count,
   the RLS scalars, the answer mapping, and for every array its file, dtype
@@ -9,9 +20,9 @@ of the online Student needs, in formats any of them reads without Python:
 - one ``.npy`` file per array (a 128-byte-aligned text header, then the raw
   little-endian data) and the same bytes without header as ``.bin``.
 
-``--results RUN_DIR --out DIR`` writes the run's tables as CSV: ``methods.csv`` (one
-row per Teacher and method) and ``curves.csv`` (cumulative VUS-PR per method and its
-twin, every evaluation step).
+``results RUN_DIR --out DIR`` (also ``--results RUN_DIR --out DIR``) writes the run's
+tables as CSV: ``methods.csv`` (one row per Teacher and method) and ``curves.csv``
+(cumulative VUS-PR per method and its twin, every evaluation step).
 """
 
 from __future__ import annotations
@@ -19,12 +30,13 @@ from __future__ import annotations
 import csv
 import io
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import click
 import numpy as np
 
-from detector.cli.common import echo, ensure_writable_dir, quiet_option
+from detector.cli.common import echo, ensure_writable_dir, progress, quiet_option
 
 COMPUTATION = (
     "per sample s (C,): z = (s - scaler_mean) / scaler_scale, a non-finite z_c holds its "
@@ -153,38 +165,333 @@ def export_results(run_dir: Path, out: Path) -> list[Path]:
     return [m_path, c_path]
 
 
-@click.command(name="export")
+class MissingExtra(click.ClickException):
+    """An optional dependency is not installed: one line naming the extra, exit 2."""
+
+    exit_code = 2
+
+
+def parse_origin(text: str) -> tuple[float, float, float]:
+    """``LAT,LON,ALT`` (degrees, degrees, metres) -> a checked origin tuple.
+
+    Examples
+    --------
+    >>> parse_origin("43.56, 1.47, 150")
+    (43.56, 1.47, 150.0)
+    """
+    from detector.export.geodesy import check_origin
+
+    parts = [p.strip() for p in text.split(",")]
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        raise ValueError(f"--origin: {text!r} is not LAT,LON,ALT (three numbers)") from None
+    try:
+        return check_origin(values)
+    except ValueError as exc:
+        raise ValueError(f"--{exc}") from None
+
+
+def parse_epoch(text: str) -> int:
+    """An epoch as Unix seconds or an ISO 8601 instant (UTC unless it says) -> ns.
+
+    Examples
+    --------
+    >>> parse_epoch("2024-01-01T00:00:00Z") == parse_epoch("1704067200")
+    True
+    """
+    import datetime as dt
+    import math
+
+    try:
+        seconds = float(text)
+    except ValueError:
+        try:
+            when = dt.datetime.fromisoformat(text.strip())
+        except ValueError:
+            raise ValueError(
+                f"--epoch: {text!r} is neither Unix seconds nor an ISO 8601 time"
+            ) from None
+        if when.tzinfo is None:
+            when = when.replace(tzinfo=dt.UTC)
+        seconds = when.timestamp()
+    if not math.isfinite(seconds) or not 0 <= seconds <= 4e9:
+        raise ValueError(f"--epoch: {text!r} must lie between 1970 and 2096")
+    return round(seconds * 1e9)
+
+
+def _export_many(
+    files: tuple[Path, ...],
+    out: Path,
+    target: Callable[[Path], Path],
+    write: Callable[[Path, Path], None],
+    *,
+    force: bool,
+    quiet: bool,
+    what: str,
+) -> list[Path]:
+    """Shared loop of the recording exports: check everything first, then write each."""
+    from detector.export.files import check_inputs, check_targets
+
+    check_inputs(list(files))
+    out = ensure_writable_dir(out)
+    targets = [out / target(f).name for f in files]
+    check_targets(targets, list(files), force)
+    written = []
+    for f, tgt in progress(
+        zip(files, targets, strict=True), total=len(files), desc=what, quiet=quiet or len(files) < 2
+    ):
+        write(f, tgt)
+        written.append(tgt)
+        click.echo(str(tgt))
+    echo(f"exported {len(written)} recording(s) -> {out}", quiet=quiet)
+    return written
+
+
+def export_rosbags(
+    files: list[Path],
+    out: Path,
+    *,
+    origin: tuple[float, float, float] | None = None,
+    epoch_ns: int | None = None,
+    force: bool = False,
+    quiet: bool = True,
+) -> list[Path]:
+    """Export recordings as ROS 2 bag folders ``out/<stem>/``; returns their paths."""
+    from detector.export import rosbag
+
+    try:
+        rosbag.load_rosbags()
+    except ImportError as exc:
+        raise MissingExtra(str(exc)) from None
+    from detector.export.files import atomic_dir
+    from scenarios.recording import Recording
+
+    origin = origin if origin is not None else rosbag.DEFAULT_ORIGIN
+    epoch_ns = epoch_ns if epoch_ns is not None else rosbag.DEFAULT_EPOCH_NS
+
+    def write(src: Path, tgt: Path) -> None:
+        rec = Recording.read(src)
+        with atomic_dir(tgt) as tmp:
+            rosbag.write_rosbag(rec, tmp, origin=origin, epoch_ns=epoch_ns, source=src.name)
+
+    return _export_many(
+        tuple(files), out, lambda f: Path(f.stem), write, force=force, quiet=quiet, what="rosbag"
+    )
+
+
+def export_csvs(
+    files: list[Path], out: Path, *, force: bool = False, quiet: bool = True
+) -> list[Path]:
+    """Export recordings as ``out/<stem>.csv`` plus ``out/<stem>.meta.json``."""
+    from detector.export.files import atomic_file, check_targets
+    from detector.export.tables import metadata_json, write_csv
+    from scenarios.recording import Recording
+
+    sidecars = [Path(out) / f"{Path(f).stem}.meta.json" for f in files]
+    check_targets(sidecars, list(files), force)
+
+    def write(src: Path, tgt: Path) -> None:
+        rec = Recording.read(src)
+        with atomic_file(tgt.with_suffix(".meta.json")) as tmp:
+            tmp.write_text(metadata_json(rec, src.name), encoding="utf-8")
+        with atomic_file(tgt) as tmp:
+            write_csv(rec, tmp)
+
+    return _export_many(
+        tuple(files),
+        out,
+        lambda f: Path(f"{f.stem}.csv"),
+        write,
+        force=force,
+        quiet=quiet,
+        what="csv",
+    )
+
+
+def export_tsb_ad(
+    files: list[Path], out: Path, *, force: bool = False, quiet: bool = True
+) -> list[Path]:
+    """Export recordings in TSB-AD's layout as ``out/<stem>_tr_<N>_1st_<M>.csv``."""
+    from detector.export.files import atomic_file, check_inputs
+    from detector.export.tables import tsb_ad_name, write_tsb_ad
+    from scenarios.recording import Recording
+
+    # The name depends on the labels, so each recording is read once up front; only
+    # the label vector is kept.
+    check_inputs(list(files))
+    names = {Path(f): tsb_ad_name(Path(f).stem, Recording.read(f).label) for f in files}
+
+    def write(src: Path, tgt: Path) -> None:
+        with atomic_file(tgt) as tmp:
+            write_tsb_ad(Recording.read(src), tmp)
+
+    return _export_many(
+        tuple(files),
+        out,
+        lambda f: Path(names[Path(f)]),
+        write,
+        force=force,
+        quiet=quiet,
+        what="tsb-ad",
+    )
+
+
+# ---------------------------------------------------------------------- command line
+_files_arg = click.argument(
+    "files", nargs=-1, required=True, type=click.Path(path_type=Path, dir_okay=False)
+)
+_out_option = click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    required=True,
+    help="Directory to write into (created).",
+)
+_force_option = click.option(
+    "--force",
+    is_flag=True,
+    help="Replace outputs that already exist (once the new one is complete).",
+)
+
+
+@click.group(name="export", invoke_without_command=True, no_args_is_help=True)
 @click.option(
     "--student",
     "student",
     type=click.Path(dir_okay=False, path_type=Path),
     default=None,
-    help="A Student .npz file to export as plain arrays.",
+    help="Same as 'export student FILE --out DIR'.",
 )
 @click.option(
     "--results",
     "results",
     type=click.Path(file_okay=False, path_type=Path),
     default=None,
-    help="A run directory (with results.json) to export as CSV.",
+    help="Same as 'export results RUN_DIR --out DIR'.",
 )
 @click.option(
     "--out",
     type=click.Path(file_okay=False, path_type=Path),
-    required=True,
-    help="Directory to write into (created).",
+    default=None,
+    help="With --student / --results: directory to write into (created).",
 )
 @quiet_option
-def command(student: Path | None, results: Path | None, out: Path, quiet: bool) -> None:
-    """Export a Student's arrays for use outside Python, or a run's results as CSV."""
+@click.pass_context
+def command(
+    ctx: click.Context, student: Path | None, results: Path | None, out: Path | None, quiet: bool
+) -> None:
+    """Export recordings (ROS 2 bag, CSV, TSB-AD CSV), a Student's arrays, or results.
+
+    See docs/export.md for the formats, topics, units and conventions.
+    """
+    if ctx.invoked_subcommand is not None:
+        if student is not None or results is not None:
+            raise click.UsageError("--student / --results go without a sub-command")
+        return
     if (student is None) == (results is None):
         raise click.UsageError("give exactly one of --student FILE or --results RUN_DIR")
+    if out is None:
+        raise click.UsageError("--out DIR is required")
     if student is not None:
-        if not student.is_file():
-            raise OSError(f"{student}: no such Student file")
-        path = export_student(student, out)
-        echo(f"exported {student} -> {out}", quiet=quiet)
-        click.echo(str(path))
+        _student(student, out, quiet)
     else:
-        for p in export_results(results, out):
-            click.echo(str(p))
+        _results(results, out)
+
+
+def _student(student: Path, out: Path, quiet: bool) -> None:
+    if not student.is_file():
+        raise OSError(f"{student}: no such Student file")
+    path = export_student(student, out)
+    echo(f"exported {student} -> {out}", quiet=quiet)
+    click.echo(str(path))
+
+
+def _results(results: Path, out: Path) -> None:
+    for p in export_results(results, out):
+        click.echo(str(p))
+
+
+@command.command("student")
+@click.argument("file", type=click.Path(path_type=Path, dir_okay=False))
+@_out_option
+@quiet_option
+def student_command(file: Path, out: Path, quiet: bool) -> None:
+    """A Student FILE's arrays as .npy/.bin files plus manifest.json, for C/C++/Rust."""
+    _student(file, out, quiet)
+
+
+@command.command("results")
+@click.argument("run_dir", type=click.Path(path_type=Path, file_okay=False))
+@_out_option
+@quiet_option
+def results_command(run_dir: Path, out: Path, quiet: bool) -> None:
+    """A run directory's results.json as methods.csv and curves.csv."""
+    _results(run_dir, out)
+
+
+@command.command("rosbag")
+@_files_arg
+@_out_option
+@click.option(
+    "--origin",
+    default=None,
+    metavar="LAT,LON,ALT",
+    help="WGS-84 latitude, longitude (degrees) and height (m) of the mission's ENU origin "
+    "(default 43.5615,1.4677,150).",
+)
+@click.option(
+    "--epoch",
+    default=None,
+    metavar="TIME",
+    help="The stamp of t = 0: Unix seconds or ISO 8601 (default 2024-01-01T00:00:00Z).",
+)
+@_force_option
+@quiet_option
+def rosbag_command(
+    files: tuple[Path, ...],
+    out: Path,
+    origin: str | None,
+    epoch: str | None,
+    force: bool,
+    quiet: bool,
+) -> None:
+    """Each recording as a ROS 2 bag folder OUT/<name>/ (MCAP, standard messages).
+
+    Opens in Foxglove and PlotJuggler and plays with 'ros2 bag play'. Needs the
+    'ros' extra (pip install 'faultbed[ros]').
+    """
+    export_rosbags(
+        list(files),
+        out,
+        origin=parse_origin(origin) if origin is not None else None,
+        epoch_ns=parse_epoch(epoch) if epoch is not None else None,
+        force=force,
+        quiet=quiet,
+    )
+
+
+@command.command("csv")
+@_files_arg
+@_out_option
+@_force_option
+@quiet_option
+def csv_command(files: tuple[Path, ...], out: Path, force: bool, quiet: bool) -> None:
+    """Each recording as OUT/<name>.csv (t, channels, label, fault; NaN as 'NaN').
+
+    The recording's metadata (units, faults, scenario) goes to OUT/<name>.meta.json.
+    """
+    export_csvs(list(files), out, force=force, quiet=quiet)
+
+
+@command.command("tsb-ad")
+@_files_arg
+@_out_option
+@_force_option
+@quiet_option
+def tsb_ad_command(files: tuple[Path, ...], out: Path, force: bool, quiet: bool) -> None:
+    """Each recording in TSB-AD's CSV layout: channels, then Label.
+
+    Written as OUT/<name>_tr_<N>_1st_<M>.csv (N fault-free lead-in samples, M the
+    first faulty sample), NaN replaced by the channel's last finite value.
+    """
+    export_tsb_ad(list(files), out, force=force, quiet=quiet)
