@@ -24,7 +24,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "online": ("detector.cli.online", "Replay recordings through the online Student."),
     "run": ("detector.cli.run", "Run the whole pipeline on a preset or a config file."),
     "bench": ("detector.cli.bench", "Measure speed and memory; write BENCHMARKS.md."),
-    "export": ("detector.cli.export", "Export a Student or results for use elsewhere."),
+    "export": ("detector.cli.export", "Export recordings (ROS 2 bag, CSV), a Student or results."),
 }
 
 

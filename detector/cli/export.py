@@ -293,10 +293,12 @@ def export_csvs(
 
     def write(src: Path, tgt: Path) -> None:
         rec = Recording.read(src)
-        with atomic_file(tgt.with_suffix(".meta.json")) as tmp:
-            tmp.write_text(metadata_json(rec, src.name), encoding="utf-8")
+        # The CSV is written first and renamed last, so a CSV is never there without
+        # its sidecar.
         with atomic_file(tgt) as tmp:
             write_csv(rec, tmp)
+            with atomic_file(tgt.with_suffix(".meta.json")) as tmp_meta:
+                tmp_meta.write_text(metadata_json(rec, src.name), encoding="utf-8")
 
     return _export_many(
         tuple(files),
@@ -354,7 +356,7 @@ _force_option = click.option(
 )
 
 
-@click.group(name="export", invoke_without_command=True, no_args_is_help=True)
+@click.group(name="export", invoke_without_command=True)
 @click.option(
     "--student",
     "student",
@@ -389,7 +391,10 @@ def command(
             raise click.UsageError("--student / --results go without a sub-command")
         return
     if (student is None) == (results is None):
-        raise click.UsageError("give exactly one of --student FILE or --results RUN_DIR")
+        raise click.UsageError(
+            "give a sub-command (rosbag, csv, tsb-ad, student, results), or exactly one of "
+            "--student FILE or --results RUN_DIR"
+        )
     if out is None:
         raise click.UsageError("--out DIR is required")
     if student is not None:
