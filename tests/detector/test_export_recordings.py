@@ -101,6 +101,64 @@ def read_bag(bag):
     return conns, out, info["custom_data"], info
 
 
+def mcap_summary(path):
+    """Parse an MCAP file's header, footer and summary with the spec alone (no library).
+
+    Returns the profile, the schemas (name, encoding, definition), the channels
+    (topic, schema name, message encoding), the message count and the data section's
+    metadata records: what Foxglove and PlotJuggler rely on to open a file.
+    """
+    import struct
+
+    raw = path.read_bytes()
+    magic = b"\x89MCAP0\r\n"
+    assert raw[:8] == magic and raw[-8:] == magic
+
+    def string(buf, at):
+        (n,) = struct.unpack_from("<I", buf, at)
+        return buf[at + 4 : at + 4 + n].decode(), at + 4 + n
+
+    def records(buf, at, end):
+        while at < end:
+            op, n = struct.unpack_from("<BQ", buf, at)
+            yield op, buf[at + 9 : at + 9 + n]
+            at += 9 + n
+
+    op, header = next(records(raw, 8, len(raw)))
+    assert op == 0x01
+    profile, _ = string(header, 0)
+    op, n = struct.unpack_from("<BQ", raw, len(raw) - 8 - 29)
+    assert op == 0x02 and n == 20
+    summary_start, offsets_start = struct.unpack_from("<QQ", raw, len(raw) - 8 - 20)
+    schemas, channels, count = {}, [], None
+    for op, body in records(raw, summary_start, offsets_start):
+        if op == 0x03:
+            (sid,) = struct.unpack_from("<H", body, 0)
+            name, at = string(body, 2)
+            encoding, at = string(body, at)
+            definition, _ = string(body, at)
+            schemas[sid] = (name, encoding, definition)
+        elif op == 0x04:
+            _, sid = struct.unpack_from("<HH", body, 0)
+            topic, at = string(body, 4)
+            encoding, _ = string(body, at)
+            channels.append((topic, schemas[sid][0], encoding))
+        elif op == 0x0B:
+            (count,) = struct.unpack_from("<Q", body, 0)
+    meta = {}
+    for op, body in records(raw, 8, summary_start):
+        if op == 0x0C:
+            name, at = string(body, 0)
+            (size,) = struct.unpack_from("<I", body, at)
+            at += 4
+            end, pairs = at + size, {}
+            while at < end:
+                key, at = string(body, at)
+                pairs[key], at = string(body, at)
+            meta[name] = pairs
+    return profile, list(schemas.values()), channels, count, meta
+
+
 def test_geodesy_matches_textbook_distances_and_inverts():
     # One degree of latitude is 110,574 m at the equator, one of longitude 111,320 m.
     lat, lon, _ = enu_to_geodetic(np.array([1000.0]), np.array([1000.0]), np.zeros(1), (0, 0, 0))
@@ -224,6 +282,22 @@ def test_rosbag_round_trips_every_value_and_timestamp(recording, tmp_path, capsy
     assert (origin["latitude_deg"], origin["longitude_deg"], origin["height_m"]) == DEFAULT_ORIGIN
     assert custom["faultbed.epoch_ns"] == str(10**18)
     assert [f["name"] for f in json.loads(custom["faultbed.faults"])] == ["drain-a", "drain-b"]
+
+
+def test_rosbag_mcap_file_is_what_foxglove_and_plotjuggler_read(recording, tmp_path, capsys):
+    path, rec = recording
+    assert run(capsys, "export", "rosbag", "-q", str(path), "--out", str(tmp_path))[0] == 0
+    profile, schemas, channels, count, meta = mcap_summary(tmp_path / "mission" / "mission.mcap")
+    assert profile == "ros2"
+    assert {enc for _, enc, _ in schemas} == {"ros2msg"}
+    assert {enc for _, _, enc in channels} == {"cdr"}
+    by_topic = {topic: name for topic, name, _ in channels}
+    assert by_topic["/gnss/fix"] == "sensor_msgs/msg/NavSatFix"
+    assert by_topic["/ground_truth/label"] == "std_msgs/msg/Int8"
+    imu_def = next(d for name, _, d in schemas if name == "sensor_msgs/msg/Imu")
+    assert "geometry_msgs/Quaternion orientation" in imu_def and "MSG: std_msgs/Header" in imu_def
+    assert count == rec.n_samples * len(channels)
+    assert "faultbed.origin" in meta["rosbag2"]["serialized_metadata"]
 
 
 def test_rosbag_origin_and_default_epoch(recording, tmp_path, capsys):
