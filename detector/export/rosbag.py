@@ -308,6 +308,8 @@ def write_rosbag(
     from rosbags.typesys import Stores, get_typestore
 
     origin = check_origin(origin)
+    if rec.n_samples == 0:
+        raise ValueError(f"{source or bag}: the recording has no samples")
     if not 0 <= epoch_ns <= 2**62:
         raise ValueError(f"epoch {epoch_ns} ns is outside the range of ROS time")
     ts = get_typestore(Stores(TYPESTORE))

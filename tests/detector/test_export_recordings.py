@@ -329,6 +329,9 @@ def test_rosbag_refuses_existing_output_and_replaces_it_with_force(recording, tm
     code, _, _ = run(capsys, "export", "rosbag", "-q", "--force", str(path), "--out", str(tmp_path))
     assert code == 0 and not (bag / "keep.txt").exists() and (bag / "metadata.yaml").is_file()
     assert [p.name for p in tmp_path.iterdir()] == ["mission"]  # no staging left behind
+    first = (bag / "mission.mcap").read_bytes()
+    code, _, _ = run(capsys, "export", "rosbag", "-q", "--force", str(path), "--out", str(tmp_path))
+    assert code == 0 and (bag / "mission.mcap").read_bytes() == first  # same input, same bytes
 
 
 def test_rosbag_failure_midway_leaves_nothing_and_keeps_the_old_bag(
@@ -387,6 +390,12 @@ def test_export_bad_inputs_are_one_line_errors(recording, tmp_path, capsys):
         assert code == 2 and needle in err and len(err.strip().splitlines()) == 1, err
     code, _, err = run(capsys, "export", "rosbag", "--out", str(out))
     assert code == 2 and "FILES" in err
+    rec = Recording.read(path)
+    empty = Recording(rec.t[:0], rec.data[:0], rec.channels, rec.label[:0], [], rec.meta)
+    empty_path = empty.write(tmp_path / "empty.parquet")
+    code, _, err = run(capsys, "export", "rosbag", str(empty_path), "--out", str(out))
+    assert code == 2 and "empty.parquet: the recording has no samples" in err
+    assert not (out / "empty").exists()
 
 
 def test_rosbag_without_the_extra_names_it(recording, tmp_path, capsys, monkeypatch):
