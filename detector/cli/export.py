@@ -271,9 +271,20 @@ def export_rosbags(
     epoch_ns = epoch_ns if epoch_ns is not None else rosbag.DEFAULT_EPOCH_NS
 
     def write(src: Path, tgt: Path) -> None:
+        from tqdm.auto import tqdm
+
         rec = Recording.read(src)
-        with atomic_dir(tgt) as tmp:
-            rosbag.write_rosbag(rec, tmp, origin=origin, epoch_ns=epoch_ns, source=src.name)
+        # One file: a bar over its samples (long missions take minutes); several: the
+        # bar over files is enough.
+        with (
+            tqdm(
+                total=rec.n_samples, desc=src.name, disable=quiet or len(files) > 1, leave=False
+            ) as bar,
+            atomic_dir(tgt) as tmp,
+        ):
+            rosbag.write_rosbag(
+                rec, tmp, origin=origin, epoch_ns=epoch_ns, source=src.name, on_progress=bar.update
+            )
 
     return _export_many(
         tuple(files), out, lambda f: Path(f.stem), write, force=force, quiet=quiet, what="rosbag"

@@ -347,6 +347,7 @@ def test_rosbag_failure_midway_leaves_nothing_and_keeps_the_old_bag(
             calls.append(done)
             raise KeyboardInterrupt  # a Ctrl-C while writing
 
+        kw.pop("on_progress", None)
         return real(rec, bag, on_progress=stop, **kw)
 
     monkeypatch.setattr(rb, "write_rosbag", broken)
