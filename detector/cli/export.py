@@ -295,10 +295,11 @@ def export_csvs(
     files: list[Path], out: Path, *, force: bool = False, quiet: bool = True
 ) -> list[Path]:
     """Export recordings as ``out/<stem>.csv`` plus ``out/<stem>.meta.json``."""
-    from detector.export.files import atomic_file, check_targets
+    from detector.export.files import atomic_file, check_inputs, check_targets
     from detector.export.tables import metadata_json, write_csv
     from scenarios.recording import Recording
 
+    check_inputs(list(files))
     sidecars = [Path(out) / f"{Path(f).stem}.meta.json" for f in files]
     check_targets(sidecars, list(files), force)
 
