@@ -201,3 +201,16 @@ def test_cli_twin_map_dpi_and_their_errors(files, tmp_path, capsys):
         assert code == 2 and needle in err and len(err.strip().splitlines()) == 1, err
     code, _, err = run(capsys, "plot", str(only_cmd), "--map", "--out", str(png))
     assert code == 2 and "--map" in err and "few.parquet" in err
+
+
+def test_a_nominal_mission_has_no_fault_timeline_or_shading(recs):
+    import matplotlib.pyplot as plt
+
+    _, twin = recs
+    fig = build_figure(twin, channels="cmd.*")
+    try:
+        assert by_label(fig, "faults") == [] and fig.legends == []
+        assert all(not ax.patches for ax in by_label(fig, "panel:"))
+        assert "faults: none" in fig._suptitle.get_text()
+    finally:
+        plt.close(fig)
