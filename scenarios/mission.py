@@ -20,6 +20,19 @@ import numpy as np
 from scenarios.recording import SAMPLE_RATE_HZ, Recording, package_version, time_base
 
 
+# Bounds on every count of a mission: far above any real mission, far below what
+# would exhaust memory (a 1e9-leg route draws 256 GB of random numbers).
+MAX_ROUTE_LEGS = 10_000
+MAX_WAYPOINTS = 10_000
+MAX_BUMPS = 10_000
+MAX_FRICTION_PATCHES = 500
+MAX_DURATION_S = 24 * 3600.0
+
+
+def _finite(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+
 class Fault(Protocol):
     """What :func:`simulate` needs from a fault (see ``scenarios/faults``)."""
 
@@ -43,10 +56,11 @@ class MissionSpec:
         Mission length in seconds (> 0); the recording has ``round(50 * duration_s)``
         samples.
     waypoints : list of [east, north] or None
-        Waypoints in metres from the start point; None draws a route from the seed.
+        Waypoints in metres from the start point (1 to 10,000 of them, finite); None
+        draws a route from the seed.
     route_legs : int or None
-        Number of legs of a generated route; None sizes it so the route takes about
-        90 % of the mission at the cruise speed.
+        Number of legs of a generated route (1 to 10,000); None sizes it so the route
+        takes about 90 % of the mission at the cruise speed.
     route_leg_m : [min, max]
         Range of a generated leg's length (m).
     route_turn_deg : float
@@ -62,11 +76,11 @@ class MissionSpec:
     terrain_slope_deg : float
         Steepest grade of the smooth hills (degrees); 0 gives flat ground.
     terrain_bumps : int
-        Number of small bumps (kerbs, roots, speed bumps) on the terrain.
+        Number of small bumps (kerbs, roots, speed bumps) on the terrain (0 to 10,000).
     terrain_bump_height_m : float
         Largest bump height (m).
     terrain_friction_patches : int
-        Number of low-friction patches (wet grass, gravel).
+        Number of low-friction patches (wet grass, gravel), 0 to 500.
     terrain_friction : [min, max]
         Range of a patch's friction coefficient; the rest of the ground has
         ``terrain_base_friction``.
@@ -137,23 +151,19 @@ class MissionSpec:
             setattr(self, name, float(v))
             return float(v)
 
-        def integer(name: str, lo: int = 0) -> None:
+        def integer(name: str, lo: int, hi: int) -> None:
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-                bad(name, f"an integer >= {lo}")
+            if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+                bad(name, f"an integer in [{lo}, {hi}]")
 
         def pair(name: str, lo: float, hi: float) -> None:
             v = getattr(self, name)
-            ok = (
-                isinstance(v, list | tuple)
-                and len(v) == 2
-                and all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)
-            )
+            ok = isinstance(v, list | tuple) and len(v) == 2 and all(_finite(x) for x in v)
             if not ok or not (lo <= v[0] <= v[1] <= hi):
                 bad(name, f"[min, max] with {lo} <= min <= max <= {hi}")
             setattr(self, name, [float(v[0]), float(v[1])])
 
-        number("duration_s", 0.02, 24 * 3600.0)
+        number("duration_s", 0.02, MAX_DURATION_S)
         number("cruise_speed", 0.1, 2.5)
         number("max_yaw_rate", 0.1, 3.0)
         number("waypoint_tolerance_m", 0.2, 10.0)
@@ -165,26 +175,27 @@ class MissionSpec:
         number("pedestrian_rate_per_min", 0.0, 30.0)
         number("ambient_temp_c", -30.0, 50.0)
         number("route_turn_deg", 0.0, 180.0)
-        integer("terrain_bumps")
-        integer("terrain_friction_patches")
+        integer("terrain_bumps", 0, MAX_BUMPS)
+        integer("terrain_friction_patches", 0, MAX_FRICTION_PATCHES)
         pair("route_leg_m", 1.0, 200.0)
         pair("terrain_friction", 0.1, 2.0)
         pair("payload_kg", 0.0, 40.0)
         pair("battery_soc", 0.05, 1.0)
         if self.route_legs is not None:
-            integer("route_legs", 1)
+            integer("route_legs", 1, MAX_ROUTE_LEGS)
         if self.waypoints is not None:
             wp = self.waypoints
             half = self.terrain_size_m / 2 - 5.0
-            ok = isinstance(wp, list | tuple) and len(wp) >= 1
+            ok = isinstance(wp, list | tuple) and 1 <= len(wp) <= MAX_WAYPOINTS
             ok = ok and all(
-                isinstance(p, list | tuple)
-                and len(p) == 2
-                and all(isinstance(x, int | float) and not isinstance(x, bool) for x in p)
+                isinstance(p, list | tuple) and len(p) == 2 and all(_finite(x) for x in p)
                 for p in wp
             )
             if not ok:
-                bad("waypoints", "a list of [east, north] pairs")
+                bad(
+                    "waypoints",
+                    f"a list of 1 to {MAX_WAYPOINTS} [east, north] pairs of finite numbers",
+                )
             if any(abs(x) > half for p in wp for x in p):
                 bad("waypoints", f"points within +-{half:g} m of the start (terrain_size_m)")
             self.waypoints = [[float(p[0]), float(p[1])] for p in wp]

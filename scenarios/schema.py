@@ -42,8 +42,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from scenarios.faults import TIME_EPS, Fault, make_fault, make_profile
-from scenarios.faults.profiles import Ramp
-from scenarios.mission import MissionSpec
+from scenarios.faults.profiles import Intermittent, Ramp
+from scenarios.mission import MAX_DURATION_S, MissionSpec
 
 if TYPE_CHECKING:
     from scenarios.recording import Recording
@@ -66,6 +66,15 @@ _FAULT_KEYS = (
 )
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]*$")
 DEFAULT_SEED_STRIDE = 1000
+# Bounds of a scenario file (docs/scenario-format.md): far above any real scenario,
+# far below what would exhaust memory or the interpreter's stack.
+MAX_FILE_BYTES = 1 << 20
+MAX_DEPTH = 8
+MAX_MISSIONS = 1000
+MAX_FAULTS = 100
+MAX_TEXT = 2000
+MAX_NAME = 64
+MAX_SEED_OFFSET = 2**62
 
 
 @dataclass(frozen=True)
@@ -170,24 +179,35 @@ class Scenario:
     def with_duration(self, duration_s: float) -> Scenario:
         """Every mission set to ``duration_s``; fault windows rescaled to keep their place.
 
-        Fault start, duration and ramp time are multiplied by ``duration_s / old`` and
-        rounded to the 20 ms sample grid (a window keeps at least one sample); the
-        period and duty of intermittent faults are physical and kept.
+        Fault start, duration, ramp time and the period of intermittent faults are
+        multiplied by ``duration_s / old`` and rounded to the 20 ms sample grid; duty
+        is kept. A window keeps at least one sample (two for a ramp) and an
+        intermittent on-phase at least one sample, so that every fault stays labelled.
 
         Raises
         ------
         ValueError
-            For a duration that is not a positive number of seconds.
+            For a duration that is not a positive number of seconds (at most 24 h), or
+            one too short for a fault to keep a labelled sample.
         """
         if isinstance(duration_s, bool) or not isinstance(duration_s, int | float):
             raise ValueError(f"duration: expected a number of seconds, got {duration_s!r}")
-        if not (math.isfinite(duration_s) and duration_s >= SAMPLE_PERIOD_S):
-            raise ValueError(f"duration: expected at least 0.02 seconds, got {duration_s!r}")
+        if not (math.isfinite(duration_s) and SAMPLE_PERIOD_S <= duration_s <= MAX_DURATION_S):
+            raise ValueError(
+                f"duration: expected 0.02 to {MAX_DURATION_S:g} seconds, got {duration_s!r}"
+            )
         missions = []
         for m in self.missions:
             spec = dataclasses.replace(m.spec, duration_s=float(duration_s))
             factor = float(duration_s) / m.spec.duration_s
             faults = tuple(_rescale(f, factor, spec.duration_s) for f in m.faults)
+            for f in faults:
+                try:
+                    _check_sampled(f, spec.n_samples, f"fault {f.name!r}")
+                except ValueError as exc:
+                    raise ValueError(
+                        f"duration: {duration_s:g} s is too short for {self.name}: {exc}"
+                    ) from None
             missions.append(dataclasses.replace(m, spec=spec, faults=faults))
         return dataclasses.replace(
             self, missions=tuple(missions), duration_override=float(duration_s)
@@ -228,13 +248,20 @@ def _rescale(f: Fault, factor: float, mission_s: float) -> Fault:
         # k / 50 is exactly how the time base computes sample times.
         return round(x / SAMPLE_PERIOD_S) / 50.0
 
-    start = min(grid(f.start * factor), mission_s - SAMPLE_PERIOD_S)
-    start = max(start, 0.0)
-    duration = max(grid(f.duration * factor), SAMPLE_PERIOD_S)
-    duration = min(duration, max(grid(mission_s - start), SAMPLE_PERIOD_S))
     profile = f.profile
+    # A ramp is at level 0 on its first sample: its window needs two.
+    least = 2 * SAMPLE_PERIOD_S if isinstance(profile, Ramp) else SAMPLE_PERIOD_S
+    start = min(grid(f.start * factor), mission_s - least)
+    start = max(start, 0.0)
+    duration = max(grid(f.duration * factor), least)
+    duration = min(duration, max(grid(mission_s - start), SAMPLE_PERIOD_S))
     if isinstance(profile, Ramp):
         profile = Ramp(ramp_s=max(grid(profile.ramp_s * factor), SAMPLE_PERIOD_S))
+    elif isinstance(profile, Intermittent):
+        # The on-phase duty * period must still span one sample.
+        shortest = math.ceil(1.0 / profile.duty - 1e-9) / 50.0
+        period = max(grid(profile.period_s * factor), shortest)
+        profile = Intermittent(period_s=period, duty=profile.duty)
     return f.replace(start=start, duration=duration, profile=profile)
 
 
@@ -261,10 +288,20 @@ def parse_scenario(
 
 
 def _parse(doc: Mapping[str, Any], *, name: str, path: Path | None) -> Scenario:
+    _check_table(doc, "document")
+    _check_values(doc)
     _check_keys(doc, _TOP_KEYS, "")
+    if not any(key in doc for key in ("mission", "faults", "missions")):
+        raise ValueError(
+            "empty scenario: expected a [mission] table, [[faults]] or [[missions]] "
+            "(a scenario must say something; write an empty [mission] for the defaults)"
+        )
     description = doc.get("description", "")
-    if not isinstance(description, str):
-        raise ValueError(f"description: expected a string, got {description!r}")
+    if not isinstance(description, str) or len(description) > MAX_TEXT:
+        raise ValueError(
+            f"description: expected a string of at most {MAX_TEXT} characters, "
+            f"got {_short(description)}"
+        )
     base = doc.get("mission", {})
     _check_table(base, "mission")
     if "missions" in doc:
@@ -274,8 +311,10 @@ def _parse(doc: Mapping[str, Any], *, name: str, path: Path | None) -> Scenario:
                 "[[missions.faults]]; top-level [[faults]] is not allowed"
             )
         entries = doc["missions"]
-        if not isinstance(entries, list) or not entries:
-            raise ValueError("missions: expected a non-empty array of tables [[missions]]")
+        if not isinstance(entries, list) or not 1 <= len(entries) <= MAX_MISSIONS:
+            raise ValueError(
+                f"missions: expected an array of 1 to {MAX_MISSIONS} tables [[missions]]"
+            )
         missions = []
         seen: set[str] = set()
         for i, entry in enumerate(entries):
@@ -283,17 +322,22 @@ def _parse(doc: Mapping[str, Any], *, name: str, path: Path | None) -> Scenario:
             _check_table(entry, where)
             _check_keys(entry, _MISSION_KEYS, where)
             mname = entry.get("name")
-            if not isinstance(mname, str) or not _NAME.match(mname):
+            if not isinstance(mname, str) or not _NAME.match(mname) or len(mname) > MAX_NAME:
                 raise ValueError(
-                    f"{where}.name: expected a name of letters, digits, '_' and '-', got {mname!r}"
+                    f"{where}.name: expected a name of at most {MAX_NAME} letters, digits, "
+                    f"'_' and '-', got {_short(mname)}"
                 )
             if mname in seen:
                 raise ValueError(f"{where}.name: duplicate mission name {mname!r}")
             seen.add(mname)
             offset = entry.get("seed_offset", DEFAULT_SEED_STRIDE * i)
-            if isinstance(offset, bool) or not isinstance(offset, int) or offset < 0:
+            if (
+                isinstance(offset, bool)
+                or not isinstance(offset, int)
+                or not 0 <= offset <= MAX_SEED_OFFSET
+            ):
                 raise ValueError(
-                    f"{where}.seed_offset: expected a non-negative integer, got {offset!r}"
+                    f"{where}.seed_offset: expected an integer in [0, 2**62], got {offset!r}"
                 )
             override = entry.get("mission", {})
             _check_table(override, f"{where}.mission")
@@ -314,8 +358,10 @@ def _parse(doc: Mapping[str, Any], *, name: str, path: Path | None) -> Scenario:
 
 
 def _parse_faults(entries: Any, spec: MissionSpec, where: str) -> tuple[Fault, ...]:
-    if not isinstance(entries, list):
-        raise ValueError(f"{where}: expected an array of tables [[faults]]")
+    if not isinstance(entries, list) or len(entries) > MAX_FAULTS:
+        raise ValueError(
+            f"{where}: expected an array of at most {MAX_FAULTS} tables [[faults]]"
+        )
     faults: list[Fault] = []
     names: set[str] = set()
     for i, entry in enumerate(entries):
@@ -328,6 +374,7 @@ def _parse_faults(entries: Any, spec: MissionSpec, where: str) -> tuple[Fault, .
                 f"{loc}: window {fault.start:g}..{fault.end:g} s ends after the mission "
                 f"(expected start + duration <= duration_s = {spec.duration_s:g})"
             )
+        _check_sampled(fault, spec.n_samples, loc)
         if fault.name in names:
             raise ValueError(
                 f"{loc}.name: duplicate fault name {fault.name!r} (give each one a name)"
@@ -345,8 +392,11 @@ def _parse_fault(entry: Mapping[str, Any], loc: str) -> Fault:
     if not isinstance(kind, str):
         raise ValueError(f"{loc}.kind: expected a string, got {kind!r}")
     for key in ("name", "profile", "target"):
-        if key in entry and not isinstance(entry[key], str):
-            raise ValueError(f"{loc}.{key}: expected a string, got {entry[key]!r}")
+        if key in entry and not (isinstance(entry[key], str) and len(entry[key]) <= MAX_NAME):
+            raise ValueError(
+                f"{loc}.{key}: expected a string of at most {MAX_NAME} characters, "
+                f"got {_short(entry[key])}"
+            )
     for key in ("start", "duration", "ramp_s", "period_s", "duty"):
         value = entry.get(key)
         if value is not None and (isinstance(value, bool) or not isinstance(value, int | float)):
@@ -375,7 +425,67 @@ def _parse_fault(entry: Mapping[str, Any], loc: str) -> Fault:
 
 def _check_table(value: Any, where: str) -> None:
     if not isinstance(value, Mapping):
-        raise ValueError(f"{where}: expected a table, got {value!r}")
+        raise ValueError(f"{where}: expected a table, got {_short(value)}")
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    """``repr(value)`` cut to ``limit`` characters, so that an error stays one short line."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _check_values(doc: Mapping[str, Any]) -> None:
+    """Refuse nesting deeper than MAX_DEPTH and every non-finite number, by dotted path.
+
+    Iterative, so that a hostile nesting depth cannot exhaust the stack; it runs before
+    anything recursive (deepcopy, the field parsers) sees the document.
+    """
+    stack: list[tuple[str, Any, int]] = [("", doc, 0)]
+    while stack:
+        where, value, depth = stack.pop()
+        if isinstance(value, Mapping | list | tuple):
+            if depth >= MAX_DEPTH:
+                raise ValueError(
+                    f"{where}: nested deeper than {MAX_DEPTH} levels of tables and arrays"
+                )
+            if isinstance(value, Mapping):
+                items = [(f"{where}.{k}" if where else str(k), v) for k, v in value.items()]
+            else:
+                items = [(f"{where}[{i}]", v) for i, v in enumerate(value)]
+            stack.extend((w, v, depth + 1) for w, v in reversed(items))
+        elif isinstance(value, float) and not math.isfinite(value):
+            raise ValueError(f"{where}: expected a finite number, got {value!r}")
+
+
+def _check_sampled(fault: Fault, n_samples: int, loc: str) -> None:
+    """Refuse a fault that would label no 20 ms sample (shorter than one, or between two).
+
+    A fault is refused, never rounded: the file means what it says. Abrupt faults need
+    one sample in their window, ramps two (a ramp is at level 0 on its first sample),
+    and an intermittent fault's on-phase ``duty * period_s`` must span one sample period.
+    """
+    profile = fault.profile
+    if isinstance(profile, Intermittent) and profile.duty * profile.period_s < (
+        SAMPLE_PERIOD_S - TIME_EPS
+    ):
+        raise ValueError(
+            f"{loc}: on-phase duty * period_s = {profile.duty * profile.period_s:g} s is "
+            f"shorter than one {SAMPLE_PERIOD_S * 1000:g} ms sample; expected at least "
+            f"{SAMPLE_PERIOD_S:g} s"
+        )
+    # First sample k with t_k = k / 50 >= start (within TIME_EPS, as intensity() compares).
+    k = max(0, math.floor(fault.start * 50.0) - 1)
+    while k / 50.0 - fault.start < -TIME_EPS:
+        k += 1
+    for j in range(k, min(k + 3, n_samples)):
+        if fault.intensity(j / 50.0) > 0.0:
+            return
+    raise ValueError(
+        f"{loc}: window {fault.start:g}..{fault.end:g} s (duration {fault.duration:g} s, "
+        f"{profile.name}) holds no labelled "
+        f"{SAMPLE_PERIOD_S * 1000:g} ms sample; expected a window with at least one sample "
+        "on or after start (two for a ramp, whose first sample is at level 0)"
+    )
 
 
 def _check_keys(table: Mapping[str, Any], known: tuple[str, ...], where: str) -> None:
@@ -448,13 +558,20 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     path = scenario_path(name_or_path)
     shown = path.name if path.parent == LIBRARY else str(path)
     try:
-        raw = path.read_bytes()
+        with path.open("rb") as f:
+            raw = f.read(MAX_FILE_BYTES + 1)
     except OSError as exc:
         raise OSError(f"{shown}: cannot read ({exc.strerror or exc})") from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise ValueError(f"{shown}: larger than {MAX_FILE_BYTES} bytes; not a scenario file")
     try:
         doc = tomllib.loads(raw.decode("utf-8"))
     except UnicodeDecodeError:
         raise ValueError(f"{shown}: not a text (UTF-8) file") from None
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{shown}: invalid TOML ({exc})") from None
+    except RecursionError:
+        raise ValueError(
+            f"{shown}: invalid TOML (nested deeper than {MAX_DEPTH} levels of tables and arrays)"
+        ) from None
     return parse_scenario(doc, name=path.stem, source=shown, path=path)

@@ -81,7 +81,12 @@ def test_with_duration_rescales_windows_onto_the_sample_grid():
         assert round(new.start * 50) == pytest.approx(new.start * 50, abs=1e-9)
         assert new.end <= 360.0 + 1e-9
         if isinstance(old.profile, Intermittent):
-            assert new.profile == old.profile  # periods are physical, kept
+            # The period is rescaled like the window (it was kept once, a bug); duty kept.
+            assert new.profile.duty == old.profile.duty
+            assert new.profile.period_s == pytest.approx(
+                max(old.profile.period_s * factor, 0.02 / old.profile.duty), abs=0.021
+            )
+            assert new.profile.duty * new.profile.period_s >= 0.02 - 1e-9
         if isinstance(old.profile, Ramp):
             assert new.profile.ramp_s == pytest.approx(old.profile.ramp_s * factor, abs=0.011)
     # Extremely short: every window still holds at least one sample inside the mission.
