@@ -19,7 +19,6 @@ import numpy as np
 
 from scenarios.recording import SAMPLE_RATE_HZ, Recording, package_version, time_base
 
-
 # Bounds on every count of a mission: far above any real mission, far below what
 # would exhaust memory (a 1e9-leg route draws 256 GB of random numbers).
 MAX_ROUTE_LEGS = 10_000

@@ -359,9 +359,7 @@ def _parse(doc: Mapping[str, Any], *, name: str, path: Path | None) -> Scenario:
 
 def _parse_faults(entries: Any, spec: MissionSpec, where: str) -> tuple[Fault, ...]:
     if not isinstance(entries, list) or len(entries) > MAX_FAULTS:
-        raise ValueError(
-            f"{where}: expected an array of at most {MAX_FAULTS} tables [[faults]]"
-        )
+        raise ValueError(f"{where}: expected an array of at most {MAX_FAULTS} tables [[faults]]")
     faults: list[Fault] = []
     names: set[str] = set()
     for i, entry in enumerate(entries):
