@@ -53,7 +53,8 @@ def test_guide_has_every_step():
 def test_guide_commands_run(tmp_path):
     env = dict(os.environ)
     env["PATH"] = f"{BIN}{os.pathsep}{env.get('PATH', '')}"
-    env["PYTHONPATH"] = os.pathsep.join([str(tmp_path), env.get("PYTHONPATH", "")])
+    # The folder is not put on PYTHONPATH: the guide must work as a reader runs it.
+    assert str(tmp_path) not in env.get("PYTHONPATH", "")
     env["MPLBACKEND"] = "Agg"
     for kind, text, name in steps():
         if kind == "file":
