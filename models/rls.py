@@ -139,8 +139,8 @@ class RLSHead:
             raise ValueError(f"beta must lie in [0, 1), got {beta}")
         if not (np.isfinite(sigma2) and sigma2 >= 0.0):
             raise ValueError(f"sigma2 must be finite and >= 0, got {sigma2}")
-        if kappa is not None and not kappa > 1.0:
-            raise ValueError(f"kappa must be > 1 (or None), got {kappa}")
+        if kappa is not None and not (np.isfinite(kappa) and kappa > 1.0):
+            raise ValueError(f"kappa must be finite and > 1 (or None), got {kappa}")
         p0 = float(np.max(np.diag(P))) if p0 is None else float(p0)
         if not (np.isfinite(p0) and p0 > 0.0):
             raise ValueError(f"p0 must be finite and > 0, got {p0}")
@@ -423,14 +423,41 @@ class RLSHead:
             raise ValueError(
                 f"array {prefix + 'P'!r} has shape {P.shape}, expected {(w.shape[0],) * 2}"
             )
+        for name, a in (("w", w), ("P", P)):
+            if not np.all(np.isfinite(a)):
+                raise ValueError(f"array {prefix + name!r} holds non-finite values")
+        _check_spd(P, prefix + "P")
         lam, sigma2, beta, p0, kappa, n = (float(v) for v in s)
+        if not (np.isfinite(n) and n >= 0 and n == int(n)):
+            raise ValueError(f"array {prefix + 'scalars'!r}: n_updates must be an integer >= 0")
         kappa_ = None if np.isnan(kappa) else kappa
-        head = RLSHead(w, P, lam, sigma2, beta, p0=p0, kappa=kappa_, _take=take)
+        try:
+            head = RLSHead(w, P, lam, sigma2, beta, p0=p0, kappa=kappa_, _take=take)
+        except ValueError as exc:
+            raise ValueError(f"array {prefix + 'scalars'!r}: {exc}") from None
         head.n_updates = int(n)
         if isinstance(owner, RLSHead):
             owner.__dict__.update(head.__dict__)
             return owner
         return head
+
+
+def _check_spd(P: np.ndarray, name: str) -> None:
+    """Refuse a P that is not symmetric positive definite (a stored head always is).
+
+    One Cholesky factorisation on a copy, paid once per load, never per update.
+    """
+    k = P.shape[0]
+    if k == 0:
+        raise ValueError(f"array {name!r} is empty")
+    scale = float(np.max(np.abs(P)))
+    # Stored heads are exactly symmetric; allow rounding of a hand-made one.
+    if float(np.max(np.abs(P - P.T))) > 1e-12 * scale:
+        raise ValueError(f"array {name!r} is not symmetric")
+    try:
+        np.linalg.cholesky(P)
+    except np.linalg.LinAlgError:
+        raise ValueError(f"array {name!r} is not positive definite") from None
 
 
 def _symmetric_copy(Q: np.ndarray) -> np.ndarray:

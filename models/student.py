@@ -59,7 +59,6 @@ import json
 import math
 import os
 import time
-import zipfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -72,6 +71,7 @@ from models.features import LEVEL_CLIP, FeatureLayout
 from models.minirocket import MiniRocketParams, fit_minirocket
 from models.preprocess import ChannelScaler
 from models.rls import RLSHead
+from models.teacher.artifact import load_npz
 from models.windows import stack_windows, window_ends
 
 __all__ = ["FORMAT", "VERSION", "Student", "StudentConfig", "StudentStream"]
@@ -513,10 +513,9 @@ class Student:
         if not path.is_file():
             raise OSError(f"{path}: no such Student file")
         try:
-            with np.load(path, allow_pickle=False) as z:
-                arrays = {name: z[name] for name in z.files}
-        except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
-            raise ValueError(f"{path}: not a readable Student file ({exc})") from None
+            arrays = load_npz(path)
+        except ValueError as exc:
+            raise ValueError(f"{exc} (not a readable Student file)") from None
         try:
             return cls.from_arrays(arrays, take=True)
         except ValueError as exc:

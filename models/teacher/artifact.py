@@ -3,6 +3,10 @@
 Every Teacher directory holds ``faultbed.json``: ``format = "faultbed-teacher"``,
 ``version``, ``kind`` (``tspulse``, ``pca``, ``ensemble``), ``channels`` and the
 Teacher's own settings. Arrays live beside it, in a file that loads without pickle.
+
+Scores: a non-finite value inside a Teacher (an overflow on a 1e30 spike, a NaN
+weight) never becomes a *normal* score: :func:`finite_scores` maps NaN and +-inf to
+the largest float, the most anomalous value a score can take.
 """
 
 from __future__ import annotations
@@ -122,3 +126,52 @@ def check_channels(channels: Sequence[str]) -> tuple[str, ...]:
         dup = sorted({c for c in ch if ch.count(c) > 1})
         raise ValueError(f"duplicate channel names: {dup}")
     return ch
+
+
+#: What every non-finite score becomes: the most anomalous finite value.
+WORST_SCORE = float(np.finfo(np.float64).max)
+
+
+def finite_scores(s: np.ndarray) -> np.ndarray:
+    """``s`` as float64 with every NaN or infinity replaced by :data:`WORST_SCORE`.
+
+    A non-finite score means the Teacher's arithmetic broke down on that step, which
+    is itself anomalous: it must rank above every finite score, never at 0.
+
+    Examples
+    --------
+    >>> finite_scores(np.array([0.5, np.nan, -np.inf, np.inf]))[1:].tolist() == [WORST_SCORE] * 3
+    True
+    """
+    s = np.array(s, dtype=np.float64)
+    s[~np.isfinite(s)] = WORST_SCORE
+    return s
+
+
+def load_npz(path: Path) -> dict[str, np.ndarray]:
+    """Every array of a plain ``.npz`` (no pickle), or one ValueError naming the file.
+
+    A truncated or corrupted file fails in many ways (``BadZipFile``, ``EOFError``,
+    a CRC error, a bad ``.npy`` header); each becomes the same one-line error.
+    """
+    try:
+        z = np.load(path, allow_pickle=False)
+    except OSError as exc:
+        if not Path(path).is_file():
+            raise OSError(f"{path}: cannot read ({exc.strerror or exc})") from None
+        raise ValueError(f"{path}: not a readable .npz file ({_why(exc)})") from None
+    except Exception as exc:  # numpy and zipfile raise many kinds for one broken file
+        raise ValueError(f"{path}: not a readable .npz file ({_why(exc)})") from None
+    if not isinstance(z, np.lib.npyio.NpzFile):
+        raise ValueError(f"{path}: a single .npy array, not an .npz archive")
+    try:
+        with z:
+            return {k: np.asarray(z[k]) for k in z.files}
+    except Exception as exc:
+        raise ValueError(f"{path}: not a readable .npz file ({_why(exc)})") from None
+
+
+def _why(exc: BaseException) -> str:
+    """An exception as one short line (library messages may span several)."""
+    text = " ".join(f"{type(exc).__name__}: {exc}".split())
+    return text if len(text) <= 200 else text[:197] + "..."

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from models.teacher.artifact import check_channels, read_manifest, write_manifest
+from models.teacher.artifact import check_channels, finite_scores, read_manifest, write_manifest
 from models.teacher.pca import PCATeacher
 
 
@@ -82,7 +82,8 @@ class EnsembleTeacher:
         dt = time.perf_counter() - t0
         n = float(np.asarray(x).shape[0] * len(self.channels))
         self.last_score_stats = {"channel_steps": n, "seconds": dt, "throughput": n / max(dt, 1e-9)}
-        return np.mean(parts, axis=0)
+        # (WORST_SCORE - mean) / std may overflow: still the worst, never NaN or 0.
+        return finite_scores(np.mean(parts, axis=0))
 
     def save(self, directory: Path) -> None:
         """Write ``faultbed.json`` and one sub-directory per member."""

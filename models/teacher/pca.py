@@ -37,7 +37,9 @@ from models.preprocess import ChannelScaler
 from models.teacher.artifact import (
     check_channels,
     check_series,
+    finite_scores,
     holdout_split,
+    load_npz,
     read_manifest,
     write_manifest,
 )
@@ -177,7 +179,7 @@ class PCATeacher:
         if self.calibration is None:
             raise ValueError("pca: the Teacher is not fitted")
         t0 = time.perf_counter()
-        s = self.calibration.combine(self.channel_errors(x))
+        s = finite_scores(self.calibration.combine(self.channel_errors(x)))
         dt = time.perf_counter() - t0
         n = float(np.asarray(x).shape[0] * len(self.channels))
         self.last_score_stats = {"channel_steps": n, "seconds": dt, "throughput": n / max(dt, 1e-9)}
@@ -238,11 +240,7 @@ class PCATeacher:
         path = directory / ARRAYS
         if not path.is_file():
             raise OSError(f"{path}: missing (the PCA Teacher's arrays)")
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                arrays = {k: np.asarray(z[k]) for k in z.files}
-        except ValueError as exc:
-            raise ValueError(f"{path}: not a plain .npz of arrays ({exc})") from None
+        arrays = load_npz(path)
         n_ch, dim = len(t.channels), len(t.channels) * t.window
         expect = {
             "scaler_mean": (n_ch,),
@@ -255,8 +253,15 @@ class PCATeacher:
                 got = arrays[name].shape if name in arrays else "missing"
                 raise ValueError(f"{path}: array {name!r} should have shape {shape}, got {got}")
         comp = arrays.get("components")
-        if comp is None or comp.ndim != 2 or comp.shape[1] != dim:
-            raise ValueError(f"{path}: array 'components' should have shape (k, {dim})")
+        if comp is None or comp.ndim != 2 or comp.shape[1] != dim or not 1 <= comp.shape[0] <= dim:
+            got = comp.shape if comp is not None else "missing"
+            raise ValueError(
+                f"{path}: array 'components' should have shape (k, {dim}), 1 <= k <= {dim}, "
+                f"got {got}"
+            )
+        extra = sorted(set(arrays) - {*expect, "components"})
+        if extra:
+            raise ValueError(f"{path}: unexpected array {extra[0]!r}; not a PCA Teacher file")
         for name, a in arrays.items():
             if a.dtype != np.float64 or not np.all(np.isfinite(a)):
                 raise ValueError(f"{path}: array {name!r} must be finite float64")

@@ -70,6 +70,7 @@ torch sees one (``device="auto"``); CPU threads are capped at the CPUs available
 from __future__ import annotations
 
 import contextlib
+import copy
 import hashlib
 import json
 import math
@@ -85,6 +86,7 @@ from models.preprocess import ChannelScaler
 from models.teacher.artifact import (
     check_channels,
     check_series,
+    finite_scores,
     holdout_split,
     read_manifest,
     write_manifest,
@@ -565,8 +567,7 @@ class TSPulseTeacher:
         """(T,) anomaly score, one finite value per step; higher is more anomalous."""
         if self.calibration is None:
             raise ValueError("tspulse: the Teacher is not fitted")
-        s = self.calibration.combine(self.channel_errors(x))
-        return np.nan_to_num(s, nan=0.0, posinf=np.finfo(np.float64).max)
+        return finite_scores(self.calibration.combine(self.channel_errors(x)))
 
     # ----------------------------------------------------------------- persistence
     def save(self, directory: Path) -> None:
@@ -744,6 +745,7 @@ def _load_model(directory: Path, n_channels: int) -> tuple[Any, bool]:
         if hasattr(config, derived):
             delattr(config, derived)
     config.init_processing = False
+    _check_weights(directory / "model.safetensors", config)
     try:
         model = TSPulseForReconstruction.from_pretrained(
             str(directory), config=config, local_files_only=True, use_safetensors=True
@@ -753,6 +755,56 @@ def _load_model(directory: Path, n_channels: int) -> tuple[Any, bool]:
     _use_user_mask(model)
     model.eval()
     return model, fold
+
+
+def _check_weights(path: Path, config: Any) -> None:
+    """Refuse a weights file that is not exactly the model's: names, shapes, dtypes, finite.
+
+    ``from_pretrained`` alone accepts a foreign or partial file and initialises the
+    missing weights at random; a Teacher scoring with those is silently wrong.
+    """
+    import torch
+    from safetensors import safe_open
+    from tsfm_public.models.tspulse import TSPulseForReconstruction
+
+    # The model built on the meta device: its state dict without allocating anything.
+    with torch.device("meta"):
+        reference = TSPulseForReconstruction(copy.deepcopy(config)).state_dict()
+    expected = {k: (tuple(v.shape), v.dtype) for k, v in reference.items()}
+    problems: list[str] = []
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            names = list(f.keys())
+            missing = sorted(set(expected) - set(names))
+            extra = sorted(set(names) - set(expected))
+            if missing:
+                problems.append(f"{len(missing)} tensor(s) missing, first {missing[0]!r}")
+            if extra:
+                problems.append(f"{len(extra)} unexpected tensor(s), first {extra[0]!r}")
+            for name in sorted(set(names) & set(expected)):
+                if problems:
+                    break
+                shape, dtype = expected[name]
+                sl = f.get_slice(name)
+                if tuple(sl.get_shape()) != shape:
+                    problems.append(
+                        f"tensor {name!r} has shape {tuple(sl.get_shape())}, expected {shape}"
+                    )
+                    break
+                tensor = f.get_tensor(name)
+                if tensor.dtype != dtype:
+                    problems.append(f"tensor {name!r} is {tensor.dtype}, expected {dtype}")
+                elif tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+                    problems.append(f"tensor {name!r} holds non-finite values")
+    except Exception as exc:  # safetensors raises its own error types; any is unreadable
+        raise ValueError(
+            f"{path}: not a readable safetensors file ({' '.join(str(exc).split())[:200]})"
+        ) from None
+    if problems:
+        raise ValueError(
+            f"{path}: does not match the TSPulse model of config.json "
+            f"({'; '.join(problems)}); refusing to score with it"
+        )
 
 
 def _jsonable(d: dict[str, Any]) -> dict[str, Any]:
