@@ -122,4 +122,15 @@ def _smooth(errors: np.ndarray, n: int) -> np.ndarray:
         return e
     from scipy.ndimage import uniform_filter1d
 
-    return uniform_filter1d(e, n, axis=0, mode="nearest")
+    out = uniform_filter1d(e, n, axis=0, mode="nearest")
+    # The running sum cancels catastrophically after a huge or non-finite value (a
+    # 1e30 spike left every later step at 1e44); such columns are averaged exactly.
+    wild = ~np.all(np.abs(e) <= _RUNNING_SUM_SAFE, axis=0)
+    for c in np.flatnonzero(wild):
+        padded = np.pad(e[:, c], (n // 2, n - 1 - n // 2), mode="edge")
+        out[:, c] = np.lib.stride_tricks.sliding_window_view(padded, n).mean(axis=1)
+    return out
+
+
+# Largest error the running-sum moving average handles without visible cancellation.
+_RUNNING_SUM_SAFE = 1e6
