@@ -294,3 +294,53 @@ def test_cli_list_show_validate_kinds(capsys):
         main(["scenarios", "show", "nope"])
     assert code.value.code == 2
     assert "unknown scenario 'nope'" in capsys.readouterr().err
+
+
+INTERMITTENT = """
+[mission]
+duration_s = 120
+[[faults]]
+kind = "tyre_grip_loss"
+target = "rl"
+start = 80.0
+duration = 30.0
+profile = "intermittent"
+period_s = 5.0
+duty = 0.4
+[faults.parameters]
+friction_scale = 0.3
+[[faults]]
+kind = "overload"
+start = 10.0
+duration = 30.0
+profile = "ramp"
+ramp_s = 10.0
+[faults.parameters]
+mass_kg = 30.0
+"""
+
+
+def test_with_duration_rescales_the_intermittent_period(tmp_path):
+    path = tmp_path / "grip.toml"
+    path.write_text(INTERMITTENT)
+    s = load_scenario(path).with_duration(40.0)
+    grip, load = s.faults
+    # 5 s x 40 / 120 = 1.666... s, on the 20 ms grid; duty kept.
+    assert grip.profile.period_s == pytest.approx(1.66) and grip.profile.duty == 0.4
+    assert load.profile.ramp_s == pytest.approx(3.34)
+    # Shortened hard, every fault keeps a labelled sample (a ramp two in its window).
+    tiny = load_scenario(path).with_duration(0.2)
+    grip, load = tiny.faults
+    assert grip.profile.duty * grip.profile.period_s >= 0.02 - 1e-9
+    assert load.duration >= 0.04 - 1e-9
+    for f in tiny.faults:
+        assert any(f.intensity(k / 50.0) > 0 for k in range(tiny.mission.n_samples))
+
+
+def test_with_duration_too_short_for_a_ramp_is_refused(tmp_path):
+    path = tmp_path / "grip.toml"
+    path.write_text(INTERMITTENT)
+    with pytest.raises(ValueError, match=r"duration: 0\.02 s is too short .*no labelled"):
+        load_scenario(path).with_duration(0.02)
+    with pytest.raises(ValueError, match="86400"):
+        load_scenario(path).with_duration(1e9)
