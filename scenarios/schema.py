@@ -43,7 +43,7 @@ from typing import TYPE_CHECKING, Any
 
 from scenarios.faults import TIME_EPS, Fault, make_fault, make_profile
 from scenarios.faults.profiles import Intermittent, Ramp
-from scenarios.mission import MAX_DURATION_S, MissionSpec
+from scenarios.mission import MissionSpec
 
 if TYPE_CHECKING:
     from scenarios.recording import Recording
@@ -192,10 +192,9 @@ class Scenario:
         """
         if isinstance(duration_s, bool) or not isinstance(duration_s, int | float):
             raise ValueError(f"duration: expected a number of seconds, got {duration_s!r}")
-        if not (math.isfinite(duration_s) and SAMPLE_PERIOD_S <= duration_s <= MAX_DURATION_S):
-            raise ValueError(
-                f"duration: expected 0.02 to {MAX_DURATION_S:g} seconds, got {duration_s!r}"
-            )
+        if not (math.isfinite(duration_s) and duration_s >= SAMPLE_PERIOD_S):
+            raise ValueError(f"duration: expected at least 0.02 seconds, got {duration_s!r}")
+        # The upper bound (24 h) is the mission's own: mission.duration_s names it.
         missions = []
         for m in self.missions:
             spec = dataclasses.replace(m.spec, duration_s=float(duration_s))
@@ -433,7 +432,8 @@ def _short(value: Any, limit: int = 60) -> str:
 
 
 def _check_values(doc: Mapping[str, Any]) -> None:
-    """Refuse nesting deeper than MAX_DEPTH and every non-finite number, by dotted path.
+    """Refuse nesting deeper than MAX_DEPTH, non-finite numbers and integers beyond 64
+    bits, by dotted path.
 
     Iterative, so that a hostile nesting depth cannot exhaust the stack; it runs before
     anything recursive (deepcopy, the field parsers) sees the document.
@@ -453,6 +453,9 @@ def _check_values(doc: Mapping[str, Any]) -> None:
             stack.extend((w, v, depth + 1) for w, v in reversed(items))
         elif isinstance(value, float) and not math.isfinite(value):
             raise ValueError(f"{where}: expected a finite number, got {value!r}")
+        elif isinstance(value, int) and not -(2**63) <= value < 2**63:
+            # TOML integers are 64-bit; tomllib reads any size, which no float holds.
+            raise ValueError(f"{where}: expected a 64-bit integer, got {_short(value)}")
 
 
 def _check_sampled(fault: Fault, n_samples: int, loc: str) -> None:

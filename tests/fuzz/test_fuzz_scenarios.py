@@ -91,6 +91,7 @@ def toml_float(x: float) -> str:
 
 scalars = st.one_of(
     st.integers(min_value=-(2**63), max_value=2**63 - 1).map(str),
+    st.integers(min_value=2**63, max_value=10**500).map(str),
     st.floats(allow_nan=True, allow_infinity=True).map(toml_float),
     st.sampled_from(["1e9", "1e-12", "0", "-1", "1e308", "true", "false", '""', '"fl"']),
     st.text(max_size=20).map(
@@ -257,6 +258,11 @@ CORPUS = {
     ),
     "long_description": ('description = "' + "x" * 3000 + '"\n[mission]\n', "at most 2000"),
     "binary": ("\x00\x01\x02", "invalid TOML"),
+    "huge_integer_duration": ("[mission]\nduration_s = 1" + "0" * 400 + "\n", "64-bit integer"),
+    "huge_integer_parameter": (
+        fault().replace("mass_kg = 20", "mass_kg = 1" + "0" * 30),
+        "faults[0].parameters.mass_kg: expected a 64-bit integer",
+    ),
 }
 
 
