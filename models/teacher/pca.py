@@ -221,6 +221,7 @@ class PCATeacher:
         """Load a Teacher saved by :meth:`save`; refuses anything else."""
         directory = Path(directory)
         doc = read_manifest(directory, cls.kind)
+        where = directory / "faultbed.json"
         try:
             t = cls(
                 doc["channels"],
@@ -236,7 +237,9 @@ class PCATeacher:
             )
             cal = doc["calibration"]
         except KeyError as exc:
-            raise ValueError(f"{directory / 'faultbed.json'}: missing field {exc}") from None
+            raise ValueError(f"{where}: missing field {exc}") from None
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{where}: invalid field ({exc})") from None
         path = directory / ARRAYS
         if not path.is_file():
             raise OSError(f"{path}: missing (the PCA Teacher's arrays)")
@@ -268,8 +271,13 @@ class PCATeacher:
         t.scaler = ChannelScaler(arrays["scaler_mean"], arrays["scaler_scale"])
         t.mean_ = arrays["pca_mean"]
         t.components_ = comp
-        t.calibration = ErrorCalibration.from_json(cal, arrays["calibration_scale"])
-        t.fit_seconds = float(doc.get("fit_seconds", 0.0))
+        try:
+            t.calibration = ErrorCalibration.from_json(cal, arrays["calibration_scale"])
+            t.fit_seconds = float(doc.get("fit_seconds", 0.0))
+        except KeyError as exc:
+            raise ValueError(f"{where}: missing field 'calibration.{exc.args[0]}'") from None
+        except (TypeError, ValueError, AttributeError) as exc:
+            raise ValueError(f"{where}: invalid field 'calibration' ({exc})") from None
         return t
 
 

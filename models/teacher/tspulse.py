@@ -648,8 +648,14 @@ class TSPulseTeacher:
             if a.shape != (n,) or not np.all(np.isfinite(a)):
                 raise ValueError(f"{where}: field {name!r} must be {n} finite numbers")
         t.scaler = ChannelScaler(np.asarray(scaling["mean"]), np.asarray(scaling["scale"]))
-        t.calibration = ErrorCalibration.from_json(cal, np.asarray(cal["scale"], dtype=np.float64))
-        t.fit_summary = dict(doc.get("fit", {}))
+        try:
+            scale = np.asarray(cal["scale"], dtype=np.float64)
+            t.calibration = ErrorCalibration.from_json(cal, scale)
+            t.fit_summary = dict(doc.get("fit", {}))
+        except KeyError as exc:
+            raise ValueError(f"{where}: missing field 'calibration.{exc.args[0]}'") from None
+        except (TypeError, ValueError, AttributeError) as exc:
+            raise ValueError(f"{where}: invalid field 'calibration' ({exc})") from None
         return t
 
     # ----------------------------------------------------------------- helpers

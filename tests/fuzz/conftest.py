@@ -1,7 +1,9 @@
 """Hypothesis profiles of the fuzz suite.
 
 The default profile keeps the default test run short (few examples per property);
-``FAULTBED_FUZZ=heavy`` (or the slow-marked heavy tests) runs many more.
+``FAULTBED_FUZZ=heavy`` (or the slow-marked heavy tests) runs many more. The TSPulse
+weights property builds a model per example and stays at 12 examples unless
+``FAULTBED_FUZZ_TSPULSE=N`` raises it (with the heavy profile).
 """
 
 from __future__ import annotations

@@ -9,6 +9,7 @@ the worst score, never a normal one).
 
 from __future__ import annotations
 
+import os
 import shutil
 import tempfile
 from pathlib import Path
@@ -357,17 +358,20 @@ def test_tspulse_spike_scores_above_everything(tsp_dir: Path) -> None:
 
 
 @pytest.mark.timeout(600)
-@settings(FUZZ, max_examples=min(FUZZ.max_examples, 12))  # each load builds a model
+@settings(
+    FUZZ, max_examples=min(FUZZ.max_examples, int(os.environ.get("FAULTBED_FUZZ_TSPULSE", 12)))
+)  # each load builds a model
 @given(data=mutations)
 def test_mutated_tspulse_weights(tsp_dir: Path, data: st.DataObject) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         copy = Path(tmp) / "teacher"
         shutil.copytree(tsp_dir, copy)
-        weights = copy / "model.safetensors"
-        weights.write_bytes(mutate(weights.read_bytes(), data.draw))
-        before = weights.read_bytes()
+        name = data.draw(st.sampled_from(["model.safetensors", "config.json", "faultbed.json"]))
+        target = copy / name
+        target.write_bytes(mutate(target.read_bytes(), data.draw))
+        before = target.read_bytes()
         try:
             load_teacher(copy)
         except (ValueError, OSError) as exc:
             assert "\n" not in str(exc) and str(copy) in str(exc), str(exc)
-        assert weights.read_bytes() == before
+        assert target.read_bytes() == before
