@@ -374,8 +374,7 @@ class Pipeline:
         """Tau's reference (the Student's uncertainty on the calibration missions) and
         every method's alarm threshold, from the calibration missions only."""
         from detector.baselines import naive_from_arrays
-        from detector.experiment import training_uncertainty
-        from detector.protocol import ALARM_QUANTILE, static_scores
+        from detector.protocol import ALARM_QUANTILE, static_scores, training_uncertainty
         from models.student import Student
 
         inputs = {

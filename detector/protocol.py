@@ -38,11 +38,11 @@ from typing import Any
 
 import numpy as np
 
-from detector.experiment import MissionSpan
 from detector.vus import cumulative_vus_pr, find_window, vus_pr
 
 __all__ = [
     "ALARM_QUANTILE",
+    "MissionSpan",
     "SeedStream",
     "alarm_metrics",
     "answers_to_reach",
@@ -54,6 +54,38 @@ __all__ = [
 
 #: quantile of a method's nominal calibration scores that sets its alarm threshold
 ALARM_QUANTILE = 0.999
+
+
+@dataclass(frozen=True)
+class MissionSpan:
+    """A mission's place in the replayed stream: steps ``[start, end)``."""
+
+    name: str
+    start: int
+    end: int
+    faults: str
+
+    def to_dict(self, label: np.ndarray) -> dict[str, Any]:
+        """JSON form with the mission's anomaly ratio."""
+        seg = label[self.start : self.end]
+        return {
+            "name": self.name,
+            "start": self.start,
+            "end": self.end,
+            "faults": self.faults,
+            "ratio": float(seg.mean()) if seg.size else float("nan"),
+        }
+
+
+def training_uncertainty(student: Any, series: Sequence[np.ndarray]) -> np.ndarray:
+    """The Student's offline uncertainty on every full window of ``series`` (nominal),
+    each series starting its windows afresh."""
+    out = []
+    for x in series:
+        f = student.stream_features(x)
+        ok = np.isfinite(f).all(axis=1)
+        out.append(student.head.uncertainty_many(f[ok].astype(np.float64)))
+    return np.concatenate(out)
 
 
 @dataclass
@@ -255,16 +287,23 @@ def method_metrics(
 
 
 def envelope(points: Sequence[tuple[float, float]]) -> tuple[np.ndarray, np.ndarray]:
-    """The front's upper envelope: best VUS-PR with at most n answers, at each n.
+    """The front's Pareto points: those no point with as few answers beats.
 
-    ``points`` are (answers, VUS-PR); returns the sorted answers and the running
-    maximum of VUS-PR (non-decreasing), NaN points left out.
+    ``points`` are (answers, VUS-PR); returns the Pareto points' answers (sorted)
+    and VUS-PR (strictly increasing), NaN points left out. Linear interpolation
+    between them is the front used for equal-budget comparisons.
     """
     pts = sorted((float(n), float(v)) for n, v in points if np.isfinite(v) and np.isfinite(n))
-    if not pts:
-        return np.zeros(0), np.zeros(0)
-    n = np.array([p[0] for p in pts])
-    v = np.maximum.accumulate(np.array([p[1] for p in pts]))
+    keep: list[tuple[float, float]] = []
+    for n, v in pts:
+        if keep and n == keep[-1][0]:
+            if v > keep[-1][1]:
+                keep[-1] = (n, v)
+            continue
+        if not keep or v > keep[-1][1]:
+            keep.append((n, v))
+    n = np.array([p[0] for p in keep])
+    v = np.array([p[1] for p in keep])
     return n, v
 
 
@@ -280,8 +319,11 @@ def front_at(points: Sequence[tuple[float, float]], budget: float) -> float:
     True
     """
     n, v = envelope(points)
-    if n.size == 0 or not n[0] <= budget <= n[-1]:
+    if n.size == 0 or not n[0] <= budget:
         return float("nan")
+    if budget > n[-1]:  # beyond its last Pareto point: only if a point reached that far
+        far = max(float(p[0]) for p in points if np.isfinite(p[1]))
+        return float(v[-1]) if budget <= far else float("nan")
     return float(np.interp(budget, n, v))
 
 

@@ -1,7 +1,9 @@
 """Write a run's ``results.json``, ``report.md`` and PNG figures.
 
-The input is the results dictionary built by :mod:`detector.experiment` (plain JSON
-types) and, for the stream plot, the replayed stream's arrays. Figures follow the
+The input is the results dictionary built by :mod:`detector.pipeline` (plain JSON
+types; per Teacher, the per-seed results of :mod:`detector.protocol` and their
+summary from :mod:`detector.summary`) and, for the stream plot, the first test
+seed's arrays. Figures follow the
 paper: cumulative VUS-PR over the replayed stream with a vertical line at each
 mission change (its Figure 4), the Pareto front of final VUS-PR against operator
 interventions over tau (Figure 5), the augmentation ablation (Figure 3), and a

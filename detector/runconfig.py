@@ -467,6 +467,8 @@ def load_config(preset_or_path: str | Path) -> RunConfig:
             resources.files("detector").joinpath("presets/default.toml").read_text("utf-8")
         )
         base.get("run", {}).pop("out", None)  # the output folder follows the file's name
+        # which Teachers the ablation covers follows the file's own [teacher] kinds
+        base.get("ablation", {}).pop("teachers", None)
         raw = _merge(base, raw)
     return parse_config(raw, src=src, name=name)
 

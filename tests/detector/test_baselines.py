@@ -56,8 +56,11 @@ def test_it_runs_in_the_online_detector_and_replay_equals_the_step_loop():
     test[100:200, 0] += 4.0  # a fault: a level shift on channel a
     label = np.zeros(300)
     label[100:200] = 1
-    from detector.experiment import _fresh
     from detector.operators import make_operator
+    from detector.protocol import with_variant
+
+    def _fresh(student):
+        return with_variant(student, student.head.variant)
 
     d1 = OnlineDetector(_fresh(b), "random", make_operator("oracle"), p=0.2, seed=3)
     r1 = d1.replay(b.features(test), label)

@@ -1,0 +1,256 @@
+"""The evaluation protocol: seams, scored steps, exact random budgets, fronts, alarms,
+intervals, and a pipeline run that proves no test recording reaches a fit, a
+calibration or a selection."""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats as st
+
+from detector.feedback import ScheduledFeedback, random_schedule
+from detector.protocol import (
+    MissionSpan,
+    SeedStream,
+    alarm_metrics,
+    answers_to_reach,
+    best_within,
+    front_at,
+    run_seed,
+    student_features,
+)
+from detector.stats import claim, mean_ci
+from models.student import Student
+from tests.detector.test_online import CHANNELS, L, build_student, make_series
+
+
+@dataclasses.dataclass
+class Rec:
+    """The few attributes of a Recording the protocol reads."""
+
+    data: np.ndarray
+    label: np.ndarray
+    channels: tuple[str, ...] = CHANNELS
+    sample_rate_hz: float = 50.0
+
+    @property
+    def n_samples(self) -> int:
+        return self.data.shape[0]
+
+
+def make_stream(seed: int = 0, n_missions: int = 3, n: int = 600) -> SeedStream:
+    faulty, twins = [], []
+    for i in range(n_missions):
+        x, lab = make_series(seed + i, n)
+        rng = np.random.default_rng(100 + seed + i)
+        tw = x.copy()
+        tw[lab == 1, 1] = 0.05 * np.cumsum(rng.normal(size=int(lab.sum())))  # no offset
+        faulty.append(Rec(x, lab))
+        twins.append(Rec(tw, np.zeros(n, dtype=np.int8)))
+    names = [f"m{i}" for i in range(n_missions)]
+    return SeedStream.from_recordings(faulty, twins, names, ["offset"] * n_missions)
+
+
+@pytest.fixture(scope="module")
+def student(tmp_path_factory) -> Student:
+    return Student.load(build_student(tmp_path_factory.mktemp("s") / "student.npz"))
+
+
+def test_no_window_crosses_a_mission_seam(student) -> None:
+    stream = make_stream()
+    feats = student_features(student, stream)
+    scored = stream.scored(L)
+    # every mission's first L - 1 rows have no window, whatever came before them
+    for sp in stream.missions:
+        assert not scored[sp.start : sp.start + L - 1].any()
+        assert scored[sp.start + L - 1 : sp.end].all()
+        alone = student.stream_features(stream.faulty[stream.missions.index(sp)])
+        assert np.array_equal(feats[sp.start : sp.end], alone, equal_nan=True)
+    assert np.array_equal(np.isfinite(feats).all(axis=1), scored)
+    # the concatenated stream would have windows across the seam: they differ
+    joined = student.stream_features(np.concatenate(stream.faulty))
+    s2 = stream.missions[1].start
+    assert np.isfinite(joined[s2]).all() and not np.isfinite(feats[s2]).all()
+
+
+def test_random_schedule_asks_exactly_p_of_the_scored_steps_in_time() -> None:
+    scored = np.ones(5000, dtype=bool)
+    scored[:99] = False
+    scored[2000:2099] = False
+    for p in (0.0, 0.001, 0.01, 0.2):
+        m = random_schedule(scored, p, delay_steps=100, seed=3)
+        assert m.size == scored.sum() and m.sum() == round(p * scored.sum())
+        steps = np.flatnonzero(scored)[m]
+        assert (steps + 100 < scored.size).all()  # every answer arrives before the end
+    a, b = random_schedule(scored, 0.01, 0, 7), random_schedule(scored, 0.01, 0, 7)
+    assert np.array_equal(a, b)
+    with pytest.raises(ValueError, match="in \\[0, 1\\]"):
+        random_schedule(scored, 1.5, 0, 0)
+    s = ScheduledFeedback(m)
+    s.set_state(s.get_state())
+    assert np.array_equal(s.mask, m)
+
+
+def test_run_seed_reports_every_method_with_exact_budgets(student) -> None:
+    stream = make_stream(seed=1)
+    scored = stream.scored(L)
+    from detector.baselines import NaiveRLSStudent
+
+    x, _ = make_series(50, 800)
+    naive = NaiveRLSStudent.fit(
+        [x], [np.abs(x[:, 1])], [np.ones(800)], channels=CHANNELS, answer_to_target=lambda v: v
+    )
+    teacher = {
+        "faulty": np.concatenate([np.abs(r[:, 1]) for r in stream.faulty]),
+        "twin": np.concatenate([np.abs(r[:, 1]) for r in stream.twin]),
+    }
+    from detector.protocol import static_scores
+
+    u = student.head.uncertainty_many(
+        student_features(student, stream)[scored].astype(np.float64)
+    )
+    tau = float(np.quantile(u, 0.95))
+    res = run_seed(
+        stream,
+        student,
+        naive,
+        teacher,
+        variant="directional",
+        taus={"paper": tau, "bounded": tau, "directional": tau},
+        sweep=[(1.0, tau), (2.0, 2 * tau)],
+        random_p=0.02,
+        p_sweep=[0.01, 0.02],
+        operator={"name": "late", "delay_s": 0.1},
+        thresholds={"teacher": 1.0, "student": 0.5, "naive": 0.5},
+        seed=0,
+        every=200,
+    )
+    M = res["methods"]
+    n = int(scored.sum())
+    assert M["random"]["answered"] == M["random"]["asked"] == round(0.02 * n)
+    assert M["random"]["twin_asked"] == M["random"]["asked"]  # the same schedule
+    assert M["naive_random"]["answered"] == M["random"]["answered"]
+    assert M["naive_uncertainty"]["asked"] == M["uncertainty"]["asked"]
+    for key in ("constant", "teacher", "static", "uncertainty_paper", "uncertainty_bounded"):
+        assert key in M
+    assert M["uncertainty"]["variant"] == "directional"
+    for m in M.values():
+        assert 0 <= m["vus_pr"] <= 1 and 0 <= m["twin_vus_pr"] <= 1
+        assert m["answered"] + m["dropped"] == m["asked"]
+        assert len(m["per_mission"]) == 3
+    # the static Student's score equals x'w on the scored steps
+    feats = student_features(student, stream)
+    assert np.allclose(static_scores(student, feats)[scored], feats[scored] @ student.head.w)
+    # fronts start at the static Student, then one point per setting
+    fu, fr = res["fronts"]["uncertainty"], res["fronts"]["random"]
+    assert fu[0][:2] == (0, M["static"]["vus_pr"]) and len(fu) == 3
+    assert [p[0] for p in fr[1:]] == [round(0.01 * n), round(0.02 * n)]
+    assert fr[2][1] == M["random"]["vus_pr"]  # the main random run is the sweep's 2 %
+    assert M["uncertainty"]["asked"] > 0
+    assert 0 <= M["uncertainty"]["asked_in_fault"] <= 1
+
+
+def test_alarm_metrics_delay_and_false_alarms_by_hand() -> None:
+    label = np.zeros(1000, dtype=np.int8)
+    label[200:300] = 1
+    label[600:700] = 1
+    score = np.zeros(1000)
+    score[210:230] = 5  # first window found 10 steps late
+    twin = np.zeros(1000)
+    twin[[50, 51, 400, 800]] = 5  # three alarm onsets
+    scored = np.ones(1000, dtype=bool)
+    m = alarm_metrics(score, twin, label, scored, [MissionSpan("a", 0, 1000, "x")], 1.0, 50.0)
+    assert m["detected"] == 0.5
+    assert m["delay_s"] == pytest.approx(10 / 50)
+    assert m["false_alarms_per_h"] == pytest.approx(3 / (1000 / 50 / 3600))
+
+
+def test_fronts_interpolate_their_envelope() -> None:
+    pts = [(0, 0.4), (100, 0.6), (50, 0.3), (200, 0.7)]  # (50, 0.3) is dominated
+    assert front_at(pts, 50) == pytest.approx(0.5)
+    assert best_within(pts, 150) == pytest.approx(0.6)
+    assert answers_to_reach(pts, 0.65) == pytest.approx(150)
+    assert np.isnan(answers_to_reach(pts, 0.8))
+    assert np.isnan(front_at(pts, 250))
+
+
+def test_intervals_are_students_t_and_verdicts_follow_them() -> None:
+    v = [0.51, 0.58, 0.49, 0.66, 0.55]
+    m = mean_ci(v)
+    lo, hi = st.t.interval(0.95, len(v) - 1, loc=np.mean(v), scale=st.sem(v))
+    assert (m["lo"], m["hi"]) == pytest.approx((lo, hi))
+    assert claim([0.6, 0.7, 0.65], [0.5, 0.52, 0.49])["verdict"] == "holds"
+    assert claim([0.4, 0.45, 0.42], [0.5, 0.52, 0.49])["verdict"] == "fails"
+    assert claim([0.6, 0.4, 0.5], [0.5, 0.5, 0.5])["verdict"] == "not resolved"
+    assert claim([0.9], [0.1])["verdict"] == "not resolved"  # one seed decides nothing
+
+
+def test_no_test_recording_reaches_a_fit_a_calibration_or_a_selection(tmp_path, monkeypatch):
+    """A small pipeline, in process; every recording read is traced with its callers."""
+    from detector.pipeline import Pipeline
+    from detector.runconfig import load_config
+    from scenarios.recording import Recording
+
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text(
+        """
+[run]
+jobs = 1
+[train]
+missions = 1
+duration_s = 20.0
+calibration_missions = 1
+[validation]
+seeds = 1
+[test]
+duration_s = 20.0
+seeds = 2
+[augment]
+n_aug = 1
+[teacher]
+kinds = ["pca"]
+[student]
+window = 20
+n_kernels = 84
+[online]
+tau_sweep_scales = [1.0, 2.0]
+random_p_sweep = [0.01]
+operator_delay_s = 0.2
+[ablation]
+n_aug = []
+"""
+    )
+    c = load_config(cfg)
+    reads: list[tuple[str, set[str]]] = []
+    original = Recording.read.__func__
+
+    def traced(cls, path, *a, **k):
+        names = {f.function for f in inspect.stack()[1:40]}
+        reads.append((str(path), names))
+        return original(cls, path, *a, **k)
+
+    monkeypatch.setattr(Recording, "read", classmethod(traced))
+    pipe = Pipeline(c, out=tmp_path / "out", cache=tmp_path / "cache")
+    _, results = pipe.run()
+    sim = results["splits"]["simulator_seeds"]
+    all_seeds = [s for v in sim.values() for s in v]
+    assert len(all_seeds) == len(set(all_seeds))  # disjoint by construction
+    test_paths = {p for p, _ in reads if "/fault-missions/" in p} - {
+        p for p, names in reads if "validation" in names
+    }
+    assert test_paths, "the test missions were read"
+    forbidden = {"fit", "distill", "calibration", "validation", "train_missions"}
+    for p, names in reads:
+        if p in test_paths:
+            assert not (names & forbidden), (p, names & forbidden)
+    assert pipe.access["test"].isdisjoint(pipe.access["fit"] | pipe.access["calibrate"])
+    assert pipe.access["test"].isdisjoint(pipe.access["select"])
+    res = results["teachers"]["pca"]
+    assert res["summary"]["n_seeds"] == 2
+    r = res["summary"]["methods"]["random"]
+    assert r["answered"]["mean"] == round(0.01 * res["summary"]["n_scored"]["mean"])
+    assert Path(tmp_path / "out" / "report.md").is_file()
