@@ -1,8 +1,11 @@
 """The 50 Hz channels the simulated robot records, in recording column order.
 
 Names follow DESIGN.md section 2 and stay stable; more may be appended. A channel
-with ``may_be_nan`` reads NaN at samples where it has no valid value (GNSS position,
-speed and course without a fix); every other channel is always finite.
+with ``may_be_nan`` reads NaN at samples where it has no valid value, and its
+``nan_when`` says when that is (GNSS position, speed, course and HDOP without a fix,
+``gnss.fix == 0``; the mean C/N0 with no satellite in line of sight). No channel
+ever holds a sentinel value in place of a missing one; every other channel is
+always finite.
 """
 
 from __future__ import annotations
@@ -13,12 +16,21 @@ from sim.effects import WHEELS
 
 
 class ChannelSpec(NamedTuple):
-    """One recorded channel: name, unit, a one-line description, NaN allowed."""
+    """One recorded channel: name, unit, a one-line description, when it may be NaN.
+
+    ``nan_when`` is empty for a channel that is always finite; otherwise it names the
+    condition under which the channel has no value (and reads NaN).
+    """
 
     name: str
     unit: str
     description: str
     may_be_nan: bool = False
+    nan_when: str = ""
+
+
+NO_FIX = "no GNSS fix (gnss.fix == 0)"
+NO_SKY = "no satellite in line of sight"
 
 
 _WHEEL_NAMES = {"fl": "front-left", "fr": "front-right", "rl": "rear-left", "rr": "rear-right"}
@@ -54,15 +66,19 @@ CHANNELS: tuple[ChannelSpec, ...] = (
     ChannelSpec("imu.orient.roll", "rad", "roll angle from the IMU's attitude filter"),
     ChannelSpec("imu.orient.pitch", "rad", "pitch angle (positive nose down, ZYX)"),
     ChannelSpec("imu.orient.yaw", "rad", "yaw angle, counter-clockwise from east"),
-    ChannelSpec("gnss.east", "m", "GNSS position east of the mission origin", True),
-    ChannelSpec("gnss.north", "m", "GNSS position north of the mission origin", True),
-    ChannelSpec("gnss.up", "m", "GNSS height above the mission origin", True),
-    ChannelSpec("gnss.speed", "m/s", "GNSS ground speed", True),
-    ChannelSpec("gnss.course", "rad", "GNSS course over ground, ccw from east", True),
+    ChannelSpec("gnss.east", "m", "GNSS position east of the mission origin", True, NO_FIX),
+    ChannelSpec("gnss.north", "m", "GNSS position north of the mission origin", True, NO_FIX),
+    ChannelSpec("gnss.up", "m", "GNSS height above the mission origin", True, NO_FIX),
+    ChannelSpec("gnss.speed", "m/s", "GNSS ground speed", True, NO_FIX),
+    ChannelSpec("gnss.course", "rad", "GNSS course over ground, ccw from east", True, NO_FIX),
     ChannelSpec("gnss.fix", "1", "GNSS fix type: 0 none, 2 2-D, 3 3-D"),
     ChannelSpec("gnss.sats", "1", "number of satellites used in the solution"),
-    ChannelSpec("gnss.hdop", "1", "horizontal dilution of precision (99 without fix)"),
-    ChannelSpec("gnss.cn0", "dB-Hz", "mean carrier-to-noise density of tracked sats"),
+    ChannelSpec(
+        "gnss.hdop", "1", "horizontal dilution of precision of the used satellites", True, NO_FIX
+    ),
+    ChannelSpec(
+        "gnss.cn0", "dB-Hz", "mean carrier-to-noise density of sats in line of sight", True, NO_SKY
+    ),
     ChannelSpec("cmd.v", "m/s", "commanded forward speed"),
     ChannelSpec("cmd.w", "rad/s", "commanded yaw rate"),
     ChannelSpec("odom.v", "m/s", "forward speed from wheel encoders"),

@@ -135,7 +135,7 @@ class Simulator:
         self.terrain = Terrain.generate(cfg.terrain, streams["terrain"])
         self.physics: RobotPhysics = make_physics(None if cfg.flat else self.terrain)
         self.imu = Imu(streams["imu"], cfg.imu, DT)
-        self.gnss = Gnss(streams["gnss"], cfg.gnss, DT)
+        self.gnss = Gnss(streams["gnss"], cfg.gnss, DT, 0.5 * cfg.terrain.size_m)
         self._noise = NormalRows(streams["motor"], 11)
         geo, mp = cfg.geometry, cfg.motor
         self.driver = WheelDriver(
@@ -448,6 +448,7 @@ class Simulator:
             sd[gv : gv + 3],
             float(effects.gnss_cn0_suppression_db),
             effects.gnss_offset_enu,
+            sd[qa : qa + 4],
         )
         enc = self._enc
         r0 = cfg.geometry.wheel_radius

@@ -131,7 +131,7 @@ def test_gnss_jamming_degrades_then_loses_the_fix(twin, window):
     rec40, fix40 = stats[40.0]
     assert (fix40 == 0).all() and (mean(rec40, "gnss.sats", w) < 1)
     assert np.isnan(rec40.channel("gnss.east")[w]).all()
-    assert (rec40.channel("gnss.hdop")[w] == 99).all()
+    assert np.isnan(rec40.channel("gnss.hdop")[w]).all()  # undefined, not a sentinel
     assert (twin.channel("gnss.fix")[w] == 3).all()
 
 

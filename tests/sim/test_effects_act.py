@@ -202,13 +202,14 @@ def test_cn0_suppression_degrades_then_loses_the_fix(twin, db):
     if db >= 30.0:
         assert (fix == 0).all() and np.isnan(east).all()
         assert np.isnan(_after(rec, "gnss.speed")).all()
-        assert (_after(rec, "gnss.hdop") == 99.0).all()
+        assert np.isnan(_after(rec, "gnss.hdop")).all()
     else:
         assert np.isfinite(east).all() and np.mean(_after(rec, "gnss.hdop")) > np.mean(
             _after(twin, "gnss.hdop")
         )
     # NaN exactly where there is no fix.
-    assert np.array_equal(np.isnan(rec.channel("gnss.north")), rec.channel("gnss.fix") == 0)
+    for ch in ("gnss.north", "gnss.hdop"):
+        assert np.array_equal(np.isnan(rec.channel(ch)), rec.channel("gnss.fix") == 0)
 
 
 def test_gnss_offset_shifts_position_exactly(twin):

@@ -10,7 +10,7 @@ import pytest
 from sim.battery import Battery, BatteryParams
 from sim.channels import CHANNELS
 from sim.effects import Effects
-from sim.gnss import fix_for, hdop_for
+from sim.gnss import GnssParams, Sky, fix_for, hdop_from_geometry
 from sim.terrain import Terrain, TerrainParams
 
 DESIGN_NAMES = (
@@ -36,7 +36,17 @@ def test_channels_cover_design_names_with_units():
     assert set(DESIGN_NAMES) <= set(names) and len(names) == len(set(names)) >= 40
     assert all(c.unit and c.description for c in CHANNELS)
     nan_ok = {c.name for c in CHANNELS if c.may_be_nan}
-    assert nan_ok == {"gnss.east", "gnss.north", "gnss.up", "gnss.speed", "gnss.course"}
+    assert nan_ok == {
+        "gnss.east",
+        "gnss.north",
+        "gnss.up",
+        "gnss.speed",
+        "gnss.course",
+        "gnss.hdop",
+        "gnss.cn0",
+    }
+    # Every channel that may be NaN says when; no other channel does.
+    assert all(bool(c.nan_when) == c.may_be_nan for c in CHANNELS)
 
 
 def test_effects_reset_is_in_place_and_spares_caller_arrays():
@@ -65,10 +75,61 @@ def test_battery_sags_and_discharges_by_coulomb_counting():
     assert c.current == pytest.approx(0.5 * c.voltage, rel=1e-9)
 
 
-def test_gnss_tables_are_monotone():
-    hd = [hdop_for(n) for n in range(3, 20)]
-    assert all(a > b for a, b in itertools.pairwise(hd))
+def _los(el_deg, az_deg):
+    el, az = np.radians(el_deg), np.radians(az_deg)
+    return np.c_[np.cos(el) * np.sin(az), np.cos(el) * np.cos(az), np.sin(el)]
+
+
+def test_hdop_follows_the_geometry_of_the_used_satellites():
     assert [fix_for(n) for n in (12, 5, 4, 3, 2, 0)] == [3, 3, 2, 2, 0, 0]
+    # Four evenly round the horizon and one overhead: G^T G is diagonal, so the
+    # east and north variances are 1 / (sum of cos^2 el sin^2 az) = 1 / 2 each.
+    ring = _los([0.0] * 4 + [90.0], [0.0, 90.0, 180.0, 270.0, 0.0])
+    assert hdop_from_geometry(ring) == pytest.approx(1.0)
+    # The same count clustered in one part of the sky dilutes far more.
+    clustered = _los([60.0, 65.0, 70.0, 75.0, 80.0], [0.0, 10.0, 20.0, 30.0, 40.0])
+    assert hdop_from_geometry(clustered) > 5 * hdop_from_geometry(ring)
+    # More satellites spread evenly: HDOP falls.
+    rng = np.random.default_rng(0)
+    hd = []
+    for n in (6, 12, 24):
+        el = np.degrees(np.arcsin(rng.uniform(0.1, 1.0, n)))
+        hd.append(hdop_from_geometry(_los(el, rng.uniform(0, 360, n))))
+    assert all(a > b for a, b in itertools.pairwise(hd))
+    # Too few satellites, or all in one vertical plane (singular): undefined, NaN.
+    assert np.isnan(hdop_from_geometry(ring[:3]))
+    assert np.isnan(hdop_from_geometry(_los([10.0, 30.0, 50.0, 70.0], [45.0] * 4)))
+    # A 2-D solution (height held) needs one satellite fewer.
+    assert np.isfinite(hdop_from_geometry(ring[:3], solve_height=False))
+
+
+def test_sky_moves_satellites_rise_and_set_and_obstacles_occlude():
+    p = GnssParams()
+    sky = Sky(np.random.default_rng(5), p, 60.0)
+    again = Sky(np.random.default_rng(5), p, 60.0)
+    assert np.array_equal(sky.directions(123.0), again.directions(123.0))
+    mask = np.sin(np.radians(p.elevation_mask_deg))
+    up = np.array([sky.directions(t)[:, 2] >= mask for t in np.arange(0.0, 7200.0, 60.0)])
+    assert up.sum(axis=1).min() >= 12  # about half the sphere in view at any time
+    rose = (~up[0] & up[-1]).any()
+    set_ = (up[0] & ~up[-1]).any()
+    assert rose and set_  # over two hours some rise and some set
+    # Obstacles stand outside the terrain square, so the robot never is in one.
+    assert (np.abs(sky.obstacles[:, :2]).max(axis=1) > 60.0 + sky.obstacles[:, 2]).all()
+    # Where the robot stands and where it points change which satellites it sees.
+    u = sky.directions(0.0)
+    free = Sky(np.random.default_rng(5), GnssParams(obstacles=0, body_mask_deg=0.0), 60.0)
+    open_sky = free.line_of_sight(u, 0.0, 0.0, 0.0)
+    assert np.array_equal(open_sky, u[:, 2] >= mask)
+    seen = {
+        tuple(sky.line_of_sight(u, x, y, yaw))
+        for x in (-50.0, 0.0, 50.0)
+        for y in (-50.0, 0.0, 50.0)
+        for yaw in (0.0, 2.0, 4.0)
+    }
+    assert len(seen) > 3
+    for s in seen:
+        assert not (np.array(s) & ~open_sky).any()  # occlusion only ever hides
 
 
 def test_terrain_is_seeded_and_respects_its_slope():
