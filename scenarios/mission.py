@@ -18,6 +18,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from scenarios.recording import SAMPLE_RATE_HZ, Recording, package_version, time_base
+from scenarios.recording_schema import FORMAT_NAME, FORMAT_VERSION
 
 
 class Fault(Protocol):
@@ -375,7 +376,8 @@ def simulate(
         if bar is not None:
             bar.close()
     meta: dict[str, Any] = {
-        "format": "faultbed.recording",
+        "format": FORMAT_NAME,
+        "format_version": FORMAT_VERSION,
         "seed": run.seed,
         "sample_rate_hz": SAMPLE_RATE_HZ,
         "package_version": package_version(),

@@ -1,11 +1,15 @@
-"""One mission's recording, and its self-describing Parquet file (DESIGN.md section 2).
+"""One mission's recording, and its self-describing Parquet file.
 
 File layout: column ``t`` (float64 seconds, exactly ``k / sample_rate``), one float64
 column per channel in the order of the metadata's channel list, ``label`` (int8, 1
 where any fault is active) and ``fault`` (string, active fault names joined by
 ``+``). The Parquet key-value metadata ``faultbed`` holds a JSON document with the
 format version, package version, scenario, seed, sample rate, robot parameters, the
-channels' units, descriptions and NaN rule, the fault windows and the waypoint count.
+channels' units, descriptions and NaN rule, the fault windows and the waypoint count;
+each column's Arrow field metadata repeats its unit and description (``unit``,
+``description``, ``may_be_nan``, ``nan_when``) for tools that read only the schema.
+The metadata is checked against :mod:`scenarios.recording_schema` on every read and
+write. The full description is ``docs/recording-format.md``.
 """
 
 from __future__ import annotations
@@ -20,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
-FORMAT_NAME = "faultbed.recording"
-FORMAT_VERSION = 1
+from scenarios.recording_schema import FORMAT_NAME, FORMAT_VERSION, check_meta, upgrade_v1
+
 META_KEY = b"faultbed"
 SAMPLE_RATE_HZ = 50.0
 
@@ -138,24 +142,34 @@ class Recording:
 
         path = Path(path)
         meta = dict(self.meta)
-        meta.setdefault("format", FORMAT_NAME)
-        meta.setdefault("format_version", FORMAT_VERSION)
+        # What this code writes is this version, whatever the metadata was read as.
+        meta["format"] = FORMAT_NAME
+        meta["format_version"] = FORMAT_VERSION
         meta.setdefault("package_version", package_version())
         meta.setdefault("sample_rate_hz", SAMPLE_RATE_HZ)
         if not any(isinstance(c, dict) for c in meta.get("channels", [])):
             meta["channels"] = [{"name": n} for n in self.channels]
         try:
             text = json.dumps(meta, allow_nan=False, default=_plain)
+            check_meta(json.loads(text))
+            names = [c["name"] for c in meta["channels"]]
+            if names != list(self.channels):
+                raise ValueError("metadata key 'channels': names differ from the data's")
+            _check_labels(self.label, self.fault)
         except (TypeError, ValueError) as exc:
-            raise ValueError(f"{path}: recording metadata is not plain JSON ({exc})") from None
+            raise ValueError(f"{path}: cannot write this recording: {exc}") from None
 
-        columns = {"t": pa.array(self.t, type=pa.float64())}
-        for i, name in enumerate(self.channels):
-            columns[name] = pa.array(self.data[:, i], type=pa.float64())
-        columns["label"] = pa.array(self.label, type=pa.int8())
-        columns["fault"] = pa.array(self.fault, type=pa.string())
-        table = pa.table(columns)
-        table = table.replace_schema_metadata({META_KEY: text.encode("utf-8")})
+        fields = [pa.field("t", pa.float64(), metadata=_field_meta("s", "seconds from start"))]
+        arrays = [pa.array(self.t, type=pa.float64())]
+        for i, spec in enumerate(meta["channels"]):
+            fields.append(pa.field(spec["name"], pa.float64(), metadata=_channel_meta(spec)))
+            arrays.append(pa.array(self.data[:, i], type=pa.float64()))
+        fields.append(pa.field("label", pa.int8(), metadata=_field_meta("1", LABEL_DOC)))
+        arrays.append(pa.array(self.label, type=pa.int8()))
+        fields.append(pa.field("fault", pa.string(), metadata=_field_meta("", FAULT_DOC)))
+        arrays.append(pa.array(self.fault, type=pa.string()))
+        schema = pa.schema(fields, metadata={META_KEY: text.encode("utf-8")})
+        table = pa.Table.from_arrays(arrays, schema=schema)
 
         folder = path.parent if str(path.parent) else Path(".")
         if not folder.is_dir():
@@ -184,8 +198,16 @@ class Recording:
         OSError
             The file is missing or unreadable (message names it).
         ValueError
-            The file is not Parquet, not a faultbed recording, of a newer format, or
-            its columns contradict its metadata (message names the file).
+            One line naming the file and the culprit: not Parquet, not a faultbed
+            recording, a newer or unknown format version, metadata that breaks the
+            schema (the key is named), columns that contradict the metadata, labels
+            outside {0, 1} or a ``label``/``fault`` mismatch (the first bad row).
+
+        Notes
+        -----
+        A version-1 recording is read and converted in memory by
+        :func:`scenarios.recording_schema.upgrade_v1` (HDOP 99 without a fix becomes
+        NaN); its metadata then says ``converted_from_version: 1``.
         """
         import pyarrow.parquet as pq
 
@@ -207,43 +229,84 @@ class Recording:
             raise ValueError(f"{path}: not a faultbed recording (no 'faultbed' metadata)")
         try:
             meta = json.loads(raw.decode("utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError):
+        except (UnicodeDecodeError, ValueError, RecursionError):
             raise ValueError(f"{path}: corrupt faultbed metadata (not JSON)") from None
-        if not isinstance(meta, dict) or meta.get("format") != FORMAT_NAME:
-            raise ValueError(f"{path}: not a faultbed recording (unknown format)")
-        version = meta.get("format_version")
-        if not isinstance(version, int) or version > FORMAT_VERSION or version < 1:
-            raise ValueError(
-                f"{path}: recording format version {version!r} is not supported "
-                f"(this faultbed reads 1..{FORMAT_VERSION})"
-            )
-        chans = meta.get("channels")
-        if not isinstance(chans, list) or not all(
-            isinstance(c, dict) and isinstance(c.get("name"), str) for c in chans
-        ):
-            raise ValueError(f"{path}: corrupt faultbed metadata (channel list)")
-        names = [c["name"] for c in chans]
+        try:
+            version = check_meta(meta)
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}") from None
+        names = [c["name"] for c in meta["channels"]]
         expected = ["t", *names, "label", "fault"]
         if table.column_names != expected:
-            raise ValueError(f"{path}: columns do not match the recording's channel list")
+            cols = table.column_names
+            first = next(
+                (i for i, (a, b) in enumerate(zip(cols, expected, strict=False)) if a != b),
+                min(len(cols), len(expected)),
+            )
+            got = repr(cols[first]) if first < len(cols) else "nothing"
+            want = repr(expected[first]) if first < len(expected) else "nothing"
+            raise ValueError(
+                f"{path}: columns do not match the metadata's channel list "
+                f"(column {first}: expected {want}, got {got})"
+            )
+        for col in table.schema:
+            want = {"label": "int8", "fault": "string"}.get(col.name, "double")
+            if not _has_type(col.type, want):
+                raise ValueError(f"{path}: column {col.name!r} is {col.type}, expected {want}")
+        t = table.column("t").to_numpy().astype(np.float64, copy=False)
+        data = np.empty((table.num_rows, len(names)), dtype=np.float64)
+        for i, name in enumerate(names):
+            data[:, i] = table.column(name).to_numpy()
+        label_col = table.column("label")
+        if label_col.null_count or table.column("fault").null_count:
+            col = "label" if label_col.null_count else "fault"
+            raise ValueError(f"{path}: column {col!r} has missing values")
+        label = label_col.to_numpy()
+        fault = table.column("fault").to_pylist()
         try:
-            t = table.column("t").to_numpy().astype(np.float64, copy=False)
-            data = np.empty((table.num_rows, len(names)), dtype=np.float64)
-            for i, name in enumerate(names):
-                col = table.column(name)
-                if not _is_float64(col.type):
-                    raise ValueError(name)
-                data[:, i] = col.to_numpy()
-            label = table.column("label").to_numpy()
-            fault = table.column("fault").to_pylist()
-        except Exception:  # wrong column types in a foreign file
-            raise ValueError(f"{path}: column types do not match a faultbed recording") from None
-        if label.dtype != np.int8 or any(f is None for f in fault):
-            raise ValueError(f"{path}: label/fault columns are not int8/string")
-        rate = float(meta.get("sample_rate_hz", SAMPLE_RATE_HZ))
+            _check_labels(label, fault)
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}") from None
+        rate = float(meta["sample_rate_hz"])
         if t.shape[0] and not np.array_equal(t, time_base(t.shape[0], rate)):
             raise ValueError(f"{path}: time column is not an exact {rate:g} Hz time base")
+        if version == 1:
+            meta = upgrade_v1(meta, names, data)
         return cls(t, data, names, label, fault, meta)
+
+
+LABEL_DOC = "1 where any fault is active (ground truth), else 0"
+FAULT_DOC = "names of the active faults joined by '+', empty when none"
+
+
+def _check_labels(label: np.ndarray, fault: Sequence[str]) -> None:
+    """Labels are 0 or 1, and 1 exactly where a fault is named (first bad row named)."""
+    label = np.asarray(label)
+    bad = np.flatnonzero((label != 0) & (label != 1))
+    if bad.size:
+        k = int(bad[0])
+        raise ValueError(f"column 'label': row {k} holds {int(label[k])}, expected 0 or 1")
+    named = np.fromiter((bool(f) for f in fault), dtype=bool, count=len(fault))
+    bad = np.flatnonzero(named != (label == 1))
+    if bad.size:
+        k = int(bad[0])
+        raise ValueError(
+            f"columns 'label' and 'fault' disagree at row {k} "
+            f"(label {int(label[k])}, fault {fault[k]!r})"
+        )
+
+
+def _field_meta(unit: str, description: str) -> dict[bytes, bytes]:
+    return {b"unit": unit.encode("utf-8"), b"description": description.encode("utf-8")}
+
+
+def _channel_meta(spec: dict[str, Any]) -> dict[bytes, bytes]:
+    """Arrow field metadata of a channel column: its metadata entry's strings."""
+    out = _field_meta(str(spec.get("unit", "")), str(spec.get("description", "")))
+    out[b"may_be_nan"] = b"true" if spec.get("may_be_nan") else b"false"
+    if spec.get("nan_when"):
+        out[b"nan_when"] = str(spec["nan_when"]).encode("utf-8")
+    return out
 
 
 def _plain(value: Any) -> Any:
@@ -257,7 +320,9 @@ def _plain(value: Any) -> Any:
     raise TypeError(f"{type(value).__name__} is not JSON serialisable")
 
 
-def _is_float64(dtype: Any) -> bool:
+def _has_type(dtype: Any, want: str) -> bool:
     import pyarrow as pa
 
-    return dtype == pa.float64()
+    if want == "string":
+        return pa.types.is_string(dtype) or pa.types.is_large_string(dtype)
+    return dtype == (pa.int8() if want == "int8" else pa.float64())

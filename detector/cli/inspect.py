@@ -55,17 +55,8 @@ def describe(path: Path, as_json: bool = False) -> str:
     lines.append(f"fault windows ({len(faults)})")
     if not faults:
         lines.append("  none (nominal mission)")
-    for f in faults:
-        params = {
-            k: v for k, v in f.items() if k not in ("name", "kind", "start", "end", "profile")
-        }
-        extra = ("  " + json.dumps(params, separators=(", ", "=")).strip("{}")) if params else ""
-        profile = f.get("profile")
-        profile = profile.get("kind", profile) if isinstance(profile, dict) else profile
-        lines.append(
-            f"  {f.get('name', '?')}  kind {f.get('kind', '?')}  "
-            f"{_num(f.get('start'))} s -> {_num(f.get('end'))} s  profile {profile}{extra}"
-        )
+    else:
+        lines += ["  " + row for row in fault_table(faults)]
     lines.append("")
     lines.append(f"channels ({len(rec.channels)})")
     width = max((len(c) for c in rec.channels), default=4)
@@ -84,11 +75,69 @@ def describe(path: Path, as_json: bool = False) -> str:
     return "\n".join(lines)
 
 
-_WINDOW_KEYS = ("name", "kind", "start", "end", "profile")
+_WINDOW_KEYS = ("name", "kind", "start", "end", "profile", "target", "parameters")
+
+
+def fault_table(faults: list[dict]) -> list[str]:
+    """Fault windows as aligned text rows: a header, then one row per window.
+
+    Parameters print as ``key=value`` pairs (vectors as ``[a, b, c]``), together
+    with any key a window has beyond the standard ones.
+
+    Examples
+    --------
+    >>> rows = fault_table([{"name": "jam", "kind": "gnss_jamming", "start": 15.0,
+    ...                      "end": 40.0, "profile": "ramp", "target": None,
+    ...                      "parameters": {"suppression_db": 30.0, "ramp_s": 5}}])
+    >>> print("\\n".join(r.rstrip() for r in rows))
+    name  kind          start s  end s  profile  target  parameters
+    jam   gnss_jamming       15     40  ramp     -       suppression_db=30, ramp_s=5
+    """
+    header = ("name", "kind", "start s", "end s", "profile", "target", "parameters")
+    rows = []
+    for f in faults:
+        profile = f.get("profile", "-")
+        if isinstance(profile, dict):
+            profile = profile.get("kind", profile.get("name", "-"))
+        params = dict(f.get("parameters") or {})
+        params.update({k: v for k, v in f.items() if k not in _WINDOW_KEYS})
+        rows.append(
+            (
+                str(f.get("name", "?")),
+                str(f.get("kind", "?")),
+                _num(f.get("start")),
+                _num(f.get("end")),
+                _value(profile),
+                "-" if f.get("target") is None else _value(f.get("target")),
+                ", ".join(f"{k}={_value(v)}" for k, v in params.items()) or "-",
+            )
+        )
+    widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
+    right = {2, 3}  # numbers align right
+
+    def fmt(r: tuple[str, ...]) -> str:
+        cells = [
+            c.rjust(w) if i in right else c.ljust(w)
+            for i, (c, w) in enumerate(zip(r, widths, strict=True))
+        ]
+        return "  ".join(cells).rstrip()
+
+    return [fmt(header), *(fmt(r) for r in rows)]
 
 
 def _num(x) -> str:
-    return f"{x:g}" if isinstance(x, int | float) else str(x)
+    return f"{x:g}" if isinstance(x, int | float) and not isinstance(x, bool) else str(x)
+
+
+def _value(v) -> str:
+    """A parameter value as plain text: numbers with %g, lists in brackets."""
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{k}={_value(x)}" for k, x in v.items()) + "}"
+    if isinstance(v, bool) or v is None:
+        return str(v).lower() if v is not None else "-"
+    return _num(v)
 
 
 @click.command("inspect")

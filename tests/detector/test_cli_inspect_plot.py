@@ -50,11 +50,49 @@ def test_inspect_prints_metadata_channels_and_faults(recording, capsys):
     assert code == 0
     assert "seed 3" in out and "scenario   cli" in out
     assert "samples    400 at 50 Hz" in out
-    assert "drain-1  kind power_drain  3 s -> 5 s  profile abrupt" in out
-    assert "conductance" in out
+    lines = out.splitlines()
+    head = lines.index("fault windows (1)")
+    header, row = lines[head + 1].split(), lines[head + 2].split()
+    assert header == ["name", "kind", "start", "s", "end", "s", "profile", "target", "parameters"]
+    assert row == ["drain-1", "power_drain", "3", "5", "abrupt", "-", "conductance=0.3"]
+    # A clean table: no JSON or TOML punctuation left over.
+    assert not any(ch in lines[head + 2] for ch in '{}"')
     line = next(x for x in out.splitlines() if x.strip().startswith("battery.voltage"))
     assert " V " in line and "battery terminal voltage" in line
     assert "labelled   100 samples faulty" in out
+
+
+def test_fault_table_columns_line_up_and_show_vectors():
+    from detector.cli.inspect import fault_table
+
+    rows = fault_table(
+        [
+            {
+                "name": "a",
+                "kind": "gnss_multipath",
+                "start": 1.5,
+                "end": 10.0,
+                "profile": "abrupt",
+                "target": None,
+                "parameters": {"offset_m": [4.0, -2.0, 0.0]},
+            },
+            {
+                "name": "long-name",
+                "kind": "tyre",
+                "start": 100.0,
+                "end": 120.25,
+                "profile": {"kind": "ramp"},
+                "target": "rl",
+                "parameters": {},
+            },
+        ]
+    )
+    assert len(rows) == 3 and len({r.index("profile") for r in rows[:1]}) == 1
+    # Every row's "end" column ends at the same place as the header's.
+    end = rows[0].index("end s") + len("end s")
+    assert rows[1][end - 2 : end] == "10" and rows[2][end - 6 : end] == "120.25"
+    assert "offset_m=[4, -2, 0]" in rows[1] and rows[1].rstrip().endswith("]")
+    assert rows[2].split()[4:] == ["ramp", "rl", "-"]
 
 
 def test_inspect_json_is_the_metadata(recording, capsys):
