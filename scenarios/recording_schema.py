@@ -25,6 +25,7 @@ from typing import Any
 FORMAT_NAME = "faultbed.recording"
 FORMAT_VERSION = 2
 OLDEST_VERSION = 1
+MAX_RATE_HZ = 1e6  # a sample rate beyond it (or below its inverse) is not a recording's
 
 
 def _show(value: Any) -> str:
@@ -34,7 +35,12 @@ def _show(value: Any) -> str:
 
 
 def _number(v: Any) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+    if not isinstance(v, int | float) or isinstance(v, bool):
+        return False
+    try:  # JSON integers may be beyond float range: not a usable number either
+        return math.isfinite(float(v))
+    except OverflowError:
+        return False
 
 
 def _int(v: Any) -> bool:
@@ -76,7 +82,7 @@ def check_meta(meta: Any) -> int:
     ...             "channels": []})
     Traceback (most recent call last):
     ...
-    ValueError: metadata key 'sample_rate_hz': expected a positive number, got None
+    ValueError: metadata key 'sample_rate_hz': expected a rate in [1e-06, 1e+06] Hz, got None
     """
     c = _Checker()
     if not isinstance(meta, dict):
@@ -91,12 +97,12 @@ def check_meta(meta: Any) -> int:
         c.fail("format_version", f"an integer >= {OLDEST_VERSION}", version)
     if version > FORMAT_VERSION:
         raise ValueError(
-            f"recording format version {version} is newer than this faultbed reads "
+            f"recording format version {_show(version)} is newer than this faultbed reads "
             f"({OLDEST_VERSION}..{FORMAT_VERSION}); upgrade faultbed to read it"
         )
     rate = c.require(meta, "sample_rate_hz")
-    if not (_number(rate) and rate > 0):
-        c.fail("sample_rate_hz", "a positive number", rate)
+    if not (_number(rate) and 1.0 / MAX_RATE_HZ <= rate <= MAX_RATE_HZ):
+        c.fail("sample_rate_hz", f"a rate in [{1 / MAX_RATE_HZ:g}, {MAX_RATE_HZ:g}] Hz", rate)
     c.check(meta, "package_version", lambda v: isinstance(v, str), "a string")
     c.check(meta, "seed", lambda v: _int(v) and v >= 0, "a non-negative integer")
     c.check(meta, "duration_s", lambda v: _number(v) and v >= 0, "a non-negative number")
