@@ -324,3 +324,14 @@ def test_units_and_descriptions_are_in_the_arrow_field_metadata(rec, good):
 def test_unknown_channel_is_named(rec):
     with pytest.raises(ValueError, match=r"wheel.xx.speed"):
         rec.channel("wheel.xx.speed")
+
+
+def test_the_format_document_describes_every_channel_and_the_version():
+    from pathlib import Path
+
+    doc = (Path(__file__).parents[2] / "docs" / "recording-format.md").read_text()
+    assert f"format version {FORMAT_VERSION}" in doc
+    for spec in CHANNELS:
+        row = next(x for x in doc.splitlines() if x.startswith(f"| `{spec.name}` |"))
+        assert f"| {spec.unit} |" in row and spec.description in row
+        assert (spec.nan_when or "never") in row
