@@ -14,8 +14,10 @@ class GnssJamming(Fault):
     """C/N0 suppression (dB): fewer satellites, higher HDOP and error, then no fix.
 
     Signature: ``gnss.cn0`` down by about the suppression, ``gnss.sats`` down,
-    ``gnss.hdop`` and the position error up; past roughly 20-25 dB the fix degrades to
-    2-D and then is lost (position channels NaN). Physics channels are unchanged.
+    ``gnss.hdop`` (the remaining satellites are the high ones, clustered overhead) and
+    the position error up; past roughly 20-25 dB the fix degrades to 2-D and then is
+    lost (position, speed, course and HDOP NaN, ``gnss.fix`` 0). Physics channels are
+    unchanged.
 
     Examples
     --------

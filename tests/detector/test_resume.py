@@ -224,7 +224,8 @@ def test_bad_inputs_are_one_line_errors(setup, tmp_path, capsys) -> None:
     code, _, err = run_cli(small_args(tmp_path / "a", tmp_path / "nope.npz", recs[:1]), capsys)
     assert code == 2 and "nope.npz: no such Student file" in err
     x, label = make_series(1, 100)
-    bad = Recording(time_base(100), x[:, :2], ["a", "b"], label, [""] * 100, {}).write(
+    names = ["f" if v else "" for v in label]
+    bad = Recording(time_base(100), x[:, :2], ["a", "b"], label, names, {}).write(
         tmp_path / "two.parquet"
     )
     code, _, err = run_cli(small_args(tmp_path / "b", student, [bad]), capsys)
