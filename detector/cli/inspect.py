@@ -30,8 +30,13 @@ def describe(path: Path, as_json: bool = False) -> str:
     name = scenario.get("name", "-") if isinstance(scenario, dict) else "-"
     lines = [
         f"recording  {path}",
-        f"format     {meta.get('format')} v{meta.get('format_version')}, "
-        f"faultbed {meta.get('package_version', '?')}",
+        f"format     {meta.get('format')} v{meta.get('format_version')}"
+        + (
+            f" (converted from v{meta['converted_from_version']} on read)"
+            if meta.get("converted_from_version")
+            else ""
+        )
+        + f", faultbed {meta.get('package_version', '?')}",
         f"scenario   {name}   seed {meta.get('seed', '?')}",
         f"samples    {n} at {rate:g} Hz ({n / rate:.2f} s)",
         f"labelled   {int(rec.label.sum())} samples faulty ({100.0 * rec.label.mean():.1f} %)"

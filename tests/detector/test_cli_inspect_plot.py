@@ -115,6 +115,34 @@ def test_inspect_and_plot_refuse_foreign_files(tmp_path, capsys):
     assert code == 2 and "absent.parquet" in err
 
 
+def test_malformed_metadata_and_labels_exit_2_with_one_line(recording, tmp_path, capsys):
+    import json
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(recording)
+    meta = json.loads(table.schema.metadata[b"faultbed"])
+    cases = {
+        "rate.parquet": ({**meta, "sample_rate_hz": None}, None, "'sample_rate_hz'"),
+        "faults.parquet": ({**meta, "faults": [1, 2]}, None, "'faults[0]'"),
+        "label.parquet": (meta, 7, "column 'label': row 0 holds 7"),
+    }
+    for name, (doc, label0, expected) in cases.items():
+        t = table
+        if label0 is not None:
+            lab = t.column("label").to_numpy().copy()
+            lab[0] = label0
+            t = t.set_column(t.schema.get_field_index("label"), "label", pa.array(lab))
+        t = t.replace_schema_metadata({b"faultbed": json.dumps(doc).encode()})
+        pq.write_table(t, tmp_path / name)
+        for verb in ("inspect", "plot"):
+            code, _, err = run(capsys, verb, str(tmp_path / name))
+            assert code == 2, (verb, name)
+            assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+            assert name in err and expected in err, err
+
+
 def test_plot_writes_a_png_beside_the_file(recording, capsys):
     code, out, _ = run(capsys, "plot", "--quiet", str(recording))
     png = recording.with_suffix(".png")
