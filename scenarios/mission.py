@@ -18,6 +18,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from scenarios.recording import SAMPLE_RATE_HZ, Recording, package_version, time_base
+from scenarios.recording_schema import FORMAT_NAME, FORMAT_VERSION
 
 # Bounds on every count of a mission: far above any real mission, far below what
 # would exhaust memory (a 1e9-leg route draws 256 GB of random numbers).
@@ -385,7 +386,8 @@ def simulate(
         if bar is not None:
             bar.close()
     meta: dict[str, Any] = {
-        "format": "faultbed.recording",
+        "format": FORMAT_NAME,
+        "format_version": FORMAT_VERSION,
         "seed": run.seed,
         "sample_rate_hz": SAMPLE_RATE_HZ,
         "package_version": package_version(),
