@@ -4,6 +4,11 @@
 (``tspulse`` by default, ``pca`` or ``ensemble``) on every recording given (a folder
 means its ``*.parquet`` files, score files excluded) and saves it to ``--out``.
 
+``faultbed teacher pretrain --out DIR`` simulates a corpus of nominal missions
+(:mod:`detector.corpus`, seeds 9,000,000 + i) and pretrains TSPulse on it
+(:mod:`models.teacher.pretrain`), writing ``config.json``, ``model.safetensors`` and
+a ``manifest.json`` that records the corpus, the run and the command reproducing it.
+
 ``faultbed teacher score --teacher DIR RECORDING ...`` writes, for each recording
 ``NAME.parquet``, a file ``NAME.scores.parquet`` beside it (or into ``--out DIR``)
 with columns ``t`` (float64 seconds, as in the recording) and ``score`` (float64, one
@@ -233,4 +238,219 @@ def score_command(
     click.echo(
         f"scored {len(written)} recordings with the {teacher.kind} Teacher in {dt:.1f} s "
         f"({cells / max(dt, 1e-9):,.0f} channel-steps/s) -> {where}"
+    )
+
+
+def _fmt(x: float | None) -> str:
+    return "n/a" if x is None else f"{x:.4f}"
+
+
+def _positive_finite(name: str, value: float | None) -> None:
+    import math
+
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a positive finite number of seconds, got {value}")
+
+
+@command.command(name="pretrain")
+@click.option("--out", type=click.Path(path_type=Path), required=True, help="Weights directory.")
+@click.option("--missions", type=int, default=48, show_default=True, help="Corpus missions.")
+@click.option(
+    "--val-missions",
+    type=int,
+    default=8,
+    show_default=True,
+    help="Corpus missions held out for validation (early stopping).",
+)
+@click.option(
+    "--duration", type=float, default=180.0, show_default=True, help="Mission length (s)."
+)
+@click.option(
+    "--first-seed",
+    type=int,
+    default=None,
+    help="Seed of the first corpus mission (default 9,000,000).",
+)
+@click.option("--seed", type=int, default=0, show_default=True, help="Training seed.")
+@click.option(
+    "--max-time",
+    "max_time",
+    type=float,
+    default=1200.0,
+    show_default=True,
+    help="Training time cap (s), corpus simulation excluded.",
+)
+@click.option("--max-steps", type=int, default=None, help="Training step cap.")
+@click.option(
+    "--patience",
+    type=int,
+    default=8,
+    show_default=True,
+    help="Evaluations without improvement before stopping.",
+)
+@click.option(
+    "--eval-every", type=int, default=25, show_default=True, help="Steps between validation losses."
+)
+@click.option("--batch-windows", type=int, default=16, show_default=True, help="Windows per batch.")
+@click.option("--val-windows", type=int, default=96, show_default=True, help="Validation windows.")
+@click.option("--lr", type=float, default=2e-3, show_default=True, help="Learning rate.")
+@click.option(
+    "--context",
+    "context_length",
+    type=int,
+    default=256,
+    show_default=True,
+    help="Context length (steps).",
+)
+@click.option("--d-model", type=int, default=16, show_default=True, help="Model width.")
+@click.option(
+    "--layers", "num_layers", type=int, default=4, show_default=True, help="Encoder layers."
+)
+@click.option("--decoder-layers", type=int, default=2, show_default=True, help="Decoder layers.")
+@click.option(
+    "--mode",
+    type=click.Choice(["mix_channel", "common_channel"]),
+    default="mix_channel",
+    show_default=True,
+    help="Channel mixing (mix_channel) or channel-independent.",
+)
+@click.option("--revin/--no-revin", default=False, show_default=True, help="Per-window RevIN.")
+@click.option(
+    "--device",
+    type=click.Choice(["cpu", "cuda", "auto"]),
+    default="cpu",
+    show_default=True,
+    help="Where to train (auto: CUDA when torch sees a GPU).",
+)
+@quiet_option
+def pretrain_command(
+    out: Path,
+    missions: int,
+    val_missions: int,
+    duration: float,
+    first_seed: int | None,
+    seed: int,
+    max_time: float,
+    max_steps: int | None,
+    patience: int,
+    eval_every: int,
+    batch_windows: int,
+    val_windows: int,
+    lr: float,
+    context_length: int,
+    d_model: int,
+    num_layers: int,
+    decoder_layers: int,
+    mode: str,
+    revin: bool,
+    device: str,
+    quiet: bool,
+) -> None:
+    """Pretrain TSPulse on simulated nominal missions; write weights + manifest."""
+    import math
+
+    from detector.corpus import CORPUS_SEED, SCENARIO, build_corpus
+    from models.teacher.pretrain import pretrain_tspulse, write_pretrained
+
+    _positive_finite("--max-time", max_time)
+    _positive_finite("--duration", duration)
+    if not (math.isfinite(lr) and lr > 0):
+        raise ValueError(f"--lr must be a positive finite number, got {lr}")
+    for name, v, lo in (
+        ("--missions", missions, 2),
+        ("--val-missions", val_missions, 1),
+        ("--patience", patience, 1),
+        ("--eval-every", eval_every, 1),
+        ("--batch-windows", batch_windows, 1),
+        ("--val-windows", val_windows, 1),
+        ("--max-steps", max_steps, 1),
+    ):
+        if v is not None and v < lo:
+            raise ValueError(f"{name} must be at least {lo}, got {v}")
+    if val_missions >= missions:
+        raise ValueError(
+            f"--val-missions ({val_missions}) must leave training missions of --missions "
+            f"({missions})"
+        )
+    if device == "cuda":
+        import torch
+
+        if not torch.cuda.is_available():
+            raise ValueError("--device cuda: torch sees no GPU on this machine")
+    first = CORPUS_SEED if first_seed is None else first_seed
+    ensure_writable_dir(out)
+    t0 = time.perf_counter()
+    series, channels, specs = build_corpus(
+        missions, first_seed=first, duration_s=duration, progress=not quiet
+    )
+    sim_s = time.perf_counter() - t0
+    n_train = missions - val_missions
+    settings = {
+        "seed": seed,
+        "max_time_s": max_time,
+        "max_steps": max_steps,
+        "patience": patience,
+        "eval_every": eval_every,
+        "batch_windows": batch_windows,
+        "val_windows": val_windows,
+        "lr": lr,
+        "objective": "masked reconstruction (TSPulse loss on masked patches, time + FFT)",
+    }
+    teacher, summary = pretrain_tspulse(
+        series[:n_train],
+        series[n_train:],
+        channels,
+        seed=seed,
+        mode=mode,
+        revin=revin,
+        context_length=context_length,
+        d_model=d_model,
+        num_layers=num_layers,
+        decoder_num_layers=decoder_layers,
+        max_steps=max_steps,
+        max_time_s=max_time,
+        patience=patience,
+        eval_every=eval_every,
+        batch_windows=batch_windows,
+        val_windows=val_windows,
+        lr=lr,
+        device=device,
+        progress=not quiet,
+    )
+    wall = time.perf_counter() - t0
+    command = (
+        f"faultbed teacher pretrain --out {out} --missions {missions} "
+        f"--val-missions {val_missions} --duration {duration:g} --first-seed {first} "
+        f"--seed {seed} --max-time {max_time:g}"
+        + (f" --max-steps {max_steps}" if max_steps is not None else "")
+        + f" --patience {patience} --eval-every {eval_every} --batch-windows {batch_windows}"
+        f" --val-windows {val_windows} --lr {lr:g} --context {context_length}"
+        f" --d-model {d_model} --layers {num_layers} --decoder-layers {decoder_layers}"
+        f" --mode {mode} {'--revin' if revin else '--no-revin'} --device {device}"
+    )
+    # The time cap depends on the machine's load; the step count reached does not.
+    reproduce = command.replace(f"--max-time {max_time:g}", "--max-time 100000")
+    if max_steps is None:
+        reproduce = reproduce.replace(
+            " --patience", f" --max-steps {summary['steps']} --patience", 1
+        )
+    settings["reproduce"] = reproduce
+    corpus = {
+        "scenario": SCENARIO,
+        "duration_s": duration,
+        "steps_per_mission": int(series[0].shape[0]),
+        "train_seeds": [m["seed"] for m in specs[:n_train]],
+        "val_seeds": [m["seed"] for m in specs[n_train:]],
+        "missions": specs,
+        "simulation_s": round(sim_s, 1),
+    }
+    summary["wall_s_total"] = round(wall, 1)
+    doc = write_pretrained(
+        teacher, out, summary=summary, corpus=corpus, command=command, settings=settings
+    )
+    click.echo(
+        f"TSPulse pretrained on {n_train}+{val_missions} nominal missions "
+        f"({len(channels)} channels): {summary['steps']} steps, stopped by "
+        f"{summary['stopped']}, best val loss {_fmt(summary['best_val_loss'])}, "
+        f"{wall:.0f} s in all -> {out} (sha256 {doc['sha256']['model.safetensors'][:12]}...)"
     )

@@ -92,6 +92,8 @@ from models.teacher.artifact import (
     write_manifest,
 )
 from models.teacher.calibration import ErrorCalibration
+from models.teacher.pretrain import MANIFEST as PRETRAINED_MANIFEST
+from models.teacher.pretrain import resolve_weights, verify_pretrained
 
 HEADS = ("time", "fft")
 _HEAD_KEYS = {"time": "reconstruction_outputs", "fft": "reconstructed_ts_from_fft"}
@@ -112,8 +114,12 @@ class TSPulseTeacher:
     ----------
     channels : sequence of str
         Channel names, in column order.
-    weights : path, optional
-        Local Hugging Face directory with pretrained TSPulse weights.
+    weights : path or "builtin", optional
+        Local Hugging Face directory with pretrained TSPulse weights; ``"builtin"``
+        is the TSPulse pretrained on faultbed's own nominal corpus, shipped with the
+        package (:mod:`models.teacher.pretrain`). A directory with a faultbed
+        ``manifest.json`` has its sha256 hashes verified first; the model's own
+        config then decides ``mode`` and ``revin``.
     finetune : bool
         With ``weights``, also train on the nominal data (default: only scale and
         calibrate).
@@ -193,7 +199,9 @@ class TSPulseTeacher:
             raise ValueError(f"tspulse: unknown head(s) {bad}; choose from {HEADS}")
         if device not in ("auto", "cpu", "cuda"):
             raise ValueError(f"tspulse: device must be auto, cpu or cuda, got {device!r}")
-        self.weights = None if weights is None else Path(weights)
+        self.weights = None if weights is None else resolve_weights(weights)
+        #: manifest.json of faultbed-pretrained weights (sha256-verified), else None
+        self.pretrained: dict[str, Any] | None = None
         self.finetune = bool(finetune)
         self.model_config = model_config
         self.settings: dict[str, Any] = {
@@ -233,7 +241,25 @@ class TSPulseTeacher:
         self._cache: dict[bytes, np.ndarray] = {}
         self.cache_bytes = 64 * 2**20
         if self.weights is not None:
+            if str(weights) == "builtin" or (self.weights / PRETRAINED_MANIFEST).is_file():
+                # Hashes checked before torch reads a byte of the weights.
+                self.pretrained = verify_pretrained(self.weights)
             self.model, self.fold = _load_model(self.weights, len(self.channels))
+            if self.pretrained is not None and not self.fold:
+                _check_channel_names(self.pretrained["channels"], self.channels, self.weights)
+            # The loaded model's own config decides mode and RevIN, not the options.
+            cfg = self.model.config
+            self.settings.update(
+                {
+                    "context_length": int(cfg.context_length),
+                    "patch_length": int(cfg.patch_length),
+                    "d_model": int(cfg.d_model),
+                    "num_layers": int(cfg.num_layers),
+                    "decoder_num_layers": int(cfg.decoder_num_layers),
+                    "mode": str(cfg.mode),
+                    "revin": cfg.scaling == "revin",
+                }
+            )
 
     # ----------------------------------------------------------------- properties
     @property
@@ -354,7 +380,18 @@ class TSPulseTeacher:
         budget: float,
         t0: float,
         progress: bool,
+        *,
+        calibrate: bool = True,
+        val_size: int | None = None,
+        desc: str = "TSPulse fit",
     ) -> dict[str, Any]:
+        """Masked-reconstruction training with early stopping on ``held``.
+
+        ``calibrate`` keeps time in the budget for scoring the held-out part
+        afterwards (a Teacher fit); pretraining has no such step. ``val_size`` is the
+        number of held-out sequences (windows for mix_channel) in the fixed
+        validation batch (default: one training batch, at most 256).
+        """
         import torch
         from tqdm.auto import tqdm
 
@@ -363,23 +400,26 @@ class TSPulseTeacher:
         rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
         # batch_size counts channel sequences: a mix_channel window holds all channels.
         per_batch = self.batch_size if self.fold else max(1, self.batch_size // len(self.channels))
-        val_x, val_obs = self._sample(held, min(256, per_batch), rng)
+        n_val = min(256, per_batch) if val_size is None else int(val_size)
+        val_x, val_obs = self._sample(held, n_val, rng)
         val_x, val_obs = torch.from_numpy(val_x).to(dev), torch.from_numpy(val_obs).to(dev)
         # Calibration scores every held-out window once per mask group: in units of
         # the validation forward pass, that is cal_passes passes (timed at each eval).
         length, stride = self.context_length, self.stride or self.context_length
         windows = sum(math.ceil((x.shape[0] - length) / stride) + 1 for x in held)
         sequences = windows * self.mask_groups * (len(self.channels) if self.fold else 1)
-        cal_passes = sequences / val_x.shape[0]
-        reserve = min(0.1 * budget, 30.0)
+        cal_passes = sequences / val_x.shape[0] if calibrate else 0.0
+        reserve = min(0.1 * budget, 30.0) if calibrate else 0.0
         step_s = 0.0  # the last step's duration: a step must fit before the deadline too
         opt = torch.optim.AdamW(model.parameters(), lr=self.lr, weight_decay=1e-4)
         warmup = 10
-        best, best_state, bad, step = math.inf, None, 0, 0
+        best, best_state, bad, step, best_step = math.inf, None, 0, 0, 0
         history: list[float] = []
+        train_history: list[float] = []
         stopped = "budget"
         total = self.max_steps if self.max_steps is not None else None
-        bar = tqdm(total=total, desc="TSPulse fit", disable=not progress, leave=False)
+        bar = tqdm(total=total, desc=desc, disable=not progress, leave=False)
+        train_loss = math.nan
         try:
             while True:
                 if self.max_steps is not None and step >= self.max_steps:
@@ -403,18 +443,21 @@ class TSPulseTeacher:
                 torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
                 opt.step()
                 step_s = time.perf_counter() - ts
+                train_loss = float(out.loss.detach())
                 step += 1
                 bar.update(1)
                 if step % self.eval_every == 0:
                     model.eval()
                     with torch.no_grad():
                         tv = time.perf_counter()
-                        val = float(model(past_values=val_x, past_observed_mask=val_obs).loss)
-                        reserve = 1.5 * cal_passes * (time.perf_counter() - tv)
+                        val = self._val_loss(val_x, val_obs)
+                        if calibrate:
+                            reserve = 1.5 * cal_passes * (time.perf_counter() - tv)
                     history.append(val)
-                    bar.set_postfix(loss=f"{out.loss.item():.3f}", val=f"{val:.3f}")
+                    train_history.append(train_loss)
+                    bar.set_postfix(loss=f"{train_loss:.3f}", val=f"{val:.3f}")
                     if not math.isfinite(best) or val < best - 1e-4 * abs(best):
-                        best, bad = val, 0
+                        best, bad, best_step = val, 0, step
                         best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
                     else:
                         bad += 1
@@ -428,9 +471,22 @@ class TSPulseTeacher:
         return {
             "steps": step,
             "best_val_loss": None if best == math.inf else best,
+            "best_step": best_step,
             "val_history": history,
+            "train_history": train_history,
             "stopped": stopped,
         }
+
+    def _val_loss(self, val_x: Any, val_obs: Any) -> float:
+        """Mean masked-reconstruction loss of the fixed validation batch (in chunks)."""
+        model = self.model
+        n = int(val_x.shape[0])
+        chunk = max(1, self.batch_size if self.fold else self.batch_size // len(self.channels))
+        total = 0.0
+        for a in range(0, n, chunk):
+            xb, ob = val_x[a : a + chunk], val_obs[a : a + chunk]
+            total += float(model(past_values=xb, past_observed_mask=ob).loss) * xb.shape[0]
+        return total / n
 
     def _sample(
         self, series: list[np.ndarray], n: int, rng: np.random.Generator
@@ -713,6 +769,21 @@ def _use_user_mask(model: Any) -> None:
     model.train(was_training)
     if not torch.equal(out.mask.bool().cpu(), ~obs):
         raise ValueError("TSPulse ignored the user mask; cannot score with this model")
+
+
+def _check_channel_names(expected: Sequence[str], got: Sequence[str], where: Path) -> None:
+    """A channel-mixing model serves exactly its channels, in its order."""
+    if list(expected) == list(got):
+        return
+    for i, (a, b) in enumerate(zip(expected, got, strict=False)):
+        if a != b:
+            raise ValueError(
+                f"{where}: the pretrained model's channel {i} is {a!r}, the data's is {b!r}; "
+                "a mix_channel model needs exactly the channels it was pretrained on"
+            )
+    raise ValueError(
+        f"{where}: the pretrained model has {len(expected)} channels, the data {len(got)}"
+    )
 
 
 def _load_model(directory: Path, n_channels: int) -> tuple[Any, bool]:
