@@ -84,17 +84,18 @@ def hash_array(a: np.ndarray) -> str:
 
 
 def source_hash(*packages: str) -> str:
-    """SHA-256 over the source files (.py, .xml, .toml) of top-level ``packages``.
+    """SHA-256 over the source files (.py, .xml, .toml) of top-level ``packages``,
+    and the shipped model files (.json, .safetensors: the pretrained TSPulse).
 
-    Part of a stage's key, so that editing the code a stage runs invalidates its
-    cached outputs.
+    Part of a stage's key, so that editing the code a stage runs (or replacing the
+    weights it loads) invalidates its cached outputs.
     """
     root = Path(__file__).resolve().parent.parent
     h = hashlib.sha256()
     for pkg in sorted(packages):
         base = root / pkg
         files = sorted(
-            p for p in base.rglob("*") if p.suffix in {".py", ".xml", ".toml"} and p.is_file()
+            p for p in base.rglob("*") if p.suffix in {".py", ".xml", ".toml", ".json", ".safetensors"} and p.is_file()
         )
         for p in files:
             h.update(str(p.relative_to(root)).encode())

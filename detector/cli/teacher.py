@@ -276,7 +276,7 @@ def _positive_finite(name: str, value: float | None) -> None:
     "--max-time",
     "max_time",
     type=float,
-    default=1200.0,
+    default=540.0,
     show_default=True,
     help="Training time cap (s), corpus simulation excluded.",
 )
@@ -291,8 +291,8 @@ def _positive_finite(name: str, value: float | None) -> None:
 @click.option(
     "--eval-every", type=int, default=25, show_default=True, help="Steps between validation losses."
 )
-@click.option("--batch-windows", type=int, default=16, show_default=True, help="Windows per batch.")
-@click.option("--val-windows", type=int, default=96, show_default=True, help="Validation windows.")
+@click.option("--batch-windows", type=int, default=8, show_default=True, help="Windows per batch.")
+@click.option("--val-windows", type=int, default=64, show_default=True, help="Validation windows.")
 @click.option("--lr", type=float, default=2e-3, show_default=True, help="Learning rate.")
 @click.option(
     "--context",
@@ -301,6 +301,9 @@ def _positive_finite(name: str, value: float | None) -> None:
     default=256,
     show_default=True,
     help="Context length (steps).",
+)
+@click.option(
+    "--patch", "patch_length", type=int, default=16, show_default=True, help="Patch length (steps)."
 )
 @click.option("--d-model", type=int, default=16, show_default=True, help="Model width.")
 @click.option(
@@ -322,6 +325,14 @@ def _positive_finite(name: str, value: float | None) -> None:
     show_default=True,
     help="Where to train (auto: CUDA when torch sees a GPU).",
 )
+@click.option(
+    "--threads",
+    type=int,
+    default=1,
+    show_default=True,
+    help="torch CPU threads (1: the same weights on any core count, and no thread "
+    "spinning on a busy machine).",
+)
 @quiet_option
 def pretrain_command(
     out: Path,
@@ -338,12 +349,14 @@ def pretrain_command(
     val_windows: int,
     lr: float,
     context_length: int,
+    patch_length: int,
     d_model: int,
     num_layers: int,
     decoder_layers: int,
     mode: str,
     revin: bool,
     device: str,
+    threads: int,
     quiet: bool,
 ) -> None:
     """Pretrain TSPulse on simulated nominal missions; write weights + manifest."""
@@ -364,6 +377,7 @@ def pretrain_command(
         ("--batch-windows", batch_windows, 1),
         ("--val-windows", val_windows, 1),
         ("--max-steps", max_steps, 1),
+        ("--threads", threads, 1),
     ):
         if v is not None and v < lo:
             raise ValueError(f"{name} must be at least {lo}, got {v}")
@@ -404,6 +418,7 @@ def pretrain_command(
         mode=mode,
         revin=revin,
         context_length=context_length,
+        patch_length=patch_length,
         d_model=d_model,
         num_layers=num_layers,
         decoder_num_layers=decoder_layers,
@@ -415,6 +430,7 @@ def pretrain_command(
         val_windows=val_windows,
         lr=lr,
         device=device,
+        threads=threads,
         progress=not quiet,
     )
     wall = time.perf_counter() - t0
@@ -425,8 +441,10 @@ def pretrain_command(
         + (f" --max-steps {max_steps}" if max_steps is not None else "")
         + f" --patience {patience} --eval-every {eval_every} --batch-windows {batch_windows}"
         f" --val-windows {val_windows} --lr {lr:g} --context {context_length}"
+        f" --patch {patch_length}"
         f" --d-model {d_model} --layers {num_layers} --decoder-layers {decoder_layers}"
         f" --mode {mode} {'--revin' if revin else '--no-revin'} --device {device}"
+        f" --threads {threads}"
     )
     # The time cap depends on the machine's load; the step count reached does not.
     reproduce = command.replace(f"--max-time {max_time:g}", "--max-time 100000")

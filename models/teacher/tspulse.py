@@ -7,7 +7,10 @@ Three ways in
 -------------
 1. **Pretrained weights** from a local Hugging Face directory (``config.json`` +
    ``model.safetensors``; ``weights=DIR``), read with ``local_files_only=True``; a
-   ``pytorch_model.bin`` (pickle) is refused. TSPulse in ``common_channel`` mode
+   ``pytorch_model.bin`` (pickle) is refused. ``weights="builtin"`` is the TSPulse
+   faultbed ships, pretrained on its own simulated nominal corpus
+   (``faultbed teacher pretrain``, :mod:`models.teacher.pretrain`); a directory with
+   a faultbed ``manifest.json`` has the sha256 of its files checked before loading. TSPulse in ``common_channel`` mode
    (encoder and decoder) treats every channel alike and never mixes them, so any
    channel count is served by folding channels into the batch and loading the model
    with ``num_input_channels = 1``; a ``mix_channel`` model needs exactly our channel

@@ -11,9 +11,9 @@ import pytest
 
 pytest.importorskip("tsfm_public")
 
-from detector.cli import main  # noqa: E402
-from models.teacher import make_teacher  # noqa: E402
-from models.teacher.pretrain import (  # noqa: E402
+from detector.cli import main
+from models.teacher import make_teacher
+from models.teacher.pretrain import (
     BUILTIN,
     HASHED,
     MANIFEST,
@@ -148,7 +148,7 @@ def test_missing_weights_file_is_refused(tmp_path):
     d = tmp_path / "w"
     shutil.copytree(BUILTIN, d)
     (d / "model.safetensors").unlink()
-    with pytest.raises(OSError, match="no model.safetensors"):
+    with pytest.raises(OSError, match=r"no model\.safetensors"):
         verify_pretrained(d)
 
 
@@ -260,6 +260,7 @@ def run(argv, capsys):
         (["--missions", "4", "--val-missions", "4"], "must leave training missions"),
         (["--max-steps", "0"], "--max-steps must be at least 1"),
         (["--lr", "nan"], "--lr must be a positive finite"),
+        (["--threads", "0"], "--threads must be at least 1"),
     ],
 )
 def test_cli_bad_inputs_exit_2_one_line(args, message, capsys, tmp_path):
