@@ -83,6 +83,9 @@ def hash_array(a: np.ndarray) -> str:
     return h.hexdigest()
 
 
+_HASHED_SUFFIXES = {".py", ".xml", ".toml", ".json", ".safetensors"}
+
+
 def source_hash(*packages: str) -> str:
     """SHA-256 over the source files (.py, .xml, .toml) of top-level ``packages``,
     and the shipped model files (.json, .safetensors: the pretrained TSPulse).
@@ -94,9 +97,7 @@ def source_hash(*packages: str) -> str:
     h = hashlib.sha256()
     for pkg in sorted(packages):
         base = root / pkg
-        files = sorted(
-            p for p in base.rglob("*") if p.suffix in {".py", ".xml", ".toml", ".json", ".safetensors"} and p.is_file()
-        )
+        files = sorted(p for p in base.rglob("*") if p.suffix in _HASHED_SUFFIXES and p.is_file())
         for p in files:
             h.update(str(p.relative_to(root)).encode())
             h.update(p.read_bytes())

@@ -289,7 +289,7 @@ def _positive_finite(name: str, value: float | None) -> None:
     help="Evaluations without improvement before stopping.",
 )
 @click.option(
-    "--eval-every", type=int, default=25, show_default=True, help="Steps between validation losses."
+    "--eval-every", type=int, default=20, show_default=True, help="Steps between validation losses."
 )
 @click.option("--batch-windows", type=int, default=8, show_default=True, help="Windows per batch.")
 @click.option("--val-windows", type=int, default=64, show_default=True, help="Validation windows.")

@@ -209,7 +209,7 @@ def pretrain_tspulse(
             t0,
             progress,
             calibrate=False,
-            val_size=val_windows * unit,
+            val_size=val_windows,
             desc="TSPulse pretrain",
         )
         t.model.eval()

@@ -10,12 +10,12 @@ Three ways in
    ``pytorch_model.bin`` (pickle) is refused. ``weights="builtin"`` is the TSPulse
    faultbed ships, pretrained on its own simulated nominal corpus
    (``faultbed teacher pretrain``, :mod:`models.teacher.pretrain`); a directory with
-   a faultbed ``manifest.json`` has the sha256 of its files checked before loading. TSPulse in ``common_channel`` mode
-   (encoder and decoder) treats every channel alike and never mixes them, so any
-   channel count is served by folding channels into the batch and loading the model
-   with ``num_input_channels = 1``; a ``mix_channel`` model needs exactly our channel
-   count. ``fit`` then fits only the scaling and the calibration, unless
-   ``finetune=True``.
+   a faultbed ``manifest.json`` has the sha256 of its files checked before loading.
+   TSPulse in ``common_channel`` mode (encoder and decoder) treats every channel
+   alike and never mixes them, so any channel count is served by folding channels
+   into the batch and loading the model with ``num_input_channels = 1``; a
+   ``mix_channel`` model (the built-in one) needs exactly its channels. ``fit``
+   then fits only the scaling and the calibration, unless ``finetune=True``.
 2. **From scratch** (no weights): the model is built from a small ``TSPulseConfig``
    (``context_length`` 256, ``d_model`` 16, ``num_layers`` 4 by default) and trained
    with TSPulse's own masked-reconstruction objective (its loss on masked positions,
@@ -54,19 +54,20 @@ we mask 1/g of them), no per-series min-max, and then:
 
 * a **global input scaling** (:class:`models.preprocess.ChannelScaler`) fitted once on
   the training data, applied before the model; TSPulse's per-window RevIN is optional
-  (``revin``, off by default). Twin study (``studies/teacher_study.py``, simulated
-  paper test set, 4-minute fits on a shared 2-core CPU): RevIN raised VUS-PR on
-  injected anomalies from 0.26 to 0.43, but lowered GNSS jamming from 0.99 / 1.00 to
-  0.54 / 0.71 (twins 0.33-0.47) and overload-b from 0.65 to 0.49 (twins 0.35-0.37);
-  the physical faults decide. Power drain is at best weakly separated (a: 0.47
-  against its twin's 0.32 without RevIN; b: equal to its twin either way);
+  (``revin``, off by default). The setting was chosen on validation-style missions
+  only (``studies/tspulse_pretrained.py``: fitting seeds 6,000,000+, fault missions
+  and twins 7,000,000+, never the paper test set or a test seed): from scratch, RevIN
+  off gave a mean faulty-vs-twin AUROC of 0.71 against 0.65 with it on (GNSS jamming
+  1.00 against 0.65); numbers and the pretrained model's choice in docs/teachers.md;
 * **per-channel calibration** of the errors on held-out nominal data and a channel
   reduction (:mod:`models.teacher.calibration`).
 
 Channel-independent models make the work per (window, channel) unit; units already
 seen (same values) are served from a bounded in-memory cache, so the unchanged parts
 of augmented copies cost nothing (``cache=False`` turns it off). A GPU is used when
-torch sees one (``device="auto"``); CPU threads are capped at the CPUs available.
+torch sees one (``device="auto"``); CPU threads are capped at the CPUs available. On
+a machine shared with other work, ``threads=1`` is much faster than two threads
+spinning for cores they do not get (measured in docs/teachers.md).
 ``last_score_stats`` reports the measured throughput in channel-steps per second.
 """
 
@@ -392,8 +393,9 @@ class TSPulseTeacher:
 
         ``calibrate`` keeps time in the budget for scoring the held-out part
         afterwards (a Teacher fit); pretraining has no such step. ``val_size`` is the
-        number of held-out sequences (windows for mix_channel) in the fixed
-        validation batch (default: one training batch, at most 256).
+        number of held-out units in the fixed validation batch: windows of every
+        channel for mix_channel, single-channel sequences otherwise (default: one
+        training batch, at most 256).
         """
         import torch
         from tqdm.auto import tqdm
@@ -475,6 +477,7 @@ class TSPulseTeacher:
             "steps": step,
             "best_val_loss": None if best == math.inf else best,
             "best_step": best_step,
+            "val_windows": int(val_x.shape[0]),
             "val_history": history,
             "train_history": train_history,
             "stopped": stopped,

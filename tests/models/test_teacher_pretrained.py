@@ -156,7 +156,7 @@ def test_missing_weights_file_is_refused(tmp_path):
 def test_pretrain_writes_a_complete_manifest(tiny):
     t, summary, d, doc = tiny
     assert summary["steps"] == 6 and summary["stopped"] == "max_steps"
-    assert summary["device"] == "cpu"
+    assert summary["device"] == "cpu" and summary["val_windows"] == TINY["val_windows"]
     assert len(summary["val_history"]) == 3 and len(summary["train_history"]) == 3
     back = verify_pretrained(d)
     assert back["sha256"] == doc["sha256"]
