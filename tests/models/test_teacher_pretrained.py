@@ -109,6 +109,24 @@ def test_shipped_weights_zero_shot_scores_nominal_data():
     assert s.shape == (x.shape[0],) and np.all(np.isfinite(s))
 
 
+def test_teacher_fitted_from_builtin_saves_and_reloads_identically(tmp_path):
+    # The pipeline fits, saves and reloads the Teacher before scoring.
+    from models.teacher import load_teacher
+
+    doc = verify_pretrained(BUILTIN)
+    n_ch = len(doc["channels"])
+    length = doc["model_config"]["context_length"]
+    rng = np.random.default_rng(1)
+    x = np.cumsum(rng.normal(size=(5 * length, n_ch)), axis=0) * 0.01
+    t = make_teacher("tspulse", doc["channels"], weights="builtin", device="cpu", threads=1)
+    t.fit([x], seed=0)
+    t.save(tmp_path / "teacher")
+    back = load_teacher(tmp_path / "teacher")
+    assert back.settings["mode"] == "mix_channel" and back.pretrained is None
+    y = x[::-1].copy()
+    np.testing.assert_array_equal(back.score(y), t.score(y))
+
+
 def test_builtin_refuses_other_channels():
     doc = verify_pretrained(BUILTIN)
     names = list(doc["channels"])
