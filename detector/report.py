@@ -573,7 +573,10 @@ def plot_ablation(results: Mapping[str, Any]) -> bytes:
     ax.set_xlabel("augmented copies per training recording (n_aug)")
     ax.set_ylabel("value")
     ax.set_title("Augmentation ablation (mean, 95 % interval over test seeds)")
-    ax.legend(fontsize=7)
+    if rows:
+        ax.legend(fontsize=7)
+    else:
+        ax.text(0.5, 0.5, "no ablation in this run", ha="center", transform=ax.transAxes)
     out = _png(fig)
     plt.close(fig)
     return out

@@ -9,6 +9,7 @@ each with its verdict (``holds`` / ``fails`` / ``not resolved``).
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -83,7 +84,9 @@ def summarise(res: Mapping[str, Any], cfg: Any = None) -> dict[str, Any]:
         curves = [s["methods"][m].get("curve") for s in seeds]
         if all(c is not None for c in curves) and len({len(c) for c in curves}) == 1:
             arr = np.asarray(curves, float)
-            row["curve_mean"] = np.nanmean(arr, axis=0).tolist() if arr.size else []
+            with warnings.catch_warnings():  # prefixes before the first fault are NaN
+                warnings.simplefilter("ignore", RuntimeWarning)
+                row["curve_mean"] = np.nanmean(arr, axis=0).tolist() if arr.size else []
         out["methods"][m] = row
         kinds: dict[str, list[list[float]]] = {}
         for s in seeds:

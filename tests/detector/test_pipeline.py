@@ -68,10 +68,45 @@ def test_missing_config_file_is_an_oserror(tmp_path):
         load_config(tmp_path / "nope.toml")
 
 
-def test_parse_config_defaults_equal_the_default_preset_in_spirit():
-    cfg = parse_config({}, name="x")
-    assert cfg.student.n_kernels == load_config("default").student.n_kernels
-    assert cfg.to_dict()["student"]["window"] == 100
+def test_parse_config_defaults_equal_the_default_preset():
+    """The dataclass defaults are the default preset's values (one source of truth
+    for a user file is the preset it is laid on; the two must not drift)."""
+    d = load_config("default").to_dict()
+    p = parse_config({}, name="default").to_dict()
+    for section in ("splits", "student", "online", "validation", "test", "eval"):
+        assert p[section] == d[section], section
+
+
+def test_a_user_file_gets_the_default_presets_values(tmp_path):
+    cfg = load_config(_write(tmp_path, "[test]\nseeds = 3\n"))
+    d = load_config("default")
+    assert cfg.test.seeds == 3
+    assert cfg.online == d.online and cfg.teacher.options == d.teacher.options
+    assert cfg.online.operator_delay_s == d.online.operator_delay_s
+    assert cfg.online.tau_sweep_scales == d.online.tau_sweep_scales
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [
+        ("[splits]\ntest_seed = 1000001\n", "overlap"),
+        ("[online]\nvariant = 'magic'\n", "[online] variant: expected one of select"),
+        ("[test]\nseeds = 0\n", "[test] seeds"),
+        ("[online]\ntau_sweep_scales = []\n", "at least one scale"),
+    ],
+)
+def test_bad_protocol_settings_are_refused(tmp_path, text, needle):
+    with pytest.raises(ValueError, match=None) as err:
+        load_config(_write(tmp_path, text))
+    assert needle in str(err.value)
+
+
+def test_simulator_seeds_of_the_splits_must_not_meet(tmp_path):
+    # the seed ranges do not overlap, but the test range reaches validation's second
+    # mission (seed + 1000): the same simulator seed, refused
+    cfg = load_config(_write(tmp_path, "[splits]\nvalidation_seed = 3000000\ntest_seed = 3000999\n"))
+    with pytest.raises(ValueError, match="share simulator seed"):
+        Pipeline(cfg, cache=tmp_path / "cache").simulator_seeds()
 
 
 def test_cache_key_depends_on_content_only():
@@ -147,18 +182,18 @@ def test_mission_stage_is_keyed_by_the_scenario_content(tmp_path):
     )
     cfg = load_config(cfg_file)
     pipe = Pipeline(cfg, out=tmp_path / "out", cache=tmp_path / "cache")
-    first = pipe.train_missions()
-    assert [p.name for p in first.paths] == ["train-00.parquet", "calib-00.parquet"]
+    first, cal = pipe.train_missions()
+    assert [p.name for p in first.paths] == ["train-00.parquet"]
+    assert [p.name for p in cal.paths] == ["calib-00.parquet"]
+    assert first.names == ("train-00",) and cal.names == ("calib-00",)
     assert pipe.timer.entries["train + calibration missions"]["cached"] is False
     again = Pipeline(cfg, out=tmp_path / "out", cache=tmp_path / "cache")
-    assert again.train_missions().key == first.key
+    assert again.train_missions()[0].key == first.key
     assert again.timer.entries["train + calibration missions"]["cached"] is True
-    fit, cal = again.split_train(first)
-    assert fit.names == ("train-00",) and cal.names == ("calib-00",)
     # Same file name, new content (a parameter that --duration does not override): rebuilt.
     scen.write_text('description = "tiny"\n[mission]\nduration_s = 2.0\ncruise_speed = 0.8\n')
     third = Pipeline(cfg, out=tmp_path / "out", cache=tmp_path / "cache")
-    assert third.train_missions().key != first.key
+    assert third.train_missions()[0].key != first.key
     assert third.timer.entries["train + calibration missions"]["cached"] is False
 
 

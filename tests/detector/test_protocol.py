@@ -110,9 +110,7 @@ def test_run_seed_reports_every_method_with_exact_budgets(student) -> None:
     }
     from detector.protocol import static_scores
 
-    u = student.head.uncertainty_many(
-        student_features(student, stream)[scored].astype(np.float64)
-    )
+    u = student.head.uncertainty_many(student_features(student, stream)[scored].astype(np.float64))
     tau = float(np.quantile(u, 0.95))
     res = run_seed(
         stream,

@@ -1,4 +1,5 @@
-"""The report writer: results.json, report.md tables and the four PNG figures."""
+"""The summary and the report writer: intervals, verdicts, tables and figures, on
+per-seed results built by the real metric code from synthetic scores."""
 
 from __future__ import annotations
 
@@ -7,134 +8,198 @@ import json
 import numpy as np
 import pytest
 
-from detector.experiment import MethodRun, MissionSpan, evaluate_methods, pareto_flags
-from detector.report import FIGURES, claims, render_markdown, write_report
+from detector.protocol import MissionSpan, SeedStream, method_metrics
+from detector.report import FIGURES, render_markdown, write_report
+from detector.summary import summarise
+from detector.vus import vus_pr
 
 PNG = b"\x89PNG\r\n\x1a\n"
+N = 4000
 
 
-def synthetic_results(good: bool = True) -> tuple[dict, dict]:
-    """Results built by the real evaluation on a synthetic 4,000-step stream."""
-    rng = np.random.default_rng(0)
-    n = 4000
-    label = np.zeros(n, dtype=np.int8)
+def _stream() -> SeedStream:
+    label = np.zeros(N, dtype=np.int8)
     label[800:1200] = 1
     label[2600:3000] = 1
     missions = [
         MissionSpan("power_drain-a", 0, 2000, "power_drain"),
         MissionSpan("overload-a", 2000, 4000, "overload"),
     ]
-    strength = {"teacher": 0.3, "static": 0.5, "uncertainty": 4.0, "random": 1.0, "naive_rls": 0.2}
+    return SeedStream([np.zeros((2000, 1))] * 2, [np.zeros((2000, 1))] * 2, label, missions, 20)
+
+
+def _seed(seed: int, good: bool) -> dict:
+    """One seed's results: method m scores noise + strength * label."""
+    rng = np.random.default_rng(seed)
+    st = _stream()
+    scored = st.scored(10)
+    strength = {"constant": 0.0, "teacher": 0.3, "static": 0.5, "uncertainty": 3.0}
+    strength |= {"random": 1.0, "naive_uncertainty": 0.2, "naive_random": 0.2}
+    strength |= {"uncertainty_paper": 1.0, "uncertainty_directional": 1.5}
     if not good:
-        strength["uncertainty"] = 0.1
-    faulty, twin = {}, {}
+        strength["uncertainty"] = 0.0
+    M = {}
     for k, s in strength.items():
-        noise = rng.standard_normal(n)
-        asked = np.zeros(n, dtype=bool)
-        if k == "random":
-            asked[rng.random(n) < 0.05] = True
-        if k == "uncertainty":
-            asked[[810, 2610, 2620]] = True
-        faulty[k] = MethodRun(noise + s * label, rng.random(n), asked)
-        twin[k] = MethodRun(noise, rng.random(n), np.zeros(n, dtype=bool))
-    ev = evaluate_methods(label, faulty, twin, window=20, every=500, missions=missions)
-    sweep_v, sweep_n = [0.4, 0.6, 0.5], [10, 40, 80]
-    res = {
-        **ev,
-        "tau": 0.01,
-        "random_p": 0.05,
-        "tau_sweep": [
-            {"tau": t, "vus_pr": v, "interventions": i, "pareto": p}
-            for t, v, i, p in zip(
-                [0.1, 0.01, 0.001], sweep_v, sweep_n, pareto_flags(sweep_v, sweep_n), strict=True
-            )
+        noise = np.zeros(N) if k == "constant" else rng.standard_normal(N)
+        asked = np.zeros(N, dtype=bool)
+        if k.startswith(("uncertainty", "random", "naive")):
+            asked[rng.choice(np.flatnonzero(scored), 40, replace=False)] = True
+        answer = np.where(asked, 1.0, np.nan)
+        M[k] = method_metrics(
+            st,
+            scored,
+            noise + s * st.label,
+            noise,
+            asked=asked,
+            answer=answer,
+            twin_asked=asked & (rng.random(N) < 0.2),
+            threshold=1.5,
+            every=500,
+        )
+        if k.startswith("uncertainty"):
+            M[k]["variant"] = {"uncertainty": "bounded"}.get(k, k.split("_")[-1])
+            M[k]["tau"] = 0.01
+    M["random"]["p"] = 0.01
+    static = M["static"]["vus_pr"]
+    fronts = {
+        "uncertainty": [
+            (0, static, None),
+            (20, static + 0.1, 2.0),
+            (40, M["uncertainty"]["vus_pr"], 1.0),
         ],
-        "ablation": [{"n_aug": a, "student": 0.3 + 0.05 * a, "teacher": 0.35} for a in (0, 2, 6)],
+        "random": [(0, static, None), (40, M["random"]["vus_pr"], 0.01), (80, 0.9, 0.02)],
     }
-    results = {
+    return {"stream": st.summary(scored), "methods": M, "fronts": fronts}
+
+
+def _results(good: bool = True, n_seeds: int = 4) -> dict:
+    per_seed = [_seed(s, good) for s in range(n_seeds)]
+    res = {
+        "per_seed": per_seed,
+        "variant": "bounded",
+        "taus": {"paper": 0.01, "bounded": 0.01, "directional": 0.01},
+        "calibration": {
+            "missions": ["calib-00"],
+            "uncertainty": {"median": 0.001, "max": 0.002},
+            "thresholds": {},
+        },
+        "validation": {
+            "seeds": [3000000],
+            "budget": 40.0,
+            "chosen": "bounded",
+            "why": "best validation VUS-PR within 40 answers",
+            "variants": {
+                v: {
+                    "score_at_budget": 0.5,
+                    "scale": 1.0,
+                    "tau": 0.01,
+                    "front": [{"scale": 1.0, "answered": 40.0, "vus_pr": 0.5}],
+                }
+                for v in ("paper", "bounded", "directional")
+            },
+        },
+        "ablation": [
+            {
+                "n_aug": a,
+                "vus_pr": [0.4 + 0.01 * a + 0.01 * s for s in range(n_seeds)],
+                "mission_mean": [0.4] * n_seeds,
+                "spearman_heldout": [0.5] * n_seeds,
+                "spearman_augmented": 0.7,
+            }
+            for a in (0, 2, 6)
+        ],
+    }
+    res["summary"] = summarise(res)
+    return {
         "name": "synthetic",
         "seed": 0,
         "primary": "pca",
         "eval_every": 500,
-        "curve_steps": ev["curve_steps"],
-        "teachers": {"pca": res},
-        "stream": {
-            "n_steps": n,
-            "missions": [m.to_dict(label) for m in missions],
-            "anomaly_ratio": float(label.mean()),
-            "vus_window": 20,
+        "operator": {"name": "late", "delay_s": 2.0},
+        "splits": {
+            "seeds": {"train": [1], "calibration": [2], "validation": [3], "test": [4, 5]},
+            "simulator_seeds": {
+                "train": [1],
+                "calibration": [2],
+                "validation": [3],
+                "test": [4, 5],
+            },
         },
-        "timings": {"teacher pca: fit": {"seconds": 1.5, "cached": False}},
-        "notes": ["a note"],
+        "teachers": {"pca": res},
+        "timings": {},
+        "seconds": 1.0,
     }
-    stream = {
-        "label": label,
-        "score": faulty["uncertainty"].score,
-        "static_score": faulty["static"].score,
-        "uncertainty": faulty["uncertainty"].uncertainty,
-        "asked": faulty["uncertainty"].asked,
+
+
+def test_summary_means_and_intervals_follow_the_seeds():
+    r = _results()
+    S = r["teachers"]["pca"]["summary"]
+    seeds = r["teachers"]["pca"]["per_seed"]
+    v = [s["methods"]["uncertainty"]["vus_pr"] for s in seeds]
+    assert S["methods"]["uncertainty"]["vus_pr"]["mean"] == pytest.approx(np.mean(v))
+    assert S["n_seeds"] == 4
+    kinds = S["per_kind"]["uncertainty"]
+    assert set(kinds) == {"power_drain", "overload"}
+    # a per-kind value is the mean over seeds of that mission's VUS-PR
+    pm = [s["methods"]["uncertainty"]["per_mission"][0] for s in seeds]
+    assert kinds["power_drain"]["vus_pr"]["mean"] == pytest.approx(np.mean(pm))
+    # equal budget: random's front at uncertainty's 40 answers is its 40-answer point
+    rnd = [s["methods"]["random"]["vus_pr"] for s in seeds]
+    assert S["equal_budget"]["random_at_budget"]["mean"] == pytest.approx(np.mean(rnd))
+    # the constant score's VUS-PR is about the anomaly ratio
+    c = S["methods"]["constant"]["vus_pr"]["mean"]
+    assert c == pytest.approx(vus_pr(_stream().label, np.zeros(N), 20), abs=0.05)
+
+
+def test_verdicts_follow_the_data():
+    good = {c["name"]: c["verdict"] for c in _results(True)["teachers"]["pca"]["summary"]["claims"]}
+    bad = {c["name"]: c["verdict"] for c in _results(False)["teachers"]["pca"]["summary"]["claims"]}
+    assert good["adaptive-static"] == "holds" and good["adaptive-teacher"] == "holds"
+    assert bad["adaptive-static"] == "fails" and bad["adaptive-teacher"] == "fails"
+    assert good["uncertainty-twin"] == "holds" and bad["uncertainty-twin"] == "not resolved"
+    one = {
+        c["name"]: c["verdict"] for c in _results(True, 1)["teachers"]["pca"]["summary"]["claims"]
     }
-    return results, stream
+    assert set(one.values()) == {"not resolved"}  # one seed decides nothing
 
 
 def test_write_report_writes_every_file(tmp_path):
-    results, stream = synthetic_results()
-    report = write_report(results, tmp_path / "out", stream)
-    assert report == tmp_path / "out" / "report.md"
+    r = _results()
+    seed0 = r["teachers"]["pca"]["per_seed"][0]
+    n = seed0["stream"]["n_steps"]
+    arrays = {
+        "label": _stream().label,
+        "scored": np.ones(n, bool),
+        "teacher": np.zeros(n),
+        "static": np.zeros(n),
+        "score": np.zeros(n),
+        "uncertainty": np.full(n, 0.001),
+        "asked": np.zeros(n, bool),
+        "twin_uncertainty": np.full(n, 0.001),
+        "twin_asked": np.zeros(n, bool),
+    }
+    path = write_report(r, tmp_path, arrays)
     for f in FIGURES:
-        data = (tmp_path / "out" / f).read_bytes()
-        assert data.startswith(PNG) and len(data) > 5000, f
-    back = json.loads((tmp_path / "out" / "results.json").read_text())
-    # NaN (the first cumulative point, before any fault) becomes null in strict JSON.
-    curve = back["teachers"]["pca"]["methods"]["static"]["curve"]
-    assert curve[0] is None and curve[-1] is not None
-    text = report.read_text()
-    for col in ("VUS-PR on twins", "constant score", "interventions", "separation"):
-        assert col in text
-    assert "Adaptive Student, uncertainty feedback" in text
-    assert "Tau sweep" in text and "Augmentation ablation" in text
-    assert not list((tmp_path / "out").glob(".*tmp*"))  # atomic writes left nothing behind
+        assert (tmp_path / f).read_bytes().startswith(PNG), f
+    text = path.read_text()
+    for needle in (
+        "verdict",
+        "Constant score",
+        "on twins",
+        "Per fault kind",
+        "Equal budgets",
+        "Chosen RLS variant: **bounded**",
+        "power_drain",
+        "Augmentation ablation",
+    ):
+        assert needle in text, needle
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert saved["schema_version"] >= 2 and "commit" in saved and "version" in saved
+    assert "NaN" not in (tmp_path / "results.json").read_text()  # strict JSON
 
 
 def test_report_without_stream_arrays_skips_only_the_stream_plot(tmp_path):
-    results, _ = synthetic_results()
-    write_report(results, tmp_path, None)
+    write_report(_results(), tmp_path, None)
     assert not (tmp_path / "stream.png").exists()
-    assert (tmp_path / "cumulative.png").exists()
-
-
-def test_evaluation_numbers_follow_the_scores():
-    results, _ = synthetic_results()
-    m = results["teachers"]["pca"]["methods"]
-    const = results["teachers"]["pca"]["constant"]["final"]
-    ratio = results["stream"]["anomaly_ratio"]
-    # A strong detector beats its twin, the twin is near the constant score.
-    assert m["uncertainty"]["final"] > 0.9 > m["uncertainty"]["twin"]
-    assert abs(m["uncertainty"]["twin"] - const) < 0.15
-    assert ratio <= const < ratio + 0.1
-    # shift 4 on 20 % of the steps: pooled std sqrt(1 + 16 * 0.1 * 0.9) = 1.56 -> 2.56
-    assert m["uncertainty"]["separation"] == pytest.approx(4.0 / np.sqrt(1 + 1.44), abs=0.2)
-    assert m["uncertainty"]["win_rate"] > 0.9
-    assert m["random"]["interventions"] > 100 and m["uncertainty"]["interventions"] == 3
-    assert len(m["static"]["curve"]) == len(results["curve_steps"]) == 8
-
-
-def test_claims_report_what_holds_and_what_does_not():
-    good, _ = synthetic_results(good=True)
-    assert all(h for _, h, _ in claims(good["teachers"]["pca"]))
-    bad, _ = synthetic_results(good=False)
-    held = {c: h for c, h, _ in claims(bad["teachers"]["pca"])}
-    assert held["adaptive (uncertainty) > static Student"] is False
-    assert "does NOT hold" in render_markdown(bad)
-
-
-def test_pareto_flags_against_brute_force():
-    rng = np.random.default_rng(1)
-    v = rng.random(30).round(1)
-    n = rng.integers(0, 10, 30)
-    flags = pareto_flags(v, n)
-    for i in range(30):
-        dominated = any(
-            v[j] >= v[i] and n[j] <= n[i] and (v[j] > v[i] or n[j] < n[i]) for j in range(30)
-        )
-        assert flags[i] == (not dominated)
+    assert (tmp_path / "pareto.png").is_file()
+    assert "not resolved" in render_markdown(_results(True, 1))

@@ -19,7 +19,8 @@ import pytest
 
 from detector.report import FIGURES
 
-METHODS = ("teacher", "static", "uncertainty", "random", "naive_rls")
+METHODS = ("constant", "teacher", "static", "uncertainty", "random")
+METHODS += ("naive_uncertainty", "naive_random")
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -51,42 +52,60 @@ def _run(preset: str, tmp: Path, timeout: int) -> tuple[subprocess.CompletedProc
     return proc, out
 
 
+def _finite01(v) -> bool:
+    return v is not None and math.isfinite(v) and 0 <= v <= 1
+
+
 def _check_results(out: Path, proc: subprocess.CompletedProcess) -> dict:
     res = json.loads((out / "results.json").read_text())
-    assert res["primary"] == "tspulse"
-    assert set(res["teachers"]) == {"tspulse", "pca"}
-    n = res["stream"]["n_steps"]
-    assert len(res["stream"]["missions"]) == 6
-    assert 0 < res["stream"]["anomaly_ratio"] < 1
+    assert res["schema_version"] >= 2 and res["version"] and res["commit"]
+    # the splits: disjoint seed ranges, disjoint simulator seeds
+    seeds = res["splits"]["seeds"]
+    assert len(seeds["test"]) >= 2 and len(seeds["validation"]) >= 1
+    sim = [s for v in res["splits"]["simulator_seeds"].values() for s in v]
+    assert len(sim) == len(set(sim))
+    cfg = res["config"]
+    L = cfg["student"]["window"]
     for kind, r in res["teachers"].items():
-        const = r["constant"]["final"]
-        assert 0 < const < 1
+        per_seed = r["per_seed"]
+        assert len(per_seed) == len(seeds["test"])
+        for s in per_seed:
+            st = s["stream"]
+            assert len(st["missions"]) == 6
+            # no window across a seam: each mission loses exactly its own L - 1 steps
+            assert st["n_scored"] == st["n_steps"] - len(st["missions"]) * (L - 1)
+            M = s["methods"]
+            for m in METHODS:
+                assert _finite01(M[m]["vus_pr"]) and _finite01(M[m]["twin_vus_pr"]), (kind, m)
+                assert M[m]["answered"] + M[m]["dropped"] == M[m]["asked"]
+            assert M["static"]["asked"] == M["teacher"]["asked"] == 0
+            # random feedback at p: exactly p of the scored steps, all answered
+            p = cfg["online"]["random_p"]
+            assert M["random"]["answered"] == M["random"]["asked"] == round(p * st["n_scored"])
+            assert M["naive_random"]["answered"] == M["random"]["answered"]
+            assert M["naive_uncertainty"]["asked"] == M["uncertainty"]["asked"]
+            for v in ("paper", "bounded", "directional"):
+                key = "uncertainty" if r["variant"] == v else f"uncertainty_{v}"
+                assert M[key]["variant"] == v
+            fu = s["fronts"]["uncertainty"]
+            assert len(fu) == 1 + len(cfg["online"]["tau_sweep_scales"])
+            assert fu[0][0] == 0 and fu[0][1] == M["static"]["vus_pr"]
+        S = r["summary"]
+        # intervals: every headline figure has a mean and a 95 % interval over seeds
         for m in METHODS:
-            row = r["methods"][m]
-            for col in ("final", "twin"):
-                v = row[col]
-                assert v is not None and math.isfinite(v) and 0 <= v <= 1, (kind, m, col, v)
-            assert math.isfinite(row["separation"])
-            assert len(row["curve"]) == len(res["curve_steps"])
-            assert res["curve_steps"][-1] == n
-        # interventions are counted, and follow the strategy
-        assert r["methods"]["static"]["interventions"] == 0
-        assert r["methods"]["teacher"]["interventions"] == 0
-        assert r["methods"]["random"]["interventions"] > 0
-        expected = r["random_p"] * n
-        # one question at a time (the late operator) asks somewhat less than p per step
-        assert 0.3 * expected < r["methods"]["random"]["interventions"] < 1.2 * expected
-        assert len(r["tau_sweep"]) == (3 if kind == res["primary"] else 1)
-        # the sweep's point at the main tau is the main uncertainty-feedback run
-        main = [p for p in r["tau_sweep"] if p["tau"] == r["tau"]]
-        assert len(main) == 1
-        assert main[0]["interventions"] == r["methods"]["uncertainty"]["interventions"]
-        assert main[0]["vus_pr"] == pytest.approx(r["methods"]["uncertainty"]["final"])
-        assert [a["n_aug"] for a in r["ablation"]] == [0, 2]
+            ci = S["methods"][m]["vus_pr"]
+            assert ci["n"] == len(seeds["test"]) and ci["lo"] <= ci["mean"] <= ci["hi"]
+        verdicts = {c["name"]: c["verdict"] for c in S["claims"]}
+        assert set(verdicts.values()) <= {"holds", "fails", "not resolved"}
+        for name in ("adaptive-static", "adaptive-teacher", "uncertainty-random"):
+            assert name in verdicts
+        assert r["validation"]["chosen"] in ("paper", "bounded", "directional")
+        assert r["validation"]["seeds"] == seeds["validation"]
+        assert [a["n_aug"] for a in r.get("ablation", [])] in ([], [0, 2])
     for f in FIGURES:
         assert (out / f).read_bytes().startswith(b"\x89PNG"), f
     report = (out / "report.md").read_text()
-    assert "VUS-PR on twins" in report and "constant score" in report
+    assert "on twins" in report and "Constant score" in report and "verdict" in report
     assert "report:" in proc.stdout and "Teacher tspulse" in proc.stdout
     return res
 
@@ -99,11 +118,10 @@ def test_quick_preset_end_to_end(tmp_path):
     second = json.loads((out2 / "results.json").read_text())
     assert all(t["cached"] for t in second["timings"].values()), second["timings"]
     for kind in first["teachers"]:
+        a = first["teachers"][kind]["summary"]["methods"]
+        b = second["teachers"][kind]["summary"]["methods"]
         for m in METHODS:
-            assert (
-                first["teachers"][kind]["methods"][m]["final"]
-                == second["teachers"][kind]["methods"][m]["final"]
-            )
+            assert a[m]["vus_pr"] == b[m]["vus_pr"]
 
 
 @pytest.mark.slow
@@ -111,6 +129,7 @@ def test_default_preset_end_to_end(tmp_path):
     _proc, out = _run("default", tmp_path, timeout=3600)
     res = json.loads((out / "results.json").read_text())
     for r in res["teachers"].values():
+        assert len(r["per_seed"]) == 5
         for m in METHODS:
-            assert 0 <= r["methods"][m]["final"] <= 1
+            assert _finite01(r["summary"]["methods"][m]["vus_pr"]["mean"])
         assert len(r["ablation"]) == 5
