@@ -1,7 +1,7 @@
 """Teachers: offline models that score every step of a recording.
 
 A Teacher is fitted on unlabeled nominal (T, C) arrays and scores any (T, C) array with
-the same channels, one finite value per step, higher meaning more anomalous. Three
+the same channels, one finite value per step, higher meaning more anomalous. Four
 kinds sit behind one interface:
 
 ``tspulse`` (default, :mod:`models.teacher.tspulse`)
@@ -11,9 +11,15 @@ kinds sit behind one interface:
     the classical reference: windowed PCA reconstruction.
 ``ensemble`` (:mod:`models.teacher.ensemble`)
     the mean of both, each z-scored on held-out nominal data.
+``residual`` (:mod:`models.teacher.residual`)
+    physics residuals (power balance, battery model, motor laws, odometry against
+    gyro and GNSS) identified by least squares on nominal data.
 
-All of them scale channels globally, calibrate errors per channel on held-out nominal
-data and save to a directory with a ``faultbed.json`` manifest.
+The first three scale channels globally and calibrate errors per channel on held-out
+nominal data; all of them save to a directory with a ``faultbed.json`` manifest.
+No Teacher reads the channels the simulator writes as pure duplicates of others
+(:mod:`models.teacher.duplicates`): :func:`make_teacher` builds the Teacher on the
+independent channels and wraps it so that it still takes whole recordings.
 
 Examples
 --------
@@ -33,8 +39,13 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from models.teacher.artifact import read_manifest
+from models.teacher.duplicates import (
+    DUPLICATE_CHANNELS,
+    WithoutDuplicates,
+    independent_channels,
+)
 
-TEACHERS = ("tspulse", "pca", "ensemble")
+TEACHERS = ("tspulse", "pca", "ensemble", "residual")
 
 
 @runtime_checkable
@@ -78,16 +89,32 @@ def _classes() -> dict[str, Any]:
     # Imported here so that choosing the PCA Teacher never imports torch.
     from models.teacher.ensemble import EnsembleTeacher
     from models.teacher.pca import PCATeacher
+    from models.teacher.residual import ResidualTeacher
     from models.teacher.tspulse import TSPulseTeacher
 
-    return {"tspulse": TSPulseTeacher, "pca": PCATeacher, "ensemble": EnsembleTeacher}
+    return {
+        "tspulse": TSPulseTeacher,
+        "pca": PCATeacher,
+        "ensemble": EnsembleTeacher,
+        "residual": ResidualTeacher,
+    }
 
 
 def make_teacher(name: str, channels: Sequence[str], **cfg: Any) -> Teacher:
-    """A new, unfitted Teacher of kind ``name`` for ``channels``; ``cfg`` goes to its class."""
+    """A new, unfitted Teacher of kind ``name`` for ``channels``; ``cfg`` goes to its class.
+
+    When ``channels`` hold duplicate channels (:data:`DUPLICATE_CHANNELS`) the Teacher
+    is built on the others and wrapped in :class:`WithoutDuplicates`: it still takes
+    (T, len(channels)) arrays, and never reads the duplicates.
+    """
     if name not in TEACHERS:
         raise ValueError(f"unknown Teacher {name!r}; choose from {', '.join(TEACHERS)}")
-    return _classes()[name](channels, **cfg)
+    channels = tuple(channels)
+    kept = independent_channels(channels)
+    if not kept:
+        raise ValueError("every channel given is a duplicate channel; nothing left to read")
+    teacher = _classes()[name](kept, **cfg)
+    return teacher if kept == channels else WithoutDuplicates(teacher, channels)
 
 
 def load_teacher(directory: Path) -> Teacher:
@@ -96,7 +123,16 @@ def load_teacher(directory: Path) -> Teacher:
     kind = doc.get("kind")
     if kind not in TEACHERS:
         raise ValueError(f"{Path(directory) / 'faultbed.json'}: unknown Teacher kind {kind!r}")
-    return _classes()[kind].load(Path(directory))
+    inner = _classes()[kind].load(Path(directory))
+    return WithoutDuplicates.wrap_loaded(inner, Path(directory))
 
 
-__all__ = ["TEACHERS", "Teacher", "load_teacher", "make_teacher"]
+__all__ = [
+    "DUPLICATE_CHANNELS",
+    "TEACHERS",
+    "Teacher",
+    "WithoutDuplicates",
+    "independent_channels",
+    "load_teacher",
+    "make_teacher",
+]
