@@ -54,16 +54,18 @@ channel's NaN is held at its last valid value (0 before the first), as elsewhere
 
 Examples
 --------
->>> t = ResidualTeacher(("a", "b"))
+>>> len(RESIDUALS), RESIDUALS[:2]
+(25, ('power_balance', 'battery_voltage'))
+>>> ResidualTeacher(("gnss.sats",), residuals=["gnss.cn0"])  # doctest: +ELLIPSIS
 Traceback (most recent call last):
 ...
-ValueError: residual Teacher: needs channel 'wheel.fl.speed' (residual 'power_balance'), \
-which the channels given lack
+ValueError: residual Teacher: needs channel 'gnss.cn0' (residual 'gnss.cn0'), which ...
 """
 
 from __future__ import annotations
 
 import time
+import zipfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -541,7 +543,7 @@ class ResidualTeacher:
         channels: Sequence[str],
         *,
         residuals: Sequence[str] | None = None,
-        smooth: float = 50.0,
+        smooth: float = 25.0,
         holdout: float = 0.25,
         combine: str = "max",
         soc_knots: int = 6,
@@ -791,7 +793,7 @@ class ResidualTeacher:
         try:
             with np.load(path, allow_pickle=False) as z:
                 arrays = {k: np.asarray(z[k]) for k in z.files}
-        except (ValueError, OSError, EOFError) as exc:
+        except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
             raise ValueError(f"{path}: not a plain .npz of arrays ({exc})") from None
         n_res = len(t.specs)
         expect: dict[str, tuple[int, ...]] = {
