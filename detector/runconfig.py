@@ -59,7 +59,7 @@ from pathlib import Path
 from typing import Any
 
 PRESETS = ("quick", "default", "paper")
-TEACHER_KINDS = ("tspulse", "pca", "ensemble")
+TEACHER_KINDS = ("tspulse", "pca", "ensemble", "residual")
 OPERATORS = ("oracle", "noisy", "late")
 
 

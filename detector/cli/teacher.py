@@ -1,8 +1,9 @@
 """``faultbed teacher``: fit a Teacher on nominal recordings, or score recordings.
 
 ``faultbed teacher fit --recordings DIR|FILE ... --out DIR`` fits a Teacher
-(``tspulse`` by default, ``pca`` or ``ensemble``) on every recording given (a folder
-means its ``*.parquet`` files, score files excluded) and saves it to ``--out``.
+(``tspulse`` by default, ``pca``, ``ensemble`` or ``residual``) on every recording
+given (a folder means its ``*.parquet`` files, score files excluded) and saves it to
+``--out``.
 
 ``faultbed teacher score --teacher DIR RECORDING ...`` writes, for each recording
 ``NAME.parquet``, a file ``NAME.scores.parquet`` beside it (or into ``--out DIR``)
@@ -118,7 +119,7 @@ def command() -> None:
 @click.option(
     "--teacher",
     "kind",
-    type=click.Choice(["tspulse", "pca", "ensemble"]),
+    type=click.Choice(["tspulse", "pca", "ensemble", "residual"]),
     default="tspulse",
     show_default=True,
     help="Which Teacher.",
@@ -150,8 +151,8 @@ def fit_command(
     """Fit a Teacher on nominal recordings and save it to --out."""
     from models.teacher import make_teacher
 
-    if weights is not None and kind == "pca":
-        raise ValueError("--weights applies to the tspulse and ensemble Teachers, not pca")
+    if weights is not None and kind in ("pca", "residual"):
+        raise ValueError(f"--weights applies to the tspulse and ensemble Teachers, not {kind}")
     if time_budget is not None and time_budget <= 0:
         raise ValueError(f"--time-budget must be positive, got {time_budget}")
     files = expand_recordings(recordings)

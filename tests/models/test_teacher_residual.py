@@ -259,3 +259,39 @@ def test_every_teacher_ignores_the_duplicates(sims):
         t.score(x[:, :3])
     with pytest.raises(ValueError, match="every channel given is a duplicate"):
         make_teacher("pca", ("battery.power", "odom.v"))
+
+
+# ---------------------------------------------------------------- the CLI
+def _cli(argv) -> int:
+    from detector.cli import main
+
+    try:
+        main(argv)
+    except SystemExit as exc:
+        return 0 if exc.code is None else int(exc.code)
+    return 0
+
+
+def test_cli_fits_and_scores_the_residual_teacher(sims, tmp_path, capsys):
+    from scenarios.recording import Recording
+
+    train, drain, _ = sims
+    (tmp_path / "nom").mkdir()
+    for i, r in enumerate(train):
+        r.write(tmp_path / "nom" / f"nom{i}.parquet")
+    drain.write(tmp_path / "drain.parquet")
+    few = drain.channels[:4]
+    Recording(drain.t, drain.data[:, :4], few, drain.label, drain.fault, {}).write(
+        tmp_path / "few.parquet"
+    )
+    fit = ["teacher", "fit", "--teacher", "residual", "--quiet", "--recordings"]
+    assert _cli([*fit, str(tmp_path / "nom"), "--out", str(tmp_path / "t")]) == 0
+    assert "residual Teacher fitted on 3 recordings" in capsys.readouterr().out
+    score = ["teacher", "score", "--teacher", str(tmp_path / "t"), "--quiet"]
+    assert _cli([*score, str(tmp_path / "drain.parquet"), "--out", str(tmp_path / "s")]) == 0
+    assert (tmp_path / "s" / "drain.scores.parquet").is_file()
+    capsys.readouterr()
+    assert _cli([*fit, str(tmp_path / "few.parquet"), "--out", str(tmp_path / "t2")]) == 2
+    err = capsys.readouterr().err
+    assert "needs channel" in err and "Traceback" not in err
+    assert not (tmp_path / "t2" / "faultbed.json").exists()
