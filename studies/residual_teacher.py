@@ -14,7 +14,7 @@ deviation over the seeds:
 
 Seeds: training missions use the nominal scenario at seeds ``--train-seeds``; the
 residual Teacher's settings (``smooth``, ``ratio_smooth``, ``tail``, ``combine``) were
-chosen on validation seeds 200-202 (``--validation``), never on the test seeds
+chosen on validation seeds 200-206 (``--validation``), never on the test seeds
 300-302 the table reports. The script checks that no simulator seed is shared.
 
 Run: ``nice .venv/bin/python studies/residual_teacher.py [--markdown] [--out r.json]``
@@ -35,7 +35,7 @@ from models.teacher import make_teacher
 from scenarios.schema import load_scenario
 
 KINDS = ("power_drain", "overload", "bearing_drag", "encoder_dropout", "gnss_jamming")
-VALIDATION_SEEDS = (200, 201, 202)
+VALIDATION_SEEDS = (200, 201, 202, 203, 204, 205, 206)
 TEST_SEEDS = (300, 301, 302)
 
 
@@ -102,7 +102,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=180.0, help="mission length (s)")
     ap.add_argument("--train-seeds", default="100-107", help="nominal training seeds, 'a-b' or a,b")
-    ap.add_argument("--validation", action="store_true", help="score seeds 200-202 instead")
+    ap.add_argument("--validation", action="store_true", help="score seeds 200-206 instead")
     ap.add_argument("--teachers", default="residual,pca", help="comma list of Teacher kinds")
     ap.add_argument("--markdown", action="store_true", help="print the table as Markdown")
     ap.add_argument("--out", default=None, help="write the results as JSON here")

@@ -85,15 +85,18 @@ GNSS_NAN_OK = frozenset({"gnss.east", "gnss.north", "gnss.up", "gnss.speed", "gn
 
 
 # ---------------------------------------------------------------------- signals
-def ema(x: np.ndarray, n: float) -> np.ndarray:
+def ema(x: np.ndarray, n: float, start: float | None = None) -> np.ndarray:
     """Causal exponential moving average with time constant ``n`` steps (x finite).
 
-    Starts at ``x[0]``; ``y[t] = y[t-1] + (x[t] - y[t-1]) / n``.
+    ``y[t] = y[t-1] + (x[t] - y[t-1]) / n`` with ``y[-1] = start`` (``x[0]`` when
+    None: the filter starts settled on the first value).
 
     Examples
     --------
     >>> ema(np.array([0.0, 1.0, 1.0]), 2.0).tolist()
     [0.0, 0.5, 0.75]
+    >>> ema(np.array([4.0, 4.0]), 2.0, start=0.0).tolist()
+    [2.0, 3.0]
     """
     from scipy.signal import lfilter
 
@@ -101,7 +104,8 @@ def ema(x: np.ndarray, n: float) -> np.ndarray:
     if x.size == 0 or n <= 1.0:
         return x.copy()
     a = 1.0 / float(n)
-    y, _ = lfilter([a], [1.0, a - 1.0], x, zi=[(1.0 - a) * x[0]])
+    y0 = x[0] if start is None else float(start)
+    y, _ = lfilter([a], [1.0, a - 1.0], x, zi=[(1.0 - a) * y0])
     return y
 
 
@@ -203,10 +207,16 @@ def _power_balance(s: _Signals) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _soc_basis(soc: np.ndarray, knots: np.ndarray) -> np.ndarray:
-    """Piecewise-linear hat functions on ``knots`` (they sum to 1; clamped outside)."""
-    soc = np.clip(soc, knots[0], knots[-1])
-    eye = np.eye(knots.size)
-    return np.stack([np.interp(soc, knots, eye[j]) for j in range(knots.size)], axis=1)
+    """Piecewise-linear hat functions on increasing ``knots`` (they sum to 1); outside
+    the knots the end segments extend linearly (a mission may start at a state of
+    charge the training missions never had)."""
+    j = np.clip(np.searchsorted(knots, soc, side="right") - 1, 0, knots.size - 2)
+    frac = (soc - knots[j]) / (knots[j + 1] - knots[j])
+    out = np.zeros((soc.size, knots.size))
+    rows = np.arange(soc.size)
+    out[rows, j] = 1.0 - frac
+    out[rows, j + 1] = frac
+    return out
 
 
 def _battery_voltage(s: _Signals) -> tuple[np.ndarray, np.ndarray]:
@@ -499,13 +509,18 @@ def _robust_centre_scale(r: np.ndarray, floor: float, tail: float) -> tuple[floa
     return med, max(mad, q, floor, 1e-12)
 
 
-def _smooth_missing(r: np.ndarray, n: float) -> np.ndarray:
+def _smooth_missing(r: np.ndarray, n: float, start: float) -> np.ndarray:
     """Causal EMA over the finite entries only; NaN stays NaN where ``r`` is NaN."""
     ok = np.isfinite(r)
     out = np.full_like(r, np.nan)
     if ok.any():
-        out[ok] = ema(r[ok], n)
+        out[ok] = ema(r[ok], n, start)
     return out
+
+
+def _median(r: np.ndarray) -> float:
+    r = r[np.isfinite(r)]
+    return float(np.median(r)) if r.size else 0.0
 
 
 class ResidualTeacher:
@@ -601,6 +616,7 @@ class ResidualTeacher:
         self.soc_knots_: np.ndarray | None = None
         self.coef_: dict[str, np.ndarray] = {}
         self.eps_: np.ndarray | None = None
+        self.start_: np.ndarray | None = None
         self.centre_: np.ndarray | None = None
         self.scale_: np.ndarray | None = None
         self.last_score_stats: dict[str, float] = {}
@@ -651,9 +667,11 @@ class ResidualTeacher:
                 )
         if "battery.soc" in self._index:
             soc = np.concatenate([forward_fill(x[:, [self._index["battery.soc"]]]) for x in xs])
-            lo, hi = np.quantile(soc, [0.001, 0.999])
-            hi = hi if hi > lo + 1e-6 else lo + 1e-6
-            self.soc_knots_ = np.linspace(lo, hi, self.n_soc_knots)
+            # Knots at quantiles: data near every knot, whatever the missions' charges.
+            knots = np.quantile(soc, np.linspace(0.001, 0.999, self.n_soc_knots))
+            if not np.all(np.diff(knots) > 1e-6):
+                knots = np.linspace(knots[0], max(knots[-1], knots[0] + 1e-3), knots.size)
+            self.soc_knots_ = knots
         raws = [self._raw(x) for x in xs]
         self.coef_ = {}
         pairs = list(zip(raws, splits, strict=True))
@@ -671,6 +689,16 @@ class ResidualTeacher:
                 # Regularises the estimate where the model predicts no such load (at rest).
                 eps[j] = max(0.1 * float(np.mean(phi * phi)), 1e-12)
         self.eps_ = eps
+        # The smoothing starts from the residual's typical value, not from its first
+        # sample (which may be a start-up transient).
+        self.start_ = np.array(
+            [
+                _median(
+                    np.concatenate([self._unsmoothed(r[j], j)[self.warmup : k] for r, k in pairs])
+                )
+                for j in range(len(self.specs))
+            ]
+        )
         centre, scale = [], []
         for j, spec in enumerate(self.specs):
             held = np.concatenate([self._smoothed(r[j], j)[k:] for r, k in pairs])
@@ -686,7 +714,7 @@ class ResidualTeacher:
         cols = list(spec.ratio)
         return ya[1][:, cols] @ self.coef_[spec.name][cols]
 
-    def _smoothed(self, ya: tuple[np.ndarray, np.ndarray], j: int) -> np.ndarray:
+    def _unsmoothed(self, ya: tuple[np.ndarray, np.ndarray], j: int) -> np.ndarray:
         spec = self.specs[j]
         y, a = ya
         r = y - a @ self.coef_[spec.name]
@@ -698,8 +726,13 @@ class ResidualTeacher:
             rp = np.where(ok, r * phi, 0.0)
             pp = np.where(ok, phi * phi, 0.0)
             n = self.ratio_smooth
-            r = ema(rp, n) / (ema(pp, n) + self.eps_[j])
-        return _smooth_missing(r, self.smooth)
+            r = ema(rp, n, 0.0) / (ema(pp, n, 0.0) + self.eps_[j])
+        return r
+
+    def _smoothed(self, ya: tuple[np.ndarray, np.ndarray], j: int) -> np.ndarray:
+        if self.start_ is None:
+            raise ValueError("residual Teacher: not fitted")
+        return _smooth_missing(self._unsmoothed(ya, j), self.smooth, float(self.start_[j]))
 
     # ------------------------------------------------------------------ scoring
     def residuals(self, x: np.ndarray) -> np.ndarray:
@@ -759,6 +792,7 @@ class ResidualTeacher:
         arrays = {f"coef.{n}": c for n, c in self.coef_.items()}
         arrays["centre"], arrays["scale"] = self.centre_, self.scale_
         arrays["ratio_eps"] = self.eps_
+        arrays["start"] = self.start_
         if self.soc_knots_ is not None:
             arrays["soc_knots"] = self.soc_knots_
         tmp = directory / (ARRAYS + ".tmp.npz")
@@ -800,6 +834,7 @@ class ResidualTeacher:
             "centre": (n_res,),
             "scale": (n_res,),
             "ratio_eps": (n_res,),
+            "start": (n_res,),
         }
         if any(s.name == "battery_voltage" for s in t.specs):
             expect["soc_knots"] = (t.n_soc_knots,)
@@ -830,6 +865,7 @@ class ResidualTeacher:
             t.coef_[s.name] = a
         t.centre_, t.scale_ = arrays["centre"], arrays["scale"]
         t.eps_ = arrays["ratio_eps"]
+        t.start_ = arrays["start"]
         t.fit_seconds = float(doc.get("fit_seconds", 0.0))
         return t
 
