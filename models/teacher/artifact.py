@@ -1,7 +1,7 @@
 """The Teacher directory's ``faultbed.json`` manifest, and checks on Teacher inputs.
 
 Every Teacher directory holds ``faultbed.json``: ``format = "faultbed-teacher"``,
-``version``, ``kind`` (``tspulse``, ``pca``, ``ensemble``), ``channels`` and the
+``version``, ``kind`` (``tspulse``, ``pca``, ``ensemble``, ``residual``), ``channels`` and the
 Teacher's own settings. Arrays live beside it, in a file that loads without pickle.
 """
 

@@ -11,11 +11,12 @@ rl), with ``u`` the driver voltage, ``i`` the current, ``omega`` the encoder spe
 ``power_balance``
     battery power ``V I`` against the wheels' electrical power (the positive and the
     regenerating parts separately: driver losses differ) and a constant electronics
-    load. A parasitic drain shows here as tens of watts.
+    load. A parasitic drain shows here as a hundred watts.
 ``battery_voltage``
     an equivalent circuit: ``V = OCV(soc) - R0 I - V_rc``; OCV as a piecewise-linear
-    curve of ``battery.soc`` (hat functions over the training range), ``V_rc`` from
-    the current low-passed at 10, 60 and 300 s.
+    curve of ``battery.soc`` (hat functions on knots at the training charges'
+    quantiles, extended linearly outside), ``V_rc`` from the current low-passed at
+    10, 60 and 300 s.
 ``wheel.<w>.electrical``
     the motor law ``i = (u - K omega) / R(T)``, linearised in the winding temperature:
     regressors ``u, omega, u T, omega T, 1``.
@@ -24,9 +25,19 @@ rl), with ``u`` the driver voltage, ``i`` the current, ``omega`` the encoder spe
     viscous drag (``omega``), inertia (the wheel's acceleration), the body's
     longitudinal specific force (acceleration and slope, ``imu.accel.x``) and the
     skid-steer turning load (yaw rate, signed by side and unsigned, and its product
-    with the rolling direction). Bearing drag and overload show here.
+    with the rolling direction).
+``wheel.<w>.drag``
+    the rolling and viscous part of that wheel's load re-estimated over a causal
+    window (a parameter-estimate residual, :class:`ResidualSpec` ``ratio``): the
+    wheel's extra drag, whatever the turns do to its current.
+``side.<left,right>.load``
+    the load relation for the summed current of a side (after turns the front and
+    rear wheels of a side push against each other; their sum does not see it).
 ``drive.load``
     the same for the sum of the four currents (the common mode: a heavier robot).
+``drive.mass``
+    the mass-proportional part of ``drive.load`` (rolling, inertia, specific force)
+    re-estimated over a causal window: the robot's load ratio (overload).
 ``odometry.yaw_gyro``
     the gyro's yaw rate against the encoders' ``right - left`` speed difference.
 ``wheels.left_pair`` / ``wheels.right_pair``
@@ -43,11 +54,15 @@ rl), with ``u`` the driver voltage, ``i`` the current, ``omega`` the encoder spe
 
 Standardisation and score: each residual is smoothed by a causal exponential moving
 average (``smooth`` steps; steps where the residual is missing are skipped), then
-standardised robustly, ``z = (r - median) / (1.4826 MAD)``, with the median and MAD
-of the smoothed residual on held-out nominal calibration data (the last ``holdout``
-of each training series; the least squares use the rest). A step's score combines
-the residuals' ``|z|`` (one-sided ones clipped at 0): ``max`` (default), ``rms`` or
-``sumsq``. A residual missing at a step contributes 0.
+standardised robustly, ``z = (r - median) / scale``, with the median of the smoothed
+residual on held-out nominal calibration data (the last ``holdout`` of each training
+series; the least squares use the rest) and ``scale`` the larger of 1.4826 MAD and
+the ``tail`` quantile of ``|r - median|`` over the normal's (heavy tails). The moving
+average starts at the residual's nominal median, so a start-up transient of the
+first sample is not an alarm. A step's score combines the residuals' ``|z|``
+(one-sided ones clipped at 0): ``max`` (default), ``rms`` or ``sumsq``. A residual
+missing at a step contributes 0. ``docs/teachers.md`` has the measured detection per
+fault kind.
 
 NaN: GNSS channels may be NaN (no fix); a GNSS residual is missing there. Any other
 channel's NaN is held at its last valid value (0 before the first), as elsewhere.
