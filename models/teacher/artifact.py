@@ -1,8 +1,9 @@
 """The Teacher directory's ``faultbed.json`` manifest, and checks on Teacher inputs.
 
 Every Teacher directory holds ``faultbed.json``: ``format = "faultbed-teacher"``,
-``version``, ``kind`` (``tspulse``, ``pca``, ``ensemble``, ``residual``), ``channels`` and the
-Teacher's own settings. Arrays live beside it, in a file that loads without pickle.
+``version``, ``kind`` (``tspulse``, ``pca``, ``ensemble``, ``residual``), ``channels``
+and the Teacher's own settings. Arrays live beside it, in a file that loads without
+pickle.
 """
 
 from __future__ import annotations
