@@ -295,3 +295,15 @@ def test_cli_fits_and_scores_the_residual_teacher(sims, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "needs channel" in err and "Traceback" not in err
     assert not (tmp_path / "t2" / "faultbed.json").exists()
+
+
+def test_run_config_accepts_the_residual_kind_and_its_options(tmp_path):
+    from detector.runconfig import load_config
+
+    p = tmp_path / "my.toml"
+    p.write_text("[teacher]\nkinds = ['residual', 'pca']\n[teacher.residual]\nsmooth = 10\n")
+    cfg = load_config(p)
+    assert cfg.teachers == ("residual", "pca")
+    assert cfg.teacher_options("residual") == {"smooth": 10}
+    t = make_teacher("residual", POWER_CHANNELS, residuals=["power_balance"], smooth=10)
+    assert t.smooth == 10.0
