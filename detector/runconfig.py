@@ -69,7 +69,7 @@ from pathlib import Path
 from typing import Any
 
 PRESETS = ("quick", "default", "paper")
-TEACHER_KINDS = ("tspulse", "pca", "ensemble")
+TEACHER_KINDS = ("tspulse", "pca", "ensemble", "residual")
 OPERATORS = ("instant", "oracle", "noisy", "late")
 RLS_VARIANTS = ("paper", "bounded", "directional")
 
