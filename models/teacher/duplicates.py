@@ -15,16 +15,15 @@ found by reading the simulator and verified on a simulated recording
 ``odom.v``, ``odom.w``
     written as linear combinations of the four encoder speeds, ``r (left + right) / 2``
     and ``r (right - left) / track``; exact.
-``gnss.hdop``, ``gnss.fix``
-    written as fixed functions of ``gnss.sats`` (the receiver's lookup from the number
-    of satellites used); exact.
 
 Not duplicates, though derived: ``battery.soc`` (coulomb counting, the integral of
 the noise-free current: a state no single sample of another channel gives), the
 winding and pack temperatures (thermal states), ``wheel.<w>.voltage`` (the wheel
 driver's PI output; a function of the commands' and encoders' whole history that
 also clamps on the true speed) and ``gnss.speed`` / ``gnss.course`` (two views of one
-noisy Doppler velocity). They are kept.
+noisy Doppler velocity). They are kept. ``gnss.hdop`` and ``gnss.fix`` follow from
+the geometry of the satellites in view (recording format 2: a moving, occluded sky),
+not from ``gnss.sats`` alone, and are kept too.
 
 :func:`make_teacher <models.teacher.make_teacher>` builds every kind on
 :func:`independent_channels` and wraps it in :class:`WithoutDuplicates`, which takes
@@ -58,8 +57,6 @@ DUPLICATE_CHANNELS: tuple[tuple[str, str], ...] = (
         for w in _WHEELS
     ),
     ("battery.power", "battery.voltage x battery.current, exactly"),
-    ("gnss.fix", "a fixed function of gnss.sats (3 with >= 5, 2 with 3-4, else 0)"),
-    ("gnss.hdop", "a fixed function of gnss.sats (0.5 + 3.5 / (sats - 2.5))"),
     ("odom.v", "wheel radius x mean of the four encoder speeds, exactly"),
     ("odom.w", "wheel radius x (right - left encoder speeds) / effective track, exactly"),
 )

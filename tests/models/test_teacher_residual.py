@@ -232,10 +232,12 @@ def test_duplicates_hold_on_a_simulated_recording(sims):
     for odom in ("odom.v", "odom.w"):
         b, *_ = np.linalg.lstsq(speeds, c[odom], rcond=None)
         np.testing.assert_allclose(speeds @ b, c[odom], atol=1e-9)
-    sats = c["gnss.sats"]
-    for dup in ("gnss.fix", "gnss.hdop"):
-        for n in np.unique(sats):
-            assert np.unique(c[dup][sats == n]).size == 1  # one value per satellite count
+    # HDOP comes from the geometry of the satellites in view, not from their number:
+    # one satellite count shows several HDOP values, so it is no duplicate
+    sats, hdop = c["gnss.sats"], c["gnss.hdop"]
+    ok = np.isfinite(hdop)
+    assert any(np.unique(hdop[ok & (sats == n)]).size > 1 for n in np.unique(sats[ok]))
+    assert "gnss.hdop" not in {n for n, _ in DUPLICATE_CHANNELS}
     for w in WHEELS:
         torque, current = c[f"wheel.{w}.torque"], c[f"wheel.{w}.current"]
         k = float(torque @ current / (current @ current))
