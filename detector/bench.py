@@ -37,6 +37,8 @@ from detector.bench_rows import (
     TARGETS,
     BenchPlan,
     bench_memory,
+    bench_replay,
+    bench_residual,
     bench_rls,
     bench_sim,
     bench_student,
@@ -175,7 +177,8 @@ def render_markdown(res: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-MEASUREMENTS = ("rls", "student", "teacher", "sim", "teacher-throughput", "vus", "memory")
+MEASUREMENTS = ("rls", "student", "teacher", "sim", "teacher-throughput", "residual")
+MEASUREMENTS += ("replay", "vus", "memory")
 
 
 def run_bench(
@@ -268,6 +271,13 @@ def run_bench(
             res["other"] += _guard(
                 "Teacher fit / scoring", lambda: bench_teacher_throughput(p, seed), many=True
             )
+        if "residual" in only:
+            say("residual Teacher: fit and scoring")
+            res["other"].append(_guard("residual Teacher", lambda: bench_residual(p, seed)))
+        if "replay" in only:
+            say("uncertainty-feedback replay, k = 2,000")
+            with one_thread():
+                res["other"].append(_guard("replay", lambda: bench_replay(p, seed)))
         if "vus" in only:
             say("VUS-PR against TSB-AD")
             res["other"].append(_guard("VUS-PR", lambda: bench_vus(p, seed)))

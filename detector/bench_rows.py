@@ -286,6 +286,86 @@ def bench_teacher_throughput(p: BenchPlan, seed: int = 0) -> list[dict[str, Any]
     return rows
 
 
+def bench_residual(p: BenchPlan, seed: int = 0) -> dict[str, Any]:
+    """The physics-residual Teacher: fit on one simulated nominal mission, scoring
+    throughput on another (median of repeats); PCA on the same data as the baseline."""
+    from models.teacher import make_teacher
+    from scenarios.schema import load_scenario
+
+    scen = load_scenario("nominal").with_duration(p.sim_seconds)
+    train, test = (scen.simulate(seed + i) for i in (0, 1))
+    out: dict[str, Any] = {}
+    for kind in ("residual", "pca"):
+        t = make_teacher(kind, tuple(train.channels))
+        t0 = time.perf_counter()
+        t.fit([train.data], seed=seed)
+        fit_s = time.perf_counter() - t0
+        t.score(test.data)  # warm-up
+        times = time_calls(lambda t=t: t.score(test.data), repeats=p.teacher_repeats, warmup=0)
+        out[kind] = {"fit_s": fit_s, **timing_stats(times)}
+    n, c = test.data.shape
+    ours = out["residual"]
+    rate = n / (ours["median_ms"] / 1000.0)
+    base = out["pca"]
+    return {
+        "name": f"Teacher residual: a {p.sim_seconds:g} s mission ({n:,} steps x {c} channels)",
+        "summary": f"{rate:,.0f} steps/s (median {ours['median_ms']:.1f} ms per mission); "
+        f"fit {ours['fit_s']:.2f} s on {n:,} steps",
+        "steps_per_s": rate,
+        **{k: ours[k] for k in ("mean_ms", "median_ms", "p99_ms", "n")},
+        "baseline": {"name": "PCA Teacher, same mission", **base},
+        "ratio": base["median_ms"] / ours["median_ms"],
+    }
+
+
+def bench_replay(p: BenchPlan, seed: int = 0) -> dict[str, Any]:
+    """One uncertainty-feedback replay of a stream at k = 2,000 given the stream's
+    start quadratic forms (what every replay after the first of a tau sweep costs),
+    against the dense per-replay pass ``x^T P x`` of every row that it replaces."""
+    from detector.feedback import UncertaintyFeedback
+    from detector.online import OnlineDetector, quadratic_forms
+    from detector.operators import make_operator
+
+    L, k = 100, p.student_kernels
+    c = _n_channels(p)
+    student, _ = _bench_student(L, k, c, seed)
+    x = _synthetic_series(p.student_steps * 3, c, seed + 3)
+    X = student.stream_features(x)
+    valid = np.isfinite(X).all(axis=1)
+    P = student.head.P
+    t0 = time.perf_counter()
+    q0 = quadratic_forms(P, X, valid)
+    dense_s = time.perf_counter() - t0
+    tau = float(np.quantile(student.head.sigma2 * q0[valid], 0.98))
+    labels = np.zeros(X.shape[0])
+
+    import copy
+
+    def fresh() -> OnlineDetector:
+        s = copy.copy(student)
+        s.head = student.head.copy()
+        return OnlineDetector(s, UncertaintyFeedback(tau), make_operator("oracle"), seed=seed)
+
+    repeats = max(3, p.teacher_repeats)
+    dets = [fresh() for _ in range(repeats + 1)]  # built before timing: the replay alone
+    answers = dets.pop().replay(X, labels, prior_q=q0).interventions
+    times = time_calls(lambda: dets.pop().replay(X, labels, prior_q=q0), repeats=repeats, warmup=0)
+    st = timing_stats(times)
+    n = int(valid.sum())
+    return {
+        "name": f"Replay, uncertainty feedback, k = {student.n_features:,}, {n:,} scored steps",
+        "summary": f"{st['median_ms']:.0f} ms per replay with {answers} answers "
+        f"({1000 * st['median_ms'] / n:.1f} us per step) given the start's x'Px; "
+        f"the dense x'Px pass it replaces costs {1000 * dense_s:.0f} ms",
+        **st,
+        "baseline": {
+            "name": "dense x'Px of every row (once per replay before)",
+            "median_ms": 1000 * dense_s,
+        },
+        "ratio": 1000 * dense_s / st["median_ms"],
+    }
+
+
 # Scored steps before timing: past the tracker's one-time reordering (adapt_after).
 _WARM_STEPS = 700
 

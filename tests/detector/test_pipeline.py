@@ -14,7 +14,8 @@ from detector.runconfig import PRESETS, load_config, parse_config
 def test_presets_load_and_follow_the_paper_where_they_say_so(name):
     cfg = load_config(name)
     assert cfg.name == name
-    assert cfg.teachers[0] == "tspulse"  # the paper's Teacher is the primary one
+    # the paper's Teacher is the primary one where its scoring fits the budget
+    assert cfg.teachers[0] == ("residual" if name == "default" else "tspulse")
     assert cfg.student.window == 100 and cfg.student.lam == 0.99
     if name != "quick":
         assert cfg.student.n_kernels == 2000 and cfg.n_aug == 6
