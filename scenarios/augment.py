@@ -438,22 +438,23 @@ def physical_copies(
         the Student is trained on the Teacher's scores of :func:`copy_arrays` only.
         Each carries ``meta["augmentation"]`` (method, seed, copy, excluded kinds).
     """
+    # Read once: an iterator of kinds is consumed by the first pass.
+    excluded = sorted(_check_excluded(exclude_kinds))
     plans = physical_scenarios(
         scenario,
         n_copies,
         seed=seed,
-        exclude_kinds=exclude_kinds,
+        exclude_kinds=excluded,
         max_faults=max_faults,
         duration_s=duration_s,
     )
     mission_seed = _check_count("mission_seed", mission_seed, 0)
-    excluded = sorted(_check_excluded(exclude_kinds))
     out = []
     for i, plan in enumerate(plans):
         rec = plan.simulate(mission_seed, progress=progress)
         rec.meta["augmentation"] = {
             "method": "physical",
-            "seed": seed,
+            "seed": int(seed),
             "copy": i,
             "exclude_kinds": excluded,
             "original": scenario.name,

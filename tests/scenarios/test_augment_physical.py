@@ -210,6 +210,21 @@ def test_a_gnss_only_fault_leaves_every_other_channel_unchanged(nominal, origina
         assert same == (ch not in ("gnss.east", "gnss.north", "gnss.up")), ch
 
 
+def test_a_copy_writes_and_reads_back_with_its_augmentation_record(nominal, copies, tmp_path):
+    # Kinds given as an iterator are read once, and the record says which they were.
+    (rec,) = physical_copies(nominal, MISSION_SEED, 1, seed=np.int64(11), exclude_kinds=iter(PAPER))
+    assert rec.data.tobytes() == copies[0].data.tobytes()
+    back = type(rec).read(rec.write(tmp_path / "copy.parquet"))
+    assert back.meta["augmentation"] == {
+        "method": "physical",
+        "seed": 11,
+        "copy": 0,
+        "exclude_kinds": sorted(PAPER),
+        "original": "nominal",
+    }
+    assert back.data.tobytes() == rec.data.tobytes() and back.fault == rec.fault
+
+
 def test_copy_arrays_are_the_data_in_order_without_labels(copies):
     arrays = copy_arrays(copies)
     assert len(arrays) == len(copies)
@@ -224,7 +239,6 @@ def test_copy_arrays_are_the_data_in_order_without_labels(copies):
         copy_arrays(copies, ["nope"])
 
 
-@pytest.mark.slow
 def test_a_full_length_copy_of_the_default_training_mission():
     nominal = load_scenario("nominal").with_duration(180.0)
     (rec,) = physical_copies(nominal, 1_000_000, 1, seed=0, exclude_kinds=PAPER)
