@@ -156,6 +156,18 @@ def test_duration_s_sets_the_mission_first():
         assert all(f.end <= 12.0 + 1e-9 for f in p.faults)
 
 
+@pytest.mark.parametrize("seconds", [1.0, 1.5, 2.58, 7.0])
+def test_short_missions_still_get_valid_labelled_faults(seconds):
+    short = load_scenario("nominal").with_duration(seconds)
+    n = short.mission.n_samples
+    for seed in range(40):
+        # The schema validates each copy; a fault that labels nothing would raise here.
+        for p in physical_scenarios(short, 3, seed=seed, exclude_kinds=()):
+            for f in p.faults:
+                assert f.end <= seconds + 1e-9
+                assert any(f.intensity(k / 50) > 0 for k in range(n))
+
+
 def test_max_faults_caps_the_count(nominal):
     for seed in range(20):
         for p in physical_scenarios(nominal, 3, seed=seed, exclude_kinds=PAPER, max_faults=1):
