@@ -304,22 +304,65 @@ class Pipeline:
         return _load_npz(path / "scores.npz")["score"]
 
     # -- student, naive baseline ----------------------------------------------------------
+    def physical_missions(self, train: Missions) -> Missions:
+        """Simulated copies of each training mission with physical faults of kinds the
+        test scenario does not hold (:mod:`scenarios.augment`)."""
+        from scenarios.augment import physical_copies
+        from scenarios.schema import load_scenario
+
+        c = self.cfg
+        n = c.augment.n_physical
+        scen = load_scenario(c.train.scenario).with_duration(c.train.duration_s)
+        test = self._test_scenario()
+        exclude = sorted({f.kind for m in test.missions for f in m.faults})
+        seeds = c.split_seeds()["train"]
+        inputs = {
+            "train": train.key,
+            "n": n,
+            "exclude": exclude,
+            "seed": c.run.seed,
+            "src": self.src("sim", "scenarios"),
+        }
+        names = tuple(f"{m}-phys-{j:02d}" for m in train.names for j in range(n))
+
+        def build(tmp: Path) -> None:
+            for i, (name, seed) in enumerate(zip(train.names, seeds, strict=True)):
+                self.say(f"  {n} simulated copies of {name} (faults other than {exclude})")
+                draw = int(np.random.SeedSequence([c.run.seed, 7, i]).generate_state(1)[0])
+                recs = physical_copies(scen, seed, n, seed=draw, exclude_kinds=exclude)
+                for j, r in enumerate(recs):
+                    r.write(tmp / f"{name}-phys-{j:02d}.parquet")
+
+        key, path = self.stage("physical-missions", "simulation-driven copies", inputs, build)
+        return Missions(
+            key, tuple(path / f"{nm}.parquet" for nm in names), names, ("",) * len(names)
+        )
+
     def student(
-        self, kind: str, teacher_key: str, teacher_dir: Path, train: Missions, n_aug: int
+        self,
+        kind: str,
+        teacher_key: str,
+        teacher_dir: Path,
+        train: Missions,
+        n_aug: int,
+        physical: Missions | None = None,
+        naive: bool = False,
     ) -> tuple[str, Path]:
-        """Distil the Teacher into a Student with ``n_aug`` copies; with the run's own
-        ``n_aug`` the naive RLS baseline is fitted on the same corpus and targets."""
+        """Distil the Teacher into a Student with ``n_aug`` statistical copies and the
+        ``physical`` simulated ones; with ``naive`` the naive RLS baseline is fitted on
+        the same corpus and targets."""
         from detector.baselines import NaiveRLSStudent, naive_to_arrays
         from models.distill import distill, pseudo_targets
         from models.student import StudentConfig
         from models.teacher import load_teacher
 
         c = self.cfg
-        main = n_aug == c.n_aug
+        main = naive
         inputs = {
             "teacher": teacher_key,
             "train": train.key,
             "n_aug": n_aug,
+            "physical": None if physical is None else physical.key,
             "student": dataclasses.asdict(c.student),
             "seed": c.run.seed,
             "naive": main,
@@ -331,11 +374,18 @@ class Pipeline:
                 load_teacher(teacher_dir / "teacher"), self.cache.root / "scores" / teacher_key
             )
             series = [r.data for r in self._load(train, "fit")]
+            extra = [] if physical is None else [r.data for r in self._load(physical, "fit")]
             cfg = StudentConfig(
                 window=c.student.window, n_kernels=c.student.n_kernels, lam=c.student.lam
             )
             student, rep = distill(
-                series, memo, n_aug=n_aug, config=cfg, seed=c.run.seed, progress=self.progress
+                series,
+                memo,
+                n_aug=n_aug,
+                config=cfg,
+                seed=c.run.seed,
+                extra=extra,
+                progress=self.progress,
             )
             student.save(tmp / "student.npz")
             info = dataclasses.asdict(rep)
@@ -364,7 +414,8 @@ class Pipeline:
                 )
                 _save_npz(tmp / "naive.npz", **naive_to_arrays(naive))
 
-        label = f"student ({kind} Teacher, n_aug = {n_aug}): distil"
+        what = f"n_aug = {n_aug}" + (f", {len(physical.paths)} simulated" if physical else "")
+        label = f"student ({kind} Teacher, {what}): distil"
         return self.stage("student", label, inputs, build)
 
     # -- calibration, validation, test ----------------------------------------------------
@@ -416,6 +467,68 @@ class Pipeline:
         )
         self.access["calibrate"].update(str(p) for p in calib.paths)
         return json.loads((path / "calibration.json").read_text())
+
+    def augmentation(
+        self,
+        kind: str,
+        teacher_key: str,
+        teacher_dir: Path,
+        train: Missions,
+        vals: list[tuple[int, Missions, Missions]],
+    ) -> tuple[tuple[str, Path], dict[str, Any]]:
+        """The Student of the chosen augmentation, and the comparison that chose it.
+
+        Candidates: ``statistical`` (n_aug copies of injected spikes, cutoffs, drifts
+        and noise), ``physical`` (n_physical simulated copies with physical faults of
+        other kinds than the test's) and ``both``. With ``kind = "select"`` the one
+        whose static Student has the best mean VUS-PR on the validation seeds is kept.
+        """
+        from detector.protocol import static_scores, student_features
+        from detector.vus import vus_pr
+        from models.student import Student
+
+        c = self.cfg
+        choice = c.augment.kind
+        physical = self.physical_missions(train) if c.augment.n_physical else None
+        want = ["statistical", "physical", "both"] if choice == "select" else [choice]
+        if physical is None:
+            if choice in ("physical", "both"):
+                raise ValueError(f"[augment] kind = {choice!r} needs n_physical >= 1")
+            want = ["statistical"]
+        spec = {
+            "statistical": (c.n_aug, None),
+            "physical": (0, physical),
+            "both": (c.n_aug, physical),
+        }
+        students = {
+            a: self.student(kind, teacher_key, teacher_dir, train, *spec[a], naive=True)
+            for a in want
+        }
+        table: dict[str, Any] = {}
+        if len(want) > 1:
+            for a, (key, path) in students.items():
+                inputs = {"student": key, "vals": [m.key for _, m, _ in vals]}
+
+                def build(tmp: Path, path: Path = path) -> None:
+                    s = Student.load(path / "student.npz")
+                    vus = []
+                    for _, faulty, twins in vals:
+                        st = self.seed_stream(faulty, twins, "select")
+                        sc = st.scored(s.config.window)
+                        f = static_scores(s, student_features(s, st))
+                        vus.append(vus_pr(st.label[sc], f[sc], st.window))
+                    d = json.loads((path / "distill.json").read_text())
+                    out = {"vus_pr": vus, "spearman_augmented": d.get("heldout_spearman")}
+                    (tmp / "augment.json").write_text(json.dumps(out, default=float))
+
+                _, p = self.stage("augment-select", f"augmentation {a}: validation", inputs, build)
+                table[a] = json.loads((p / "augment.json").read_text())
+                table[a]["mean"] = float(np.mean(table[a]["vus_pr"]))
+            chosen = max(want, key=lambda a: table[a]["mean"])
+            why = "best mean static-Student VUS-PR on the validation seeds"
+        else:
+            chosen, why = want[0], "fixed in the configuration"
+        return students[chosen], {"chosen": chosen, "why": why, "candidates": table}
 
     def operator_spec(self) -> dict[str, Any]:
         """The simulated operator of every replay."""
@@ -595,7 +708,6 @@ class Pipeline:
         tests: list[tuple[int, Missions, Missions]],
         vals: list[tuple[int, Missions, Missions]],
         val_teacher: list[np.ndarray],
-        main: tuple[str, Path],
     ) -> list[dict[str, Any]]:
         """Static Student of each n_aug on every test seed, and its rank correlation
         with the Teacher on the validation seeds' (unaugmented, held-out) windows."""
@@ -604,10 +716,8 @@ class Pipeline:
 
         rows = []
         for n in self.cfg.ablation.n_aug:
-            key, path = (
-                main
-                if n == self.cfg.n_aug
-                else self.student(kind, teacher_key, teacher_dir, train, n)
+            key, path = self.student(
+                kind, teacher_key, teacher_dir, train, n, naive=n == self.cfg.n_aug
             )
             inputs = {
                 "student": key,
@@ -685,7 +795,7 @@ class Pipeline:
             t_key, t_dir = self.teacher(kind, train, channels)
             t_calib = self.teacher_scores(kind, t_key, t_dir, calib, "calibrate")
             val_t = [self.teacher_scores(kind, t_key, t_dir, m, "select") for _, m, _ in vals]
-            main = self.student(kind, t_key, t_dir, train, c.n_aug)
+            main, aug = self.augmentation(kind, t_key, t_dir, train, vals)
             cal = self.calibration(main[0], main[1], calib, t_calib)
             ref = cal["uncertainty"]["quantile"]
             val = self.validation(main[0], main[1], vals, ref)
@@ -727,13 +837,14 @@ class Pipeline:
             res: dict[str, Any] = {
                 "calibration": cal,
                 "validation": val,
+                "augmentation": aug,
                 "variant": chosen,
                 "taus": taus,
                 "per_seed": per_seed,
                 "test_seeds": seeds["test"],
             }
             if c.ablation.n_aug and kind in (c.ablation.teachers or c.teachers):
-                res["ablation"] = self.ablation(kind, t_key, t_dir, train, tests, vals, val_t, main)
+                res["ablation"] = self.ablation(kind, t_key, t_dir, train, tests, vals, val_t)
             npz = per_seed[0].pop("_stream_npz", None)
             for r in per_seed:
                 r.pop("_stream_npz", None)

@@ -140,6 +140,24 @@ def _teacher_section(kind: str, res: Mapping[str, Any], primary: bool) -> list[s
         ),
         "",
     ]
+    aug = res.get("augmentation")
+    if aug:
+        out += [
+            f"Augmentation: **{aug['chosen']}** ({aug['why']}).",
+            "",
+        ]
+        if aug.get("candidates"):
+            rows = [
+                [a, _ci(_mc(v["vus_pr"])), v.get("spearman_augmented")]
+                for a, v in aug["candidates"].items()
+            ]
+            out += [
+                markdown_table(
+                    ["augmentation", "static Student VUS-PR, validation", "Spearman, held-out"],
+                    rows,
+                ),
+                "",
+            ]
     cal = res["calibration"]
     out += [
         f"Tau reference and alarm thresholds come from the calibration missions "

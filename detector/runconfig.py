@@ -13,7 +13,10 @@ sections or keys, wrong types and out-of-range values are refused with a one-lin
 ``[train]``    scenario (name or path), missions, duration_s, calibration_missions
 ``[validation]`` seeds (how many seeds of the test scenario choose the settings)
 ``[test]``     scenario, duration_s (0 keeps each mission's own duration), seeds
-``[augment]``  n_aug
+``[augment]``  n_aug (statistical copies per training mission), n_physical
+               (simulated copies per training mission with physical faults of kinds
+               the test scenario does not hold), kind (``select``: chosen on the
+               validation seeds among statistical, physical and both)
 ``[teacher]``  kinds (the first is the primary one), time_budget_s, and one
                sub-table per kind whose keys go to ``make_teacher`` unchanged
 ``[student]``  window, n_kernels, lam
@@ -121,6 +124,17 @@ class TestSection:
     seeds: int = 5
 
 
+AUGMENTATIONS = ("statistical", "physical", "both")
+
+
+@dataclass(frozen=True)
+class AugmentSection:
+    """Which augmentation distils the Student (``n_aug`` itself is ``RunConfig.n_aug``)."""
+
+    n_physical: int = 6
+    kind: str = "select"
+
+
 @dataclass(frozen=True)
 class TeacherSection:
     """Teachers to compare; ``options[kind]`` goes to ``make_teacher(kind, ...)``."""
@@ -184,6 +198,7 @@ class RunConfig:
     validation: ValidationSection = field(default_factory=ValidationSection)
     test: TestSection = field(default_factory=TestSection)
     n_aug: int = 6
+    augment: AugmentSection = field(default_factory=lambda: AugmentSection())
     teacher: TeacherSection = field(default_factory=TeacherSection)
     student: StudentSection = field(default_factory=StudentSection)
     online: OnlineSection = field(default_factory=OnlineSection)
@@ -333,8 +348,12 @@ def parse_config(raw: dict[str, Any], src: str = "<config>", name: str = "custom
         seeds=_int(w, "seeds", s.get("seeds", d.test.seeds), 1, 1000),
     )
 
-    w, s = _section(src, raw, "augment", {"n_aug"})
+    w, s = _section(src, raw, "augment", {"n_aug", "n_physical", "kind"})
     n_aug = _int(w, "n_aug", s.get("n_aug", d.n_aug), 0, 100)
+    augment = AugmentSection(
+        n_physical=_int(w, "n_physical", s.get("n_physical", d.augment.n_physical), 0, 100),
+        kind=_str(w, "kind", s.get("kind", d.augment.kind), ("select", *AUGMENTATIONS)),
+    )
 
     teacher_keys = {"kinds", "time_budget_s", *TEACHER_KINDS}
     w, s = _section(src, raw, "teacher", teacher_keys)
@@ -418,6 +437,7 @@ def parse_config(raw: dict[str, Any], src: str = "<config>", name: str = "custom
         validation=validation,
         test=test,
         n_aug=n_aug,
+        augment=augment,
         teacher=teacher,
         student=student,
         online=online,

@@ -65,6 +65,8 @@ class DistillReport:
     ----------
     n_originals, n_aug, n_series : int
         Training series given, copies per series, series fitted on (originals + copies).
+    n_extra : int
+        Extra (simulation-driven) series fitted on.
     n_steps : int
         Steps over all fitted series.
     n_segments : int
@@ -91,6 +93,7 @@ class DistillReport:
     n_aug: int
     n_series: int
     n_steps: int
+    n_extra: int
     n_segments: int
     smooth: int
     score_transform: str
@@ -107,8 +110,9 @@ class DistillReport:
         return (
             f"Student vs Teacher on {self.n_heldout:,} held-out windows: Pearson "
             f"{self.heldout_pearson:.3f}, Spearman {self.heldout_spearman:.3f} "
-            f"({self.n_originals} series + {self.n_originals * self.n_aug} augmented copies, "
-            f"{self.n_steps:,} steps)"
+            f"({self.n_originals} series + {self.n_originals * self.n_aug} augmented copies"
+            + (f" + {self.n_extra} simulated copies" if self.n_extra else "")
+            + f", {self.n_steps:,} steps)"
         )
 
 
@@ -123,6 +127,7 @@ def distill(
     holdout: float = 0.2,
     score_transform: str = "log",
     max_weight: float | None = math.exp(3.0),
+    extra: Sequence[np.ndarray] = (),
     progress: bool = False,
 ) -> tuple[Student, DistillReport]:
     """Distil ``teacher`` into a Student on nominal training ``series`` (module notes).
@@ -147,6 +152,10 @@ def distill(
         Compression of the Teacher's scores before the pseudo-labels (module notes).
     max_weight : float or None
         Cap on gamma (>= 1); None: the paper's weights unchanged.
+    extra : sequence of (T, C) arrays
+        More training series, scored by the Teacher like the rest and never
+        augmented again: the simulation-driven copies (physical faults of other kinds
+        than those under test, simulated by the caller; models sees only arrays).
     progress : bool
         Progress bars on stderr.
     """
@@ -176,6 +185,14 @@ def distill(
         if x.shape[0] < need:
             raise ValueError(f"series {i}: {x.shape[0]} steps, shorter than the window {need}")
         xs.append(x)
+    more = []
+    for i, x in enumerate(extra):
+        x = np.asarray(x, dtype=np.float64)
+        if x.ndim != 2 or x.shape[1] != len(channels) or x.shape[0] < need:
+            raise ValueError(
+                f"extra series {i}: shape {x.shape}, expected (T >= {need}, {len(channels)})"
+            )
+        more.append(x)
     seq_aug, seq_student = np.random.SeedSequence(seed).spawn(2)
     aug_seeds = [int(s.generate_state(1)[0]) for s in seq_aug.spawn(len(xs))]
 
@@ -188,6 +205,7 @@ def distill(
             for a in augment(x, int(n_aug), s):
                 corpus.append(a.data)
                 n_segments += len(a.segments)
+    corpus += more
     t1 = time.perf_counter()
 
     it: Any = corpus
@@ -211,6 +229,7 @@ def distill(
     report = DistillReport(
         n_originals=len(xs),
         n_aug=int(n_aug),
+        n_extra=len(more),
         n_series=len(corpus),
         n_steps=int(sum(x.shape[0] for x in corpus)),
         n_segments=n_segments,
