@@ -161,10 +161,16 @@ class Recording:
         if not folder.is_dir():
             raise OSError(f"{path}: folder {folder} does not exist")
         try:
-            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
+            # The writer's pid in the name tells a stale temp file from a live one.
+            fd, tmp = tempfile.mkstemp(
+                prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp", dir=folder
+            )
         except OSError as exc:
             raise OSError(f"{path}: cannot write there ({exc.strerror or exc})") from None
-        os.close(fd)
+        try:
+            os.fchmod(fd, _new_file_mode())  # mkstemp makes 0600; a dataset is shared
+        finally:
+            os.close(fd)
         try:
             pq.write_table(table, tmp, compression="zstd")
             os.replace(tmp, path)
@@ -261,3 +267,10 @@ def _is_float64(dtype: Any) -> bool:
     import pyarrow as pa
 
     return dtype == pa.float64()
+
+
+def _new_file_mode() -> int:
+    """``0o666`` less the umask: the mode ``open()`` would give a new file."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return 0o666 & ~mask

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import importlib
 import os
+import signal
 import sys
 
 import click
@@ -60,8 +61,15 @@ def main(argv: list[str] | None = None) -> None:
     (missing, unreadable or unwritable paths) with a message that names the culprit.
     Set ``FAULTBED_DEBUG=1`` to see the traceback instead.
     """
+    from detector.cli.signals import Terminated, terminate_on_signals
+
     try:
-        status = cli.main(args=argv, prog_name="faultbed", standalone_mode=False)
+        # SIGTERM unwinds like Ctrl-C: workers stopped, temporary files removed.
+        with terminate_on_signals():
+            status = cli.main(args=argv, prog_name="faultbed", standalone_mode=False)
+    except Terminated as exc:
+        click.echo(f"faultbed: terminated ({signal.Signals(exc.signum).name})", err=True)
+        sys.exit(128 + exc.signum)
     except click.exceptions.Abort:
         click.echo("faultbed: aborted", err=True)
         sys.exit(130)

@@ -46,3 +46,19 @@ def ensure_writable_dir(path: Path) -> Path:
     except OSError as exc:
         raise OSError(f"{path}: cannot write there ({exc.strerror or exc})") from None
     return path
+
+
+def output_folder(text: str | Path, option: str = "--out") -> Path:
+    """The folder named by an output option; an empty name is refused.
+
+    An empty string would become ``Path("")``, the current directory, and scatter the
+    outputs there; a user who wants that says ``.``.
+
+    Raises
+    ------
+    ValueError
+        When ``text`` is empty or blank.
+    """
+    if not str(text).strip():
+        raise ValueError(f"{option}: expected a folder, got an empty name (use . for here)")
+    return Path(text)

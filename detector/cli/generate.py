@@ -8,14 +8,17 @@ each faulty mission's fault-free twin (missions without faults are their own twi
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import click
 
-from detector.cli.common import echo, ensure_writable_dir, progress, quiet_option
+from detector.cli.common import echo, ensure_writable_dir, output_folder, progress, quiet_option
+from detector.cli.signals import pool_map, remove_stale_temp_files
+
+#: Most seeds one call generates (a larger plan is a typo, and would not fit in memory).
+MAX_COUNT = 100_000
 
 
 @dataclass(frozen=True)
@@ -62,7 +65,7 @@ def plan(
     from scenarios.schema import load_scenario, scenario_path
 
     _check_int("seed", seed, 0)
-    _check_int("count", count, 1)
+    _check_int("count", count, 1, MAX_COUNT)
     scenario = load_scenario(source)
     if duration_s is not None:
         scenario = scenario.with_duration(duration_s)
@@ -150,38 +153,51 @@ def generate_recordings(
     if existing and not overwrite:
         more = f" (and {len(existing) - 1} more)" if len(existing) > 1 else ""
         raise FileExistsError(f"{existing[0]}: already exists{more}; pass --overwrite to replace")
+    names = [t.path.name for t in tasks]
+    remove_stale_temp_files(out, names)  # left by a writer killed earlier
     jobs = min(jobs, len(tasks))
     if jobs == 1:
+        # Ctrl-C or SIGTERM here unwinds through Recording.write, which removes its
+        # temporary file: nothing half-written is left.
         single = len(tasks) == 1 and not quiet
         for task in progress(tasks, desc="missions", quiet=quiet or single):
             run_task(task, show_progress=single)
     else:
-        with cf.ProcessPoolExecutor(max_workers=jobs) as pool:
-            futures = [pool.submit(run_task, t) for t in tasks]
-            try:
-                done = cf.as_completed(futures)
-                for fut in progress(done, total=len(futures), desc="missions", quiet=quiet):
-                    fut.result()
-            except BaseException:
-                for fut in futures:
-                    fut.cancel()
-                raise
+        # Workers die with the parent; on any interruption they are stopped at once and
+        # their temporary files removed before this returns (detector.cli.signals).
+        results = pool_map(
+            run_task,
+            tasks,
+            jobs,
+            on_stop=lambda pids: remove_stale_temp_files(out, names, pids),
+        )
+        for _ in progress(results, total=len(tasks), desc="missions", quiet=quiet):
+            pass
     return [t.path for t in tasks]
 
 
-def _check_int(name: str, value: object, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
-        raise ValueError(f"{name}: expected an integer >= {low}, got {value!r}")
+def _expected(low: int, high: int | None) -> str:
+    return f"an integer >= {low}" if high is None else f"an integer in [{low}, {high:,}]"
+
+
+def _check_int(name: str, value: object, low: int, high: int | None = None) -> int:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int)
+        or value < low
+        or (high is not None and value > high)
+    ):
+        raise ValueError(f"{name}: expected {_expected(low, high)}, got {value!r}")
     return value
 
 
-def _parse_int(name: str, text: str, low: int) -> int:
+def _parse_int(name: str, text: str, low: int, high: int | None = None) -> int:
     try:
         value = int(text)
     except ValueError:
-        raise ValueError(f"--{name}: expected an integer >= {low}, got {text!r}") from None
-    if value < low:
-        raise ValueError(f"--{name}: expected an integer >= {low}, got {text!r}")
+        raise ValueError(f"--{name}: expected {_expected(low, high)}, got {text!r}") from None
+    if value < low or (high is not None and value > high):
+        raise ValueError(f"--{name}: expected {_expected(low, high)}, got {text!r}")
     return value
 
 
@@ -218,7 +234,7 @@ def _parse_duration(text: str | None) -> float | None:
     default="1",
     metavar="K",
     show_default=True,
-    help="Number of seeds: N, N+1, ..., N+K-1.",
+    help=f"Number of seeds: N, N+1, ..., N+K-1 (at most {MAX_COUNT:,}).",
 )
 @click.option("--jobs", "-j", default="1", metavar="J", show_default=True, help="Worker processes.")
 @click.option("--twin", is_flag=True, help="Also write each faulty mission's fault-free twin.")
@@ -227,7 +243,7 @@ def _parse_duration(text: str | None) -> float | None:
     "--out",
     "-o",
     required=True,
-    type=click.Path(file_okay=False, path_type=Path),
+    type=click.Path(file_okay=False),
     help="Output folder (created if needed).",
 )
 @quiet_option
@@ -239,7 +255,7 @@ def command(
     jobs: str,
     twin: bool,
     overwrite: bool,
-    out: Path,
+    out: str,
     quiet: bool,
 ) -> None:
     """Simulate missions of a scenario and write one Parquet recording each.
@@ -247,11 +263,12 @@ def command(
     Files are named SCENARIO[_MISSION]_seedN[_twin].parquet; the paths written are
     printed on stdout.
     """
+    folder = output_folder(out)
     paths = generate_recordings(
         source,
-        out,
+        folder,
         _parse_int("seed", seed, 0),
-        count=_parse_int("count", count, 1),
+        count=_parse_int("count", count, 1, MAX_COUNT),
         duration_s=_parse_duration(duration),
         twin=twin,
         jobs=_parse_int("jobs", jobs, 1),
@@ -260,4 +277,4 @@ def command(
     )
     for p in paths:
         click.echo(str(p))
-    echo(f"wrote {len(paths)} recording(s) to {out}", quiet=quiet)
+    echo(f"wrote {len(paths)} recording(s) to {folder}", quiet=quiet)

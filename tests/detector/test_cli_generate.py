@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import stat
+
 import numpy as np
 import pytest
 
@@ -137,7 +140,11 @@ def test_plan_names_and_seeds(tmp_path):
         (["-s", "nominal", "--seed", "0", "--duration", "long"], "--duration: expected"),
         (["-s", "nominal", "--seed", "0", "--duration", "inf"], "--duration: expected"),
         (["-s", "nominal", "--seed", "0", "--duration", "1e9"], "mission.duration_s: expected"),
-        (["-s", "nominal", "--seed", "0", "--count", "0"], "--count: expected an integer >= 1"),
+        (["-s", "nominal", "--seed", "0", "--count", "0"], "--count: expected an integer in [1, "),
+        (
+            ["-s", "nominal", "--seed", "0", "--count", "1000000000"],
+            "--count: expected an integer in [1, 100,000], got '1000000000'",
+        ),
         (["-s", "nominal", "--seed", "0", "--jobs", "0"], "--jobs: expected an integer >= 1"),
         (["-s", "missing/file.toml", "--seed", "0"], "missing/file.toml: no such scenario file"),
     ],
@@ -151,6 +158,27 @@ def test_bad_input_one_line_nonzero_nothing_written(tmp_path, capsys, extra, mes
     assert not out.exists() or not any(out.iterdir())
     if "unknown scenario" in message:
         assert all(name in err for name in list_scenarios())
+
+
+def test_an_empty_out_is_refused_not_the_current_directory(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code, _, err = run(["generate", "-s", "nominal", "--seed", "0", "--out", ""], capsys)
+    assert code == 2 and err.count("\n") == 1
+    assert "--out: expected a folder, got an empty name" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_recordings_follow_the_umask(tmp_path, capsys):
+    old = os.umask(0o022)
+    try:
+        args = ["generate", "-s", "nominal", "--seed", "0", "--duration", "1", "-q"]
+        assert run([*args, "--out", str(tmp_path / "a")], capsys)[0] == 0
+        os.umask(0o077)
+        assert run([*args, "--out", str(tmp_path / "b")], capsys)[0] == 0
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE((tmp_path / "a" / "nominal_seed0.parquet").stat().st_mode) == 0o644
+    assert stat.S_IMODE((tmp_path / "b" / "nominal_seed0.parquet").stat().st_mode) == 0o600
 
 
 def test_unwritable_directory_and_invalid_file(tmp_path, capsys):

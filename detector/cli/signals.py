@@ -1,0 +1,226 @@
+"""Signals and worker processes: a terminated verb stops everything it started.
+
+Design (the same for every verb that starts processes):
+
+- In the parent, SIGTERM (and SIGHUP) raise :class:`Terminated` in the main thread,
+  as SIGINT raises ``KeyboardInterrupt``: the stack unwinds through the ``finally``
+  blocks, temporary files are removed, journals closed, and ``faultbed`` exits with
+  ``128 + signum`` (130 for Ctrl-C, 143 for SIGTERM).
+- Workers (:func:`pool_map`) never decide for themselves: they ignore SIGINT (a Ctrl-C
+  in a terminal reaches the whole process group; the parent answers it) and take
+  SIGTERM's default action, which is to die at once. When the parent is interrupted,
+  or a task fails, or a worker dies, the parent terminates every worker (SIGTERM,
+  then SIGKILL after a grace period), waits for them to be gone, and only then
+  removes their temporary files and returns: nothing is written after it has exited.
+- A worker whose parent disappears without cleaning up (``kill -9`` of the parent)
+  dies with it: on Linux the kernel sends it SIGKILL (``PR_SET_PDEATHSIG``), and
+  everywhere a watchdog thread notices that its parent changed within a fraction of a
+  second.
+
+Files are written to a temporary name that carries the writer's process id and
+renamed when complete, so a killed writer leaves at most a hidden ``.tmp`` file that
+no reader takes for a result; :func:`remove_stale_temp_files` removes those whose
+writer is gone.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import os
+import re
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+#: Seconds a terminated worker gets to die before it is killed.
+GRACE_S = 1.0
+_WATCHDOG_PERIOD_S = 0.2
+
+
+class Terminated(BaseException):
+    """Raised in the main thread when the process receives SIGTERM (or SIGHUP).
+
+    A ``BaseException`` like ``KeyboardInterrupt``, so that only ``finally`` blocks and
+    cleanup handlers (``except BaseException``) see it.
+    """
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+@contextmanager
+def terminate_on_signals() -> Iterator[None]:
+    """Turn SIGTERM and SIGHUP into :class:`Terminated` for the duration of the block.
+
+    Outside the main thread (handlers can only be set there) this does nothing. The
+    previous handlers are restored on exit, so a caller such as a test runner keeps
+    its own.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: object) -> None:
+        raise Terminated(signum)
+
+    wanted = [signal.SIGTERM] + ([signal.SIGHUP] if hasattr(signal, "SIGHUP") else [])
+    previous = {s: signal.signal(s, handler) for s in wanted}
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass  # the watchdog below still holds
+
+    def watchdog() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(_WATCHDOG_PERIOD_S)
+        os.kill(os.getpid(), signal.SIGKILL)
+
+    # Also covers a parent that died before prctl took effect.
+    threading.Thread(target=watchdog, name="faultbed-watchdog", daemon=True).start()
+
+
+def worker_init(parent_pid: int) -> None:
+    """Initializer of every worker process (see the module notes)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if hasattr(signal, "SIGHUP"):
+        signal.signal(signal.SIGHUP, signal.SIG_DFL)
+    _die_with_parent(parent_pid)
+
+
+def _stop(pool: cf.ProcessPoolExecutor) -> list[int]:
+    """Terminate every worker of ``pool`` now and wait until they are gone."""
+    # Python 3.14 has ProcessPoolExecutor.terminate_workers(); before it the processes
+    # are only reachable through this attribute.
+    procs = list(getattr(pool, "_processes", {}).values())
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
+    deadline = time.monotonic() + GRACE_S
+    for p in procs:
+        p.join(max(0.0, deadline - time.monotonic()))
+        if p.is_alive():
+            p.kill()
+            p.join()
+    pool.shutdown(wait=True, cancel_futures=True)
+    return [p.pid for p in procs if p.pid is not None]
+
+
+def pool_map(
+    fn: Callable[[T], R],
+    items: Iterable[T],
+    jobs: int,
+    *,
+    on_stop: Callable[[list[int]], Any] | None = None,
+) -> Iterator[R]:
+    """``fn`` over ``items`` in ``jobs`` worker processes; results in completion order.
+
+    Any exception in the caller (Ctrl-C, :class:`Terminated`, the consumer stopping
+    early) or in a task stops every worker at once (see the module notes), then calls
+    ``on_stop`` with the workers' process ids (to remove what they left half-written),
+    then propagates. A worker that dies by itself is reported as ``OSError``.
+    """
+    pool = cf.ProcessPoolExecutor(
+        max_workers=jobs, initializer=worker_init, initargs=(os.getpid(),)
+    )
+    stopped = False
+    try:
+        futures = [pool.submit(fn, x) for x in items]
+        for fut in cf.as_completed(futures):
+            try:
+                result = fut.result()
+            except cf.process.BrokenProcessPool:
+                raise OSError(
+                    "a worker process died before finishing its task (killed, or out of memory)"
+                ) from None
+            yield result
+    except BaseException:
+        stopped = True
+        pids = _stop(pool)
+        if on_stop is not None:
+            on_stop(pids)
+        raise
+    finally:
+        if not stopped:
+            pool.shutdown(wait=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # exists, owned by someone else
+        return True
+    return True
+
+
+def temp_name_prefix(path: Path, pid: int | None = None) -> str:
+    """Prefix of the temporary files that stand for ``path`` while being written.
+
+    Examples
+    --------
+    >>> temp_name_prefix(Path("out/a.parquet"), 42)
+    '.a.parquet.42.'
+    """
+    return f".{Path(path).name}.{os.getpid() if pid is None else pid}."
+
+
+def remove_stale_temp_files(
+    folder: Path, names: Iterable[str], pids: Iterable[int] | None = None
+) -> list[Path]:
+    """Remove temporary files for ``names`` in ``folder`` that no live process writes.
+
+    A temporary file is ``.<name>.<pid>.<random>.tmp`` (:func:`temp_name_prefix`). With
+    ``pids`` only files of those (stopped) writers are removed; without, files whose
+    writer no longer exists. Returns the files removed.
+    """
+    wanted = set(names)
+    only = None if pids is None else set(pids)
+    pattern = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)\.[^.]+\.tmp$")
+    removed = []
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return removed
+    for entry in entries:
+        m = pattern.match(entry.name)
+        if m is None or m["name"] not in wanted:
+            continue
+        pid = int(m["pid"])
+        if (only is not None and pid not in only) or (only is None and _alive(pid)):
+            continue
+        try:
+            os.unlink(entry.path)
+            removed.append(Path(entry.path))
+        except FileNotFoundError:
+            pass
+    return removed
+
+
+def file_mode() -> int:
+    """Mode of a new file under the current umask (``0o666 & ~umask``)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return 0o666 & ~mask

@@ -1,0 +1,134 @@
+"""Signals to ``faultbed generate --jobs 2``: every worker stops with the parent, nothing
+half-written is left, nothing is written after it has exited."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+
+from detector.cli.signals import remove_stale_temp_files, temp_name_prefix
+from scenarios.recording import Recording
+
+# Long enough that a worker is always mid-mission when the signal comes (about 1 s
+# each), short enough for CI; many seeds so the plan is never done before the signal.
+GENERATE = ["generate", "-s", "nominal", "--seed", "0", "--duration", "150", "--count", "40"]
+
+
+def start(out: Path, *extra: str) -> subprocess.Popen:
+    cmd = [sys.executable, "-c", "from detector.cli import main; main()", *GENERATE]
+    return subprocess.Popen(
+        [*cmd, "--jobs", "2", "-q", "--out", str(out), *extra],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def wait_until(pred, proc: subprocess.Popen, timeout: float = 120.0) -> None:
+    t0 = time.monotonic()
+    while not pred():
+        if proc.poll() is not None:
+            raise AssertionError(f"generate ended (rc {proc.returncode}) before the signal")
+        if time.monotonic() - t0 > timeout:
+            raise AssertionError("timed out waiting for generate")
+        time.sleep(0.02)
+
+
+def running_workers(proc: subprocess.Popen, out: Path) -> list[psutil.Process]:
+    """Start-up is over once both workers exist and one recording is complete."""
+    parent = psutil.Process(proc.pid)
+    wait_until(lambda: len(parent.children()) >= 2 and any(out.glob("*.parquet")), proc)
+    return parent.children()
+
+
+def listing(out: Path) -> dict[str, tuple[int, int]]:
+    return {p.name: (p.stat().st_size, p.stat().st_mtime_ns) for p in out.iterdir()}
+
+
+def assert_all_gone(workers: list[psutil.Process], timeout: float = 5.0) -> None:
+    _, alive = psutil.wait_procs(workers, timeout=timeout)
+    assert not alive, f"workers survived the parent: {[p.pid for p in alive]}"
+
+
+def assert_clean_and_quiet(out: Path) -> None:
+    """No temporary file, every recording complete, and nothing changes afterwards."""
+    before = listing(out)
+    assert before and not [n for n in before if n.startswith(".")], sorted(before)
+    for name in before:
+        assert Recording.read(out / name).n_samples == 7500  # complete, readable
+    time.sleep(1.0)  # a surviving writer would show here
+    assert listing(out) == before
+
+
+@pytest.mark.parametrize(
+    ("signum", "rc"), [(signal.SIGTERM, 128 + signal.SIGTERM), (signal.SIGINT, 130)]
+)
+def test_signal_to_the_parent_stops_every_worker(tmp_path, signum, rc) -> None:
+    out = tmp_path / "out"
+    proc = start(out)
+    workers = running_workers(proc, out)
+    proc.send_signal(signum)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == rc, err
+    # one line (click puts a newline after the ^C echo first)
+    assert err.strip().count("\n") == 0 and ("terminated" in err or "aborted" in err), err
+    # the parent waited for its workers: they are gone already, not soon
+    assert not [p for p in workers if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
+    assert_all_gone(workers, timeout=0.5)
+    assert_clean_and_quiet(out)
+
+
+def test_sigkill_of_the_parent_takes_the_workers_with_it(tmp_path) -> None:
+    out = tmp_path / "out"
+    proc = start(out)
+    workers = running_workers(proc, out)
+    proc.kill()
+    proc.wait()
+    assert_all_gone(workers)
+    # no cleanup could run: at most a hidden temp file per worker, never a torn result
+    names = listing(out)
+    temps = [n for n in names if n.startswith(".")]
+    assert len(temps) <= 2 and all(n.endswith(".tmp") for n in temps)
+    for name in set(names) - set(temps):
+        assert Recording.read(out / name).n_samples == 7500
+    time.sleep(1.0)
+    assert listing(out) == names
+    # the next generate into the folder removes them (their writers are dead)
+    done = [n for n in names if not n.startswith(".")]
+    targets = [f"nominal_seed{s}.parquet" for s in range(40)]
+    assert sorted(p.name for p in remove_stale_temp_files(out, targets)) == sorted(temps)
+    assert sorted(listing(out)) == sorted(done)
+
+
+def test_a_worker_killed_stops_the_run_with_one_line(tmp_path) -> None:
+    out = tmp_path / "out"
+    proc = start(out)
+    workers = running_workers(proc, out)
+    workers[0].send_signal(signal.SIGKILL)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 2 and err.count("\n") == 1, err
+    assert "worker process died" in err
+    assert_all_gone(workers, timeout=0.5)
+    assert_clean_and_quiet(out)
+
+
+def test_stale_temp_files_of_live_writers_are_kept(tmp_path) -> None:
+    target = tmp_path / "a.parquet"
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)  # fmt: skip
+    mine = tmp_path / (temp_name_prefix(target) + "x1.tmp")
+    gone = tmp_path / (temp_name_prefix(target, int(dead.stdout)) + "x2.tmp")
+    other = tmp_path / (temp_name_prefix(tmp_path / "b.parquet", int(dead.stdout)) + "x3.tmp")
+    for p in (mine, gone, other):
+        p.write_bytes(b"partial")
+    assert remove_stale_temp_files(tmp_path, ["a.parquet"]) == [gone]
+    assert mine.exists() and other.exists()  # a live writer's, and not one of ours
+    # with explicit pids (writers the caller has stopped) only theirs go
+    assert remove_stale_temp_files(tmp_path, ["a.parquet"], pids=[os.getpid()]) == [mine]
