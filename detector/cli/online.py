@@ -34,12 +34,18 @@ from typing import Any
 import click
 import numpy as np
 
-from detector.cli.common import echo, ensure_writable_dir, progress, quiet_option
+from detector.cli.common import echo, ensure_writable_dir, output_folder, progress, quiet_option
 
 CHECKPOINT = "checkpoint.npz"
 JOURNAL = "answers.sqlite"
 SCORES = "scores.parquet"
 SUMMARY = "summary.json"
+
+
+#: Longest late-operator delay accepted (one day; more is a typo, not an operator).
+MAX_DELAY_S = 86_400.0
+#: The lock file that marks a folder in use by a live run (see detector.journal.FolderLock).
+LOCK = ".faultbed-online.lock"
 
 
 @click.command(name="online")
@@ -53,7 +59,7 @@ SUMMARY = "summary.json"
 @click.option(
     "--out",
     required=True,
-    type=click.Path(file_okay=False, path_type=Path),
+    type=click.Path(file_okay=False),
     help="Output directory (scores, summary, checkpoint, answer journal).",
 )
 @click.option(
@@ -63,7 +69,36 @@ SUMMARY = "summary.json"
     show_default=True,
     help="When to ask the operator.",
 )
-@click.option("--tau", type=float, default=0.01, show_default=True, help="Uncertainty threshold.")
+@click.option(
+    "--calibration",
+    "calibration",
+    multiple=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    metavar="REC",
+    help="Held-out nominal recording(s) that calibrate tau (repeat the option for more): "
+    "tau = --tau-scale x the --tau-quantile-quantile of the Student's uncertainty on them.",
+)
+@click.option(
+    "--tau-scale",
+    type=float,
+    default=1.0,
+    show_default=True,
+    help="Calibrated tau: multiple of the calibration quantile (> 0).",
+)
+@click.option(
+    "--tau-quantile",
+    type=float,
+    default=1.0,
+    show_default=True,
+    help="Calibrated tau: quantile of the calibration uncertainty, in [0, 1] (1 = maximum).",
+)
+@click.option(
+    "--tau",
+    type=float,
+    default=None,
+    help="Explicit uncertainty threshold instead of --calibration (the uncertainty's scale "
+    "depends on the Student: a tau for one Student means nothing for another).",
+)
 @click.option(
     "--p", "p", type=float, default=0.01, show_default=True, help="Random feedback probability."
 )
@@ -78,7 +113,11 @@ SUMMARY = "summary.json"
     "--flip-prob", type=float, default=0.1, show_default=True, help="Noisy operator flip rate."
 )
 @click.option(
-    "--delay", type=float, default=2.0, show_default=True, help="Late operator delay (s)."
+    "--delay",
+    type=float,
+    default=2.0,
+    show_default=True,
+    help=f"Late operator delay (s, at most {MAX_DELAY_S:,.0f}).",
 )
 @click.option(
     "--budget", type=click.IntRange(min=0), default=None, help="Most answers (default: no limit)."
@@ -110,9 +149,12 @@ SUMMARY = "summary.json"
 )
 def command(
     student_file: Path,
-    out: Path,
+    out: str,
     strategy: str,
-    tau: float,
+    calibration: tuple[Path, ...],
+    tau_scale: float,
+    tau_quantile: float,
+    tau: float | None,
     p: float,
     operator: str,
     flip_prob: float,
@@ -127,11 +169,16 @@ def command(
 ) -> None:
     """Replay RECORDINGS (one stream) through the Student, asking a simulated operator.
 
-    Writes scores.parquet and summary.json into --out; prints the final VUS-PR.
+    With --strategy uncertainty, tau comes from --calibration (nominal recordings the
+    Student was not trained on) or from an explicit --tau. Writes scores.parquet and
+    summary.json into --out; prints the final VUS-PR.
     """
+    folder = output_folder(out)
     options = {
         "strategy": strategy,
         "tau": tau,
+        "tau_scale": tau_scale,
+        "tau_quantile": tau_quantile,
         "p": p,
         "operator": operator,
         "flip_prob": flip_prob,
@@ -141,11 +188,53 @@ def command(
         "seed": seed,
         "fast": fast,
     }
-    summary = run_online(student_file, list(recordings), out, options, resume=resume, quiet=quiet)
+    summary = run_online(
+        student_file,
+        list(recordings),
+        folder,
+        options,
+        resume=resume,
+        quiet=quiet,
+        calibration=list(calibration),
+    )
     click.echo(
         f"VUS-PR {summary['vus_pr']:.4f} (constant score {summary['vus_pr_constant']:.4f}), "
-        f"{summary['interventions']} interventions, {summary['n_steps']} steps -> {out}"
+        f"{summary['interventions']} interventions, {summary['n_steps']} steps -> {folder}"
     )
+
+
+def check_options(options: dict[str, Any], calibration: list[Path]) -> None:
+    """Refuse bad option values before anything is read or created.
+
+    Raises
+    ------
+    ValueError
+        Naming the option and the accepted range.
+    """
+
+    def number(flag: str, key: str, lo: float, hi: float, *, open_lo: bool = False) -> None:
+        v = options[key]
+        ok = isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v)
+        ok = ok and v <= hi and (v > lo if open_lo else v >= lo)
+        if not ok:
+            rng = f"({lo:g}, {hi:g}]" if open_lo else f"[{lo:g}, {hi:g}]"
+            raise ValueError(f"{flag}: expected a number in {rng}, got {v!r}")
+
+    number("--p", "p", 0.0, 1.0)
+    number("--flip-prob", "flip_prob", 0.0, 1.0)
+    number("--delay", "delay_s", 0.0, MAX_DELAY_S)
+    number("--tau-quantile", "tau_quantile", 0.0, 1.0)
+    number("--tau-scale", "tau_scale", 0.0, 1e12, open_lo=True)
+    if options["tau"] is not None:
+        number("--tau", "tau", 0.0, 1e300)
+        if calibration:
+            raise ValueError("--tau and --calibration: give one of them, not both")
+    elif options["strategy"] == "uncertainty" and not calibration:
+        raise ValueError(
+            "--strategy uncertainty needs a threshold: --calibration REC (held-out nominal "
+            "recordings; tau = --tau-scale x the --tau-quantile-quantile of the Student's "
+            "uncertainty on them) or an explicit --tau"
+        )
 
 
 def _sha256_file(path: Path) -> str:
@@ -166,6 +255,8 @@ def _load_stream(paths: list[Path], channels: tuple[str, ...]) -> dict[str, Any]
     data, label, t, mission, first, rates = [], [], [], [], [], []
     for path in paths:
         rec = Recording.read(path)
+        if rec.n_samples == 0:
+            raise ValueError(f"{path}: recording has no rows")
         missing = [c for c in channels if c not in rec.channels]
         if missing:
             raise ValueError(f"{path}: recording has no channel {missing[0]!r} the Student reads")
@@ -197,6 +288,33 @@ def head_digest(head: Any) -> str:
     return h.hexdigest()
 
 
+def calibrated_tau(
+    student: Any, paths: list[Path], scale: float, quantile: float
+) -> tuple[float, float]:
+    """``scale`` x the ``quantile``-quantile of the Student's uncertainty on ``paths``.
+
+    The rule of ``faultbed run`` (see :mod:`detector.runconfig`): the uncertainty has no
+    unit shared across Students, so tau is set from the Student's own uncertainty on
+    held-out nominal recordings. Returns ``(tau, quantile value)``.
+
+    Raises
+    ------
+    ValueError
+        When the recordings lack a Student channel or hold no full window.
+    """
+    from detector.experiment import training_uncertainty
+
+    stream = _load_stream(paths, tuple(student.channels))
+    u = training_uncertainty(student, [stream["data"]])
+    if u.size == 0:
+        raise ValueError(
+            f"--calibration: the recordings hold no full window of {student.config.window} "
+            "finite samples"
+        )
+    ref = float(np.quantile(u, quantile))
+    return scale * ref, ref
+
+
 def run_online(
     student_file: Path,
     recordings: list[Path],
@@ -205,15 +323,54 @@ def run_online(
     *,
     resume: bool = False,
     quiet: bool = True,
+    calibration: list[Path] | None = None,
 ) -> dict[str, Any]:
-    """The body of ``faultbed online`` (see the module docstring); returns the summary."""
-    from detector.journal import AnswerJournal, atomic_write, load_checkpoint, save_checkpoint
+    """The body of ``faultbed online`` (see the module docstring); returns the summary.
+
+    Everything is checked (options, Student, recordings, calibration, operator) before
+    anything is created; the folder is then locked for the life of the run
+    (:class:`detector.journal.FolderLock`). A run that fails before its first step
+    removes what it created. BLAS is pinned to one thread, so that a resume under
+    another ``OPENBLAS_NUM_THREADS`` continues bit for bit.
+    """
+    from threadpoolctl import threadpool_limits
+
+    calibration = [Path(c) for c in calibration or []]
+    options = dict(options)
+    options.setdefault("tau_scale", 1.0)
+    options.setdefault("tau_quantile", 1.0)
+    check_options(options, calibration)
+    # One BLAS thread: results do not depend on the machine's or the shell's thread
+    # count, and small per-step BLAS calls are fastest so anyway (see pipeline.replay).
+    with threadpool_limits(BLAS_THREADS, user_api="blas"):
+        return _run_online(student_file, recordings, Path(out), options, resume, quiet, calibration)
+
+
+#: BLAS threads the online loop runs with (part of the run's fingerprint).
+BLAS_THREADS = 1
+
+
+def _run_online(
+    student_file: Path,
+    recordings: list[Path],
+    out: Path,
+    options: dict[str, Any],
+    resume: bool,
+    quiet: bool,
+    calibration: list[Path],
+) -> dict[str, Any]:
+    from detector.journal import (
+        AnswerJournal,
+        FolderLock,
+        atomic_write,
+        load_checkpoint,
+        save_checkpoint,
+    )
     from detector.online import OnlineDetector
     from detector.operators import make_operator
     from detector.vus import find_window, vus_pr
     from models.student import Student
 
-    out = ensure_writable_dir(Path(out))
     if not Path(student_file).is_file():
         raise OSError(f"{student_file}: no such Student file")
     student = Student.load(student_file)
@@ -221,23 +378,20 @@ def run_online(
     data, label = stream["data"], stream["label"]
     n = data.shape[0]
     every = int(options["checkpoint_every"])
-
-    fingerprint = hashlib.sha256(
-        json.dumps(
-            {
-                "student": _sha256_file(Path(student_file)),
-                "recordings": [_sha256_file(Path(r)) for r in recordings],
-                "options": options,
-            },
-            sort_keys=True,
-        ).encode()
-    ).hexdigest()
-
-    ckpt_path, journal_path = out / CHECKPOINT, out / JOURNAL
-    if not resume and (ckpt_path.exists() or journal_path.exists()):
-        raise ValueError(f"{out}: already holds an online run; use --resume or another --out")
-    for stale in out.glob(f".{CHECKPOINT}.*.tmp"):  # a checkpoint write cut by a kill
-        stale.unlink(missing_ok=True)
+    tau_rule = None
+    if options["tau"] is None and calibration:
+        tau, ref = calibrated_tau(
+            student, calibration, options["tau_scale"], options["tau_quantile"]
+        )
+        tau_rule = {
+            "calibration": [str(c) for c in calibration],
+            "quantile_value": ref,
+            "tau_scale": options["tau_scale"],
+            "tau_quantile": options["tau_quantile"],
+        }
+    else:
+        tau = options["tau"] if options["tau"] is not None else float("nan")
+    tau_used = float(tau)
 
     seeds = np.random.SeedSequence(int(options["seed"])).spawn(2)
     op = None
@@ -250,7 +404,8 @@ def run_online(
             sample_rate_hz=stream["rate"],
             seed=seeds[1],
         )
-    journal = AnswerJournal(journal_path, fingerprint=fingerprint)
+    answer = np.full(n, np.nan)
+    journal: Any = None
 
     def journaled(a):
         known = journal.lookup(a.query_step)
@@ -269,115 +424,175 @@ def run_online(
         student,
         options["strategy"],
         op,
-        tau=options["tau"],
+        tau=tau_used if np.isfinite(tau_used) else 0.0,  # unused by random / none
         p=options["p"],
         seed=seeds[0],
         on_answer=journaled,
     )
-    score = np.full(n, np.nan)
-    unc = np.full(n, np.nan)
-    asked = np.zeros(n, dtype=bool)
-    answer = np.full(n, np.nan)
-    start = 0
-    if resume and ckpt_path.exists():
-        arrays, meta = load_checkpoint(ckpt_path)
-        if meta.get("fingerprint") != fingerprint:
-            raise ValueError(
-                f"{ckpt_path}: checkpoint of another run (different student, recordings or options)"
-            )
-        rows = {k[5:]: arrays.pop(k) for k in list(arrays) if k.startswith("rows.")}
-        det.set_state(arrays, meta["detector"])
-        start = int(meta["step"])
-        score[:start], unc[:start] = rows["score"], rows["uncertainty"]
-        asked[:start], answer[:start] = rows["asked"], rows["answer"]
-        echo(f"resuming at step {start:,} of {n:,}", quiet=quiet)
-    elif resume:
-        echo(f"{ckpt_path}: no checkpoint yet, starting over (the journal is kept)", quiet=quiet)
 
-    def checkpoint(step: int) -> None:
-        arrays, meta = det.get_state()
-        arrays.update(
+    fingerprint = hashlib.sha256(
+        json.dumps(
             {
-                "rows.score": score[:step],
-                "rows.uncertainty": unc[:step],
-                "rows.asked": asked[:step],
-                "rows.answer": answer[:step],
+                "student": _sha256_file(Path(student_file)),
+                "recordings": [_sha256_file(Path(r)) for r in recordings],
+                "calibration": [_sha256_file(c) for c in calibration],
+                "options": options,
+                "tau": tau_used if np.isfinite(tau_used) else None,
+                "blas_threads": BLAS_THREADS,
+            },
+            sort_keys=True,
+        ).encode()
+    ).hexdigest()
+
+    # Everything is checked: only now is anything created.
+    created = not out.exists()
+    out = ensure_writable_dir(out)
+    ckpt_path, journal_path = out / CHECKPOINT, out / JOURNAL
+    made: list[Path] = []
+    lock = FolderLock(out / LOCK)
+    try:
+        if not (out / LOCK).exists():
+            made.append(out / LOCK)
+        lock.acquire()
+        if not resume and (ckpt_path.exists() or journal_path.exists()):
+            raise ValueError(f"{out}: already holds an online run; use --resume or another --out")
+        # The lock is ours: no live process writes here, every temp file is stale.
+        for name in (CHECKPOINT, SCORES, SUMMARY):
+            for stale in out.glob(f".{name}.*.tmp"):  # a write cut by a kill
+                stale.unlink(missing_ok=True)
+        if not journal_path.exists():
+            made.append(journal_path)
+        journal = AnswerJournal(journal_path, fingerprint=fingerprint)
+    except BaseException:
+        if journal is not None:
+            journal.close()
+        _remove_created(out, made, created)
+        lock.release()
+        raise
+    try:
+        score = np.full(n, np.nan)
+        unc = np.full(n, np.nan)
+        asked = np.zeros(n, dtype=bool)
+        start = 0
+        if resume and ckpt_path.exists():
+            arrays, meta = load_checkpoint(ckpt_path)
+            if meta.get("fingerprint") != fingerprint:
+                raise ValueError(
+                    f"{ckpt_path}: checkpoint of another run "
+                    "(different student, recordings or options)"
+                )
+            rows = {k[5:]: arrays.pop(k) for k in list(arrays) if k.startswith("rows.")}
+            det.set_state(arrays, meta["detector"])
+            start = int(meta["step"])
+            score[:start], unc[:start] = rows["score"], rows["uncertainty"]
+            asked[:start], answer[:start] = rows["asked"], rows["answer"]
+            echo(f"resuming at step {start:,} of {n:,}", quiet=quiet)
+        elif resume:
+            echo(
+                f"{ckpt_path}: no checkpoint yet, starting over (the journal is kept)", quiet=quiet
+            )
+
+        def checkpoint(step: int) -> None:
+            arrays, meta = det.get_state()
+            arrays.update(
+                {
+                    "rows.score": score[:step],
+                    "rows.uncertainty": unc[:step],
+                    "rows.asked": asked[:step],
+                    "rows.answer": answer[:step],
+                }
+            )
+            save_checkpoint(
+                ckpt_path,
+                arrays,
+                {"step": step, "n_steps": n, "fingerprint": fingerprint, "detector": meta},
+            )
+
+        try:
+            if options.get("fast"):
+                # One batch replay per checkpoint interval: both an uninterrupted and a
+                # resumed run cut the stream at the same steps, so they stay identical.
+                bounds = [*range((start // every + 1) * every, n, every), n] if start < n else []
+                k = start
+                for k1 in progress(bounds, desc="online (batch)", quiet=quiet):
+                    res = det.replay_samples(data[k:k1], label[k:k1])
+                    score[k:k1], unc[k:k1], asked[k:k1] = res.score, res.uncertainty, res.asked
+                    checkpoint(k1)
+                    k = k1
+            else:
+                for k in progress(range(start, n), total=n - start, desc="online", quiet=quiet):
+                    res = det.step(data[k], label[k])
+                    score[k], unc[k], asked[k] = res.score, res.uncertainty, res.ask
+                    if (k + 1) % every == 0 or k + 1 == n:
+                        checkpoint(k + 1)
+        finally:
+            journal.close()
+
+        window = find_window(stream["first_channel"])
+        scored = np.isfinite(score)
+        # VUS-PR over the scored steps (the warm-up has no score), as the paper's replay.
+        lab_s, sc_s = label[scored], score[scored]
+        final = vus_pr(lab_s, sc_s, window, undefined="nan") if scored.any() else float("nan")
+        const = (
+            vus_pr(lab_s, np.zeros(lab_s.size), window, undefined="nan")
+            if scored.any()
+            else float("nan")
+        )
+        summary = {
+            "vus_pr": final,
+            "vus_pr_constant": const,
+            "vus_window": window,
+            "interventions": int(asked.sum()),
+            "answers": int(np.isfinite(answer).sum()),
+            "unanswered": int(asked.sum() - np.isfinite(answer).sum()),
+            "n_steps": n,
+            "n_scored": int(scored.sum()),
+            "anomaly_ratio": float(label.mean()) if n else float("nan"),
+            "missions": list(dict.fromkeys(stream["mission"].tolist())),
+            "recordings": [str(r) for r in recordings],
+            "student": str(student_file),
+            "options": options,
+            "tau": tau_used if np.isfinite(tau_used) else None,
+            "tau_rule": tau_rule,
+            "blas_threads": BLAS_THREADS,
+            "stats": det.stats,
+            "head_sha256": head_digest(det.head),
+            "head_updates": int(getattr(det.head, "n_updates", 0)),
+        }
+
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        table = pa.table(
+            {
+                "step": pa.array(np.arange(n, dtype=np.int64)),
+                "t": pa.array(stream["t"]),
+                "mission": pa.array(stream["mission"].tolist(), type=pa.string()),
+                "score": pa.array(score),
+                "uncertainty": pa.array(unc),
+                "asked": pa.array(asked),
+                "answer": pa.array(answer),
+                "label": pa.array(label),
             }
         )
-        save_checkpoint(
-            ckpt_path,
-            arrays,
-            {"step": step, "n_steps": n, "fingerprint": fingerprint, "detector": meta},
-        )
-
-    try:
-        if options.get("fast"):
-            # One batch replay per checkpoint interval: both an uninterrupted and a
-            # resumed run cut the stream at the same steps, so they stay identical.
-            bounds = [*range((start // every + 1) * every, n, every), n] if start < n else []
-            k = start
-            for k1 in progress(bounds, desc="online (batch)", quiet=quiet):
-                res = det.replay_samples(data[k:k1], label[k:k1])
-                score[k:k1], unc[k:k1], asked[k:k1] = res.score, res.uncertainty, res.asked
-                checkpoint(k1)
-                k = k1
-        else:
-            for k in progress(range(start, n), total=n - start, desc="online", quiet=quiet):
-                res = det.step(data[k], label[k])
-                score[k], unc[k], asked[k] = res.score, res.uncertainty, res.ask
-                if (k + 1) % every == 0 or k + 1 == n:
-                    checkpoint(k + 1)
+        atomic_write(out / SCORES, lambda f: pq.write_table(table, f), what="the scores")
+        text = json.dumps(_no_nan(summary), indent=2, allow_nan=False) + "\n"
+        atomic_write(out / SUMMARY, lambda f: f.write(text.encode()), what="the summary")
+        return summary
     finally:
-        journal.close()
+        lock.release()  # also released by the OS on any exit, kill -9 included
 
-    window = find_window(stream["first_channel"])
-    scored = np.isfinite(score)
-    # VUS-PR over the scored steps (the warm-up has no score), as the paper's replay.
-    lab_s, sc_s = label[scored], score[scored]
-    final = vus_pr(lab_s, sc_s, window, undefined="nan") if scored.any() else float("nan")
-    const = (
-        vus_pr(lab_s, np.zeros(lab_s.size), window, undefined="nan")
-        if scored.any()
-        else float("nan")
-    )
-    summary = {
-        "vus_pr": final,
-        "vus_pr_constant": const,
-        "vus_window": window,
-        "interventions": int(asked.sum()),
-        "answers": int(np.isfinite(answer).sum()),
-        "unanswered": int(asked.sum() - np.isfinite(answer).sum()),
-        "n_steps": n,
-        "n_scored": int(scored.sum()),
-        "anomaly_ratio": float(label.mean()) if n else float("nan"),
-        "missions": list(dict.fromkeys(stream["mission"].tolist())),
-        "recordings": [str(r) for r in recordings],
-        "student": str(student_file),
-        "options": options,
-        "stats": det.stats,
-        "head_sha256": head_digest(det.head),
-        "head_updates": int(getattr(det.head, "n_updates", 0)),
-    }
 
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    table = pa.table(
-        {
-            "step": pa.array(np.arange(n, dtype=np.int64)),
-            "t": pa.array(stream["t"]),
-            "mission": pa.array(stream["mission"].tolist(), type=pa.string()),
-            "score": pa.array(score),
-            "uncertainty": pa.array(unc),
-            "asked": pa.array(asked),
-            "answer": pa.array(answer),
-            "label": pa.array(label),
-        }
-    )
-    atomic_write(out / SCORES, lambda f: pq.write_table(table, f), what="the scores")
-    text = json.dumps(_no_nan(summary), indent=2, allow_nan=False) + "\n"
-    atomic_write(out / SUMMARY, lambda f: f.write(text.encode()), what="the summary")
-    return summary
+def _remove_created(out: Path, made: list[Path], created: bool) -> None:
+    """Undo a start that failed before its first step: its files, and the folder if new."""
+    for path in made:
+        for p in (path, Path(f"{path}-wal"), Path(f"{path}-shm")):
+            p.unlink(missing_ok=True)
+    if created:
+        try:
+            out.rmdir()
+        except OSError:
+            pass  # someone put something else there
 
 
 def _no_nan(obj: Any) -> Any:
