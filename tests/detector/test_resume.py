@@ -7,6 +7,7 @@ import os
 import shutil
 import signal
 import sqlite3
+import stat
 import subprocess
 import sys
 import time
@@ -273,3 +274,191 @@ def test_fast_mode_matches_the_loop_and_resumes_exactly(setup, tmp_path, capsys,
     assert run_cli(small_args(cut, student, recs, "--fast", "--resume"), capsys)[0] == 0
     assert same_table(pq.read_table(cut / "scores.parquet"), b)
     assert json.loads((cut / "summary.json").read_text()) == sb
+
+
+def test_a_second_process_is_refused_and_resume_is_exact_under_other_blas_threads(
+    setup, tmp_path
+) -> None:
+    """Started with one BLAS thread, refused a twin process, killed, resumed with two."""
+    _, student, recs = setup
+    rng = np.random.default_rng(int.from_bytes(os.urandom(4), "little"))
+    ref, cut = tmp_path / "ref", tmp_path / "cut"
+    env1 = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    env2 = {**os.environ, "OPENBLAS_NUM_THREADS": "2", "OMP_NUM_THREADS": "2"}
+    subprocess.run(cli(ref, student, recs), check=True, capture_output=True, env=env1)
+
+    first = subprocess.Popen(
+        cli(cut, student, recs), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env1
+    )
+    try:
+        wait_for(lambda: checkpoint_step(cut / "checkpoint.npz") >= 1500, first)
+        time.sleep(rng.uniform(0.0, 0.05))
+        first.send_signal(signal.SIGSTOP)  # alive, lock held, for as long as the test needs
+        # a temp file the live run could own: the refused process must not touch it
+        theirs = cut / ".checkpoint.npz.live0001.tmp"
+        theirs.write_bytes(b"being written")
+        second = subprocess.run(
+            cli(cut, student, recs, "--resume"), capture_output=True, text=True, env=env2
+        )
+        assert first.poll() is None, "the first run ended before the second one started"
+        assert second.returncode == 2 and second.stderr.count("\n") == 1, second.stderr
+        assert f"in use by another faultbed process (pid {first.pid})" in second.stderr
+        assert theirs.read_bytes() == b"being written"
+        first.send_signal(signal.SIGKILL)
+    finally:
+        first.wait()
+    assert not (cut / "summary.json").exists()
+    # kill -9 released the lock; the resume cleans the stale temp file and continues
+    done = subprocess.run(
+        cli(cut, student, recs, "--resume"), capture_output=True, text=True, env=env2
+    )
+    assert done.returncode == 0, done.stderr
+    assert not list(cut.glob(".*.tmp"))
+    assert same_table(pq.read_table(ref / "scores.parquet"), pq.read_table(cut / "scores.parquet"))
+    sa = json.loads((ref / "summary.json").read_text())
+    sb = json.loads((cut / "summary.json").read_text())
+    assert sa == sb and sa["blas_threads"] == 1
+
+
+def test_the_loop_runs_on_one_blas_thread_whatever_the_caller_set(setup, tmp_path, capsys):
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from detector.online import OnlineDetector
+
+    _, student, _ = setup
+    recs = write_recordings(tmp_path, (600,))
+    seen: list[int] = []
+    real = OnlineDetector.step
+
+    def spy(self, sample, label=None):
+        if not seen:
+            seen.extend(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
+        return real(self, sample, label)
+
+    OnlineDetector.step = spy
+    try:
+        with threadpool_limits(2, user_api="blas"):
+            before = [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+            assert run_cli(small_args(tmp_path / "run", student, recs), capsys)[0] == 0
+    finally:
+        OnlineDetector.step = real
+    assert before and max(before) == 2  # the caller's setting was in force
+    assert seen and set(seen) == {1}  # and the loop ran on one thread
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--tau", "nan"], "--tau: expected a number in [0, 1e+300], got nan"),
+        (["--tau", "-1"], "--tau: expected a number in [0,"),
+        (["--delay", "1e300"], "--delay: expected a number in [0, 86400], got 1e+300"),
+        (["--delay", "inf"], "--delay: expected a number in [0, 86400]"),
+        (["--p", "2"], "--p: expected a number in [0, 1]"),
+        (["--flip-prob", "nan"], "--flip-prob: expected a number in [0, 1]"),
+        (["--tau-quantile", "1.5"], "--tau-quantile: expected a number in [0, 1]"),
+        (["--out", ""], "--out: expected a folder, got an empty name"),
+        (["ZERO"], "zero.parquet: recording has no rows"),
+        (["--calibration", "ZERO"], "--tau and --calibration: give one of them"),
+    ],
+)
+def test_a_rejected_call_creates_nothing(setup, tmp_path, capsys, extra, message) -> None:
+    _, student, recs = setup
+    empty = np.zeros((0, 4))
+    zero = Recording(time_base(0), empty, ["extra", *CHANNELS], np.zeros(0, np.int8), [], {})
+    zero = zero.write(tmp_path / "zero.parquet")
+    extra = [str(zero) if e == "ZERO" else e for e in extra]
+    out = tmp_path / "fresh"
+    args = small_args(out, student, recs[:1], *extra)
+    if "--out" in extra:  # the test's own --out comes last and wins
+        args = [a for a in args if a != str(out)]
+        args.remove("--out")
+    code, _, err = run_cli(args, capsys)
+    assert code == 2 and err.count("\n") == 1, err
+    assert message in err
+    assert not out.exists()
+    # an existing folder gets nothing new either
+    out.mkdir()
+    assert run_cli(small_args(out, student, recs[:1], *extra), capsys)[0] == 2
+    assert list(out.iterdir()) == []
+
+
+def test_the_corrected_command_runs_where_a_rejected_one_failed(setup, tmp_path, capsys):
+    _, student, _ = setup
+    recs = write_recordings(tmp_path, (700,))
+    out = tmp_path / "run"
+    assert run_cli(small_args(out, student, recs, "--tau", "nan"), capsys)[0] == 2
+    assert run_cli(small_args(out, student, recs, "--tau", "0.05"), capsys)[0] == 0
+    assert (out / "summary.json").is_file()
+
+
+def test_uncertainty_needs_a_threshold_and_calibration_gives_runs_rule(setup, tmp_path, capsys):
+    from detector.experiment import training_uncertainty
+    from models.student import Student
+
+    _, student, _ = setup
+    recs = write_recordings(tmp_path, (900,))
+    (tmp_path / "c").mkdir()
+    calib = write_recordings(tmp_path / "c", (500,))
+    base = [
+        "--student", str(student), "--checkpoint-every", "400", "--operator", "oracle",
+        "--quiet",
+    ]  # fmt: skip
+    code, _, err = run_cli([*base, "--out", str(tmp_path / "none"), *map(str, recs)], capsys)
+    assert code == 2 and "--strategy uncertainty needs a threshold: --calibration REC" in err
+    assert not (tmp_path / "none").exists()
+    # random feedback needs no tau
+    code, _, _ = run_cli(
+        [*base, "--strategy", "random", "--out", str(tmp_path / "rnd"), *map(str, recs)], capsys
+    )
+    assert code == 0
+
+    cal = [
+        "--calibration", str(calib[0]), "--tau-scale", "0.5", "--tau-quantile", "0.9",
+    ]  # fmt: skip
+    code, _, err = run_cli([*base, *cal, "--out", str(tmp_path / "cal"), *map(str, recs)], capsys)
+    assert code == 0, err
+    summary = json.loads((tmp_path / "cal" / "summary.json").read_text())
+    s = Student.load(student)
+    data = Recording.read(calib[0]).data[:, 1:]  # the Student's channels a, b, c
+    expected = 0.5 * float(np.quantile(training_uncertainty(s, [data]), 0.9))
+    assert summary["tau"] == pytest.approx(expected, rel=1e-12)
+    assert summary["tau_rule"]["tau_scale"] == 0.5 and summary["interventions"] > 0
+    # the same tau given explicitly asks the same questions
+    code, _, _ = run_cli(
+        [*base, "--tau", repr(summary["tau"]), "--out", str(tmp_path / "tau"), *map(str, recs)],
+        capsys,
+    )
+    assert code == 0
+    a = pq.read_table(tmp_path / "cal" / "scores.parquet")["asked"].to_numpy()
+    b = pq.read_table(tmp_path / "tau" / "scores.parquet")["asked"].to_numpy()
+    assert np.array_equal(a, b)
+
+
+def test_a_locked_folder_is_refused_and_its_temp_files_kept(setup, tmp_path, capsys):
+    from detector.cli.online import LOCK
+    from detector.journal import FolderLock
+
+    _, student, _ = setup
+    recs = write_recordings(tmp_path, (700,))
+    out = tmp_path / "run"
+    out.mkdir()
+    theirs = out / ".scores.parquet.abc123.tmp"
+    theirs.write_bytes(b"live")
+    with FolderLock(out / LOCK):  # another holder of the folder
+        code, _, err = run_cli(small_args(out, student, recs, "--resume"), capsys)
+        assert code == 2 and f"in use by another faultbed process (pid {os.getpid()})" in err
+        assert theirs.exists() and not (out / "answers.sqlite").exists()
+    code, _, _ = run_cli(small_args(out, student, recs, "--resume"), capsys)
+    assert code == 0 and not theirs.exists()  # stale now that nobody holds the lock
+
+
+def test_outputs_follow_the_umask(setup, tmp_path, capsys):
+    _, student, _ = setup
+    recs = write_recordings(tmp_path, (500,))
+    old = os.umask(0o027)
+    try:
+        assert run_cli(small_args(tmp_path / "run", student, recs), capsys)[0] == 0
+    finally:
+        os.umask(old)
+    for name in ("scores.parquet", "summary.json", "checkpoint.npz"):
+        assert stat.S_IMODE((tmp_path / "run" / name).stat().st_mode) == 0o640, name
