@@ -15,6 +15,7 @@ only once the new one is complete.
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
 import time
@@ -24,6 +25,7 @@ import click
 import numpy as np
 
 from detector.cli.common import echo, ensure_writable_dir, progress, quiet_option
+from detector.cli.signals import file_mode
 
 SCORES_SUFFIX = ".scores.parquet"
 
@@ -91,7 +93,10 @@ def write_scores(path: Path, t: np.ndarray, score: np.ndarray, meta: dict) -> Pa
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     except OSError as exc:
         raise OSError(f"{path}: cannot write there ({exc.strerror or exc})") from None
-    os.close(fd)
+    try:
+        os.fchmod(fd, file_mode())  # mkstemp makes 0600; score files are shared
+    finally:
+        os.close(fd)
     try:
         pq.write_table(table, tmp)
         os.replace(tmp, path)
@@ -152,8 +157,11 @@ def fit_command(
 
     if weights is not None and kind == "pca":
         raise ValueError("--weights applies to the tspulse and ensemble Teachers, not pca")
-    if time_budget is not None and time_budget <= 0:
-        raise ValueError(f"--time-budget must be positive, got {time_budget}")
+    if time_budget is not None and not (math.isfinite(time_budget) and time_budget > 0):
+        # NaN compared false with every deadline: training never stopped.
+        raise ValueError(
+            f"--time-budget: expected a finite number of seconds > 0, got {time_budget}"
+        )
     files = expand_recordings(recordings)
     series, channels = [], None
     for path in progress(files, desc="reading", quiet=quiet):

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import stat
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -79,6 +81,20 @@ def test_fit_then_score_beside_and_into_out(recs, tmp_path, capsys):
     assert len(list(recs.glob("*.scores.parquet"))) == 3
 
 
+def test_score_files_follow_the_umask(recs, tmp_path, capsys):
+    teacher = tmp_path / "teacher"
+    ok(["teacher", "fit", "--recordings", str(recs), "--out", str(teacher), "--teacher", "pca",
+        "-q"], capsys)  # fmt: skip
+    old = os.umask(0o022)
+    try:
+        ok(["teacher", "score", "--teacher", str(teacher), str(recs), "--out",
+            str(tmp_path / "s"), "-q"], capsys)  # fmt: skip
+    finally:
+        os.umask(old)
+    for p in (tmp_path / "s").iterdir():
+        assert stat.S_IMODE(p.stat().st_mode) == 0o644, p
+
+
 def test_tspulse_fit_with_a_short_budget(recs, tmp_path, capsys):
     teacher = tmp_path / "ts"
     out = ok(["teacher", "fit", "--recordings", str(recs), "--out", str(teacher),
@@ -120,6 +136,10 @@ def test_errors_are_one_line(recs, tmp_path, capsys):
                    "--weights", str(tmp_path / "nope")], "no such weights directory"))  # fmt: skip
     cases.append((["teacher", "fit", "--recordings", str(recs), "--out", str(tmp_path / "z"),
                    "--teacher", "pca", "--time-budget", "-1"], "--time-budget"))  # fmt: skip
+    for bad in ("nan", "inf", "0"):  # nan never ends the training loop
+        cases.append((["teacher", "fit", "--recordings", str(recs), "--out",
+                       str(tmp_path / "z"), "--time-budget", bad],
+                      "--time-budget: expected a finite number of seconds > 0"))  # fmt: skip
     for argv, needle in cases:
         code, _, err = run([*argv, "-q"], capsys)
         assert code == 2, (argv, err)
