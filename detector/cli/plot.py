@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import fnmatch
+import os
 from collections import OrderedDict
 from pathlib import Path
 
@@ -56,6 +57,32 @@ def fault_spans(label: np.ndarray, t: np.ndarray, dt: float) -> list[tuple[float
     return spans
 
 
+#: Figure formats ``plot`` writes, by the suffix of ``--out``.
+FORMATS = ("png", "pdf", "svg")
+
+
+def figure_format(out: Path) -> str:
+    """The figure format named by ``out``'s suffix.
+
+    Examples
+    --------
+    >>> figure_format(Path("fig.PDF"))
+    'pdf'
+
+    Raises
+    ------
+    ValueError
+        For a suffix other than .png, .pdf or .svg (naming the file).
+    """
+    fmt = Path(out).suffix.lower().removeprefix(".")
+    if fmt not in FORMATS:
+        raise ValueError(
+            f"{out}: unknown figure format {Path(out).suffix or '(no suffix)'!r}; "
+            f"use {', '.join('.' + f for f in FORMATS)}"
+        )
+    return fmt
+
+
 def plot_recording(path: Path, out: Path | None = None, channels: str | None = None) -> Path:
     """Draw the recording at ``path`` into a PNG; returns the PNG's path.
 
@@ -80,6 +107,7 @@ def plot_recording(path: Path, out: Path | None = None, channels: str | None = N
             chosen += [h for h in hits if h not in chosen]
         names = [n for n in rec.channels if n in chosen]
     out = Path(out) if out is not None else Path(path).with_suffix(".png")
+    fmt = figure_format(out)
     if not out.parent.is_dir():
         raise OSError(f"{out}: folder {out.parent} does not exist")
     groups = channel_groups(names)
@@ -105,13 +133,16 @@ def plot_recording(path: Path, out: Path | None = None, channels: str | None = N
         f"{Path(path).name}  (seed {seed}; faults: {faults}; shaded = fault active)", fontsize=9
     )
     fig.tight_layout(rect=(0, 0, 1, 0.985))
-    tmp = out.with_name(f".{out.name}.tmp.png")
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     try:
-        fig.savefig(tmp, dpi=90)
+        # The format comes from --out's suffix, not from the temporary name's.
+        fig.savefig(tmp, dpi=90, format=fmt)
         tmp.replace(out)
-    except OSError as exc:
+    except BaseException as exc:  # Ctrl-C and SIGTERM too: no temp file left
         tmp.unlink(missing_ok=True)
-        raise OSError(f"{out}: cannot write ({exc.strerror or exc})") from None
+        if isinstance(exc, OSError):
+            raise OSError(f"{out}: cannot write ({exc.strerror or exc})") from None
+        raise
     finally:
         plt.close(fig)
     return out
@@ -123,7 +154,7 @@ def plot_recording(path: Path, out: Path | None = None, channels: str | None = N
     "--out",
     type=click.Path(path_type=Path, dir_okay=False),
     default=None,
-    help="PNG to write (default: FILE with .png beside it).",
+    help="Figure to write, .png, .pdf or .svg by its suffix (default: FILE with .png).",
 )
 @click.option(
     "--channels",
