@@ -4,6 +4,12 @@ Files are named ``<scenario>[_<mission>]_seed<N>[_twin].parquet`` (the mission p
 only for multi-mission scenarios). With ``--count K`` the seeds are N..N+K-1; every
 mission of a multi-mission scenario is written for each seed. ``--twin`` also writes
 each faulty mission's fault-free twin (missions without faults are their own twin).
+
+Each file is written to a hidden temporary name (``.<file>.<pid>.<random>.tmp``) and
+renamed when complete. Ctrl-C, SIGTERM or a failed mission stop every worker at once,
+remove their temporary files and exit (130, 143, 2) only once the workers are gone;
+workers also die with a parent killed by ``kill -9`` (see :mod:`detector.cli.signals`).
+Complete recordings written before the signal stay.
 """
 
 from __future__ import annotations

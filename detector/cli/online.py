@@ -22,6 +22,21 @@ and final head, scores equal to rounding, several times faster with a large Stud
 a fast run resumes only as a fast run (the option is part of the run's identity).
 The final VUS-PR is computed over the scored steps (the L - 1 warm-up steps have no
 score).
+
+The threshold of ``--strategy uncertainty``: the uncertainty has no unit shared across
+Students, so ``--calibration REC...`` sets it by the rule of ``faultbed run``
+(``--tau-scale`` x the ``--tau-quantile``-quantile of the Student's uncertainty on those
+held-out nominal recordings); ``--tau`` gives an explicit value instead. One of the two
+is required.
+
+Safety around the run: every input is checked before ``--out`` is created (a refused
+call leaves nothing); an exclusive ``flock`` on ``--out/.faultbed-online.lock`` is held
+for the life of the run (the kernel drops it on any exit, ``kill -9`` included), so a
+second process on the same folder is refused with one line; with the lock held, the
+temporary files of writes cut by a kill are stale and removed. BLAS runs on one thread
+(recorded in the fingerprint), so a resume under another ``OPENBLAS_NUM_THREADS`` is
+still bit-exact. SIGTERM stops the run like Ctrl-C (exit 143 and 130): the last
+checkpoint and the journal stay, ready for ``--resume``.
 """
 
 from __future__ import annotations
