@@ -106,6 +106,17 @@ def machine_info() -> dict[str, Any]:
     }
 
 
+# Prepended to a child's code: it dies with the bench (kill -9 of `faultbed bench` must
+# not leave a benchmark running for minutes; SIGTERM already kills it via subprocess.run).
+_PROLOGUE = """
+import os as _o, signal as _sg, sys as _sy
+if _sy.platform.startswith("linux"):
+    import ctypes as _ct
+    _ct.CDLL(None).prctl(1, _sg.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
+if _o.getppid() != {parent}:
+    _o._exit(1)
+"""
+
 # Appended to a child's code: report its peak RSS and whether torch got imported.
 # VmHWM is this process's own high-water mark; getrusage's ru_maxrss survives execve on
 # Linux, so a child forked from a big parent would report the parent's peak.
@@ -135,7 +146,7 @@ def run_child(code: str, *, timeout_s: float = 300.0, env: dict | None = None) -
     if env:
         full_env.update(env)
     proc = subprocess.run(
-        [sys.executable, "-c", code + "\n" + _EPILOGUE],
+        [sys.executable, "-c", _PROLOGUE.format(parent=os.getpid()) + code + "\n" + _EPILOGUE],
         capture_output=True,
         text=True,
         timeout=timeout_s,

@@ -132,3 +132,14 @@ def test_stale_temp_files_of_live_writers_are_kept(tmp_path) -> None:
     assert mine.exists() and other.exists()  # a live writer's, and not one of ours
     # with explicit pids (writers the caller has stopped) only theirs go
     assert remove_stale_temp_files(tmp_path, ["a.parquet"], pids=[os.getpid()]) == [mine]
+
+
+def test_a_bench_child_dies_with_a_killed_bench(tmp_path) -> None:
+    code = "from detector.benchtools import run_child; run_child('import time; time.sleep(60)')"
+    proc = subprocess.Popen([sys.executable, "-c", code])
+    parent = psutil.Process(proc.pid)
+    wait_until(lambda: bool(parent.children()), proc)
+    children = parent.children()
+    proc.kill()
+    proc.wait()
+    assert_all_gone(children)
