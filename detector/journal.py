@@ -4,7 +4,8 @@ Two files in the run's output directory:
 
 - ``checkpoint.npz``: the whole detector state every N steps (head ``w``, ``P``,
   ``sigma2``, the stream's last L samples, step index, random generator states,
-  pending late answers, the per-step results so far). Written with ``np.savez`` to a
+  pending late answers; the per-step results so far are in the run's step log,
+  synced before each checkpoint). Written with ``np.savez`` to a
   temporary file in the same directory, ``fsync``'ed, moved over the old one with
   ``os.replace`` (atomic on POSIX), and the directory ``fsync``'ed: after a crash the
   file is either the previous checkpoint or the new one, never a torn mix. Loaded

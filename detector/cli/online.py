@@ -11,7 +11,9 @@ runs across mission changes, as in the paper's replay). Written into ``--out``:
   the options, and a SHA-256 of the final head;
 - ``checkpoint.npz`` (every ``--checkpoint-every`` steps and at the end) and
   ``answers.sqlite`` (every answer, written before it is applied): see
-  :mod:`detector.journal`. ``--resume`` continues from the checkpoint and takes the
+  :mod:`detector.journal`; ``steps.bin``, the per-step results so far (fixed-size
+  records, fsync'ed before each checkpoint, truncated to the checkpoint on resume:
+  :class:`detector.streamio.StepLog`). ``--resume`` continues from the checkpoint and takes the
   answers it meets again from the journal; the result is the same, bit for bit, as
   a run that was never interrupted (with the same ``--checkpoint-every``).
 
@@ -22,6 +24,11 @@ and final head, scores equal to rounding, several times faster with a large Stud
 a fast run resumes only as a fast run (the option is part of the run's identity).
 The final VUS-PR is computed over the scored steps (the L - 1 warm-up steps have no
 score).
+
+Memory does not grow with the stream: recordings are read in batches of only the
+columns the run needs, results go to ``steps.bin`` as they are made, and
+``scores.parquet`` is written from it block by block; only the final VUS-PR holds the
+stream's scores and labels at once (:mod:`detector.streamio`).
 
 The threshold of ``--strategy uncertainty``: the uncertainty has no unit shared across
 Students, so ``--calibration REC...`` sets it by the rule of ``faultbed run``
@@ -49,12 +56,14 @@ from typing import Any
 import click
 import numpy as np
 
-from detector.cli.common import echo, ensure_writable_dir, output_folder, progress, quiet_option
+from detector.cli.common import echo, ensure_writable_dir, output_folder, quiet_option
+from detector.streamio import BATCH_ROWS, RecordingStream, StepLog
 
 CHECKPOINT = "checkpoint.npz"
 JOURNAL = "answers.sqlite"
 SCORES = "scores.parquet"
 SUMMARY = "summary.json"
+STEPS = "steps.bin"
 
 
 #: Longest late-operator delay accepted (one day; more is a typo, not an operator).
@@ -263,37 +272,6 @@ def _sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
-def _load_stream(paths: list[Path], channels: tuple[str, ...]) -> dict[str, Any]:
-    """Read the recordings and stack the Student's channels into one stream."""
-    from scenarios.recording import Recording
-
-    data, label, t, mission, first, rates = [], [], [], [], [], []
-    for path in paths:
-        rec = Recording.read(path)
-        if rec.n_samples == 0:
-            raise ValueError(f"{path}: recording has no rows")
-        missing = [c for c in channels if c not in rec.channels]
-        if missing:
-            raise ValueError(f"{path}: recording has no channel {missing[0]!r} the Student reads")
-        cols = [rec.channels.index(c) for c in channels]
-        data.append(rec.data[:, cols])
-        first.append(rec.data[:, 0])
-        label.append(rec.label.astype(np.int8))
-        t.append(rec.t)
-        mission.append(np.full(rec.n_samples, path.stem, dtype=object))
-        rates.append(rec.sample_rate_hz)
-    if len(set(rates)) > 1:
-        raise ValueError(f"recordings have different sample rates: {sorted(set(rates))}")
-    return {
-        "data": np.concatenate(data),
-        "label": np.concatenate(label),
-        "t": np.concatenate(t),
-        "mission": np.concatenate(mission),
-        "first_channel": np.concatenate(first),
-        "rate": rates[0],
-    }
-
-
 def head_digest(head: Any) -> str:
     """SHA-256 over the head's arrays (to compare final states bit for bit)."""
     h = hashlib.sha256()
@@ -319,8 +297,9 @@ def calibrated_tau(
     """
     from detector.experiment import training_uncertainty
 
-    stream = _load_stream(paths, tuple(student.channels))
-    u = training_uncertainty(student, [stream["data"]])
+    stream = RecordingStream(paths, tuple(student.channels))
+    data = np.concatenate([b["data"] for b in stream.batches(0, BATCH_ROWS)])
+    u = training_uncertainty(student, [data])
     if u.size == 0:
         raise ValueError(
             f"--calibration: the recordings hold no full window of {student.config.window} "
@@ -389,9 +368,9 @@ def _run_online(
     if not Path(student_file).is_file():
         raise OSError(f"{student_file}: no such Student file")
     student = Student.load(student_file)
-    stream = _load_stream([Path(r) for r in recordings], tuple(student.channels))
-    data, label = stream["data"], stream["label"]
-    n = data.shape[0]
+    # Checks every recording in one bounded pass; the data is read again in batches.
+    stream = RecordingStream([Path(r) for r in recordings], tuple(student.channels))
+    n = stream.n
     every = int(options["checkpoint_every"])
     tau_rule = None
     if options["tau"] is None and calibration:
@@ -416,10 +395,9 @@ def _run_online(
             flip_prob=options["flip_prob"],
             delay_s=options["delay_s"],
             budget=options["budget"],
-            sample_rate_hz=stream["rate"],
+            sample_rate_hz=stream.rate,
             seed=seeds[1],
         )
-    answer = np.full(n, np.nan)
     journal: Any = None
 
     def journaled(a):
@@ -432,7 +410,6 @@ def _run_online(
                 f"{known.value} (arriving at {known.arrive_step}), the operator now gives "
                 f"{a.value} (at {a.arrive_step}): not the same run"
             )
-        answer[a.query_step] = a.value
         return a
 
     det = OnlineDetector(
@@ -454,6 +431,7 @@ def _run_online(
                 "options": options,
                 "tau": tau_used if np.isfinite(tau_used) else None,
                 "blas_threads": BLAS_THREADS,
+                "layout": LAYOUT,
             },
             sort_keys=True,
         ).encode()
@@ -462,32 +440,34 @@ def _run_online(
     # Everything is checked: only now is anything created.
     created = not out.exists()
     out = ensure_writable_dir(out)
-    ckpt_path, journal_path = out / CHECKPOINT, out / JOURNAL
+    ckpt_path, journal_path, steps_path = out / CHECKPOINT, out / JOURNAL, out / STEPS
     made: list[Path] = []
     lock = FolderLock(out / LOCK)
+    steps: StepLog | None = None
     try:
         if not (out / LOCK).exists():
             made.append(out / LOCK)
         lock.acquire()
-        if not resume and (ckpt_path.exists() or journal_path.exists()):
+        if not resume and any(p.exists() for p in (ckpt_path, journal_path, steps_path)):
             raise ValueError(f"{out}: already holds an online run; use --resume or another --out")
         # The lock is ours: no live process writes here, every temp file is stale.
         for name in (CHECKPOINT, SCORES, SUMMARY):
             for stale in out.glob(f".{name}.*.tmp"):  # a write cut by a kill
                 stale.unlink(missing_ok=True)
-        if not journal_path.exists():
-            made.append(journal_path)
+        for path in (journal_path, steps_path):
+            if not path.exists():
+                made.append(path)
         journal = AnswerJournal(journal_path, fingerprint=fingerprint)
+        steps = StepLog(steps_path)
     except BaseException:
         if journal is not None:
             journal.close()
+        if steps is not None:
+            steps.close()
         _remove_created(out, made, created)
         lock.release()
         raise
     try:
-        score = np.full(n, np.nan)
-        unc = np.full(n, np.nan)
-        asked = np.zeros(n, dtype=bool)
         start = 0
         if resume and ckpt_path.exists():
             arrays, meta = load_checkpoint(ckpt_path)
@@ -496,74 +476,82 @@ def _run_online(
                     f"{ckpt_path}: checkpoint of another run "
                     "(different student, recordings or options)"
                 )
-            rows = {k[5:]: arrays.pop(k) for k in list(arrays) if k.startswith("rows.")}
             det.set_state(arrays, meta["detector"])
             start = int(meta["step"])
-            score[:start], unc[:start] = rows["score"], rows["uncertainty"]
-            asked[:start], answer[:start] = rows["asked"], rows["answer"]
             echo(f"resuming at step {start:,} of {n:,}", quiet=quiet)
         elif resume:
             echo(
                 f"{ckpt_path}: no checkpoint yet, starting over (the journal is kept)", quiet=quiet
             )
+        steps.truncate(start)  # records past the checkpoint are replayed again
 
         def checkpoint(step: int) -> None:
+            steps.sync()  # the records the checkpoint counts are on disk first
             arrays, meta = det.get_state()
-            arrays.update(
-                {
-                    "rows.score": score[:step],
-                    "rows.uncertainty": unc[:step],
-                    "rows.asked": asked[:step],
-                    "rows.answer": answer[:step],
-                }
-            )
             save_checkpoint(
                 ckpt_path,
                 arrays,
                 {"step": step, "n_steps": n, "fingerprint": fingerprint, "detector": meta},
             )
 
+        # Checkpoints at multiples of --checkpoint-every and at the end, for an
+        # uninterrupted and a resumed run alike (fast mode batches between them).
+        bounds = [*range((start // every + 1) * every, n, every), n] if start < n else []
+        fast = bool(options.get("fast"))
+        blocks = stream.batches(start, every if fast else min(every, BATCH_ROWS))
+        bar = tqdm_bar(n - start, "online (batch)" if fast else "online", quiet)
         try:
-            if options.get("fast"):
-                # One batch replay per checkpoint interval: both an uninterrupted and a
-                # resumed run cut the stream at the same steps, so they stay identical.
-                bounds = [*range((start // every + 1) * every, n, every), n] if start < n else []
-                k = start
-                for k1 in progress(bounds, desc="online (batch)", quiet=quiet):
-                    res = det.replay_samples(data[k:k1], label[k:k1])
-                    score[k:k1], unc[k:k1], asked[k:k1] = res.score, res.uncertainty, res.asked
-                    checkpoint(k1)
-                    k = k1
-            else:
-                for k in progress(range(start, n), total=n - start, desc="online", quiet=quiet):
-                    res = det.step(data[k], label[k])
-                    score[k], unc[k], asked[k] = res.score, res.uncertainty, res.ask
-                    if (k + 1) % every == 0 or k + 1 == n:
-                        checkpoint(k + 1)
+            k = start
+            for k1 in bounds:
+                while k < k1:
+                    block = next(blocks)
+                    x, lab = block["data"], block["label"]
+                    m = lab.size
+                    if fast:
+                        res = det.replay_samples(x, lab)
+                        steps.append(res.score, res.uncertainty, res.asked, lab)
+                    else:
+                        sc, un = np.full(m, np.nan), np.full(m, np.nan)
+                        ask = np.zeros(m, dtype=bool)
+                        for i in range(m):
+                            r = det.step(x[i], lab[i])
+                            sc[i], un[i], ask[i] = r.score, r.uncertainty, r.ask
+                        steps.append(sc, un, ask, lab)
+                    k += m
+                    bar.update(m)
+                checkpoint(k1)
         finally:
-            journal.close()
+            bar.close()
+            blocks.close()
 
-        window = find_window(stream["first_channel"])
+        answers = {a.query_step: a.value for a in journal.all()}
+        label = steps.column("label")
+        score = steps.column("score")
         scored = np.isfinite(score)
+        window = find_window(stream.first_channel)
         # VUS-PR over the scored steps (the warm-up has no score), as the paper's replay.
         lab_s, sc_s = label[scored], score[scored]
+        del score
         final = vus_pr(lab_s, sc_s, window, undefined="nan") if scored.any() else float("nan")
         const = (
             vus_pr(lab_s, np.zeros(lab_s.size), window, undefined="nan")
             if scored.any()
             else float("nan")
         )
+        del lab_s, sc_s
+        n_asked = int(steps.column("asked").sum())
+        n_answers = len(answers)
         summary = {
             "vus_pr": final,
             "vus_pr_constant": const,
             "vus_window": window,
-            "interventions": int(asked.sum()),
-            "answers": int(np.isfinite(answer).sum()),
-            "unanswered": int(asked.sum() - np.isfinite(answer).sum()),
+            "interventions": n_asked,
+            "answers": n_answers,
+            "unanswered": n_asked - n_answers,
             "n_steps": n,
             "n_scored": int(scored.sum()),
             "anomaly_ratio": float(label.mean()) if n else float("nan"),
-            "missions": list(dict.fromkeys(stream["mission"].tolist())),
+            "missions": list(dict.fromkeys(stream.missions())),
             "recordings": [str(r) for r in recordings],
             "student": str(student_file),
             "options": options,
@@ -574,28 +562,78 @@ def _run_online(
             "head_sha256": head_digest(det.head),
             "head_updates": int(getattr(det.head, "n_updates", 0)),
         }
-
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-
-        table = pa.table(
-            {
-                "step": pa.array(np.arange(n, dtype=np.int64)),
-                "t": pa.array(stream["t"]),
-                "mission": pa.array(stream["mission"].tolist(), type=pa.string()),
-                "score": pa.array(score),
-                "uncertainty": pa.array(unc),
-                "asked": pa.array(asked),
-                "answer": pa.array(answer),
-                "label": pa.array(label),
-            }
+        del label, scored
+        atomic_write(
+            out / SCORES, lambda f: _write_scores(f, steps, stream, answers), what="the scores"
         )
-        atomic_write(out / SCORES, lambda f: pq.write_table(table, f), what="the scores")
         text = json.dumps(_no_nan(summary), indent=2, allow_nan=False) + "\n"
         atomic_write(out / SUMMARY, lambda f: f.write(text.encode()), what="the summary")
         return summary
     finally:
+        journal.close()
+        steps.close()
         lock.release()  # also released by the OS on any exit, kill -9 included
+
+
+def tqdm_bar(total: int, desc: str, quiet: bool) -> Any:
+    """A progress bar on stderr updated by hand (``update(n)``, ``close()``)."""
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=desc, disable=quiet, leave=False)
+
+
+def _write_scores(f: Any, steps: Any, stream: Any, answers: dict[int, float]) -> None:
+    """Write scores.parquet from the step log, one row group per block of steps."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    schema = pa.schema(
+        [
+            ("step", pa.int64()),
+            ("t", pa.float64()),
+            ("mission", pa.string()),
+            ("score", pa.float64()),
+            ("uncertainty", pa.float64()),
+            ("asked", pa.bool_()),
+            ("answer", pa.float64()),
+            ("label", pa.int8()),
+        ]
+    )
+    queries = np.array(sorted(answers), dtype=np.int64)
+    values = np.array([answers[q] for q in queries.tolist()], dtype=np.float64)
+    sink = pa.PythonFile(f, mode="w")
+    with pq.ParquetWriter(sink, schema) as writer:
+        k = 0
+        for mission, size in zip(stream.missions(), stream.sizes, strict=True):
+            for j in range(0, size, SCORE_ROWS):
+                m = min(SCORE_ROWS, size - j)
+                rec = steps.read(k, k + m)
+                step = np.arange(k, k + m, dtype=np.int64)
+                answer = np.full(m, np.nan)
+                lo, hi = np.searchsorted(queries, [k, k + m])
+                answer[queries[lo:hi] - k] = values[lo:hi]
+                t = np.arange(j, j + m, dtype=np.float64) / stream.rate
+                table = pa.table(
+                    {
+                        "step": pa.array(step),
+                        "t": pa.array(t),
+                        "mission": pa.array([mission] * m, type=pa.string()),
+                        "score": pa.array(rec["score"]),
+                        "uncertainty": pa.array(rec["uncertainty"]),
+                        "asked": pa.array(rec["asked"].astype(bool)),
+                        "answer": pa.array(answer),
+                        "label": pa.array(rec["label"]),
+                    },
+                    schema=schema,
+                )
+                writer.write_table(table)
+                k += m
+
+
+#: Rows per row group of scores.parquet (bounded memory when writing a long stream).
+SCORE_ROWS = 262_144
+#: Version of the run folder's layout (part of the fingerprint: an older run is refused).
+LAYOUT = 2
 
 
 def _remove_created(out: Path, made: list[Path], created: bool) -> None:

@@ -1,0 +1,87 @@
+"""Bounded reading of recordings and the step log of `faultbed online`."""
+
+from __future__ import annotations
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from detector.streamio import RecordingStream, StepLog
+from scenarios.recording import Recording, time_base
+
+
+def write(path, n, seed, names=("x", "a", "b", "c")):
+    rng = np.random.default_rng(seed)
+    data = rng.normal(size=(n, len(names)))
+    label = (np.arange(n) % 97 > 80).astype(np.int8)
+    return Recording(time_base(n), data, list(names), label, ["f" if v else "" for v in label],
+                     {}).write(path)  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("start", "size"), [(0, 1000), (0, 7), (1234, 5000), (2999, 64), (0, 9999)]
+)
+def test_batches_are_the_concatenated_recordings(tmp_path, start, size) -> None:
+    paths = [write(tmp_path / "r0.parquet", 1500, 0), write(tmp_path / "r1.parquet", 2100, 1)]
+    stream = RecordingStream(paths, ("c", "a"))
+    recs = [Recording.read(p) for p in paths]
+    whole = np.concatenate([r.data[:, [3, 1]] for r in recs])
+    label = np.concatenate([r.label for r in recs])
+    blocks = list(stream.batches(start, size))
+    assert stream.n == 3600 and [b["label"].size for b in blocks[:-1]] == [size] * (len(blocks) - 1)
+    got = np.concatenate([b["data"] for b in blocks])
+    assert got.tobytes() == whole[start:].tobytes()
+    assert np.array_equal(np.concatenate([b["label"] for b in blocks]), label[start:])
+    assert np.array_equal(stream.first_channel, np.concatenate([r.data[:, 0] for r in recs]))
+
+
+def rewrite(path, out, **columns):
+    """The recording at ``path`` with some columns replaced (its metadata kept)."""
+    table = pq.read_table(path)
+    for name, values in columns.items():
+        i = table.column_names.index(name)
+        table = table.set_column(i, name, pa.array(values, type=table.schema.field(name).type))
+    pq.write_table(table, out)
+    return out
+
+
+def test_bad_recordings_are_refused_with_the_file_named(tmp_path) -> None:
+    good = write(tmp_path / "good.parquet", 400, 0)
+    label = Recording.read(good).label.copy()
+    cases = []
+    seven = label.copy()
+    seven[10] = 7
+    cases.append((rewrite(good, tmp_path / "seven.parquet", label=seven), "label 7"))
+    fault = ["" for _ in label]  # labels say faulty, the fault column says none
+    cases.append((rewrite(good, tmp_path / "mismatch.parquet", fault=fault), "disagree"))
+    t = time_base(400)
+    t[5] += 1e-9
+    cases.append((rewrite(good, tmp_path / "time.parquet", t=t), "exact 50 Hz time base"))
+    (tmp_path / "junk.parquet").write_bytes(b"nope")
+    cases.append((tmp_path / "junk.parquet", "not a readable Parquet file"))
+    pq.write_table(pa.table({"t": [0.0]}), tmp_path / "foreign.parquet")
+    cases.append((tmp_path / "foreign.parquet", "not a faultbed recording"))
+    cases.append((write(tmp_path / "zero.parquet", 0, 0), "recording has no rows"))
+    cases.append((write(tmp_path / "other.parquet", 50, 0, ("x", "a")), "no channel 'c'"))
+    for path, message in cases:
+        with pytest.raises(ValueError) as exc:
+            RecordingStream([good, path], ("a", "c"))
+        assert str(exc.value).startswith(str(path)) and message in str(exc.value), exc.value
+    with pytest.raises(OSError, match=r"missing\.parquet: no such file"):
+        RecordingStream([tmp_path / "missing.parquet"], ("a",))
+
+
+def test_step_log_appends_truncates_and_refuses_a_short_file(tmp_path) -> None:
+    log = StepLog(tmp_path / "steps.bin")
+    n = 1000
+    score = np.linspace(0, 1, n)
+    log.append(score, score * 2, score > 0.5, (score > 0.9).astype(np.int8))
+    log.sync()
+    assert len(log) == n and np.array_equal(log.column("score"), score)
+    log.truncate(600)
+    log.append(score[:10], score[:10], np.zeros(10, bool), np.zeros(10, np.int8))
+    assert len(log) == 610 and np.array_equal(log.read(595, 605)["score"][:5], score[595:600])
+    with pytest.raises(ValueError, match="holds 610 steps, the checkpoint needs 700"):
+        log.truncate(700)
+    log.close()
