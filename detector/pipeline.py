@@ -556,13 +556,13 @@ class Pipeline:
             t0 = time.perf_counter()
             args = [(str(student_dir), job) for job in todo]
             if n > 1:
-                import multiprocessing as mp
-                from concurrent.futures import ProcessPoolExecutor
+                from detector.processes import pool_map
 
-                with ProcessPoolExecutor(n, mp_context=mp.get_context("spawn")) as ex:
-                    for job, res in zip(todo, ex.map(_seed_job, args), strict=True):
-                        done[job["seed"]] = res
-                        self.say(f"  seed {job['seed']}: done")
+                # Workers stop at once with a Ctrl-C or SIGTERM, and die with the parent.
+                results = pool_map(_seed_job, args, n, ordered=True, context="spawn")
+                for job, res in zip(todo, results, strict=True):
+                    done[job["seed"]] = res
+                    self.say(f"  seed {job['seed']}: done")
             else:
                 for a in args:
                     done[a[1]["seed"]] = _seed_job(a)

@@ -61,7 +61,7 @@ def main(argv: list[str] | None = None) -> None:
     (missing, unreadable or unwritable paths) with a message that names the culprit.
     Set ``FAULTBED_DEBUG=1`` to see the traceback instead.
     """
-    from detector.cli.signals import Terminated, terminate_on_signals
+    from detector.processes import Terminated, terminate_on_signals
 
     try:
         # SIGTERM unwinds like Ctrl-C: workers stopped, temporary files removed.

@@ -8,7 +8,7 @@ each faulty mission's fault-free twin (missions without faults are their own twi
 Each file is written to a hidden temporary name (``.<file>.<pid>.<random>.tmp``) and
 renamed when complete. Ctrl-C, SIGTERM or a failed mission stop every worker at once,
 remove their temporary files and exit (130, 143, 2) only once the workers are gone;
-workers also die with a parent killed by ``kill -9`` (see :mod:`detector.cli.signals`).
+workers also die with a parent killed by ``kill -9`` (see :mod:`detector.processes`).
 Complete recordings written before the signal stay.
 """
 
@@ -21,7 +21,7 @@ from pathlib import Path
 import click
 
 from detector.cli.common import echo, ensure_writable_dir, output_folder, progress, quiet_option
-from detector.cli.signals import pool_map, remove_stale_temp_files
+from detector.processes import pool_map, remove_stale_temp_files
 
 #: Most seeds one call generates (a larger plan is a typo, and would not fit in memory).
 MAX_COUNT = 100_000
@@ -170,7 +170,7 @@ def generate_recordings(
             run_task(task, show_progress=single)
     else:
         # Workers die with the parent; on any interruption they are stopped at once and
-        # their temporary files removed before this returns (detector.cli.signals).
+        # their temporary files removed before this returns (detector.processes).
         results = pool_map(
             run_task,
             tasks,

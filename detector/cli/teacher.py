@@ -25,7 +25,7 @@ import click
 import numpy as np
 
 from detector.cli.common import echo, ensure_writable_dir, progress, quiet_option
-from detector.cli.signals import file_mode
+from detector.processes import file_mode
 
 SCORES_SUFFIX = ".scores.parquet"
 

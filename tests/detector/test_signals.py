@@ -13,7 +13,7 @@ from pathlib import Path
 import psutil
 import pytest
 
-from detector.cli.signals import remove_stale_temp_files, temp_name_prefix
+from detector.processes import remove_stale_temp_files, temp_name_prefix
 from scenarios.recording import Recording
 
 # Long enough that a worker is always mid-mission when the signal comes (about 1 s
@@ -143,3 +143,23 @@ def test_a_bench_child_dies_with_a_killed_bench(tmp_path) -> None:
     proc.kill()
     proc.wait()
     assert_all_gone(children)
+
+
+def _square_or_fail(x: int) -> int:
+    if x == 13:
+        raise ValueError("thirteen is refused")
+    return x * x
+
+
+@pytest.mark.parametrize("context", [None, "spawn"])
+def test_pool_map_orders_results_and_a_failed_task_stops_the_rest(context) -> None:
+    from detector.processes import pool_map
+
+    got = list(pool_map(_square_or_fail, range(6), 2, ordered=True, context=context))
+    assert got == [0, 1, 4, 9, 16, 25]
+    assert sorted(pool_map(_square_or_fail, range(6), 2, context=context)) == got
+    stopped: list[list[int]] = []
+    with pytest.raises(ValueError, match="thirteen is refused"):
+        list(pool_map(_square_or_fail, range(40), 2, on_stop=stopped.append, context=context))
+    (pids,) = stopped
+    assert len(pids) == 2 and not any(psutil.pid_exists(p) for p in pids)

@@ -133,21 +133,31 @@ def pool_map(
     jobs: int,
     *,
     on_stop: Callable[[list[int]], Any] | None = None,
+    ordered: bool = False,
+    context: str | None = None,
 ) -> Iterator[R]:
-    """``fn`` over ``items`` in ``jobs`` worker processes; results in completion order.
+    """``fn`` over ``items`` in ``jobs`` worker processes; results in completion order
+    (in the order of ``items`` with ``ordered``).
 
     Any exception in the caller (Ctrl-C, :class:`Terminated`, the consumer stopping
     early) or in a task stops every worker at once (see the module notes), then calls
     ``on_stop`` with the workers' process ids (to remove what they left half-written),
     then propagates. A worker that dies by itself is reported as ``OSError``.
+    ``context`` names a multiprocessing start method (``"spawn"``; default the
+    platform's).
     """
+    import multiprocessing as mp
+
     pool = cf.ProcessPoolExecutor(
-        max_workers=jobs, initializer=worker_init, initargs=(os.getpid(),)
+        max_workers=jobs,
+        mp_context=mp.get_context(context) if context else None,
+        initializer=worker_init,
+        initargs=(os.getpid(),),
     )
     stopped = False
     try:
         futures = [pool.submit(fn, x) for x in items]
-        for fut in cf.as_completed(futures):
+        for fut in futures if ordered else cf.as_completed(futures):
             try:
                 result = fut.result()
             except cf.process.BrokenProcessPool:
