@@ -280,7 +280,8 @@ def test_a_second_process_is_refused_and_resume_is_exact_under_other_blas_thread
     setup, tmp_path
 ) -> None:
     """Started with one BLAS thread, refused a twin process, killed, resumed with two."""
-    _, student, recs = setup
+    _, student, _ = setup
+    recs = write_recordings(tmp_path, (12_000, 9_000))
     rng = np.random.default_rng(int.from_bytes(os.urandom(4), "little"))
     ref, cut = tmp_path / "ref", tmp_path / "cut"
     env1 = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
@@ -308,7 +309,20 @@ def test_a_second_process_is_refused_and_resume_is_exact_under_other_blas_thread
     finally:
         first.wait()
     assert not (cut / "summary.json").exists()
-    # kill -9 released the lock; the resume cleans the stale temp file and continues
+    # kill -9 released the lock; the resume cleans the stale temp file and continues,
+    # under two BLAS threads; SIGTERM stops it like Ctrl-C (exit 143, one line)
+    step = checkpoint_step(cut / "checkpoint.npz")
+    again = subprocess.Popen(
+        cli(cut, student, recs, "--resume"), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+        text=True, env=env2,
+    )  # fmt: skip
+    wait_for(lambda: checkpoint_step(cut / "checkpoint.npz") > step, again)
+    assert not theirs.exists()
+    again.send_signal(signal.SIGTERM)
+    _, err = again.communicate(timeout=60)
+    assert again.returncode == 128 + signal.SIGTERM, err
+    assert err.strip() == "faultbed: terminated (SIGTERM)"
+    assert not list(cut.glob(".*.tmp")) and not (cut / "summary.json").exists()
     done = subprocess.run(
         cli(cut, student, recs, "--resume"), capture_output=True, text=True, env=env2
     )
