@@ -16,18 +16,19 @@ import pytest
 from detector.processes import remove_stale_temp_files, temp_name_prefix
 from scenarios.recording import Recording
 
-# Long enough that a worker is always mid-mission when the signal comes (about 1 s
+# Long enough that a worker is always mid-mission when the signal comes (about 0.5 s
 # each), short enough for CI; many seeds so the plan is never done before the signal.
-GENERATE = ["generate", "-s", "nominal", "--seed", "0", "--duration", "150", "--count", "40"]
+GENERATE = ["generate", "-s", "nominal", "--seed", "0", "--duration", "60", "--count", "40"]
 
 
-def start(out: Path, *extra: str) -> subprocess.Popen:
+def start(out: Path, *extra: str, jobs: int = 2) -> subprocess.Popen:
     cmd = [sys.executable, "-c", "from detector.cli import main; main()", *GENERATE]
     return subprocess.Popen(
-        [*cmd, "--jobs", "2", "-q", "--out", str(out), *extra],
+        [*cmd, "--jobs", str(jobs), "-q", "--out", str(out), *extra],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
+        start_new_session=True,  # its own process group, as a shell job would be
     )
 
 
@@ -62,7 +63,7 @@ def assert_clean_and_quiet(out: Path) -> None:
     before = listing(out)
     assert before and not [n for n in before if n.startswith(".")], sorted(before)
     for name in before:
-        assert Recording.read(out / name).n_samples == 7500  # complete, readable
+        assert Recording.read(out / name).n_samples == 3000  # complete, readable
     time.sleep(1.0)  # a surviving writer would show here
     assert listing(out) == before
 
@@ -80,8 +81,29 @@ def test_signal_to_the_parent_stops_every_worker(tmp_path, signum, rc) -> None:
     # one line (click puts a newline after the ^C echo first)
     assert err.strip().count("\n") == 0 and ("terminated" in err or "aborted" in err), err
     # the parent waited for its workers: they are gone already, not soon
-    assert not [p for p in workers if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
+    assert not [p.pid for p in workers if psutil.pid_exists(p.pid)]
+    assert_clean_and_quiet(out)
+
+
+def test_ctrl_c_to_the_whole_group_and_sigterm_to_a_serial_run(tmp_path) -> None:
+    # A terminal's Ctrl-C reaches every process of the job: the workers leave it to
+    # the parent, which stops them at once.
+    out = tmp_path / "group"
+    proc = start(out)
+    workers = running_workers(proc, out)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130 and "aborted" in err, err
     assert_all_gone(workers, timeout=0.5)
+    assert_clean_and_quiet(out)
+    # --jobs 1: the mission in progress unwinds through the recording writer
+    out = tmp_path / "serial"
+    proc = start(out, jobs=1)
+    wait_until(lambda: any(out.glob("*.parquet")), proc)
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 128 + signal.SIGTERM, err
     assert_clean_and_quiet(out)
 
 
@@ -97,7 +119,7 @@ def test_sigkill_of_the_parent_takes_the_workers_with_it(tmp_path) -> None:
     temps = [n for n in names if n.startswith(".")]
     assert len(temps) <= 2 and all(n.endswith(".tmp") for n in temps)
     for name in set(names) - set(temps):
-        assert Recording.read(out / name).n_samples == 7500
+        assert Recording.read(out / name).n_samples == 3000
     time.sleep(1.0)
     assert listing(out) == names
     # the next generate into the folder removes them (their writers are dead)
