@@ -1,7 +1,9 @@
 """Write a run's ``results.json``, ``report.md`` and PNG figures.
 
-The input is the results dictionary built by :mod:`detector.experiment` (plain JSON
-types) and, for the stream plot, the replayed stream's arrays. Figures follow the
+The input is the results dictionary built by :mod:`detector.pipeline` (plain JSON
+types; per Teacher, the per-seed results of :mod:`detector.protocol` and their
+summary from :mod:`detector.summary`) and, for the stream plot, the first test
+seed's arrays. Figures follow the
 paper: cumulative VUS-PR over the replayed stream with a vertical line at each
 mission change (its Figure 4), the Pareto front of final VUS-PR against operator
 interventions over tau (Figure 5), the augmentation ablation (Figure 3), and a
@@ -571,7 +573,10 @@ def plot_ablation(results: Mapping[str, Any]) -> bytes:
     ax.set_xlabel("augmented copies per training recording (n_aug)")
     ax.set_ylabel("value")
     ax.set_title("Augmentation ablation (mean, 95 % interval over test seeds)")
-    ax.legend(fontsize=7)
+    if rows:
+        ax.legend(fontsize=7)
+    else:
+        ax.text(0.5, 0.5, "no ablation in this run", ha="center", transform=ax.transAxes)
     out = _png(fig)
     plt.close(fig)
     return out

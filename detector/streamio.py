@@ -67,11 +67,12 @@ class RecordingStream:
         self.paths = [Path(p) for p in paths]
         self.channels = tuple(channels)
         self.sizes: list[int] = []
+        self._v1_hdop: list[bool] = []
         self.first_columns: list[str] = []
         rates = []
         first: list[np.ndarray] = []
         for path in self.paths:
-            pf, names, rate = _open(path)
+            pf, names, rate, version = _open(path)
             missing = [c for c in self.channels if c not in names]
             if missing:
                 raise ValueError(
@@ -81,32 +82,47 @@ class RecordingStream:
             if n == 0:
                 raise ValueError(f"{path}: recording has no rows")
             self.sizes.append(n)
+            # Version 1 wrote HDOP 99 without a fix; it is read as NaN, as Recording.read
+            # converts it (scenarios.recording_schema.upgrade_v1).
+            v1_hdop = version == 1 and "gnss.hdop" in self.channels and "gnss.fix" in names
+            self._v1_hdop.append(v1_hdop)
             self.first_columns.append(names[0])
             rates.append(rate)
             kept = sum(a.size for a in first)
             off = 0
-            for batch in pf.iter_batches(BATCH_ROWS, columns=["t", names[0], "label", "fault"]):
+            first_v1 = version == 1 and names[0] == "gnss.hdop" and "gnss.fix" in names
+            cols = ["t", names[0], "label", "fault", *(["gnss.fix"] if first_v1 else [])]
+            for batch in pf.iter_batches(BATCH_ROWS, columns=cols):
                 t = batch.column(0).to_numpy()
                 m = t.size
                 if not np.array_equal(t, np.arange(off, off + m, dtype=np.float64) / rate):
                     raise ValueError(f"{path}: time column is not an exact {rate:g} Hz time base")
                 label = batch.column(2).to_numpy(zero_copy_only=False)
                 fault = batch.column(3)
-                if fault.null_count:
-                    raise ValueError(f"{path}: label/fault columns are not int8/string")
-                if not np.isin(label, (0, 1)).all():
-                    bad = int(label[~np.isin(label, (0, 1))][0])
-                    raise ValueError(f"{path}: label {bad} at row {off}+: labels must be 0 or 1")
-                active = pc.not_equal(fault, "").to_numpy(zero_copy_only=False)
-                if not np.array_equal(active, label == 1):
-                    row = off + int(np.flatnonzero(active != (label == 1))[0])
+                if fault.null_count or batch.column(2).null_count:
+                    col = "fault" if fault.null_count else "label"
+                    raise ValueError(f"{path}: column {col!r} has missing values")
+                bad = np.flatnonzero((label != 0) & (label != 1))
+                if bad.size:
+                    k = int(bad[0])
                     raise ValueError(
-                        f"{path}: row {row}: label and fault columns disagree "
-                        "(label 1 exactly where a fault is named)"
+                        f"{path}: column 'label': row {off + k} holds {int(label[k])}, "
+                        "expected 0 or 1"
+                    )
+                active = pc.not_equal(fault, "").to_numpy(zero_copy_only=False)
+                bad = np.flatnonzero(active != (label == 1))
+                if bad.size:
+                    k = int(bad[0])
+                    raise ValueError(
+                        f"{path}: columns 'label' and 'fault' disagree at row {off + k} "
+                        f"(label {int(label[k])}, fault {fault[k].as_py()!r})"
                     )
                 if kept < WINDOW_SAMPLES:
                     take = min(m, WINDOW_SAMPLES - kept)
-                    first.append(batch.column(1).to_numpy()[:take].astype(np.float64))
+                    head = batch.column(1).to_numpy()[:take].astype(np.float64)
+                    if first_v1:
+                        head[batch.column(4).to_numpy()[:take] == 0] = np.nan
+                    first.append(head)
                     kept += take
                 off += m
         if len(set(rates)) > 1:
@@ -125,22 +141,27 @@ class RecordingStream:
         buf_l: list[np.ndarray] = []
         have = 0
         offset = 0
-        for path, n in zip(self.paths, self.sizes, strict=True):
+        n_ch = len(self.channels)
+        for path, n, v1_hdop in zip(self.paths, self.sizes, self._v1_hdop, strict=True):
             if offset + n <= start:
                 offset += n
                 continue
             skip = max(0, start - offset)
             pf = pq.ParquetFile(path)
-            for batch in pf.iter_batches(BATCH_ROWS, columns=[*self.channels, "label"]):
+            extra = ["gnss.fix"] if v1_hdop else []
+            for batch in pf.iter_batches(BATCH_ROWS, columns=[*self.channels, "label", *extra]):
                 m = batch.num_rows
                 if skip >= m:
                     skip -= m
                     continue
-                d = np.empty((m - skip, len(self.channels)))
-                for i in range(len(self.channels)):
+                d = np.empty((m - skip, n_ch))
+                for i in range(n_ch):
                     d[:, i] = batch.column(i).to_numpy()[skip:]
+                if v1_hdop:
+                    no_fix = batch.column(n_ch + 1).to_numpy()[skip:] == 0
+                    d[no_fix, self.channels.index("gnss.hdop")] = np.nan
                 buf_d.append(d)
-                buf_l.append(batch.column(len(self.channels)).to_numpy()[skip:].astype(np.int8))
+                buf_l.append(batch.column(n_ch).to_numpy()[skip:].astype(np.int8))
                 have += m - skip
                 skip = 0
                 while have >= size:
@@ -175,12 +196,15 @@ def _take(buf_d: list[np.ndarray], buf_l: list[np.ndarray], size: int) -> dict[s
     return {"data": np.ascontiguousarray(data), "label": label}
 
 
-def _open(path: Path) -> tuple[Any, list[str], float]:
-    """Open a recording's Parquet file and check its metadata and schema."""
+def _open(path: Path) -> tuple[Any, list[str], float, int]:
+    """Open a recording's Parquet file; check its metadata (the recording schema) and
+    column layout as :meth:`scenarios.recording.Recording.read` does. Returns the file,
+    channel names, sample rate and format version."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from scenarios.recording import FORMAT_NAME, FORMAT_VERSION, META_KEY, SAMPLE_RATE_HZ
+    from scenarios.recording import META_KEY
+    from scenarios.recording_schema import check_meta
 
     if not path.exists():
         raise OSError(f"{path}: no such file")
@@ -198,38 +222,27 @@ def _open(path: Path) -> tuple[Any, list[str], float]:
         raise ValueError(f"{path}: not a faultbed recording (no 'faultbed' metadata)")
     try:
         meta = json.loads(raw.decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError):
+    except (UnicodeDecodeError, ValueError, RecursionError):
         raise ValueError(f"{path}: corrupt faultbed metadata (not JSON)") from None
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT_NAME:
-        raise ValueError(f"{path}: not a faultbed recording (unknown format)")
-    version = meta.get("format_version")
-    if not isinstance(version, int) or version > FORMAT_VERSION or version < 1:
-        raise ValueError(
-            f"{path}: recording format version {version!r} is not supported "
-            f"(this faultbed reads 1..{FORMAT_VERSION})"
-        )
-    chans = meta.get("channels")
-    if not isinstance(chans, list) or not all(
-        isinstance(c, dict) and isinstance(c.get("name"), str) for c in chans
-    ):
-        raise ValueError(f"{path}: corrupt faultbed metadata (channel list)")
-    names = [c["name"] for c in chans]
+    try:
+        version = check_meta(meta)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    names = [c["name"] for c in meta["channels"]]
     if schema.names != ["t", *names, "label", "fault"]:
-        raise ValueError(f"{path}: columns do not match the recording's channel list")
-    floats = ["t", *names]
-    if any(schema.field(c).type != pa.float64() for c in floats):
-        raise ValueError(f"{path}: column types do not match a faultbed recording")
-    if schema.field("label").type != pa.int8() or schema.field("fault").type not in (
-        pa.string(),
-        pa.large_string(),
-    ):
-        raise ValueError(f"{path}: label/fault columns are not int8/string")
-    rate = meta.get("sample_rate_hz", SAMPLE_RATE_HZ)
-    if isinstance(rate, bool) or not isinstance(rate, int | float) or not rate > 0:
-        raise ValueError(f"{path}: metadata sample_rate_hz: expected a positive number")
+        raise ValueError(f"{path}: columns do not match the metadata's channel list")
+    for col in schema:
+        if col.name == "label":
+            ok = col.type == pa.int8()
+        elif col.name == "fault":
+            ok = pa.types.is_string(col.type) or pa.types.is_large_string(col.type)
+        else:
+            ok = col.type == pa.float64()
+        if not ok:
+            raise ValueError(f"{path}: column {col.name!r} has type {col.type}")
     if not names:
         raise ValueError(f"{path}: recording has no channels")
-    return pf, names, float(rate)
+    return pf, names, float(meta["sample_rate_hz"]), int(version)
 
 
 class StepLog:

@@ -295,11 +295,14 @@ def calibrated_tau(
     ValueError
         When the recordings lack a Student channel or hold no full window.
     """
-    from detector.experiment import training_uncertainty
+    from detector.protocol import training_uncertainty
 
-    stream = RecordingStream(paths, tuple(student.channels))
-    data = np.concatenate([b["data"] for b in stream.batches(0, BATCH_ROWS)])
-    u = training_uncertainty(student, [data])
+    # Each recording starts its windows afresh, as the pipeline's calibration does.
+    series = []
+    for path in paths:
+        one = RecordingStream([path], tuple(student.channels))
+        series.append(np.concatenate([b["data"] for b in one.batches(0, BATCH_ROWS)]))
+    u = training_uncertainty(student, series)
     if u.size == 0:
         raise ValueError(
             f"--calibration: the recordings hold no full window of {student.config.window} "

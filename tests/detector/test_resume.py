@@ -225,7 +225,8 @@ def test_bad_inputs_are_one_line_errors(setup, tmp_path, capsys) -> None:
     code, _, err = run_cli(small_args(tmp_path / "a", tmp_path / "nope.npz", recs[:1]), capsys)
     assert code == 2 and "nope.npz: no such Student file" in err
     x, label = make_series(1, 100)
-    bad = Recording(time_base(100), x[:, :2], ["a", "b"], label, [""] * 100, {}).write(
+    names = ["f" if v else "" for v in label]
+    bad = Recording(time_base(100), x[:, :2], ["a", "b"], label, names, {}).write(
         tmp_path / "two.parquet"
     )
     code, _, err = run_cli(small_args(tmp_path / "b", student, [bad]), capsys)
@@ -406,13 +407,13 @@ def test_the_corrected_command_runs_where_a_rejected_one_failed(setup, tmp_path,
 
 
 def test_uncertainty_needs_a_threshold_and_calibration_gives_runs_rule(setup, tmp_path, capsys):
-    from detector.experiment import training_uncertainty
+    from detector.protocol import training_uncertainty
     from models.student import Student
 
     _, student, _ = setup
     recs = write_recordings(tmp_path, (900,))
     (tmp_path / "c").mkdir()
-    calib = write_recordings(tmp_path / "c", (500,))
+    calib = write_recordings(tmp_path / "c", (500, 400))
     base = [
         "--student", str(student), "--checkpoint-every", "400", "--operator", "oracle",
         "--quiet",
@@ -427,14 +428,16 @@ def test_uncertainty_needs_a_threshold_and_calibration_gives_runs_rule(setup, tm
     assert code == 0
 
     cal = [
-        "--calibration", str(calib[0]), "--tau-scale", "0.5", "--tau-quantile", "0.9",
+        "--calibration", str(calib[0]), "--calibration", str(calib[1]),
+        "--tau-scale", "0.5", "--tau-quantile", "0.9",
     ]  # fmt: skip
     code, _, err = run_cli([*base, *cal, "--out", str(tmp_path / "cal"), *map(str, recs)], capsys)
     assert code == 0, err
     summary = json.loads((tmp_path / "cal" / "summary.json").read_text())
     s = Student.load(student)
-    data = Recording.read(calib[0]).data[:, 1:]  # the Student's channels a, b, c
-    expected = 0.5 * float(np.quantile(training_uncertainty(s, [data]), 0.9))
+    data = [Recording.read(c).data[:, 1:] for c in calib]  # the Student's channels a, b, c
+    # each calibration recording starts its windows afresh
+    expected = 0.5 * float(np.quantile(training_uncertainty(s, data), 0.9))
     assert summary["tau"] == pytest.approx(expected, rel=1e-12)
     assert summary["tau_rule"]["tau_scale"] == 0.5 and summary["interventions"] > 0
     # the same tau given explicitly asks the same questions

@@ -9,6 +9,7 @@ import pytest
 
 from detector.streamio import RecordingStream, StepLog
 from scenarios.recording import Recording, time_base
+from tests.scenarios.test_recording import _rewrite, good, rec  # noqa: F401 (fixtures)
 
 
 def write(path, n, seed, names=("x", "a", "b", "c")):
@@ -47,17 +48,17 @@ def rewrite(path, out, **columns):
 
 
 def test_bad_recordings_are_refused_with_the_file_named(tmp_path) -> None:
-    good = write(tmp_path / "good.parquet", 400, 0)
-    label = Recording.read(good).label.copy()
+    ok = write(tmp_path / "ok.parquet", 400, 0)
+    label = Recording.read(ok).label.copy()
     cases = []
     seven = label.copy()
     seven[10] = 7
-    cases.append((rewrite(good, tmp_path / "seven.parquet", label=seven), "label 7"))
+    cases.append((rewrite(ok, tmp_path / "seven.parquet", label=seven), "row 10 holds 7"))
     fault = ["" for _ in label]  # labels say faulty, the fault column says none
-    cases.append((rewrite(good, tmp_path / "mismatch.parquet", fault=fault), "disagree"))
+    cases.append((rewrite(ok, tmp_path / "mismatch.parquet", fault=fault), "disagree at row"))
     t = time_base(400)
     t[5] += 1e-9
-    cases.append((rewrite(good, tmp_path / "time.parquet", t=t), "exact 50 Hz time base"))
+    cases.append((rewrite(ok, tmp_path / "time.parquet", t=t), "exact 50 Hz time base"))
     (tmp_path / "junk.parquet").write_bytes(b"nope")
     cases.append((tmp_path / "junk.parquet", "not a readable Parquet file"))
     pq.write_table(pa.table({"t": [0.0]}), tmp_path / "foreign.parquet")
@@ -66,7 +67,7 @@ def test_bad_recordings_are_refused_with_the_file_named(tmp_path) -> None:
     cases.append((write(tmp_path / "other.parquet", 50, 0, ("x", "a")), "no channel 'c'"))
     for path, message in cases:
         with pytest.raises(ValueError) as exc:
-            RecordingStream([good, path], ("a", "c"))
+            RecordingStream([ok, path], ("a", "c"))
         assert str(exc.value).startswith(str(path)) and message in str(exc.value), exc.value
     with pytest.raises(OSError, match=r"missing\.parquet: no such file"):
         RecordingStream([tmp_path / "missing.parquet"], ("a",))
@@ -85,3 +86,28 @@ def test_step_log_appends_truncates_and_refuses_a_short_file(tmp_path) -> None:
     with pytest.raises(ValueError, match="holds 610 steps, the checkpoint needs 700"):
         log.truncate(700)
     log.close()
+
+
+def test_a_version_1_file_streams_as_recording_read_converts_it(rec, tmp_path, good) -> None:  # noqa: F811
+    fix = rec.channel("gnss.fix")
+    assert (fix == 0).any()
+
+    def as_v1(c):
+        hd = c["gnss.hdop"].to_numpy().copy()
+        hd[fix == 0] = 99.0
+        return {**c, "gnss.hdop": pa.array(hd)}
+
+    def meta_v1(d):
+        chans = [{k: v for k, v in ch.items() if k != "nan_when"} for ch in d["channels"]]
+        for ch in chans:
+            if ch["name"] == "gnss.hdop":
+                ch.update(may_be_nan=False, description="hdop (99 without fix)")
+        return {**d, "format_version": 1, "channels": chans}
+
+    path = _rewrite(good, tmp_path / "v1.parquet", meta=meta_v1, columns=as_v1)
+    chans = ("wheel.fl.speed", "gnss.hdop")
+    got = np.concatenate([b["data"] for b in RecordingStream([path], chans).batches(0, 333)])
+    ref = Recording.read(path)
+    want = ref.data[:, [ref.channels.index(c) for c in chans]]
+    assert np.isnan(got[:, 1]).sum() == int((fix == 0).sum())
+    assert got.tobytes() == want.tobytes()  # NaN where no fix, as Recording.read converts
