@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import fnmatch
 import math
+import os
 from collections import OrderedDict
 from pathlib import Path
 from typing import Any
@@ -327,6 +328,32 @@ def _draw_map(ax: Any, rec: Any, twin: Any, spans: dict, colours: dict[str, str]
     ax.set_title("trajectory (GNSS)", fontsize=8)
 
 
+#: Figure formats ``plot`` writes, by the suffix of ``--out``.
+FORMATS = ("png", "pdf", "svg")
+
+
+def figure_format(out: Path) -> str:
+    """The figure format named by ``out``'s suffix.
+
+    Examples
+    --------
+    >>> figure_format(Path("fig.PDF"))
+    'pdf'
+
+    Raises
+    ------
+    ValueError
+        For a suffix other than .png, .pdf or .svg (naming the file).
+    """
+    fmt = Path(out).suffix.lower().removeprefix(".")
+    if fmt not in FORMATS:
+        raise ValueError(
+            f"{out}: unknown figure format {Path(out).suffix or '(no suffix)'!r}; "
+            f"use {', '.join('.' + f for f in FORMATS)}"
+        )
+    return fmt
+
+
 def plot_recording(
     path: Path,
     out: Path | None = None,
@@ -336,7 +363,8 @@ def plot_recording(
     show_map: bool = False,
     dpi: int = 100,
 ) -> Path:
-    """Draw the recording at ``path`` into a PNG; returns the PNG's path.
+    """Draw the recording at ``path`` into a figure file (PNG, PDF or SVG by the suffix of
+    ``out``); returns its path.
 
     ``channels`` is a comma-separated list of glob patterns (``wheel.*.current,imu.*``);
     ``twin`` a fault-free twin recording drawn in grey; ``show_map`` adds a trajectory
@@ -355,6 +383,7 @@ def plot_recording(
     rec = Recording.read(path)
     twin_rec = Recording.read(twin) if twin is not None else None
     out = Path(out) if out is not None else Path(path).with_suffix(".png")
+    fmt = figure_format(out)
     if not out.parent.is_dir():
         raise OSError(f"{out}: folder {out.parent} does not exist")
     fig = build_figure(
@@ -365,13 +394,16 @@ def plot_recording(
         title=Path(path).name,
         source=Path(path),
     )
-    tmp = out.with_name(f".{out.name}.tmp.png")
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     try:
-        fig.savefig(tmp, dpi=dpi)
+        # The format comes from --out's suffix, not from the temporary name's.
+        fig.savefig(tmp, dpi=dpi, format=fmt)
         tmp.replace(out)
-    except OSError as exc:
+    except BaseException as exc:  # Ctrl-C and SIGTERM too: no temp file left
         tmp.unlink(missing_ok=True)
-        raise OSError(f"{out}: cannot write ({exc.strerror or exc})") from None
+        if isinstance(exc, OSError):
+            raise OSError(f"{out}: cannot write ({exc.strerror or exc})") from None
+        raise
     finally:
         plt.close(fig)
     return out
@@ -383,7 +415,7 @@ def plot_recording(
     "--out",
     type=click.Path(path_type=Path, dir_okay=False),
     default=None,
-    help="PNG to write (default: FILE with .png beside it).",
+    help="Figure to write, .png, .pdf or .svg by its suffix (default: FILE with .png).",
 )
 @click.option(
     "--channels",
@@ -413,7 +445,7 @@ def command(
     dpi: int,
     quiet: bool,
 ) -> None:
-    """Plot FILE's channel groups over time, each fault shaded in its colour; write a PNG.
+    """Plot FILE's channel groups over time, each fault shaded in its colour; write a figure.
 
     Each line is labelled with its channel and unit; panels hold one unit each.
     """
