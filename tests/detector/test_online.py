@@ -287,10 +287,12 @@ def test_replay_equals_the_per_sample_loop(student_file, strategy, operator, kw,
     assert np.array_equal(fast.asked, loop["asked"])
     assert np.array_equal(fast.answer, loop["answer"], equal_nan=True)
     assert np.allclose(fast.score, loop["score"], rtol=1e-9, atol=1e-12, equal_nan=True)
-    # loop: float32 factor of P (models/uncertainty.py); replay: dense float64
+    # loop: float32 factor of P (models/uncertainty.py); replay: float64 low-rank forms
     assert np.allclose(fast.uncertainty, loop["uncertainty"], rtol=1e-5, atol=1e-15, equal_nan=True)
     a, b = head_arrays(loop_det), head_arrays(fast_det)
-    assert all(np.array_equal(a[k], b[k], equal_nan=True) for k in a)  # the same updates, bit for bit
+    assert all(
+        np.array_equal(a[k], b[k], equal_nan=True) for k in a
+    )  # the same updates, bit for bit
     assert fast.stats == loop_det.stats and fast_det.step_index == loop_det.step_index
     if strategy != "none":
         assert fast.interventions > 5

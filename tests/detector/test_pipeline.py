@@ -105,7 +105,9 @@ def test_bad_protocol_settings_are_refused(tmp_path, text, needle):
 def test_simulator_seeds_of_the_splits_must_not_meet(tmp_path):
     # the seed ranges do not overlap, but the test range reaches validation's second
     # mission (seed + 1000): the same simulator seed, refused
-    cfg = load_config(_write(tmp_path, "[splits]\nvalidation_seed = 3000000\ntest_seed = 3000999\n"))
+    cfg = load_config(
+        _write(tmp_path, "[splits]\nvalidation_seed = 3000000\ntest_seed = 3000999\n")
+    )
     with pytest.raises(ValueError, match="share simulator seed"):
         Pipeline(cfg, cache=tmp_path / "cache").simulator_seeds()
 
