@@ -116,53 +116,88 @@ def export_student(path: Path, out: Path) -> Path:
 
 
 def export_results(run_dir: Path, out: Path) -> list[Path]:
-    """Write ``methods.csv`` and ``curves.csv`` from a run's ``results.json``."""
+    """Write a run's ``results.json`` as CSV tables.
+
+    ``methods.csv``: per Teacher and method, the mean and 95 % interval over test
+    seeds of VUS-PR and of VUS-PR on the twins, and the mean answered questions;
+    ``per_seed.csv``: the same figures seed by seed; ``curves.csv``: the mean
+    cumulative VUS-PR of each method, every ``eval_every`` scored steps.
+    """
     from detector.pipeline import results_json
 
     res = results_json(Path(run_dir) / "results.json")
     out = ensure_writable_dir(out)
-    m_path, c_path = out / "methods.csv", out / "curves.csv"
+    m_path, p_path, c_path = out / "methods.csv", out / "per_seed.csv", out / "curves.csv"
     with open(m_path, "w", newline="") as f:
         wr = csv.writer(f)
-        wr.writerow(
-            [
-                "teacher",
-                "method",
-                "vus_pr",
-                "vus_pr_twin",
-                "separation",
-                "win_rate",
-                "constant",
-                "interventions",
-            ]
-        )
+        head = ["teacher", "method", "seeds", "vus_pr", "vus_pr_lo", "vus_pr_hi"]
+        wr.writerow([*head, "twin_vus_pr", "twin_lo", "twin_hi", "answered", "twin_asked"])
         for kind, r in res["teachers"].items():
-            for key, m in r["methods"].items():
+            for key, m in r["summary"]["methods"].items():
+                v, t = m["vus_pr"], m["twin_vus_pr"]
                 wr.writerow(
                     [
                         kind,
                         key,
-                        m["final"],
-                        m["twin"],
-                        m["separation"],
-                        m.get("win_rate"),
-                        r["constant"]["final"],
-                        m["interventions"],
+                        v["n"],
+                        v["mean"],
+                        v["lo"],
+                        v["hi"],
+                        t["mean"],
+                        t["lo"],
+                        t["hi"],
+                        m["answered"]["mean"],
+                        m["twin_asked"]["mean"],
                     ]
                 )
+    with open(p_path, "w", newline="") as f:
+        wr = csv.writer(f)
+        wr.writerow(
+            [
+                "teacher",
+                "seed",
+                "method",
+                "vus_pr",
+                "twin_vus_pr",
+                "mission_mean",
+                "asked",
+                "answered",
+                "dropped",
+                "twin_asked",
+            ]
+        )
+        for kind, r in res["teachers"].items():
+            for seed, ps in zip(r.get("test_seeds", []), r["per_seed"], strict=False):
+                for key, m in ps["methods"].items():
+                    wr.writerow(
+                        [
+                            kind,
+                            seed,
+                            key,
+                            m["vus_pr"],
+                            m["twin_vus_pr"],
+                            m["mission_mean"],
+                            m["asked"],
+                            m["answered"],
+                            m["dropped"],
+                            m["twin_asked"],
+                        ]
+                    )
     with open(c_path, "w", newline="") as f:
         wr = csv.writer(f)
-        cols, series = ["step"], []
+        cols, series = ["scored_steps"], []
         for kind, r in res["teachers"].items():
-            for key, m in r["methods"].items():
-                cols += [f"{kind}.{key}", f"{kind}.{key}.twin"]
-                series += [m["curve"], m["twin_curve"]]
-            cols.append(f"{kind}.constant")
-            series.append(r["constant"]["curve"])
+            for key, m in r["summary"]["methods"].items():
+                if "curve_mean" in m:
+                    cols.append(f"{kind}.{key}")
+                    series.append(m["curve_mean"])
         wr.writerow(cols)
-        for i, step in enumerate(res["curve_steps"]):
-            wr.writerow([step] + ["" if s[i] is None else s[i] for s in series])
-    return [m_path, c_path]
+        every = int(res.get("eval_every", 500))
+        for i in range(max((len(x) for x in series), default=0)):
+            row = [(i + 1) * every]
+            row += ["" if i >= len(x) or x[i] is None else x[i] for x in series]
+            wr.writerow(row)
+    return [m_path, p_path, c_path]
 
 
 class MissingExtra(click.ClickException):
@@ -442,7 +477,7 @@ def student_command(file: Path, out: Path, quiet: bool) -> None:
 @_out_option
 @quiet_option
 def results_command(run_dir: Path, out: Path, quiet: bool) -> None:
-    """A run directory's results.json as methods.csv and curves.csv."""
+    """A run directory's results.json as methods.csv, per_seed.csv and curves.csv."""
     _results(run_dir, out)
 
 

@@ -12,7 +12,7 @@ from click.testing import CliRunner
 from detector.cli.export import command, export_results, export_student
 from detector.report import write_report
 from models.student import Student, StudentConfig
-from tests.detector.test_report import synthetic_results
+from tests.detector.test_report import _results
 
 
 @pytest.fixture(scope="module")
@@ -41,13 +41,20 @@ def test_student_export_round_trips_every_array(student_file, tmp_path):
 
 
 def test_results_export_writes_csv(tmp_path):
-    res, stream = synthetic_results()
-    write_report(res, tmp_path / "run", stream)
-    m, c = export_results(tmp_path / "run", tmp_path / "csv")
+    res = _results()
+    res["teachers"]["pca"]["test_seeds"] = [4, 5, 6, 7]
+    write_report(res, tmp_path / "run", None)
+    m, p, c = export_results(tmp_path / "run", tmp_path / "csv")
     rows = list(csv.DictReader(open(m)))
-    assert len(rows) == 5 and {r["method"] for r in rows} >= {"uncertainty", "naive_rls"}
+    S = res["teachers"]["pca"]["summary"]["methods"]
+    assert {r["method"] for r in rows} == set(S)
+    row = next(r for r in rows if r["method"] == "uncertainty")
+    assert float(row["vus_pr"]) == pytest.approx(S["uncertainty"]["vus_pr"]["mean"])
+    assert int(row["seeds"]) == 4
+    per = list(csv.DictReader(open(p)))
+    assert len(per) == 4 * len(S) and {r["seed"] for r in per} == {"4", "5", "6", "7"}
     curves = list(csv.reader(open(c)))
-    assert len(curves) == 1 + len(res["curve_steps"]) and curves[0][0] == "step"
+    assert curves[0][0] == "scored_steps" and len(curves) > 2
 
 
 def test_cli_errors_are_one_line(tmp_path, student_file):
