@@ -13,6 +13,8 @@ import sys
 
 import click
 
+from models.extras import MissingExtra
+
 # verb -> (module, one-line help shown by `faultbed --help`)
 VERBS: dict[str, tuple[str, str]] = {
     "generate": ("detector.cli.generate", "Simulate missions and write one recording each."),
@@ -25,6 +27,8 @@ VERBS: dict[str, tuple[str, str]] = {
     "run": ("detector.cli.run", "Run the whole pipeline on a preset or a config file."),
     "bench": ("detector.cli.bench", "Measure speed and memory; write BENCHMARKS.md."),
     "export": ("detector.cli.export", "Export recordings (ROS 2 bag, CSV), a Student or results."),
+    "dataset": ("detector.cli.dataset", "Build a train/validation/test dataset from a suite."),
+    "eval": ("detector.cli.eval", "Benchmark any detector (or scores) on a dataset."),
 }
 
 
@@ -75,6 +79,9 @@ def main(argv: list[str] | None = None) -> None:
     except click.ClickException as exc:
         click.echo(f"faultbed: error: {exc.format_message()}", err=True)
         sys.exit(exc.exit_code)
+    except MissingExtra as exc:  # an optional extra is not installed: name it
+        click.echo(f"faultbed: error: {exc}", err=True)
+        sys.exit(2)
     except (ValueError, OSError, KeyError) as exc:
         if os.environ.get("FAULTBED_DEBUG"):
             raise

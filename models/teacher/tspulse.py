@@ -93,6 +93,15 @@ from models.teacher.artifact import (
 )
 from models.teacher.calibration import ErrorCalibration
 
+
+def require_tspulse() -> None:
+    """Raise :class:`models.extras.MissingExtra` (one line naming ``faultbed[tspulse]``)
+    when torch or granite-tsfm is not installed."""
+    from models.extras import require
+
+    require("torch", "transformers", "tsfm_public", extra="tspulse", what="the TSPulse Teacher")
+
+
 HEADS = ("time", "fft")
 _HEAD_KEYS = {"time": "reconstruction_outputs", "fft": "reconstructed_ts_from_fft"}
 
@@ -185,6 +194,7 @@ class TSPulseTeacher:
         score_batch: int = 256,
         cache: bool = True,
     ) -> None:
+        require_tspulse()
         self.channels = check_channels(channels)
         if mode not in ("common_channel", "mix_channel"):
             raise ValueError(f"tspulse: mode must be common_channel or mix_channel, got {mode!r}")
