@@ -646,7 +646,7 @@ def build_dataset(
     info_path = out / INFO
     if out.exists() and not out.is_dir():
         raise OSError(f"{out}: exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()):
+    if out.is_dir() and any(p.name != LOCK for p in out.iterdir()):
         if not info_path.is_file():
             raise OSError(f"{out}: not empty and holds no dataset ({INFO}); use a new folder")
         try:
