@@ -1,0 +1,174 @@
+"""faultbed eval: the detector protocol, stored scores, the leaderboard and the guide."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from detector.cli import main
+from detector.dataset import build_dataset, load_dataset
+from detector.evaluate import ScoreFiles, evaluate, load_detector
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def ds(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("eval") / "tiny"
+    build_dataset("tiny", out)
+    return out
+
+
+def read(d, e):
+    """A recording as eval hands it to a detector (ground truth removed)."""
+    from detector.evaluate import _blind
+    from scenarios.recording import Recording
+
+    return _blind(Recording.read(d.path(e)), e)
+
+
+class Level:
+    """Causal: distance of the battery voltage from its training mean."""
+
+    causal = True
+    name = "level"
+
+    def fit(self, recordings):
+        self.i = recordings[0].channels.index("battery.voltage")
+        self.mu = float(np.mean(np.concatenate([r.data[:, self.i] for r in recordings])))
+
+    def score(self, recording):
+        assert not recording.label.any() and not any(recording.fault)  # blinded
+        assert "scenario" not in recording.meta
+        return np.abs(recording.data[:, self.i] - self.mu)
+
+
+class Lookahead(Level):
+    """Claims causal but reads the future: the check must catch it."""
+
+    name = "lookahead"
+
+    def score(self, recording):
+        s = super().score(recording)
+        return np.r_[s[1:], s[-1]] + s.mean()
+
+
+def test_leaderboard_rows_and_files(ds: Path, tmp_path: Path) -> None:
+    board = evaluate(ds, [Level(), Lookahead()], out=tmp_path / "b")
+    rows = {r["name"]: r for r in board.rows}
+    assert set(rows) == {"level", "lookahead", "Constant score"}
+    assert rows["level"]["causal_check"] == "passed"
+    assert rows["lookahead"]["causal_check"] == "failed"
+    assert rows["Constant score"]["vus_pr"]["n"] == 2  # two test seeds
+    assert set(rows["level"]["per_kind"]) == {"power_drain", "overload", "gnss_jamming"}
+    # a power drain pulls the battery voltage: the level detector beats the constant
+    pd = rows["level"]["per_kind"]["power_drain"]["vus_pr"]["mean"]
+    assert pd > rows["Constant score"]["per_kind"]["power_drain"]["vus_pr"]["mean"]
+    # threshold: the 99.9 % quantile of the fault-free validation scores
+    d = load_dataset(ds)
+    det = Level()
+    det.fit([read(d, e) for e in d.split("train")])
+    val = [e for e in d.split("validation") if e["label"]["fault_steps"] == 0]
+    ref = np.quantile(np.concatenate([det.score(read(d, e)) for e in val]), 0.999)
+    assert rows["level"]["threshold"] == pytest.approx(ref)
+    doc = json.loads((tmp_path / "b" / "leaderboard.json").read_text())
+    assert [r["name"] for r in doc["rows"]] == [r["name"] for r in board.rows]
+    md = (tmp_path / "b" / "leaderboard.md").read_text()
+    assert "True (check failed)" in md and "| power_drain |" not in md.split("##")[0]
+    assert (tmp_path / "b" / "leaderboard.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_score_files_equal_the_detector(ds: Path, tmp_path: Path) -> None:
+    d = load_dataset(ds)
+    det = Level()
+    det.fit([read(d, e) for e in d.split("train")])
+    folder = tmp_path / "scores"
+    folder.mkdir()
+    for i, e in enumerate(x for x in d.entries if x["split"] != "train"):
+        s = det.score(read(d, e))
+        stem = Path(e["file"]).stem
+        if i % 2:
+            np.save(folder / f"{stem}.npy", s)
+        else:
+            (folder / f"{stem}.csv").write_text("score\n" + "\n".join(repr(float(v)) for v in s))
+    a = {r["name"]: r for r in evaluate(ds, [Level()]).rows}["level"]
+    b = {r["name"]: r for r in evaluate(ds, [ScoreFiles(folder)]).rows}["scores from scores"]
+    assert b["vus_pr"] == a["vus_pr"] and b["false_alarms_per_h"] == a["false_alarms_per_h"]
+    # a missing file, a wrong length: one line naming the recording
+    twin_csv = next(folder.glob("*_twin.csv"))
+    twin_csv.unlink()
+    victim = twin_csv.with_suffix(".npy")
+    np.save(victim, np.zeros(3))
+    with pytest.raises(ValueError, match=re.escape(victim.stem) + ".*3 values"):
+        evaluate(ds, [ScoreFiles(folder)])
+    victim.unlink()
+    with pytest.raises(OSError, match=re.escape(victim.name) + ": missing"):
+        evaluate(ds, [ScoreFiles(folder)])
+
+
+def test_bad_detectors(ds: Path, capsys) -> None:
+    class NoCausal:
+        def fit(self, r): ...
+        def score(self, r): ...
+
+    class Nan(Level):
+        def score(self, recording):
+            s = super().score(recording)
+            s[7] = np.nan
+            return s
+
+    with pytest.raises(ValueError, match="causal = True or False"):
+        evaluate(ds, [NoCausal()])
+    with pytest.raises(ValueError, match="not finite at step 7"):
+        evaluate(ds, [Nan()])
+    for spec, needle in (("nocolon", "module:Class"), ("detector.adapters:Nope", "has no Nope"),
+                         ("no_such_mod:X", "cannot import")):  # fmt: skip
+        with pytest.raises(ValueError, match=needle):
+            load_detector(spec)
+    with pytest.raises(SystemExit) as ex:
+        main(["eval", str(ds), "--detector", "no_such_mod:X", "--out", str(ds / "x")])
+    assert ex.value.code == 2 and capsys.readouterr().err.count("\n") == 1
+    with pytest.raises(SystemExit) as ex:
+        main(["eval", str(ds.parent), "--detector", "detector.adapters:PCATeacher",
+              "--out", str(ds / "x")])  # fmt: skip
+    assert ex.value.code == 2 and "not a faultbed dataset" in capsys.readouterr().err
+
+
+def test_adapters_through_the_cli(ds: Path, tmp_path: Path, capsys) -> None:
+    pytest.importorskip("pyod")
+    specs = ["IForest", "ECOD", "KMeansAD", "PCATeacher", "Student"]
+    args = ["eval", str(ds), "--out", str(tmp_path / "b"), "-q"]
+    for s in specs:
+        args += ["--detector", f"detector.adapters:{s}"]
+    main(args)
+    doc = json.loads((tmp_path / "b" / "leaderboard.json").read_text())
+    rows = {r["name"]: r for r in doc["rows"]}
+    assert len(rows) == 6
+    for name, r in rows.items():
+        assert 0 <= r["vus_pr"]["mean"] <= 1, name
+        if r["causal"]:
+            assert r["causal_check"] == "passed", name  # the claims are true
+    assert rows["PyOD ECOD"]["causal"] is False
+    assert "| rank | detector |" in capsys.readouterr().out
+
+
+def test_the_guide_example_runs_as_written(tmp_path: Path) -> None:
+    pytest.importorskip("pyod")
+    text = (ROOT / "docs" / "benchmark-your-detector.md").read_text()
+    code = re.search(r"```python\n(.*?)```", text, re.S).group(1)
+    assert len(code.strip().splitlines()) <= 20
+    env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"}
+    import os
+
+    env.update({k: v for k, v in os.environ.items() if k.startswith(("NUMBA", "OPENBLAS"))})
+    r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
+                       capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "max |z| over channels" in r.stdout and "Constant score" in r.stdout
+    assert (tmp_path / "tiny-board" / "leaderboard.json").is_file()
