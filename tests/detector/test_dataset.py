@@ -196,14 +196,20 @@ def test_ray_missing_is_one_line_naming_the_extra(tmp_path: Path) -> None:
     assert not (tmp_path / "d").exists()
 
 
-def test_sigterm_stops_workers_and_resume_completes(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    "sig",
+    [signal.SIGTERM, pytest.param(signal.SIGINT, marks=pytest.mark.slow)],
+    ids=["kill-TERM", "ctrl-C"],
+)
+def test_signal_stops_workers_and_resume_completes(tmp_path: Path, sig: int) -> None:
+    """SIGTERM to the parent, or SIGINT to the whole process group (a Ctrl-C)."""
     psutil = pytest.importorskip("psutil")
-    p = suite(tmp_path, dur=4.0, count=3)  # 20 recordings
+    p = suite(tmp_path, dur=3.0, count=2)  # 14 recordings
     out = tmp_path / "ds"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     cmd = [sys.executable, "-c", "import sys; from detector.cli import main; main(sys.argv[1:])",
            "dataset", "build", str(p), "--out", str(out), "--jobs", "2", "-q"]  # fmt: skip
-    proc = subprocess.Popen(cmd, env=env, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(cmd, env=env, stderr=subprocess.PIPE, text=True, start_new_session=True)
     man = out / "manifest.jsonl"
     deadline = time.monotonic() + 240
     while time.monotonic() < deadline and proc.poll() is None:
@@ -213,9 +219,12 @@ def test_sigterm_stops_workers_and_resume_completes(tmp_path: Path) -> None:
     assert proc.poll() is None, proc.stderr.read()
     kids = psutil.Process(proc.pid).children(recursive=True)
     assert kids  # the worker processes
-    proc.send_signal(signal.SIGTERM)
+    if sig == signal.SIGINT:
+        os.killpg(proc.pid, sig)
+    else:
+        proc.send_signal(sig)
     rc = proc.wait(timeout=60)
-    assert rc == 128 + signal.SIGTERM
+    assert rc == 128 + sig
     _, alive = psutil.wait_procs(kids, timeout=30)
     assert not alive  # no orphaned worker
     n_after = len(read_manifest(man))
@@ -226,7 +235,7 @@ def test_sigterm_stops_workers_and_resume_completes(tmp_path: Path) -> None:
     time.sleep(1.0)
     assert len(read_manifest(man)) == n_after  # nothing written after the exit
     rep = build_dataset(p, out)
-    assert rep.kept >= n_after and rep.kept + rep.written == rep.total == 20
+    assert rep.kept >= n_after and rep.kept + rep.written == rep.total == 14
     ref = tmp_path / "ref"
     build_dataset(p, ref, jobs=1)
     assert (ref / "manifest.jsonl").read_bytes() == man.read_bytes()
