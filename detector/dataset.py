@@ -484,6 +484,20 @@ def _folder_lock(out: Path) -> Iterator[None]:
         os.close(fd)  # releases the lock (the OS does so on any exit, kill -9 too)
 
 
+_LAST_SIGNAL: list[int] = []
+
+
+def last_signal() -> int | None:
+    """The last SIGINT / SIGTERM a build received (Ray may re-raise it as a plain
+    KeyboardInterrupt; the CLI reports this one)."""
+    return _LAST_SIGNAL[-1] if _LAST_SIGNAL else None
+
+
+def _raise_interrupted(signum: int, frame: Any) -> None:
+    _LAST_SIGNAL.append(signum)
+    raise Interrupted(signum)
+
+
 @contextlib.contextmanager
 def _signals_raise() -> Iterator[None]:
     """SIGTERM (and SIGINT) raise :class:`Interrupted` in the main thread."""
@@ -493,10 +507,7 @@ def _signals_raise() -> Iterator[None]:
         yield
         return
 
-    def handler(signum: int, frame: Any) -> None:
-        raise Interrupted(signum)
-
-    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    old = {s: signal.signal(s, _raise_interrupted) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield
     finally:
@@ -572,6 +583,11 @@ def _run_ray(jobs: list[Job], address: str, n: int) -> Iterator[dict[str, Any]]:
         else:
             ray.init(address=address, log_to_driver=False, configure_logging=False)
         started = True
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            # ray.init installs its own SIGTERM handler (sys.exit); ours cancels the tasks
+            signal.signal(signal.SIGTERM, _raise_interrupted)
     task = ray.remote(num_cpus=1, max_retries=2)(simulate_job)
     pending = [task.remote(j) for j in jobs]
     try:

@@ -50,7 +50,9 @@ def build(suite: str, out: Path, jobs: int, ray_address: str | None, quiet: bool
     Writes the recordings and twins, manifest.jsonl, dataset.json and the dataset card
     README.md into --out. Rerunning verifies what is there and simulates the rest.
     """
-    from detector.dataset import Interrupted, build_dataset
+    import signal
+
+    from detector.dataset import build_dataset, last_signal
 
     try:
         rep = build_dataset(
@@ -60,9 +62,11 @@ def build(suite: str, out: Path, jobs: int, ray_address: str | None, quiet: bool
             ray=ray_address,
             say=lambda line: echo(line, quiet=quiet),
         )
-    except Interrupted as exc:
-        echo(f"faultbed: stopped by {exc.args[0]}; rerun the same command to resume", quiet=False)
-        sys.exit(128 + exc.signum)
+    except KeyboardInterrupt as exc:  # our Interrupted, or Ray's re-raise of it
+        signum = getattr(exc, "signum", None) or last_signal() or signal.SIGINT
+        name = signal.Signals(signum).name
+        echo(f"faultbed: stopped by {name}; rerun the same command to resume", quiet=False)
+        sys.exit(128 + signum)
     echo(
         f"{rep.total} recording(s) in {rep.out}: {rep.written} simulated, {rep.kept} verified "
         f"and kept ({rep.seconds:.1f} s)",
