@@ -53,11 +53,13 @@ Say = Callable[[str], None]
 class StageTimer:
     """Seconds spent per stage, and whether it came from the cache."""
 
-    entries: dict[str, dict[str, Any]] = field(default_factory=dict)
+    entries: list[dict[str, Any]] = field(default_factory=list)
 
-    def add(self, name: str, seconds: float, cached: bool) -> None:
-        """Record one stage."""
-        self.entries[name] = {"seconds": round(seconds, 2), "cached": cached}
+    def add(self, stage: str, label: str, seconds: float, cached: bool) -> None:
+        """Record one stage run: its stage id, what it did, seconds, cache hit."""
+        self.entries.append(
+            {"stage": stage, "label": label, "seconds": round(seconds, 2), "cached": cached}
+        )
 
 
 @dataclass(frozen=True)
@@ -131,13 +133,13 @@ class Pipeline:
         hit = self.cache.get(stage, key)
         if hit is not None:
             self.say(f"{label}: cached")
-            self.timer.add(label, time.perf_counter() - t0, True)
+            self.timer.add(stage, label, time.perf_counter() - t0, True)
             return key, hit
         self.say(f"{label} ...")
         with self.cache.build(stage, key, inputs) as tmp:
             build(tmp)
         dt = time.perf_counter() - t0
-        self.timer.add(label, dt, False)
+        self.timer.add(stage, label, dt, False)
         self.say(f"{label}: done in {dt:.1f} s")
         return key, self.cache.path(stage, key)
 
@@ -679,7 +681,9 @@ class Pipeline:
                 for a in args:
                     done[a[1]["seed"]] = _seed_job(a)
                     self.say(f"  seed {a[1]['seed']}: done")
-            self.timer.add("test replays", time.perf_counter() - t0, False)
+            self.timer.add(
+                "seed-replay", "test replays (all seeds)", time.perf_counter() - t0, False
+            )
         out = []
         for job, (_, inputs) in zip(jobs, keys, strict=True):
             res = done.get(job["seed"])

@@ -141,7 +141,8 @@ def test_pipeline_stage_hits_on_same_inputs_and_misses_on_changed_ones(tmp_path)
     k1, p1 = pipe.stage("demo", "demo", {"x": 1}, build)
     k2, p2 = pipe.stage("demo", "demo", {"x": 1}, build)
     assert (k1, p1) == (k2, p2) and len(builds) == 1
-    assert pipe.timer.entries["demo"]["cached"] is True
+    assert [e["cached"] for e in pipe.timer.entries] == [False, True]
+    assert pipe.timer.entries[0]["stage"] == "demo"
     k3, p3 = pipe.stage("demo", "demo", {"x": 2}, build)
     assert k3 != k1 and len(builds) == 2 and (p3 / "value.txt").read_text() == "2"
     assert (p1 / "value.txt").read_text() == "1"
@@ -189,15 +190,19 @@ def test_mission_stage_is_keyed_by_the_scenario_content(tmp_path):
     assert [p.name for p in first.paths] == ["train-00.parquet"]
     assert [p.name for p in cal.paths] == ["calib-00.parquet"]
     assert first.names == ("train-00",) and cal.names == ("calib-00",)
-    assert pipe.timer.entries["train + calibration missions"]["cached"] is False
+    assert pipe.timer.entries[-1] == {
+        **pipe.timer.entries[-1],
+        "stage": "train-missions",
+        "cached": False,
+    }
     again = Pipeline(cfg, out=tmp_path / "out", cache=tmp_path / "cache")
     assert again.train_missions()[0].key == first.key
-    assert again.timer.entries["train + calibration missions"]["cached"] is True
+    assert again.timer.entries[-1]["cached"] is True
     # Same file name, new content (a parameter that --duration does not override): rebuilt.
     scen.write_text('description = "tiny"\n[mission]\nduration_s = 2.0\ncruise_speed = 0.8\n')
     third = Pipeline(cfg, out=tmp_path / "out", cache=tmp_path / "cache")
     assert third.train_missions()[0].key != first.key
-    assert third.timer.entries["train + calibration missions"]["cached"] is False
+    assert third.timer.entries[-1]["cached"] is False
 
 
 def test_a_scenario_with_several_missions_cannot_train(tmp_path):

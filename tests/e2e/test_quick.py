@@ -116,7 +116,7 @@ def test_quick_preset_end_to_end(tmp_path):
     # A rerun finds every stage in the cache and gives the same numbers.
     _proc2, out2 = _run("quick", tmp_path, timeout=300)
     second = json.loads((out2 / "results.json").read_text())
-    assert all(t["cached"] for t in second["timings"].values()), second["timings"]
+    assert all(t["cached"] for t in second["timings"]), second["timings"]
     for kind in first["teachers"]:
         a = first["teachers"][kind]["summary"]["methods"]
         b = second["teachers"][kind]["summary"]["methods"]
