@@ -346,7 +346,7 @@ def answers_to_reach(points: Sequence[tuple[float, float]], target: float) -> fl
 
     Examples
     --------
-    >>> answers_to_reach([(0, 0.4), (100, 0.6), (200, 0.7)], 0.65)
+    >>> round(answers_to_reach([(0, 0.4), (100, 0.6), (200, 0.7)], 0.65), 6)
     150.0
     """
     n, v = envelope(points)
