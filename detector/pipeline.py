@@ -757,7 +757,7 @@ class Pipeline:
                     "vus_pr": vus,
                     "mission_mean": vus_m,
                     "spearman_heldout": rho,
-                    "spearman_augmented": d.get("spearman"),
+                    "spearman_augmented": d.get("heldout_spearman"),
                 }
                 (tmp / "ablation.json").write_text(json.dumps(info, default=float))
 
