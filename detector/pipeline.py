@@ -663,7 +663,20 @@ class Pipeline:
             keys.append((key, inputs))
             if self.cache.get("seed-replay", key) is None:
                 todo.append(job)
-        done: dict[int, dict[str, Any]] = {}
+        by_seed = {job["seed"]: (job, inputs) for job, (_, inputs) in zip(jobs, keys, strict=True)}
+
+        def store(seed: int, res: dict[str, Any]) -> None:
+            # Into the cache as soon as a seed is done: a crash loses no finished seed.
+            _, inputs = by_seed[seed]
+
+            def build(tmp: Path) -> None:
+                arrays = res.pop("arrays", None)
+                (tmp / "seed.json").write_text(json.dumps(res, default=float))
+                if arrays is not None:
+                    _save_npz(tmp / "stream.npz", **arrays)
+
+            self.stage("seed-replay", f"test seed {seed}", inputs, build)
+
         if todo:
             n = min(self.cfg.run.jobs, len(todo))
             self.say(f"test replays: {len(todo)} seeds on {n} process(es)")
@@ -673,28 +686,19 @@ class Pipeline:
                 from detector.processes import pool_map
 
                 # Workers stop at once with a Ctrl-C or SIGTERM, and die with the parent.
-                results = pool_map(_seed_job, args, n, ordered=True, context="spawn")
-                for job, res in zip(todo, results, strict=True):
-                    done[job["seed"]] = res
-                    self.say(f"  seed {job['seed']}: done")
+                for seed, res in pool_map(_seed_job, args, n, context="spawn"):
+                    store(seed, res)
             else:
                 for a in args:
-                    done[a[1]["seed"]] = _seed_job(a)
-                    self.say(f"  seed {a[1]['seed']}: done")
+                    store(*_seed_job(a))
             self.timer.add(
                 "seed-replay", "test replays (all seeds)", time.perf_counter() - t0, False
             )
         out = []
-        for job, (_, inputs) in zip(jobs, keys, strict=True):
-            res = done.get(job["seed"])
-
-            def build(tmp: Path, res=res) -> None:
-                arrays = res.pop("arrays", None)
-                (tmp / "seed.json").write_text(json.dumps(res, default=float))
-                if arrays is not None:
-                    _save_npz(tmp / "stream.npz", **arrays)
-
-            _, path = self.stage("seed-replay", f"test seed {job['seed']}", inputs, build)
+        for _, inputs in by_seed.values():
+            path = self.cache.get("seed-replay", self.cache.key("seed-replay", inputs))
+            if path is None:
+                raise RuntimeError("a test seed's replay is missing from the cache")
             r = json.loads((path / "seed.json").read_text())
             if (path / "stream.npz").is_file():
                 r["_stream_npz"] = str(path / "stream.npz")
@@ -863,8 +867,9 @@ class Pipeline:
         return report, results
 
 
-def _seed_job(arg: tuple[str, dict[str, Any]]) -> dict[str, Any]:
-    """One test seed's replays (runs in a worker process; BLAS on one thread)."""
+def _seed_job(arg: tuple[str, dict[str, Any]]) -> tuple[int, dict[str, Any]]:
+    """One test seed's replays, with its seed (runs in a worker process; BLAS on one
+    thread)."""
     from threadpoolctl import threadpool_limits
 
     from detector.baselines import naive_from_arrays
@@ -880,7 +885,7 @@ def _seed_job(arg: tuple[str, dict[str, Any]]) -> dict[str, Any]:
         n = len(recs) // 2
         stream = SeedStream.from_recordings(recs[:n], recs[n:], job["names"], job["kinds"])
         teacher = _load_npz(Path(job["teacher_npz"]))
-        return run_seed(
+        return job["seed"], run_seed(
             stream,
             student,
             naive,
