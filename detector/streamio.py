@@ -22,7 +22,6 @@ Examples
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Iterator
 from pathlib import Path
@@ -200,11 +199,9 @@ def _open(path: Path) -> tuple[Any, list[str], float, int]:
     """Open a recording's Parquet file; check its metadata (the recording schema) and
     column layout as :meth:`scenarios.recording.Recording.read` does. Returns the file,
     channel names, sample rate and format version."""
-    import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from scenarios.recording import META_KEY
-    from scenarios.recording_schema import check_meta
+    from scenarios.recording import check_schema
 
     if not path.exists():
         raise OSError(f"{path}: no such file")
@@ -216,30 +213,7 @@ def _open(path: Path) -> tuple[Any, list[str], float, int]:
         raise OSError(f"{path}: cannot read ({exc.strerror or exc})") from None
     except Exception:  # pyarrow raises several types for garbage
         raise ValueError(f"{path}: not a readable Parquet file") from None
-    schema = pf.schema_arrow
-    raw = (schema.metadata or {}).get(META_KEY)
-    if raw is None:
-        raise ValueError(f"{path}: not a faultbed recording (no 'faultbed' metadata)")
-    try:
-        meta = json.loads(raw.decode("utf-8"))
-    except (UnicodeDecodeError, ValueError, RecursionError):
-        raise ValueError(f"{path}: corrupt faultbed metadata (not JSON)") from None
-    try:
-        version = check_meta(meta)
-    except ValueError as exc:
-        raise ValueError(f"{path}: {exc}") from None
-    names = [c["name"] for c in meta["channels"]]
-    if schema.names != ["t", *names, "label", "fault"]:
-        raise ValueError(f"{path}: columns do not match the metadata's channel list")
-    for col in schema:
-        if col.name == "label":
-            ok = col.type == pa.int8()
-        elif col.name == "fault":
-            ok = pa.types.is_string(col.type) or pa.types.is_large_string(col.type)
-        else:
-            ok = col.type == pa.float64()
-        if not ok:
-            raise ValueError(f"{path}: column {col.name!r} has type {col.type}")
+    meta, version, names = check_schema(path, pf.schema_arrow)
     if not names:
         raise ValueError(f"{path}: recording has no channels")
     return pf, names, float(meta["sample_rate_hz"]), int(version)

@@ -230,35 +230,7 @@ class Recording:
             raise ValueError(f"{path}: not a readable Parquet file") from None
         except Exception:  # pyarrow raises several types for garbage
             raise ValueError(f"{path}: not a readable Parquet file") from None
-        raw = (table.schema.metadata or {}).get(META_KEY)
-        if raw is None:
-            raise ValueError(f"{path}: not a faultbed recording (no 'faultbed' metadata)")
-        try:
-            meta = json.loads(raw.decode("utf-8"))
-        except (UnicodeDecodeError, ValueError, RecursionError):
-            raise ValueError(f"{path}: corrupt faultbed metadata (not JSON)") from None
-        try:
-            version = check_meta(meta)
-        except ValueError as exc:
-            raise ValueError(f"{path}: {exc}") from None
-        names = [c["name"] for c in meta["channels"]]
-        expected = ["t", *names, "label", "fault"]
-        if table.column_names != expected:
-            cols = table.column_names
-            first = next(
-                (i for i, (a, b) in enumerate(zip(cols, expected, strict=False)) if a != b),
-                min(len(cols), len(expected)),
-            )
-            got = repr(cols[first]) if first < len(cols) else "nothing"
-            want = repr(expected[first]) if first < len(expected) else "nothing"
-            raise ValueError(
-                f"{path}: columns do not match the metadata's channel list "
-                f"(column {first}: expected {want}, got {got})"
-            )
-        for col in table.schema:
-            want = {"label": "int8", "fault": "string"}.get(col.name, "double")
-            if not _has_type(col.type, want):
-                raise ValueError(f"{path}: column {col.name!r} is {col.type}, expected {want}")
+        meta, version, names = check_schema(path, table.schema)
         t = table.column("t").to_numpy().astype(np.float64, copy=False)
         data = np.empty((table.num_rows, len(names)), dtype=np.float64)
         for i, name in enumerate(names):
@@ -279,6 +251,46 @@ class Recording:
         if version == 1:
             meta = upgrade_v1(meta, names, data)
         return cls(t, data, names, label, fault, meta)
+
+
+def check_schema(path: str | os.PathLike, schema: Any) -> tuple[dict[str, Any], int, list[str]]:
+    """Check a recording file's Arrow schema: the ``faultbed`` metadata (its schema and
+    version), the column layout the metadata announces, and each column's type.
+
+    Shared by :meth:`Recording.read` and the batched reader of ``faultbed online``, so
+    both refuse the same files with the same one-line ``ValueError`` naming ``path``.
+    Returns the metadata, its format version and the channel names.
+    """
+    raw = (schema.metadata or {}).get(META_KEY)
+    if raw is None:
+        raise ValueError(f"{path}: not a faultbed recording (no 'faultbed' metadata)")
+    try:
+        meta = json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError, RecursionError):
+        raise ValueError(f"{path}: corrupt faultbed metadata (not JSON)") from None
+    try:
+        version = check_meta(meta)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    names = [c["name"] for c in meta["channels"]]
+    expected = ["t", *names, "label", "fault"]
+    cols = list(schema.names)
+    if cols != expected:
+        first = next(
+            (i for i, (a, b) in enumerate(zip(cols, expected, strict=False)) if a != b),
+            min(len(cols), len(expected)),
+        )
+        got = repr(cols[first]) if first < len(cols) else "nothing"
+        want = repr(expected[first]) if first < len(expected) else "nothing"
+        raise ValueError(
+            f"{path}: columns do not match the metadata's channel list "
+            f"(column {first}: expected {want}, got {got})"
+        )
+    for col in schema:
+        want = {"label": "int8", "fault": "string"}.get(col.name, "double")
+        if not _has_type(col.type, want):
+            raise ValueError(f"{path}: column {col.name!r} is {col.type}, expected {want}")
+    return meta, int(version), names
 
 
 LABEL_DOC = "1 where any fault is active (ground truth), else 0"
