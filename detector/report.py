@@ -140,6 +140,24 @@ def _teacher_section(kind: str, res: Mapping[str, Any], primary: bool) -> list[s
         ),
         "",
     ]
+    aug = res.get("augmentation")
+    if aug:
+        out += [
+            f"Augmentation: **{aug['chosen']}** ({aug['why']}).",
+            "",
+        ]
+        if aug.get("candidates"):
+            rows = [
+                [a, _ci(_mc(v["vus_pr"])), v.get("spearman_augmented")]
+                for a, v in aug["candidates"].items()
+            ]
+            out += [
+                markdown_table(
+                    ["augmentation", "static Student VUS-PR, validation", "Spearman, held-out"],
+                    rows,
+                ),
+                "",
+            ]
     cal = res["calibration"]
     out += [
         f"Tau reference and alarm thresholds come from the calibration missions "
@@ -573,7 +591,10 @@ def plot_ablation(results: Mapping[str, Any]) -> bytes:
     ax.set_xlabel("augmented copies per training recording (n_aug)")
     ax.set_ylabel("value")
     ax.set_title("Augmentation ablation (mean, 95 % interval over test seeds)")
-    ax.legend(fontsize=7)
+    if rows:
+        ax.legend(fontsize=7)
+    else:
+        ax.text(0.5, 0.5, "no ablation in this run", ha="center", transform=ax.transAxes)
     out = _png(fig)
     plt.close(fig)
     return out

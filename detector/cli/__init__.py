@@ -9,9 +9,12 @@ from __future__ import annotations
 
 import importlib
 import os
+import signal
 import sys
 
 import click
+
+from models.extras import MissingExtra
 
 # verb -> (module, one-line help shown by `faultbed --help`)
 VERBS: dict[str, tuple[str, str]] = {
@@ -25,6 +28,8 @@ VERBS: dict[str, tuple[str, str]] = {
     "run": ("detector.cli.run", "Run the whole pipeline on a preset or a config file."),
     "bench": ("detector.cli.bench", "Measure speed and memory; write BENCHMARKS.md."),
     "export": ("detector.cli.export", "Export recordings (ROS 2 bag, CSV), a Student or results."),
+    "dataset": ("detector.cli.dataset", "Build a train/validation/test dataset from a suite."),
+    "eval": ("detector.cli.eval", "Benchmark any detector (or scores) on a dataset."),
 }
 
 
@@ -60,8 +65,15 @@ def main(argv: list[str] | None = None) -> None:
     (missing, unreadable or unwritable paths) with a message that names the culprit.
     Set ``FAULTBED_DEBUG=1`` to see the traceback instead.
     """
+    from detector.processes import Terminated, terminate_on_signals
+
     try:
-        status = cli.main(args=argv, prog_name="faultbed", standalone_mode=False)
+        # SIGTERM unwinds like Ctrl-C: workers stopped, temporary files removed.
+        with terminate_on_signals():
+            status = cli.main(args=argv, prog_name="faultbed", standalone_mode=False)
+    except Terminated as exc:
+        click.echo(f"faultbed: terminated ({signal.Signals(exc.signum).name})", err=True)
+        sys.exit(128 + exc.signum)
     except click.exceptions.Abort:
         click.echo("faultbed: aborted", err=True)
         sys.exit(130)
@@ -75,6 +87,9 @@ def main(argv: list[str] | None = None) -> None:
     except click.ClickException as exc:
         click.echo(f"faultbed: error: {exc.format_message()}", err=True)
         sys.exit(exc.exit_code)
+    except MissingExtra as exc:  # an optional extra is not installed: name it
+        click.echo(f"faultbed: error: {exc}", err=True)
+        sys.exit(2)
     except (ValueError, OSError, KeyError) as exc:
         if os.environ.get("FAULTBED_DEBUG"):
             raise

@@ -11,7 +11,9 @@ runs across mission changes, as in the paper's replay). Written into ``--out``:
   the options, and a SHA-256 of the final head;
 - ``checkpoint.npz`` (every ``--checkpoint-every`` steps and at the end) and
   ``answers.sqlite`` (every answer, written before it is applied): see
-  :mod:`detector.journal`. ``--resume`` continues from the checkpoint and takes the
+  :mod:`detector.journal`; ``steps.bin``, the per-step results so far (fixed-size
+  records, fsync'ed before each checkpoint, truncated to the checkpoint on resume:
+  :class:`detector.streamio.StepLog`). ``--resume`` continues from the checkpoint and takes the
   answers it meets again from the journal; the result is the same, bit for bit, as
   a run that was never interrupted (with the same ``--checkpoint-every``).
 
@@ -22,6 +24,26 @@ and final head, scores equal to rounding, several times faster with a large Stud
 a fast run resumes only as a fast run (the option is part of the run's identity).
 The final VUS-PR is computed over the scored steps (the L - 1 warm-up steps have no
 score).
+
+Memory does not grow with the stream: recordings are read in batches of only the
+columns the run needs, results go to ``steps.bin`` as they are made, and
+``scores.parquet`` is written from it block by block; only the final VUS-PR holds the
+stream's scores and labels at once (:mod:`detector.streamio`).
+
+The threshold of ``--strategy uncertainty``: the uncertainty has no unit shared across
+Students, so ``--calibration REC...`` sets it by the rule of ``faultbed run``
+(``--tau-scale`` x the ``--tau-quantile``-quantile of the Student's uncertainty on those
+held-out nominal recordings); ``--tau`` gives an explicit value instead. One of the two
+is required.
+
+Safety around the run: every input is checked before ``--out`` is created (a refused
+call leaves nothing); an exclusive ``flock`` on ``--out/.faultbed-online.lock`` is held
+for the life of the run (the kernel drops it on any exit, ``kill -9`` included), so a
+second process on the same folder is refused with one line; with the lock held, the
+temporary files of writes cut by a kill are stale and removed. BLAS runs on one thread
+(recorded in the fingerprint), so a resume under another ``OPENBLAS_NUM_THREADS`` is
+still bit-exact. SIGTERM stops the run like Ctrl-C (exit 143 and 130): the last
+checkpoint and the journal stay, ready for ``--resume``.
 """
 
 from __future__ import annotations
@@ -34,12 +56,20 @@ from typing import Any
 import click
 import numpy as np
 
-from detector.cli.common import echo, ensure_writable_dir, progress, quiet_option
+from detector.cli.common import echo, ensure_writable_dir, output_folder, quiet_option
+from detector.streamio import BATCH_ROWS, RecordingStream, StepLog
 
 CHECKPOINT = "checkpoint.npz"
 JOURNAL = "answers.sqlite"
 SCORES = "scores.parquet"
 SUMMARY = "summary.json"
+STEPS = "steps.bin"
+
+
+#: Longest late-operator delay accepted (one day; more is a typo, not an operator).
+MAX_DELAY_S = 86_400.0
+#: The lock file that marks a folder in use by a live run (see detector.journal.FolderLock).
+LOCK = ".faultbed-online.lock"
 
 
 @click.command(name="online")
@@ -53,7 +83,7 @@ SUMMARY = "summary.json"
 @click.option(
     "--out",
     required=True,
-    type=click.Path(file_okay=False, path_type=Path),
+    type=click.Path(file_okay=False),
     help="Output directory (scores, summary, checkpoint, answer journal).",
 )
 @click.option(
@@ -63,7 +93,36 @@ SUMMARY = "summary.json"
     show_default=True,
     help="When to ask the operator.",
 )
-@click.option("--tau", type=float, default=0.01, show_default=True, help="Uncertainty threshold.")
+@click.option(
+    "--calibration",
+    "calibration",
+    multiple=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    metavar="REC",
+    help="Held-out nominal recording(s) that calibrate tau (repeat the option for more): "
+    "tau = --tau-scale x the --tau-quantile-quantile of the Student's uncertainty on them.",
+)
+@click.option(
+    "--tau-scale",
+    type=float,
+    default=1.0,
+    show_default=True,
+    help="Calibrated tau: multiple of the calibration quantile (> 0).",
+)
+@click.option(
+    "--tau-quantile",
+    type=float,
+    default=1.0,
+    show_default=True,
+    help="Calibrated tau: quantile of the calibration uncertainty, in [0, 1] (1 = maximum).",
+)
+@click.option(
+    "--tau",
+    type=float,
+    default=None,
+    help="Explicit uncertainty threshold instead of --calibration (the uncertainty's scale "
+    "depends on the Student: a tau for one Student means nothing for another).",
+)
 @click.option(
     "--p", "p", type=float, default=0.01, show_default=True, help="Random feedback probability."
 )
@@ -78,7 +137,11 @@ SUMMARY = "summary.json"
     "--flip-prob", type=float, default=0.1, show_default=True, help="Noisy operator flip rate."
 )
 @click.option(
-    "--delay", type=float, default=2.0, show_default=True, help="Late operator delay (s)."
+    "--delay",
+    type=float,
+    default=2.0,
+    show_default=True,
+    help=f"Late operator delay (s, at most {MAX_DELAY_S:,.0f}).",
 )
 @click.option(
     "--budget", type=click.IntRange(min=0), default=None, help="Most answers (default: no limit)."
@@ -110,9 +173,12 @@ SUMMARY = "summary.json"
 )
 def command(
     student_file: Path,
-    out: Path,
+    out: str,
     strategy: str,
-    tau: float,
+    calibration: tuple[Path, ...],
+    tau_scale: float,
+    tau_quantile: float,
+    tau: float | None,
     p: float,
     operator: str,
     flip_prob: float,
@@ -127,11 +193,16 @@ def command(
 ) -> None:
     """Replay RECORDINGS (one stream) through the Student, asking a simulated operator.
 
-    Writes scores.parquet and summary.json into --out; prints the final VUS-PR.
+    With --strategy uncertainty, tau comes from --calibration (nominal recordings the
+    Student was not trained on) or from an explicit --tau. Writes scores.parquet and
+    summary.json into --out; prints the final VUS-PR.
     """
+    folder = output_folder(out)
     options = {
         "strategy": strategy,
         "tau": tau,
+        "tau_scale": tau_scale,
+        "tau_quantile": tau_quantile,
         "p": p,
         "operator": operator,
         "flip_prob": flip_prob,
@@ -141,11 +212,53 @@ def command(
         "seed": seed,
         "fast": fast,
     }
-    summary = run_online(student_file, list(recordings), out, options, resume=resume, quiet=quiet)
+    summary = run_online(
+        student_file,
+        list(recordings),
+        folder,
+        options,
+        resume=resume,
+        quiet=quiet,
+        calibration=list(calibration),
+    )
     click.echo(
         f"VUS-PR {summary['vus_pr']:.4f} (constant score {summary['vus_pr_constant']:.4f}), "
-        f"{summary['interventions']} interventions, {summary['n_steps']} steps -> {out}"
+        f"{summary['interventions']} interventions, {summary['n_steps']} steps -> {folder}"
     )
+
+
+def check_options(options: dict[str, Any], calibration: list[Path]) -> None:
+    """Refuse bad option values before anything is read or created.
+
+    Raises
+    ------
+    ValueError
+        Naming the option and the accepted range.
+    """
+
+    def number(flag: str, key: str, lo: float, hi: float, *, open_lo: bool = False) -> None:
+        v = options[key]
+        ok = isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v)
+        ok = ok and v <= hi and (v > lo if open_lo else v >= lo)
+        if not ok:
+            rng = f"({lo:g}, {hi:g}]" if open_lo else f"[{lo:g}, {hi:g}]"
+            raise ValueError(f"{flag}: expected a number in {rng}, got {v!r}")
+
+    number("--p", "p", 0.0, 1.0)
+    number("--flip-prob", "flip_prob", 0.0, 1.0)
+    number("--delay", "delay_s", 0.0, MAX_DELAY_S)
+    number("--tau-quantile", "tau_quantile", 0.0, 1.0)
+    number("--tau-scale", "tau_scale", 0.0, 1e12, open_lo=True)
+    if options["tau"] is not None:
+        number("--tau", "tau", 0.0, 1e300)
+        if calibration:
+            raise ValueError("--tau and --calibration: give one of them, not both")
+    elif options["strategy"] == "uncertainty" and not calibration:
+        raise ValueError(
+            "--strategy uncertainty needs a threshold: --calibration REC (held-out nominal "
+            "recordings; tau = --tau-scale x the --tau-quantile-quantile of the Student's "
+            "uncertainty on them) or an explicit --tau"
+        )
 
 
 def _sha256_file(path: Path) -> str:
@@ -159,35 +272,6 @@ def _sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
-def _load_stream(paths: list[Path], channels: tuple[str, ...]) -> dict[str, Any]:
-    """Read the recordings and stack the Student's channels into one stream."""
-    from scenarios.recording import Recording
-
-    data, label, t, mission, first, rates = [], [], [], [], [], []
-    for path in paths:
-        rec = Recording.read(path)
-        missing = [c for c in channels if c not in rec.channels]
-        if missing:
-            raise ValueError(f"{path}: recording has no channel {missing[0]!r} the Student reads")
-        cols = [rec.channels.index(c) for c in channels]
-        data.append(rec.data[:, cols])
-        first.append(rec.data[:, 0])
-        label.append(rec.label.astype(np.int8))
-        t.append(rec.t)
-        mission.append(np.full(rec.n_samples, path.stem, dtype=object))
-        rates.append(rec.sample_rate_hz)
-    if len(set(rates)) > 1:
-        raise ValueError(f"recordings have different sample rates: {sorted(set(rates))}")
-    return {
-        "data": np.concatenate(data),
-        "label": np.concatenate(label),
-        "t": np.concatenate(t),
-        "mission": np.concatenate(mission),
-        "first_channel": np.concatenate(first),
-        "rate": rates[0],
-    }
-
-
 def head_digest(head: Any) -> str:
     """SHA-256 over the head's arrays (to compare final states bit for bit)."""
     h = hashlib.sha256()
@@ -195,6 +279,37 @@ def head_digest(head: Any) -> str:
         h.update(name.encode())
         h.update(np.ascontiguousarray(a).tobytes())
     return h.hexdigest()
+
+
+def calibrated_tau(
+    student: Any, paths: list[Path], scale: float, quantile: float
+) -> tuple[float, float]:
+    """``scale`` x the ``quantile``-quantile of the Student's uncertainty on ``paths``.
+
+    The rule of ``faultbed run`` (see :mod:`detector.runconfig`): the uncertainty has no
+    unit shared across Students, so tau is set from the Student's own uncertainty on
+    held-out nominal recordings. Returns ``(tau, quantile value)``.
+
+    Raises
+    ------
+    ValueError
+        When the recordings lack a Student channel or hold no full window.
+    """
+    from detector.protocol import training_uncertainty
+
+    # Each recording starts its windows afresh, as the pipeline's calibration does.
+    series = []
+    for path in paths:
+        one = RecordingStream([path], tuple(student.channels))
+        series.append(np.concatenate([b["data"] for b in one.batches(0, BATCH_ROWS)]))
+    u = training_uncertainty(student, series)
+    if u.size == 0:
+        raise ValueError(
+            f"--calibration: the recordings hold no full window of {student.config.window} "
+            "finite samples"
+        )
+    ref = float(np.quantile(u, quantile))
+    return scale * ref, ref
 
 
 def run_online(
@@ -205,39 +320,75 @@ def run_online(
     *,
     resume: bool = False,
     quiet: bool = True,
+    calibration: list[Path] | None = None,
 ) -> dict[str, Any]:
-    """The body of ``faultbed online`` (see the module docstring); returns the summary."""
-    from detector.journal import AnswerJournal, atomic_write, load_checkpoint, save_checkpoint
+    """The body of ``faultbed online`` (see the module docstring); returns the summary.
+
+    Everything is checked (options, Student, recordings, calibration, operator) before
+    anything is created; the folder is then locked for the life of the run
+    (:class:`detector.journal.FolderLock`). A run that fails before its first step
+    removes what it created. BLAS is pinned to one thread, so that a resume under
+    another ``OPENBLAS_NUM_THREADS`` continues bit for bit.
+    """
+    from threadpoolctl import threadpool_limits
+
+    calibration = [Path(c) for c in calibration or []]
+    options = dict(options)
+    options.setdefault("tau_scale", 1.0)
+    options.setdefault("tau_quantile", 1.0)
+    check_options(options, calibration)
+    # One BLAS thread: results do not depend on the machine's or the shell's thread
+    # count, and small per-step BLAS calls are fastest so anyway (see pipeline.replay).
+    with threadpool_limits(BLAS_THREADS, user_api="blas"):
+        return _run_online(student_file, recordings, Path(out), options, resume, quiet, calibration)
+
+
+#: BLAS threads the online loop runs with (part of the run's fingerprint).
+BLAS_THREADS = 1
+
+
+def _run_online(
+    student_file: Path,
+    recordings: list[Path],
+    out: Path,
+    options: dict[str, Any],
+    resume: bool,
+    quiet: bool,
+    calibration: list[Path],
+) -> dict[str, Any]:
+    from detector.journal import (
+        AnswerJournal,
+        FolderLock,
+        atomic_write,
+        load_checkpoint,
+        save_checkpoint,
+    )
     from detector.online import OnlineDetector
     from detector.operators import make_operator
     from detector.vus import find_window, vus_pr
     from models.student import Student
 
-    out = ensure_writable_dir(Path(out))
     if not Path(student_file).is_file():
         raise OSError(f"{student_file}: no such Student file")
     student = Student.load(student_file)
-    stream = _load_stream([Path(r) for r in recordings], tuple(student.channels))
-    data, label = stream["data"], stream["label"]
-    n = data.shape[0]
+    # Checks every recording in one bounded pass; the data is read again in batches.
+    stream = RecordingStream([Path(r) for r in recordings], tuple(student.channels))
+    n = stream.n
     every = int(options["checkpoint_every"])
-
-    fingerprint = hashlib.sha256(
-        json.dumps(
-            {
-                "student": _sha256_file(Path(student_file)),
-                "recordings": [_sha256_file(Path(r)) for r in recordings],
-                "options": options,
-            },
-            sort_keys=True,
-        ).encode()
-    ).hexdigest()
-
-    ckpt_path, journal_path = out / CHECKPOINT, out / JOURNAL
-    if not resume and (ckpt_path.exists() or journal_path.exists()):
-        raise ValueError(f"{out}: already holds an online run; use --resume or another --out")
-    for stale in out.glob(f".{CHECKPOINT}.*.tmp"):  # a checkpoint write cut by a kill
-        stale.unlink(missing_ok=True)
+    tau_rule = None
+    if options["tau"] is None and calibration:
+        tau, ref = calibrated_tau(
+            student, calibration, options["tau_scale"], options["tau_quantile"]
+        )
+        tau_rule = {
+            "calibration": [str(c) for c in calibration],
+            "quantile_value": ref,
+            "tau_scale": options["tau_scale"],
+            "tau_quantile": options["tau_quantile"],
+        }
+    else:
+        tau = options["tau"] if options["tau"] is not None else float("nan")
+    tau_used = float(tau)
 
     seeds = np.random.SeedSequence(int(options["seed"])).spawn(2)
     op = None
@@ -247,10 +398,10 @@ def run_online(
             flip_prob=options["flip_prob"],
             delay_s=options["delay_s"],
             budget=options["budget"],
-            sample_rate_hz=stream["rate"],
+            sample_rate_hz=stream.rate,
             seed=seeds[1],
         )
-    journal = AnswerJournal(journal_path, fingerprint=fingerprint)
+    journal: Any = None
 
     def journaled(a):
         known = journal.lookup(a.query_step)
@@ -262,122 +413,242 @@ def run_online(
                 f"{known.value} (arriving at {known.arrive_step}), the operator now gives "
                 f"{a.value} (at {a.arrive_step}): not the same run"
             )
-        answer[a.query_step] = a.value
         return a
 
     det = OnlineDetector(
         student,
         options["strategy"],
         op,
-        tau=options["tau"],
+        tau=tau_used if np.isfinite(tau_used) else 0.0,  # unused by random / none
         p=options["p"],
         seed=seeds[0],
         on_answer=journaled,
     )
-    score = np.full(n, np.nan)
-    unc = np.full(n, np.nan)
-    asked = np.zeros(n, dtype=bool)
-    answer = np.full(n, np.nan)
-    start = 0
-    if resume and ckpt_path.exists():
-        arrays, meta = load_checkpoint(ckpt_path)
-        if meta.get("fingerprint") != fingerprint:
-            raise ValueError(
-                f"{ckpt_path}: checkpoint of another run (different student, recordings or options)"
-            )
-        rows = {k[5:]: arrays.pop(k) for k in list(arrays) if k.startswith("rows.")}
-        det.set_state(arrays, meta["detector"])
-        start = int(meta["step"])
-        score[:start], unc[:start] = rows["score"], rows["uncertainty"]
-        asked[:start], answer[:start] = rows["asked"], rows["answer"]
-        echo(f"resuming at step {start:,} of {n:,}", quiet=quiet)
-    elif resume:
-        echo(f"{ckpt_path}: no checkpoint yet, starting over (the journal is kept)", quiet=quiet)
 
-    def checkpoint(step: int) -> None:
-        arrays, meta = det.get_state()
-        arrays.update(
+    fingerprint = hashlib.sha256(
+        json.dumps(
             {
-                "rows.score": score[:step],
-                "rows.uncertainty": unc[:step],
-                "rows.asked": asked[:step],
-                "rows.answer": answer[:step],
-            }
-        )
-        save_checkpoint(
-            ckpt_path,
-            arrays,
-            {"step": step, "n_steps": n, "fingerprint": fingerprint, "detector": meta},
-        )
+                "student": _sha256_file(Path(student_file)),
+                "recordings": [_sha256_file(Path(r)) for r in recordings],
+                "calibration": [_sha256_file(c) for c in calibration],
+                "options": options,
+                "tau": tau_used if np.isfinite(tau_used) else None,
+                "blas_threads": BLAS_THREADS,
+                "layout": LAYOUT,
+            },
+            sort_keys=True,
+        ).encode()
+    ).hexdigest()
 
+    # Everything is checked: only now is anything created.
+    created = not out.exists()
+    out = ensure_writable_dir(out)
+    ckpt_path, journal_path, steps_path = out / CHECKPOINT, out / JOURNAL, out / STEPS
+    made: list[Path] = []
+    lock = FolderLock(out / LOCK)
+    steps: StepLog | None = None
     try:
-        if options.get("fast"):
-            # One batch replay per checkpoint interval: both an uninterrupted and a
-            # resumed run cut the stream at the same steps, so they stay identical.
-            bounds = [*range((start // every + 1) * every, n, every), n] if start < n else []
+        if not (out / LOCK).exists():
+            made.append(out / LOCK)
+        lock.acquire()
+        if not resume and any(p.exists() for p in (ckpt_path, journal_path, steps_path)):
+            raise ValueError(f"{out}: already holds an online run; use --resume or another --out")
+        # The lock is ours: no live process writes here, every temp file is stale.
+        for name in (CHECKPOINT, SCORES, SUMMARY):
+            for stale in out.glob(f".{name}.*.tmp"):  # a write cut by a kill
+                stale.unlink(missing_ok=True)
+        for path in (journal_path, steps_path):
+            if not path.exists():
+                made.append(path)
+        journal = AnswerJournal(journal_path, fingerprint=fingerprint)
+        steps = StepLog(steps_path)
+    except BaseException:
+        if journal is not None:
+            journal.close()
+        if steps is not None:
+            steps.close()
+        _remove_created(out, made, created)
+        lock.release()
+        raise
+    try:
+        start = 0
+        if resume and ckpt_path.exists():
+            arrays, meta = load_checkpoint(ckpt_path)
+            if meta.get("fingerprint") != fingerprint:
+                raise ValueError(
+                    f"{ckpt_path}: checkpoint of another run "
+                    "(different student, recordings or options)"
+                )
+            det.set_state(arrays, meta["detector"])
+            start = int(meta["step"])
+            echo(f"resuming at step {start:,} of {n:,}", quiet=quiet)
+        elif resume:
+            echo(
+                f"{ckpt_path}: no checkpoint yet, starting over (the journal is kept)", quiet=quiet
+            )
+        steps.truncate(start)  # records past the checkpoint are replayed again
+
+        def checkpoint(step: int) -> None:
+            steps.sync()  # the records the checkpoint counts are on disk first
+            arrays, meta = det.get_state()
+            save_checkpoint(
+                ckpt_path,
+                arrays,
+                {"step": step, "n_steps": n, "fingerprint": fingerprint, "detector": meta},
+            )
+
+        # Checkpoints at multiples of --checkpoint-every and at the end, for an
+        # uninterrupted and a resumed run alike (fast mode batches between them).
+        bounds = [*range((start // every + 1) * every, n, every), n] if start < n else []
+        fast = bool(options.get("fast"))
+        blocks = stream.batches(start, every if fast else min(every, BATCH_ROWS))
+        bar = tqdm_bar(n - start, "online (batch)" if fast else "online", quiet)
+        try:
             k = start
-            for k1 in progress(bounds, desc="online (batch)", quiet=quiet):
-                res = det.replay_samples(data[k:k1], label[k:k1])
-                score[k:k1], unc[k:k1], asked[k:k1] = res.score, res.uncertainty, res.asked
+            for k1 in bounds:
+                while k < k1:
+                    block = next(blocks)
+                    x, lab = block["data"], block["label"]
+                    m = lab.size
+                    if fast:
+                        res = det.replay_samples(x, lab)
+                        steps.append(res.score, res.uncertainty, res.asked, lab)
+                    else:
+                        sc, un = np.full(m, np.nan), np.full(m, np.nan)
+                        ask = np.zeros(m, dtype=bool)
+                        for i in range(m):
+                            r = det.step(x[i], lab[i])
+                            sc[i], un[i], ask[i] = r.score, r.uncertainty, r.ask
+                        steps.append(sc, un, ask, lab)
+                    k += m
+                    bar.update(m)
                 checkpoint(k1)
-                k = k1
-        else:
-            for k in progress(range(start, n), total=n - start, desc="online", quiet=quiet):
-                res = det.step(data[k], label[k])
-                score[k], unc[k], asked[k] = res.score, res.uncertainty, res.ask
-                if (k + 1) % every == 0 or k + 1 == n:
-                    checkpoint(k + 1)
+        finally:
+            bar.close()
+            blocks.close()
+
+        answers = {a.query_step: a.value for a in journal.all()}
+        label = steps.column("label")
+        score = steps.column("score")
+        scored = np.isfinite(score)
+        window = find_window(stream.first_channel)
+        # VUS-PR over the scored steps (the warm-up has no score), as the paper's replay.
+        lab_s, sc_s = label[scored], score[scored]
+        del score
+        final = vus_pr(lab_s, sc_s, window, undefined="nan") if scored.any() else float("nan")
+        const = (
+            vus_pr(lab_s, np.zeros(lab_s.size), window, undefined="nan")
+            if scored.any()
+            else float("nan")
+        )
+        del lab_s, sc_s
+        n_asked = int(steps.column("asked").sum())
+        n_answers = len(answers)
+        summary = {
+            "vus_pr": final,
+            "vus_pr_constant": const,
+            "vus_window": window,
+            "interventions": n_asked,
+            "answers": n_answers,
+            "unanswered": n_asked - n_answers,
+            "n_steps": n,
+            "n_scored": int(scored.sum()),
+            "anomaly_ratio": float(label.mean()) if n else float("nan"),
+            "missions": list(dict.fromkeys(stream.missions())),
+            "recordings": [str(r) for r in recordings],
+            "student": str(student_file),
+            "options": options,
+            "tau": tau_used if np.isfinite(tau_used) else None,
+            "tau_rule": tau_rule,
+            "blas_threads": BLAS_THREADS,
+            "stats": det.stats,
+            "head_sha256": head_digest(det.head),
+            "head_updates": int(getattr(det.head, "n_updates", 0)),
+        }
+        del label, scored
+        atomic_write(
+            out / SCORES, lambda f: _write_scores(f, steps, stream, answers), what="the scores"
+        )
+        text = json.dumps(_no_nan(summary), indent=2, allow_nan=False) + "\n"
+        atomic_write(out / SUMMARY, lambda f: f.write(text.encode()), what="the summary")
+        return summary
     finally:
         journal.close()
+        steps.close()
+        lock.release()  # also released by the OS on any exit, kill -9 included
 
-    window = find_window(stream["first_channel"])
-    scored = np.isfinite(score)
-    # VUS-PR over the scored steps (the warm-up has no score), as the paper's replay.
-    lab_s, sc_s = label[scored], score[scored]
-    final = vus_pr(lab_s, sc_s, window, undefined="nan") if scored.any() else float("nan")
-    const = (
-        vus_pr(lab_s, np.zeros(lab_s.size), window, undefined="nan")
-        if scored.any()
-        else float("nan")
-    )
-    summary = {
-        "vus_pr": final,
-        "vus_pr_constant": const,
-        "vus_window": window,
-        "interventions": int(asked.sum()),
-        "answers": int(np.isfinite(answer).sum()),
-        "unanswered": int(asked.sum() - np.isfinite(answer).sum()),
-        "n_steps": n,
-        "n_scored": int(scored.sum()),
-        "anomaly_ratio": float(label.mean()) if n else float("nan"),
-        "missions": list(dict.fromkeys(stream["mission"].tolist())),
-        "recordings": [str(r) for r in recordings],
-        "student": str(student_file),
-        "options": options,
-        "stats": det.stats,
-        "head_sha256": head_digest(det.head),
-        "head_updates": int(getattr(det.head, "n_updates", 0)),
-    }
 
+def tqdm_bar(total: int, desc: str, quiet: bool) -> Any:
+    """A progress bar on stderr updated by hand (``update(n)``, ``close()``)."""
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=desc, disable=quiet, leave=False)
+
+
+def _write_scores(f: Any, steps: Any, stream: Any, answers: dict[int, float]) -> None:
+    """Write scores.parquet from the step log, one row group per block of steps."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    table = pa.table(
-        {
-            "step": pa.array(np.arange(n, dtype=np.int64)),
-            "t": pa.array(stream["t"]),
-            "mission": pa.array(stream["mission"].tolist(), type=pa.string()),
-            "score": pa.array(score),
-            "uncertainty": pa.array(unc),
-            "asked": pa.array(asked),
-            "answer": pa.array(answer),
-            "label": pa.array(label),
-        }
+    schema = pa.schema(
+        [
+            ("step", pa.int64()),
+            ("t", pa.float64()),
+            ("mission", pa.string()),
+            ("score", pa.float64()),
+            ("uncertainty", pa.float64()),
+            ("asked", pa.bool_()),
+            ("answer", pa.float64()),
+            ("label", pa.int8()),
+        ]
     )
-    atomic_write(out / SCORES, lambda f: pq.write_table(table, f), what="the scores")
-    text = json.dumps(_no_nan(summary), indent=2, allow_nan=False) + "\n"
-    atomic_write(out / SUMMARY, lambda f: f.write(text.encode()), what="the summary")
-    return summary
+    queries = np.array(sorted(answers), dtype=np.int64)
+    values = np.array([answers[q] for q in queries.tolist()], dtype=np.float64)
+    sink = pa.PythonFile(f, mode="w")
+    with pq.ParquetWriter(sink, schema) as writer:
+        k = 0
+        for mission, size in zip(stream.missions(), stream.sizes, strict=True):
+            for j in range(0, size, SCORE_ROWS):
+                m = min(SCORE_ROWS, size - j)
+                rec = steps.read(k, k + m)
+                step = np.arange(k, k + m, dtype=np.int64)
+                answer = np.full(m, np.nan)
+                lo, hi = np.searchsorted(queries, [k, k + m])
+                answer[queries[lo:hi] - k] = values[lo:hi]
+                t = np.arange(j, j + m, dtype=np.float64) / stream.rate
+                table = pa.table(
+                    {
+                        "step": pa.array(step),
+                        "t": pa.array(t),
+                        "mission": pa.array([mission] * m, type=pa.string()),
+                        "score": pa.array(rec["score"]),
+                        "uncertainty": pa.array(rec["uncertainty"]),
+                        "asked": pa.array(rec["asked"].astype(bool)),
+                        "answer": pa.array(answer),
+                        "label": pa.array(rec["label"]),
+                    },
+                    schema=schema,
+                )
+                writer.write_table(table)
+                k += m
+
+
+#: Rows per row group of scores.parquet (bounded memory when writing a long stream).
+SCORE_ROWS = 262_144
+#: Version of the run folder's layout (part of the fingerprint: an older run is refused).
+LAYOUT = 2
+
+
+def _remove_created(out: Path, made: list[Path], created: bool) -> None:
+    """Undo a start that failed before its first step: its files, and the folder if new."""
+    for path in made:
+        for p in (path, Path(f"{path}-wal"), Path(f"{path}-shm")):
+            p.unlink(missing_ok=True)
+    if created:
+        try:
+            out.rmdir()
+        except OSError:
+            pass  # someone put something else there
 
 
 def _no_nan(obj: Any) -> Any:

@@ -1,8 +1,9 @@
 """``faultbed teacher``: fit a Teacher on nominal recordings, or score recordings.
 
 ``faultbed teacher fit --recordings DIR|FILE ... --out DIR`` fits a Teacher
-(``tspulse`` by default, ``pca`` or ``ensemble``) on every recording given (a folder
-means its ``*.parquet`` files, score files excluded) and saves it to ``--out``.
+(``tspulse`` by default, ``pca``, ``ensemble`` or ``residual``) on every recording
+given (a folder means its ``*.parquet`` files, score files excluded) and saves it to
+``--out``.
 
 ``faultbed teacher pretrain --out DIR`` simulates a corpus of nominal missions
 (:mod:`detector.corpus`, seeds 9,000,000 + i) and pretrains TSPulse on it
@@ -20,6 +21,7 @@ only once the new one is complete.
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
 import time
@@ -29,6 +31,7 @@ import click
 import numpy as np
 
 from detector.cli.common import echo, ensure_writable_dir, progress, quiet_option
+from detector.processes import file_mode
 
 SCORES_SUFFIX = ".scores.parquet"
 
@@ -96,7 +99,10 @@ def write_scores(path: Path, t: np.ndarray, score: np.ndarray, meta: dict) -> Pa
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     except OSError as exc:
         raise OSError(f"{path}: cannot write there ({exc.strerror or exc})") from None
-    os.close(fd)
+    try:
+        os.fchmod(fd, file_mode())  # mkstemp makes 0600; score files are shared
+    finally:
+        os.close(fd)
     try:
         pq.write_table(table, tmp)
         os.replace(tmp, path)
@@ -123,7 +129,7 @@ def command() -> None:
 @click.option(
     "--teacher",
     "kind",
-    type=click.Choice(["tspulse", "pca", "ensemble"]),
+    type=click.Choice(["tspulse", "pca", "ensemble", "residual"]),
     default="tspulse",
     show_default=True,
     help="Which Teacher.",
@@ -155,10 +161,13 @@ def fit_command(
     """Fit a Teacher on nominal recordings and save it to --out."""
     from models.teacher import make_teacher
 
-    if weights is not None and kind == "pca":
-        raise ValueError("--weights applies to the tspulse and ensemble Teachers, not pca")
-    if time_budget is not None and time_budget <= 0:
-        raise ValueError(f"--time-budget must be positive, got {time_budget}")
+    if weights is not None and kind in ("pca", "residual"):
+        raise ValueError(f"--weights applies to the tspulse and ensemble Teachers, not {kind}")
+    if time_budget is not None and not (math.isfinite(time_budget) and time_budget > 0):
+        # NaN compared false with every deadline: training never stopped.
+        raise ValueError(
+            f"--time-budget: expected a finite number of seconds > 0, got {time_budget}"
+        )
     files = expand_recordings(recordings)
     series, channels = [], None
     for path in progress(files, desc="reading", quiet=quiet):
