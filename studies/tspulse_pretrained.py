@@ -145,10 +145,11 @@ def throughput(
 
     rec = load_scenario("nominal").with_duration(n_steps / 50.0).simulate(seed)
     t = teacher_for(name, data["channels"], None, mask_groups)
-    t.threads = threads
+    inner = getattr(t, "inner", t)  # make_teacher wraps it to drop duplicate channels
+    inner.threads = threads
     t.fit([r.data for r in data["fit"]], seed=0)
-    t.cache = False  # measure the model, not the cache
-    t._cache.clear()
+    inner.cache = False  # measure the model, not the cache
+    inner._cache.clear()
     t0 = time.perf_counter()
     t.score(rec.data)
     dt = time.perf_counter() - t0

@@ -372,6 +372,7 @@ def pretrain_command(
     import math
 
     from detector.corpus import CORPUS_SEED, SCENARIO, build_corpus
+    from models.teacher.duplicates import independent_channels
     from models.teacher.pretrain import pretrain_tspulse, write_pretrained
 
     _positive_finite("--max-time", max_time)
@@ -407,6 +408,13 @@ def pretrain_command(
         missions, first_seed=first, duration_s=duration, progress=not quiet
     )
     sim_s = time.perf_counter() - t0
+    # Every Teacher reads only the independent channels (make_teacher drops the
+    # simulator's duplicates); a channel-mixing model must be trained on exactly those.
+    kept = independent_channels(channels)
+    cols = [channels.index(c) for c in kept]
+    dropped = [c for c in channels if c not in kept]
+    series = [x[:, cols] for x in series]
+    channels = kept
     n_train = missions - val_missions
     settings = {
         "seed": seed,
@@ -469,6 +477,7 @@ def pretrain_command(
         "train_seeds": [m["seed"] for m in specs[:n_train]],
         "val_seeds": [m["seed"] for m in specs[n_train:]],
         "missions": specs,
+        "dropped_duplicate_channels": dropped,
         "simulation_s": round(sim_s, 1),
     }
     summary["wall_s_total"] = round(wall, 1)

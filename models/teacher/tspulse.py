@@ -57,8 +57,8 @@ we mask 1/g of them), no per-series min-max, and then:
   (``revin``, off by default). The setting was chosen on validation-style missions
   only (``studies/tspulse_pretrained.py``: fitting seeds 6,000,000+, fault missions
   and twins 7,000,000+, never the paper test set or a test seed): from scratch, RevIN
-  off gave a mean faulty-vs-twin AUROC of 0.71 against 0.65 with it on (GNSS jamming
-  1.00 against 0.65); numbers and the pretrained model's choice in docs/teachers.md;
+  off gave a mean faulty-vs-twin AUROC of 0.70 against 0.64 with it on (GNSS jamming
+  1.00 against 0.64); numbers and the pretrained model's choice in docs/teachers.md;
 * **per-channel calibration** of the errors on held-out nominal data and a channel
   reduction (:mod:`models.teacher.calibration`).
 

@@ -127,6 +127,18 @@ def test_teacher_fitted_from_builtin_saves_and_reloads_identically(tmp_path):
     np.testing.assert_array_equal(back.score(y), t.score(y))
 
 
+def test_builtin_serves_whole_recordings_through_make_teacher():
+    # make_teacher drops the duplicate channels; the model was pretrained on the rest.
+    doc = verify_pretrained(BUILTIN)
+    full = ["battery.power", *doc["channels"], "odom.v"]
+    t = make_teacher("tspulse", full, weights="builtin", device="cpu", threads=1)
+    assert list(t.inner.channels) == doc["channels"]
+    length = doc["model_config"]["context_length"]
+    x = np.cumsum(np.random.default_rng(2).normal(size=(4 * length, len(full))), axis=0) * 0.01
+    t.fit([x], seed=0)
+    assert t.score(x).shape == (x.shape[0],)
+
+
 def test_builtin_refuses_other_channels():
     doc = verify_pretrained(BUILTIN)
     names = list(doc["channels"])
