@@ -37,6 +37,7 @@ from detector.bench_rows import (
     TARGETS,
     BenchPlan,
     bench_memory,
+    bench_pretrained,
     bench_replay,
     bench_residual,
     bench_rls,
@@ -262,6 +263,10 @@ def run_bench(
             say("Teacher on the CPU")
             res["table1"].append(
                 _guard("Teacher (TSPulse), CPU", lambda: bench_teacher_window(p, Path(tmp), seed))
+            )
+            say("pretrained TSPulse on the CPU")
+            res["other"].append(
+                _guard("Teacher (TSPulse, pretrained)", lambda: bench_pretrained(p, seed))
             )
         if "sim" in only:
             say("simulation speed")

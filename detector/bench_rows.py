@@ -253,6 +253,36 @@ RESULT = {{"samples": ts[2:]}}
     }
 
 
+def bench_pretrained(p: BenchPlan, seed: int = 0) -> dict[str, Any]:
+    """The shipped pretrained TSPulse (``weights = "builtin"``, zero-shot): scoring one
+    512-step window of a simulated mission, and its throughput over the mission."""
+    from models.teacher import make_teacher
+    from scenarios.schema import load_scenario
+
+    scen = load_scenario("nominal").with_duration(p.sim_seconds)
+    train, test = (scen.simulate(seed + i) for i in (0, 1))
+    t = make_teacher("tspulse", tuple(train.channels), weights="builtin", threads=1)
+    t.fit([train.data], seed=seed)
+    x = test.data[:512].copy()
+    t.score(x)  # warm-up
+
+    def one() -> None:
+        x[:, :] += 1e-6  # defeat the Teacher's cache of windows already seen
+        t.score(x)
+
+    st = timing_stats(time_calls(one, repeats=p.teacher_repeats, warmup=0))
+    t0 = time.perf_counter()
+    t.score(test.data)
+    rate = test.data.shape[0] / (time.perf_counter() - t0)
+    return {
+        "name": "Teacher (TSPulse, shipped pretrained weights, zero-shot), CPU, 1 thread",
+        "summary": f"{st['median_ms']:.0f} ms per 512-step window (p99 {st['p99_ms']:.0f} ms); "
+        f"{rate:,.0f} steps/s over a {p.sim_seconds:g} s mission",
+        **st,
+        "steps_per_s": rate,
+    }
+
+
 def bench_teacher_throughput(p: BenchPlan, seed: int = 0) -> list[dict[str, Any]]:
     """TSPulse (the default preset's size) scoring throughput and fit speed; PCA beside."""
     from models.teacher import make_teacher
