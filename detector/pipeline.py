@@ -477,6 +477,7 @@ class Pipeline:
         teacher_dir: Path,
         train: Missions,
         vals: list[tuple[int, Missions, Missions]],
+        val_teacher: list[np.ndarray],
     ) -> tuple[tuple[str, Path], dict[str, Any]]:
         """The Student of the chosen augmentation, and the comparison that chose it.
 
@@ -485,7 +486,7 @@ class Pipeline:
         other kinds than the test's) and ``both``. With ``kind = "select"`` the one
         whose static Student has the best mean VUS-PR on the validation seeds is kept.
         """
-        from detector.protocol import static_scores, student_features
+        from detector.protocol import spearman, static_scores, student_features
         from detector.vus import vus_pr
         from models.student import Student
 
@@ -509,18 +510,27 @@ class Pipeline:
         table: dict[str, Any] = {}
         if len(want) > 1:
             for a, (key, path) in students.items():
-                inputs = {"student": key, "vals": [m.key for _, m, _ in vals]}
+                inputs = {
+                    "student": key,
+                    "vals": [m.key for _, m, _ in vals],
+                    "teacher": [hash_array(t) for t in val_teacher],
+                }
 
                 def build(tmp: Path, path: Path = path) -> None:
                     s = Student.load(path / "student.npz")
-                    vus = []
-                    for _, faulty, twins in vals:
+                    vus, rho = [], []
+                    for (_, faulty, twins), tsc in zip(vals, val_teacher, strict=True):
                         st = self.seed_stream(faulty, twins, "select")
                         sc = st.scored(s.config.window)
                         f = static_scores(s, student_features(s, st))
                         vus.append(vus_pr(st.label[sc], f[sc], st.window))
+                        rho.append(spearman(f[sc], tsc[sc]))
                     d = json.loads((path / "distill.json").read_text())
-                    out = {"vus_pr": vus, "spearman_augmented": d.get("heldout_spearman")}
+                    out = {
+                        "vus_pr": vus,
+                        "spearman_heldout": rho,
+                        "spearman_augmented": d.get("heldout_spearman"),
+                    }
                     (tmp / "augment.json").write_text(json.dumps(out, default=float))
 
                 _, p = self.stage("augment-select", f"augmentation {a}: validation", inputs, build)
@@ -803,7 +813,7 @@ class Pipeline:
             t_key, t_dir = self.teacher(kind, train, channels)
             t_calib = self.teacher_scores(kind, t_key, t_dir, calib, "calibrate")
             val_t = [self.teacher_scores(kind, t_key, t_dir, m, "select") for _, m, _ in vals]
-            main, aug = self.augmentation(kind, t_key, t_dir, train, vals)
+            main, aug = self.augmentation(kind, t_key, t_dir, train, vals, val_t)
             cal = self.calibration(main[0], main[1], calib, t_calib)
             ref = cal["uncertainty"]["quantile"]
             val = self.validation(main[0], main[1], vals, ref)

@@ -148,14 +148,18 @@ def _teacher_section(kind: str, res: Mapping[str, Any], primary: bool) -> list[s
         ]
         if aug.get("candidates"):
             rows = [
-                [a, _ci(_mc(v["vus_pr"])), v.get("spearman_augmented")]
+                [
+                    a,
+                    _ci(_mc(v["vus_pr"])),
+                    _ci(_mc(v.get("spearman_heldout", []))),
+                    v.get("spearman_augmented"),
+                ]
                 for a, v in aug["candidates"].items()
             ]
+            head = ["augmentation", "static Student VUS-PR, validation"]
+            head += ["Spearman with Teacher, validation windows", "Spearman, augmented held-out"]
             out += [
-                markdown_table(
-                    ["augmentation", "static Student VUS-PR, validation", "Spearman, held-out"],
-                    rows,
-                ),
+                markdown_table(head, rows),
                 "",
             ]
     cal = res["calibration"]
