@@ -14,6 +14,7 @@ through a temporary file and a rename, so a reader never sees half a report.
 from __future__ import annotations
 
 import io
+import itertools
 import json
 import math
 from collections.abc import Mapping
@@ -361,25 +362,43 @@ def _mc(values):
 
 
 def _ablation_reading(rows: list[Mapping[str, Any]]) -> str:
-    """One paragraph reading the ablation from its own numbers."""
+    """One paragraph reading the ablation from its own numbers, across seeds."""
     from detector.stats import claim
 
     if len(rows) < 2:
         return ""
     first, last = rows[0], rows[-1]
     d = claim(last["vus_pr"], first["vus_pr"])
-    r = claim(
-        [v if v is not None else float("nan") for v in last["spearman_heldout"]],
-        [v if v is not None else float("nan") for v in first["spearman_heldout"]],
+    steps = [claim(b["vus_pr"], a["vus_pr"]) for a, b in itertools.pairwise(rows)]
+    resolved = [
+        f"{a['n_aug']} -> {b['n_aug']} ({c['verdict']}, {_ci(c)})"
+        for (a, b), c in zip(itertools.pairwise(rows), steps, strict=True)
+        if c["verdict"] != "not resolved"
+    ]
+    rho = [
+        float(np.nanmean([v for v in r["spearman_heldout"] if v is not None]))
+        if any(v is not None for v in r["spearman_heldout"])
+        else float("nan")
+        for r in rows
+    ]
+    best = max(rho, key=lambda v: -1 if not math.isfinite(v) else v)
+    text = (
+        f"From n_aug = {first['n_aug']} to {last['n_aug']} the static Student's VUS-PR "
+        f"changes by {_ci(d)} ({d['verdict']}). Step by step, the changes that the "
+        "seeds resolve: " + ("; ".join(resolved) if resolved else "none") + ". "
+        f"At every n_aug the Student's rank agreement with its Teacher on held-out, "
+        f"unaugmented validation windows stays at or below {best:.2f} (Spearman), "
     )
-    return (
-        f"From n_aug = {first['n_aug']} to {last['n_aug']}: VUS-PR changes by {_ci(d)} "
-        f"({d['verdict']}), and the Student's rank agreement with its Teacher on held-out, "
-        f"unaugmented windows by {_ci(r)} ({r['verdict']}). Augmented copies teach the "
-        "Student to score injected spikes, cutoffs, drifts and noise as its Teacher does; "
-        "whether that transfers to the physical faults depends on whether the Teacher "
-        "itself ranks them, which the Teacher's own rows above show."
-    )
+    if math.isfinite(best) and best < 0.3:
+        text += (
+            "so the ablation's shape measures which directions the ridge head happens to "
+            "pick from the augmented corpus, not how much of the Teacher's ranking it keeps: "
+            "augmented copies teach the Student the injected spikes, cutoffs, drifts and "
+            "noise, which are not the physical faults of the test set."
+        )
+    else:
+        text += "which is how much of the Teacher's ranking the Student keeps."
+    return text
 
 
 def render_markdown(results: Mapping[str, Any]) -> str:
