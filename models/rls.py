@@ -85,7 +85,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from scipy.linalg import blas
+from scipy.linalg import blas, lapack
 
 __all__ = ["VARIANTS", "RLSHead", "RankOneChange", "rls_update_numpy"]
 
@@ -547,19 +547,31 @@ class RLSHead:
 def _check_spd(P: np.ndarray, name: str) -> None:
     """Refuse a P that is not symmetric positive definite (a stored head always is).
 
-    One Cholesky factorisation on a copy, paid once per load, never per update.
+    One packed Cholesky factorisation (LAPACK ``dpptrf``) of the upper triangle, paid
+    once per load, never per update. Packed and checked row block by row block, it
+    needs k (k + 1) / 2 floats of work space (16 MB at k = 2,000) instead of the two
+    or three full k x k temporaries a dense check would allocate: the online process
+    loads its Student within the same memory budget as it runs.
     """
     k = P.shape[0]
     if k == 0:
         raise ValueError(f"array {name!r} is empty")
-    scale = float(np.max(np.abs(P)))
-    # Stored heads are exactly symmetric; allow rounding of a hand-made one.
-    if float(np.max(np.abs(P - P.T))) > 1e-12 * scale:
-        raise ValueError(f"array {name!r} is not symmetric")
-    try:
-        np.linalg.cholesky(P)
-    except np.linalg.LinAlgError:
-        raise ValueError(f"array {name!r} is not positive definite") from None
+    scale = float(np.max(np.abs(np.diag(P)))) if k else 0.0
+    for a in range(0, k, 256):  # symmetry, a block of rows at a time
+        blk = P[a : a + 256]
+        off = float(np.max(np.abs(blk - P[:, a : a + 256].T)))
+        scale = max(scale, float(np.max(np.abs(blk))))
+        if off > 1e-12 * scale and off > 0.0:
+            raise ValueError(f"array {name!r} is not symmetric")
+    # Upper triangle, column-major packed: column j holds rows 0..j.
+    ap = np.empty(k * (k + 1) // 2)
+    pos = 0
+    for j in range(k):
+        ap[pos : pos + j + 1] = P[: j + 1, j]
+        pos += j + 1
+    _, info = lapack.dpptrf(k, ap, lower=0, overwrite_ap=1)
+    if info != 0:
+        raise ValueError(f"array {name!r} is not positive definite")
 
 
 def _symmetric_copy(Q: np.ndarray) -> np.ndarray:
