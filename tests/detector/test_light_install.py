@@ -68,8 +68,9 @@ def test_everything_but_tspulse_works_without_torch(tmp_path: Path) -> None:
     ds = load_dataset("ds")
     st = Student(n_aug=0).fit([Recording.read(ds.path(e)) for e in ds.split("train")])
     st.student.save("student.npz")
+    # tau calibrated on the fault-free twin (held-out nominal data), as run does
     run("online", "gen/overload_seed0.parquet", "--student", "student.npz",
-        "--out", "online", "-q")
+        "--calibration", "gen/overload_seed0_twin.parquet", "--out", "online", "-q")
     heavy = sorted(m for m in sys.modules if m.split(".")[0] in HIDDEN)
     print("HEAVY", heavy)
     from models.extras import MissingExtra
