@@ -380,12 +380,6 @@ def spearman(a: np.ndarray, b: np.ndarray) -> float:
     return float(spearmanr(a, b).statistic)
 
 
-def mapping_mean(rows: Sequence[Mapping[str, float]]) -> dict[str, list[float]]:
-    """Values of each key across rows (for per-seed aggregation)."""
-    keys = sorted({k for r in rows for k in r})
-    return {k: [float(r.get(k, float("nan"))) for r in rows] for k in keys}
-
-
 # ---------------------------------------------------------------------------- replays
 def with_variant(student: Any, variant: str) -> Any:
     """A shallow copy of a Student (or naive baseline) whose own head forgets by

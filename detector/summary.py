@@ -105,18 +105,17 @@ def summarise(res: Mapping[str, Any], cfg: Any = None) -> dict[str, Any]:
         }
     # Fronts and the equal-budget comparison, seed by seed.
     fronts = {k: [s["fronts"][k] for s in seeds] for k in ("uncertainty", "random")}
-    out["fronts"] = {
-        k: [
+    out["fronts"] = {}
+    for k, fs in fronts.items():
+        # every seed's front has the same settings in the same order
+        out["fronts"][k] = [
             {
-                "setting": f[i][2],
-                "answered": mean_ci([ff[i][0] for ff in fs]),
-                "vus_pr": mean_ci([ff[i][1] for ff in fs]),
+                "setting": fs[0][i][2],
+                "answered": mean_ci([f[i][0] for f in fs]),
+                "vus_pr": mean_ci([f[i][1] for f in fs]),
             }
             for i in range(len(fs[0]))
         ]
-        for k, fs in fronts.items()
-        for f in [fs[0]]
-    }
     unc_n = _col(seeds, "uncertainty", "answered")
     unc_v = _col(seeds, "uncertainty", "vus_pr")
     rnd_at = [front_at(_pts(f), b) for f, b in zip(fronts["random"], unc_n, strict=True)]
