@@ -103,7 +103,12 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=180.0, help="mission length (s)")
     ap.add_argument("--train-seeds", default="100-107", help="nominal training seeds, 'a-b' or a,b")
     ap.add_argument("--validation", action="store_true", help="score seeds 200-206 instead")
-    ap.add_argument("--teachers", default="residual,pca", help="comma list of Teacher kinds")
+    ap.add_argument(
+        "--teachers",
+        default="residual,pca",
+        help="comma list of Teacher kinds; also tspulse-builtin (the shipped pretrained "
+        "weights, zero-shot) and tspulse-scratch (fitted as the default preset would)",
+    )
     ap.add_argument("--markdown", action="store_true", help="print the table as Markdown")
     ap.add_argument("--out", default=None, help="write the results as JSON here")
     args = ap.parse_args()
@@ -133,8 +138,14 @@ def main() -> None:
     )
 
     results = {}
+    # Named variants of a kind: the options each is built with.
+    variants = {
+        "tspulse-builtin": ("tspulse", {"weights": "builtin", "threads": 1}),
+        "tspulse-scratch": ("tspulse", {"max_steps": 40, "threads": 1}),
+    }
     for kind in args.teachers.split(","):
-        teacher = make_teacher(kind, channels)
+        base, opts = variants.get(kind, (kind, {}))
+        teacher = make_teacher(base, channels, **opts)
         t1 = time.perf_counter()
         teacher.fit(train, seed=0, time_budget_s=60.0)
         fit_s = time.perf_counter() - t1
