@@ -11,7 +11,12 @@ change anywhere upstream rebuilds exactly what depends on it. Stages:
 ``teacher``         one fitted Teacher per kind in ``[teacher] kinds``
 ``teacher-scores``  a Teacher's scores of one seed's missions and twins, mission by
                     mission (and of the calibration missions)
-``student``         the distilled Student for one Teacher and one n_aug
+``physical-missions`` simulated copies of the training missions with physical faults
+                    of kinds the test scenario does not hold (augmentation)
+``student``         the distilled Student for one Teacher, one n_aug and, optionally,
+                    the simulated copies
+``augment-select``  each augmentation's static Student on the validation seeds: the
+                    selection of the augmentation
 ``calibration``     tau's reference and the alarm thresholds, from the calibration
                     missions only
 ``validation``      each RLS variant's tau sweep on the validation seeds: the
