@@ -304,8 +304,10 @@ class Pipeline:
             s = np.concatenate([t.score(r.data) for r in self._load(missions, use)])
             _save_npz(tmp / "scores.npz", score=s)
 
+        split = {"calibrate": "calibration", "select": "validation"}.get(use, use)
+        what = f"{split} {'twins' if missions.key.endswith('-twin') else 'missions'}"
         _, path = self.stage(
-            "teacher-scores", f"teacher {kind}: score {missions.key[:8]}", inputs, build
+            "teacher-scores", f"teacher {kind}: score {len(missions.paths)} {what}", inputs, build
         )
         self.access[use].update(str(p) for p in missions.paths)
         return _load_npz(path / "scores.npz")["score"]
