@@ -94,6 +94,10 @@ def test_a_user_file_gets_the_default_presets_values(tmp_path):
         ("[online]\nvariant = 'magic'\n", "[online] variant: expected one of select"),
         ("[test]\nseeds = 0\n", "[test] seeds"),
         ("[online]\ntau_sweep_scales = []\n", "at least one scale"),
+        ("[augment]\nkind = 'magic'\n", "[augment] kind: expected one of select"),
+        ("[augment]\nn_physical = -1\n", "[augment] n_physical"),
+        ("[run]\njobs = 0\n", "[run] jobs"),
+        ("[validation]\nseeds = 0\n", "[validation] seeds"),
     ],
 )
 def test_bad_protocol_settings_are_refused(tmp_path, text, needle):
