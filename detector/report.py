@@ -25,6 +25,7 @@ import numpy as np
 
 from detector.cache import atomic_write_bytes, atomic_write_text
 from detector.summary import METHODS
+from models.rls import VARIANTS
 
 #: results.json layout version (bump on any change of its keys)
 SCHEMA_VERSION = 2
@@ -259,7 +260,7 @@ def _teacher_section(kind: str, res: Mapping[str, Any], primary: bool) -> list[s
         "",
     ]
     rows = []
-    for v in ("paper", "bounded", "directional"):
+    for v in VARIANTS:
         key = "uncertainty" if res["variant"] == v else f"uncertainty_{v}"
         r = S["methods"].get(key)
         if r is None:

@@ -71,10 +71,12 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+# One definition each: Teacher kinds, operators and RLS variants are their modules' own.
+from detector.operators import OPERATORS
+from models.rls import VARIANTS as RLS_VARIANTS
+from models.teacher import TEACHERS as TEACHER_KINDS
+
 PRESETS = ("quick", "default", "paper")
-TEACHER_KINDS = ("tspulse", "pca", "ensemble", "residual")
-OPERATORS = ("instant", "oracle", "noisy", "late")
-RLS_VARIANTS = ("paper", "bounded", "directional")
 
 
 @dataclass(frozen=True)

@@ -57,6 +57,7 @@ import click
 import numpy as np
 
 from detector.cli.common import echo, ensure_writable_dir, output_folder, quiet_option
+from detector.operators import OPERATORS
 from detector.streamio import BATCH_ROWS, RecordingStream, StepLog
 
 CHECKPOINT = "checkpoint.npz"
@@ -128,7 +129,7 @@ LOCK = ".faultbed-online.lock"
 )
 @click.option(
     "--operator",
-    type=click.Choice(["oracle", "noisy", "late"]),
+    type=click.Choice(OPERATORS),
     default="oracle",
     show_default=True,
     help="The simulated operator answering from the recordings' labels.",
