@@ -558,13 +558,15 @@ def run_seed(
     sv = with_variant(student, variant)
     n_q = int(scored.sum()) + 1
 
-    def random_run(p, X, labels, s=sv):
-        mask = random_schedule(scored, p, delay, seed)
+    def scheduled_run(s, X, labels, mask):
         return replay_strategy(
             s, X, labels, ScheduledFeedback(mask), operator, seed, max_pending=n_q
         )
 
-    rf, rt = random_run(random_p, feats, lab), random_run(random_p, twin_feats, zeros)
+    # Random feedback's questions: one draw of the scored steps, used by every row
+    # that is answered "at random" (the Student's, its twin run, the naive baseline).
+    mask = random_schedule(scored, random_p, delay, seed)
+    rf, rt = scheduled_run(sv, feats, lab, mask), scheduled_run(sv, twin_feats, zeros, mask)
     record("random", rf.score, rt.score, thresholds["student"], rf, rt)
     M["random"]["p"] = float(random_p)
 
@@ -572,13 +574,11 @@ def run_seed(
     nf = naive_features(naive, stream, scored, "faulty")
     nt = naive_features(naive, stream, scored, "twin")
     nv = with_variant(naive, variant)
-    mask = random_schedule(scored, random_p, delay, seed)
     for key, fm, tm in (
         ("naive_random", mask, mask),
         ("naive_uncertainty", runs[variant].asked[scored], twin_runs[variant].asked[scored]),
     ):
-        a = replay_strategy(nv, nf, lab, ScheduledFeedback(fm), operator, seed, max_pending=n_q)
-        b = replay_strategy(nv, nt, zeros, ScheduledFeedback(tm), operator, seed, max_pending=n_q)
+        a, b = scheduled_run(nv, nf, lab, fm), scheduled_run(nv, nt, zeros, tm)
         record(key, a.score, b.score, thresholds["naive"], a, b)
 
     # Fronts (faulty stream): (answered, VUS-PR, setting), the static Student at 0.
@@ -601,7 +601,10 @@ def run_seed(
     out["fronts"]["uncertainty"] = front
     front = [base]
     for p in p_sweep:
-        r = rf if np.isclose(p, random_p) else random_run(p, feats, lab)
+        if np.isclose(p, random_p):
+            r = rf
+        else:
+            r = scheduled_run(sv, feats, lab, random_schedule(scored, p, delay, seed))
         front.append(
             (
                 int(np.isfinite(r.answer).sum()),
