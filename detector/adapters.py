@@ -1,6 +1,6 @@
 """Detectors for ``faultbed eval --detector module:Class``: library adapters and ours.
 
-Every class here follows the protocol of :mod:`detector.evaluate`: ``causal`` (does a
+Every class here follows the protocol of :mod:`faultbed.detector.evaluate`: ``causal`` (does a
 step's score use only that step and earlier ones), ``fit(recordings)`` on nominal
 training recordings and ``score(recording) -> (T,)``, higher meaning more anomalous.
 
@@ -11,7 +11,7 @@ training recordings and ``score(recording) -> (T,)``, higher meaning more anomal
 - :class:`KMeansAD`: aeon's k-means window detector (aeon is a base dependency);
   window scores are spread back over their steps: not causal.
 - :class:`PCATeacher`, :class:`TSPulseTeacher`: the project's Teachers
-  (:func:`models.teacher.make_teacher`), windowed: not causal.
+  (:func:`faultbed.models.teacher.make_teacher`), windowed: not causal.
 - :class:`Student`: the project's Student distilled from a PCA Teacher, scored by its
   offline head (``x' w``) on the streaming features: causal, no score in its first
   ``window - 1`` steps (``warmup``).
@@ -23,8 +23,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-
-from models.preprocess import ChannelScaler
+from faultbed.models.preprocess import ChannelScaler
 
 __all__ = ["ECOD", "IForest", "KMeansAD", "PCATeacher", "Student", "TSPulseTeacher"]
 
@@ -75,7 +74,7 @@ class IForest(_PyOD):
     model_name = "IForest"
 
     def _model(self) -> Any:
-        from models.extras import require
+        from faultbed.models.extras import require
 
         require("pyod", extra="pyod", what="the PyOD adapter (IForest)")
         from pyod.models.iforest import IForest as _IForest
@@ -95,7 +94,7 @@ class ECOD(_PyOD):
     causal = False
 
     def _model(self) -> Any:
-        from models.extras import require
+        from faultbed.models.extras import require
 
         require("pyod", extra="pyod", what="the PyOD adapter (ECOD)")
         from pyod.models.ecod import ECOD as _ECOD
@@ -153,7 +152,7 @@ class _Teacher:
 
     def fit(self, recordings: Sequence[Any]) -> _Teacher:
         """Fit the Teacher on the nominal training recordings."""
-        from models.teacher import make_teacher
+        from faultbed.models.teacher import make_teacher
 
         self.teacher = make_teacher(self.kind, tuple(recordings[0].channels), **self.options)
         self.teacher.fit(_arrays(recordings), seed=self.seed, time_budget_s=self.time_budget_s)
@@ -201,9 +200,9 @@ class Student:
 
     def fit(self, recordings: Sequence[Any]) -> Student:
         """Fit a PCA Teacher, then distil it into the Student (``n_aug`` copies)."""
-        from models.distill import distill
-        from models.student import StudentConfig
-        from models.teacher import make_teacher
+        from faultbed.models.distill import distill
+        from faultbed.models.student import StudentConfig
+        from faultbed.models.teacher import make_teacher
 
         xs = _arrays(recordings)
         teacher = make_teacher("pca", tuple(recordings[0].channels)).fit(xs, seed=self.seed)
@@ -213,7 +212,7 @@ class Student:
 
     def score(self, recording: Any) -> np.ndarray:
         """``x' w`` of the offline head on the streaming features (NaN in the warm-up)."""
-        from detector.protocol import static_scores
+        from faultbed.detector.protocol import static_scores
 
         f = self.student.stream_features(np.asarray(recording.data, dtype=np.float64))
         return static_scores(self.student, f)

@@ -1,7 +1,7 @@
 """Baselines the paper compares against: a naive RLS on raw channels, the Teacher alone.
 
 Naive RLS (the paper's "RLS applied at each time step of the time series"): the same
-RLS head as the Student (:class:`models.rls.RLSHead`, same forgetting factor, same
+RLS head as the Student (:class:`faultbed.models.rls.RLSHead`, same forgetting factor, same
 bounded-P remedy), on the **raw per-step channels** instead of MiniRocket features:
 x_t = [z_t, 1], z_t the sample scaled by a :class:`~models.preprocess.ChannelScaler`
 fitted on the nominal training missions (NaN held at the last valid value), and 1 an
@@ -12,7 +12,7 @@ pseudo-labels (weights gamma), whose solution initialises w and P
 Online it learns from the same operator, and the answers map onto the score scale
 with the Student's own :meth:`answer_to_target`, so both speak the same units.
 
-:class:`NaiveRLSStudent` has what :class:`detector.online.OnlineDetector` needs of a
+:class:`NaiveRLSStudent` has what :class:`faultbed.detector.online.OnlineDetector` needs of a
 Student (``channels``, ``config.window``, ``stream()``, ``head``,
 ``answer_to_target``), so the baseline runs through the very same online loop and
 replay as the Student.
@@ -34,9 +34,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-
-from models.preprocess import ChannelScaler
-from models.rls import RLSHead
+from faultbed.models.preprocess import ChannelScaler
+from faultbed.models.rls import RLSHead
 
 
 @dataclass(frozen=True)
@@ -162,7 +161,7 @@ class NaiveRLSStudent:
         return cls(channels, scaler, head, answer_to_target)
 
     def stream(self) -> _RawStream:
-        """A per-sample feature stream (for :class:`detector.online.OnlineDetector`)."""
+        """A per-sample feature stream (for :class:`faultbed.detector.online.OnlineDetector`)."""
         return _RawStream(self.scaler)
 
     def features(self, x: np.ndarray) -> np.ndarray:

@@ -31,9 +31,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from threadpoolctl import threadpool_limits
-
-from detector.bench_rows import (
+from faultbed.detector.bench_rows import (
     TARGETS,
     BenchPlan,
     bench_memory,
@@ -48,8 +46,9 @@ from detector.bench_rows import (
     bench_vus,
     plan,
 )
-from detector.benchtools import machine_info
-from detector.cache import atomic_write_text
+from faultbed.detector.benchtools import machine_info
+from faultbed.detector.cache import atomic_write_text
+from threadpoolctl import threadpool_limits
 
 
 def write_benchmarks(results: dict[str, Any], out_md: Path) -> tuple[Path, Path]:

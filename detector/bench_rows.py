@@ -15,8 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from detector.benchtools import run_child, time_calls, timing_stats
+from faultbed.detector.benchtools import run_child, time_calls, timing_stats
 
 # The paper's Table 1 (Jetson Orin Nano): mean ms, p99 ms, peak MB.
 PAPER_TABLE1 = {
@@ -106,7 +105,7 @@ def make_row(name: str, ours: dict, **extra: Any) -> dict[str, Any]:
 
 def bench_rls(p: BenchPlan, seed: int = 0) -> list[dict[str, Any]]:
     """Table 2: one RLS update, our head against the plain numpy formula, per k."""
-    from models.rls import RLSHead, rls_update_numpy
+    from faultbed.models.rls import RLSHead, rls_update_numpy
 
     rng = np.random.default_rng(seed)
     rows = []
@@ -143,7 +142,7 @@ def bench_rls(p: BenchPlan, seed: int = 0) -> list[dict[str, Any]]:
 
 def bench_vus(p: BenchPlan, seed: int = 0) -> dict[str, Any]:
     """VUS-PR on ``vus_points`` points: ours against TSB-AD 1.5's generate_curve."""
-    from detector.vus import vus_pr, vus_pr_reference
+    from faultbed.detector.vus import vus_pr, vus_pr_reference
 
     rng = np.random.default_rng(seed)
     n = p.vus_points
@@ -179,7 +178,7 @@ def bench_vus(p: BenchPlan, seed: int = 0) -> dict[str, Any]:
 
 def bench_sim(p: BenchPlan, seed: int = 0) -> dict[str, Any]:
     """Simulation speed: one nominal mission, mission seconds per wall second."""
-    from scenarios.mission import sim_speed
+    from faultbed.scenarios.mission import sim_speed
 
     sim_speed(2.0, seed)  # warm-up: imports, MuJoCo compilation of the model
     r = sim_speed(p.sim_seconds, seed)
@@ -208,7 +207,7 @@ def _synthetic_series(n_steps: int, n_channels: int, seed: int) -> np.ndarray:
 def _n_channels(p: BenchPlan) -> int:
     if p.n_channels:
         return p.n_channels
-    from sim.channels import CHANNELS
+    from faultbed.sim.channels import CHANNELS
 
     return len(CHANNELS)
 
@@ -220,7 +219,7 @@ def _tspulse_options(context: int, fit_steps: int) -> dict[str, Any]:
 def bench_teacher_window(p: BenchPlan, tmp: Path, seed: int = 0) -> dict[str, Any]:
     """Table 1, Teacher row: TSPulse (context 512) scoring one 512-step window on the
     CPU, timed in a child process that also reports its peak memory."""
-    from models.teacher import make_teacher
+    from faultbed.models.teacher import make_teacher
 
     c = _n_channels(p)
     x = _synthetic_series(4 * 512, c, seed)
@@ -230,7 +229,7 @@ def bench_teacher_window(p: BenchPlan, tmp: Path, seed: int = 0) -> dict[str, An
     t.save(tmp / "teacher512")
     code = f"""
 import numpy as np, time
-from models.teacher import load_teacher
+from faultbed.models.teacher import load_teacher
 t = load_teacher({str(tmp / "teacher512")!r})
 rng = np.random.default_rng({seed})
 x = rng.standard_normal((512, {c}))
@@ -256,8 +255,8 @@ RESULT = {{"samples": ts[2:]}}
 def bench_pretrained(p: BenchPlan, seed: int = 0) -> dict[str, Any]:
     """The shipped pretrained TSPulse (``weights = "builtin"``, zero-shot): scoring one
     512-step window of a simulated mission, and its throughput over the mission."""
-    from models.teacher import make_teacher
-    from scenarios.schema import load_scenario
+    from faultbed.models.teacher import make_teacher
+    from faultbed.scenarios.schema import load_scenario
 
     scen = load_scenario("nominal").with_duration(p.sim_seconds)
     train, test = (scen.simulate(seed + i) for i in (0, 1))
@@ -285,7 +284,7 @@ def bench_pretrained(p: BenchPlan, seed: int = 0) -> dict[str, Any]:
 
 def bench_teacher_throughput(p: BenchPlan, seed: int = 0) -> list[dict[str, Any]]:
     """TSPulse (the default preset's size) scoring throughput and fit speed; PCA beside."""
-    from models.teacher import make_teacher
+    from faultbed.models.teacher import make_teacher
 
     c = _n_channels(p)
     names = [f"c{i}" for i in range(c)]
@@ -319,8 +318,8 @@ def bench_teacher_throughput(p: BenchPlan, seed: int = 0) -> list[dict[str, Any]
 def bench_residual(p: BenchPlan, seed: int = 0) -> dict[str, Any]:
     """The physics-residual Teacher: fit on one simulated nominal mission, scoring
     throughput on another (median of repeats); PCA on the same data as the baseline."""
-    from models.teacher import make_teacher
-    from scenarios.schema import load_scenario
+    from faultbed.models.teacher import make_teacher
+    from faultbed.scenarios.schema import load_scenario
 
     scen = load_scenario("nominal").with_duration(p.sim_seconds)
     train, test = (scen.simulate(seed + i) for i in (0, 1))
@@ -352,9 +351,9 @@ def bench_replay(p: BenchPlan, seed: int = 0) -> dict[str, Any]:
     """One uncertainty-feedback replay of a stream at k = 2,000 given the stream's
     start quadratic forms (what every replay after the first of a tau sweep costs),
     against the dense per-replay pass ``x^T P x`` of every row that it replaces."""
-    from detector.feedback import UncertaintyFeedback
-    from detector.online import OnlineDetector, quadratic_forms
-    from detector.operators import make_operator
+    from faultbed.detector.feedback import UncertaintyFeedback
+    from faultbed.detector.online import OnlineDetector, quadratic_forms
+    from faultbed.detector.operators import make_operator
 
     L, k = 100, p.student_kernels
     c = _n_channels(p)
@@ -404,7 +403,7 @@ _WARM_STEPS = 700
 def _bench_student(L: int, k: int, c: int, seed: int):
     """A Student with real fitted MiniRocket parameters and a ridge-initialised head,
     on synthetic robot-like data (its accuracy is irrelevant here, its cost is not)."""
-    from models.student import Student, StudentConfig
+    from faultbed.models.student import Student, StudentConfig
 
     x = _synthetic_series(20 * L, c, seed)
     y = np.tanh(x[:, 0])
@@ -426,9 +425,8 @@ def bench_student(p: BenchPlan, L: int, tmp: Path, seed: int = 0) -> dict[str, A
     steady state after it. The factorisation itself is timed and reported beside.
     """
     from aeon.transformations.collection.convolution_based import MiniRocket
-
-    from detector.online import OnlineDetector
-    from models.uncertainty import StreamingUncertainty
+    from faultbed.detector.online import OnlineDetector
+    from faultbed.models.uncertainty import StreamingUncertainty
 
     c = _n_channels(p)
     student, x = _bench_student(L, p.student_kernels, c, seed)
@@ -497,9 +495,9 @@ def _memory_child_code(
     """A child that loads a saved Student and runs the online loop (never imports aeon)."""
     return f"""
 import numpy as np
-from models.student import Student
-from detector.online import OnlineDetector
-from detector.bench_rows import _synthetic_series
+from faultbed.models.student import Student
+from faultbed.detector.online import OnlineDetector
+from faultbed.detector.bench_rows import _synthetic_series
 student = Student.load({path!r})
 x = _synthetic_series({steps} + {L}, {c}, {seed})
 det = OnlineDetector(student, strategy={"'uncertainty', tau=0.0" if feedback else "'none'"})

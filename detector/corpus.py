@@ -56,7 +56,7 @@ def build_corpus(
         The (T, C) arrays, their channel names and, per mission, its seed, varied
         fields and drawn payload/battery (from the recording's metadata).
     """
-    from scenarios.schema import load_scenario
+    from faultbed.scenarios.schema import load_scenario
 
     if isinstance(n_missions, bool) or not isinstance(n_missions, int) or n_missions < 2:
         raise ValueError(f"corpus: need at least 2 missions, got {n_missions!r}")

@@ -107,7 +107,8 @@ class Suite:
 
     def simulator_seeds(self) -> dict[str, list[int]]:
         """Every split's simulator seeds (scenario seed + mission offset), checked
-        disjoint across splits (the rule of :meth:`detector.pipeline.Pipeline.simulator_seeds`)."""
+        disjoint across splits (the rule of
+        :meth:`faultbed.detector.pipeline.Pipeline.simulator_seeds`)."""
         out = {
             split: sorted(
                 {
@@ -290,7 +291,7 @@ def _group(
     sd: Any, where: str, path: Path, duration: float | None, cache: dict[str, Any]
 ) -> tuple[tuple[SuiteScenario, ...], tuple[int, ...]]:
     """One table of a split: its scenarios (loaded once per suite) and its seeds."""
-    from scenarios.schema import load_scenario
+    from faultbed.scenarios.schema import load_scenario
 
     if not isinstance(sd, dict):
         raise ValueError(f"{where}: must be a table")
@@ -355,8 +356,7 @@ def simulate_job(job: Job) -> dict[str, Any]:
     temporary file.
     """
     import numpy as np
-
-    from scenarios.schema import parse_scenario
+    from faultbed.scenarios.schema import parse_scenario
 
     s = parse_scenario(
         job.doc,
@@ -561,7 +561,7 @@ def _run_local(jobs: list[Job], n: int) -> Iterator[dict[str, Any]]:
 
 def ray_module() -> Any:
     """``import ray``, or one line naming the ``faultbed[ray]`` extra."""
-    from models.extras import require
+    from faultbed.models.extras import require
 
     require("ray", extra="ray", what="dataset build --ray")
     import ray
@@ -751,7 +751,7 @@ def _entry(j: Job, res: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def _version() -> str:
-    from scenarios.recording import package_version
+    from faultbed.scenarios.recording import package_version
 
     return package_version()
 
@@ -774,7 +774,7 @@ def _info(s: Suite, fp: str) -> dict[str, Any]:
 # ---------------------------------------------------------------------------- card
 def dataset_card(s: Suite, out: Path, entries: list[dict[str, Any]]) -> str:
     """The dataset card (README.md) of a complete build."""
-    from scenarios.recording import Recording
+    from faultbed.scenarios.recording import Recording
 
     first = Recording.read(out / entries[0]["file"])
     lines = [

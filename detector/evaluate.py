@@ -9,23 +9,24 @@ The detector protocol (docs/benchmark-your-detector.md)::
 
 Optional attributes: ``name`` (the leaderboard's row) and ``warmup`` (steps at the
 start of a recording without a score, NaN allowed there; default 1). Recordings are
-:class:`scenarios.recording.Recording` objects with the ground truth removed (label
+:class:`faultbed.scenarios.recording.Recording` objects with the ground truth removed (label
 zero, no fault names, no scenario in the metadata), so a detector cannot peek.
 
-The evaluation is ``faultbed run``'s (:mod:`detector.protocol`, :mod:`detector.stats`):
+The evaluation is ``faultbed run``'s (:mod:`faultbed.detector.protocol`,
+:mod:`faultbed.detector.stats`):
 
 - the test split's missions of one scenario seed are one stream (missions in
   manifest order, each starting afresh), their fault-free twins the twin stream;
 - scored steps: every mission's steps past the largest ``warmup`` of the detectors
   evaluated together (the same steps for every row, the constant score's included);
 - VUS-PR pooled and per mission, against the twins, per fault kind;
-- alarm threshold: the 99.9 % quantile (:data:`detector.protocol.ALARM_QUANTILE`) of
+- alarm threshold: the 99.9 % quantile (:data:`faultbed.detector.protocol.ALARM_QUANTILE`) of
   the detector's scores on the validation split's fault-free recordings (nominal
   missions and twins), fixed before any test recording is scored; detection delay
-  and false alarms per hour on the twins follow (:func:`detector.protocol.alarm_metrics`);
+  and false alarms per hour on the twins follow (:func:`faultbed.detector.protocol.alarm_metrics`);
 - every figure is a mean over test seeds with a 95 % t interval
-  (:func:`detector.stats.mean_ci`); "above twin" is the paired difference
-  (:func:`detector.stats.claim`).
+  (:func:`faultbed.detector.stats.mean_ci`); "above twin" is the paired difference
+  (:func:`faultbed.detector.stats.claim`).
 
 Scores from elsewhere (``--scores DIR``): one file per recording, named by the
 recording's file stem: ``DIR/<stem>.npy`` (a 1-D float array) or ``DIR/<stem>.csv``
@@ -45,10 +46,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from detector.dataset import Dataset, load_dataset
-from detector.protocol import ALARM_QUANTILE, SeedStream, group_by_kind, method_metrics
-from detector.stats import claim, mean_ci
+from faultbed.detector.dataset import Dataset, load_dataset
+from faultbed.detector.protocol import ALARM_QUANTILE, SeedStream, group_by_kind, method_metrics
+from faultbed.detector.stats import claim, mean_ci
 
 __all__ = ["Leaderboard", "ScoreFiles", "evaluate", "load_detector"]
 
@@ -72,7 +72,7 @@ def load_detector(spec: str, **options: Any) -> Any:
     try:
         module = importlib.import_module(mod)
     except ImportError as exc:
-        from models.extras import MissingExtra
+        from faultbed.models.extras import MissingExtra
 
         if isinstance(exc, MissingExtra):
             raise
@@ -150,7 +150,7 @@ def _read_csv(path: Path) -> np.ndarray:
 
 def _blind(rec: Any, entry: Mapping[str, Any]) -> Any:
     """The recording without its ground truth (labels, fault names, scenario)."""
-    from scenarios.recording import Recording
+    from faultbed.scenarios.recording import Recording
 
     n = rec.n_samples
     meta = {
@@ -210,7 +210,7 @@ class Leaderboard:
 
     def write(self, out: str | Path) -> dict[str, Path]:
         """Write ``leaderboard.md``, ``leaderboard.json`` and ``leaderboard.png``."""
-        from detector.cache import atomic_write_bytes
+        from faultbed.detector.cache import atomic_write_bytes
 
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
@@ -254,8 +254,7 @@ def _figure(board: Leaderboard, path: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from detector.cache import atomic_write_bytes
+    from faultbed.detector.cache import atomic_write_bytes
 
     rows = board.rows
     kinds = sorted({k for r in rows for k in r["per_kind"]})
@@ -317,7 +316,7 @@ def evaluate(
         A bad dataset or detector; scores of the wrong length or non-finite on
         scored steps (the message names the detector and the recording).
     """
-    from scenarios.recording import Recording
+    from faultbed.scenarios.recording import Recording
 
     say = say or (lambda s: None)
     ds = dataset if isinstance(dataset, Dataset) else load_dataset(dataset)
@@ -459,7 +458,7 @@ def _score(d: Any, rec: Any, warm: int) -> np.ndarray:
 
 def _causal_check(d: Any, rec: Any) -> str:
     """``passed`` if the score of the first half equals the full score's first half."""
-    from scenarios.recording import Recording
+    from faultbed.scenarios.recording import Recording
 
     n = rec.n_samples // 2
     half = Recording(rec.t[:n], rec.data[:n], rec.channels, rec.label[:n], rec.fault[:n], rec.meta)

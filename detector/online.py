@@ -7,7 +7,7 @@ This is the deployed half of the method (DESIGN.md section 3, step 6). Per step:
 2. answers of a late operator that arrive at this step are applied (before scoring);
 3. the Student's stream turns the last L samples into features ``x``;
    ``score = x^T w`` and ``uncertainty = sigma^2 x^T P x`` from the RLS head (the
-   latter through :class:`models.uncertainty.StreamingUncertainty`, which reads only
+   latter through :class:`faultbed.models.uncertainty.StreamingUncertainty`, which reads only
    the part of a float32 factor of P that the features that changed touch: equal to
    the dense float64 value within float32 rounding, relative 1e-5 at worst);
 4. the feedback strategy says whether it wants an answer; the detector **asks** only
@@ -24,7 +24,7 @@ Rules and values, documented:
 - **Missing values.** A channel missing from a dict sample, or a non-finite value
   (NaN such as GNSS without a fix, or +-inf), holds that channel's last valid value;
   before any valid value it is passed on as NaN and the Student's stream applies its
-  own rule (the training mean, see :mod:`models.preprocess`). So no NaN ever reaches
+  own rule (the training mean, see :mod:`faultbed.models.preprocess`). So no NaN ever reaches
   the features, and features that are not finite anyway are never scored nor learned
   from (the step gets a NaN score; ``stats["nonfinite_features"]`` counts them): the
   head's ``w`` and ``P`` cannot be corrupted by input.
@@ -42,7 +42,7 @@ Rules and values, documented:
 Without an operator (a person in the loop) ``step`` only reports ``ask``, and
 :meth:`OnlineDetector.feedback` applies an answer whenever it comes, to the latest
 question (or a given step's); up to ``max_pending`` questions wait, the oldest is
-dropped beyond. With a simulated operator (``detector.operators``) ``step`` needs the
+dropped beyond. With a simulated operator (``faultbed.detector.operators``) ``step`` needs the
 step's ground-truth ``label`` and runs the whole exchange itself.
 
 :meth:`OnlineDetector.replay` is the fast path for long streams: it takes the
@@ -67,12 +67,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from faultbed.detector.feedback import Strategy, make_strategy
+from faultbed.detector.operators import Answer, SimulatedOperator
+from faultbed.models.preprocess import forward_fill
+from faultbed.models.uncertainty import StreamingUncertainty
 from numba import njit
-
-from detector.feedback import Strategy, make_strategy
-from detector.operators import Answer, SimulatedOperator
-from models.preprocess import forward_fill
-from models.uncertainty import StreamingUncertainty
 
 __all__ = ["OnlineDetector", "ReplayResult", "StepResult", "quadratic_forms"]
 
@@ -647,7 +646,7 @@ class _LowRankQuadratic:
     """``x^T P x`` along a replay, from the start's quadratic forms and the updates.
 
     Every RLS update moves P to ``f (P - h h^T / den) + b I``
-    (:class:`models.rls.RankOneChange`), so after m of them, exactly::
+    (:class:`faultbed.models.rls.RankOneChange`), so after m of them, exactly::
 
         P = alpha P_0 + gamma I + sum_i beta_i h_i h_i^T
 

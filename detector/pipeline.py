@@ -1,7 +1,7 @@
 """``faultbed run``: missions -> Teacher -> distillation -> online replay -> report.
 
 Each stage's outputs are cached in ``<cache>/<stage>/<key>/`` (see
-:mod:`detector.cache`); the key hashes the stage's configuration, the keys of the
+:mod:`faultbed.detector.cache`); the key hashes the stage's configuration, the keys of the
 stages it reads and the source code it runs, so a rerun skips what is done and a
 change anywhere upstream rebuilds exactly what depends on it. Stages:
 
@@ -25,7 +25,7 @@ change anywhere upstream rebuilds exactly what depends on it. Stages:
 ``ablation``        the static Student of each n_aug on every test seed
 
 The protocol (splits, seams, seeds and intervals, equal budgets) is described in
-:mod:`detector.protocol` and docs/evaluation.md. Only the training missions reach a
+:mod:`faultbed.detector.protocol` and docs/evaluation.md. Only the training missions reach a
 fit, only the calibration missions reach tau and the alarm thresholds, only the
 validation seeds reach a selection; each is recorded in ``results.json``.
 
@@ -47,9 +47,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from detector.cache import StageCache, atomic_write_bytes, hash_array, source_hash
-from detector.runconfig import RunConfig
+from faultbed.detector.cache import StageCache, atomic_write_bytes, hash_array, source_hash
+from faultbed.detector.runconfig import RunConfig
 
 Say = Callable[[str], None]
 
@@ -78,7 +77,7 @@ class Missions:
 
     def load(self):
         """Read every recording (scenarios.recording.Recording)."""
-        from scenarios.recording import Recording
+        from faultbed.scenarios.recording import Recording
 
         return [Recording.read(p) for p in self.paths]
 
@@ -155,7 +154,7 @@ class Pipeline:
     # -- missions -----------------------------------------------------------------------
     def train_missions(self) -> tuple[Missions, Missions]:
         """The nominal training missions and the held-out calibration ones."""
-        from scenarios.schema import load_scenario
+        from faultbed.scenarios.schema import load_scenario
 
         c = self.cfg
         scen = load_scenario(c.train.scenario).with_duration(c.train.duration_s)
@@ -189,7 +188,7 @@ class Pipeline:
         return fit, cal
 
     def _test_scenario(self):
-        from scenarios.schema import load_scenario
+        from faultbed.scenarios.schema import load_scenario
 
         c = self.cfg
         scen = load_scenario(c.test.scenario)
@@ -199,7 +198,7 @@ class Pipeline:
 
     def simulator_seeds(self) -> dict[str, list[int]]:
         """The simulator seed of every mission of every split (checked disjoint)."""
-        from scenarios.schema import load_scenario
+        from faultbed.scenarios.schema import load_scenario
 
         c = self.cfg
         seeds = c.split_seeds()
@@ -256,7 +255,7 @@ class Pipeline:
 
     def seed_stream(self, faulty: Missions, twins: Missions, use: str):
         """A :class:`~detector.protocol.SeedStream` of one seed's missions."""
-        from detector.protocol import SeedStream
+        from faultbed.detector.protocol import SeedStream
 
         return SeedStream.from_recordings(
             self._load(faulty, use), self._load(twins, use), faulty.names, faulty.faults
@@ -265,7 +264,7 @@ class Pipeline:
     # -- teacher ------------------------------------------------------------------------
     def teacher(self, kind: str, train: Missions, channels: Sequence[str]) -> tuple[str, Path]:
         """Fit (or find) the Teacher of ``kind`` on the training missions."""
-        from models.teacher import make_teacher
+        from faultbed.models.teacher import make_teacher
 
         c = self.cfg
         opts = c.teacher_options(kind)
@@ -295,7 +294,7 @@ class Pipeline:
         self, kind: str, teacher_key: str, teacher_dir: Path, missions: Missions, use: str
     ) -> np.ndarray:
         """The Teacher's scores of ``missions``, mission by mission, concatenated."""
-        from models.teacher import load_teacher
+        from faultbed.models.teacher import load_teacher
 
         inputs = {"teacher": teacher_key, "missions": missions.key, "src": self.src("models")}
 
@@ -315,9 +314,9 @@ class Pipeline:
     # -- student, naive baseline ----------------------------------------------------------
     def physical_missions(self, train: Missions) -> Missions:
         """Simulated copies of each training mission with physical faults of kinds the
-        test scenario does not hold (:mod:`scenarios.augment`)."""
-        from scenarios.augment import physical_copies
-        from scenarios.schema import load_scenario
+        test scenario does not hold (:mod:`faultbed.scenarios.augment`)."""
+        from faultbed.scenarios.augment import physical_copies
+        from faultbed.scenarios.schema import load_scenario
 
         c = self.cfg
         n = c.augment.n_physical
@@ -360,10 +359,10 @@ class Pipeline:
         """Distil the Teacher into a Student with ``n_aug`` statistical copies and the
         ``physical`` simulated ones; with ``naive`` the naive RLS baseline is fitted on
         the same corpus and targets."""
-        from detector.baselines import NaiveRLSStudent, naive_to_arrays
-        from models.distill import distill, pseudo_targets
-        from models.student import StudentConfig
-        from models.teacher import load_teacher
+        from faultbed.detector.baselines import NaiveRLSStudent, naive_to_arrays
+        from faultbed.models.distill import distill, pseudo_targets
+        from faultbed.models.student import StudentConfig
+        from faultbed.models.teacher import load_teacher
 
         c = self.cfg
         main = naive
@@ -433,9 +432,9 @@ class Pipeline:
     ) -> dict[str, Any]:
         """Tau's reference (the Student's uncertainty on the calibration missions) and
         every method's alarm threshold, from the calibration missions only."""
-        from detector.baselines import naive_from_arrays
-        from detector.protocol import ALARM_QUANTILE, static_scores, training_uncertainty
-        from models.student import Student
+        from faultbed.detector.baselines import naive_from_arrays
+        from faultbed.detector.protocol import ALARM_QUANTILE, static_scores, training_uncertainty
+        from faultbed.models.student import Student
 
         inputs = {
             "student": student_key,
@@ -493,9 +492,9 @@ class Pipeline:
         other kinds than the test's) and ``both``. With ``kind = "select"`` the one
         whose static Student has the best mean VUS-PR on the validation seeds is kept.
         """
-        from detector.protocol import spearman, static_scores, student_features
-        from detector.vus import vus_pr
-        from models.student import Student
+        from faultbed.detector.protocol import spearman, static_scores, student_features
+        from faultbed.detector.vus import vus_pr
+        from faultbed.models.student import Student
 
         c = self.cfg
         choice = c.augment.kind
@@ -582,9 +581,9 @@ class Pipeline:
         the sweep point with the best mean VUS-PR among those whose mean answers stay
         within ``B`` (the fewest answers when none does).
         """
-        from detector.protocol import best_within, validate_seed
-        from models.rls import VARIANTS
-        from models.student import Student
+        from faultbed.detector.protocol import best_within, validate_seed
+        from faultbed.models.rls import VARIANTS
+        from faultbed.models.student import Student
 
         c = self.cfg
         grid = self.tau_grid(ref)
@@ -700,7 +699,7 @@ class Pipeline:
             t0 = time.perf_counter()
             args = [(str(student_dir), job) for job in todo]
             if n > 1:
-                from detector.processes import pool_map
+                from faultbed.detector.processes import pool_map
 
                 # Workers stop at once with a Ctrl-C or SIGTERM, and die with the parent.
                 for seed, res in pool_map(_seed_job, args, n, context="spawn"):
@@ -736,8 +735,8 @@ class Pipeline:
     ) -> list[dict[str, Any]]:
         """Static Student of each n_aug on every test seed, and its rank correlation
         with the Teacher on the validation seeds' (unaugmented, held-out) windows."""
-        from detector.protocol import spearman, static_scores, student_features
-        from models.student import Student
+        from faultbed.detector.protocol import spearman, static_scores, student_features
+        from faultbed.models.student import Student
 
         rows = []
         for n in self.cfg.ablation.n_aug:
@@ -752,7 +751,7 @@ class Pipeline:
             }
 
             def build(tmp: Path, path: Path = path) -> None:
-                from detector.vus import vus_pr
+                from faultbed.detector.vus import vus_pr
 
                 s = Student.load(path / "student.npz")
                 vus, vus_m, rho = [], [], []
@@ -790,8 +789,8 @@ class Pipeline:
     # -- the whole chain ------------------------------------------------------------------
     def run(self) -> tuple[Path, dict[str, Any]]:
         """Run every stage and write the report; returns (report.md path, results)."""
-        from detector.report import write_report
-        from detector.summary import summarise
+        from faultbed.detector.report import write_report
+        from faultbed.detector.summary import summarise
 
         t_start = time.perf_counter()
         c = self.cfg
@@ -887,12 +886,11 @@ class Pipeline:
 def _seed_job(arg: tuple[str, dict[str, Any]]) -> tuple[int, dict[str, Any]]:
     """One test seed's replays, with its seed (runs in a worker process; BLAS on one
     thread)."""
+    from faultbed.detector.baselines import naive_from_arrays
+    from faultbed.detector.protocol import SeedStream, run_seed
+    from faultbed.models.student import Student
+    from faultbed.scenarios.recording import Recording
     from threadpoolctl import threadpool_limits
-
-    from detector.baselines import naive_from_arrays
-    from detector.protocol import SeedStream, run_seed
-    from models.student import Student
-    from scenarios.recording import Recording
 
     student_dir, job = arg
     with threadpool_limits(1, user_api="blas"):

@@ -72,9 +72,9 @@ from pathlib import Path
 from typing import Any
 
 # One definition each: Teacher kinds, operators and RLS variants are their modules' own.
-from detector.operators import OPERATORS
-from models.rls import VARIANTS as RLS_VARIANTS
-from models.teacher import TEACHERS as TEACHER_KINDS
+from faultbed.detector.operators import OPERATORS
+from faultbed.models.rls import VARIANTS as RLS_VARIANTS
+from faultbed.models.teacher import TEACHERS as TEACHER_KINDS
 
 PRESETS = ("quick", "default", "paper")
 

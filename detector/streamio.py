@@ -45,7 +45,7 @@ class RecordingStream:
     Opening checks every file completely (format, version, columns, types, an exact
     time base, labels in {0, 1} and agreeing with the fault column) in one bounded pass
     over the columns the run needs, so a bad file is refused before a run creates
-    anything, as :meth:`scenarios.recording.Recording.read` would refuse it.
+    anything, as :meth:`faultbed.scenarios.recording.Recording.read` would refuse it.
 
     Parameters
     ----------
@@ -197,11 +197,10 @@ def _take(buf_d: list[np.ndarray], buf_l: list[np.ndarray], size: int) -> dict[s
 
 def _open(path: Path) -> tuple[Any, list[str], float, int]:
     """Open a recording's Parquet file; check its metadata (the recording schema) and
-    column layout as :meth:`scenarios.recording.Recording.read` does. Returns the file,
+    column layout as :meth:`faultbed.scenarios.recording.Recording.read` does. Returns the file,
     channel names, sample rate and format version."""
     import pyarrow.parquet as pq
-
-    from scenarios.recording import check_schema
+    from faultbed.scenarios.recording import check_schema
 
     if not path.exists():
         raise OSError(f"{path}: no such file")

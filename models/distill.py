@@ -2,11 +2,11 @@
 
 DESIGN.md section 3, steps 2-5, on numpy arrays:
 
-1. each training series gets ``n_aug`` augmented copies (:func:`models.augment.augment`,
+1. each training series gets ``n_aug`` augmented copies (:func:`faultbed.models.augment.augment`,
    copy seeds from ``SeedSequence(seed)``);
 2. the Teacher scores every step of the originals and the copies;
 3. pseudo-labels over the whole corpus with one global scale
-   (:func:`models.pseudolabels.pseudo_labels_many`): trailing rolling mean over
+   (:func:`faultbed.models.pseudolabels.pseudo_labels_many`): trailing rolling mean over
    ``smooth`` steps (default half the Student's window), z-score, gamma;
    two documented choices the paper leaves open come first and last:
 
@@ -21,7 +21,7 @@ DESIGN.md section 3, steps 2-5, on numpy arrays:
      paper's exponential emphasis over the usual z range (0 to 3) without letting a
      few windows outweigh all others. None applies the paper's weights as they are;
 4. the Student is fitted on originals + copies with targets y and weights gamma
-   (:meth:`models.student.Student.fit`), its ridge penalty chosen and its quality
+   (:meth:`faultbed.models.student.Student.fit`), its ridge penalty chosen and its quality
    measured on the last ``holdout`` fraction of every series: the report's
    correlation is between the Student's score and the Teacher's pseudo-label (the
    Teacher's score smoothed as above) on those held-out windows, which share no
@@ -30,7 +30,7 @@ DESIGN.md section 3, steps 2-5, on numpy arrays:
 Examples
 --------
 >>> import numpy as np
->>> from models.teacher import make_teacher
+>>> from faultbed.models.teacher import make_teacher
 >>> x = np.random.default_rng(0).normal(size=(400, 2))
 >>> t = make_teacher("pca", ("a", "b"), window=8).fit([x], seed=0)
 >>> cfg = StudentConfig(window=20, n_kernels=84, stride=4)
@@ -49,10 +49,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-
-from models.augment import augment
-from models.pseudolabels import pseudo_labels_many
-from models.student import Student, StudentConfig
+from faultbed.models.augment import augment
+from faultbed.models.pseudolabels import pseudo_labels_many
+from faultbed.models.student import Student, StudentConfig
 
 __all__ = ["DistillReport", "compress_scores", "distill", "pseudo_targets"]
 
@@ -137,7 +136,7 @@ def distill(
     series : sequence of (T, C) arrays
         Nominal training recordings, columns in ``teacher.channels`` order.
     teacher : Teacher
-        A fitted Teacher (:mod:`models.teacher`).
+        A fitted Teacher (:mod:`faultbed.models.teacher`).
     n_aug : int
         Augmented copies per series (0 = originals only).
     config : StudentConfig, optional

@@ -8,7 +8,7 @@ the mean and the standard deviation (population, ``ddof=0``) of the same length-
 window of scaled, NaN-held values MiniRocket sees. :class:`FeatureLayout` is the one
 definition of the vector, used by the batch path (:meth:`FeatureLayout.series`,
 what ``Student.fit`` and ``Student.stream_features`` use) and, through its offsets,
-by the streaming kernel of :class:`models.minirocket.MiniRocketStream`::
+by the streaming kernel of :class:`faultbed.models.minirocket.MiniRocketStream`::
 
     [ MiniRocket PPV (n_rocket) | means (C) | stds (C) | 1 ]
       ^ 0                         ^ level_start          ^ n_features - 1
@@ -133,7 +133,7 @@ class FeatureLayout:
         -------
         (n, n_features - 1) float32, the same bits as the stream's vectors.
         """
-        from models.minirocket import transform_series
+        from faultbed.models.minirocket import transform_series
 
         rocket = transform_series(params, z, stride)
         if not self.levels:

@@ -62,12 +62,12 @@ from dataclasses import dataclass
 from itertools import combinations
 
 import numpy as np
-from numba import njit
 
 # numba's cache does not see edits to a callee in another module: after changing
 # models/features.py's kernel, touch this file (or clear NUMBA_CACHE_DIR).
-from models.features import FeatureLayout, level_window
-from models.windows import stack_windows
+from faultbed.models.features import FeatureLayout, level_window
+from faultbed.models.windows import stack_windows
+from numba import njit
 
 __all__ = [
     "MiniRocketParams",
@@ -201,7 +201,7 @@ class MiniRocketParams:
         """A streaming transform that scales raw samples and holds missing values.
 
         With ``layout`` the output is that layout's whole vector (level block and
-        constant included, :mod:`models.features`).
+        constant included, :mod:`faultbed.models.features`).
         """
         return MiniRocketStream(self, mean, scale, constant, layout)
 
@@ -448,10 +448,10 @@ class MiniRocketStream:
     """Streaming MiniRocket: one sample in, the newest window's features out.
 
     Without ``mean``/``scale`` the samples must already be scaled and finite (a
-    non-finite value raises). With them (what :class:`models.student.Student`'s
+    non-finite value raises). With them (what :class:`faultbed.models.student.Student`'s
     stream does) each raw sample is scaled as ``(x - mean) / scale`` and a
     non-finite value holds the channel's last scaled value (0 before any), the rule
-    of :func:`models.preprocess.forward_fill`, all inside one compiled call.
+    of :func:`faultbed.models.preprocess.forward_fill`, all inside one compiled call.
     Memory: (combinations x 2L) float64.
 
     Parameters

@@ -14,7 +14,7 @@ followed by the two documented additions below. ``predict(x) = x^T w`` and
 Noise variance ``sigma2``: after each update, with the a posteriori error
 ``r = y - x^T w`` (w already updated), ``sigma2 = beta * sigma2 + (1 - beta) * r**2``
 (an exponentially weighted mean of squared a posteriori errors, factor ``beta``;
-it starts from the ridge's training residual variance, see :mod:`models.student`).
+it starts from the ridge's training residual variance, see :mod:`faultbed.models.student`).
 
 Boundedness (the remedy). With lam < 1 and features that do not excite every
 direction, ``P`` grows by 1/lam per update in the directions never seen, without

@@ -8,10 +8,10 @@ per-step targets (the pseudo-labels) and per-step weights (gamma):
 - windows are taken every ``stride`` steps; when that would exceed ``max_windows`` in
   all, the stride grows uniformly until it does not (memory is bounded);
 - aeon's MiniRocket is fitted on ``fit_windows`` of them drawn at random (seeded);
-- features are our batch kernels' (:mod:`models.minirocket`), then (with
+- features are our batch kernels' (:mod:`faultbed.models.minirocket`), then (with
   ``level_features``, the default) each channel's window mean and standard deviation
   of the scaled values, clipped to ``[-level_clip, level_clip]`` (MiniRocket's
-  zero-sum kernels cannot see a level shift; :mod:`models.features` defines the
+  zero-sum kernels cannot see a level shift; :mod:`faultbed.models.features` defines the
   layout ``[PPV | means | stds | 1]``), followed by a constant 1: the **intercept is
   a constant feature**, penalised like the others (with thousands of windows of
   weight >= 1 the shrinkage of the intercept is negligible), so that the online RLS
@@ -66,13 +66,12 @@ from typing import Any
 
 import numpy as np
 import scipy.linalg
-
-from models.features import LEVEL_CLIP, FeatureLayout
-from models.minirocket import MiniRocketParams, fit_minirocket
-from models.preprocess import ChannelScaler
-from models.rls import RLSHead
-from models.teacher.artifact import load_npz
-from models.windows import stack_windows, window_ends
+from faultbed.models.features import LEVEL_CLIP, FeatureLayout
+from faultbed.models.minirocket import MiniRocketParams, fit_minirocket
+from faultbed.models.preprocess import ChannelScaler
+from faultbed.models.rls import RLSHead
+from faultbed.models.teacher.artifact import load_npz
+from faultbed.models.windows import stack_windows, window_ends
 
 __all__ = ["FORMAT", "VERSION", "Student", "StudentConfig", "StudentStream"]
 
@@ -100,7 +99,7 @@ class StudentConfig:
     beta : float
         EWMA factor of the noise variance, in [0, 1).
     kappa : float or None
-        RLS boundedness remedy (see :mod:`models.rls`); None disables it.
+        RLS boundedness remedy (see :mod:`faultbed.models.rls`); None disables it.
     seed : int
         Seed of every random choice of the fit.
     stride : int
@@ -115,7 +114,7 @@ class StudentConfig:
         Channel names, in column order.
     level_features : bool
         Append each channel's window mean and std (scaled) to the features
-        (:mod:`models.features`); files without this key load with it False.
+        (:mod:`faultbed.models.features`); files without this key load with it False.
     level_clip : float
         Level features are clipped to ``[-level_clip, level_clip]`` (> 0).
     """
@@ -206,7 +205,7 @@ class StudentStream:
 
     The sample is scaled with the Student's scaler; a non-finite value holds the
     channel's last valid scaled value (0, the training mean, before any), exactly
-    as :meth:`models.preprocess.ChannelScaler.transform` fills a whole series (one
+    as :meth:`faultbed.models.preprocess.ChannelScaler.transform` fills a whole series (one
     compiled call does scaling, filling, the MiniRocket step and the level block).
     The vector follows :attr:`Student.layout` (MiniRocket features, level block,
     constant 1), float64 holding the float32 values of

@@ -15,7 +15,7 @@ module turns that into a smaller read, exactly up to float32 rounding of a facto
   then ``x^T P_f x = ||z||^2``. Measured at L = 100, k = 2,027: about 13-15 % of
   ``k^2`` entries per step instead of all of them.
 - **Updates.** An RLS update moves P to ``f (P - h h^T / den) + b I``
-  (:class:`models.rls.RankOneChange`), so after any number of them, exactly::
+  (:class:`faultbed.models.rls.RankOneChange`), so after any number of them, exactly::
 
       P = alpha P_f + gamma I + sum_i beta_i h_i h_i^T
 
@@ -41,7 +41,7 @@ and restored by :meth:`set_state`, so a resumed run continues bit for bit.
 Examples
 --------
 >>> import numpy as np
->>> from models.rls import RLSHead
+>>> from faultbed.models.rls import RLSHead
 >>> rng = np.random.default_rng(0)
 >>> head = RLSHead.from_prior(6, lam=0.99)
 >>> track = StreamingUncertainty(head)
@@ -175,7 +175,7 @@ class StreamingUncertainty:
         self.stats["factorisations"] += 1
 
     def on_update(self, change: Any) -> None:
-        """Take in one update of the head (:meth:`models.rls.RLSHead.update`'s return)."""
+        """Take in one update of the head (:meth:`faultbed.models.rls.RLSHead.update`'s return)."""
         if change.h.shape != (self.k,):
             raise ValueError(f"update of {change.h.shape[0]} features, expected {self.k}")
         self._seen += 1
@@ -321,7 +321,7 @@ _BLOCKS = 8
 
 def _cholesky_packed(parts: tuple, perm: np.ndarray, offs: np.ndarray, out: np.ndarray) -> None:
     """Upper Cholesky factor of ``P[perm][:, perm]`` into packed float32, where
-    ``P = c (Q + U diag(s) U^T + d I)`` (:meth:`models.rls.RLSHead.scaled_parts`).
+    ``P = c (Q + U diag(s) U^T + d I)`` (:meth:`faultbed.models.rls.RLSHead.scaled_parts`).
 
     Blocked and right-looking, so that each finished block row goes to ``out`` and
     its float64 storage is released: the work space starts at about 9/16 of a full

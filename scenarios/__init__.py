@@ -2,7 +2,7 @@
 
 The public API, in one place::
 
-    from scenarios import load_scenario
+    from faultbed.scenarios import load_scenario
     scenario = load_scenario("power_drain")        # or a path to a .toml file
     rec = scenario.simulate(seed=0)                # a Recording, with labels
     twin = scenario.twin().simulate(seed=0)        # the same mission, no fault
@@ -10,10 +10,10 @@ The public API, in one place::
 
 from __future__ import annotations
 
-from scenarios.faults import Fault, fault_kinds, make_fault, register_fault
-from scenarios.mission import MissionSpec, simulate
-from scenarios.recording import Recording
-from scenarios.schema import Scenario, ScenarioMission, list_scenarios, load_scenario
+from faultbed.scenarios.faults import Fault, fault_kinds, make_fault, register_fault
+from faultbed.scenarios.mission import MissionSpec, simulate
+from faultbed.scenarios.recording import Recording
+from faultbed.scenarios.schema import Scenario, ScenarioMission, list_scenarios, load_scenario
 
 __all__ = [
     "Fault",

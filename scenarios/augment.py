@@ -1,6 +1,6 @@
 """Simulation-driven augmentation: copies of a nominal mission with physical faults.
 
-The statistical augmentation (:mod:`models.augment`) paints spikes, cutoffs, drifts
+The statistical augmentation (:mod:`faultbed.models.augment`) paints spikes, cutoffs, drifts
 and noise onto recorded arrays. This one goes back to the simulator: each copy is the
 *same* training mission (same spec, same mission seed, so the same route, terrain,
 pedestrians, start state and sensor noise) run again with 1 to ``max_faults``
@@ -70,7 +70,7 @@ so the first copies do not depend on ``n_copies``; same seed, same bytes.
 
 Examples
 --------
->>> from scenarios.schema import load_scenario
+>>> from faultbed.scenarios.schema import load_scenario
 >>> nominal = load_scenario("nominal").with_duration(20.0)
 >>> plans = physical_scenarios(nominal, 3, seed=7,
 ...                            exclude_kinds=("power_drain", "overload", "gnss_jamming"))
@@ -90,11 +90,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-
-from scenarios.faults import fault_kinds
-from scenarios.recording import Recording
-from scenarios.schema import SAMPLE_PERIOD_S, Scenario, parse_scenario
-from sim.effects import WHEELS
+from faultbed.scenarios.faults import fault_kinds
+from faultbed.scenarios.recording import Recording
+from faultbed.scenarios.schema import SAMPLE_PERIOD_S, Scenario, parse_scenario
+from faultbed.sim.effects import WHEELS
 
 SAMPLES_PER_S = round(1.0 / SAMPLE_PERIOD_S)
 # Window lengths in samples: 3 s to 60 s, capped by the mission (see the docstring).
@@ -488,7 +487,7 @@ def copy_arrays(
     Examples
     --------
     >>> import numpy as np
-    >>> from scenarios.recording import time_base
+    >>> from faultbed.scenarios.recording import time_base
     >>> rec = Recording(time_base(2), np.arange(4.0).reshape(2, 2), ["a", "b"],
     ...                 np.zeros(2, np.int8), ["", ""])
     >>> copy_arrays([rec], ["b"])[0].tolist()

@@ -16,9 +16,8 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
-
-from scenarios.recording import SAMPLE_RATE_HZ, Recording, package_version, time_base
-from scenarios.recording_schema import FORMAT_NAME, FORMAT_VERSION
+from faultbed.scenarios.recording import SAMPLE_RATE_HZ, Recording, package_version, time_base
+from faultbed.scenarios.recording_schema import FORMAT_NAME, FORMAT_VERSION
 
 # Bounds on every count of a mission: far above any real mission, far below what
 # would exhaust memory (a 1e9-leg route draws 256 GB of random numbers).
@@ -233,11 +232,11 @@ class MissionRun:
     """
 
     def __init__(self, mission: MissionSpec, seed: int):
-        from scenarios.pedestrians import Pedestrians
-        from scenarios.routes import generate_route
-        from sim.controller import WaypointFollower
-        from sim.simulator import SimConfig, Simulator, seed_streams
-        from sim.terrain import TerrainParams
+        from faultbed.scenarios.pedestrians import Pedestrians
+        from faultbed.scenarios.routes import generate_route
+        from faultbed.sim.controller import WaypointFollower
+        from faultbed.sim.simulator import SimConfig, Simulator, seed_streams
+        from faultbed.sim.terrain import TerrainParams
 
         self.mission = mission
         self.seed = seed = _check_seed(seed)
@@ -349,8 +348,8 @@ def simulate(
     scenario : dict, optional
         The scenario as given, embedded in the metadata (default: the mission).
     """
-    from sim.channels import CHANNELS
-    from sim.effects import Effects
+    from faultbed.sim.channels import CHANNELS
+    from faultbed.sim.effects import Effects
 
     faults = list(faults)
     run = MissionRun(mission, seed)
@@ -422,7 +421,7 @@ def sim_speed(duration_s: float = 600.0, seed: int = 0) -> dict[str, float]:
     >>> r["samples"], r["realtime_factor"] > 0
     (50.0, True)
     """
-    from sim.effects import Effects
+    from faultbed.sim.effects import Effects
 
     mission = MissionSpec(duration_s=duration_s)
     c0 = time.process_time()

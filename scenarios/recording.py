@@ -8,7 +8,7 @@ format version, package version, scenario, seed, sample rate, robot parameters, 
 channels' units, descriptions and NaN rule, the fault windows and the waypoint count;
 each column's Arrow field metadata repeats its unit and description (``unit``,
 ``description``, ``may_be_nan``, ``nan_when``) for tools that read only the schema.
-The metadata is checked against :mod:`scenarios.recording_schema` on every read and
+The metadata is checked against :mod:`faultbed.scenarios.recording_schema` on every read and
 write. The full description is ``docs/recording-format.md``.
 """
 
@@ -23,8 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from scenarios.recording_schema import FORMAT_NAME, FORMAT_VERSION, check_meta, upgrade_v1
+from faultbed.scenarios.recording_schema import FORMAT_NAME, FORMAT_VERSION, check_meta, upgrade_v1
 
 META_KEY = b"faultbed"
 SAMPLE_RATE_HZ = 50.0
@@ -62,7 +61,7 @@ class Recording:
     data : ndarray (T, C)
         Channel values, float64, columns in ``channels`` order.
     channels : sequence of str
-        Channel names (``sim.channels.CHANNELS`` order for simulated missions).
+        Channel names (``faultbed.sim.channels.CHANNELS`` order for simulated missions).
     label : ndarray (T,)
         int8, 1 where any fault is active.
     fault : sequence of str (T,)
@@ -212,7 +211,7 @@ class Recording:
         Notes
         -----
         A version-1 recording is read and converted in memory by
-        :func:`scenarios.recording_schema.upgrade_v1` (HDOP 99 without a fix becomes
+        :func:`faultbed.scenarios.recording_schema.upgrade_v1` (HDOP 99 without a fix becomes
         NaN); its metadata then says ``converted_from_version: 1``.
         """
         import pyarrow.parquet as pq

@@ -41,12 +41,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from scenarios.faults import TIME_EPS, Fault, make_fault, make_profile
-from scenarios.faults.profiles import Intermittent, Ramp
-from scenarios.mission import MissionSpec
+from faultbed.scenarios.faults import TIME_EPS, Fault, make_fault, make_profile
+from faultbed.scenarios.faults.profiles import Intermittent, Ramp
+from faultbed.scenarios.mission import MissionSpec
 
 if TYPE_CHECKING:
-    from scenarios.recording import Recording
+    from faultbed.scenarios.recording import Recording
 
 LIBRARY = Path(__file__).resolve().parent / "library"
 SAMPLE_PERIOD_S = 0.02
@@ -231,7 +231,7 @@ class Scenario:
         self, seed: int, mission: int | str | None = None, *, progress: bool = False
     ) -> Recording:
         """Simulate one mission for the scenario seed ``seed`` (mission seed + offset)."""
-        from scenarios.mission import simulate
+        from faultbed.scenarios.mission import simulate
 
         m = self.get(mission)
         return simulate(

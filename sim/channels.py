@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-from sim.effects import WHEELS
+from faultbed.sim.effects import WHEELS
 
 
 class ChannelSpec(NamedTuple):

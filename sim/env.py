@@ -1,7 +1,7 @@
 """A ``dm_env`` environment: drive the simulated robot with your own controller.
 
 The action is the (v, w) command the robot's wheel driver follows; the observation
-is the 50 Hz channel row (``sim.channels.CHANNELS`` order; GNSS position, speed and
+is the 50 Hz channel row (``faultbed.sim.channels.CHANNELS`` order; GNSS position, speed and
 course are NaN without a fix), plus the true planar pose for controllers that need
 ground truth. An episode lasts ``duration_s`` seconds. The reward is the forward
 distance driven in the step (m), a neutral default for quick experiments.
@@ -24,11 +24,10 @@ from __future__ import annotations
 import dm_env
 import numpy as np
 from dm_env import specs
-
-from sim.channels import CHANNELS
-from sim.effects import Effects
-from sim.simulator import DT, SimConfig, Simulator
-from sim.terrain import TerrainParams
+from faultbed.sim.channels import CHANNELS
+from faultbed.sim.effects import Effects
+from faultbed.sim.simulator import DT, SimConfig, Simulator
+from faultbed.sim.terrain import TerrainParams
 
 MAX_V = 2.0  # m/s
 MAX_W = 2.0  # rad/s

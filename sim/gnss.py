@@ -41,8 +41,7 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
-
-from sim.effects import as_floats
+from faultbed.sim.effects import as_floats
 
 NAN = float("nan")
 

@@ -15,9 +15,8 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
-
-from sim.effects import as_floats
-from sim.noise import NormalRows
+from faultbed.sim.effects import as_floats
+from faultbed.sim.noise import NormalRows
 
 GRAVITY = 9.81
 

@@ -2,7 +2,7 @@
 
 :func:`build_model` composes the robot with a terrain heightfield using
 ``dm_control.mjcf``; :class:`RobotPhysics` is an ``mjcf.Physics`` with one-line named
-accessors. The 50 Hz loop in :mod:`sim.simulator` uses raw ``mujoco`` calls on
+accessors. The 50 Hz loop in :mod:`faultbed.sim.simulator` uses raw ``mujoco`` calls on
 indices cached from these accessors (named indexing is too slow for the hot loop).
 """
 
@@ -18,9 +18,8 @@ import numpy as np
 os.environ.setdefault("MUJOCO_GL", "disable")
 
 from dm_control import mjcf
-
-from sim.effects import WHEELS
-from sim.terrain import Terrain
+from faultbed.sim.effects import WHEELS
+from faultbed.sim.terrain import Terrain
 
 XML_PATH = Path(__file__).with_name("robot.xml")
 PAYLOAD_BOX_HALF = (0.3, 0.2, 0.05)  # half sizes of the payload volume (m)

@@ -33,17 +33,22 @@ from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
-
-from sim.battery import Battery, BatteryParams
-from sim.channels import CHANNEL_INDEX, CHANNELS
-from sim.controller import WheelDriver
-from sim.effects import Effects, as_floats
-from sim.gnss import Gnss, GnssParams
-from sim.imu import Imu, ImuParams
-from sim.motor import COPPER_ALPHA, MotorParams
-from sim.noise import NormalRows
-from sim.robot import MIN_PAYLOAD_KG, RobotGeometry, RobotPhysics, make_physics, payload_inertia
-from sim.terrain import Terrain, TerrainParams
+from faultbed.sim.battery import Battery, BatteryParams
+from faultbed.sim.channels import CHANNEL_INDEX, CHANNELS
+from faultbed.sim.controller import WheelDriver
+from faultbed.sim.effects import Effects, as_floats
+from faultbed.sim.gnss import Gnss, GnssParams
+from faultbed.sim.imu import Imu, ImuParams
+from faultbed.sim.motor import COPPER_ALPHA, MotorParams
+from faultbed.sim.noise import NormalRows
+from faultbed.sim.robot import (
+    MIN_PAYLOAD_KG,
+    RobotGeometry,
+    RobotPhysics,
+    make_physics,
+    payload_inertia,
+)
+from faultbed.sim.terrain import Terrain, TerrainParams
 
 DT = 0.02  # one recorded sample, s
 SUBSTEPS = 4  # physics substeps of 5 ms per sample
@@ -121,7 +126,7 @@ class Simulator:
 
     Examples
     --------
-    >>> from sim.terrain import TerrainParams
+    >>> from faultbed.sim.terrain import TerrainParams
     >>> s = Simulator(SimConfig(terrain=TerrainParams(size_m=30, slope_deg=0, bumps=0)), 1)
     >>> row = s.step(0.0, 0.0, Effects())
     >>> row.shape == (len(CHANNELS),) and 9.5 < float(row[CHANNEL_INDEX["imu.accel.z"]]) < 10.1
@@ -486,7 +491,7 @@ class Simulator:
     # ------------------------------------------------------------------ queries
     @staticmethod
     def row_names() -> tuple[str, ...]:
-        """Channel names of a row, in order (``sim.channels.CHANNELS``)."""
+        """Channel names of a row, in order (``faultbed.sim.channels.CHANNELS``)."""
         return tuple(c.name for c in CHANNELS)
 
     def pose(self) -> tuple[float, float, float]:

@@ -19,7 +19,7 @@ FRICTION_CELL_M = 0.5
 
 @dataclass(frozen=True)
 class TerrainParams:
-    """Plain parameters of a terrain (see ``scenarios.mission.MissionSpec``)."""
+    """Plain parameters of a terrain (see ``faultbed.scenarios.mission.MissionSpec``)."""
 
     size_m: float = 120.0
     slope_deg: float = 4.0

@@ -2,7 +2,7 @@
 
 Fits each Teacher on nominal training recordings, then scores (a) held-out nominal
 recordings with the augmentation's injected anomalies and (b) faulty recordings and
-their fault-free twins, and prints VUS-PR (TSB-AD 1.5 definition, ``detector.vus``)
+their fault-free twins, and prints VUS-PR (TSB-AD 1.5 definition, ``faultbed.detector.vus``)
 beside the twin's and a constant score's, plus fit time and scoring throughput.
 
 Data: recordings simulated by ``scenarios`` when ``--sim`` is given and the simulator
@@ -22,10 +22,9 @@ import json
 import time
 
 import numpy as np
-
-from detector.vus import vus_pr
-from models.augment import augment
-from models.teacher import make_teacher
+from faultbed.detector.vus import vus_pr
+from faultbed.models.augment import augment
+from faultbed.models.teacher import make_teacher
 
 RATE = 50.0
 
@@ -195,7 +194,7 @@ def load_simulated(root: str) -> tuple[list, list, dict, list[str]]:
     ``held/`` (nominal), ``test/`` (faulty missions and their ``_twin`` files)."""
     from pathlib import Path
 
-    from scenarios.recording import Recording
+    from faultbed.scenarios.recording import Recording
 
     base = Path(root)
 

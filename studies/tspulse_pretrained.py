@@ -4,7 +4,7 @@ Simulates short fault missions of five kinds (``power_drain``, ``overload``,
 ``bearing_drag``, ``encoder_dropout``, ``gnss_jamming`` from ``scenarios/library``)
 and their fault-free twins, fits each Teacher on nominal missions, and prints, per
 fault kind, the faulty-vs-twin AUROC (scores at the fault window's steps of the
-faulty mission against the same steps of its twin) and VUS-PR (``detector.vus``,
+faulty mission against the same steps of its twin) and VUS-PR (``faultbed.detector.vus``,
 window 100) of the faulty mission beside its twin's (the twin scored against the
 faulty mission's labels).
 
@@ -32,9 +32,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-
-from detector.vus import vus_pr
-from models.teacher import make_teacher
+from faultbed.detector.vus import vus_pr
+from faultbed.models.teacher import make_teacher
 
 FAULTS = ("power_drain", "overload", "bearing_drag", "encoder_dropout", "gnss_jamming")
 FIT_SEED = 6_000_000
@@ -55,7 +54,7 @@ def auroc(pos: np.ndarray, neg: np.ndarray) -> float:
 
 def simulate(n_fit: int, fit_s: float, n_seeds: int, fault_s: float) -> dict:
     """Nominal fitting missions and (faulty, twin) pairs per fault kind."""
-    from scenarios.schema import load_scenario
+    from faultbed.scenarios.schema import load_scenario
 
     nominal = load_scenario("nominal").with_duration(fit_s)
     fit = [nominal.simulate(FIT_SEED + i) for i in range(n_fit)]
@@ -141,7 +140,7 @@ def throughput(
     data: dict, mask_groups: int, threads: int, n_steps: int, seed: int, name: str = "pretrained"
 ) -> dict:
     """Steps/s of a Teacher scoring one nominal mission of ``n_steps`` steps."""
-    from scenarios.schema import load_scenario
+    from faultbed.scenarios.schema import load_scenario
 
     rec = load_scenario("nominal").with_duration(n_steps / 50.0).simulate(seed)
     t = teacher_for(name, data["channels"], None, mask_groups)

@@ -13,23 +13,37 @@ import signal
 import sys
 
 import click
-
-from models.extras import MissingExtra
+from faultbed.models.extras import MissingExtra
 
 # verb -> (module, one-line help shown by `faultbed --help`)
 VERBS: dict[str, tuple[str, str]] = {
-    "generate": ("detector.cli.generate", "Simulate missions and write one recording each."),
-    "scenarios": ("detector.cli.scenarios", "List, show or validate scenario files."),
-    "inspect": ("detector.cli.inspect", "Print a recording's metadata, channels and faults."),
-    "plot": ("detector.cli.plot", "Plot a recording's channels with fault windows shaded."),
-    "teacher": ("detector.cli.teacher", "Fit a Teacher or score recordings with one."),
-    "distill": ("detector.cli.distill", "Augment, pseudo-label and fit the Student."),
-    "online": ("detector.cli.online", "Replay recordings through the online Student."),
-    "run": ("detector.cli.run", "Run the whole pipeline on a preset or a config file."),
-    "bench": ("detector.cli.bench", "Measure speed and memory; write BENCHMARKS.md."),
-    "export": ("detector.cli.export", "Export recordings (ROS 2 bag, CSV), a Student or results."),
-    "dataset": ("detector.cli.dataset", "Build a train/validation/test dataset from a suite."),
-    "eval": ("detector.cli.eval", "Benchmark any detector (or scores) on a dataset."),
+    "generate": (
+        "faultbed.detector.cli.generate",
+        "Simulate missions and write one recording each.",
+    ),
+    "scenarios": ("faultbed.detector.cli.scenarios", "List, show or validate scenario files."),
+    "inspect": (
+        "faultbed.detector.cli.inspect",
+        "Print a recording's metadata, channels and faults.",
+    ),
+    "plot": (
+        "faultbed.detector.cli.plot",
+        "Plot a recording's channels with fault windows shaded.",
+    ),
+    "teacher": ("faultbed.detector.cli.teacher", "Fit a Teacher or score recordings with one."),
+    "distill": ("faultbed.detector.cli.distill", "Augment, pseudo-label and fit the Student."),
+    "online": ("faultbed.detector.cli.online", "Replay recordings through the online Student."),
+    "run": ("faultbed.detector.cli.run", "Run the whole pipeline on a preset or a config file."),
+    "bench": ("faultbed.detector.cli.bench", "Measure speed and memory; write BENCHMARKS.md."),
+    "export": (
+        "faultbed.detector.cli.export",
+        "Export recordings (ROS 2 bag, CSV), a Student or results.",
+    ),
+    "dataset": (
+        "faultbed.detector.cli.dataset",
+        "Build a train/validation/test dataset from a suite.",
+    ),
+    "eval": ("faultbed.detector.cli.eval", "Benchmark any detector (or scores) on a dataset."),
 }
 
 
@@ -65,7 +79,7 @@ def main(argv: list[str] | None = None) -> None:
     (missing, unreadable or unwritable paths) with a message that names the culprit.
     Set ``FAULTBED_DEBUG=1`` to see the traceback instead.
     """
-    from detector.processes import Terminated, terminate_on_signals
+    from faultbed.detector.processes import Terminated, terminate_on_signals
 
     try:
         # SIGTERM unwinds like Ctrl-C: workers stopped, temporary files removed.

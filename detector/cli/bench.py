@@ -5,8 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
-
-from detector.cli.common import echo, quiet_option
+from faultbed.detector.cli.common import echo, quiet_option
 
 
 @click.command(name="bench")
@@ -29,7 +28,7 @@ from detector.cli.common import echo, quiet_option
 def command(quick: bool, out: Path, seed: int, quiet: bool) -> None:
     """Measure the Student's streaming step, the RLS update against k, the Teacher,
     the simulator, VUS-PR against TSB-AD and the online process's memory."""
-    from detector.bench import run_bench
+    from faultbed.detector.bench import run_bench
 
     if out.parent and not out.parent.exists():
         raise OSError(f"{out.parent}: no such directory")

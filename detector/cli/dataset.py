@@ -1,6 +1,6 @@
 """``faultbed dataset build``: a suite of scenarios x seeds x splits, as a dataset folder.
 
-The library is :mod:`detector.dataset`; this module only parses, calls and prints.
+The library is :mod:`faultbed.detector.dataset`; this module only parses, calls and prints.
 """
 
 from __future__ import annotations
@@ -9,8 +9,7 @@ import sys
 from pathlib import Path
 
 import click
-
-from detector.cli.common import echo, quiet_option
+from faultbed.detector.cli.common import echo, quiet_option
 
 
 @click.group("dataset")
@@ -52,7 +51,7 @@ def build(suite: str, out: Path, jobs: int, ray_address: str | None, quiet: bool
     """
     import signal
 
-    from detector.dataset import build_dataset, last_signal
+    from faultbed.detector.dataset import build_dataset, last_signal
 
     try:
         rep = build_dataset(

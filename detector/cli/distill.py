@@ -13,8 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
-
-from detector.cli.common import echo, quiet_option
+from faultbed.detector.cli.common import echo, quiet_option
 
 
 @click.command(name="distill")
@@ -87,10 +86,10 @@ def command(
     quiet: bool,
 ) -> None:
     """Distil a Teacher into a Student on nominal recordings."""
-    from detector.cli.teacher import expand_recordings, read_recording, select_channels
-    from models.distill import distill
-    from models.student import StudentConfig
-    from models.teacher import load_teacher
+    from faultbed.detector.cli.teacher import expand_recordings, read_recording, select_channels
+    from faultbed.models.distill import distill
+    from faultbed.models.student import StudentConfig
+    from faultbed.models.teacher import load_teacher
 
     if not teacher_dir.is_dir():
         raise OSError(f"{teacher_dir}: no such Teacher directory")

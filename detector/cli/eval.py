@@ -1,6 +1,6 @@
 """``faultbed eval``: benchmark detectors (or stored scores) on a built dataset.
 
-The library is :mod:`detector.evaluate`; this module only parses, calls and prints.
+The library is :mod:`faultbed.detector.evaluate`; this module only parses, calls and prints.
 """
 
 from __future__ import annotations
@@ -8,8 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
-
-from detector.cli.common import echo, quiet_option
+from faultbed.detector.cli.common import echo, quiet_option
 
 
 @click.command("eval")
@@ -20,7 +19,9 @@ from detector.cli.common import echo, quiet_option
     "specs",
     multiple=True,
     metavar="MODULE:CLASS",
-    help="A detector class (fit/score/causal; repeatable), e.g. detector.adapters:IForest.",
+    help=(
+        "A detector class (fit/score/causal; repeatable), e.g. faultbed.detector.adapters:IForest."
+    ),
 )
 @click.option(
     "--scores",
@@ -45,7 +46,7 @@ def command(
     DATASET is a folder written by `faultbed dataset build`. The leaderboard's table is
     printed on stdout.
     """
-    from detector.evaluate import ScoreFiles, evaluate, load_detector
+    from faultbed.detector.evaluate import ScoreFiles, evaluate, load_detector
 
     if not specs and not score_dirs:
         raise click.UsageError("give at least one --detector or --scores")

@@ -35,8 +35,7 @@ from pathlib import Path
 
 import click
 import numpy as np
-
-from detector.cli.common import echo, ensure_writable_dir, progress, quiet_option
+from faultbed.detector.cli.common import echo, ensure_writable_dir, progress, quiet_option
 
 COMPUTATION = (
     "per sample s (C,): z = (s - scaler_mean) / scaler_scale, a non-finite z_c holds its "
@@ -59,7 +58,7 @@ def export_student(path: Path, out: Path) -> Path:
     OSError, ValueError
         When the Student file cannot be read or is not a valid Student.
     """
-    from models.student import Student
+    from faultbed.models.student import Student
 
     s = Student.load(path)
     arrays = {
@@ -123,7 +122,7 @@ def export_results(run_dir: Path, out: Path) -> list[Path]:
     ``per_seed.csv``: the same figures seed by seed; ``curves.csv``: the mean
     cumulative VUS-PR of each method, every ``eval_every`` scored steps.
     """
-    from detector.pipeline import results_json
+    from faultbed.detector.pipeline import results_json
 
     res = results_json(Path(run_dir) / "results.json")
     out = ensure_writable_dir(out)
@@ -214,7 +213,7 @@ def parse_origin(text: str) -> tuple[float, float, float]:
     >>> parse_origin("43.56, 1.47, 150")
     (43.56, 1.47, 150.0)
     """
-    from detector.export.geodesy import check_origin
+    from faultbed.detector.export.geodesy import check_origin
 
     parts = [p.strip() for p in text.split(",")]
     try:
@@ -266,7 +265,7 @@ def _export_many(
     what: str,
 ) -> list[Path]:
     """Shared loop of the recording exports: check everything first, then write each."""
-    from detector.export.files import check_inputs, check_targets
+    from faultbed.detector.export.files import check_inputs, check_targets
 
     check_inputs(list(files))
     out = ensure_writable_dir(out)
@@ -293,14 +292,14 @@ def export_rosbags(
     quiet: bool = True,
 ) -> list[Path]:
     """Export recordings as ROS 2 bag folders ``out/<stem>/``; returns their paths."""
-    from detector.export import rosbag
+    from faultbed.detector.export import rosbag
 
     try:
         rosbag.load_rosbags()
     except ImportError as exc:
         raise MissingExtra(str(exc)) from None
-    from detector.export.files import atomic_dir
-    from scenarios.recording import Recording
+    from faultbed.detector.export.files import atomic_dir
+    from faultbed.scenarios.recording import Recording
 
     origin = origin if origin is not None else rosbag.DEFAULT_ORIGIN
     epoch_ns = epoch_ns if epoch_ns is not None else rosbag.DEFAULT_EPOCH_NS
@@ -330,9 +329,9 @@ def export_csvs(
     files: list[Path], out: Path, *, force: bool = False, quiet: bool = True
 ) -> list[Path]:
     """Export recordings as ``out/<stem>.csv`` plus ``out/<stem>.meta.json``."""
-    from detector.export.files import atomic_file, check_inputs, check_targets
-    from detector.export.tables import metadata_json, write_csv
-    from scenarios.recording import Recording
+    from faultbed.detector.export.files import atomic_file, check_inputs, check_targets
+    from faultbed.detector.export.tables import metadata_json, write_csv
+    from faultbed.scenarios.recording import Recording
 
     check_inputs(list(files))
     sidecars = [Path(out) / f"{Path(f).stem}.meta.json" for f in files]
@@ -362,9 +361,9 @@ def export_tsb_ad(
     files: list[Path], out: Path, *, force: bool = False, quiet: bool = True
 ) -> list[Path]:
     """Export recordings in TSB-AD's layout as ``out/<stem>_tr_<N>_1st_<M>.csv``."""
-    from detector.export.files import atomic_file, check_inputs
-    from detector.export.tables import tsb_ad_name, write_tsb_ad
-    from scenarios.recording import Recording
+    from faultbed.detector.export.files import atomic_file, check_inputs
+    from faultbed.detector.export.tables import tsb_ad_name, write_tsb_ad
+    from faultbed.scenarios.recording import Recording
 
     # The name depends on the labels, so each recording is read once up front; only
     # the label vector is kept.

@@ -8,7 +8,7 @@ each faulty mission's fault-free twin (missions without faults are their own twi
 Each file is written to a hidden temporary name (``.<file>.<pid>.<random>.tmp``) and
 renamed when complete. Ctrl-C, SIGTERM or a failed mission stop every worker at once,
 remove their temporary files and exit (130, 143, 2) only once the workers are gone;
-workers also die with a parent killed by ``kill -9`` (see :mod:`detector.processes`).
+workers also die with a parent killed by ``kill -9`` (see :mod:`faultbed.detector.processes`).
 Complete recordings written before the signal stay.
 """
 
@@ -19,9 +19,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import click
-
-from detector.cli.common import echo, ensure_writable_dir, output_folder, progress, quiet_option
-from detector.processes import pool_map, remove_stale_temp_files
+from faultbed.detector.cli.common import (
+    echo,
+    ensure_writable_dir,
+    output_folder,
+    progress,
+    quiet_option,
+)
+from faultbed.detector.processes import pool_map, remove_stale_temp_files
 
 #: Most seeds one call generates (a larger plan is a typo, and would not fit in memory).
 MAX_COUNT = 100_000
@@ -68,7 +73,7 @@ def plan(
     ValueError
         Unknown scenario, invalid file, bad seed, count or duration.
     """
-    from scenarios.schema import load_scenario, scenario_path
+    from faultbed.scenarios.schema import load_scenario, scenario_path
 
     _check_int("seed", seed, 0)
     _check_int("count", count, 1, MAX_COUNT)
@@ -76,7 +81,7 @@ def plan(
     if duration_s is not None:
         scenario = scenario.with_duration(duration_s)
     path = scenario_path(source)
-    from scenarios.schema import LIBRARY
+    from faultbed.scenarios.schema import LIBRARY
 
     # Workers re-load the scenario: a built-in by name, a file by absolute path.
     ref = scenario.name if path.parent == LIBRARY else str(path.resolve())
@@ -103,7 +108,7 @@ def plan(
 
 def run_task(task: Task, show_progress: bool = False) -> Path:
     """Simulate one task's mission and write its recording (atomically)."""
-    from scenarios.schema import load_scenario
+    from faultbed.scenarios.schema import load_scenario
 
     scenario = load_scenario(task.source)
     if task.duration_s is not None:

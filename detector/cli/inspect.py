@@ -7,8 +7,7 @@ from pathlib import Path
 
 import click
 import numpy as np
-
-from detector.cli.common import quiet_option
+from faultbed.detector.cli.common import quiet_option
 
 
 def describe(path: Path, as_json: bool = False) -> str:
@@ -16,7 +15,7 @@ def describe(path: Path, as_json: bool = False) -> str:
 
     Raises ValueError / OSError naming the file when it is not a faultbed recording.
     """
-    from scenarios.recording import Recording
+    from faultbed.scenarios.recording import Recording
 
     rec = Recording.read(path)
     meta = rec.meta

@@ -18,8 +18,7 @@ from typing import Any
 
 import click
 import numpy as np
-
-from detector.cli.common import echo, quiet_option
+from faultbed.detector.cli.common import echo, quiet_option
 
 
 def channel_groups(names: list[str]) -> OrderedDict[str, list[str]]:
@@ -375,8 +374,7 @@ def plot_recording(
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from scenarios.recording import Recording
+    from faultbed.scenarios.recording import Recording
 
     if not 20 <= dpi <= 600:
         raise ValueError(f"--dpi: {dpi} is outside 20..600")

@@ -6,8 +6,7 @@ import dataclasses
 from pathlib import Path
 
 import click
-
-from detector.cli.common import echo, ensure_writable_dir, quiet_option
+from faultbed.detector.cli.common import echo, ensure_writable_dir, quiet_option
 
 
 @click.command(name="run")
@@ -46,8 +45,8 @@ def command(preset, config_file, out, cache, seed, quiet) -> None:
     Each stage's outputs are cached by the content of their inputs, so a rerun skips
     what is done. Ends by printing the results table and the report's path.
     """
-    from detector.pipeline import Pipeline
-    from detector.runconfig import load_config
+    from faultbed.detector.pipeline import Pipeline
+    from faultbed.detector.runconfig import load_config
 
     if preset and config_file:
         raise click.UsageError("give --preset or --config, not both")
@@ -67,7 +66,7 @@ def command(preset, config_file, out, cache, seed, quiet) -> None:
 
 def summary_table(results: dict) -> str:
     """The results printed at the end: per Teacher, the headline table and the claims."""
-    from detector.report import claims_table, headline_table
+    from faultbed.detector.report import claims_table, headline_table
 
     blocks = []
     for kind, res in results["teachers"].items():

@@ -5,8 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
-
-from detector.cli.common import echo, quiet_option
+from faultbed.detector.cli.common import echo, quiet_option
 
 
 @click.group("scenarios")
@@ -18,7 +17,7 @@ def command() -> None:
 @quiet_option
 def list_cmd(quiet: bool) -> None:
     """List the built-in scenarios: name, missions, duration, faults, description."""
-    from scenarios.schema import list_scenarios, load_scenario
+    from faultbed.scenarios.schema import list_scenarios, load_scenario
 
     rows = []
     for name in list_scenarios():
@@ -69,7 +68,7 @@ def describe(scenario) -> list[str]:
 @quiet_option
 def show_cmd(name: str, source: bool, quiet: bool) -> None:
     """Show a scenario (built-in NAME or a FILE): missions and fault windows."""
-    from scenarios.schema import load_scenario
+    from faultbed.scenarios.schema import load_scenario
 
     scenario = load_scenario(name)
     if source:
@@ -84,7 +83,7 @@ def show_cmd(name: str, source: bool, quiet: bool) -> None:
 @quiet_option
 def validate_cmd(files: tuple[str, ...], quiet: bool) -> None:
     """Check scenario files; the first invalid one stops with its error (exit 2)."""
-    from scenarios.schema import load_scenario
+    from faultbed.scenarios.schema import load_scenario
 
     for file in files:
         s = load_scenario(file if ("/" in file or file.endswith(".toml")) else f"./{file}")
@@ -97,7 +96,7 @@ def validate_cmd(files: tuple[str, ...], quiet: bool) -> None:
 @quiet_option
 def kinds_cmd(verbose: bool, quiet: bool) -> None:
     """List the registered fault kinds with their parameters and units (names only if quiet)."""
-    from scenarios.faults import fault_kinds
+    from faultbed.scenarios.faults import fault_kinds
 
     for kind, cls in fault_kinds().items():
         if quiet:

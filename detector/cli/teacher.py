@@ -6,8 +6,8 @@ given (a folder means its ``*.parquet`` files, score files excluded) and saves i
 ``--out``.
 
 ``faultbed teacher pretrain --out DIR`` simulates a corpus of nominal missions
-(:mod:`detector.corpus`, seeds 9,000,000 + i) and pretrains TSPulse on it
-(:mod:`models.teacher.pretrain`), writing ``config.json``, ``model.safetensors`` and
+(:mod:`faultbed.detector.corpus`, seeds 9,000,000 + i) and pretrains TSPulse on it
+(:mod:`faultbed.models.teacher.pretrain`), writing ``config.json``, ``model.safetensors`` and
 a ``manifest.json`` that records the corpus, the run and the command reproducing it.
 
 ``faultbed teacher score --teacher DIR RECORDING ...`` writes, for each recording
@@ -29,9 +29,8 @@ from pathlib import Path
 
 import click
 import numpy as np
-
-from detector.cli.common import echo, ensure_writable_dir, progress, quiet_option
-from detector.processes import file_mode
+from faultbed.detector.cli.common import echo, ensure_writable_dir, progress, quiet_option
+from faultbed.detector.processes import file_mode
 
 SCORES_SUFFIX = ".scores.parquet"
 
@@ -56,7 +55,7 @@ def expand_recordings(paths: tuple[str, ...]) -> list[Path]:
 
 def read_recording(path: Path):  # -> scenarios.recording.Recording
     """Read one recording (errors name the file)."""
-    from scenarios.recording import Recording
+    from faultbed.scenarios.recording import Recording
 
     return Recording.read(path)
 
@@ -159,7 +158,7 @@ def fit_command(
     quiet: bool,
 ) -> None:
     """Fit a Teacher on nominal recordings and save it to --out."""
-    from models.teacher import make_teacher
+    from faultbed.models.teacher import make_teacher
 
     if weights is not None and kind in ("pca", "residual"):
         raise ValueError(f"--weights applies to the tspulse and ensemble Teachers, not {kind}")
@@ -221,7 +220,7 @@ def score_command(
     teacher_dir: Path, recordings: tuple[str, ...], out: Path | None, quiet: bool
 ) -> None:
     """Score every step of each recording; write NAME.scores.parquet files."""
-    from models.teacher import load_teacher
+    from faultbed.models.teacher import load_teacher
 
     teacher = load_teacher(teacher_dir)
     files = expand_recordings(recordings)
@@ -371,9 +370,9 @@ def pretrain_command(
     """Pretrain TSPulse on simulated nominal missions; write weights + manifest."""
     import math
 
-    from detector.corpus import CORPUS_SEED, SCENARIO, build_corpus
-    from models.teacher.duplicates import independent_channels
-    from models.teacher.pretrain import pretrain_tspulse, write_pretrained
+    from faultbed.detector.corpus import CORPUS_SEED, SCENARIO, build_corpus
+    from faultbed.models.teacher.duplicates import independent_channels
+    from faultbed.models.teacher.pretrain import pretrain_tspulse, write_pretrained
 
     _positive_finite("--max-time", max_time)
     _positive_finite("--duration", duration)

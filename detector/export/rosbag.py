@@ -29,9 +29,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from detector.export.geodesy import DEFAULT_ORIGIN, check_origin, enu_to_geodetic
-from scenarios.recording import Recording, package_version
+from faultbed.detector.export.geodesy import DEFAULT_ORIGIN, check_origin, enu_to_geodetic
+from faultbed.scenarios.recording import Recording, package_version
 
 # 2024-01-01T00:00:00Z: a fixed, documented epoch so that the same recording always
 # gives the same bag; ``t`` = 0 must not be stamp 0, which ROS tools treat as "unset".
@@ -225,9 +224,9 @@ def gnss_sigma_per_hdop(meta: dict[str, Any]) -> tuple[float, float]:
     """Horizontal and vertical position s.d. per unit HDOP (m) of the recording's receiver.
 
     The simulated receiver's error s.d. is ``horizontal_sd`` (``vertical_sd``) at
-    ``hdop_nominal`` and scales with HDOP; the defaults are :class:`sim.gnss.GnssParams`'.
+    ``hdop_nominal`` and scales with HDOP; the defaults are :class:`faultbed.sim.gnss.GnssParams`'.
     """
-    from sim.gnss import GnssParams
+    from faultbed.sim.gnss import GnssParams
 
     p = GnssParams()
     g = (meta.get("robot") or {}).get("gnss") or {}

@@ -21,8 +21,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
-
-from scenarios.recording import Recording
+from faultbed.scenarios.recording import Recording
 
 CHUNK = 4096  # rows formatted at once: bounded memory for long recordings
 

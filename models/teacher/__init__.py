@@ -4,21 +4,21 @@ A Teacher is fitted on unlabeled nominal (T, C) arrays and scores any (T, C) arr
 the same channels, one finite value per step, higher meaning more anomalous. Four
 kinds sit behind one interface:
 
-``tspulse`` (default, :mod:`models.teacher.tspulse`)
+``tspulse`` (default, :mod:`faultbed.models.teacher.tspulse`)
     TSPulse from granite-tsfm, from local pretrained weights or fitted from scratch
     with its own masked-reconstruction objective; torch is imported only there.
-``pca`` (:mod:`models.teacher.pca`)
+``pca`` (:mod:`faultbed.models.teacher.pca`)
     the classical reference: windowed PCA reconstruction.
-``ensemble`` (:mod:`models.teacher.ensemble`)
+``ensemble`` (:mod:`faultbed.models.teacher.ensemble`)
     the mean of both, each z-scored on held-out nominal data.
-``residual`` (:mod:`models.teacher.residual`)
+``residual`` (:mod:`faultbed.models.teacher.residual`)
     physics residuals (power balance, battery model, motor laws, odometry against
     gyro and GNSS) identified by least squares on nominal data.
 
 The first three scale channels globally and calibrate errors per channel on held-out
 nominal data; all of them save to a directory with a ``faultbed.json`` manifest.
 No Teacher reads the channels the simulator writes as pure duplicates of others
-(:mod:`models.teacher.duplicates`): :func:`make_teacher` builds the Teacher on the
+(:mod:`faultbed.models.teacher.duplicates`): :func:`make_teacher` builds the Teacher on the
 independent channels and wraps it so that it still takes whole recordings.
 
 Examples
@@ -37,9 +37,8 @@ from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
-
-from models.teacher.artifact import read_manifest
-from models.teacher.duplicates import (
+from faultbed.models.teacher.artifact import read_manifest
+from faultbed.models.teacher.duplicates import (
     DUPLICATE_CHANNELS,
     WithoutDuplicates,
     independent_channels,
@@ -87,10 +86,10 @@ class Teacher(Protocol):
 
 def _classes() -> dict[str, Any]:
     # Imported here so that choosing the PCA Teacher never imports torch.
-    from models.teacher.ensemble import EnsembleTeacher
-    from models.teacher.pca import PCATeacher
-    from models.teacher.residual import ResidualTeacher
-    from models.teacher.tspulse import TSPulseTeacher
+    from faultbed.models.teacher.ensemble import EnsembleTeacher
+    from faultbed.models.teacher.pca import PCATeacher
+    from faultbed.models.teacher.residual import ResidualTeacher
+    from faultbed.models.teacher.tspulse import TSPulseTeacher
 
     return {
         "tspulse": TSPulseTeacher,

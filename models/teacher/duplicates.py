@@ -45,8 +45,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from models.teacher.artifact import MANIFEST, check_series, read_manifest, write_manifest
+from faultbed.models.teacher.artifact import MANIFEST, check_series, read_manifest, write_manifest
 
 _WHEELS = ("fl", "fr", "rl", "rr")
 

@@ -14,9 +14,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from models.teacher.artifact import check_channels, finite_scores, read_manifest, write_manifest
-from models.teacher.pca import PCATeacher
+from faultbed.models.teacher.artifact import (
+    check_channels,
+    finite_scores,
+    read_manifest,
+    write_manifest,
+)
+from faultbed.models.teacher.pca import PCATeacher
 
 
 class EnsembleTeacher:
@@ -34,7 +38,7 @@ class EnsembleTeacher:
     ) -> None:
         self.channels = check_channels(channels)
         if members is None:
-            from models.teacher.tspulse import TSPulseTeacher
+            from faultbed.models.teacher.tspulse import TSPulseTeacher
 
             members = (
                 TSPulseTeacher(self.channels, **(tspulse or {})),
@@ -96,7 +100,7 @@ class EnsembleTeacher:
     @classmethod
     def load(cls, directory: Path) -> EnsembleTeacher:
         """Load an ensemble saved by :meth:`save`."""
-        from models.teacher import load_teacher
+        from faultbed.models.teacher import load_teacher
 
         directory = Path(directory)
         doc = read_manifest(directory, cls.kind)

@@ -1,6 +1,6 @@
 """The classical reference Teacher: windowed PCA reconstruction.
 
-The channels are scaled globally (:class:`models.preprocess.ChannelScaler`, fitted on
+The channels are scaled globally (:class:`faultbed.models.preprocess.ChannelScaler`, fitted on
 the training data, NaN held at the last valid value). Windows of ``window`` steps over
 all channels are flattened (``window * C`` values) and a PCA is fitted on training
 windows (taken every ``train_stride`` steps, at most ``max_train_windows`` of them,
@@ -8,7 +8,7 @@ drawn with the seed). A window's error is its squared residual after projection 
 the leading components (``n_components``: a count, or the fraction of variance to
 keep); a step's error per channel is the mean over every window that covers it.
 Errors are calibrated per channel on held-out nominal data
-(:mod:`models.teacher.calibration`) and combined across channels.
+(:mod:`faultbed.models.teacher.calibration`) and combined across channels.
 
 Because the windows span all channels and the scaling is global, a level shift that
 breaks the usual relation between channels (more battery current for the same wheel
@@ -32,9 +32,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from models.preprocess import ChannelScaler
-from models.teacher.artifact import (
+from faultbed.models.preprocess import ChannelScaler
+from faultbed.models.teacher.artifact import (
     check_channels,
     check_series,
     finite_scores,
@@ -43,7 +42,7 @@ from models.teacher.artifact import (
     read_manifest,
     write_manifest,
 )
-from models.teacher.calibration import ErrorCalibration
+from faultbed.models.teacher.calibration import ErrorCalibration
 
 ARRAYS = "pca.npz"
 

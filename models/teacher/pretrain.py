@@ -1,7 +1,7 @@
 """Pretraining TSPulse on a corpus of nominal series, and the weights faultbed ships.
 
 The corpus itself (simulated nominal missions) is built by the caller
-(:mod:`detector.corpus`); this module sees numpy arrays only.
+(:mod:`faultbed.detector.corpus`); this module sees numpy arrays only.
 
 A pretrained weights directory holds ``config.json`` and ``model.safetensors`` (a
 Hugging Face TSPulse directory, loaded with ``local_files_only=True``) and
@@ -26,8 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from models.preprocess import ChannelScaler
+from faultbed.models.preprocess import ChannelScaler
 
 #: The pretrained TSPulse shipped with faultbed.
 BUILTIN = Path(__file__).resolve().parent / "pretrained" / "tspulse-faultbed"
@@ -125,7 +124,7 @@ def pretrain_tspulse(
     """Pretrain a TSPulse model on nominal (T, C) series with masked reconstruction.
 
     Same objective and masks as a from-scratch Teacher fit
-    (:meth:`models.teacher.tspulse.TSPulseTeacher.fit`), but on a corpus with a
+    (:meth:`faultbed.models.teacher.tspulse.TSPulseTeacher.fit`), but on a corpus with a
     held-out part ``val`` (whole missions) for early stopping: training stops when the
     validation loss has not improved for ``patience`` evaluations (every
     ``eval_every`` steps), at ``max_steps``, or at ``max_time_s``; the best state on
@@ -153,9 +152,8 @@ def pretrain_tspulse(
         A Teacher holding the model (unfitted: no calibration) and the run summary.
     """
     import torch
-
-    from models.teacher.artifact import check_series
-    from models.teacher.tspulse import TSPulseTeacher
+    from faultbed.models.teacher.artifact import check_series
+    from faultbed.models.teacher.tspulse import TSPulseTeacher
 
     if not (isinstance(max_time_s, int | float) and math.isfinite(max_time_s) and max_time_s > 0):
         raise ValueError(f"pretrain: max_time_s must be a positive number, got {max_time_s!r}")

@@ -87,9 +87,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from models.preprocess import forward_fill
-from models.teacher.artifact import check_channels, check_series, read_manifest, write_manifest
+from faultbed.models.preprocess import forward_fill
+from faultbed.models.teacher.artifact import (
+    check_channels,
+    check_series,
+    read_manifest,
+    write_manifest,
+)
 
 ARRAYS = "residual.npz"
 WHEELS = ("fl", "fr", "rl", "rr")

@@ -9,7 +9,7 @@ Three ways in
    ``model.safetensors``; ``weights=DIR``), read with ``local_files_only=True``; a
    ``pytorch_model.bin`` (pickle) is refused. ``weights="builtin"`` is the TSPulse
    faultbed ships, pretrained on its own simulated nominal corpus
-   (``faultbed teacher pretrain``, :mod:`models.teacher.pretrain`); a directory with
+   (``faultbed teacher pretrain``, :mod:`faultbed.models.teacher.pretrain`); a directory with
    a faultbed ``manifest.json`` has the sha256 of its files checked before loading.
    TSPulse in ``common_channel`` mode (encoder and decoder) treats every channel
    alike and never mixes them, so any channel count is served by folding channels
@@ -52,7 +52,7 @@ stock "time" + "fft" modes evaluated once per step instead of at every offset, w
 more context visible around each masked patch (the stock pipeline masks one patch,
 we mask 1/g of them), no per-series min-max, and then:
 
-* a **global input scaling** (:class:`models.preprocess.ChannelScaler`) fitted once on
+* a **global input scaling** (:class:`faultbed.models.preprocess.ChannelScaler`) fitted once on
   the training data, applied before the model; TSPulse's per-window RevIN is optional
   (``revin``, off by default). The setting was chosen on validation-style missions
   only (``studies/tspulse_pretrained.py``: fitting seeds 6,000,000+, fault missions
@@ -60,7 +60,7 @@ we mask 1/g of them), no per-series min-max, and then:
   off gave a mean faulty-vs-twin AUROC of 0.70 against 0.64 with it on (GNSS jamming
   1.00 against 0.64); numbers and the pretrained model's choice in docs/teachers.md;
 * **per-channel calibration** of the errors on held-out nominal data and a channel
-  reduction (:mod:`models.teacher.calibration`).
+  reduction (:mod:`faultbed.models.teacher.calibration`).
 
 Channel-independent models make the work per (window, channel) unit; units already
 seen (same values) are served from a bounded in-memory cache, so the unchanged parts
@@ -85,9 +85,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from models.preprocess import ChannelScaler
-from models.teacher.artifact import (
+from faultbed.models.preprocess import ChannelScaler
+from faultbed.models.teacher.artifact import (
     check_channels,
     check_series,
     finite_scores,
@@ -95,15 +94,15 @@ from models.teacher.artifact import (
     read_manifest,
     write_manifest,
 )
-from models.teacher.calibration import ErrorCalibration
-from models.teacher.pretrain import MANIFEST as PRETRAINED_MANIFEST
-from models.teacher.pretrain import resolve_weights, verify_pretrained
+from faultbed.models.teacher.calibration import ErrorCalibration
+from faultbed.models.teacher.pretrain import MANIFEST as PRETRAINED_MANIFEST
+from faultbed.models.teacher.pretrain import resolve_weights, verify_pretrained
 
 
 def require_tspulse() -> None:
-    """Raise :class:`models.extras.MissingExtra` (one line naming ``faultbed[tspulse]``)
+    """Raise :class:`faultbed.models.extras.MissingExtra` (one line naming ``faultbed[tspulse]``)
     when torch or granite-tsfm is not installed."""
-    from models.extras import require
+    from faultbed.models.extras import require
 
     require("torch", "transformers", "tsfm_public", extra="tspulse", what="the TSPulse Teacher")
 
@@ -130,7 +129,7 @@ class TSPulseTeacher:
     weights : path or "builtin", optional
         Local Hugging Face directory with pretrained TSPulse weights; ``"builtin"``
         is the TSPulse pretrained on faultbed's own nominal corpus, shipped with the
-        package (:mod:`models.teacher.pretrain`). A directory with a faultbed
+        package (:mod:`faultbed.models.teacher.pretrain`). A directory with a faultbed
         ``manifest.json`` has its sha256 hashes verified first; the model's own
         config then decides ``mode`` and ``revin``.
     finetune : bool
@@ -157,7 +156,7 @@ class TSPulseTeacher:
         Training loop settings; ``batch_size`` counts single-channel sequences (a
         ``mix_channel`` batch holds ``batch_size // C`` windows of all channels).
     holdout, quantile, reduce, topk, smooth
-        Held-out fraction and calibration (:mod:`models.teacher.calibration`).
+        Held-out fraction and calibration (:mod:`faultbed.models.teacher.calibration`).
     device : str
         ``"auto"`` (CUDA when available), ``"cpu"`` or ``"cuda"``.
     threads : int, optional

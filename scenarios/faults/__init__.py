@@ -1,4 +1,4 @@
-"""Fault kinds: a registry of small classes that act through :class:`sim.effects.Effects`.
+"""Fault kinds: a registry of small classes that act through :class:`faultbed.sim.effects.Effects`.
 
 Every module in this package is imported here, so a new kind is one new file with a
 class decorated by :func:`register_fault`; nothing else needs editing. A kind defined
@@ -31,7 +31,7 @@ import pkgutil
 import sys
 from pathlib import Path
 
-from scenarios.faults.base import (
+from faultbed.scenarios.faults.base import (
     Fault,
     Param,
     fault_class,
@@ -40,7 +40,7 @@ from scenarios.faults.base import (
     param,
     register_fault,
 )
-from scenarios.faults.profiles import (
+from faultbed.scenarios.faults.profiles import (
     PROFILES,
     TIME_EPS,
     Abrupt,

@@ -22,10 +22,9 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
-
-from scenarios.faults.profiles import TIME_EPS, Abrupt, Profile
-from sim.channels import CHANNEL_NAMES
-from sim.effects import WHEELS, Effects
+from faultbed.scenarios.faults.profiles import TIME_EPS, Abrupt, Profile
+from faultbed.sim.channels import CHANNEL_NAMES
+from faultbed.sim.effects import WHEELS, Effects
 
 _REQUIRED = dataclasses.MISSING
 
@@ -224,7 +223,7 @@ class Fault:
 
         Examples
         --------
-        >>> from scenarios.faults import make_fault
+        >>> from faultbed.scenarios.faults import make_fault
         >>> f = make_fault("power_drain", start=1.0, duration=2.0,
         ...                parameters={"resistance_ohm": 10.0})
         >>> [f.intensity(t) for t in (0.98, 1.0, 2.98, 3.0)]
@@ -271,7 +270,7 @@ class Fault:
 
         Examples
         --------
-        >>> from scenarios.faults import make_fault
+        >>> from faultbed.scenarios.faults import make_fault
         >>> make_fault("gnss_jamming", start=5, duration=10,
         ...            parameters={"suppression_db": 20}).window()["end"]
         15.0

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from scenarios.faults.base import Fault, param, register_fault, scaled
-from sim.effects import Effects
+from faultbed.scenarios.faults.base import Fault, param, register_fault, scaled
+from faultbed.sim.effects import Effects
 
 
 @register_fault
@@ -18,7 +18,7 @@ class BatteryAgeing(Fault):
 
     Examples
     --------
-    >>> from sim.effects import Effects
+    >>> from faultbed.sim.effects import Effects
     >>> e = Effects()
     >>> BatteryAgeing(start=0, duration=1, resistance_scale=3.0).apply(e, 0.5)
     >>> e.battery_resistance_scale

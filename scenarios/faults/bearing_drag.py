@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from scenarios.faults.base import Fault, param, register_fault
-from sim.effects import Effects
+from faultbed.scenarios.faults.base import Fault, param, register_fault
+from faultbed.sim.effects import Effects
 
 
 @register_fault
@@ -19,7 +19,7 @@ class BearingDrag(Fault):
 
     Examples
     --------
-    >>> from sim.effects import Effects
+    >>> from faultbed.sim.effects import Effects
     >>> e = Effects()
     >>> BearingDrag(start=0, duration=1, target="rr", drag_nms=0.5).apply(e, 1.0)
     >>> e.bearing_drag.tolist()

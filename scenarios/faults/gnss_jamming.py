@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from scenarios.faults.base import Fault, param, register_fault
-from sim.effects import Effects
+from faultbed.scenarios.faults.base import Fault, param, register_fault
+from faultbed.sim.effects import Effects
 
 
 @register_fault
@@ -21,7 +21,7 @@ class GnssJamming(Fault):
 
     Examples
     --------
-    >>> from sim.effects import Effects
+    >>> from faultbed.sim.effects import Effects
     >>> e = Effects()
     >>> GnssJamming(start=0, duration=1, suppression_db=30.0).apply(e, 0.5)
     >>> e.gnss_cn0_suppression_db

@@ -5,9 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from scenarios.faults.base import Fault, param, register_fault
-from sim.effects import Effects
+from faultbed.scenarios.faults.base import Fault, param, register_fault
+from faultbed.sim.effects import Effects
 
 
 @register_fault
@@ -20,7 +19,7 @@ class GnssMultipath(Fault):
 
     Examples
     --------
-    >>> from sim.effects import Effects
+    >>> from faultbed.sim.effects import Effects
     >>> e = Effects()
     >>> GnssMultipath(start=0, duration=1, offset_m=(4.0, -2.0, 0.0)).apply(e, 1.0)
     >>> e.gnss_offset_enu.tolist()

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from scenarios.faults.base import Fault, param, register_fault, scaled
-from sim.effects import Effects
+from faultbed.scenarios.faults.base import Fault, param, register_fault, scaled
+from faultbed.sim.effects import Effects
 
 
 @register_fault
@@ -19,7 +19,7 @@ class MotorDegradation(Fault):
 
     Examples
     --------
-    >>> from sim.effects import Effects
+    >>> from faultbed.sim.effects import Effects
     >>> e = Effects()
     >>> MotorDegradation(start=0, duration=1, target="fr", kt_scale=0.6).apply(e, 1.0)
     >>> e.motor_kt_scale.tolist(), e.motor_resistance_scale.tolist()

@@ -5,9 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from scenarios.faults.base import Fault, param, register_fault
-from sim.effects import Effects
+from faultbed.scenarios.faults.base import Fault, param, register_fault
+from faultbed.sim.effects import Effects
 
 
 @register_fault
@@ -20,7 +19,7 @@ class Overload(Fault):
 
     Examples
     --------
-    >>> from sim.effects import Effects
+    >>> from faultbed.sim.effects import Effects
     >>> e = Effects()
     >>> Overload(start=0, duration=1, mass_kg=40.0).apply(e, 0.5)
     >>> e.payload_extra_kg

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from scenarios.faults.base import Fault, param, register_fault
-from sim.effects import Effects
+from faultbed.scenarios.faults.base import Fault, param, register_fault
+from faultbed.sim.effects import Effects
 
 
 @register_fault
@@ -19,7 +19,7 @@ class PowerDrain(Fault):
 
     Examples
     --------
-    >>> from sim.effects import Effects
+    >>> from faultbed.sim.effects import Effects
     >>> e = Effects()
     >>> PowerDrain(start=0, duration=1, resistance_ohm=5.0).apply(e, 1.0)
     >>> e.parasitic_conductance

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from scenarios.faults.base import Fault, register_fault
-from sim.effects import Effects
+from faultbed.scenarios.faults.base import Fault, register_fault
+from faultbed.sim.effects import Effects
 
 
 @register_fault
@@ -18,7 +18,7 @@ class SensorFreeze(Fault):
 
     Examples
     --------
-    >>> from sim.effects import Effects
+    >>> from faultbed.sim.effects import Effects
     >>> e = Effects()
     >>> SensorFreeze(start=0, duration=1, target="imu.gyro.*").apply(e, 1.0)
     >>> sorted(e.frozen_channels)

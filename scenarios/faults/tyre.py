@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from scenarios.faults.base import Fault, param, register_fault, scaled
-from sim.effects import Effects
+from faultbed.scenarios.faults.base import Fault, param, register_fault, scaled
+from faultbed.sim.effects import Effects
 
 
 @register_fault
@@ -18,7 +18,7 @@ class TyreGripLoss(Fault):
 
     Examples
     --------
-    >>> from sim.effects import Effects
+    >>> from faultbed.sim.effects import Effects
     >>> e = Effects()
     >>> TyreGripLoss(start=0, duration=1, target="rl", friction_scale=0.2).apply(e, 1.0)
     >>> e.wheel_friction_scale.tolist()
@@ -55,7 +55,7 @@ class TyreDeflation(Fault):
 
     Examples
     --------
-    >>> from sim.effects import Effects
+    >>> from faultbed.sim.effects import Effects
     >>> e = Effects()
     >>> TyreDeflation(start=0, duration=1, target="fl", radius_scale=0.9).apply(e, 0.5)
     >>> round(float(e.wheel_radius_scale[0]), 3)

@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from detector.cli import main
-from models.student import Student
-from models.teacher import make_teacher
-from scenarios.recording import Recording, time_base
+from faultbed.detector.cli import main
+from faultbed.models.student import Student
+from faultbed.models.teacher import make_teacher
+from faultbed.scenarios.recording import Recording, time_base
 
 CHANNELS = ("wheel.fl.speed", "wheel.fl.current", "battery.voltage", "imu.gyro.z")
 

@@ -7,11 +7,10 @@ import stat
 
 import numpy as np
 import pytest
-
-from detector.cli import main
-from detector.cli.generate import plan
-from scenarios import Recording, load_scenario
-from scenarios.schema import list_scenarios
+from faultbed.detector.cli import main
+from faultbed.detector.cli.generate import plan
+from faultbed.scenarios import Recording, load_scenario
+from faultbed.scenarios.schema import list_scenarios
 
 
 def run(argv, capsys):

@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import pytest
-
-from detector.cli import main
-from scenarios.mission import MissionSpec, simulate
+from faultbed.detector.cli import main
+from faultbed.scenarios.mission import MissionSpec, simulate
 
 
 class Window:
@@ -63,7 +62,7 @@ def test_inspect_prints_metadata_channels_and_faults(recording, capsys):
 
 
 def test_fault_table_columns_line_up_and_show_vectors():
-    from detector.cli.inspect import fault_table
+    from faultbed.detector.cli.inspect import fault_table
 
     rows = fault_table(
         [
@@ -171,8 +170,7 @@ def test_plot_channel_globs_and_out(recording, tmp_path, capsys):
 
 def test_fault_spans_and_groups():
     import numpy as np
-
-    from detector.cli.plot import channel_groups, fault_spans
+    from faultbed.detector.cli.plot import channel_groups, fault_spans
 
     assert fault_spans(np.zeros(4), np.arange(4) * 0.02, 0.02) == []
     groups = channel_groups(["gnss.east", "gnss.north", "gnss.fix", "gnss.sats", "gnss.cn0"])

@@ -8,8 +8,7 @@ import sys
 
 import click
 import pytest
-
-from detector.cli import VERBS, main
+from faultbed.detector.cli import VERBS, main
 
 
 def run_main(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
@@ -66,7 +65,7 @@ def test_library_errors_are_one_line(tmp_path, capsys: pytest.CaptureFixture[str
 
 def test_top_level_help_imports_no_heavy_module() -> None:
     code = (
-        "import sys; from detector.cli import main\n"
+        "import sys; from faultbed.detector.cli import main\n"
         "try:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
         "heavy = [m for m in ('torch', 'mujoco', 'numba', 'tsfm_public') if m in sys.modules]\n"
         "print('HEAVY=' + ','.join(heavy))"

@@ -9,9 +9,8 @@ import stat
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-
-from detector.cli import main
-from scenarios.recording import Recording, time_base
+from faultbed.detector.cli import main
+from faultbed.scenarios.recording import Recording, time_base
 
 CHANNELS = ["wheel.fl.speed", "wheel.fl.current", "battery.voltage", "imu.gyro.z"]
 

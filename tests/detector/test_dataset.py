@@ -12,9 +12,8 @@ import time
 from pathlib import Path
 
 import pytest
-
-from detector.cli import main
-from detector.dataset import (
+from faultbed.detector.cli import main
+from faultbed.detector.dataset import (
     build_dataset,
     load_dataset,
     load_suite,
@@ -185,7 +184,7 @@ sys.meta_path.insert(0, Block())
 def test_ray_missing_is_one_line_naming_the_extra(tmp_path: Path) -> None:
     code = BLOCK.format(blocked=("ray",)) + textwrap.dedent(
         f"""
-        from detector.cli import main
+        from faultbed.detector.cli import main
         main(["dataset", "build", "tiny", "--out", {str(tmp_path / "d")!r}, "--ray", "local"])
         """
     )
@@ -207,7 +206,7 @@ def test_signal_stops_workers_and_resume_completes(tmp_path: Path, sig: int) -> 
     p = suite(tmp_path, dur=3.0, count=2)  # 14 recordings
     out = tmp_path / "ds"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    cmd = [sys.executable, "-c", "import sys; from detector.cli import main; main(sys.argv[1:])",
+    cmd = [sys.executable, "-m", "faultbed",
            "dataset", "build", str(p), "--out", str(out), "--jobs", "2", "-q"]  # fmt: skip
     proc = subprocess.Popen(cmd, env=env, stderr=subprocess.PIPE, text=True, start_new_session=True)
     man = out / "manifest.jsonl"

@@ -8,10 +8,10 @@ import json
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from faultbed.detector.cli.export import command, export_results, export_student
+from faultbed.detector.report import write_report
+from faultbed.models.student import Student, StudentConfig
 
-from detector.cli.export import command, export_results, export_student
-from detector.report import write_report
-from models.student import Student, StudentConfig
 from tests.detector.test_report import _results
 
 

@@ -9,14 +9,13 @@ import sys
 import numpy as np
 import pandas as pd
 import pytest
-
-from detector.cli import main
-from detector.export import rosbag as rb
-from detector.export.geodesy import DEFAULT_ORIGIN, enu_to_geodetic, geodetic_to_enu
-from detector.export.tables import hold_nan
-from scenarios.mission import MissionSpec, simulate
-from scenarios.recording import Recording
-from sim.imu import quat_to_euler
+from faultbed.detector.cli import main
+from faultbed.detector.export import rosbag as rb
+from faultbed.detector.export.geodesy import DEFAULT_ORIGIN, enu_to_geodetic, geodetic_to_enu
+from faultbed.detector.export.tables import hold_nan
+from faultbed.scenarios.mission import MissionSpec, simulate
+from faultbed.scenarios.recording import Recording
+from faultbed.sim.imu import quat_to_euler
 
 
 class Window:

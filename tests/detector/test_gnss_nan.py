@@ -7,12 +7,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from detector.online import OnlineDetector
-from models.preprocess import ChannelScaler
-from models.student import Student, StudentConfig
-from models.teacher import make_teacher
-from scenarios import MissionSpec, make_fault, simulate
+from faultbed.detector.online import OnlineDetector
+from faultbed.models.preprocess import ChannelScaler
+from faultbed.models.student import Student, StudentConfig
+from faultbed.models.teacher import make_teacher
+from faultbed.scenarios import MissionSpec, make_fault, simulate
 
 CHANNELS = (
     "gnss.fix",

@@ -46,7 +46,7 @@ def _run(code: str, cwd: Path) -> subprocess.CompletedProcess:
 def test_everything_but_tspulse_works_without_torch(tmp_path: Path) -> None:
     code = """
     import sys
-    from detector.cli import main
+    from faultbed.detector.cli import main
 
     def run(*args):
         try:
@@ -59,11 +59,11 @@ def test_everything_but_tspulse_works_without_torch(tmp_path: Path) -> None:
         "--out", "gen", "-q")
     run("export", "csv", "gen/overload_seed0.parquet", "--out", "csv", "-q")
     run("dataset", "build", "tiny", "--out", "ds", "-q")
-    run("eval", "ds", "--detector", "detector.adapters:PCATeacher",
-        "--detector", "detector.adapters:Student", "--out", "board", "-q")
-    from detector.adapters import Student
-    from detector.dataset import load_dataset
-    from scenarios.recording import Recording
+    run("eval", "ds", "--detector", "faultbed.detector.adapters:PCATeacher",
+        "--detector", "faultbed.detector.adapters:Student", "--out", "board", "-q")
+    from faultbed.detector.adapters import Student
+    from faultbed.detector.dataset import load_dataset
+    from faultbed.scenarios.recording import Recording
 
     ds = load_dataset("ds")
     st = Student(n_aug=0).fit([Recording.read(ds.path(e)) for e in ds.split("train")])
@@ -73,8 +73,8 @@ def test_everything_but_tspulse_works_without_torch(tmp_path: Path) -> None:
         "--calibration", "gen/overload_seed0_twin.parquet", "--out", "online", "-q")
     heavy = sorted(m for m in sys.modules if m.split(".")[0] in HIDDEN)
     print("HEAVY", heavy)
-    from models.extras import MissingExtra
-    from models.teacher import make_teacher
+    from faultbed.models.extras import MissingExtra
+    from faultbed.models.teacher import make_teacher
     try:
         make_teacher("tspulse", ("a", "b"))
     except MissingExtra as exc:
@@ -92,12 +92,12 @@ def test_everything_but_tspulse_works_without_torch(tmp_path: Path) -> None:
 
 def test_tspulse_cli_is_one_line_naming_the_extra(tmp_path: Path) -> None:
     code = """
-    from detector.cli import main
+    from faultbed.detector.cli import main
     main(["generate", "-s", "nominal", "--seed", "0", "--duration", "2", "--out", "g", "-q"])
     """
     assert _run(code, tmp_path).returncode == 0
     code = """
-    from detector.cli import main
+    from faultbed.detector.cli import main
     main(["teacher", "fit", "--recordings", "g", "--out", "t", "--teacher", "tspulse", "-q"])
     """
     r = _run(code, tmp_path)

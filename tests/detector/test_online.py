@@ -11,10 +11,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from detector.online import OnlineDetector
-from detector.operators import make_operator
-from models.student import Student, StudentConfig
+from faultbed.detector.online import OnlineDetector
+from faultbed.detector.operators import make_operator
+from faultbed.models.student import Student, StudentConfig
 
 CHANNELS = ("a", "b", "c")
 L = 16
@@ -407,10 +406,10 @@ def test_no_torch_in_the_online_runtime(student_file) -> None:
         f"""
         import sys
         import numpy as np
-        from detector.online import OnlineDetector
-        from detector.operators import make_operator
-        from detector import vus, journal, feedback
-        from models.student import Student
+        from faultbed.detector.online import OnlineDetector
+        from faultbed.detector.operators import make_operator
+        from faultbed.detector import vus, journal, feedback
+        from faultbed.models.student import Student
         det = OnlineDetector(Student.load({str(student_file)!r}), "uncertainty",
                              make_operator("oracle"), tau=0.0)
         for k in range(40):

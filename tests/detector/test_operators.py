@@ -6,14 +6,13 @@ import json
 
 import numpy as np
 import pytest
-
-from detector.feedback import (
+from faultbed.detector.feedback import (
     NoFeedback,
     RandomFeedback,
     UncertaintyFeedback,
     make_strategy,
 )
-from detector.operators import Answer, SimulatedOperator, make_operator
+from faultbed.detector.operators import Answer, SimulatedOperator, make_operator
 
 # ------------------------------------------------------------------- operators
 

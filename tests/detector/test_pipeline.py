@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from detector.cache import StageCache, atomic_write_text, hash_array, source_hash
-from detector.pipeline import Pipeline, ScoreMemo
-from detector.runconfig import PRESETS, load_config, parse_config
+from faultbed.detector.cache import StageCache, atomic_write_text, hash_array, source_hash
+from faultbed.detector.pipeline import Pipeline, ScoreMemo
+from faultbed.detector.runconfig import PRESETS, load_config, parse_config
 
 
 @pytest.mark.parametrize("name", PRESETS)
@@ -218,7 +217,7 @@ def test_a_scenario_with_several_missions_cannot_train(tmp_path):
 
 
 def test_run_cli_bad_config_is_one_line_and_exit_2(tmp_path, capsys):
-    from detector.cli import main
+    from faultbed.detector.cli import main
 
     bad = tmp_path / "bad.toml"
     bad.write_text("[student]\nwindow = 'x'\n")

@@ -7,11 +7,10 @@ import json
 
 import numpy as np
 import pytest
-
-from detector.protocol import MissionSpan, SeedStream, method_metrics
-from detector.report import FIGURES, render_markdown, write_report
-from detector.summary import summarise
-from detector.vus import vus_pr
+from faultbed.detector.protocol import MissionSpan, SeedStream, method_metrics
+from faultbed.detector.report import FIGURES, render_markdown, write_report
+from faultbed.detector.summary import summarise
+from faultbed.detector.vus import vus_pr
 
 PNG = b"\x89PNG\r\n\x1a\n"
 N = 4000

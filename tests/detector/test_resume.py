@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from faultbed.detector.cli import main
+from faultbed.detector.journal import load_checkpoint
+from faultbed.scenarios.recording import Recording, time_base
 
-from detector.cli import main
-from detector.journal import load_checkpoint
-from scenarios.recording import Recording, time_base
 from tests.detector.test_online import CHANNELS, build_student, make_series
 
 OPTIONS = [
@@ -51,7 +51,7 @@ def setup(tmp_path_factory):
 
 def cli(out: Path, student: Path, recs: list[Path], *extra: str) -> list[str]:
     return [
-        sys.executable, "-c", "from detector.cli import main; main()", "online",
+        sys.executable, "-c", "from faultbed.detector.cli import main; main()", "online",
         "--student", str(student), "--out", str(out), "--checkpoint-every", "1500",
         *OPTIONS, *extra, *map(str, recs),
     ]  # fmt: skip
@@ -182,7 +182,7 @@ def test_resume_uses_the_journal_and_refuses_another_run(setup, tmp_path, capsys
     assert code == 0 and (out / "scores.parquet").read_bytes() == first
 
     # a run that dies at step 1000: checkpoint at 800, answers journaled up to 999
-    from detector.online import OnlineDetector
+    from faultbed.detector.online import OnlineDetector
 
     real_step = OnlineDetector.step
 
@@ -256,7 +256,7 @@ def test_fast_mode_matches_the_loop_and_resumes_exactly(setup, tmp_path, capsys,
     assert sa["head_sha256"] == sb["head_sha256"] and sa["interventions"] == sb["interventions"]
 
     # interrupted inside the third batch (checkpoint at 800), then resumed
-    from detector.online import OnlineDetector
+    from faultbed.detector.online import OnlineDetector
 
     real = OnlineDetector.replay_samples
 
@@ -336,9 +336,8 @@ def test_a_second_process_is_refused_and_resume_is_exact_under_other_blas_thread
 
 
 def test_the_loop_runs_on_one_blas_thread_whatever_the_caller_set(setup, tmp_path, capsys):
+    from faultbed.detector.online import OnlineDetector
     from threadpoolctl import threadpool_info, threadpool_limits
-
-    from detector.online import OnlineDetector
 
     _, student, _ = setup
     recs = write_recordings(tmp_path, (600,))
@@ -407,8 +406,8 @@ def test_the_corrected_command_runs_where_a_rejected_one_failed(setup, tmp_path,
 
 
 def test_uncertainty_needs_a_threshold_and_calibration_gives_runs_rule(setup, tmp_path, capsys):
-    from detector.protocol import training_uncertainty
-    from models.student import Student
+    from faultbed.detector.protocol import training_uncertainty
+    from faultbed.models.student import Student
 
     _, student, _ = setup
     recs = write_recordings(tmp_path, (900,))
@@ -452,8 +451,8 @@ def test_uncertainty_needs_a_threshold_and_calibration_gives_runs_rule(setup, tm
 
 
 def test_a_locked_folder_is_refused_and_its_temp_files_kept(setup, tmp_path, capsys):
-    from detector.cli.online import LOCK
-    from detector.journal import FolderLock
+    from faultbed.detector.cli.online import LOCK
+    from faultbed.detector.journal import FolderLock
 
     _, student, _ = setup
     recs = write_recordings(tmp_path, (700,))

@@ -12,9 +12,8 @@ from pathlib import Path
 
 import psutil
 import pytest
-
-from detector.processes import remove_stale_temp_files, temp_name_prefix
-from scenarios.recording import Recording
+from faultbed.detector.processes import remove_stale_temp_files, temp_name_prefix
+from faultbed.scenarios.recording import Recording
 
 # Long enough that a worker is always mid-mission when the signal comes (about 0.5 s
 # each), short enough for CI; many seeds so the plan is never done before the signal.
@@ -22,7 +21,7 @@ GENERATE = ["generate", "-s", "nominal", "--seed", "0", "--duration", "60", "--c
 
 
 def start(out: Path, *extra: str, jobs: int = 2) -> subprocess.Popen:
-    cmd = [sys.executable, "-c", "from detector.cli import main; main()", *GENERATE]
+    cmd = [sys.executable, "-c", "from faultbed.detector.cli import main; main()", *GENERATE]
     return subprocess.Popen(
         [*cmd, "--jobs", str(jobs), "-q", "--out", str(out), *extra],
         stdout=subprocess.DEVNULL,
@@ -157,7 +156,10 @@ def test_stale_temp_files_of_live_writers_are_kept(tmp_path) -> None:
 
 
 def test_a_bench_child_dies_with_a_killed_bench(tmp_path) -> None:
-    code = "from detector.benchtools import run_child; run_child('import time; time.sleep(60)')"
+    code = (
+        "from faultbed.detector.benchtools import run_child; "
+        "run_child('import time; time.sleep(60)')"
+    )
     proc = subprocess.Popen([sys.executable, "-c", code])
     parent = psutil.Process(proc.pid)
     wait_until(lambda: bool(parent.children()), proc)
@@ -175,7 +177,7 @@ def _square_or_fail(x: int) -> int:
 
 @pytest.mark.parametrize("context", [None, "spawn"])
 def test_pool_map_orders_results_and_a_failed_task_stops_the_rest(context) -> None:
-    from detector.processes import pool_map
+    from faultbed.detector.processes import pool_map
 
     got = list(pool_map(_square_or_fail, range(6), 2, ordered=True, context=context))
     assert got == [0, 1, 4, 9, 16, 25]

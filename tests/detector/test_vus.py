@@ -1,4 +1,4 @@
-"""detector.vus against TSB-AD 1.5 itself (installed with --no-deps, test-only)."""
+"""faultbed.detector.vus against TSB-AD 1.5 itself (installed with --no-deps, test-only)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,7 @@ import types
 
 import numpy as np
 import pytest
-
-from detector.vus import (
+from faultbed.detector.vus import (
     _acf,
     _next_regular,
     cumulative_vus_pr,
@@ -251,9 +250,8 @@ def test_find_window_bad_input() -> None:
 
 
 def test_local_maxima_equal_scipy_argrelextrema() -> None:
+    from faultbed.detector.vus import _strict_local_maxima
     from scipy.signal import argrelextrema
-
-    from detector.vus import _strict_local_maxima
 
     rng = np.random.default_rng(17)
     for n in (0, 1, 2, 3, 4, 50, 398):

@@ -16,8 +16,7 @@ import sys
 from pathlib import Path
 
 import pytest
-
-from detector.report import FIGURES
+from faultbed.detector.report import FIGURES
 
 METHODS = ("constant", "teacher", "static", "uncertainty", "random")
 METHODS += ("naive_uncertainty", "naive_random")
@@ -32,7 +31,7 @@ def _run(preset: str, tmp: Path, timeout: int) -> tuple[subprocess.CompletedProc
         [
             sys.executable,
             "-c",
-            "from detector.cli import main; main()",
+            "from faultbed.detector.cli import main; main()",
             "run",
             "--preset",
             preset,

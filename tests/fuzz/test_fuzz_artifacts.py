@@ -16,12 +16,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from faultbed.models.student import Student, StudentConfig
+from faultbed.models.teacher import load_teacher, make_teacher
+from faultbed.models.teacher.artifact import WORST_SCORE, finite_scores
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from models.student import Student, StudentConfig
-from models.teacher import load_teacher, make_teacher
-from models.teacher.artifact import WORST_SCORE, finite_scores
 from tests.fuzz.conftest import FUZZ, HEAVY
 
 CHANNELS = ("a", "b", "c")

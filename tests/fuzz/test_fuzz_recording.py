@@ -15,10 +15,9 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
+from faultbed.scenarios.recording import Recording, time_base
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-from scenarios.recording import Recording, time_base
 
 N = 20
 SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -15,11 +15,11 @@ import tempfile
 from pathlib import Path
 
 import pytest
+from faultbed.detector.cli import main
+from faultbed.scenarios.schema import LIBRARY, MAX_DEPTH, load_scenario
 from hypothesis import given
 from hypothesis import strategies as st
 
-from detector.cli import main
-from scenarios.schema import LIBRARY, MAX_DEPTH, load_scenario
 from tests.fuzz.conftest import FUZZ, HEAVY
 
 LIBRARY_TEXTS = [p.read_text(encoding="utf-8") for p in sorted(LIBRARY.glob("*.toml"))]

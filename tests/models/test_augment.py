@@ -6,8 +6,7 @@ import itertools
 
 import numpy as np
 import pytest
-
-from models.augment import KINDS, Augmented, Segment, augment, robust_scale, segments_label
+from faultbed.models.augment import KINDS, Augmented, Segment, augment, robust_scale, segments_label
 
 
 def series(n: int = 3000, c: int = 6, seed: int = 0) -> np.ndarray:

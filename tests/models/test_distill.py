@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from models.augment import augment
-from models.distill import distill
-from models.student import StudentConfig
-from models.teacher import make_teacher
+from faultbed.models.augment import augment
+from faultbed.models.distill import distill
+from faultbed.models.student import StudentConfig
+from faultbed.models.teacher import make_teacher
 
 CHANNELS = ("wheel.speed", "wheel.current", "battery.voltage", "imu.gyro.z")
 
@@ -81,8 +80,8 @@ def test_distill_refuses_bad_input(distilled):
 
 def test_pseudo_targets_are_what_the_student_learned():
     # The targets a baseline gets from pseudo_targets are the distillation's own.
-    from models.distill import pseudo_targets
-    from models.pseudolabels import pseudo_labels_many
+    from faultbed.models.distill import pseudo_targets
+    from faultbed.models.pseudolabels import pseudo_labels_many
 
     scores = [np.array([0.5, 0.6, 0.7, 80.0, 0.5]), np.array([0.6, 0.5, 9000.0, 0.4, 0.5])]
     (y, g), _ = pseudo_targets(scores, 1, max_weight=3.0)

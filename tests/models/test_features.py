@@ -7,10 +7,9 @@ import json
 
 import numpy as np
 import pytest
-
-from models.features import FeatureLayout, level_block
-from models.minirocket import fit_minirocket, stack_windows, transform_at_ends
-from models.student import Student, StudentConfig
+from faultbed.models.features import FeatureLayout, level_block
+from faultbed.models.minirocket import fit_minirocket, stack_windows, transform_at_ends
+from faultbed.models.student import Student, StudentConfig
 
 L = 30
 

@@ -5,8 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from aeon.transformations.collection.convolution_based import MiniRocket
-
-from models.minirocket import (
+from faultbed.models.minirocket import (
     MiniRocketParams,
     fit_minirocket,
     stack_windows,

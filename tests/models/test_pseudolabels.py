@@ -5,14 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
-from scipy import stats
-
-from models.pseudolabels import (
+from faultbed.models.pseudolabels import (
     fit_pseudo_label_scale,
     pseudo_labels,
     pseudo_labels_many,
     smooth_scores,
 )
+from scipy import stats
 
 
 def scores(n: int = 500, seed: int = 0) -> np.ndarray:

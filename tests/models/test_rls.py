@@ -5,8 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from models.rls import VARIANTS, RLSHead, rls_update_numpy
+from faultbed.models.rls import VARIANTS, RLSHead, rls_update_numpy
 
 
 def _ewls(X, y, lam, w0, P0):

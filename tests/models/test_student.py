@@ -7,9 +7,8 @@ import zipfile
 
 import numpy as np
 import pytest
-
-from models.student import Student, StudentConfig
-from models.windows import window_ends
+from faultbed.models.student import Student, StudentConfig
+from faultbed.models.windows import window_ends
 
 L = 30
 

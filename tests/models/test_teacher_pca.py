@@ -6,10 +6,9 @@ import json
 
 import numpy as np
 import pytest
-
-from models.augment import augment
-from models.teacher import load_teacher, make_teacher
-from models.teacher.pca import PCATeacher
+from faultbed.models.augment import augment
+from faultbed.models.teacher import load_teacher, make_teacher
+from faultbed.models.teacher.pca import PCATeacher
 
 CHANNELS = tuple(f"ch{i}" for i in range(6))
 
@@ -102,7 +101,7 @@ def test_load_refuses_missing_foreign_and_tampered(fitted, tmp_path):
     d = tmp_path / "t"
     fitted.save(d)
     with pytest.raises(ValueError, match="expected 'tspulse'"):
-        from models.teacher.artifact import read_manifest
+        from faultbed.models.teacher.artifact import read_manifest
 
         read_manifest(d, "tspulse")
     arrays = dict(np.load(d / "pca.npz"))

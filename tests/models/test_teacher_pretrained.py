@@ -11,9 +11,9 @@ import pytest
 
 pytest.importorskip("tsfm_public")
 
-from detector.cli import main
-from models.teacher import make_teacher
-from models.teacher.pretrain import (
+from faultbed.detector.cli import main
+from faultbed.models.teacher import make_teacher
+from faultbed.models.teacher.pretrain import (
     BUILTIN,
     HASHED,
     MANIFEST,
@@ -111,7 +111,7 @@ def test_shipped_weights_zero_shot_scores_nominal_data():
 
 def test_teacher_fitted_from_builtin_saves_and_reloads_identically(tmp_path):
     # The pipeline fits, saves and reloads the Teacher before scoring.
-    from models.teacher import load_teacher
+    from faultbed.models.teacher import load_teacher
 
     doc = verify_pretrained(BUILTIN)
     n_ch = len(doc["channels"])

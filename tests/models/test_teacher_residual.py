@@ -8,16 +8,15 @@ import re
 
 import numpy as np
 import pytest
-
-from models.teacher import load_teacher, make_teacher
-from models.teacher.duplicates import (
+from faultbed.models.teacher import load_teacher, make_teacher
+from faultbed.models.teacher.duplicates import (
     DUPLICATE_CHANNELS,
     DUPLICATE_NAMES,
     WithoutDuplicates,
     independent_channels,
 )
-from models.teacher.residual import SPECS, ResidualTeacher, least_squares
-from scenarios.schema import load_scenario
+from faultbed.models.teacher.residual import SPECS, ResidualTeacher, least_squares
+from faultbed.scenarios.schema import load_scenario
 
 WHEELS = ("fl", "fr", "rl", "rr")
 POWER_CHANNELS = (
@@ -265,7 +264,7 @@ def test_every_teacher_ignores_the_duplicates(sims):
 
 # ---------------------------------------------------------------- the CLI
 def _cli(argv) -> int:
-    from detector.cli import main
+    from faultbed.detector.cli import main
 
     try:
         main(argv)
@@ -275,7 +274,7 @@ def _cli(argv) -> int:
 
 
 def test_cli_fits_and_scores_the_residual_teacher(sims, tmp_path, capsys):
-    from scenarios.recording import Recording
+    from faultbed.scenarios.recording import Recording
 
     train, drain, _ = sims
     (tmp_path / "nom").mkdir()
@@ -300,7 +299,7 @@ def test_cli_fits_and_scores_the_residual_teacher(sims, tmp_path, capsys):
 
 
 def test_run_config_accepts_the_residual_kind_and_its_options(tmp_path):
-    from detector.runconfig import load_config
+    from faultbed.detector.runconfig import load_config
 
     p = tmp_path / "my.toml"
     p.write_text("[teacher]\nkinds = ['residual', 'pca']\n[teacher.residual]\nsmooth = 10\n")

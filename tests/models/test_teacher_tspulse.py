@@ -6,10 +6,9 @@ import json
 
 import numpy as np
 import pytest
-
-from models.augment import augment
-from models.teacher import load_teacher, make_teacher
-from models.teacher.tspulse import TSPulseTeacher
+from faultbed.models.augment import augment
+from faultbed.models.teacher import load_teacher, make_teacher
+from faultbed.models.teacher.tspulse import TSPulseTeacher
 
 pytest.importorskip("tsfm_public")
 
@@ -168,7 +167,7 @@ def test_same_seed_same_model(train):
 
 
 def test_ensemble_round_trip(train, tmp_path):
-    from models.teacher.ensemble import EnsembleTeacher
+    from faultbed.models.teacher.ensemble import EnsembleTeacher
 
     ens = make_teacher(
         "ensemble",

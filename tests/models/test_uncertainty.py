@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from models.rls import RLSHead
-from models.uncertainty import StreamingUncertainty
+from faultbed.models.rls import RLSHead
+from faultbed.models.uncertainty import StreamingUncertainty
 
 K = 60
 

@@ -7,8 +7,7 @@ import math
 
 import numpy as np
 import pytest
-
-from scenarios.augment import (
+from faultbed.scenarios.augment import (
     DRAWS,
     FREEZE_TARGETS,
     Uniform,
@@ -17,10 +16,10 @@ from scenarios.augment import (
     physical_copies,
     physical_scenarios,
 )
-from scenarios.faults import Intermittent, Ramp, fault_class, fault_kinds
-from scenarios.schema import load_scenario
-from sim.channels import CHANNEL_NAMES
-from sim.effects import WHEELS
+from faultbed.scenarios.faults import Intermittent, Ramp, fault_class, fault_kinds
+from faultbed.scenarios.schema import load_scenario
+from faultbed.sim.channels import CHANNEL_NAMES
+from faultbed.sim.effects import WHEELS
 
 PAPER = ("power_drain", "overload", "gnss_jamming")
 MISSION_SEED = 5
@@ -48,7 +47,9 @@ def _samples(seconds: float) -> int:
 
 # -- the table of ranges ------------------------------------------------------------------
 def test_every_builtin_kind_has_ranges_inside_its_declared_bounds():
-    builtin = {k for k, c in fault_kinds().items() if c.__module__.startswith("scenarios.faults.")}
+    builtin = {
+        k for k, c in fault_kinds().items() if c.__module__.startswith("faultbed.scenarios.faults.")
+    }
     assert builtin == set(DRAWS)
     for kind, draw in DRAWS.items():
         cls = fault_class(kind)

@@ -17,9 +17,8 @@ from fractions import Fraction
 
 import numpy as np
 import pytest
-
-from scenarios.schema import list_scenarios, load_scenario
-from sim.channels import CHANNELS
+from faultbed.scenarios.schema import list_scenarios, load_scenario
+from faultbed.sim.channels import CHANNELS
 
 DURATION_S = 24.0  # every mission, shortened; lifelong keeps its 8 faults in order
 SEED = 11

@@ -15,7 +15,7 @@ FAULTBED = Path(sys.executable).parent / "faultbed"
 KIND = '''
 from dataclasses import dataclass
 
-from scenarios.faults import Fault, param, register_fault
+from faultbed.scenarios.faults import Fault, param, register_fault
 
 
 @register_fault

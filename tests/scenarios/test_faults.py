@@ -8,8 +8,7 @@ from fractions import Fraction
 
 import numpy as np
 import pytest
-
-from scenarios.faults import (
+from faultbed.scenarios.faults import (
     Abrupt,
     Fault,
     Intermittent,
@@ -20,9 +19,9 @@ from scenarios.faults import (
     param,
     register_fault,
 )
-from scenarios.faults import base as fault_base
-from sim.channels import CHANNEL_NAMES
-from sim.effects import Effects
+from faultbed.scenarios.faults import base as fault_base
+from faultbed.sim.channels import CHANNEL_NAMES
+from faultbed.sim.effects import Effects
 
 # Minimal valid parameters per kind (and a target where the kind takes one).
 EXAMPLES = {
@@ -76,7 +75,7 @@ def test_new_kind_registers_without_editing_anything_else():
         assert e.parasitic_conductance == pytest.approx(96 / 48.0**2)
         assert "test_heater_xyz" in fault_kinds()
         # The scenario format accepts it at once.
-        from scenarios.schema import parse_scenario
+        from faultbed.scenarios.schema import parse_scenario
 
         doc = {
             "mission": {"duration_s": 5},

@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from scenarios.mission import MissionSpec, sim_speed, simulate
-from scenarios.pedestrians import Pedestrians
-from sim.channels import CHANNELS
-from sim.simulator import seed_streams
+from faultbed.scenarios.mission import MissionSpec, sim_speed, simulate
+from faultbed.scenarios.pedestrians import Pedestrians
+from faultbed.sim.channels import CHANNELS
+from faultbed.sim.simulator import seed_streams
 
 
 @pytest.fixture(scope="module")

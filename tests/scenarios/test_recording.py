@@ -10,11 +10,10 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-
-from scenarios.mission import MissionSpec, simulate
-from scenarios.recording import Recording, time_base
-from scenarios.recording_schema import FORMAT_VERSION
-from sim.channels import CHANNELS
+from faultbed.scenarios.mission import MissionSpec, simulate
+from faultbed.scenarios.recording import Recording, time_base
+from faultbed.scenarios.recording_schema import FORMAT_VERSION
+from faultbed.sim.channels import CHANNELS
 
 
 class Blip:

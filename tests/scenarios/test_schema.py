@@ -7,10 +7,9 @@ import textwrap
 from pathlib import Path
 
 import pytest
-
-from detector.cli import main
-from scenarios.faults import Intermittent, Ramp, fault_kinds
-from scenarios.schema import LIBRARY, list_scenarios, load_scenario, parse_scenario
+from faultbed.detector.cli import main
+from faultbed.scenarios.faults import Intermittent, Ramp, fault_kinds
+from faultbed.scenarios.schema import LIBRARY, list_scenarios, load_scenario, parse_scenario
 
 PAPER_KINDS = ("power_drain", "overload", "gnss_jamming")
 

@@ -10,9 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from scenarios import MissionSpec, make_fault, simulate
-from scenarios.faults import Intermittent, Ramp
+from faultbed.scenarios import MissionSpec, make_fault, simulate
+from faultbed.scenarios.faults import Intermittent, Ramp
 
 WHEELS = ("fl", "fr", "rl", "rr")
 START, END = 15.0, 40.0

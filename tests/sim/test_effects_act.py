@@ -5,8 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from scenarios.mission import MissionSpec, simulate
+from faultbed.scenarios.mission import MissionSpec, simulate
 
 ONSET_S = 6.0
 K0 = int(ONSET_S * 50)

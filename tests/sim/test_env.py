@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from sim.channels import CHANNEL_INDEX, CHANNELS
-from sim.env import RobotEnv
-from sim.simulator import SimConfig
-from sim.terrain import TerrainParams
+from faultbed.sim.channels import CHANNEL_INDEX, CHANNELS
+from faultbed.sim.env import RobotEnv
+from faultbed.sim.simulator import SimConfig
+from faultbed.sim.terrain import TerrainParams
 
 
 def test_constant_action_gives_observations_matching_the_spec():

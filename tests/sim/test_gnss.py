@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from scenarios.mission import MissionSpec, simulate
-from sim.channels import CHANNEL_INDEX
-from sim.effects import Effects
-from sim.gnss import Gnss, GnssParams
-from sim.simulator import SimConfig, Simulator
-from sim.terrain import TerrainParams
+from faultbed.scenarios.mission import MissionSpec, simulate
+from faultbed.sim.channels import CHANNEL_INDEX
+from faultbed.sim.effects import Effects
+from faultbed.sim.gnss import Gnss, GnssParams
+from faultbed.sim.simulator import SimConfig, Simulator
+from faultbed.sim.terrain import TerrainParams
 
 
 @pytest.fixture(scope="module")

@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from sim.channels import CHANNEL_INDEX, CHANNELS
-from sim.effects import Effects
-from sim.simulator import SimConfig, Simulator
-from sim.terrain import TerrainParams
+from faultbed.sim.channels import CHANNEL_INDEX, CHANNELS
+from faultbed.sim.effects import Effects
+from faultbed.sim.simulator import SimConfig, Simulator
+from faultbed.sim.terrain import TerrainParams
 
 FLAT = TerrainParams(size_m=60.0, slope_deg=0.0, bumps=0, friction_patches=0)
 

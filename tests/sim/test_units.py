@@ -6,12 +6,11 @@ import itertools
 
 import numpy as np
 import pytest
-
-from sim.battery import Battery, BatteryParams
-from sim.channels import CHANNELS
-from sim.effects import Effects
-from sim.gnss import GnssParams, Sky, fix_for, hdop_from_geometry
-from sim.terrain import Terrain, TerrainParams
+from faultbed.sim.battery import Battery, BatteryParams
+from faultbed.sim.channels import CHANNELS
+from faultbed.sim.effects import Effects
+from faultbed.sim.gnss import GnssParams, Sky, fix_for, hdop_from_geometry
+from faultbed.sim.terrain import Terrain, TerrainParams
 
 DESIGN_NAMES = (
     [
@@ -146,8 +145,7 @@ def test_terrain_is_seeded_and_respects_its_slope():
 
 def test_model_elements_are_named_and_accessors_follow_runtime_changes():
     import mujoco
-
-    from sim.simulator import SimConfig, Simulator
+    from faultbed.sim.simulator import SimConfig, Simulator
 
     sim = Simulator(
         SimConfig(
@@ -188,7 +186,7 @@ def test_model_elements_are_named_and_accessors_follow_runtime_changes():
     ],
 )
 def test_out_of_range_wheel_effects_are_named(field, value):
-    from sim.simulator import SimConfig, Simulator
+    from faultbed.sim.simulator import SimConfig, Simulator
 
     sim = Simulator(SimConfig(terrain=TerrainParams(size_m=30, slope_deg=0, bumps=0), flat=True), 0)
     e = Effects()
@@ -198,7 +196,7 @@ def test_out_of_range_wheel_effects_are_named(field, value):
 
 
 def test_out_of_range_battery_effects_are_named():
-    from sim.simulator import SimConfig, Simulator
+    from faultbed.sim.simulator import SimConfig, Simulator
 
     sim = Simulator(SimConfig(terrain=TerrainParams(size_m=30, slope_deg=0, bumps=0), flat=True), 0)
     for field, value in (("parasitic_conductance", -1.0), ("battery_resistance_scale", 0.0)):
