@@ -47,8 +47,9 @@ from faultbed.detector.bench_rows import (
     plan,
 )
 from faultbed.detector.benchtools import machine_info
-from faultbed.detector.cache import atomic_write_text
 from threadpoolctl import threadpool_limits
+
+from faultbed.files import write_text
 
 
 def write_benchmarks(results: dict[str, Any], out_md: Path) -> tuple[Path, Path]:
@@ -56,8 +57,8 @@ def write_benchmarks(results: dict[str, Any], out_md: Path) -> tuple[Path, Path]
     out_md = Path(out_md)
     out_md.parent.mkdir(parents=True, exist_ok=True)
     js = out_md.with_name("benchmarks.json")
-    atomic_write_text(js, json.dumps(results, indent=1, default=float))
-    atomic_write_text(out_md, render_markdown(results))
+    write_text(js, json.dumps(results, indent=1, default=float))
+    write_text(out_md, render_markdown(results))
     return out_md, js
 
 

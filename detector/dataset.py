@@ -48,6 +48,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from faultbed.files import write_bytes
+
 __all__ = [
     "SPLITS",
     "SUITES",
@@ -398,31 +400,6 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def _fsync_dir(path: Path) -> None:
-    with contextlib.suppress(OSError):
-        fd = os.open(path, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    """Temp file in the same folder, fsync, rename, fsync the folder."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        os.fchmod(fd, 0o644)  # mkstemp's 0600 would hide a shared dataset from its readers
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    _fsync_dir(path.parent)
-
-
 class _Manifest:
     """manifest.jsonl: one line per recording, appended and fsynced line by line."""
 
@@ -686,7 +663,7 @@ def build_dataset(
         for tmp in out.glob("*/.*.tmp"):
             tmp.unlink(missing_ok=True)
         if not info_path.is_file():
-            _atomic_write(info_path, json.dumps(_info(s, fp), indent=1).encode())
+            write_bytes(info_path, json.dumps(_info(s, fp), indent=1).encode())
         entries = {e["file"]: e for e in read_manifest(out / MANIFEST)}
         kept: dict[str, dict[str, Any]] = {}
         for j in plan:
@@ -707,7 +684,7 @@ def build_dataset(
             for res in results:
                 j = by_file[res["file"]]
                 p = out / j.file
-                _atomic_write(p, res["bytes"])
+                write_bytes(p, res["bytes"])
                 entry = _entry(j, res)
                 man.append(entry)
                 kept[j.file] = entry
@@ -717,14 +694,14 @@ def build_dataset(
             man.close()
         # Complete: the manifest in plan order, and the card.
         _rewrite_manifest(out, [kept[j.file] for j in plan])
-        _atomic_write(out / CARD, dataset_card(s, out, [kept[j.file] for j in plan]).encode())
+        write_bytes(out / CARD, dataset_card(s, out, [kept[j.file] for j in plan]).encode())
     dt = time.perf_counter() - t0
     return BuildReport(out, written, len(plan) - len(todo), redone, dt, len(plan))
 
 
 def _rewrite_manifest(out: Path, entries: list[dict[str, Any]]) -> None:
     text = "".join(json.dumps(e, sort_keys=True, allow_nan=False) + "\n" for e in entries)
-    _atomic_write(out / MANIFEST, text.encode())
+    write_bytes(out / MANIFEST, text.encode())
 
 
 def _entry(j: Job, res: Mapping[str, Any]) -> dict[str, Any]:

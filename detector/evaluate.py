@@ -210,7 +210,7 @@ class Leaderboard:
 
     def write(self, out: str | Path) -> dict[str, Path]:
         """Write ``leaderboard.md``, ``leaderboard.json`` and ``leaderboard.png``."""
-        from faultbed.detector.cache import atomic_write_bytes
+        from faultbed.files import write_bytes
 
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
@@ -219,9 +219,9 @@ class Leaderboard:
             "json": out / "leaderboard.json",
             "figure": out / "leaderboard.png",
         }
-        atomic_write_bytes(paths["markdown"], self.markdown().encode())
+        write_bytes(paths["markdown"], self.markdown().encode())
         text = json.dumps(_finite(self.to_dict()), indent=1)
-        atomic_write_bytes(paths["json"], text.encode())
+        write_bytes(paths["json"], text.encode())
         _figure(self, paths["figure"])
         return paths
 
@@ -254,7 +254,8 @@ def _figure(board: Leaderboard, path: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from faultbed.detector.cache import atomic_write_bytes
+
+    from faultbed.files import write_bytes
 
     rows = board.rows
     kinds = sorted({k for r in rows for k in r["per_kind"]})
@@ -287,7 +288,7 @@ def _figure(board: Leaderboard, path: Path) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
     plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
+    write_bytes(path, buf.getvalue())
 
 
 # ---------------------------------------------------------------------------- evaluate

@@ -1,6 +1,6 @@
 """Feedback strategies: when does the online detector want to ask the operator?
 
-Three strategies, the paper's comparison (DESIGN.md section 3, steps 6-7):
+Three strategies, the paper's comparison (docs/method.md, steps 6-7):
 
 - ``none``: the static Student, it never asks, the head never changes;
 - ``uncertainty``: ask when the uncertainty ``sigma^2 x^T P x`` is at least ``tau``

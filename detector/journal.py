@@ -5,9 +5,9 @@ Two files in the run's output directory:
 - ``checkpoint.npz``: the whole detector state every N steps (head ``w``, ``P``,
   ``sigma2``, the stream's last L samples, step index, random generator states,
   pending late answers; the per-step results so far are in the run's step log,
-  synced before each checkpoint). Written with ``np.savez`` to a
-  temporary file in the same directory, ``fsync``'ed, moved over the old one with
-  ``os.replace`` (atomic on POSIX), and the directory ``fsync``'ed: after a crash the
+  synced before each checkpoint). Written with ``np.savez`` through
+  :func:`faultbed.files.atomic_path` (temporary file in the same directory,
+  ``fsync``, ``os.replace``, ``fsync`` of the directory): after a crash the
   file is either the previous checkpoint or the new one, never a torn mix. Loaded
   with ``allow_pickle=False``; a file of another format version is refused.
 - ``answers.sqlite``: every operator answer, written *before* it is applied to the
@@ -39,19 +39,18 @@ import errno
 import json
 import os
 import sqlite3
-import tempfile
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any
 
 import numpy as np
 from faultbed.detector.operators import Answer
+
+from faultbed.files import atomic_path
 
 __all__ = [
     "CHECKPOINT_FORMAT",
     "AnswerJournal",
     "FolderLock",
-    "atomic_write",
     "load_checkpoint",
     "save_checkpoint",
 ]
@@ -59,19 +58,6 @@ __all__ = [
 CHECKPOINT_FORMAT = "faultbed.online-checkpoint"
 CHECKPOINT_VERSION = 1
 _META_KEY = "__meta__"
-
-
-def _fsync_dir(path: Path) -> None:
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:  # some filesystems do not open directories; the rename still holds
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
 
 
 def save_checkpoint(
@@ -97,47 +83,8 @@ def save_checkpoint(
         payload[name] = a
     doc = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, **meta}
     payload[_META_KEY] = np.array(json.dumps(doc, sort_keys=True))
-    atomic_write(path, lambda f: np.savez(f, **payload), what="a checkpoint")
-
-
-def atomic_write(
-    path: str | os.PathLike, write: Callable[[BinaryIO], object], *, what: str = "the file"
-) -> None:
-    """Write a file atomically and durably: temp file in the same directory, fsync,
-    ``os.replace``, fsync of the directory. A failure leaves the old file untouched
-    and no temp file behind. The new file gets the usual mode (0666 less the umask).
-
-    Raises
-    ------
-    OSError
-        Naming the path when it cannot be written.
-    """
-    path = Path(path)
-    directory = path.parent
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
-    except OSError as exc:
-        raise OSError(f"{path}: cannot write {what} there ({exc.strerror or exc})") from None
-    try:
-        os.fchmod(fd, 0o666 & ~_umask())
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-    _fsync_dir(directory)
-
-
-def _umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
+    with atomic_path(path, what="a checkpoint", durable=True) as tmp, open(tmp, "wb") as f:
+        np.savez(f, **payload)
 
 
 def load_checkpoint(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict[str, Any]]:

@@ -47,8 +47,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from faultbed.detector.cache import StageCache, atomic_write_bytes, hash_array, source_hash
+from faultbed.detector.cache import StageCache, hash_array, source_hash
 from faultbed.detector.runconfig import RunConfig
+
+from faultbed.files import write_bytes
 
 Say = Callable[[str], None]
 
@@ -921,7 +923,7 @@ def _seed_job(arg: tuple[str, dict[str, Any]]) -> tuple[int, dict[str, Any]]:
 def _save_npz(path: Path, **arrays: np.ndarray) -> None:
     buf = io.BytesIO()
     np.savez(buf, **arrays)
-    atomic_write_bytes(path, buf.getvalue())
+    write_bytes(path, buf.getvalue())
 
 
 def _load_npz(path: Path) -> dict[str, np.ndarray]:
@@ -959,7 +961,7 @@ class ScoreMemo:
             s = np.asarray(self.teacher.score(x), dtype=np.float64)
             buf = io.BytesIO()
             np.save(buf, s)
-            atomic_write_bytes(path, buf.getvalue())
+            write_bytes(path, buf.getvalue())
         self.calls.append((np.asarray(x), s))
         return s
 

@@ -19,22 +19,20 @@ Design (the same for every verb that starts processes):
 
 Files are written to a temporary name that carries the writer's process id and
 renamed when complete, so a killed writer leaves at most a hidden ``.tmp`` file that
-no reader takes for a result; :func:`remove_stale_temp_files` removes those whose
-writer is gone.
+no reader takes for a result; :func:`faultbed.files.remove_stale_temp_files` removes those
+whose writer is gone.
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
 import os
-import re
 import signal
 import sys
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
-from pathlib import Path
 from typing import Any, TypeVar
 
 T = TypeVar("T")
@@ -174,63 +172,3 @@ def pool_map(
     finally:
         if not stopped:
             pool.shutdown(wait=True)
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # exists, owned by someone else
-        return True
-    return True
-
-
-def temp_name_prefix(path: Path, pid: int | None = None) -> str:
-    """Prefix of the temporary files that stand for ``path`` while being written.
-
-    Examples
-    --------
-    >>> temp_name_prefix(Path("out/a.parquet"), 42)
-    '.a.parquet.42.'
-    """
-    return f".{Path(path).name}.{os.getpid() if pid is None else pid}."
-
-
-def remove_stale_temp_files(
-    folder: Path, names: Iterable[str], pids: Iterable[int] | None = None
-) -> list[Path]:
-    """Remove temporary files for ``names`` in ``folder`` that no live process writes.
-
-    A temporary file is ``.<name>.<pid>.<random>.tmp`` (:func:`temp_name_prefix`). With
-    ``pids`` only files of those (stopped) writers are removed; without, files whose
-    writer no longer exists. Returns the files removed.
-    """
-    wanted = set(names)
-    only = None if pids is None else set(pids)
-    pattern = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)\.[^.]+\.tmp$")
-    removed = []
-    try:
-        entries = list(os.scandir(folder))
-    except OSError:
-        return removed
-    for entry in entries:
-        m = pattern.match(entry.name)
-        if m is None or m["name"] not in wanted:
-            continue
-        pid = int(m["pid"])
-        if (only is not None and pid not in only) or (only is None and _alive(pid)):
-            continue
-        try:
-            os.unlink(entry.path)
-            removed.append(Path(entry.path))
-        except FileNotFoundError:
-            pass
-    return removed
-
-
-def file_mode() -> int:
-    """Mode of a new file under the current umask (``0o666 & ~umask``)."""
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return 0o666 & ~mask

@@ -22,9 +22,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from faultbed.detector.cache import atomic_write_bytes, atomic_write_text
 from faultbed.detector.summary import METHODS
 from faultbed.models.rls import VARIANTS
+
+from faultbed.files import write_bytes, write_text
 
 #: results.json layout version (bump on any change of its keys)
 SCHEMA_VERSION = 2
@@ -710,13 +711,13 @@ def write_report(
     out.mkdir(parents=True, exist_ok=True)
     results = {"schema_version": SCHEMA_VERSION, **provenance(), **results}
     text = json.dumps(_clean(results), indent=1, allow_nan=False)
-    atomic_write_text(out / "results.json", text)
-    atomic_write_bytes(out / "cumulative.png", plot_cumulative(results))
-    atomic_write_bytes(out / "pareto.png", plot_pareto(results))
-    atomic_write_bytes(out / "ablation.png", plot_ablation(results))
+    write_text(out / "results.json", text)
+    write_bytes(out / "cumulative.png", plot_cumulative(results))
+    write_bytes(out / "pareto.png", plot_pareto(results))
+    write_bytes(out / "ablation.png", plot_ablation(results))
     if stream is not None:
-        atomic_write_bytes(out / "stream.png", plot_stream(results, stream))
-    return atomic_write_text(out / "report.md", render_markdown(results))
+        write_bytes(out / "stream.png", plot_stream(results, stream))
+    return write_text(out / "report.md", render_markdown(results))
 
 
 def provenance() -> dict[str, str]:

@@ -1,6 +1,6 @@
 """Augmentation by injection: copies of a recording with synthetic anomalies.
 
-DESIGN.md section 3, step 2. Each copy of a nominal (T, C) recording receives
+docs/method.md, step 2. Each copy of a nominal (T, C) recording receives
 non-overlapping segments, each of one of four kinds, on a few randomly chosen channels:
 
 ``spike``

@@ -1,6 +1,6 @@
 """Distillation: augment -> Teacher scores -> pseudo-labels -> Student.
 
-DESIGN.md section 3, steps 2-5, on numpy arrays:
+docs/method.md, steps 2-5, on numpy arrays:
 
 1. each training series gets ``n_aug`` augmented copies (:func:`faultbed.models.augment.augment`,
    copy seeds from ``SeedSequence(seed)``);

@@ -1,6 +1,6 @@
 """Pseudo-labels from Teacher scores: rolling mean, z-score, weights.
 
-DESIGN.md section 3, step 4. For a Teacher score series s (one value per step):
+docs/method.md, step 4. For a Teacher score series s (one value per step):
 
 1. ``smooth_scores``: trailing rolling mean over ``smooth`` steps; the first steps
    average what is there (pandas ``rolling(smooth, min_periods=1).mean()``). Trailing,

@@ -1,6 +1,6 @@
 """The Student's head: recursive least squares with forgetting, kept bounded.
 
-DESIGN.md section 3, step 6. For features x (k,) and a target y, one update is
+docs/method.md, step 6. For features x (k,) and a target y, one update is
 exactly::
 
     e     = y - x^T w                  (a priori error)
@@ -586,7 +586,7 @@ def _symmetric_copy(Q: np.ndarray) -> np.ndarray:
 def rls_update_numpy(w: np.ndarray, P: np.ndarray, x: np.ndarray, y: float, lam: float) -> None:
     """The plain update on a full P, in place: the reference and the speed baseline.
 
-    Exactly DESIGN.md's equations, ``P -= outer(g, P x); P /= lam``, no remedy.
+    Exactly the equations of docs/method.md (step 6), ``P -= outer(g, P x); P /= lam``, no remedy.
     """
     Px = P @ x
     g = Px / (lam + float(x @ Px))

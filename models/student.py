@@ -1,6 +1,6 @@
 """The Student: channel scaler + MiniRocket features + an RLS head, in one safe file.
 
-DESIGN.md section 3, steps 5 and 6. Offline, :meth:`Student.fit` learns from series,
+docs/method.md, steps 5 and 6. Offline, :meth:`Student.fit` learns from series,
 per-step targets (the pseudo-labels) and per-step weights (gamma):
 
 - the window *ending at step t* (samples ``t - L + 1 .. t``, only the past, as online)
@@ -73,6 +73,9 @@ from faultbed.models.rls import RLSHead
 from faultbed.models.teacher.artifact import load_npz
 from faultbed.models.windows import stack_windows, window_ends
 
+from faultbed.checks import check_int, check_number
+from faultbed.files import atomic_path
+
 __all__ = ["FORMAT", "VERSION", "Student", "StudentConfig", "StudentStream"]
 
 FORMAT = "faultbed.student"
@@ -136,15 +139,15 @@ class StudentConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "channels", tuple(self.channels))
-        _check_int(self.window, "window", 9)
-        _check_int(self.n_kernels, "n_kernels", 1)
-        _check_int(self.seed, "seed", 0)
-        _check_int(self.stride, "stride", 1)
-        _check_int(self.max_windows, "max_windows", 1)
-        _check_int(self.fit_windows, "fit_windows", 1)
-        _check_num(self.lam, "lam", 0.0, 1.0, lo_open=True)
-        _check_num(self.beta, "beta", 0.0, 1.0, hi_open=True)
-        _check_num(self.answer_quantile, "answer_quantile", 0.5, 1.0)
+        check_int("StudentConfig.window", self.window, 9)
+        check_int("StudentConfig.n_kernels", self.n_kernels, 1)
+        check_int("StudentConfig.seed", self.seed, 0)
+        check_int("StudentConfig.stride", self.stride, 1)
+        check_int("StudentConfig.max_windows", self.max_windows, 1)
+        check_int("StudentConfig.fit_windows", self.fit_windows, 1)
+        check_number("StudentConfig.lam", self.lam, 0.0, 1.0, low_open=True)
+        check_number("StudentConfig.beta", self.beta, 0.0, 1.0, high_open=True)
+        check_number("StudentConfig.answer_quantile", self.answer_quantile, 0.5, 1.0)
         if self.alpha is not None and not (
             isinstance(self.alpha, int | float) and math.isfinite(self.alpha) and self.alpha > 0
         ):
@@ -159,7 +162,14 @@ class StudentConfig:
             raise ValueError(
                 f"StudentConfig.level_features: expected true or false, got {self.level_features!r}"
             )
-        _check_num(self.level_clip, "level_clip", 0.0, math.inf, lo_open=True, hi_open=True)
+        check_number(
+            "StudentConfig.level_clip",
+            self.level_clip,
+            0.0,
+            math.inf,
+            low_open=True,
+            high_open=True,
+        )
         if not all(isinstance(c, str) and c for c in self.channels):
             raise ValueError("StudentConfig.channels: expected non-empty channel names")
         if len(set(self.channels)) != len(self.channels):
@@ -181,23 +191,6 @@ class StudentConfig:
         if unknown:
             raise ValueError(f"StudentConfig: unknown key {unknown[0]!r}")
         return cls(**d)
-
-
-def _check_int(v: Any, name: str, lo: int) -> None:
-    if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < lo:
-        raise ValueError(f"StudentConfig.{name}: expected an integer >= {lo}, got {v!r}")
-
-
-def _check_num(
-    v: Any, name: str, lo: float, hi: float, lo_open: bool = False, hi_open: bool = False
-) -> None:
-    ok = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-    ok = ok and (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
-    if not ok:
-        lb, hb = "(" if lo_open else "[", ")" if hi_open else "]"
-        raise ValueError(
-            f"StudentConfig.{name}: expected a number in {lb}{lo}, {hi}{hb}, got {v!r}"
-        )
 
 
 class StudentStream:
@@ -495,14 +488,8 @@ class Student:
     def save(self, path: str | os.PathLike) -> Path:
         """Write one ``.npz`` (no pickle); atomic: a failed write leaves no file."""
         path = Path(path)
-        tmp = path.with_name(path.name + ".tmp")
-        try:
-            with open(tmp, "wb") as f:
-                np.savez(f, **self.to_arrays())
-            os.replace(tmp, path)
-        except OSError as exc:
-            tmp.unlink(missing_ok=True)
-            raise OSError(f"{path}: cannot write the Student ({exc.strerror or exc})") from None
+        with atomic_path(path, what="the Student") as tmp, open(tmp, "wb") as f:
+            np.savez(f, **self.to_arrays())
         return path
 
     @classmethod

@@ -92,10 +92,12 @@ from typing import Any
 import numpy as np
 from faultbed.scenarios.faults import fault_kinds
 from faultbed.scenarios.recording import Recording
-from faultbed.scenarios.schema import SAMPLE_PERIOD_S, Scenario, parse_scenario
+from faultbed.scenarios.schema import Scenario, parse_scenario
 from faultbed.sim.effects import WHEELS
 
-SAMPLES_PER_S = round(1.0 / SAMPLE_PERIOD_S)
+from faultbed.checks import check_int
+from faultbed.clock import SAMPLES_PER_S
+
 # Window lengths in samples: 3 s to 60 s, capped by the mission (see the docstring).
 MIN_FAULT_SAMPLES = 3 * SAMPLES_PER_S
 MAX_FAULT_SAMPLES = 60 * SAMPLES_PER_S
@@ -247,12 +249,6 @@ def _check_excluded(exclude_kinds: Iterable[str]) -> frozenset[str]:
     return frozenset(kinds)
 
 
-def _check_count(name: str, value: Any, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
-        raise ValueError(f"{name}: expected an integer >= {low}, got {value!r}")
-    return int(value)
-
-
 def _check_scenario(scenario: Any, duration_s: float | None) -> Scenario:
     if not isinstance(scenario, Scenario):
         raise ValueError(f"scenario: expected a Scenario (load_scenario), got {scenario!r}")
@@ -352,9 +348,9 @@ def physical_scenarios(
         faults, an unknown excluded kind, a negative count, a bad seed or duration.
     """
     scenario = _check_scenario(scenario, duration_s)
-    n_copies = _check_count("n_copies", n_copies, 0)
-    seed = _check_count("seed", seed, 0)
-    max_faults = _check_count("max_faults", max_faults, 1)
+    n_copies = check_int("n_copies", n_copies, 0)
+    seed = check_int("seed", seed, 0)
+    max_faults = check_int("max_faults", max_faults, 1)
     kinds = drawable_kinds(exclude_kinds)
     only = scenario.missions[0]
     spec = only.spec
@@ -447,7 +443,7 @@ def physical_copies(
         max_faults=max_faults,
         duration_s=duration_s,
     )
-    mission_seed = _check_count("mission_seed", mission_seed, 0)
+    mission_seed = check_int("mission_seed", mission_seed, 0)
     out = []
     for i, plan in enumerate(plans):
         rec = plan.simulate(mission_seed, progress=progress)

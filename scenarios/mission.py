@@ -16,8 +16,11 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
-from faultbed.scenarios.recording import SAMPLE_RATE_HZ, Recording, package_version, time_base
+from faultbed.scenarios.recording import Recording, package_version, time_base
 from faultbed.scenarios.recording_schema import FORMAT_NAME, FORMAT_VERSION
+
+from faultbed.checks import check_int, is_finite_number
+from faultbed.clock import SAMPLE_PERIOD_S, SAMPLE_RATE_HZ
 
 # Bounds on every count of a mission: far above any real mission, far below what
 # would exhaust memory (a 1e9-leg route draws 256 GB of random numbers).
@@ -26,10 +29,6 @@ MAX_WAYPOINTS = 10_000
 MAX_BUMPS = 10_000
 MAX_FRICTION_PATCHES = 500
 MAX_DURATION_S = 24 * 3600.0
-
-
-def _finite(x: Any) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
 
 
 class Fault(Protocol):
@@ -157,12 +156,12 @@ class MissionSpec:
 
         def pair(name: str, lo: float, hi: float) -> None:
             v = getattr(self, name)
-            ok = isinstance(v, list | tuple) and len(v) == 2 and all(_finite(x) for x in v)
+            ok = isinstance(v, list | tuple) and len(v) == 2 and all(is_finite_number(x) for x in v)
             if not ok or not (lo <= v[0] <= v[1] <= hi):
                 bad(name, f"[min, max] with {lo} <= min <= max <= {hi}")
             setattr(self, name, [float(v[0]), float(v[1])])
 
-        number("duration_s", 0.02, MAX_DURATION_S)
+        number("duration_s", SAMPLE_PERIOD_S, MAX_DURATION_S)
         number("cruise_speed", 0.1, 2.5)
         number("max_yaw_rate", 0.1, 3.0)
         number("waypoint_tolerance_m", 0.2, 10.0)
@@ -187,7 +186,7 @@ class MissionSpec:
             half = self.terrain_size_m / 2 - 5.0
             ok = isinstance(wp, list | tuple) and 1 <= len(wp) <= MAX_WAYPOINTS
             ok = ok and all(
-                isinstance(p, list | tuple) and len(p) == 2 and all(_finite(x) for x in p)
+                isinstance(p, list | tuple) and len(p) == 2 and all(is_finite_number(x) for x in p)
                 for p in wp
             )
             if not ok:
@@ -239,7 +238,7 @@ class MissionRun:
         from faultbed.sim.terrain import TerrainParams
 
         self.mission = mission
-        self.seed = seed = _check_seed(seed)
+        self.seed = seed = check_int("seed", seed, 0)
         streams = seed_streams(seed)
         if mission.waypoints is None:
             self.waypoints, start_yaw = generate_route(
@@ -398,12 +397,6 @@ def simulate(
     }
     meta.update(run.metadata())
     return Recording(t, data, [c.name for c in CHANNELS], label, fault_col, meta)
-
-
-def _check_seed(seed: Any) -> int:
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-        raise ValueError(f"seed: expected a non-negative integer, got {seed!r}")
-    return int(seed)
 
 
 def sim_speed(duration_s: float = 600.0, seed: int = 0) -> dict[str, float]:

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,8 +24,10 @@ from typing import Any
 import numpy as np
 from faultbed.scenarios.recording_schema import FORMAT_NAME, FORMAT_VERSION, check_meta, upgrade_v1
 
+from faultbed.clock import SAMPLE_RATE_HZ
+from faultbed.files import atomic_path
+
 META_KEY = b"faultbed"
-SAMPLE_RATE_HZ = 50.0
 
 
 def package_version() -> str:
@@ -170,28 +171,8 @@ class Recording:
         schema = pa.schema(fields, metadata={META_KEY: text.encode("utf-8")})
         table = pa.Table.from_arrays(arrays, schema=schema)
 
-        folder = path.parent if str(path.parent) else Path(".")
-        if not folder.is_dir():
-            raise OSError(f"{path}: folder {folder} does not exist")
-        try:
-            # The writer's pid in the name tells a stale temp file from a live one.
-            fd, tmp = tempfile.mkstemp(
-                prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp", dir=folder
-            )
-        except OSError as exc:
-            raise OSError(f"{path}: cannot write there ({exc.strerror or exc})") from None
-        try:
-            os.fchmod(fd, _new_file_mode())  # mkstemp makes 0600; a dataset is shared
-        finally:
-            os.close(fd)
-        try:
+        with atomic_path(path, what="the recording") as tmp:
             pq.write_table(table, tmp, compression="zstd")
-            os.replace(tmp, path)
-        except BaseException as exc:
-            Path(tmp).unlink(missing_ok=True)
-            if isinstance(exc, OSError):
-                raise OSError(f"{path}: cannot write ({exc.strerror or exc})") from None
-            raise
         return path
 
     @classmethod
@@ -343,10 +324,3 @@ def _has_type(dtype: Any, want: str) -> bool:
     if want == "string":
         return pa.types.is_string(dtype) or pa.types.is_large_string(dtype)
     return dtype == (pa.int8() if want == "int8" else pa.float64())
-
-
-def _new_file_mode() -> int:
-    """``0o666`` less the umask: the mode ``open()`` would give a new file."""
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return 0o666 & ~mask

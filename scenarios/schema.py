@@ -45,11 +45,12 @@ from faultbed.scenarios.faults import TIME_EPS, Fault, make_fault, make_profile
 from faultbed.scenarios.faults.profiles import Intermittent, Ramp
 from faultbed.scenarios.mission import MissionSpec
 
+from faultbed.clock import SAMPLE_PERIOD_S, SAMPLE_RATE_HZ
+
 if TYPE_CHECKING:
     from faultbed.scenarios.recording import Recording
 
 LIBRARY = Path(__file__).resolve().parent / "library"
-SAMPLE_PERIOD_S = 0.02
 _TOP_KEYS = ("description", "mission", "faults", "missions")
 _MISSION_KEYS = ("name", "seed_offset", "mission", "faults")
 _FAULT_KEYS = (
@@ -193,7 +194,9 @@ class Scenario:
         if isinstance(duration_s, bool) or not isinstance(duration_s, int | float):
             raise ValueError(f"duration: expected a number of seconds, got {duration_s!r}")
         if not (math.isfinite(duration_s) and duration_s >= SAMPLE_PERIOD_S):
-            raise ValueError(f"duration: expected at least 0.02 seconds, got {duration_s!r}")
+            raise ValueError(
+                f"duration: expected at least {SAMPLE_PERIOD_S:g} seconds, got {duration_s!r}"
+            )
         # The upper bound (24 h) is the mission's own: mission.duration_s names it.
         missions = []
         for m in self.missions:
@@ -245,7 +248,7 @@ class Scenario:
 def _rescale(f: Fault, factor: float, mission_s: float) -> Fault:
     def grid(x: float) -> float:
         # k / 50 is exactly how the time base computes sample times.
-        return round(x / SAMPLE_PERIOD_S) / 50.0
+        return round(x / SAMPLE_PERIOD_S) / SAMPLE_RATE_HZ
 
     profile = f.profile
     # A ramp is at level 0 on its first sample: its window needs two.
@@ -258,7 +261,7 @@ def _rescale(f: Fault, factor: float, mission_s: float) -> Fault:
         profile = Ramp(ramp_s=max(grid(profile.ramp_s * factor), SAMPLE_PERIOD_S))
     elif isinstance(profile, Intermittent):
         # The on-phase duty * period must still span one sample.
-        shortest = math.ceil(1.0 / profile.duty - 1e-9) / 50.0
+        shortest = math.ceil(1.0 / profile.duty - 1e-9) / SAMPLE_RATE_HZ
         period = max(grid(profile.period_s * factor), shortest)
         profile = Intermittent(period_s=period, duty=profile.duty)
     return f.replace(start=start, duration=duration, profile=profile)
@@ -475,11 +478,11 @@ def _check_sampled(fault: Fault, n_samples: int, loc: str) -> None:
             f"{SAMPLE_PERIOD_S:g} s"
         )
     # First sample k with t_k = k / 50 >= start (within TIME_EPS, as intensity() compares).
-    k = max(0, math.floor(fault.start * 50.0) - 1)
-    while k / 50.0 - fault.start < -TIME_EPS:
+    k = max(0, math.floor(fault.start * SAMPLE_RATE_HZ) - 1)
+    while k / SAMPLE_RATE_HZ - fault.start < -TIME_EPS:
         k += 1
     for j in range(k, min(k + 3, n_samples)):
-        if fault.intensity(j / 50.0) > 0.0:
+        if fault.intensity(j / SAMPLE_RATE_HZ) > 0.0:
             return
     raise ValueError(
         f"{loc}: window {fault.start:g}..{fault.end:g} s (duration {fault.duration:g} s, "

@@ -1,8 +1,8 @@
 """The 50 Hz channels the simulated robot records, in recording column order.
 
-Names follow DESIGN.md section 2 and stay stable; more may be appended. A channel
-with ``may_be_nan`` reads NaN at samples where it has no valid value, and its
-``nan_when`` says when that is (GNSS position, speed, course and HDOP without a fix,
+Names are the recording contract (docs/recording-format.md) and stay stable; more may
+be appended. A channel with ``may_be_nan`` reads NaN at samples where it has no valid
+value, and its ``nan_when`` says when that is (GNSS position, speed, course and HDOP without a fix,
 ``gnss.fix == 0``; the mean C/N0 with no satellite in line of sight). No channel
 ever holds a sentinel value in place of a missing one; every other channel is
 always finite.

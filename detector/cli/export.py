@@ -329,9 +329,11 @@ def export_csvs(
     files: list[Path], out: Path, *, force: bool = False, quiet: bool = True
 ) -> list[Path]:
     """Export recordings as ``out/<stem>.csv`` plus ``out/<stem>.meta.json``."""
-    from faultbed.detector.export.files import atomic_file, check_inputs, check_targets
+    from faultbed.detector.export.files import check_inputs, check_targets
     from faultbed.detector.export.tables import metadata_json, write_csv
     from faultbed.scenarios.recording import Recording
+
+    from faultbed.files import atomic_path
 
     check_inputs(list(files))
     sidecars = [Path(out) / f"{Path(f).stem}.meta.json" for f in files]
@@ -341,9 +343,9 @@ def export_csvs(
         rec = Recording.read(src)
         # The CSV is written first and renamed last, so a CSV is never there without
         # its sidecar.
-        with atomic_file(tgt) as tmp:
+        with atomic_path(tgt) as tmp:
             write_csv(rec, tmp)
-            with atomic_file(tgt.with_suffix(".meta.json")) as tmp_meta:
+            with atomic_path(tgt.with_suffix(".meta.json")) as tmp_meta:
                 tmp_meta.write_text(metadata_json(rec, src.name), encoding="utf-8")
 
     return _export_many(
@@ -361,9 +363,11 @@ def export_tsb_ad(
     files: list[Path], out: Path, *, force: bool = False, quiet: bool = True
 ) -> list[Path]:
     """Export recordings in TSB-AD's layout as ``out/<stem>_tr_<N>_1st_<M>.csv``."""
-    from faultbed.detector.export.files import atomic_file, check_inputs
+    from faultbed.detector.export.files import check_inputs
     from faultbed.detector.export.tables import tsb_ad_name, write_tsb_ad
     from faultbed.scenarios.recording import Recording
+
+    from faultbed.files import atomic_path
 
     # The name depends on the labels, so each recording is read once up front; only
     # the label vector is kept.
@@ -371,7 +375,7 @@ def export_tsb_ad(
     names = {Path(f): tsb_ad_name(Path(f).stem, Recording.read(f).label) for f in files}
 
     def write(src: Path, tgt: Path) -> None:
-        with atomic_file(tgt) as tmp:
+        with atomic_path(tgt) as tmp:
             write_tsb_ad(Recording.read(src), tmp)
 
     return _export_many(

@@ -26,7 +26,10 @@ from faultbed.detector.cli.common import (
     progress,
     quiet_option,
 )
-from faultbed.detector.processes import pool_map, remove_stale_temp_files
+from faultbed.detector.processes import pool_map
+
+from faultbed.checks import check_int
+from faultbed.files import remove_stale_temp_files
 
 #: Most seeds one call generates (a larger plan is a typo, and would not fit in memory).
 MAX_COUNT = 100_000
@@ -75,8 +78,8 @@ def plan(
     """
     from faultbed.scenarios.schema import load_scenario, scenario_path
 
-    _check_int("seed", seed, 0)
-    _check_int("count", count, 1, MAX_COUNT)
+    check_int("seed", seed, 0)
+    check_int("count", count, 1, MAX_COUNT)
     scenario = load_scenario(source)
     if duration_s is not None:
         scenario = scenario.with_duration(duration_s)
@@ -156,7 +159,7 @@ def generate_recordings(
         Bad arguments or scenario; unwritable folder; existing files without
         ``overwrite`` (checked before anything is simulated).
     """
-    _check_int("jobs", jobs, 1)
+    check_int("jobs", jobs, 1)
     out = Path(out)
     tasks = plan(source, out, seed, count, duration_s, twin)
     ensure_writable_dir(out)
@@ -187,28 +190,13 @@ def generate_recordings(
     return [t.path for t in tasks]
 
 
-def _expected(low: int, high: int | None) -> str:
-    return f"an integer >= {low}" if high is None else f"an integer in [{low}, {high:,}]"
-
-
-def _check_int(name: str, value: object, low: int, high: int | None = None) -> int:
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, int)
-        or value < low
-        or (high is not None and value > high)
-    ):
-        raise ValueError(f"{name}: expected {_expected(low, high)}, got {value!r}")
-    return value
-
-
 def _parse_int(name: str, text: str, low: int, high: int | None = None) -> int:
     try:
         value = int(text)
     except ValueError:
-        raise ValueError(f"--{name}: expected {_expected(low, high)}, got {text!r}") from None
-    if value < low or (high is not None and value > high):
-        raise ValueError(f"--{name}: expected {_expected(low, high)}, got {text!r}")
+        value = None
+    if value is None or value < low or (high is not None and value > high):
+        check_int(f"--{name}", text, low, high)  # a str: always refused, naming the range
     return value
 
 

@@ -360,7 +360,6 @@ def _run_online(
     from faultbed.detector.journal import (
         AnswerJournal,
         FolderLock,
-        atomic_write,
         load_checkpoint,
         save_checkpoint,
     )
@@ -368,6 +367,8 @@ def _run_online(
     from faultbed.detector.operators import make_operator
     from faultbed.detector.vus import find_window, vus_pr
     from faultbed.models.student import Student
+
+    from faultbed.files import atomic_path, write_text
 
     if not Path(student_file).is_file():
         raise OSError(f"{student_file}: no such Student file")
@@ -567,11 +568,11 @@ def _run_online(
             "head_updates": int(getattr(det.head, "n_updates", 0)),
         }
         del label, scored
-        atomic_write(
-            out / SCORES, lambda f: _write_scores(f, steps, stream, answers), what="the scores"
-        )
+        with atomic_path(out / SCORES, what="the scores", durable=True) as tmp:
+            with open(tmp, "wb") as f:
+                _write_scores(f, steps, stream, answers)
         text = json.dumps(_no_nan(summary), indent=2, allow_nan=False) + "\n"
-        atomic_write(out / SUMMARY, lambda f: f.write(text.encode()), what="the summary")
+        write_text(out / SUMMARY, text, what="the summary")
         return summary
     finally:
         journal.close()

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import fnmatch
 import math
-import os
 from collections import OrderedDict
 from pathlib import Path
 from typing import Any
@@ -19,6 +18,8 @@ from typing import Any
 import click
 import numpy as np
 from faultbed.detector.cli.common import echo, quiet_option
+
+from faultbed.files import atomic_path
 
 
 def channel_groups(names: list[str]) -> OrderedDict[str, list[str]]:
@@ -392,16 +393,10 @@ def plot_recording(
         title=Path(path).name,
         source=Path(path),
     )
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     try:
-        # The format comes from --out's suffix, not from the temporary name's.
-        fig.savefig(tmp, dpi=dpi, format=fmt)
-        tmp.replace(out)
-    except BaseException as exc:  # Ctrl-C and SIGTERM too: no temp file left
-        tmp.unlink(missing_ok=True)
-        if isinstance(exc, OSError):
-            raise OSError(f"{out}: cannot write ({exc.strerror or exc})") from None
-        raise
+        with atomic_path(out, what="the figure") as tmp:
+            # The format comes from --out's suffix, not from the temporary name's.
+            fig.savefig(tmp, dpi=dpi, format=fmt)
     finally:
         plt.close(fig)
     return out

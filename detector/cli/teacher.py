@@ -22,15 +22,14 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 import time
 from pathlib import Path
 
 import click
 import numpy as np
 from faultbed.detector.cli.common import echo, ensure_writable_dir, progress, quiet_option
-from faultbed.detector.processes import file_mode
+
+from faultbed.files import atomic_path
 
 SCORES_SUFFIX = ".scores.parquet"
 
@@ -94,20 +93,8 @@ def write_scores(path: Path, t: np.ndarray, score: np.ndarray, meta: dict) -> Pa
         {"t": pa.array(np.asarray(t, np.float64)), "score": pa.array(np.asarray(score, np.float64))}
     )
     table = table.replace_schema_metadata({b"faultbed": json.dumps(meta).encode()})
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    except OSError as exc:
-        raise OSError(f"{path}: cannot write there ({exc.strerror or exc})") from None
-    try:
-        os.fchmod(fd, file_mode())  # mkstemp makes 0600; score files are shared
-    finally:
-        os.close(fd)
-    try:
+    with atomic_path(path, what="the scores") as tmp:
         pq.write_table(table, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return path
 
 

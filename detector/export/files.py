@@ -38,36 +38,6 @@ def check_targets(targets: Sequence[Path], sources: Sequence[Path], force: bool)
             raise OSError(f"{target}: already exists (use --force to replace it)")
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-@contextmanager
-def atomic_file(target: Path) -> Iterator[Path]:
-    """Yield a temporary path beside ``target``; rename it to ``target`` on success.
-
-    The file gets the permissions a plain ``open`` would (the umask is respected).
-    """
-    folder = target.parent
-    try:
-        fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=folder)
-    except OSError as exc:
-        raise OSError(f"{target}: cannot write there ({exc.strerror or exc})") from None
-    os.close(fd)
-    tmp = Path(name)
-    try:
-        yield tmp
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, target)
-    except BaseException as exc:
-        tmp.unlink(missing_ok=True)
-        if isinstance(exc, OSError):
-            raise OSError(f"{target}: cannot write ({exc.strerror or exc})") from None
-        raise
-
-
 @contextmanager
 def atomic_dir(target: Path) -> Iterator[Path]:
     """Yield a not-yet-existing folder path to create and fill; move it to ``target``.

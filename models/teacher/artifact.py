@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from faultbed.files import write_text
+
 MANIFEST = "faultbed.json"
 FORMAT = "faultbed-teacher"
 VERSION = 1
@@ -36,11 +38,12 @@ def write_manifest(directory: Path, kind: str, channels: Sequence[str], **fields
         ) from None
     doc = {"format": FORMAT, "version": VERSION, "kind": kind, "channels": list(channels)}
     doc.update(fields)
-    path = directory / MANIFEST
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
-    tmp.replace(path)
-    return path
+    return write_text(
+        directory / MANIFEST,
+        json.dumps(doc, indent=2, allow_nan=False) + "\n",
+        what="the Teacher manifest",
+        durable=False,
+    )
 
 
 def read_manifest(directory: Path, kind: str | None = None) -> dict[str, Any]:

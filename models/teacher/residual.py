@@ -95,10 +95,11 @@ from faultbed.models.teacher.artifact import (
     write_manifest,
 )
 
+from faultbed.clock import SAMPLE_PERIOD_S
+
 ARRAYS = "residual.npz"
 WHEELS = ("fl", "fr", "rl", "rr")
 SIDE = {"fl": -1.0, "fr": 1.0, "rl": -1.0, "rr": 1.0}
-DT = 0.02  # s, the recordings' sample period
 COMBINES = ("max", "rms", "sumsq")
 GNSS_NAN_OK = frozenset({"gnss.east", "gnss.north", "gnss.up", "gnss.speed", "gnss.course"})
 
@@ -137,7 +138,7 @@ def _lag(x: np.ndarray, k: int) -> np.ndarray:
 
 def _backdiff(x: np.ndarray) -> np.ndarray:
     """Backward difference per second (0 at the first step)."""
-    return np.concatenate([[0.0], np.diff(x)]) / DT if x.size else x
+    return np.concatenate([[0.0], np.diff(x)]) / SAMPLE_PERIOD_S if x.size else x
 
 
 class _Signals:

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import dataclasses
 import fnmatch
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
@@ -25,6 +24,8 @@ import numpy as np
 from faultbed.scenarios.faults.profiles import TIME_EPS, Abrupt, Profile
 from faultbed.sim.channels import CHANNEL_NAMES
 from faultbed.sim.effects import WHEELS, Effects
+
+from faultbed.checks import is_finite_number
 
 _REQUIRED = dataclasses.MISSING
 
@@ -72,10 +73,10 @@ class Param:
         if self.type == "vector3":
             if not isinstance(value, list | tuple | np.ndarray) or len(value) != 3:
                 raise bad
-            if not all(_is_number(v) and math.isfinite(v) for v in value):
+            if not all(is_finite_number(v) for v in value):
                 raise bad
             return tuple(float(v) for v in value)
-        if not _is_number(value) or not math.isfinite(value):
+        if not is_finite_number(value):
             raise bad
         v = float(value)
         if self.low is not None and (v < self.low or (self.low_open and v == self.low)):
@@ -83,12 +84,6 @@ class Param:
         if self.high is not None and (v > self.high or (self.high_open and v == self.high)):
             raise bad
         return v
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, int | float | np.integer | np.floating) and not isinstance(
-        value, bool | np.bool_
-    )
 
 
 def param(
@@ -153,7 +148,7 @@ class Fault:
             object.__setattr__(self, "name", self.kind)
         for key in ("start", "duration"):
             value = getattr(self, key)
-            if not _is_number(value) or not math.isfinite(value):
+            if not is_finite_number(value):
                 raise ValueError(f"{key}: expected a number of seconds, got {value!r}")
             object.__setattr__(self, key, float(value))
         if self.start < 0:

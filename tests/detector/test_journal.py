@@ -64,7 +64,7 @@ def test_bad_checkpoints_are_refused(tmp_path) -> None:
         load_checkpoint(tmp_path / "v.npz")
     with pytest.raises(ValueError, match="object dtype"):
         save_checkpoint(tmp_path / "o.npz", {"o": np.array([{}], dtype=object)}, {})
-    with pytest.raises(OSError, match="cannot write a checkpoint"):
+    with pytest.raises(OSError, match=r"c\.npz: folder .*dir does not exist"):
         save_checkpoint(tmp_path / "no" / "dir" / "c.npz", {}, {})
 
 

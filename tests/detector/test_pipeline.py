@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from faultbed.detector.cache import StageCache, atomic_write_text, hash_array, source_hash
+from faultbed.detector.cache import StageCache, hash_array, source_hash
 from faultbed.detector.pipeline import Pipeline, ScoreMemo
 from faultbed.detector.runconfig import PRESETS, load_config, parse_config
 
@@ -170,14 +170,10 @@ def test_score_memo_hits_by_array_content(tmp_path):
     assert len(calls) == 2 and memo.kind == "fake"
 
 
-def test_hashes_and_atomic_write(tmp_path):
+def test_hashes():
     a = np.arange(4.0)
     assert hash_array(a) == hash_array(a.copy()) != hash_array(a.astype(np.float32))
     assert len(source_hash("detector")) == 24
-    p = atomic_write_text(tmp_path / "f.txt", "x")
-    assert p.read_text() == "x"
-    with pytest.raises(OSError, match="nodir"):
-        atomic_write_text(tmp_path / "nodir" / "f.txt", "x")
 
 
 def test_mission_stage_is_keyed_by_the_scenario_content(tmp_path):

@@ -12,8 +12,9 @@ from pathlib import Path
 
 import psutil
 import pytest
-from faultbed.detector.processes import remove_stale_temp_files, temp_name_prefix
 from faultbed.scenarios.recording import Recording
+
+from faultbed.files import remove_stale_temp_files, temp_name_prefix
 
 # Long enough that a worker is always mid-mission when the signal comes (about 0.5 s
 # each), short enough for CI; many seeds so the plan is never done before the signal.

@@ -12,7 +12,7 @@ from faultbed.sim.effects import Effects
 from faultbed.sim.gnss import GnssParams, Sky, fix_for, hdop_from_geometry
 from faultbed.sim.terrain import Terrain, TerrainParams
 
-DESIGN_NAMES = (
+CONTRACT_NAMES = (
     [
         f"wheel.{w}.{q}"
         for w in ("fl", "fr", "rl", "rr")
@@ -32,7 +32,7 @@ DESIGN_NAMES = (
 
 def test_channels_cover_design_names_with_units():
     names = [c.name for c in CHANNELS]
-    assert set(DESIGN_NAMES) <= set(names) and len(names) == len(set(names)) >= 40
+    assert set(CONTRACT_NAMES) <= set(names) and len(names) == len(set(names)) >= 40
     assert all(c.unit and c.description for c in CHANNELS)
     nan_ok = {c.name for c in CHANNELS if c.may_be_nan}
     assert nan_ok == {
