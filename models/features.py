@@ -8,13 +8,15 @@ the mean and the standard deviation (population, ``ddof=0``) of the same length-
 window of scaled, NaN-held values MiniRocket sees. :class:`FeatureLayout` is the one
 definition of the vector, used by the batch path (:meth:`FeatureLayout.series`,
 what ``Student.fit`` and ``Student.stream_features`` use) and, through its offsets,
-by the streaming kernel of :class:`faultbed.models.minirocket.MiniRocketStream`::
+by the streaming kernel of :class:`faultbed.models.minirocket.MiniRocketStream`
+(which writes the blocks at this layout's offsets)::
 
     [ MiniRocket PPV (n_rocket) | means (C) | stds (C) | 1 ]
       ^ 0                         ^ level_start          ^ n_features - 1
 
 The level block is absent when ``levels`` is False (then the layout is the original
-``[PPV | 1]``). Both paths compute the level block with :func:`level_window`: float64
+``[PPV | 1]``). Both paths compute the level block with :func:`level_window` (a kernel of
+:mod:`faultbed.models.minirocket.kernels`, re-exported here): float64
 sums of the float32 scaled values, oldest sample first, mean first, then the mean of
 squared deviations (two passes, so no cancellation), each rounded to float32, hence
 stream and batch give the same bits.
@@ -53,6 +55,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from faultbed.models.minirocket import transform_series
+
+# numba's cache does not see edits to a callee in another module: after changing
+# level_window in models/minirocket/kernels.py, touch this file (or clear NUMBA_CACHE_DIR).
+from faultbed.models.minirocket.kernels import level_window
 from numba import njit
 
 __all__ = ["LEVEL_CLIP", "FeatureLayout", "level_block", "level_window"]
@@ -133,8 +140,6 @@ class FeatureLayout:
         -------
         (n, n_features - 1) float32, the same bits as the stream's vectors.
         """
-        from faultbed.models.minirocket import transform_series
-
         rocket = transform_series(params, z, stride)
         if not self.levels:
             return rocket
@@ -171,42 +176,3 @@ def _level_block(z, ends, L, clip):
         for j in range(2 * C):
             out[n, j] = row[j]
     return out
-
-
-@njit(cache=True)
-def level_window(buf, base, L, clip, acc, out, col0):
-    """Level block of the window whose oldest row is ``buf[base]`` into ``out[col0:]``.
-
-    Rows run ``base, base + 1, ...`` wrapping at ``buf.shape[0]`` (a ring of L rows
-    in the stream, the whole series in the batch path, where it never wraps).
-    ``acc`` is (C,) float64 scratch. Values are clipped, divided by ``clip`` and
-    float32-rounded, held in ``out``.
-    """
-    n_rows, C = buf.shape
-    for c in range(C):
-        acc[c] = 0.0
-    r = base
-    for _ in range(L):
-        for c in range(C):
-            acc[c] += np.float64(buf[r, c])
-        r += 1
-        if r >= n_rows:
-            r = 0
-    for c in range(C):
-        m = acc[c] / L
-        out[col0 + c] = np.float32(min(max(m, -clip), clip) / clip)
-        acc[c] = m
-    # Second pass: mean of squared deviations from the unclipped mean.
-    sq = out[col0 + C : col0 + 2 * C]
-    for c in range(C):
-        sq[c] = 0.0
-    r = base
-    for _ in range(L):
-        for c in range(C):
-            d = np.float64(buf[r, c]) - acc[c]
-            sq[c] += d * d
-        r += 1
-        if r >= n_rows:
-            r = 0
-    for c in range(C):
-        out[col0 + C + c] = np.float32(min(np.sqrt(sq[c] / L), clip) / clip)
