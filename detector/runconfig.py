@@ -74,7 +74,7 @@ from typing import Any
 # One definition each: Teacher kinds, operators and RLS variants are their modules' own.
 from faultbed.detector.operators import OPERATORS
 from faultbed.models.rls import VARIANTS as RLS_VARIANTS
-from faultbed.models.teacher import TEACHERS as TEACHER_KINDS
+from faultbed.models.teacher import teacher_kinds
 
 PRESETS = ("quick", "default", "paper")
 
@@ -357,16 +357,18 @@ def parse_config(raw: dict[str, Any], src: str = "<config>", name: str = "custom
         kind=_str(w, "kind", s.get("kind", d.augment.kind), ("select", *AUGMENTATIONS)),
     )
 
-    teacher_keys = {"kinds", "time_budget_s", *TEACHER_KINDS}
+    # Read when parsing: a kind registered after this module was imported counts.
+    known_kinds = teacher_kinds()
+    teacher_keys = {"kinds", "time_budget_s", *known_kinds}
     w, s = _section(src, raw, "teacher", teacher_keys)
     kinds = _list(w, "kinds", s.get("kinds", list(d.teacher.kinds)))
     if not kinds:
         raise ValueError(f"{w} kinds: expected at least one Teacher kind")
-    kinds = tuple(_str(w, "kinds", k, TEACHER_KINDS) for k in kinds)
+    kinds = tuple(_str(w, "kinds", k, known_kinds) for k in kinds)
     if len(set(kinds)) != len(kinds):
         raise ValueError(f"{w} kinds: a Teacher kind is listed twice: {list(kinds)}")
     options = {}
-    for k in TEACHER_KINDS:
+    for k in known_kinds:
         if k in s:
             options[k] = dict(_expect(w, k, s[k], dict, "a table of make_teacher options"))
     teacher = TeacherSection(
@@ -423,7 +425,7 @@ def parse_config(raw: dict[str, Any], src: str = "<config>", name: str = "custom
     w, s = _section(src, raw, "ablation", {"n_aug", "teachers"})
     abl = _list(w, "n_aug", s.get("n_aug", list(d.ablation.n_aug)))
     abl_t = _list(w, "teachers", s.get("teachers", []))
-    abl_t = tuple(_str(w, "teachers", k, TEACHER_KINDS) for k in abl_t)
+    abl_t = tuple(_str(w, "teachers", k, known_kinds) for k in abl_t)
     missing = [k for k in abl_t if k not in kinds]
     if missing:
         raise ValueError(f"{w} teachers: {missing[0]!r} is not in [teacher] kinds")

@@ -52,6 +52,8 @@ _API: dict[str, str] = {
     # models: Teachers and the Student
     "make_teacher": "faultbed.models.teacher",
     "load_teacher": "faultbed.models.teacher",
+    "register_teacher": "faultbed.models.teacher",
+    "teacher_kinds": "faultbed.models.teacher",
     "Student": "faultbed.models.student",
     "StudentConfig": "faultbed.models.student",
     # detector: online runtime and evaluation

@@ -35,6 +35,23 @@ from faultbed.detector.processes import file_mode
 SCORES_SUFFIX = ".scores.parquet"
 
 
+class _TeacherKind(click.Choice):
+    """The registered Teacher kinds, read when used: a kind registered later counts."""
+
+    def __init__(self) -> None:
+        super().__init__(())
+
+    @property
+    def choices(self) -> tuple[str, ...]:  # type: ignore[override]
+        from faultbed.models.teacher import teacher_kinds
+
+        return teacher_kinds()
+
+    @choices.setter
+    def choices(self, value: object) -> None:  # click.Choice.__init__ assigns it
+        pass
+
+
 def expand_recordings(paths: tuple[str, ...]) -> list[Path]:
     """Files named, and the ``*.parquet`` recordings (not score files) of folders named."""
     out: list[Path] = []
@@ -128,7 +145,7 @@ def command() -> None:
 @click.option(
     "--teacher",
     "kind",
-    type=click.Choice(["tspulse", "pca", "ensemble", "residual"]),
+    type=_TeacherKind(),
     default="tspulse",
     show_default=True,
     help="Which Teacher.",
@@ -160,7 +177,7 @@ def fit_command(
     """Fit a Teacher on nominal recordings and save it to --out."""
     from faultbed.models.teacher import make_teacher
 
-    if weights is not None and kind in ("pca", "residual"):
+    if weights is not None and kind not in ("tspulse", "ensemble"):
         raise ValueError(f"--weights applies to the tspulse and ensemble Teachers, not {kind}")
     if time_budget is not None and not (math.isfinite(time_budget) and time_budget > 0):
         # NaN compared false with every deadline: training never stopped.

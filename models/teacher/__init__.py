@@ -2,7 +2,8 @@
 
 A Teacher is fitted on unlabeled nominal (T, C) arrays and scores any (T, C) array with
 the same channels, one finite value per step, higher meaning more anomalous. Four
-kinds sit behind one interface:
+kinds are built in, behind one interface (:class:`Teacher`); more are one class and
+one :func:`register_teacher` away (:mod:`faultbed.models.teacher.registry`):
 
 ``tspulse`` (default, :mod:`faultbed.models.teacher.tspulse`)
     TSPulse from granite-tsfm, from local pretrained weights or fitted from scratch
@@ -43,8 +44,12 @@ from faultbed.models.teacher.duplicates import (
     WithoutDuplicates,
     independent_channels,
 )
-
-TEACHERS = ("tspulse", "pca", "ensemble", "residual")
+from faultbed.models.teacher.registry import (
+    ENTRY_POINT_GROUP,
+    register_teacher,
+    teacher_class,
+    teacher_kinds,
+)
 
 
 @runtime_checkable
@@ -84,54 +89,49 @@ class Teacher(Protocol):
         ...
 
 
-def _classes() -> dict[str, Any]:
-    # Imported here so that choosing the PCA Teacher never imports torch.
-    from faultbed.models.teacher.ensemble import EnsembleTeacher
-    from faultbed.models.teacher.pca import PCATeacher
-    from faultbed.models.teacher.residual import ResidualTeacher
-    from faultbed.models.teacher.tspulse import TSPulseTeacher
-
-    return {
-        "tspulse": TSPulseTeacher,
-        "pca": PCATeacher,
-        "ensemble": EnsembleTeacher,
-        "residual": ResidualTeacher,
-    }
-
-
 def make_teacher(name: str, channels: Sequence[str], **cfg: Any) -> Teacher:
     """A new, unfitted Teacher of kind ``name`` for ``channels``; ``cfg`` goes to its class.
 
+    ``name`` is any registered kind (:func:`teacher_kinds`, :func:`register_teacher`).
     When ``channels`` hold duplicate channels (:data:`DUPLICATE_CHANNELS`) the Teacher
     is built on the others and wrapped in :class:`WithoutDuplicates`: it still takes
     (T, len(channels)) arrays, and never reads the duplicates.
     """
-    if name not in TEACHERS:
-        raise ValueError(f"unknown Teacher {name!r}; choose from {', '.join(TEACHERS)}")
+    cls = teacher_class(name)
     channels = tuple(channels)
     kept = independent_channels(channels)
     if not kept:
         raise ValueError("every channel given is a duplicate channel; nothing left to read")
-    teacher = _classes()[name](kept, **cfg)
+    teacher = cls(kept, **cfg)
     return teacher if kept == channels else WithoutDuplicates(teacher, channels)
 
 
 def load_teacher(directory: Path) -> Teacher:
-    """Load any Teacher directory written by ``save``, whatever its kind."""
+    """Load any Teacher directory written by ``save``, whatever its (registered) kind."""
     doc = read_manifest(Path(directory))
     kind = doc.get("kind")
-    if kind not in TEACHERS:
+    if not isinstance(kind, str) or kind not in teacher_kinds():
         raise ValueError(f"{Path(directory) / 'faultbed.json'}: unknown Teacher kind {kind!r}")
-    inner = _classes()[kind].load(Path(directory))
+    inner = teacher_class(kind).load(Path(directory))
     return WithoutDuplicates.wrap_loaded(inner, Path(directory))
+
+
+def __getattr__(name: str) -> Any:
+    # TEACHERS, the former closed tuple, now reads the registry (kept for old imports).
+    if name == "TEACHERS":
+        return teacher_kinds()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 __all__ = [
     "DUPLICATE_CHANNELS",
-    "TEACHERS",
+    "ENTRY_POINT_GROUP",
     "Teacher",
     "WithoutDuplicates",
     "independent_channels",
     "load_teacher",
     "make_teacher",
+    "register_teacher",
+    "teacher_class",
+    "teacher_kinds",
 ]

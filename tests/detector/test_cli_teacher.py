@@ -157,3 +157,43 @@ def test_help(capsys):
     ):
         out = ok(verb, capsys)
         assert "Usage" in out.out
+
+
+def test_a_registered_teacher_kind_is_usable_by_the_verbs_and_the_run_config(
+    recs, tmp_path, capsys, monkeypatch
+):
+    import faultbed.detector.cli.teacher as verb  # imported before the kind is registered
+    from faultbed.detector.runconfig import parse_config
+    from faultbed.models.teacher import load_teacher, registry
+
+    from tests.models.test_teacher_registry import register_doc_example
+
+    fit = ["teacher", "fit", "--recordings", str(recs), "--teacher", "zscore"]
+    raw = {"teacher": {"kinds": ["zscore", "pca"], "zscore": {"floor": 0.01}}}
+    with pytest.raises(ValueError, match=r"\[teacher\] unknown key 'zscore'"):
+        parse_config(raw)
+    code, _, err = run([*fit, "--out", str(tmp_path / "no")], capsys)
+    assert code == 2 and "'zscore' is not one of" in err and "Traceback" not in err
+    monkeypatch.setattr(registry, "_REGISTRY", dict(registry._REGISTRY))
+    register_doc_example()
+    choice = next(p for p in verb.fit_command.params if p.name == "kind").type
+    assert "zscore" in choice.choices
+    with pytest.raises(ValueError, match=r"kinds: expected one of tspulse, .*zscore, got 'nope'"):
+        parse_config({"teacher": {"kinds": ["nope"]}})
+    cfg = parse_config(raw)
+    assert cfg.teachers == ("zscore", "pca")
+    assert cfg.teacher_options("zscore") == {"floor": 0.01}
+    teacher = tmp_path / "zscore"
+    out = ok([*fit, "--out", str(teacher), "--quiet"], capsys)
+    assert "zscore Teacher fitted on 3 recordings" in out.out
+    assert json.loads((teacher / "faultbed.json").read_text())["kind"] == "zscore"
+    faulty = make_recording(tmp_path / "faulty_seed9.parquet", seed=9, fault=True)
+    ok(["teacher", "score", "--teacher", str(teacher), str(faulty), "-q"], capsys)
+    score = pq.read_table(tmp_path / "faulty_seed9.scores.parquet").column("score").to_numpy()
+    # What the library gives for the same recording, through load_teacher.
+    rec = Recording.read(faulty)
+    assert np.array_equal(score, load_teacher(teacher).score(rec.data))
+    assert score[800:900].mean() > score[:700].mean()  # the noisy fault raises it
+    # --weights belongs to the tspulse Teachers, not to a new kind.
+    code, _, err = run([*fit, "--out", str(tmp_path / "w"), "--weights", "x"], capsys)
+    assert code == 2 and "not zscore" in err
