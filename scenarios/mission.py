@@ -13,11 +13,24 @@ import math
 import time
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 from faultbed.scenarios.recording import SAMPLE_RATE_HZ, Recording, package_version, time_base
 from faultbed.scenarios.recording_schema import FORMAT_NAME, FORMAT_VERSION
+from faultbed.scenarios.schedule import Fault, FaultSchedule, label_of
+
+# The mission's random streams, spawned once from SeedSequence(seed) in this order: a
+# child's numbers depend on its index, so the order is part of every recording.
+MISSION_STREAMS: tuple[str, ...] = (
+    "route",
+    "terrain",
+    "pedestrians",
+    "start",
+    "imu",
+    "gnss",
+    "motor",
+)
 
 # Bounds on every count of a mission: far above any real mission, far below what
 # would exhaust memory (a 1e9-leg route draws 256 GB of random numbers).
@@ -30,19 +43,6 @@ MAX_DURATION_S = 24 * 3600.0
 
 def _finite(x: Any) -> bool:
     return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
-
-
-class Fault(Protocol):
-    """What :func:`simulate` needs from a fault (see ``scenarios/faults``)."""
-
-    name: str
-    kind: str
-
-    def intensity(self, t: float) -> float: ...
-
-    def apply(self, effects: Any, level: float) -> None: ...
-
-    def window(self) -> dict: ...
 
 
 @dataclass
@@ -235,12 +235,12 @@ class MissionRun:
         from faultbed.scenarios.pedestrians import Pedestrians
         from faultbed.scenarios.routes import generate_route
         from faultbed.sim.controller import WaypointFollower
-        from faultbed.sim.simulator import SimConfig, Simulator, seed_streams
+        from faultbed.sim.simulator import SimConfig, SimStreams, Simulator
         from faultbed.sim.terrain import TerrainParams
 
         self.mission = mission
         self.seed = seed = _check_seed(seed)
-        streams = seed_streams(seed)
+        streams = mission_streams(seed)
         if mission.waypoints is None:
             self.waypoints, start_yaw = generate_route(
                 streams["route"],
@@ -287,7 +287,15 @@ class MissionRun:
             flat=flat,
         )
         self.start_yaw = start_yaw
-        self.sim = Simulator(self.config, seed)
+        self.sim = Simulator(
+            self.config,
+            SimStreams(
+                terrain=streams["terrain"],
+                imu=streams["imu"],
+                gnss=streams["gnss"],
+                motor=streams["motor"],
+            ),
+        )
         self.follower = WaypointFollower(
             self.waypoints,
             cruise_speed=mission.cruise_speed,
@@ -295,13 +303,21 @@ class MissionRun:
             tolerance=mission.waypoint_tolerance_m,
         )
 
-    def step(self, effects: Any, out: np.ndarray | None = None) -> np.ndarray:
-        """One 50 Hz sample: follower command (with pedestrians), then the simulator."""
+    def command(self) -> tuple[float, float]:
+        """The follower's (v, w) for the robot's state now (pedestrians included)."""
         sim = self.sim
         x, y, yaw = sim.pose()
         factor, offset = self.pedestrians.modifiers(sim.t)
-        v, w = self.follower.command(x, y, yaw, factor, offset)
-        return sim.step(v, w, effects, out)
+        return self.follower.command(x, y, yaw, factor, offset)
+
+    def step(self, effects: Any, out: np.ndarray | None = None) -> np.ndarray:
+        """One 50 Hz sample: follower command (with pedestrians), then the simulator.
+
+        The row is the simulator's, before observation-only effects (frozen
+        channels): :class:`~scenarios.schedule.FaultSchedule` applies those.
+        """
+        v, w = self.command()
+        return self.sim.step(v, w, effects, out)
 
     def metadata(self) -> dict[str, Any]:
         """Mission-level metadata: start state, waypoints reached, pedestrians."""
@@ -331,9 +347,10 @@ def simulate(
 ) -> Recording:
     """Run one mission and return its recording.
 
-    For each 50 Hz sample k at t_k = 0.02 k the effects are reset, every fault with
-    ``level = fault.intensity(t_k) > 0`` applies itself, the simulator steps, and
-    ``label[k]`` / ``fault[k]`` record which faults were active.
+    Each 50 Hz sample k at t_k = k / 50 goes through the
+    :class:`~scenarios.schedule.FaultSchedule` of ``faults``: the active faults write
+    their effects, the simulator steps, and ``label[k]`` / ``fault[k]`` record which
+    faults were active.
 
     Parameters
     ----------
@@ -349,16 +366,15 @@ def simulate(
         The scenario as given, embedded in the metadata (default: the mission).
     """
     from faultbed.sim.channels import CHANNELS
-    from faultbed.sim.effects import Effects
 
     faults = list(faults)
     run = MissionRun(mission, seed)
+    schedule = FaultSchedule(faults)
     n = mission.n_samples
     t = time_base(n)
     data = np.empty((n, len(CHANNELS)), dtype=np.float64)
     label = np.zeros(n, dtype=np.int8)
     fault_col = [""] * n
-    effects = Effects()
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -366,21 +382,15 @@ def simulate(
         bar = tqdm(total=n, desc="simulate", leave=False, unit="sample")
     try:
         for k in range(n):
-            if faults:
-                tk = float(t[k])
-                effects.reset()
-                active = []
-                for f in faults:
-                    level = float(f.intensity(tk))
-                    if level > 0.0:
-                        f.apply(effects, level)
-                        active.append(f.name)
-                if active:
-                    label[k] = 1
-                    fault_col[k] = "+".join(active)
-            run.step(effects, data[k])
+            _, active = schedule.sample(float(t[k]), run.step, data[k])
+            if active:
+                label[k], fault_col[k] = label_of(active)
             if bar is not None and k % 500 == 499:
                 bar.update(500)
+    except ValueError as exc:
+        if str(exc).startswith("simulation diverged"):
+            raise ValueError(f"{exc} (seed {run.seed})") from None
+        raise
     finally:
         if bar is not None:
             bar.close()
@@ -398,6 +408,23 @@ def simulate(
     }
     meta.update(run.metadata())
     return Recording(t, data, [c.name for c in CHANNELS], label, fault_col, meta)
+
+
+def mission_streams(seed: int) -> dict[str, np.random.Generator]:
+    """The mission's generators by name (:data:`MISSION_STREAMS`), spawned once.
+
+    Examples
+    --------
+    >>> a, b = mission_streams(3), mission_streams(3)
+    >>> float(a["gnss"].normal()) == float(b["gnss"].normal())
+    True
+    >>> tuple(a) == MISSION_STREAMS
+    True
+    """
+    children = np.random.SeedSequence(int(seed)).spawn(len(MISSION_STREAMS))
+    return {
+        name: np.random.default_rng(c) for name, c in zip(MISSION_STREAMS, children, strict=True)
+    }
 
 
 def _check_seed(seed: Any) -> int:

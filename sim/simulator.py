@@ -7,9 +7,10 @@ mass and centre of mass, wheel friction and radius, bearing drag, motor gains), 
 the wheel-speed driver, four 5 ms physics substeps, and returns the channel row in
 :data:`~sim.channels.CHANNELS` order.
 
-Random streams are spawned from ``SeedSequence(seed)`` by name (:func:`seed_streams`);
-every sample consumes the same random numbers whatever the effects, so a faulty run
-and its fault-free twin are identical to the byte until the first fault.
+The simulator draws from the generators it is given (:class:`SimStreams`: terrain,
+IMU, GNSS, motor noise) and knows no seed, mission or fault. Every sample consumes the
+same random numbers whatever the effects, so a faulty run and its fault-free twin are
+identical to the byte until the first fault.
 
 How each effect acts:
 
@@ -23,18 +24,21 @@ How each effect acts:
 - ``bearing_drag``: extra viscous damping of the wheel joint (``dof_damping``).
 - ``parasitic_conductance`` / ``battery_resistance_scale``: the battery circuit.
 - ``imu_*_bias``, ``gnss_*``: the sensor models; ``encoder_dropout``: the encoder
-  reads 0 (the driver and odometry see it); ``frozen_channels``: hold the last value.
+  reads 0 (the driver and odometry see it).
+- ``frozen_channels`` is not read here: it acts on the channel row after the step
+  (:class:`~sim.observation.FreezeChannels`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 from faultbed.sim.battery import Battery, BatteryParams
-from faultbed.sim.channels import CHANNEL_INDEX, CHANNELS
+from faultbed.sim.channels import CHANNELS
 from faultbed.sim.controller import WheelDriver
 from faultbed.sim.effects import Effects, as_floats
 from faultbed.sim.gnss import Gnss, GnssParams
@@ -54,35 +58,45 @@ DT = 0.02  # one recorded sample, s
 SUBSTEPS = 4  # physics substeps of 5 ms per sample
 SETTLE_S = 0.6  # time the robot settles on the ground before t = 0
 
-STREAM_NAMES: tuple[str, ...] = (
-    "route",
-    "terrain",
-    "pedestrians",
-    "start",
-    "imu",
-    "gnss",
-    "motor",
-)
 
+@dataclass(frozen=True)
+class SimStreams:
+    """The simulator's own random generators, one per concern.
 
-def seed_streams(seed: int) -> dict[str, np.random.Generator]:
-    """Independent generators, one per concern, spawned from ``SeedSequence(seed)``.
+    A mission spawns these with its other streams from one seed (see
+    ``faultbed.scenarios.mission``); :meth:`from_seed` is for using the simulator alone.
 
-    Examples
-    --------
-    >>> a, b = seed_streams(3), seed_streams(3)
-    >>> float(a["gnss"].normal()) == float(b["gnss"].normal())
-    True
-    >>> sorted(a) == sorted(STREAM_NAMES)
-    True
+    Attributes
+    ----------
+    terrain : numpy.random.Generator
+        Heights, bumps and friction patches of the generated ground.
+    imu, gnss, motor : numpy.random.Generator
+        Sensor noise and errors of the IMU, the GNSS receiver, and the wheel and
+        battery channels.
     """
-    children = np.random.SeedSequence(int(seed)).spawn(len(STREAM_NAMES))
-    return {name: np.random.default_rng(s) for name, s in zip(STREAM_NAMES, children, strict=True)}
+
+    terrain: np.random.Generator
+    imu: np.random.Generator
+    gnss: np.random.Generator
+    motor: np.random.Generator
+
+    @classmethod
+    def from_seed(cls, seed: int) -> SimStreams:
+        """Independent generators spawned once from ``SeedSequence(seed)``, in field order.
+
+        Examples
+        --------
+        >>> a, b = SimStreams.from_seed(3), SimStreams.from_seed(3)
+        >>> float(a.gnss.normal()) == float(b.gnss.normal())
+        True
+        """
+        children = np.random.SeedSequence(int(seed)).spawn(len(dataclasses.fields(cls)))
+        return cls(*(np.random.default_rng(c) for c in children))
 
 
 @dataclass
 class SimConfig:
-    """Everything the simulator needs besides the seed (plain values).
+    """Everything the simulator needs besides its random generators (plain values).
 
     Attributes
     ----------
@@ -126,22 +140,26 @@ class Simulator:
 
     Examples
     --------
+    >>> from faultbed.sim.channels import CHANNEL_INDEX
     >>> from faultbed.sim.terrain import TerrainParams
-    >>> s = Simulator(SimConfig(terrain=TerrainParams(size_m=30, slope_deg=0, bumps=0)), 1)
+    >>> flat = SimConfig(terrain=TerrainParams(size_m=30, slope_deg=0, bumps=0))
+    >>> s = Simulator(flat, SimStreams.from_seed(1))
     >>> row = s.step(0.0, 0.0, Effects())
     >>> row.shape == (len(CHANNELS),) and 9.5 < float(row[CHANNEL_INDEX["imu.accel.z"]]) < 10.1
     True
     """
 
-    def __init__(self, config: SimConfig, seed: int):
+    def __init__(self, config: SimConfig, streams: SimStreams):
+        if not isinstance(streams, SimStreams):
+            raise ValueError(
+                f"streams: expected SimStreams (SimStreams.from_seed(seed)), got {streams!r}"
+            )
         self.config = cfg = config
-        self.seed = int(seed)
-        streams = seed_streams(self.seed)
-        self.terrain = Terrain.generate(cfg.terrain, streams["terrain"])
+        self.terrain = Terrain.generate(cfg.terrain, streams.terrain)
         self.physics: RobotPhysics = make_physics(None if cfg.flat else self.terrain)
-        self.imu = Imu(streams["imu"], cfg.imu, DT)
-        self.gnss = Gnss(streams["gnss"], cfg.gnss, DT, 0.5 * cfg.terrain.size_m)
-        self._noise = NormalRows(streams["motor"], 11)
+        self.imu = Imu(streams.imu, cfg.imu, DT)
+        self.gnss = Gnss(streams.gnss, cfg.gnss, DT, 0.5 * cfg.terrain.size_m)
+        self._noise = NormalRows(streams.motor, 11)
         geo, mp = cfg.geometry, cfg.motor
         self.driver = WheelDriver(
             geo.wheel_radius,
@@ -157,8 +175,6 @@ class Simulator:
         self._place()
         self.k = 0
         self.t = 0.0
-        self._last_row: list[float] | None = None
-        self._frozen_idx: dict[frozenset[str], list[int]] = {}
         self.cmd = (0.0, 0.0)
         self._settle()
 
@@ -363,7 +379,7 @@ class Simulator:
         # MuJoCo resets the state (time back to 0) if the integration diverged.
         if d.time < self._time:
             raise ValueError(
-                f"simulation diverged at t = {self.t:.2f} s (seed {self.seed}); "
+                f"simulation diverged at t = {self.t:.2f} s; "
                 "an effect or parameter is out of the physical range"
             )
         self._time = d.time
@@ -465,11 +481,6 @@ class Simulator:
             r0 * 0.5 * (left + right),
             r0 * (right - left) / cfg.geometry.track_eff,
         ]
-        if effects.frozen_channels and self._last_row is not None:
-            last = self._last_row
-            for j in self._frozen(effects.frozen_channels):
-                row[j] = last[j]
-        self._last_row = row
         self.cmd = (float(cmd_v), float(cmd_w))
         self.k += 1
         self.t = self.k * DT
@@ -477,16 +488,6 @@ class Simulator:
             return np.array(row, dtype=np.float64)
         out[:] = row
         return out
-
-    def _frozen(self, names: set[str]) -> list[int]:
-        key = frozenset(names)
-        idx = self._frozen_idx.get(key)
-        if idx is None:
-            unknown = sorted(key - set(CHANNEL_INDEX))
-            if unknown:
-                raise ValueError(f"frozen_channels: unknown channel {unknown[0]!r}")
-            idx = self._frozen_idx[key] = [CHANNEL_INDEX[c] for c in key]
-        return idx
 
     # ------------------------------------------------------------------ queries
     @staticmethod

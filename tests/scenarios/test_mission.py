@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from faultbed.scenarios.mission import MissionSpec, sim_speed, simulate
+from faultbed.scenarios.mission import MissionSpec, mission_streams, sim_speed, simulate
 from faultbed.scenarios.pedestrians import Pedestrians
 from faultbed.sim.channels import CHANNELS
-from faultbed.sim.simulator import seed_streams
 
 
 @pytest.fixture(scope="module")
@@ -88,7 +87,7 @@ def test_pedestrians_stop_the_robot():
         for s in range(50)
         if {
             e.kind
-            for e in Pedestrians.generate(seed_streams(s)["pedestrians"], 20.0, 40.0).encounters
+            for e in Pedestrians.generate(mission_streams(s)["pedestrians"], 20.0, 40.0).encounters
         }
         == {"stop", "swerve"}
     )

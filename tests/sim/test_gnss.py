@@ -8,7 +8,7 @@ from faultbed.scenarios.mission import MissionSpec, simulate
 from faultbed.sim.channels import CHANNEL_INDEX
 from faultbed.sim.effects import Effects
 from faultbed.sim.gnss import Gnss, GnssParams
-from faultbed.sim.simulator import SimConfig, Simulator
+from faultbed.sim.simulator import SimConfig, SimStreams, Simulator
 from faultbed.sim.terrain import TerrainParams
 
 
@@ -41,7 +41,7 @@ def test_same_seed_same_bytes_other_seed_other_sky(nominal):
 
 def test_hdop_and_position_are_nan_exactly_without_a_fix():
     flat = TerrainParams(size_m=60.0, slope_deg=0.0, bumps=0, friction_patches=0)
-    sim = Simulator(SimConfig(terrain=flat, flat=True), 2)
+    sim = Simulator(SimConfig(terrain=flat, flat=True), SimStreams.from_seed(2))
     e = Effects()
     rows = []
     for k in range(1000):  # 0 -> 40 dB: 3-D, 2-D, then no fix

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from faultbed.sim.channels import CHANNEL_INDEX, CHANNELS
 from faultbed.sim.effects import Effects
-from faultbed.sim.simulator import SimConfig, Simulator
+from faultbed.sim.simulator import SimConfig, SimStreams, Simulator
 from faultbed.sim.terrain import TerrainParams
 
 FLAT = TerrainParams(size_m=60.0, slope_deg=0.0, bumps=0, friction_patches=0)
@@ -22,7 +22,9 @@ def col(rows, name):
 
 
 def test_at_rest_accelerometer_reads_gravity_up():
-    rows = _drive(Simulator(SimConfig(terrain=FLAT, flat=True), 3), [(0.0, 0.0)] * 150)
+    rows = _drive(
+        Simulator(SimConfig(terrain=FLAT, flat=True), SimStreams.from_seed(3)), [(0.0, 0.0)] * 150
+    )
     assert np.mean(col(rows, "imu.accel.z")) == pytest.approx(9.81, abs=0.1)
     assert abs(np.mean(col(rows, "imu.accel.x"))) < 0.1
     assert abs(np.mean(col(rows, "imu.accel.y"))) < 0.1
@@ -34,7 +36,9 @@ def test_at_rest_accelerometer_reads_gravity_up():
 
 def test_accelerometer_on_a_grade_sees_gravity_tilted():
     cfg = SimConfig(terrain=TerrainParams(size_m=60, slope_deg=0, bumps=0, grade_deg=6.0))
-    rows = _drive(Simulator(cfg, 3), [(0.0, 0.0)] * 100)  # facing east: nose up
+    rows = _drive(
+        Simulator(cfg, SimStreams.from_seed(3)), [(0.0, 0.0)] * 100
+    )  # facing east: nose up
     # Specific force is +g up in the world: its body-x component is +g sin(grade).
     ax = np.mean(col(rows, "imu.accel.x"))
     assert ax == pytest.approx(9.81 * np.sin(np.radians(6.0)), abs=0.15)
@@ -50,7 +54,7 @@ def _ramp(n_rest=50, n_acc=100, n_cruise=150, v=1.2):
 
 
 def test_battery_current_rises_when_accelerating():
-    sim = Simulator(SimConfig(terrain=FLAT, flat=True, payload_kg=15), 4)
+    sim = Simulator(SimConfig(terrain=FLAT, flat=True, payload_kg=15), SimStreams.from_seed(4))
     rows = _drive(sim, _ramp(n_acc=50, n_cruise=200))  # 1.2 m/s^2 for 1 s
     i = col(rows, "battery.current")
     rest, acc, cruise = i[10:50].mean(), i[75:100].mean(), i[200:300].mean()
@@ -67,7 +71,9 @@ def test_battery_current_rises_when_climbing():
         terrain = TerrainParams(
             size_m=60, slope_deg=0, bumps=0, friction_patches=0, grade_deg=grade
         )
-        return _drive(Simulator(SimConfig(terrain=terrain, payload_kg=15), 4), _ramp())
+        return _drive(
+            Simulator(SimConfig(terrain=terrain, payload_kg=15), SimStreams.from_seed(4)), _ramp()
+        )
 
     flat, hill = run(0.0), run(5.0)
     climb = col(hill, "battery.current")[200:300].mean()
@@ -80,7 +86,7 @@ def test_battery_current_rises_when_climbing():
 
 
 def test_motor_law_is_consistent():
-    rows = _drive(Simulator(SimConfig(terrain=FLAT, flat=True), 4), _ramp())
+    rows = _drive(Simulator(SimConfig(terrain=FLAT, flat=True), SimStreams.from_seed(4)), _ramp())
     v, i, w = (
         col(rows, "wheel.rr.voltage"),
         col(rows, "wheel.rr.current"),
@@ -95,7 +101,7 @@ def test_motor_law_is_consistent():
 
 
 def test_gnss_holds_between_updates_and_lags():
-    rows = _drive(Simulator(SimConfig(terrain=FLAT, flat=True), 4), _ramp())
+    rows = _drive(Simulator(SimConfig(terrain=FLAT, flat=True), SimStreams.from_seed(4)), _ramp())
     east = col(rows, "gnss.east")
     changes = np.flatnonzero(np.diff(east) != 0) + 1
     assert set(np.diff(changes)) == {10}  # 5 Hz in a 50 Hz stream
@@ -105,13 +111,13 @@ def test_gnss_holds_between_updates_and_lags():
 
 
 def test_row_has_every_channel_and_is_finite_with_a_fix():
-    rows = _drive(Simulator(SimConfig(), 8), _ramp(10, 50, 40))
+    rows = _drive(Simulator(SimConfig(), SimStreams.from_seed(8)), _ramp(10, 50, 40))
     assert rows.shape == (100, len(CHANNELS))
     assert np.isfinite(rows).all()
 
 
 def test_fix_degrades_3_then_2_then_0_as_cn0_is_suppressed():
-    sim = Simulator(SimConfig(terrain=FLAT, flat=True), 3)
+    sim = Simulator(SimConfig(terrain=FLAT, flat=True), SimStreams.from_seed(3))
     e = Effects()
     rows = []
     for k in range(1500):  # 0 -> 30 dB over 30 s

@@ -145,13 +145,13 @@ def test_terrain_is_seeded_and_respects_its_slope():
 
 def test_model_elements_are_named_and_accessors_follow_runtime_changes():
     import mujoco
-    from faultbed.sim.simulator import SimConfig, Simulator
+    from faultbed.sim.simulator import SimConfig, SimStreams, Simulator
 
     sim = Simulator(
         SimConfig(
             terrain=TerrainParams(size_m=30, slope_deg=0, bumps=0), flat=True, payload_kg=10.0
         ),
-        0,
+        SimStreams.from_seed(0),
     )
     m = sim.physics.model.ptr
     for kind, count in (
@@ -186,9 +186,12 @@ def test_model_elements_are_named_and_accessors_follow_runtime_changes():
     ],
 )
 def test_out_of_range_wheel_effects_are_named(field, value):
-    from faultbed.sim.simulator import SimConfig, Simulator
+    from faultbed.sim.simulator import SimConfig, SimStreams, Simulator
 
-    sim = Simulator(SimConfig(terrain=TerrainParams(size_m=30, slope_deg=0, bumps=0), flat=True), 0)
+    sim = Simulator(
+        SimConfig(terrain=TerrainParams(size_m=30, slope_deg=0, bumps=0), flat=True),
+        SimStreams.from_seed(0),
+    )
     e = Effects()
     getattr(e, field)[2] = value
     with pytest.raises(ValueError, match=rf"effects\.{field}\[2\]"):
@@ -196,9 +199,12 @@ def test_out_of_range_wheel_effects_are_named(field, value):
 
 
 def test_out_of_range_battery_effects_are_named():
-    from faultbed.sim.simulator import SimConfig, Simulator
+    from faultbed.sim.simulator import SimConfig, SimStreams, Simulator
 
-    sim = Simulator(SimConfig(terrain=TerrainParams(size_m=30, slope_deg=0, bumps=0), flat=True), 0)
+    sim = Simulator(
+        SimConfig(terrain=TerrainParams(size_m=30, slope_deg=0, bumps=0), flat=True),
+        SimStreams.from_seed(0),
+    )
     for field, value in (("parasitic_conductance", -1.0), ("battery_resistance_scale", 0.0)):
         e = Effects()
         setattr(e, field, value)
