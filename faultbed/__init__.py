@@ -47,7 +47,9 @@ _API: dict[str, str] = {
     "register_fault": "faultbed.scenarios.faults",
     "make_fault": "faultbed.scenarios.faults",
     "fault_kinds": "faultbed.scenarios.faults",
-    # sim: the robot as an environment
+    "FaultSchedule": "faultbed.scenarios.schedule",
+    # environments: drive the robot with your own controller
+    "ScenarioEnv": "faultbed.scenarios.env",
     "RobotEnv": "faultbed.sim.env",
     # models: Teachers and the Student
     "make_teacher": "faultbed.models.teacher",

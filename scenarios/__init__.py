@@ -13,10 +13,12 @@ from __future__ import annotations
 from faultbed.scenarios.faults import Fault, fault_kinds, make_fault, register_fault
 from faultbed.scenarios.mission import MissionSpec, simulate
 from faultbed.scenarios.recording import Recording
+from faultbed.scenarios.schedule import FaultSchedule
 from faultbed.scenarios.schema import Scenario, ScenarioMission, list_scenarios, load_scenario
 
 __all__ = [
     "Fault",
+    "FaultSchedule",
     "MissionSpec",
     "Recording",
     "Scenario",
