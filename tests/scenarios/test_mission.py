@@ -4,9 +4,17 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from faultbed.scenarios.mission import MissionSpec, mission_streams, sim_speed, simulate
+from faultbed.scenarios.mission import (
+    MISSION_STREAMS,
+    MissionRun,
+    MissionSpec,
+    mission_streams,
+    sim_speed,
+    simulate,
+)
 from faultbed.scenarios.pedestrians import Pedestrians
 from faultbed.sim.channels import CHANNELS
+from faultbed.sim.terrain import Terrain
 
 
 @pytest.fixture(scope="module")
@@ -144,3 +152,19 @@ def test_ten_minute_mission_stays_physical():
     soc = rec.channel("battery.soc")
     assert 0.005 < soc[0] - soc[-1] < 0.1  # tens of watts for ten minutes on 520 Wh
     assert rec.channel("wheel.fl.temp").max() < 60.0
+
+
+def test_streams_are_spawned_once_in_the_recorded_order():
+    # A child's numbers depend on its spawn index: this order is part of every recording.
+    children = np.random.SeedSequence(11).spawn(7)
+    streams = mission_streams(11)
+    assert tuple(streams) == MISSION_STREAMS
+    for i, name in enumerate(MISSION_STREAMS):
+        expected = np.random.default_rng(children[i]).random(3)
+        assert np.array_equal(streams[name].random(3), expected), name
+    # the simulator gets the mission's own terrain / sensor streams, not a second spawn
+    run = MissionRun(MissionSpec(duration_s=1.0, terrain_size_m=40.0), 11)
+    fresh = mission_streams(11)
+    assert np.array_equal(
+        run.sim.terrain.heights, Terrain.generate(run.config.terrain, fresh["terrain"]).heights
+    )

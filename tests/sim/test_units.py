@@ -210,3 +210,15 @@ def test_out_of_range_battery_effects_are_named():
         setattr(e, field, value)
         with pytest.raises(ValueError, match=rf"effects\.{field}"):
             sim.step(0.0, 0.0, e)
+
+
+def test_simulator_takes_its_streams_not_a_seed():
+    from faultbed.sim.simulator import SimConfig, SimStreams, Simulator
+
+    cfg = SimConfig(terrain=TerrainParams(size_m=30, slope_deg=0, bumps=0), flat=True)
+    with pytest.raises(ValueError, match=r"streams: expected SimStreams"):
+        Simulator(cfg, 3)
+    a, b = SimStreams.from_seed(3), SimStreams.from_seed(3)
+    assert [g.random() for g in vars(a).values()] == [g.random() for g in vars(b).values()]
+    draws = [g.random() for g in vars(SimStreams.from_seed(3)).values()]
+    assert len(set(draws)) == 4  # independent children, one per concern
