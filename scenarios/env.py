@@ -72,6 +72,8 @@ class ScenarioEnv(RobotEnv):
         mission: int | str | None = None,
         duration_s: float | None = None,
     ):
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+            raise ValueError(f"seed: expected a non-negative integer, got {seed!r}")
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         if duration_s is not None:
             sc = sc.with_duration(duration_s)
@@ -106,6 +108,7 @@ class ScenarioEnv(RobotEnv):
 
     def _start(self, seed: int) -> Simulator:
         self.run = MissionRun(self.mission.spec, self.mission.seed(seed))
+        self.config = self.run.config  # this episode's world and robot
         self.schedule = FaultSchedule(self.mission.faults)
         self._active = ()
         return self.run.sim

@@ -70,7 +70,7 @@ class RobotEnv(dm_env.Environment):
         duration_s: float = 60.0,
         effects: Effects | None = None,
     ):
-        if not (isinstance(duration_s, int | float) and duration_s > 0):
+        if not duration_s > 0:
             raise ValueError(f"duration_s: expected a positive number, got {duration_s!r}")
         self.config = config or SimConfig(terrain=TerrainParams(size_m=60.0, slope_deg=2.0))
         self._seed = int(seed)

@@ -126,7 +126,11 @@ def test_bad_input_is_named(scenario):
     with pytest.raises(ValueError, match=r"no mission"):
         ScenarioEnv(scenario, mission="nope")
     with pytest.raises(ValueError, match=r"seed"):
-        ScenarioEnv(scenario, seed=-1).reset()
+        ScenarioEnv(scenario, seed=-1)
+    with pytest.raises(ValueError, match=r"unknown scenario .not-a-scenario."):
+        ScenarioEnv("not-a-scenario")
+    with pytest.raises(ValueError, match=r"duration"):
+        ScenarioEnv(scenario, duration_s=-1.0)
     with pytest.raises(ValueError, match=r"mission_command"):
         ScenarioEnv(scenario).mission_command()
     env = ScenarioEnv("power_drain", duration_s=1.0)
