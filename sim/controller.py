@@ -13,6 +13,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+from faultbed.clock import SAMPLE_PERIOD_S
+
 
 def wrap_angle(a: float) -> float:
     """Angle wrapped to [-pi, pi).
@@ -48,7 +50,7 @@ class WaypointFollower:
         decel: float = 1.2,
         yaw_accel: float = 2.5,
         heading_gain: float = 1.8,
-        dt: float = 0.02,
+        dt: float = SAMPLE_PERIOD_S,
     ):
         self.waypoints = [(float(p[0]), float(p[1])) for p in waypoints]
         self.cruise = cruise_speed
@@ -126,7 +128,7 @@ class WheelDriver:
         current_limit: float,
         kp: float = 1.5,
         ki: float = 12.0,
-        dt: float = 0.02,
+        dt: float = SAMPLE_PERIOD_S,
     ):
         self.r = radius
         self.b = track_eff

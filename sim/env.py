@@ -37,8 +37,10 @@ from dm_env import specs
 from faultbed.sim.channels import CHANNELS
 from faultbed.sim.effects import Effects
 from faultbed.sim.observation import FreezeChannels
-from faultbed.sim.simulator import DT, SimConfig, SimStreams, Simulator
+from faultbed.sim.simulator import SimConfig, SimStreams, Simulator
 from faultbed.sim.terrain import TerrainParams
+
+from faultbed.clock import SAMPLE_PERIOD_S
 
 MAX_V = 2.0  # m/s
 MAX_W = 2.0  # rad/s
@@ -74,7 +76,7 @@ class RobotEnv(dm_env.Environment):
             raise ValueError(f"duration_s: expected a positive number, got {duration_s!r}")
         self.config = config or SimConfig(terrain=TerrainParams(size_m=60.0, slope_deg=2.0))
         self._seed = int(seed)
-        self._n = max(1, round(duration_s / DT))
+        self._n = max(1, round(duration_s / SAMPLE_PERIOD_S))
         self.effects = effects if effects is not None else Effects()
         self.sim: Simulator | None = None
         self._freeze = FreezeChannels()

@@ -43,6 +43,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from faultbed.sim.effects import as_floats
 
+from faultbed.clock import SAMPLE_PERIOD_S
+
 NAN = float("nan")
 
 
@@ -249,7 +251,7 @@ class Gnss:
         self,
         rng: np.random.Generator,
         params: GnssParams | None = None,
-        dt: float = 0.02,
+        dt: float = SAMPLE_PERIOD_S,
         area_half_m: float = 60.0,
     ):
         self.p = p = params or GnssParams()

@@ -18,6 +18,8 @@ import numpy as np
 from faultbed.sim.effects import as_floats
 from faultbed.sim.noise import NormalRows
 
+from faultbed.clock import SAMPLE_PERIOD_S
+
 GRAVITY = 9.81
 
 
@@ -58,7 +60,9 @@ def quat_to_euler(w: float, x: float, y: float, z: float) -> tuple[float, float,
 class Imu:
     """Turns averaged MuJoCo readings into the nine ``imu.*`` channel values."""
 
-    def __init__(self, rng: np.random.Generator, params: ImuParams | None = None, dt: float = 0.02):
+    def __init__(
+        self, rng: np.random.Generator, params: ImuParams | None = None, dt: float = SAMPLE_PERIOD_S
+    ):
         self.p = p = params or ImuParams()
         self.dt = dt
         self.accel_bias = (rng.standard_normal(3) * p.accel_bias_sd).tolist()

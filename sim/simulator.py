@@ -54,7 +54,8 @@ from faultbed.sim.robot import (
 )
 from faultbed.sim.terrain import Terrain, TerrainParams
 
-DT = 0.02  # one recorded sample, s
+from faultbed.clock import SAMPLE_PERIOD_S
+
 SUBSTEPS = 4  # physics substeps of 5 ms per sample
 SETTLE_S = 0.6  # time the robot settles on the ground before t = 0
 
@@ -157,8 +158,8 @@ class Simulator:
         self.config = cfg = config
         self.terrain = Terrain.generate(cfg.terrain, streams.terrain)
         self.physics: RobotPhysics = make_physics(None if cfg.flat else self.terrain)
-        self.imu = Imu(streams.imu, cfg.imu, DT)
-        self.gnss = Gnss(streams.gnss, cfg.gnss, DT, 0.5 * cfg.terrain.size_m)
+        self.imu = Imu(streams.imu, cfg.imu, SAMPLE_PERIOD_S)
+        self.gnss = Gnss(streams.gnss, cfg.gnss, SAMPLE_PERIOD_S, 0.5 * cfg.terrain.size_m)
         self._noise = NormalRows(streams.motor, 11)
         geo, mp = cfg.geometry, cfg.motor
         self.driver = WheelDriver(
@@ -167,7 +168,7 @@ class Simulator:
             mp.torque_constant,
             mp.resistance,
             mp.current_limit,
-            dt=DT,
+            dt=SAMPLE_PERIOD_S,
         )
         self.battery = Battery(cfg.battery, cfg.battery_soc, cfg.ambient_temp_c)
         self.motor_temp = [cfg.ambient_temp_c] * 4
@@ -255,7 +256,7 @@ class Simulator:
     def _settle(self) -> None:
         """Let the suspension-free robot come to rest with the motors holding."""
         neutral = Effects()
-        for _ in range(round(SETTLE_S / DT)):
+        for _ in range(round(SETTLE_S / SAMPLE_PERIOD_S)):
             self._physics_step(0.0, 0.0, neutral)
         self.driver.integ = [0.0, 0.0, 0.0, 0.0]
 
@@ -388,11 +389,11 @@ class Simulator:
         qpos = self._v_qpos.tolist()
         qw = [qpos[i] for i in self._wheel_qpos]
         prev = self._prev_qw
-        self._omega = [(qw[i] - prev[i]) / DT for i in range(4)]
+        self._omega = [(qw[i] - prev[i]) / SAMPLE_PERIOD_S for i in range(4)]
         self._prev_qw = qw
         self._qpos = qpos
         counts = self._encoder_counts(qpos)
-        q = 2.0 * math.pi / self.config.geometry.encoder_cpr / DT
+        q = 2.0 * math.pi / self.config.geometry.encoder_cpr / SAMPLE_PERIOD_S
         drop = as_floats(e.encoder_dropout)
         last = self._counts
         self._enc = [0.0 if drop[i] else (counts[i] - last[i]) * q for i in range(4)]
@@ -429,7 +430,7 @@ class Simulator:
             p_drive += p_el / eta if p_el > 0.0 else p_el * eta
             temp = self.motor_temp[i]
             temp += (
-                DT
+                SAMPLE_PERIOD_S
                 * (cur * cur * r_now[i] - (temp - amb) / mp.thermal_resistance)
                 / (mp.thermal_capacity)
             )
@@ -453,7 +454,7 @@ class Simulator:
             g_par,
             r_bat,
             amb,
-            DT,
+            SAMPLE_PERIOD_S,
         )
         bv = bat.voltage + 0.01 * n[8]
         bi = bat.current + 0.05 * n[9]
@@ -483,7 +484,7 @@ class Simulator:
         ]
         self.cmd = (float(cmd_v), float(cmd_w))
         self.k += 1
-        self.t = self.k * DT
+        self.t = self.k * SAMPLE_PERIOD_S
         if out is None:
             return np.array(row, dtype=np.float64)
         out[:] = row
