@@ -65,6 +65,9 @@ _ACF_BASE = 3
 _FALLBACK_WINDOW = 125
 # Soft-label matrix elements computed at once (widths x nearby samples).
 _CHUNK_ELEMENTS = 1 << 21
+# Samples per chunk of the per-sample passes, so that a 10-hour stream (1.8 million
+# steps) costs about 13 bytes per step beyond its inputs, not a hundred.
+_CHUNK_SAMPLES = 1 << 18
 
 
 def vus_pr(
@@ -333,30 +336,111 @@ def _strict_local_maxima(a: np.ndarray) -> np.ndarray:
     return np.flatnonzero((mid > a[:-2]) & (mid > a[2:])) + 1
 
 
-def _range_min_table(values: np.ndarray) -> list[np.ndarray]:
-    """Sparse table: level k holds min(values[i : i + 2**k])."""
-    table = [values]
-    span = 1
-    while 2 * span <= values.size:
-        prev = table[-1]
-        table.append(np.minimum(prev[:-span], prev[span:]))
-        span *= 2
-    return table
+def _first_thresholds(score: np.ndarray, thre: int) -> np.ndarray:
+    """First threshold index at which each sample is predicted (int16 for thre < 32767).
+
+    TSB-AD's thresholds are ``sorted(score, descending)[linspace(0, n - 1, thre)]``;
+    ``np.partition`` finds exactly those order statistics without sorting, and the
+    index of a sample is the number of thresholds strictly above its score.
+    """
+    n = score.size
+    idx = np.linspace(0, n - 1, thre).astype(int)
+    part = np.partition(score, np.unique(n - 1 - idx))  # descending i = ascending n-1-i
+    thresholds = part[n - 1 - idx]
+    del part
+    ascending = thresholds[::-1]
+    first = np.empty(n, dtype=np.int16 if thre < 32767 else np.int32)
+    for a in range(0, n, _CHUNK_SAMPLES):
+        b = min(n, a + _CHUNK_SAMPLES)
+        first[a:b] = thre - np.searchsorted(ascending, score[a:b], side="right")
+    return first
 
 
-def _range_min(table: list[np.ndarray], lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """min(values[lo[i] : hi[i] + 1]) for each i (inclusive bounds, lo <= hi)."""
-    length = hi - lo + 1
-    level = np.floor(np.log2(length)).astype(np.int64)
-    # log2 of an exact power of two is exact; guard the float rounding anyway.
-    level = np.where((1 << (level + 1)) <= length, level + 1, level)
-    level = np.where((1 << level) > length, level - 1, level)
-    out = np.empty(lo.size, dtype=table[0].dtype)
-    for k in np.unique(level):
-        sel = level == k
-        t = table[k]
-        out[sel] = np.minimum(t[lo[sel]], t[hi[sel] - (1 << k) + 1])
-    return out
+def _cumulative_counts(first: np.ndarray, mask: np.ndarray | None, thre: int) -> np.ndarray:
+    """Number of (masked) samples predicted at each threshold index, as float64."""
+    counts = np.zeros(thre + 1, dtype=np.int64)
+    for a in range(0, first.size, _CHUNK_SAMPLES):
+        f = first[a : a + _CHUNK_SAMPLES]
+        if mask is not None:
+            f = f[mask[a : a + _CHUNK_SAMPLES]]
+        counts += np.bincount(f.astype(np.intp), minlength=thre + 1)[: thre + 1]
+    return np.cumsum(counts[:thre]).astype(np.float64)
+
+
+def _near_nominal(
+    anomalous: np.ndarray, starts: np.ndarray, ends: np.ndarray, half_max: int, window: int
+) -> tuple[np.ndarray, ...]:
+    """Nominal samples within ``half_max`` of a segment, ascending, with their distances.
+
+    Returns the samples and, for each, the distance to the nearest and second-nearest
+    segment end before it and segment start after it (a missing neighbour is
+    "infinitely" far). Computed chunk by chunk: only the near samples are kept.
+    """
+    n = anomalous.size
+    far = np.int64(n + window + 2)
+    nseg = starts.size
+    parts: list[list[np.ndarray]] = [[], [], [], [], []]
+    for a in range(0, n, _CHUNK_SAMPLES):
+        nominal = np.flatnonzero(~anomalous[a : a + _CHUNK_SAMPLES]) + a
+        k_end = np.searchsorted(ends, nominal)  # ends before x: ends[:k_end]
+        k_start = np.searchsorted(starts, nominal)  # starts after x: starts[k_start:]
+
+        def dist(ok: np.ndarray, pos: np.ndarray, arr: np.ndarray, sign: int, x=nominal):
+            out = np.full(x.size, far, dtype=np.int64)
+            out[ok] = sign * (x[ok] - arr[pos[ok]])
+            return out
+
+        after1 = dist(k_end >= 1, k_end - 1, ends, 1)
+        before1 = dist(k_start < nseg, k_start, starts, -1)
+        near = np.minimum(after1, before1) <= half_max
+        if not near.any():
+            continue
+        after2 = dist(k_end >= 2, k_end - 2, ends, 1)[near]
+        before2 = dist(k_start + 1 < nseg, k_start + 1, starts, -1)[near]
+        found = (nominal[near], after1[near], after2, before1[near], before2)
+        for kept, v in zip(parts, found, strict=True):
+            kept.append(v)
+    return tuple(np.concatenate(p) if p else np.zeros(0, np.int64) for p in parts)
+
+
+def _existence(
+    first: np.ndarray, starts: np.ndarray, ends: np.ndarray, window: int, thre: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per width: number of merged buffered ranges predicted by each threshold index.
+
+    A merged range is a union of overlapping buffered segments ``[start - h, end + h]``,
+    so its first prediction is the minimum over its segments of ``min(core, left
+    buffer, right buffer)``; the buffers' minima grow one sample per unit of ``h``.
+    Memory is O(segments), not O(samples).
+    """
+    n = first.size
+    nseg = starts.size
+    bounds = np.column_stack([starts, ends + 1]).ravel()
+    if bounds[-1] >= n:
+        bounds = bounds[:-1]
+    core = np.minimum.reduceat(first, bounds)[::2]
+    big = np.iinfo(first.dtype).max
+    left = np.full(nseg, big, dtype=first.dtype)
+    right = np.full(nseg, big, dtype=first.dtype)
+    existence = np.zeros((window + 1, thre), dtype=np.int64)
+    n_ranges = np.zeros((window + 1, 1), dtype=np.int64)
+    for h in range(window // 2 + 1):
+        if h:
+            li, ri = starts - h, ends + h
+            ok = li >= 0
+            left[ok] = np.minimum(left[ok], first[li[ok]])
+            ok = ri < n
+            right[ok] = np.minimum(right[ok], first[ri[ok]])
+        seg_first = np.minimum(core, np.minimum(left, right))
+        # TSB-AD's new_sequence: a break where end_k + h < start_{k+1} - h
+        group = np.concatenate([[0], np.flatnonzero(ends[:-1] + h < starts[1:] - h) + 1])
+        range_first = np.minimum.reduceat(seg_first, group).astype(np.int64)
+        row = np.cumsum(np.bincount(range_first, minlength=thre + 1)[:thre])
+        for w in (2 * h, 2 * h + 1):  # the widths with w // 2 == h
+            if w <= window:
+                existence[w] = row
+                n_ranges[w] = group.size
+    return existence, n_ranges
 
 
 def _vus_pr_core(
@@ -367,44 +451,17 @@ def _vus_pr_core(
     window: int,
     thre: int,
 ) -> float:
-    n = lab.size
     anomalous = lab.astype(bool)
     n_pos = int(anomalous.sum())
+    first = _first_thresholds(score, thre)
+    n_pred = _cumulative_counts(first, None, thre)
+    pos_pred = _cumulative_counts(first, anomalous, thre)
 
-    # First threshold index at which each sample is predicted: the number of
-    # thresholds strictly above its score (thresholds are non-increasing).
-    score_sorted = -np.sort(-score)
-    thresholds = score_sorted[np.linspace(0, n - 1, thre).astype(int)]
-    first = (thre - np.searchsorted(thresholds[::-1], score, side="right")).astype(np.int64)
-
-    n_pred = np.cumsum(np.bincount(first, minlength=thre)[:thre]).astype(np.float64)
-    pos_pred = np.cumsum(np.bincount(first[anomalous], minlength=thre)[:thre]).astype(np.float64)
-
-    # Nominal samples close enough to an anomaly to get a soft label for some width:
-    # distances to the nearest and second-nearest segment end before them and start
-    # after them (a missing neighbour is "infinitely" far).
-    half_max = window // 2
-    far = np.int64(n + window + 2)
-    nominal = np.flatnonzero(~anomalous)
-    k_end = np.searchsorted(ends, nominal)  # ends before x: ends[:k_end]
-    k_start = np.searchsorted(starts, nominal)  # starts after x: starts[k_start:]
-    nseg = starts.size
-
-    def dist(idx_ok: np.ndarray, seg_pos: np.ndarray, arr: np.ndarray, sign: int) -> np.ndarray:
-        out = np.full(nominal.size, far, dtype=np.int64)
-        out[idx_ok] = sign * (nominal[idx_ok] - arr[seg_pos[idx_ok]])
-        return out
-
-    d_after1 = dist(k_end >= 1, k_end - 1, ends, 1)
-    d_after2 = dist(k_end >= 2, k_end - 2, ends, 1)
-    d_before1 = dist(k_start < nseg, k_start, starts, -1)
-    d_before2 = dist(k_start + 1 < nseg, k_start + 1, starts, -1)
-    near = np.minimum(d_after1, d_before1) <= half_max
-    d_after1, d_after2 = d_after1[near], d_after2[near]
-    d_before1, d_before2 = d_before1[near], d_before2[near]
-    first_near = first[nominal[near]]
-
-    table = _range_min_table(first.astype(np.int16 if thre < 32767 else np.int32))
+    # Nominal samples close enough to an anomaly to get a soft label for some width.
+    near, d_after1, d_after2, d_before1, d_before2 = _near_nominal(
+        anomalous, starts, ends, window // 2, window
+    )
+    first_near = first[near].astype(np.int64)
 
     # All widths at once, in chunks of rows to bound memory: row r is width w = w0 + r.
     widths = np.arange(window + 1, dtype=np.int64)
@@ -433,25 +490,7 @@ def _vus_pr_core(
             counts = np.bincount(idx.ravel(), weights=soft.ravel(), minlength=m * (thre + 1))
             soft_pred[w0 : w0 + m] = np.cumsum(counts.reshape(m, thre + 1)[:, :thre], axis=1)
 
-    # Buffered ranges [start - h, end + h], merged where they overlap (TSB-AD's
-    # new_sequence: a break where end_k + h < start_{k+1} - h), for every width.
-    h_all = (widths // 2)[:, None]
-    brk = ends[None, :-1] + h_all < starts[None, 1:] - h_all  # (W + 1, nseg - 1)
-    opens = np.concatenate([np.ones((window + 1, 1), dtype=bool), brk], axis=1)
-    closes = np.concatenate([brk, np.ones((window + 1, 1), dtype=bool)], axis=1)
-    w_lo, seg_lo = np.nonzero(opens)
-    _, seg_hi = np.nonzero(closes)  # row-major: pairs up with the opens
-    half = widths[w_lo] // 2
-    lo = np.maximum(starts[seg_lo] - half, 0)
-    hi = np.minimum(ends[seg_hi] + half, n - 1)
-    range_first = _range_min(table, lo, hi).astype(np.int64)
-    existence = np.cumsum(
-        np.bincount(range_first + (thre + 1) * w_lo, minlength=(window + 1) * (thre + 1)).reshape(
-            window + 1, thre + 1
-        )[:, :thre],
-        axis=1,
-    )
-    n_ranges = opens.sum(axis=1)[:, None]
+    existence, n_ranges = _existence(first, starts, ends, window, thre)
 
     tp = pos_pred[None, :] + soft_pred
     n_labels = n_pos + soft_pred

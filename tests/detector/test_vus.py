@@ -262,3 +262,24 @@ def test_local_maxima_equal_scipy_argrelextrema() -> None:
             with np.errstate(invalid="ignore"):
                 ref = argrelextrema(a, np.greater)[0]
             assert np.array_equal(_strict_local_maxima(a), ref)
+
+
+def test_chunked_passes_give_the_same_bits_at_every_chunk_boundary(monkeypatch) -> None:
+    # the per-sample passes run in chunks of _CHUNK_SAMPLES (bounded memory on a
+    # 10-hour stream); tiny chunks put boundaries inside segments and their buffers
+    import faultbed.detector.vus as vus
+
+    rng = np.random.default_rng(11)
+    cases = []
+    for _ in range(60):
+        n = int(rng.integers(5, 700))
+        lab = _random_label(rng, n)
+        if lab.min() == lab.max():
+            continue
+        score = np.round(rng.normal(size=n) + lab, 1)  # ties across chunks too
+        window = int(rng.integers(0, 40))
+        cases.append((lab, score, window, vus.vus_pr(lab, score, window)))
+    for chunk in (1, 3, 64):
+        monkeypatch.setattr(vus, "_CHUNK_SAMPLES", chunk)
+        for lab, score, window, whole in cases:
+            assert vus.vus_pr(lab, score, window) == whole
