@@ -55,8 +55,8 @@ _API: dict[str, str] = {
     "Student": "faultbed.models.student",
     "StudentConfig": "faultbed.models.student",
     # detector: online runtime and evaluation
-    "OnlineDetector": "faultbed.detector.online",
-    "vus_pr": "faultbed.detector.vus",
+    "OnlineDetector": "faultbed.detector.online.detector",
+    "vus_pr": "faultbed.detector.evaluation.vus",
 }
 
 __all__ = ["__version__", *sorted(_API)]

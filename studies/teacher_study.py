@@ -2,7 +2,7 @@
 
 Fits each Teacher on nominal training recordings, then scores (a) held-out nominal
 recordings with the augmentation's injected anomalies and (b) faulty recordings and
-their fault-free twins, and prints VUS-PR (TSB-AD 1.5 definition, ``faultbed.detector.vus``)
+their fault-free twins, and prints VUS-PR (TSB-AD 1.5 definition, ``faultbed.detector.evaluation.vus``)
 beside the twin's and a constant score's, plus fit time and scoring throughput.
 
 Data: recordings simulated by ``scenarios`` when ``--sim`` is given and the simulator
@@ -22,7 +22,7 @@ import json
 import time
 
 import numpy as np
-from faultbed.detector.vus import vus_pr
+from faultbed.detector.evaluation.vus import vus_pr
 from faultbed.models.augment import augment
 from faultbed.models.teacher import make_teacher
 

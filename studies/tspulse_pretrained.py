@@ -4,7 +4,7 @@ Simulates short fault missions of five kinds (``power_drain``, ``overload``,
 ``bearing_drag``, ``encoder_dropout``, ``gnss_jamming`` from ``scenarios/library``)
 and their fault-free twins, fits each Teacher on nominal missions, and prints, per
 fault kind, the faulty-vs-twin AUROC (scores at the fault window's steps of the
-faulty mission against the same steps of its twin) and VUS-PR (``faultbed.detector.vus``,
+faulty mission against the same steps of its twin) and VUS-PR (``faultbed.detector.evaluation.vus``,
 window 100) of the faulty mission beside its twin's (the twin scored against the
 faulty mission's labels).
 
@@ -32,7 +32,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from faultbed.detector.vus import vus_pr
+from faultbed.detector.evaluation.vus import vus_pr
 from faultbed.models.teacher import make_teacher
 
 FAULTS = ("power_drain", "overload", "bearing_drag", "encoder_dropout", "gnss_jamming")
@@ -85,7 +85,7 @@ def teacher_for(name: str, channels: tuple[str, ...], alt: Path | None, mask_gro
             "tspulse", channels, weights=alt, device="cpu", mask_groups=mask_groups, threads=THREADS
         )
     if name == "scratch":
-        # detector/presets/default.toml [teacher.tspulse] and time_budget_s
+        # detector/pipeline/presets/default.toml [teacher.tspulse] and time_budget_s
         return make_teacher("tspulse", channels, max_steps=40, device="cpu", threads=THREADS)
     if name == "scratch-revin":
         return make_teacher(

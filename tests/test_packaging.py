@@ -56,7 +56,8 @@ def test_the_wheel_holds_only_faultbed(tmp_path: Path) -> None:
     }
     for data in (
         "faultbed/sim/robot.xml",
-        "faultbed/detector/presets/default.toml",
+        "faultbed/detector/pipeline/presets/default.toml",
+            "faultbed/detector/pipeline/suites/scenarios/benchmark.toml",
         "faultbed/scenarios/library/power_drain.toml",
         "faultbed/models/teacher/pretrained/tspulse-faultbed/model.safetensors",
     ):
@@ -81,7 +82,7 @@ def test_unknown_public_name_is_an_attribute_error() -> None:
 
 def test_import_is_cheap_and_the_runtime_never_needs_torch() -> None:
     code = (
-        "import sys, faultbed, faultbed.detector.online\n"
+        "import sys, faultbed, faultbed.detector.online.detector\n"
         "names = ('torch', 'mujoco', 'dm_control', 'tsfm_public')\n"
         "heavy = [m for m in names if m in sys.modules]\n"
         "print(','.join(heavy))\n"

@@ -28,7 +28,7 @@ from faultbed.detector.cli.common import echo, quiet_option
 def command(quick: bool, out: Path, seed: int, quiet: bool) -> None:
     """Measure the Student's streaming step, the RLS update against k, the Teacher,
     the simulator, VUS-PR against TSB-AD and the online process's memory."""
-    from faultbed.detector.bench import run_bench
+    from faultbed.detector.bench.run import run_bench
 
     if out.parent and not out.parent.exists():
         raise OSError(f"{out.parent}: no such directory")

@@ -1,6 +1,6 @@
 """``faultbed dataset build``: a suite of scenarios x seeds x splits, as a dataset folder.
 
-The library is :mod:`faultbed.detector.dataset`; this module only parses, calls and prints.
+The library is :mod:`faultbed.detector.pipeline.dataset`; this module only parses, calls and prints.
 """
 
 from __future__ import annotations
@@ -51,7 +51,7 @@ def build(suite: str, out: Path, jobs: int, ray_address: str | None, quiet: bool
     """
     import signal
 
-    from faultbed.detector.dataset import build_dataset, last_signal
+    from faultbed.detector.pipeline.dataset import build_dataset, last_signal
 
     try:
         rep = build_dataset(

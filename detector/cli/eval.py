@@ -1,6 +1,6 @@
 """``faultbed eval``: benchmark detectors (or stored scores) on a built dataset.
 
-The library is :mod:`faultbed.detector.evaluate`; this module only parses, calls and prints.
+The library is :mod:`faultbed.detector.evaluation.evaluate`; this module only parses, calls and prints.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from faultbed.detector.cli.common import echo, quiet_option
     multiple=True,
     metavar="MODULE:CLASS",
     help=(
-        "A detector class (fit/score/causal; repeatable), e.g. faultbed.detector.adapters:IForest."
+        "A detector class (fit/score/causal; repeatable), e.g. faultbed.detector.evaluation.adapters:IForest."
     ),
 )
 @click.option(
@@ -46,7 +46,7 @@ def command(
     DATASET is a folder written by `faultbed dataset build`. The leaderboard's table is
     printed on stdout.
     """
-    from faultbed.detector.evaluate import ScoreFiles, evaluate, load_detector
+    from faultbed.detector.evaluation.evaluate import ScoreFiles, evaluate, load_detector
 
     if not specs and not score_dirs:
         raise click.UsageError("give at least one --detector or --scores")

@@ -122,7 +122,7 @@ def export_results(run_dir: Path, out: Path) -> list[Path]:
     ``per_seed.csv``: the same figures seed by seed; ``curves.csv``: the mean
     cumulative VUS-PR of each method, every ``eval_every`` scored steps.
     """
-    from faultbed.detector.pipeline import results_json
+    from faultbed.detector.pipeline.run import results_json
 
     res = results_json(Path(run_dir) / "results.json")
     out = ensure_writable_dir(out)

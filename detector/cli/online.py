@@ -11,16 +11,16 @@ runs across mission changes, as in the paper's replay). Written into ``--out``:
   the options, and a SHA-256 of the final head;
 - ``checkpoint.npz`` (every ``--checkpoint-every`` steps and at the end) and
   ``answers.sqlite`` (every answer, written before it is applied): see
-  :mod:`faultbed.detector.journal`; ``steps.bin``, the per-step results so far (fixed-size
+  :mod:`faultbed.detector.online.journal`; ``steps.bin``, the per-step results so far (fixed-size
   records, fsync'ed before each checkpoint, truncated to the checkpoint on resume:
-  :class:`faultbed.detector.streamio.StepLog`). ``--resume`` continues from the checkpoint and
+  :class:`faultbed.detector.evaluation.streams.StepLog`). ``--resume`` continues from the checkpoint and
   takes the
   answers it meets again from the journal; the result is the same, bit for bit, as
   a run that was never interrupted (with the same ``--checkpoint-every``).
 
-By default every sample goes through :meth:`faultbed.detector.online.OnlineDetector.step`, as
+By default every sample goes through :meth:`faultbed.detector.online.detector.OnlineDetector.step`, as
 on the robot. ``--fast`` replays each checkpoint interval in one batch
-(:meth:`~detector.online.OnlineDetector.replay_samples`): the same questions, answers
+(:meth:`~detector.online.detector.OnlineDetector.replay_samples`): the same questions, answers
 and final head, scores equal to rounding, several times faster with a large Student;
 a fast run resumes only as a fast run (the option is part of the run's identity).
 The final VUS-PR is computed over the scored steps (the L - 1 warm-up steps have no
@@ -29,7 +29,7 @@ score).
 Memory does not grow with the stream: recordings are read in batches of only the
 columns the run needs, results go to ``steps.bin`` as they are made, and
 ``scores.parquet`` is written from it block by block; only the final VUS-PR holds the
-stream's scores and labels at once (:mod:`faultbed.detector.streamio`).
+stream's scores and labels at once (:mod:`faultbed.detector.evaluation.streams`).
 
 The threshold of ``--strategy uncertainty``: the uncertainty has no unit shared across
 Students, so ``--calibration REC...`` sets it by the rule of ``faultbed run``
@@ -57,8 +57,8 @@ from typing import Any
 import click
 import numpy as np
 from faultbed.detector.cli.common import echo, ensure_writable_dir, output_folder, quiet_option
-from faultbed.detector.operators import OPERATORS
-from faultbed.detector.streamio import BATCH_ROWS, RecordingStream, StepLog
+from faultbed.detector.online.operators import OPERATORS
+from faultbed.detector.evaluation.streams import BATCH_ROWS, RecordingStream, StepLog
 
 CHECKPOINT = "checkpoint.npz"
 JOURNAL = "answers.sqlite"
@@ -69,7 +69,7 @@ STEPS = "steps.bin"
 
 #: Longest late-operator delay accepted (one day; more is a typo, not an operator).
 MAX_DELAY_S = 86_400.0
-#: The lock file that marks a folder in use by a live run (see detector.journal.FolderLock).
+#: The lock file that marks a folder in use by a live run (see detector.online.journal.FolderLock).
 LOCK = ".faultbed-online.lock"
 
 
@@ -287,7 +287,7 @@ def calibrated_tau(
 ) -> tuple[float, float]:
     """``scale`` x the ``quantile``-quantile of the Student's uncertainty on ``paths``.
 
-    The rule of ``faultbed run`` (see :mod:`faultbed.detector.runconfig`): the uncertainty has no
+    The rule of ``faultbed run`` (see :mod:`faultbed.detector.pipeline.config`): the uncertainty has no
     unit shared across Students, so tau is set from the Student's own uncertainty on
     held-out nominal recordings. Returns ``(tau, quantile value)``.
 
@@ -296,7 +296,7 @@ def calibrated_tau(
     ValueError
         When the recordings lack a Student channel or hold no full window.
     """
-    from faultbed.detector.protocol import training_uncertainty
+    from faultbed.detector.evaluation.protocol import training_uncertainty
 
     # Each recording starts its windows afresh, as the pipeline's calibration does.
     series = []
@@ -327,7 +327,7 @@ def run_online(
 
     Everything is checked (options, Student, recordings, calibration, operator) before
     anything is created; the folder is then locked for the life of the run
-    (:class:`faultbed.detector.journal.FolderLock`). A run that fails before its first step
+    (:class:`faultbed.detector.online.journal.FolderLock`). A run that fails before its first step
     removes what it created. BLAS is pinned to one thread, so that a resume under
     another ``OPENBLAS_NUM_THREADS`` continues bit for bit.
     """
@@ -357,16 +357,16 @@ def _run_online(
     quiet: bool,
     calibration: list[Path],
 ) -> dict[str, Any]:
-    from faultbed.detector.journal import (
+    from faultbed.detector.online.journal import (
         AnswerJournal,
         FolderLock,
         atomic_write,
         load_checkpoint,
         save_checkpoint,
     )
-    from faultbed.detector.online import OnlineDetector
-    from faultbed.detector.operators import make_operator
-    from faultbed.detector.vus import find_window, vus_pr
+    from faultbed.detector.online.detector import OnlineDetector
+    from faultbed.detector.online.operators import make_operator
+    from faultbed.detector.evaluation.vus import find_window, vus_pr
     from faultbed.models.student import Student
 
     if not Path(student_file).is_file():

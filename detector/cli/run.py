@@ -21,7 +21,7 @@ from faultbed.detector.cli.common import echo, ensure_writable_dir, quiet_option
     "config_file",
     type=click.Path(dir_okay=False, path_type=Path),
     default=None,
-    help="A run configuration TOML file (see detector/presets).",
+    help="A run configuration TOML file (see detector/pipeline/presets).",
 )
 @click.option(
     "--out",
@@ -45,8 +45,8 @@ def command(preset, config_file, out, cache, seed, quiet) -> None:
     Each stage's outputs are cached by the content of their inputs, so a rerun skips
     what is done. Ends by printing the results table and the report's path.
     """
-    from faultbed.detector.pipeline import Pipeline
-    from faultbed.detector.runconfig import load_config
+    from faultbed.detector.pipeline.run import Pipeline
+    from faultbed.detector.pipeline.config import load_config
 
     if preset and config_file:
         raise click.UsageError("give --preset or --config, not both")
@@ -66,7 +66,7 @@ def command(preset, config_file, out, cache, seed, quiet) -> None:
 
 def summary_table(results: dict) -> str:
     """The results printed at the end: per Teacher, the headline table and the claims."""
-    from faultbed.detector.report import claims_table, headline_table
+    from faultbed.detector.evaluation.report import claims_table, headline_table
 
     blocks = []
     for kind, res in results["teachers"].items():

@@ -6,7 +6,7 @@ given (a folder means its ``*.parquet`` files, score files excluded) and saves i
 ``--out``.
 
 ``faultbed teacher pretrain --out DIR`` simulates a corpus of nominal missions
-(:mod:`faultbed.detector.corpus`, seeds 9,000,000 + i) and pretrains TSPulse on it
+(:mod:`faultbed.detector.pipeline.corpus`, seeds 9,000,000 + i) and pretrains TSPulse on it
 (:mod:`faultbed.models.teacher.pretrain`), writing ``config.json``, ``model.safetensors`` and
 a ``manifest.json`` that records the corpus, the run and the command reproducing it.
 
@@ -370,7 +370,7 @@ def pretrain_command(
     """Pretrain TSPulse on simulated nominal missions; write weights + manifest."""
     import math
 
-    from faultbed.detector.corpus import CORPUS_SEED, SCENARIO, build_corpus
+    from faultbed.detector.pipeline.corpus import CORPUS_SEED, SCENARIO, build_corpus
     from faultbed.models.teacher.duplicates import independent_channels
     from faultbed.models.teacher.pretrain import pretrain_tspulse, write_pretrained
 

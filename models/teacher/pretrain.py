@@ -1,7 +1,7 @@
 """Pretraining TSPulse on a corpus of nominal series, and the weights faultbed ships.
 
 The corpus itself (simulated nominal missions) is built by the caller
-(:mod:`faultbed.detector.corpus`); this module sees numpy arrays only.
+(:mod:`faultbed.detector.pipeline.corpus`); this module sees numpy arrays only.
 
 A pretrained weights directory holds ``config.json`` and ``model.safetensors`` (a
 Hugging Face TSPulse directory, loaded with ``local_files_only=True``) and

@@ -8,7 +8,7 @@ import stat
 import numpy as np
 import pytest
 from faultbed.detector.cli import main
-from faultbed.detector.cli.generate import plan
+from faultbed.detector.pipeline.generate import plan
 from faultbed.scenarios import Recording, load_scenario
 from faultbed.scenarios.schema import list_scenarios
 

@@ -170,7 +170,7 @@ def test_plot_channel_globs_and_out(recording, tmp_path, capsys):
 
 def test_fault_spans_and_groups():
     import numpy as np
-    from faultbed.detector.cli.plot import channel_groups, fault_spans
+    from faultbed.detector.plotting import channel_groups, fault_spans
 
     assert fault_spans(np.zeros(4), np.arange(4) * 0.02, 0.02) == []
     groups = channel_groups(["gnss.east", "gnss.north", "gnss.fix", "gnss.sats", "gnss.cn0"])

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 from faultbed.detector.cli import main
-from faultbed.detector.dataset import (
+from faultbed.detector.pipeline.dataset import (
     build_dataset,
     load_dataset,
     load_suite,
@@ -42,7 +42,7 @@ count = {count}
 
 
 def suite(tmp_path: Path, dur: float = 2.0, count: int = 1, body: str | None = None) -> Path:
-    scen = ROOT / "detector" / "suites" / "scenarios" / "benchmark_tiny.toml"
+    scen = ROOT / "detector" / "pipeline" / "suites" / "scenarios" / "benchmark_tiny.toml"
     p = tmp_path / "mini.toml"
     p.write_text(body or MINI.format(dur=dur, scen=scen, count=count))
     return p

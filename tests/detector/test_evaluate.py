@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from faultbed.detector.cli import main
-from faultbed.detector.dataset import build_dataset, load_dataset
-from faultbed.detector.evaluate import ScoreFiles, evaluate, load_detector
+from faultbed.detector.pipeline.dataset import build_dataset, load_dataset
+from faultbed.detector.evaluation.evaluate import ScoreFiles, evaluate, load_detector
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -26,7 +26,7 @@ def ds(tmp_path_factory) -> Path:
 
 def read(d, e):
     """A recording as eval hands it to a detector (ground truth removed)."""
-    from faultbed.detector.evaluate import _blind
+    from faultbed.detector.evaluation.evaluate import _blind
     from faultbed.scenarios.recording import Recording
 
     return _blind(Recording.read(d.path(e)), e)
@@ -126,7 +126,7 @@ def test_bad_detectors(ds: Path, capsys) -> None:
         evaluate(ds, [NoCausal()])
     with pytest.raises(ValueError, match="not finite at step 7"):
         evaluate(ds, [Nan()])
-    nope = "faultbed.detector.adapters:Nope"
+    nope = "faultbed.detector.evaluation.adapters:Nope"
     for spec, needle in (("nocolon", "module:Class"), (nope, "has no Nope"),
                          ("no_such_mod:X", "cannot import")):  # fmt: skip
         with pytest.raises(ValueError, match=needle):
@@ -135,7 +135,7 @@ def test_bad_detectors(ds: Path, capsys) -> None:
         main(["eval", str(ds), "--detector", "no_such_mod:X", "--out", str(ds / "x")])
     assert ex.value.code == 2 and capsys.readouterr().err.count("\n") == 1
     with pytest.raises(SystemExit) as ex:
-        main(["eval", str(ds.parent), "--detector", "faultbed.detector.adapters:PCATeacher",
+        main(["eval", str(ds.parent), "--detector", "faultbed.detector.evaluation.adapters:PCATeacher",
               "--out", str(ds / "x")])  # fmt: skip
     assert ex.value.code == 2 and "not a faultbed dataset" in capsys.readouterr().err
 
@@ -145,7 +145,7 @@ def test_adapters_through_the_cli(ds: Path, tmp_path: Path, capsys) -> None:
     specs = ["IForest", "ECOD", "KMeansAD", "PCATeacher", "Student"]
     args = ["eval", str(ds), "--out", str(tmp_path / "b"), "-q"]
     for s in specs:
-        args += ["--detector", f"faultbed.detector.adapters:{s}"]
+        args += ["--detector", f"faultbed.detector.evaluation.adapters:{s}"]
     main(args)
     doc = json.loads((tmp_path / "b" / "leaderboard.json").read_text())
     rows = {r["name"]: r for r in doc["rows"]}

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from faultbed.detector.cli.export import command, export_results, export_student
-from faultbed.detector.report import write_report
+from faultbed.detector.evaluation.report import write_report
 from faultbed.models.student import Student, StudentConfig
 
 from tests.detector.test_report import _results

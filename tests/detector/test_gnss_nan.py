@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from faultbed.detector.online import OnlineDetector
+from faultbed.detector.online.detector import OnlineDetector
 from faultbed.models.preprocess import ChannelScaler
 from faultbed.models.student import Student, StudentConfig
 from faultbed.models.teacher import make_teacher

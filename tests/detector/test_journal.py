@@ -10,9 +10,9 @@ import textwrap
 
 import numpy as np
 import pytest
-from faultbed.detector import journal as journal_mod
-from faultbed.detector.journal import AnswerJournal, load_checkpoint, save_checkpoint
-from faultbed.detector.operators import Answer
+from faultbed.detector.online import journal as journal_mod
+from faultbed.detector.online.journal import AnswerJournal, load_checkpoint, save_checkpoint
+from faultbed.detector.online.operators import Answer
 
 
 def test_checkpoint_round_trip(tmp_path) -> None:
@@ -91,8 +91,8 @@ def test_journal_keeps_every_answer_through_a_sigkill(tmp_path) -> None:
     code = textwrap.dedent(
         f"""
         import sys
-        from faultbed.detector.journal import AnswerJournal
-        from faultbed.detector.operators import Answer
+        from faultbed.detector.online.journal import AnswerJournal
+        from faultbed.detector.online.operators import Answer
         j = AnswerJournal({str(path)!r}, fingerprint="k")
         k = 0
         while True:

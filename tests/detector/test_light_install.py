@@ -59,10 +59,10 @@ def test_everything_but_tspulse_works_without_torch(tmp_path: Path) -> None:
         "--out", "gen", "-q")
     run("export", "csv", "gen/overload_seed0.parquet", "--out", "csv", "-q")
     run("dataset", "build", "tiny", "--out", "ds", "-q")
-    run("eval", "ds", "--detector", "faultbed.detector.adapters:PCATeacher",
-        "--detector", "faultbed.detector.adapters:Student", "--out", "board", "-q")
-    from faultbed.detector.adapters import Student
-    from faultbed.detector.dataset import load_dataset
+    run("eval", "ds", "--detector", "faultbed.detector.evaluation.adapters:PCATeacher",
+        "--detector", "faultbed.detector.evaluation.adapters:Student", "--out", "board", "-q")
+    from faultbed.detector.evaluation.adapters import Student
+    from faultbed.detector.pipeline.dataset import load_dataset
     from faultbed.scenarios.recording import Recording
 
     ds = load_dataset("ds")

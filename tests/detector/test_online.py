@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from faultbed.detector.online import OnlineDetector
-from faultbed.detector.operators import make_operator
+from faultbed.detector.online.detector import OnlineDetector
+from faultbed.detector.online.operators import make_operator
 from faultbed.models.student import Student, StudentConfig
 
 CHANNELS = ("a", "b", "c")
@@ -406,9 +406,10 @@ def test_no_torch_in_the_online_runtime(student_file) -> None:
         f"""
         import sys
         import numpy as np
-        from faultbed.detector.online import OnlineDetector
-        from faultbed.detector.operators import make_operator
-        from faultbed.detector import vus, journal, feedback
+        from faultbed.detector.online.detector import OnlineDetector
+        from faultbed.detector.online.operators import make_operator
+        from faultbed.detector.evaluation import vus
+        from faultbed.detector.online import journal, strategies
         from faultbed.models.student import Student
         det = OnlineDetector(Student.load({str(student_file)!r}), "uncertainty",
                              make_operator("oracle"), tau=0.0)

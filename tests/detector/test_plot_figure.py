@@ -8,7 +8,7 @@ import matplotlib
 import numpy as np
 import pytest
 from faultbed.detector.cli import main
-from faultbed.detector.cli.plot import TWIN_COLOUR, build_figure, fault_colours, panels
+from faultbed.detector.plotting import TWIN_COLOUR, build_figure, fault_colours, panels
 from faultbed.scenarios.mission import MissionSpec, simulate
 from faultbed.scenarios.recording import Recording
 from matplotlib.colors import to_rgb

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from faultbed.detector.feedback import ScheduledFeedback, random_schedule
-from faultbed.detector.protocol import (
+from faultbed.detector.online.strategies import ScheduledFeedback, random_schedule
+from faultbed.detector.evaluation.protocol import (
     MissionSpan,
     SeedStream,
     alarm_metrics,
@@ -21,7 +21,7 @@ from faultbed.detector.protocol import (
     run_seed,
     student_features,
 )
-from faultbed.detector.stats import claim, mean_ci
+from faultbed.detector.evaluation.stats import claim, mean_ci
 from faultbed.models.student import Student
 from scipy import stats as st
 
@@ -98,7 +98,7 @@ def test_random_schedule_asks_exactly_p_of_the_scored_steps_in_time() -> None:
 def test_run_seed_reports_every_method_with_exact_budgets(student) -> None:
     stream = make_stream(seed=1)
     scored = stream.scored(L)
-    from faultbed.detector.baselines import NaiveRLSStudent
+    from faultbed.detector.evaluation.baselines import NaiveRLSStudent
 
     x, _ = make_series(50, 800)
     naive = NaiveRLSStudent.fit(
@@ -108,7 +108,7 @@ def test_run_seed_reports_every_method_with_exact_budgets(student) -> None:
         "faulty": np.concatenate([np.abs(r[:, 1]) for r in stream.faulty]),
         "twin": np.concatenate([np.abs(r[:, 1]) for r in stream.twin]),
     }
-    from faultbed.detector.protocol import static_scores
+    from faultbed.detector.evaluation.protocol import static_scores
 
     u = student.head.uncertainty_many(student_features(student, stream)[scored].astype(np.float64))
     tau = float(np.quantile(u, 0.95))
@@ -189,8 +189,8 @@ def test_intervals_are_students_t_and_verdicts_follow_them() -> None:
 
 def test_no_test_recording_reaches_a_fit_a_calibration_or_a_selection(tmp_path, monkeypatch):
     """A small pipeline, in process; every recording read is traced with its callers."""
-    from faultbed.detector.pipeline import Pipeline
-    from faultbed.detector.runconfig import load_config
+    from faultbed.detector.pipeline.run import Pipeline
+    from faultbed.detector.pipeline.config import load_config
     from faultbed.scenarios.recording import Recording
 
     cfg = tmp_path / "tiny.toml"

@@ -7,10 +7,10 @@ import json
 
 import numpy as np
 import pytest
-from faultbed.detector.protocol import MissionSpan, SeedStream, method_metrics
-from faultbed.detector.report import FIGURES, render_markdown, write_report
-from faultbed.detector.summary import summarise
-from faultbed.detector.vus import vus_pr
+from faultbed.detector.evaluation.protocol import MissionSpan, SeedStream, method_metrics
+from faultbed.detector.evaluation.report import FIGURES, render_markdown, write_report
+from faultbed.detector.evaluation.summary import summarise
+from faultbed.detector.evaluation.vus import vus_pr
 
 PNG = b"\x89PNG\r\n\x1a\n"
 N = 4000

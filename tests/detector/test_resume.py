@@ -17,7 +17,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 from faultbed.detector.cli import main
-from faultbed.detector.journal import load_checkpoint
+from faultbed.detector.online.journal import load_checkpoint
 from faultbed.scenarios.recording import Recording, time_base
 
 from tests.detector.test_online import CHANNELS, build_student, make_series
@@ -182,7 +182,7 @@ def test_resume_uses_the_journal_and_refuses_another_run(setup, tmp_path, capsys
     assert code == 0 and (out / "scores.parquet").read_bytes() == first
 
     # a run that dies at step 1000: checkpoint at 800, answers journaled up to 999
-    from faultbed.detector.online import OnlineDetector
+    from faultbed.detector.online.detector import OnlineDetector
 
     real_step = OnlineDetector.step
 
@@ -256,7 +256,7 @@ def test_fast_mode_matches_the_loop_and_resumes_exactly(setup, tmp_path, capsys,
     assert sa["head_sha256"] == sb["head_sha256"] and sa["interventions"] == sb["interventions"]
 
     # interrupted inside the third batch (checkpoint at 800), then resumed
-    from faultbed.detector.online import OnlineDetector
+    from faultbed.detector.online.detector import OnlineDetector
 
     real = OnlineDetector.replay_samples
 
@@ -336,7 +336,7 @@ def test_a_second_process_is_refused_and_resume_is_exact_under_other_blas_thread
 
 
 def test_the_loop_runs_on_one_blas_thread_whatever_the_caller_set(setup, tmp_path, capsys):
-    from faultbed.detector.online import OnlineDetector
+    from faultbed.detector.online.detector import OnlineDetector
     from threadpoolctl import threadpool_info, threadpool_limits
 
     _, student, _ = setup
@@ -406,7 +406,7 @@ def test_the_corrected_command_runs_where_a_rejected_one_failed(setup, tmp_path,
 
 
 def test_uncertainty_needs_a_threshold_and_calibration_gives_runs_rule(setup, tmp_path, capsys):
-    from faultbed.detector.protocol import training_uncertainty
+    from faultbed.detector.evaluation.protocol import training_uncertainty
     from faultbed.models.student import Student
 
     _, student, _ = setup
@@ -452,7 +452,7 @@ def test_uncertainty_needs_a_threshold_and_calibration_gives_runs_rule(setup, tm
 
 def test_a_locked_folder_is_refused_and_its_temp_files_kept(setup, tmp_path, capsys):
     from faultbed.detector.cli.online import LOCK
-    from faultbed.detector.journal import FolderLock
+    from faultbed.detector.online.journal import FolderLock
 
     _, student, _ = setup
     recs = write_recordings(tmp_path, (700,))

@@ -157,7 +157,7 @@ def test_stale_temp_files_of_live_writers_are_kept(tmp_path) -> None:
 
 def test_a_bench_child_dies_with_a_killed_bench(tmp_path) -> None:
     code = (
-        "from faultbed.detector.benchtools import run_child; "
+        "from faultbed.detector.bench.tools import run_child; "
         "run_child('import time; time.sleep(60)')"
     )
     proc = subprocess.Popen([sys.executable, "-c", code])

@@ -6,7 +6,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from faultbed.detector.streamio import RecordingStream, StepLog
+from faultbed.detector.evaluation.streams import RecordingStream, StepLog
 from faultbed.scenarios.recording import Recording, time_base
 
 from tests.scenarios.test_recording import _rewrite, good, rec  # noqa: F401 (fixtures)

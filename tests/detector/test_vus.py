@@ -1,4 +1,4 @@
-"""faultbed.detector.vus against TSB-AD 1.5 itself (installed with --no-deps, test-only)."""
+"""faultbed.detector.evaluation.vus against TSB-AD 1.5 itself (installed with --no-deps, test-only)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import types
 
 import numpy as np
 import pytest
-from faultbed.detector.vus import (
+from faultbed.detector.evaluation.vus import (
     _acf,
     _next_regular,
     cumulative_vus_pr,
@@ -250,7 +250,7 @@ def test_find_window_bad_input() -> None:
 
 
 def test_local_maxima_equal_scipy_argrelextrema() -> None:
-    from faultbed.detector.vus import _strict_local_maxima
+    from faultbed.detector.evaluation.vus import _strict_local_maxima
     from scipy.signal import argrelextrema
 
     rng = np.random.default_rng(17)

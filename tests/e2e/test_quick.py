@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from faultbed.detector.report import FIGURES
+from faultbed.detector.evaluation.report import FIGURES
 
 METHODS = ("constant", "teacher", "static", "uncertainty", "random")
 METHODS += ("naive_uncertainty", "naive_random")

@@ -299,7 +299,7 @@ def test_cli_fits_and_scores_the_residual_teacher(sims, tmp_path, capsys):
 
 
 def test_run_config_accepts_the_residual_kind_and_its_options(tmp_path):
-    from faultbed.detector.runconfig import load_config
+    from faultbed.detector.pipeline.config import load_config
 
     p = tmp_path / "my.toml"
     p.write_text("[teacher]\nkinds = ['residual', 'pca']\n[teacher.residual]\nsmooth = 10\n")

@@ -45,7 +45,7 @@ from pathlib import Path
 from typing import Any, BinaryIO
 
 import numpy as np
-from faultbed.detector.operators import Answer
+from faultbed.detector.online.operators import Answer
 
 __all__ = [
     "CHECKPOINT_FORMAT",

@@ -1,7 +1,7 @@
 """``faultbed run``: missions -> Teacher -> distillation -> online replay -> report.
 
 Each stage's outputs are cached in ``<cache>/<stage>/<key>/`` (see
-:mod:`faultbed.detector.cache`); the key hashes the stage's configuration, the keys of the
+:mod:`faultbed.detector.pipeline.cache`); the key hashes the stage's configuration, the keys of the
 stages it reads and the source code it runs, so a rerun skips what is done and a
 change anywhere upstream rebuilds exactly what depends on it. Stages:
 
@@ -25,7 +25,7 @@ change anywhere upstream rebuilds exactly what depends on it. Stages:
 ``ablation``        the static Student of each n_aug on every test seed
 
 The protocol (splits, seams, seeds and intervals, equal budgets) is described in
-:mod:`faultbed.detector.protocol` and docs/evaluation.md. Only the training missions reach a
+:mod:`faultbed.detector.evaluation.protocol` and docs/evaluation.md. Only the training missions reach a
 fit, only the calibration missions reach tau and the alarm thresholds, only the
 validation seeds reach a selection; each is recorded in ``results.json``.
 
@@ -47,8 +47,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from faultbed.detector.cache import StageCache, atomic_write_bytes, hash_array, source_hash
-from faultbed.detector.runconfig import RunConfig
+from faultbed.detector.pipeline.cache import StageCache, atomic_write_bytes, hash_array, source_hash
+from faultbed.detector.pipeline.config import RunConfig
 
 Say = Callable[[str], None]
 
@@ -83,7 +83,7 @@ class Missions:
 
 
 class Pipeline:
-    """The whole chain for one :class:`~detector.runconfig.RunConfig`.
+    """The whole chain for one :class:`~detector.pipeline.config.RunConfig`.
 
     Parameters
     ----------
@@ -254,8 +254,8 @@ class Pipeline:
         return faulty, twins
 
     def seed_stream(self, faulty: Missions, twins: Missions, use: str):
-        """A :class:`~detector.protocol.SeedStream` of one seed's missions."""
-        from faultbed.detector.protocol import SeedStream
+        """A :class:`~detector.evaluation.protocol.SeedStream` of one seed's missions."""
+        from faultbed.detector.evaluation.protocol import SeedStream
 
         return SeedStream.from_recordings(
             self._load(faulty, use), self._load(twins, use), faulty.names, faulty.faults
@@ -359,7 +359,7 @@ class Pipeline:
         """Distil the Teacher into a Student with ``n_aug`` statistical copies and the
         ``physical`` simulated ones; with ``naive`` the naive RLS baseline is fitted on
         the same corpus and targets."""
-        from faultbed.detector.baselines import NaiveRLSStudent, naive_to_arrays
+        from faultbed.detector.evaluation.baselines import NaiveRLSStudent, naive_to_arrays
         from faultbed.models.distill import distill, pseudo_targets
         from faultbed.models.student import StudentConfig
         from faultbed.models.teacher import load_teacher
@@ -432,8 +432,8 @@ class Pipeline:
     ) -> dict[str, Any]:
         """Tau's reference (the Student's uncertainty on the calibration missions) and
         every method's alarm threshold, from the calibration missions only."""
-        from faultbed.detector.baselines import naive_from_arrays
-        from faultbed.detector.protocol import ALARM_QUANTILE, static_scores, training_uncertainty
+        from faultbed.detector.evaluation.baselines import naive_from_arrays
+        from faultbed.detector.evaluation.protocol import ALARM_QUANTILE, static_scores, training_uncertainty
         from faultbed.models.student import Student
 
         inputs = {
@@ -492,8 +492,8 @@ class Pipeline:
         other kinds than the test's) and ``both``. With ``kind = "select"`` the one
         whose static Student has the best mean VUS-PR on the validation seeds is kept.
         """
-        from faultbed.detector.protocol import spearman, static_scores, student_features
-        from faultbed.detector.vus import vus_pr
+        from faultbed.detector.evaluation.protocol import spearman, static_scores, student_features
+        from faultbed.detector.evaluation.vus import vus_pr
         from faultbed.models.student import Student
 
         c = self.cfg
@@ -581,7 +581,7 @@ class Pipeline:
         the sweep point with the best mean VUS-PR among those whose mean answers stay
         within ``B`` (the fewest answers when none does).
         """
-        from faultbed.detector.protocol import best_within, validate_seed
+        from faultbed.detector.evaluation.protocol import best_within, validate_seed
         from faultbed.models.rls import VARIANTS
         from faultbed.models.student import Student
 
@@ -735,7 +735,7 @@ class Pipeline:
     ) -> list[dict[str, Any]]:
         """Static Student of each n_aug on every test seed, and its rank correlation
         with the Teacher on the validation seeds' (unaugmented, held-out) windows."""
-        from faultbed.detector.protocol import spearman, static_scores, student_features
+        from faultbed.detector.evaluation.protocol import spearman, static_scores, student_features
         from faultbed.models.student import Student
 
         rows = []
@@ -751,7 +751,7 @@ class Pipeline:
             }
 
             def build(tmp: Path, path: Path = path) -> None:
-                from faultbed.detector.vus import vus_pr
+                from faultbed.detector.evaluation.vus import vus_pr
 
                 s = Student.load(path / "student.npz")
                 vus, vus_m, rho = [], [], []
@@ -789,8 +789,8 @@ class Pipeline:
     # -- the whole chain ------------------------------------------------------------------
     def run(self) -> tuple[Path, dict[str, Any]]:
         """Run every stage and write the report; returns (report.md path, results)."""
-        from faultbed.detector.report import write_report
-        from faultbed.detector.summary import summarise
+        from faultbed.detector.evaluation.report import write_report
+        from faultbed.detector.evaluation.summary import summarise
 
         t_start = time.perf_counter()
         c = self.cfg
@@ -886,8 +886,8 @@ class Pipeline:
 def _seed_job(arg: tuple[str, dict[str, Any]]) -> tuple[int, dict[str, Any]]:
     """One test seed's replays, with its seed (runs in a worker process; BLAS on one
     thread)."""
-    from faultbed.detector.baselines import naive_from_arrays
-    from faultbed.detector.protocol import SeedStream, run_seed
+    from faultbed.detector.evaluation.baselines import naive_from_arrays
+    from faultbed.detector.evaluation.protocol import SeedStream, run_seed
     from faultbed.models.student import Student
     from faultbed.scenarios.recording import Recording
     from threadpoolctl import threadpool_limits

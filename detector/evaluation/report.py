@@ -1,8 +1,8 @@
 """Write a run's ``results.json``, ``report.md`` and PNG figures.
 
-The input is the results dictionary built by :mod:`faultbed.detector.pipeline` (plain JSON
-types; per Teacher, the per-seed results of :mod:`faultbed.detector.protocol` and their
-summary from :mod:`faultbed.detector.summary`) and, for the stream plot, the first test
+The input is the results dictionary built by :mod:`faultbed.detector.pipeline.run` (plain JSON
+types; per Teacher, the per-seed results of :mod:`faultbed.detector.evaluation.protocol` and their
+summary from :mod:`faultbed.detector.evaluation.summary`) and, for the stream plot, the first test
 seed's arrays. Figures follow the
 paper: cumulative VUS-PR over the replayed stream with a vertical line at each
 mission change (its Figure 4), the Pareto front of final VUS-PR against operator
@@ -22,8 +22,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from faultbed.detector.cache import atomic_write_bytes, atomic_write_text
-from faultbed.detector.summary import METHODS
+from faultbed.detector.pipeline.cache import atomic_write_bytes, atomic_write_text
+from faultbed.detector.evaluation.summary import METHODS
 from faultbed.models.rls import VARIANTS
 
 #: results.json layout version (bump on any change of its keys)
@@ -356,14 +356,14 @@ def claims_table(S: Mapping[str, Any]) -> str:
 
 
 def _mc(values):
-    from faultbed.detector.stats import mean_ci
+    from faultbed.detector.evaluation.stats import mean_ci
 
     return mean_ci([v if v is not None else float("nan") for v in values])
 
 
 def _ablation_reading(rows: list[Mapping[str, Any]]) -> str:
     """One paragraph reading the ablation from its own numbers, across seeds."""
-    from faultbed.detector.stats import claim
+    from faultbed.detector.evaluation.stats import claim
 
     if len(rows) < 2:
         return ""

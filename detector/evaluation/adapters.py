@@ -1,6 +1,6 @@
 """Detectors for ``faultbed eval --detector module:Class``: library adapters and ours.
 
-Every class here follows the protocol of :mod:`faultbed.detector.evaluate`: ``causal`` (does a
+Every class here follows the protocol of :mod:`faultbed.detector.evaluation.evaluate`: ``causal`` (does a
 step's score use only that step and earlier ones), ``fit(recordings)`` on nominal
 training recordings and ``score(recording) -> (T,)``, higher meaning more anomalous.
 
@@ -212,7 +212,7 @@ class Student:
 
     def score(self, recording: Any) -> np.ndarray:
         """``x' w`` of the offline head on the streaming features (NaN in the warm-up)."""
-        from faultbed.detector.protocol import static_scores
+        from faultbed.detector.evaluation.protocol import static_scores
 
         f = self.student.stream_features(np.asarray(recording.data, dtype=np.float64))
         return static_scores(self.student, f)

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from faultbed.detector.benchtools import run_child, time_calls, timing_stats
+from faultbed.detector.bench.tools import run_child, time_calls, timing_stats
 
 # The paper's Table 1 (Jetson Orin Nano): mean ms, p99 ms, peak MB.
 PAPER_TABLE1 = {
@@ -142,7 +142,7 @@ def bench_rls(p: BenchPlan, seed: int = 0) -> list[dict[str, Any]]:
 
 def bench_vus(p: BenchPlan, seed: int = 0) -> dict[str, Any]:
     """VUS-PR on ``vus_points`` points: ours against TSB-AD 1.5's generate_curve."""
-    from faultbed.detector.vus import vus_pr, vus_pr_reference
+    from faultbed.detector.evaluation.vus import vus_pr, vus_pr_reference
 
     rng = np.random.default_rng(seed)
     n = p.vus_points
@@ -351,9 +351,9 @@ def bench_replay(p: BenchPlan, seed: int = 0) -> dict[str, Any]:
     """One uncertainty-feedback replay of a stream at k = 2,000 given the stream's
     start quadratic forms (what every replay after the first of a tau sweep costs),
     against the dense per-replay pass ``x^T P x`` of every row that it replaces."""
-    from faultbed.detector.feedback import UncertaintyFeedback
-    from faultbed.detector.online import OnlineDetector, quadratic_forms
-    from faultbed.detector.operators import make_operator
+    from faultbed.detector.online.strategies import UncertaintyFeedback
+    from faultbed.detector.online.detector import OnlineDetector, quadratic_forms
+    from faultbed.detector.online.operators import make_operator
 
     L, k = 100, p.student_kernels
     c = _n_channels(p)
@@ -425,7 +425,7 @@ def bench_student(p: BenchPlan, L: int, tmp: Path, seed: int = 0) -> dict[str, A
     steady state after it. The factorisation itself is timed and reported beside.
     """
     from aeon.transformations.collection.convolution_based import MiniRocket
-    from faultbed.detector.online import OnlineDetector
+    from faultbed.detector.online.detector import OnlineDetector
     from faultbed.models.uncertainty import StreamingUncertainty
 
     c = _n_channels(p)
@@ -496,8 +496,8 @@ def _memory_child_code(
     return f"""
 import numpy as np
 from faultbed.models.student import Student
-from faultbed.detector.online import OnlineDetector
-from faultbed.detector.bench_rows import _synthetic_series
+from faultbed.detector.online.detector import OnlineDetector
+from faultbed.detector.bench.rows import _synthetic_series
 student = Student.load({path!r})
 x = _synthetic_series({steps} + {L}, {c}, {seed})
 det = OnlineDetector(student, strategy={"'uncertainty', tau=0.0" if feedback else "'none'"})

@@ -10,7 +10,7 @@ removed). The rules (docs/evaluation.md has the full protocol):
   of each mission have no full Student window; they are *not scored*: every method
   is evaluated, asks and is counted on the scored steps only (the same steps for
   every method). The head's learning carries across missions (the lifelong case).
-- **VUS-PR** (TSB-AD 1.5's, :mod:`faultbed.detector.vus`) with one window per seed, chosen by
+- **VUS-PR** (TSB-AD 1.5's, :mod:`faultbed.detector.evaluation.vus`) with one window per seed, chosen by
   TSB-AD's rule on the faulty stream's first channel: pooled over the seed's scored
   steps, and per mission (reported as the mean over missions).
 - **Interventions** are answered questions. Uncertainty feedback asks when its
@@ -37,7 +37,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from faultbed.detector.vus import cumulative_vus_pr, find_window, vus_pr
+from faultbed.detector.evaluation.vus import cumulative_vus_pr, find_window, vus_pr
 
 __all__ = [
     "ALARM_QUANTILE",
@@ -391,7 +391,7 @@ def with_variant(student: Any, variant: str) -> Any:
 
 
 def _operator(spec: Mapping[str, Any], seed: int, max_pending: int):
-    from faultbed.detector.operators import make_operator
+    from faultbed.detector.online.operators import make_operator
 
     spec = dict(spec)
     name = spec.pop("name")
@@ -412,10 +412,10 @@ def replay_strategy(
     """One replay from the Student's offline state (its head is copied first).
 
     ``prior_q`` is ``x^T P x`` of every row with the offline P
-    (:func:`faultbed.detector.online.quadratic_forms`), shared by the replays of a stream.
-    Returns :class:`faultbed.detector.online.ReplayResult`.
+    (:func:`faultbed.detector.online.detector.quadratic_forms`), shared by the replays of a stream.
+    Returns :class:`faultbed.detector.online.detector.ReplayResult`.
     """
-    from faultbed.detector.online import OnlineDetector
+    from faultbed.detector.online.detector import OnlineDetector
 
     s = with_variant(student, student.head.variant)  # a fresh head of the same kind
     op = _operator(operator, seed, max_pending)
@@ -488,7 +488,7 @@ def run_seed(
         Alarm thresholds: ``teacher``, ``student`` (static and adaptive Student
         rows) and ``naive``.
     """
-    from faultbed.detector.feedback import ScheduledFeedback, UncertaintyFeedback, random_schedule
+    from faultbed.detector.online.strategies import ScheduledFeedback, UncertaintyFeedback, random_schedule
 
     L = int(student.config.window)
     scored = stream.scored(L)
@@ -502,7 +502,7 @@ def run_seed(
     ok = np.isfinite(feats).all(axis=1)
     if not np.array_equal(ok, scored):
         raise ValueError("the Student's features are not finite exactly on the scored steps")
-    from faultbed.detector.online import quadratic_forms
+    from faultbed.detector.online.detector import quadratic_forms
 
     P0 = student.head.P  # every variant starts from the offline P
     q_f, q_t = quadratic_forms(P0, feats, scored), quadratic_forms(P0, twin_feats, scored)
@@ -628,13 +628,13 @@ def validate_seed(
 
     Returns ``{"n_scored", "static", "fronts": {variant: [(scale, answered, vus)]}}``.
     """
-    from faultbed.detector.feedback import UncertaintyFeedback
+    from faultbed.detector.online.strategies import UncertaintyFeedback
 
     L = int(student.config.window)
     scored = stream.scored(L)
     lab = stream.label.astype(np.float64)
     feats = student_features(student, stream, "faulty")
-    from faultbed.detector.online import quadratic_forms
+    from faultbed.detector.online.detector import quadratic_forms
 
     q0 = quadratic_forms(student.head.P, feats, scored)
     w = stream.window

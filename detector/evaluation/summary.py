@@ -1,7 +1,7 @@
 """Per-seed results of ``faultbed run`` turned into means, intervals and verdicts.
 
-Input: the per-seed dictionaries of :func:`faultbed.detector.protocol.run_seed`. Output: every
-method's figures as mean and 95 % interval over test seeds (:mod:`faultbed.detector.stats`),
+Input: the per-seed dictionaries of :func:`faultbed.detector.evaluation.protocol.run_seed`. Output: every
+method's figures as mean and 95 % interval over test seeds (:mod:`faultbed.detector.evaluation.stats`),
 per fault kind, the targeting figures, the equal-budget comparison of uncertainty and
 random feedback along their fronts, and the paper's claims as paired differences,
 each with its verdict (``holds`` / ``fails`` / ``not resolved``).
@@ -14,8 +14,8 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from faultbed.detector.protocol import answers_to_reach, front_at
-from faultbed.detector.stats import claim, mean_ci
+from faultbed.detector.evaluation.protocol import answers_to_reach, front_at
+from faultbed.detector.evaluation.stats import claim, mean_ci
 
 __all__ = ["METHODS", "summarise"]
 

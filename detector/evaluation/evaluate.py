@@ -12,21 +12,21 @@ start of a recording without a score, NaN allowed there; default 1). Recordings 
 :class:`faultbed.scenarios.recording.Recording` objects with the ground truth removed (label
 zero, no fault names, no scenario in the metadata), so a detector cannot peek.
 
-The evaluation is ``faultbed run``'s (:mod:`faultbed.detector.protocol`,
-:mod:`faultbed.detector.stats`):
+The evaluation is ``faultbed run``'s (:mod:`faultbed.detector.evaluation.protocol`,
+:mod:`faultbed.detector.evaluation.stats`):
 
 - the test split's missions of one scenario seed are one stream (missions in
   manifest order, each starting afresh), their fault-free twins the twin stream;
 - scored steps: every mission's steps past the largest ``warmup`` of the detectors
   evaluated together (the same steps for every row, the constant score's included);
 - VUS-PR pooled and per mission, against the twins, per fault kind;
-- alarm threshold: the 99.9 % quantile (:data:`faultbed.detector.protocol.ALARM_QUANTILE`) of
+- alarm threshold: the 99.9 % quantile (:data:`faultbed.detector.evaluation.protocol.ALARM_QUANTILE`) of
   the detector's scores on the validation split's fault-free recordings (nominal
   missions and twins), fixed before any test recording is scored; detection delay
-  and false alarms per hour on the twins follow (:func:`faultbed.detector.protocol.alarm_metrics`);
+  and false alarms per hour on the twins follow (:func:`faultbed.detector.evaluation.protocol.alarm_metrics`);
 - every figure is a mean over test seeds with a 95 % t interval
-  (:func:`faultbed.detector.stats.mean_ci`); "above twin" is the paired difference
-  (:func:`faultbed.detector.stats.claim`).
+  (:func:`faultbed.detector.evaluation.stats.mean_ci`); "above twin" is the paired difference
+  (:func:`faultbed.detector.evaluation.stats.claim`).
 
 Scores from elsewhere (``--scores DIR``): one file per recording, named by the
 recording's file stem: ``DIR/<stem>.npy`` (a 1-D float array) or ``DIR/<stem>.csv``
@@ -46,9 +46,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from faultbed.detector.dataset import Dataset, load_dataset
-from faultbed.detector.protocol import ALARM_QUANTILE, SeedStream, group_by_kind, method_metrics
-from faultbed.detector.stats import claim, mean_ci
+from faultbed.detector.pipeline.dataset import Dataset, load_dataset
+from faultbed.detector.evaluation.protocol import ALARM_QUANTILE, SeedStream, group_by_kind, method_metrics
+from faultbed.detector.evaluation.stats import claim, mean_ci
 
 __all__ = ["Leaderboard", "ScoreFiles", "evaluate", "load_detector"]
 
@@ -210,7 +210,7 @@ class Leaderboard:
 
     def write(self, out: str | Path) -> dict[str, Path]:
         """Write ``leaderboard.md``, ``leaderboard.json`` and ``leaderboard.png``."""
-        from faultbed.detector.cache import atomic_write_bytes
+        from faultbed.detector.pipeline.cache import atomic_write_bytes
 
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
@@ -254,7 +254,7 @@ def _figure(board: Leaderboard, path: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from faultbed.detector.cache import atomic_write_bytes
+    from faultbed.detector.pipeline.cache import atomic_write_bytes
 
     rows = board.rows
     kinds = sorted({k for r in rows for k in r["per_kind"]})

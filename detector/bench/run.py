@@ -31,7 +31,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from faultbed.detector.bench_rows import (
+from faultbed.detector.bench.rows import (
     TARGETS,
     BenchPlan,
     bench_memory,
@@ -46,8 +46,8 @@ from faultbed.detector.bench_rows import (
     bench_vus,
     plan,
 )
-from faultbed.detector.benchtools import machine_info
-from faultbed.detector.cache import atomic_write_text
+from faultbed.detector.bench.tools import machine_info
+from faultbed.detector.pipeline.cache import atomic_write_text
 from threadpoolctl import threadpool_limits
 
 

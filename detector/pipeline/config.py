@@ -72,7 +72,7 @@ from pathlib import Path
 from typing import Any
 
 # One definition each: Teacher kinds, operators and RLS variants are their modules' own.
-from faultbed.detector.operators import OPERATORS
+from faultbed.detector.online.operators import OPERATORS
 from faultbed.models.rls import VARIANTS as RLS_VARIANTS
 from faultbed.models.teacher import TEACHERS as TEACHER_KINDS
 
@@ -470,7 +470,7 @@ def load_config(preset_or_path: str | Path) -> RunConfig:
     """
     s = str(preset_or_path)
     if s in PRESETS:
-        text = resources.files("detector").joinpath(f"presets/{s}.toml").read_text("utf-8")
+        text = resources.files(__package__).joinpath(f"presets/{s}.toml").read_text("utf-8")
         src, name = f"{s}.toml", s
     else:
         path = Path(s)
@@ -486,7 +486,7 @@ def load_config(preset_or_path: str | Path) -> RunConfig:
     if s not in PRESETS:
         # A user file states what it changes; the rest is the default preset's.
         base = tomllib.loads(
-            resources.files("detector").joinpath("presets/default.toml").read_text("utf-8")
+            resources.files(__package__).joinpath("presets/default.toml").read_text("utf-8")
         )
         base.get("run", {}).pop("out", None)  # the output folder follows the file's name
         # which Teachers the ablation covers follows the file's own [teacher] kinds

@@ -108,7 +108,7 @@ class Suite:
     def simulator_seeds(self) -> dict[str, list[int]]:
         """Every split's simulator seeds (scenario seed + mission offset), checked
         disjoint across splits (the rule of
-        :meth:`faultbed.detector.pipeline.Pipeline.simulator_seeds`)."""
+        :meth:`faultbed.detector.pipeline.run.Pipeline.simulator_seeds`)."""
         out = {
             split: sorted(
                 {

@@ -14,7 +14,7 @@ Three strategies, the paper's comparison (DESIGN.md section 3, steps 6-7):
 
 A strategy is consulted once per *scored* step (a step with features, that is after
 the L-sample warm-up), and only says whether it *wants* to ask; the detector asks
-only if the operator also accepts (see :mod:`faultbed.detector.operators`). The random
+only if the operator also accepts (see :mod:`faultbed.detector.online.operators`). The random
 strategy draws exactly one uniform number per scored step, whether or not the
 operator accepts, so its draws do not depend on the operator or on the head.
 

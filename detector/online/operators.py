@@ -12,7 +12,7 @@ An answer is 0 (nominal) or 1 (fault): the recording's label at the queried step
   n questions at once, each answered ``delay_s`` after it was asked;
 - every operator may have a ``budget``: the most answers it will ever give.
 
-How this meets the detector's ``ask`` flag (see :mod:`faultbed.detector.online`):
+How this meets the detector's ``ask`` flag (see :mod:`faultbed.detector.online.detector`):
 
 - the detector asks at a step only if its strategy wants to **and**
   :meth:`SimulatedOperator.accepts` is true: the budget is not spent and fewer than

@@ -42,7 +42,7 @@ Rules and values, documented:
 Without an operator (a person in the loop) ``step`` only reports ``ask``, and
 :meth:`OnlineDetector.feedback` applies an answer whenever it comes, to the latest
 question (or a given step's); up to ``max_pending`` questions wait, the oldest is
-dropped beyond. With a simulated operator (``faultbed.detector.operators``) ``step`` needs the
+dropped beyond. With a simulated operator (``faultbed.detector.online.operators``) ``step`` needs the
 step's ground-truth ``label`` and runs the whole exchange itself.
 
 :meth:`OnlineDetector.replay` is the fast path for long streams: it takes the
@@ -67,8 +67,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from faultbed.detector.feedback import Strategy, make_strategy
-from faultbed.detector.operators import Answer, SimulatedOperator
+from faultbed.detector.online.strategies import Strategy, make_strategy
+from faultbed.detector.online.operators import Answer, SimulatedOperator
 from faultbed.models.preprocess import forward_fill
 from faultbed.models.uncertainty import StreamingUncertainty
 from numba import njit
@@ -130,7 +130,7 @@ class OnlineDetector:
     student : models.student.Student
         The distilled Student; its head is updated in place by answers.
     strategy : Strategy or str
-        ``"none"``, ``"uncertainty"``, ``"random"`` or a :class:`~detector.feedback.Strategy`.
+        ``"none"``, ``"uncertainty"``, ``"random"`` or a :class:`~detector.online.strategies.Strategy`.
     operator : SimulatedOperator, optional
         A simulated operator answering from ground truth; without one, answers come
         through :meth:`feedback`.

@@ -1,0 +1,1 @@
+"""Benchmarks of ``faultbed bench``: the runner, its rows and timing tools."""
