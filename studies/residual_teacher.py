@@ -8,7 +8,8 @@ deviation over the seeds:
 
 - AUROC: the faulty mission's scores at its faulty steps against every step of the
   twin (1 = every faulty step scores above all of the fault-free run);
-- VUS-PR (``faultbed.detector.evaluation.vus.vus_pr``, window 100) of the faulty mission's scores against
+- VUS-PR (``faultbed.detector.evaluation.vus.vus_pr``, window 100) of the faulty mission's scores
+against
   its labels, and of the twin's scores against the *same* labels (what a Teacher gets
   without seeing the fault: about the labelled fraction for an uninformed score).
 

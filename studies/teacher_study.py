@@ -2,7 +2,8 @@
 
 Fits each Teacher on nominal training recordings, then scores (a) held-out nominal
 recordings with the augmentation's injected anomalies and (b) faulty recordings and
-their fault-free twins, and prints VUS-PR (TSB-AD 1.5 definition, ``faultbed.detector.evaluation.vus``)
+their fault-free twins, and prints VUS-PR (TSB-AD 1.5 definition,
+``faultbed.detector.evaluation.vus``)
 beside the twin's and a constant score's, plus fit time and scoring throughput.
 
 Data: recordings simulated by ``scenarios`` when ``--sim`` is given and the simulator

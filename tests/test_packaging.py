@@ -57,7 +57,7 @@ def test_the_wheel_holds_only_faultbed(tmp_path: Path) -> None:
     for data in (
         "faultbed/sim/robot.xml",
         "faultbed/detector/pipeline/presets/default.toml",
-            "faultbed/detector/pipeline/suites/scenarios/benchmark.toml",
+        "faultbed/detector/pipeline/suites/scenarios/benchmark.toml",
         "faultbed/scenarios/library/power_drain.toml",
         "faultbed/models/teacher/pretrained/tspulse-faultbed/model.safetensors",
     ):

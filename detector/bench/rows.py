@@ -351,9 +351,9 @@ def bench_replay(p: BenchPlan, seed: int = 0) -> dict[str, Any]:
     """One uncertainty-feedback replay of a stream at k = 2,000 given the stream's
     start quadratic forms (what every replay after the first of a tau sweep costs),
     against the dense per-replay pass ``x^T P x`` of every row that it replaces."""
-    from faultbed.detector.online.strategies import UncertaintyFeedback
     from faultbed.detector.online.detector import OnlineDetector, quadratic_forms
     from faultbed.detector.online.operators import make_operator
+    from faultbed.detector.online.strategies import UncertaintyFeedback
 
     L, k = 100, p.student_kernels
     c = _n_channels(p)

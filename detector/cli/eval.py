@@ -1,6 +1,7 @@
 """``faultbed eval``: benchmark detectors (or stored scores) on a built dataset.
 
-The library is :mod:`faultbed.detector.evaluation.evaluate`; this module only parses, calls and prints.
+The library is :mod:`faultbed.detector.evaluation.evaluate`; this module only parses, calls and
+prints.
 """
 
 from __future__ import annotations
@@ -20,7 +21,8 @@ from faultbed.detector.cli.common import echo, quiet_option
     multiple=True,
     metavar="MODULE:CLASS",
     help=(
-        "A detector class (fit/score/causal; repeatable), e.g. faultbed.detector.evaluation.adapters:IForest."
+        "A detector class (fit/score/causal; repeatable), e.g. "
+        "faultbed.detector.evaluation.adapters:IForest."
     ),
 )
 @click.option(

@@ -57,8 +57,8 @@ from typing import Any
 import click
 import numpy as np
 from faultbed.detector.cli.common import echo, ensure_writable_dir, output_folder, quiet_option
-from faultbed.detector.online.operators import OPERATORS
 from faultbed.detector.evaluation.streams import BATCH_ROWS, RecordingStream, StepLog
+from faultbed.detector.online.operators import OPERATORS
 
 CHECKPOINT = "checkpoint.npz"
 JOURNAL = "answers.sqlite"
@@ -357,6 +357,8 @@ def _run_online(
     quiet: bool,
     calibration: list[Path],
 ) -> dict[str, Any]:
+    from faultbed.detector.evaluation.vus import find_window, vus_pr
+    from faultbed.detector.online.detector import OnlineDetector
     from faultbed.detector.online.journal import (
         AnswerJournal,
         FolderLock,
@@ -364,9 +366,7 @@ def _run_online(
         load_checkpoint,
         save_checkpoint,
     )
-    from faultbed.detector.online.detector import OnlineDetector
     from faultbed.detector.online.operators import make_operator
-    from faultbed.detector.evaluation.vus import find_window, vus_pr
     from faultbed.models.student import Student
 
     if not Path(student_file).is_file():

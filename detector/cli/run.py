@@ -45,8 +45,8 @@ def command(preset, config_file, out, cache, seed, quiet) -> None:
     Each stage's outputs are cached by the content of their inputs, so a rerun skips
     what is done. Ends by printing the results table and the report's path.
     """
-    from faultbed.detector.pipeline.run import Pipeline
     from faultbed.detector.pipeline.config import load_config
+    from faultbed.detector.pipeline.run import Pipeline
 
     if preset and config_file:
         raise click.UsageError("give --preset or --config, not both")

@@ -1,6 +1,7 @@
 """Detectors for ``faultbed eval --detector module:Class``: library adapters and ours.
 
-Every class here follows the protocol of :mod:`faultbed.detector.evaluation.evaluate`: ``causal`` (does a
+Every class here follows the protocol of :mod:`faultbed.detector.evaluation.evaluate`: ``causal``
+(does a
 step's score use only that step and earlier ones), ``fit(recordings)`` on nominal
 training recordings and ``score(recording) -> (T,)``, higher meaning more anomalous.
 

@@ -12,7 +12,8 @@ pseudo-labels (weights gamma), whose solution initialises w and P
 Online it learns from the same operator, and the answers map onto the score scale
 with the Student's own :meth:`answer_to_target`, so both speak the same units.
 
-:class:`NaiveRLSStudent` has what :class:`faultbed.detector.online.detector.OnlineDetector` needs of a
+:class:`NaiveRLSStudent` has what :class:`faultbed.detector.online.detector.OnlineDetector` needs
+of a
 Student (``channels``, ``config.window``, ``stream()``, ``head``,
 ``answer_to_target``), so the baseline runs through the very same online loop and
 replay as the Student.
@@ -161,7 +162,8 @@ class NaiveRLSStudent:
         return cls(channels, scaler, head, answer_to_target)
 
     def stream(self) -> _RawStream:
-        """A per-sample feature stream (for :class:`faultbed.detector.online.detector.OnlineDetector`)."""
+        """A per-sample feature stream (for
+        :class:`faultbed.detector.online.detector.OnlineDetector`)."""
         return _RawStream(self.scaler)
 
     def features(self, x: np.ndarray) -> np.ndarray:

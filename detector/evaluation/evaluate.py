@@ -20,10 +20,12 @@ The evaluation is ``faultbed run``'s (:mod:`faultbed.detector.evaluation.protoco
 - scored steps: every mission's steps past the largest ``warmup`` of the detectors
   evaluated together (the same steps for every row, the constant score's included);
 - VUS-PR pooled and per mission, against the twins, per fault kind;
-- alarm threshold: the 99.9 % quantile (:data:`faultbed.detector.evaluation.protocol.ALARM_QUANTILE`) of
+- alarm threshold: the 99.9 % quantile
+(:data:`faultbed.detector.evaluation.protocol.ALARM_QUANTILE`) of
   the detector's scores on the validation split's fault-free recordings (nominal
   missions and twins), fixed before any test recording is scored; detection delay
-  and false alarms per hour on the twins follow (:func:`faultbed.detector.evaluation.protocol.alarm_metrics`);
+  and false alarms per hour on the twins follow
+  (:func:`faultbed.detector.evaluation.protocol.alarm_metrics`);
 - every figure is a mean over test seeds with a 95 % t interval
   (:func:`faultbed.detector.evaluation.stats.mean_ci`); "above twin" is the paired difference
   (:func:`faultbed.detector.evaluation.stats.claim`).
@@ -46,9 +48,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from faultbed.detector.pipeline.dataset import Dataset, load_dataset
-from faultbed.detector.evaluation.protocol import ALARM_QUANTILE, SeedStream, group_by_kind, method_metrics
+from faultbed.detector.evaluation.protocol import (
+    ALARM_QUANTILE,
+    SeedStream,
+    group_by_kind,
+    method_metrics,
+)
 from faultbed.detector.evaluation.stats import claim, mean_ci
+from faultbed.detector.pipeline.dataset import Dataset, load_dataset
 
 __all__ = ["Leaderboard", "ScoreFiles", "evaluate", "load_detector"]
 

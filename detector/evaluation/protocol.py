@@ -10,7 +10,8 @@ removed). The rules (docs/evaluation.md has the full protocol):
   of each mission have no full Student window; they are *not scored*: every method
   is evaluated, asks and is counted on the scored steps only (the same steps for
   every method). The head's learning carries across missions (the lifelong case).
-- **VUS-PR** (TSB-AD 1.5's, :mod:`faultbed.detector.evaluation.vus`) with one window per seed, chosen by
+- **VUS-PR** (TSB-AD 1.5's, :mod:`faultbed.detector.evaluation.vus`) with one window per seed,
+chosen by
   TSB-AD's rule on the faulty stream's first channel: pooled over the seed's scored
   steps, and per mission (reported as the mean over missions).
 - **Interventions** are answered questions. Uncertainty feedback asks when its
@@ -488,7 +489,11 @@ def run_seed(
         Alarm thresholds: ``teacher``, ``student`` (static and adaptive Student
         rows) and ``naive``.
     """
-    from faultbed.detector.online.strategies import ScheduledFeedback, UncertaintyFeedback, random_schedule
+    from faultbed.detector.online.strategies import (
+        ScheduledFeedback,
+        UncertaintyFeedback,
+        random_schedule,
+    )
 
     L = int(student.config.window)
     scored = stream.scored(L)

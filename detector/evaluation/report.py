@@ -22,8 +22,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from faultbed.detector.pipeline.cache import atomic_write_bytes, atomic_write_text
 from faultbed.detector.evaluation.summary import METHODS
+from faultbed.detector.pipeline.cache import atomic_write_bytes, atomic_write_text
 from faultbed.models.rls import VARIANTS
 
 #: results.json layout version (bump on any change of its keys)

@@ -1,7 +1,9 @@
 """Per-seed results of ``faultbed run`` turned into means, intervals and verdicts.
 
-Input: the per-seed dictionaries of :func:`faultbed.detector.evaluation.protocol.run_seed`. Output: every
-method's figures as mean and 95 % interval over test seeds (:mod:`faultbed.detector.evaluation.stats`),
+Input: the per-seed dictionaries of :func:`faultbed.detector.evaluation.protocol.run_seed`. Output:
+every
+method's figures as mean and 95 % interval over test seeds
+(:mod:`faultbed.detector.evaluation.stats`),
 per fault kind, the targeting figures, the equal-budget comparison of uncertainty and
 random feedback along their fronts, and the paper's claims as paired differences,
 each with its verdict (``holds`` / ``fails`` / ``not resolved``).

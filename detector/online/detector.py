@@ -67,8 +67,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from faultbed.detector.online.strategies import Strategy, make_strategy
 from faultbed.detector.online.operators import Answer, SimulatedOperator
+from faultbed.detector.online.strategies import Strategy, make_strategy
 from faultbed.models.preprocess import forward_fill
 from faultbed.models.uncertainty import StreamingUncertainty
 from numba import njit

@@ -25,7 +25,8 @@ change anywhere upstream rebuilds exactly what depends on it. Stages:
 ``ablation``        the static Student of each n_aug on every test seed
 
 The protocol (splits, seams, seeds and intervals, equal budgets) is described in
-:mod:`faultbed.detector.evaluation.protocol` and docs/evaluation.md. Only the training missions reach a
+:mod:`faultbed.detector.evaluation.protocol` and docs/evaluation.md. Only the training missions
+reach a
 fit, only the calibration missions reach tau and the alarm thresholds, only the
 validation seeds reach a selection; each is recorded in ``results.json``.
 
@@ -433,7 +434,11 @@ class Pipeline:
         """Tau's reference (the Student's uncertainty on the calibration missions) and
         every method's alarm threshold, from the calibration missions only."""
         from faultbed.detector.evaluation.baselines import naive_from_arrays
-        from faultbed.detector.evaluation.protocol import ALARM_QUANTILE, static_scores, training_uncertainty
+        from faultbed.detector.evaluation.protocol import (
+            ALARM_QUANTILE,
+            static_scores,
+            training_uncertainty,
+        )
         from faultbed.models.student import Student
 
         inputs = {

@@ -55,8 +55,8 @@ def test_it_runs_in_the_online_detector_and_replay_equals_the_step_loop():
     test[100:200, 0] += 4.0  # a fault: a level shift on channel a
     label = np.zeros(300)
     label[100:200] = 1
-    from faultbed.detector.online.operators import make_operator
     from faultbed.detector.evaluation.protocol import with_variant
+    from faultbed.detector.online.operators import make_operator
 
     def _fresh(student):
         return with_variant(student, student.head.variant)

@@ -10,8 +10,8 @@ import json
 
 import numpy as np
 import pytest
-from faultbed.detector.bench.run import MEASUREMENTS, render_markdown, run_bench
 from faultbed.detector.bench.rows import BenchPlan
+from faultbed.detector.bench.run import MEASUREMENTS, render_markdown, run_bench
 from faultbed.detector.bench.tools import machine_info, run_child, time_calls, timing_stats
 
 TINY = BenchPlan(

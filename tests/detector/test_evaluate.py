@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from faultbed.detector.cli import main
-from faultbed.detector.pipeline.dataset import build_dataset, load_dataset
 from faultbed.detector.evaluation.evaluate import ScoreFiles, evaluate, load_detector
+from faultbed.detector.pipeline.dataset import build_dataset, load_dataset
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -135,8 +135,8 @@ def test_bad_detectors(ds: Path, capsys) -> None:
         main(["eval", str(ds), "--detector", "no_such_mod:X", "--out", str(ds / "x")])
     assert ex.value.code == 2 and capsys.readouterr().err.count("\n") == 1
     with pytest.raises(SystemExit) as ex:
-        main(["eval", str(ds.parent), "--detector", "faultbed.detector.evaluation.adapters:PCATeacher",
-              "--out", str(ds / "x")])  # fmt: skip
+        main(["eval", str(ds.parent), "--detector",
+              "faultbed.detector.evaluation.adapters:PCATeacher", "--out", str(ds / "x")])  # fmt: skip
     assert ex.value.code == 2 and "not a faultbed dataset" in capsys.readouterr().err
 
 

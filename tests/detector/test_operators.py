@@ -6,13 +6,13 @@ import json
 
 import numpy as np
 import pytest
+from faultbed.detector.online.operators import Answer, SimulatedOperator, make_operator
 from faultbed.detector.online.strategies import (
     NoFeedback,
     RandomFeedback,
     UncertaintyFeedback,
     make_strategy,
 )
-from faultbed.detector.online.operators import Answer, SimulatedOperator, make_operator
 
 # ------------------------------------------------------------------- operators
 

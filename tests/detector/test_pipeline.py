@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from faultbed.detector.pipeline.cache import StageCache, atomic_write_text, hash_array, source_hash
-from faultbed.detector.pipeline.run import Pipeline, ScoreMemo
 from faultbed.detector.pipeline.config import PRESETS, load_config, parse_config
+from faultbed.detector.pipeline.run import Pipeline, ScoreMemo
 
 
 @pytest.mark.parametrize("name", PRESETS)

@@ -10,7 +10,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from faultbed.detector.online.strategies import ScheduledFeedback, random_schedule
 from faultbed.detector.evaluation.protocol import (
     MissionSpan,
     SeedStream,
@@ -22,6 +21,7 @@ from faultbed.detector.evaluation.protocol import (
     student_features,
 )
 from faultbed.detector.evaluation.stats import claim, mean_ci
+from faultbed.detector.online.strategies import ScheduledFeedback, random_schedule
 from faultbed.models.student import Student
 from scipy import stats as st
 
@@ -189,8 +189,8 @@ def test_intervals_are_students_t_and_verdicts_follow_them() -> None:
 
 def test_no_test_recording_reaches_a_fit_a_calibration_or_a_selection(tmp_path, monkeypatch):
     """A small pipeline, in process; every recording read is traced with its callers."""
-    from faultbed.detector.pipeline.run import Pipeline
     from faultbed.detector.pipeline.config import load_config
+    from faultbed.detector.pipeline.run import Pipeline
     from faultbed.scenarios.recording import Recording
 
     cfg = tmp_path / "tiny.toml"

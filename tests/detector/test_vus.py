@@ -1,4 +1,5 @@
-"""faultbed.detector.evaluation.vus against TSB-AD 1.5 itself (installed with --no-deps, test-only)."""
+"""faultbed.detector.evaluation.vus against TSB-AD 1.5 itself (installed with --no-deps,
+test-only)."""
 
 from __future__ import annotations
 
