@@ -351,8 +351,9 @@ def bench_replay(p: BenchPlan, seed: int = 0) -> dict[str, Any]:
     """One uncertainty-feedback replay of a stream at k = 2,000 given the stream's
     start quadratic forms (what every replay after the first of a tau sweep costs),
     against the dense per-replay pass ``x^T P x`` of every row that it replaces."""
-    from faultbed.detector.online.detector import OnlineDetector, quadratic_forms
+    from faultbed.detector.online.detector import OnlineDetector
     from faultbed.detector.online.operators import make_operator
+    from faultbed.detector.online.replay import quadratic_forms, replay
     from faultbed.detector.online.strategies import UncertaintyFeedback
 
     L, k = 100, p.student_kernels
@@ -370,15 +371,20 @@ def bench_replay(p: BenchPlan, seed: int = 0) -> dict[str, Any]:
 
     import copy
 
-    def fresh() -> OnlineDetector:
+    def fresh() -> tuple[OnlineDetector, Any]:
         s = copy.copy(student)
         s.head = student.head.copy()
-        return OnlineDetector(s, UncertaintyFeedback(tau), make_operator("oracle"), seed=seed)
+        return OnlineDetector(s, UncertaintyFeedback(tau), seed=seed), make_operator("oracle")
 
     repeats = max(3, p.teacher_repeats)
     dets = [fresh() for _ in range(repeats + 1)]  # built before timing: the replay alone
-    answers = dets.pop().replay(X, labels, prior_q=q0).interventions
-    times = time_calls(lambda: dets.pop().replay(X, labels, prior_q=q0), repeats=repeats, warmup=0)
+
+    def one() -> Any:
+        det, op = dets.pop()
+        return replay(det, X, labels, op, prior_q=q0)
+
+    answers = one().interventions
+    times = time_calls(one, repeats=repeats, warmup=0)
     st = timing_stats(times)
     n = int(valid.sum())
     return {

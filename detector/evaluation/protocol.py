@@ -413,16 +413,19 @@ def replay_strategy(
     """One replay from the Student's offline state (its head is copied first).
 
     ``prior_q`` is ``x^T P x`` of every row with the offline P
-    (:func:`faultbed.detector.online.detector.quadratic_forms`), shared by the replays of a stream.
-    Returns :class:`faultbed.detector.online.detector.ReplayResult`.
+    (:func:`faultbed.detector.online.replay.quadratic_forms`), shared by the replays of
+    a stream. Returns :class:`faultbed.detector.online.replay.ReplayResult`.
     """
     from faultbed.detector.online.detector import OnlineDetector
+    from faultbed.detector.online.replay import replay
 
     s = with_variant(student, student.head.variant)  # a fresh head of the same kind
     op = _operator(operator, seed, max_pending)
-    det = OnlineDetector(s, strategy, op, seed=seed)
+    det = OnlineDetector(s, strategy, seed=seed, max_pending=op.max_pending)
     need = strategy.needs_uncertainty
-    return det.replay(features, labels, with_uncertainty=need, prior_q=prior_q if need else None)
+    return replay(
+        det, features, labels, op, with_uncertainty=need, prior_q=prior_q if need else None
+    )
 
 
 def static_scores(student: Any, features: np.ndarray) -> np.ndarray:
@@ -507,7 +510,7 @@ def run_seed(
     ok = np.isfinite(feats).all(axis=1)
     if not np.array_equal(ok, scored):
         raise ValueError("the Student's features are not finite exactly on the scored steps")
-    from faultbed.detector.online.detector import quadratic_forms
+    from faultbed.detector.online.replay import quadratic_forms
 
     P0 = student.head.P  # every variant starts from the offline P
     q_f, q_t = quadratic_forms(P0, feats, scored), quadratic_forms(P0, twin_feats, scored)
@@ -639,7 +642,7 @@ def validate_seed(
     scored = stream.scored(L)
     lab = stream.label.astype(np.float64)
     feats = student_features(student, stream, "faulty")
-    from faultbed.detector.online.detector import quadratic_forms
+    from faultbed.detector.online.replay import quadratic_forms
 
     q0 = quadratic_forms(student.head.P, feats, scored)
     w = stream.window
