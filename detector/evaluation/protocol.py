@@ -38,6 +38,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from faultbed.detector.evaluation.streams import scored_steps
 from faultbed.detector.evaluation.vus import cumulative_vus_pr, find_window, vus_pr
 
 __all__ = [
@@ -161,11 +162,9 @@ class SeedStream:
         return np.concatenate([np.asarray(fn(x)) for x in arrays])
 
     def scored(self, L: int) -> np.ndarray:
-        """True on the steps with a full window of length ``L`` in their own mission."""
-        m = np.ones(self.n_steps, dtype=bool)
-        for sp in self.missions:
-            m[sp.start : min(sp.end, sp.start + L - 1)] = False
-        return m
+        """True on the steps with a full window of length ``L`` in their own mission
+        (the one warm-up rule, :func:`faultbed.detector.evaluation.streams.scored_steps`)."""
+        return scored_steps([sp.end - sp.start for sp in self.missions], L)
 
     def summary(self, scored: np.ndarray) -> dict[str, Any]:
         """JSON summary: steps, scored steps, missions and their anomaly ratios."""

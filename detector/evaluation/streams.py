@@ -1,4 +1,10 @@
-"""Bounded-memory input and output of a long online run.
+"""Recordings stacked into one stream, its one warm-up rule, and the bounded-memory
+input and output of a long online run.
+
+**The warm-up rule** (:func:`scored_steps`), the same for ``faultbed run``,
+``faultbed eval`` and ``faultbed online`` and for every method: the recordings are
+missions replayed one after another, no window crosses a mission boundary, and the
+first ``L - 1`` steps of every mission (L the Student's window) are not scored.
 
 A 10-hour stream at 50 Hz is 1.8 million steps; read whole, its recordings alone take
 gigabytes. Here the recordings are read in row batches of only the columns the run
@@ -23,13 +29,13 @@ Examples
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["STEP_RECORD", "RecordingStream", "StepLog"]
+__all__ = ["STEP_RECORD", "RecordingStream", "StepLog", "scored_steps"]
 
 #: One step's results on disk (18 bytes, little-endian, no padding).
 STEP_RECORD = np.dtype([("score", "<f8"), ("uncertainty", "<f8"), ("asked", "?"), ("label", "i1")])
@@ -37,6 +43,30 @@ STEP_RECORD = np.dtype([("score", "<f8"), ("uncertainty", "<f8"), ("asked", "?")
 BATCH_ROWS = 65_536
 #: Samples of the first channel kept to choose the VUS window (find_window reads no more).
 WINDOW_SAMPLES = 20_000
+
+
+def scored_steps(sizes: Sequence[int], window: int) -> np.ndarray:
+    """True on the steps that have a full window of length ``window`` in their own mission.
+
+    Parameters
+    ----------
+    sizes : sequence of int
+        Steps of each mission, in stream order.
+    window : int
+        The window length L: each mission's first ``L - 1`` steps are not scored.
+
+    Examples
+    --------
+    >>> scored_steps([4, 3], 3).astype(int).tolist()
+    [0, 0, 1, 1, 0, 0, 1]
+    """
+    sizes = [int(n) for n in sizes]
+    m = np.ones(sum(sizes), dtype=bool)
+    start = 0
+    for n in sizes:
+        m[start : start + min(n, int(window) - 1)] = False
+        start += n
+    return m
 
 
 class RecordingStream:

@@ -307,10 +307,12 @@ def step_with_operator(
     Raises
     ------
     ValueError
-        A bad sample (the detector's state is unchanged) or label.
+        A bad sample or label (the detector's state is unchanged).
     """
     _check_capacity(det, operator)
     k = det.step_index
+    if not 0.0 <= float(label) <= 1.0:
+        raise ValueError(f"ground-truth label at step {k} must be in [0, 1], got {label}")
     x = det._parse(sample).copy()  # a bad sample is refused before any answer is applied
     for a in operator.due(k):
         _apply(det, a, on_answer)

@@ -57,14 +57,16 @@ def test_it_runs_in_the_online_detector_and_replay_equals_the_step_loop():
     label[100:200] = 1
     from faultbed.detector.evaluation.protocol import with_variant
     from faultbed.detector.online.operators import make_operator
+    from faultbed.detector.online.replay import replay, step_with_operator
 
     def _fresh(student):
         return with_variant(student, student.head.variant)
 
-    d1 = OnlineDetector(_fresh(b), "random", make_operator("oracle"), p=0.2, seed=3)
-    r1 = d1.replay(b.features(test), label)
-    d2 = OnlineDetector(_fresh(b), "random", make_operator("oracle"), p=0.2, seed=3)
-    steps = [d2.step(row, lab) for row, lab in zip(test, label, strict=True)]
+    d1 = OnlineDetector(_fresh(b), "random", p=0.2, seed=3)
+    r1 = replay(d1, b.features(test), label, make_operator("oracle"))
+    d2 = OnlineDetector(_fresh(b), "random", p=0.2, seed=3)
+    op2 = make_operator("oracle")
+    steps = [step_with_operator(d2, row, lab, op2) for row, lab in zip(test, label, strict=True)]
     assert np.allclose(r1.score, [s.score for s in steps], atol=1e-9)
     assert r1.asked.tolist() == [s.ask for s in steps]
     assert 20 < r1.interventions < 100

@@ -135,8 +135,8 @@ def test_bad_detectors(ds: Path, capsys) -> None:
         main(["eval", str(ds), "--detector", "no_such_mod:X", "--out", str(ds / "x")])
     assert ex.value.code == 2 and capsys.readouterr().err.count("\n") == 1
     with pytest.raises(SystemExit) as ex:
-        main(["eval", str(ds.parent), "--detector",
-              "faultbed.detector.evaluation.adapters:PCATeacher", "--out", str(ds / "x")])  # fmt: skip
+        spec = "faultbed.detector.evaluation.adapters:PCATeacher"
+        main(["eval", str(ds.parent), "--detector", spec, "--out", str(ds / "x")])
     assert ex.value.code == 2 and "not a faultbed dataset" in capsys.readouterr().err
 
 

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from faultbed.detector.online.detector import OnlineDetector
 from faultbed.detector.online.operators import make_operator
+from faultbed.detector.online.replay import replay, replay_samples, step_with_operator
 from faultbed.models.student import Student, StudentConfig
 
 CHANNELS = ("a", "b", "c")
@@ -62,7 +63,10 @@ def head_arrays(det: OnlineDetector) -> dict[str, np.ndarray]:
     return {k: v.copy() for k, v in det.head.to_arrays(prefix="").items()}
 
 
-def run_loop(det: OnlineDetector, x: np.ndarray, label: np.ndarray | None) -> dict[str, np.ndarray]:
+def run_loop(
+    det: OnlineDetector, x: np.ndarray, label: np.ndarray | None, op=None
+) -> dict[str, np.ndarray]:
+    """The per-sample loop: ``det.step`` alone, or with the operator ``op`` answering."""
     n = x.shape[0]
     out = {
         "score": np.full(n, np.nan),
@@ -70,11 +74,18 @@ def run_loop(det: OnlineDetector, x: np.ndarray, label: np.ndarray | None) -> di
         "asked": np.zeros(n, dtype=bool),
         "answer": np.full(n, np.nan),
     }
+    base = det.step_index
+
+    def seen(a):
+        out["answer"][a.query_step - base] = a.value
+        return a
+
     for k in range(n):
-        r = det.step(x[k], None if label is None else label[k])
+        if op is None:
+            r = det.step(x[k])
+        else:
+            r = step_with_operator(det, x[k], label[k], op, on_answer=seen)
         out["score"][k], out["uncertainty"][k], out["asked"][k] = r.score, r.uncertainty, r.ask
-        for a in r.answers:
-            out["answer"][a.query_step - (det.step_index - 1 - k)] = a.value
     return out
 
 
@@ -127,8 +138,8 @@ def test_nan_never_reaches_the_head(student_file) -> None:
     x[100:300, 1] = np.nan
     x[:50, 2] = np.nan
     st = Student.load(student_file)
-    det = OnlineDetector(st, "uncertainty", make_operator("oracle"), tau=0.0)
-    out = run_loop(det, x, label)
+    det = OnlineDetector(st, "uncertainty", tau=0.0)
+    out = run_loop(det, x, label, make_operator("oracle"))
     assert out["asked"][L - 1 :].all()  # tau = 0: every scored step updates the head
     assert det.head.n_updates == len(x) - L + 1
     arrays = head_arrays(det)
@@ -160,10 +171,22 @@ def test_bad_samples_raise_and_change_nothing(student_file, sample, match) -> No
         assert det.step(x[k]).score == ref.step(x[k]).score
 
 
-def test_operator_needs_labels(student_file) -> None:
-    det = OnlineDetector(Student.load(student_file), "uncertainty", make_operator("oracle"))
-    with pytest.raises(ValueError, match="needs the step's ground-truth label"):
-        det.step(np.zeros(3))
+def test_the_step_sees_no_label_and_its_questions_wait_for_an_answer(student_file) -> None:
+    x, _ = make_series(4, 60)
+    det = OnlineDetector(Student.load(student_file), "uncertainty", tau=0.0, max_pending=4)
+    with pytest.raises(TypeError):
+        det.step(x[0], 1)  # no ground truth reaches the runtime
+    asked = [k for k in range(1, 30) if det.step(x[k]).ask]
+    # nobody answered: the questions wait (the oldest dropped beyond max_pending)
+    assert asked == list(range(L, 30)) and det.pending_steps == [k - 1 for k in asked[-4:]]
+    assert det.stats["dropped_questions"] == len(asked) - 4 and det.head.n_updates == 0
+    # the loop outside the step asks the operator; a label outside [0, 1] is refused there
+    before = det.step_index
+    with pytest.raises(ValueError, match=r"label at step 29 must be in \[0, 1\]"):
+        step_with_operator(det, x[30], 2.0, make_operator("oracle"))
+    assert det.step_index == before  # refused before the step
+    with pytest.raises(ValueError, match="the operator holds 8 questions"):
+        step_with_operator(det, x[31], 0.0, make_operator("late", max_pending=8))
 
 
 # ------------------------------------------------------------- the paper's rule
@@ -174,18 +197,18 @@ def test_frozen_unless_asked_and_asks_exactly_when_uncertain(student_file) -> No
     st = Student.load(student_file)
     before = head_arrays(OnlineDetector(st, "none"))
     static = OnlineDetector(st, "none")
-    run_loop(static, x, label)
+    run_loop(static, x, label, make_operator("oracle"))
     after = head_arrays(static)
     assert all(np.array_equal(before[k], after[k]) for k in before)  # static: frozen
 
     static_u = run_loop(OnlineDetector(Student.load(student_file), "none"), x, None)["uncertainty"]
     tau = float(np.quantile(static_u[L - 1 :], 0.8))
     oracle = make_operator("oracle")
-    det = OnlineDetector(Student.load(student_file), "uncertainty", oracle, tau=tau)
+    det = OnlineDetector(Student.load(student_file), "uncertainty", tau=tau)
     w_prev = det.head.w.copy()
     n_changes = 0
     for k in range(len(x)):
-        r = det.step(x[k], label[k])
+        r = step_with_operator(det, x[k], label[k], oracle)
         changed = not np.array_equal(det.head.w, w_prev)
         assert r.ask == (bool(r.uncertainty >= tau) if np.isfinite(r.uncertainty) else False)
         assert changed == r.ask  # w moves exactly on the steps that asked
@@ -229,14 +252,17 @@ def test_late_answers_apply_to_the_queried_features_and_budget_stops_asking(stud
     st = Student.load(student_file)
     feats = st.stream_features(x).astype(np.float64)
     op = make_operator("late", delay_s=0.1, budget=5, sample_rate_hz=50.0)  # 5 steps late
-    det = OnlineDetector(st, "uncertainty", op, tau=0.0)
+    det = OnlineDetector(st, "uncertainty", tau=0.0)
     shadow = clone_head(st.head)
     queries = []
     for k in range(len(x)):
-        r = det.step(x[k], label[k])
-        for a in r.answers:
+
+        def check(a, k=k):
             assert a.arrive_step == k == a.query_step + 5
             shadow.update(feats[a.query_step], st.answer_to_target(label[a.query_step]))
+            return a
+
+        r = step_with_operator(det, x[k], label[k], op, on_answer=check)
         if r.ask:
             queries.append(k)
     # one question at a time: the next is asked the step its answer arrived
@@ -272,17 +298,17 @@ def test_replay_equals_the_per_sample_loop(student_file, strategy, operator, kw,
     ref_u = run_loop(OnlineDetector(Student.load(student_file), "none"), x, None)["uncertainty"]
     tau = float(np.nanquantile(ref_u, 0.9))
 
-    def make() -> OnlineDetector:
+    def make():
         op = make_operator(operator, seed=11, sample_rate_hz=50.0, **kw)
         st = Student.load(student_file)
         st.head = st.head.with_variant(variant)
-        return OnlineDetector(st, strategy, op, tau=tau, p=0.05, seed=5)
+        return OnlineDetector(st, strategy, tau=tau, p=0.05, seed=5), op
 
-    loop_det = make()
-    loop = run_loop(loop_det, x, label)
-    fast_det = make()
+    loop_det, loop_op = make()
+    loop = run_loop(loop_det, x, label, loop_op)
+    fast_det, fast_op = make()
     feats = fast_det.student.stream_features(x)
-    fast = fast_det.replay(feats, label)
+    fast = replay(fast_det, feats, label, fast_op)
     assert np.array_equal(fast.asked, loop["asked"])
     assert np.array_equal(fast.answer, loop["answer"], equal_nan=True)
     assert np.allclose(fast.score, loop["score"], rtol=1e-9, atol=1e-12, equal_nan=True)
@@ -296,8 +322,8 @@ def test_replay_equals_the_per_sample_loop(student_file, strategy, operator, kw,
     if strategy != "none":
         assert fast.interventions > 5
     if strategy != "uncertainty":  # decisions that do not read it: it may be skipped
-        lean_det = make()
-        lean = lean_det.replay(feats, label, with_uncertainty=False)
+        lean_det, lean_op = make()
+        lean = replay(lean_det, feats, label, lean_op, with_uncertainty=False)
         assert np.isnan(lean.uncertainty).all()
         assert np.array_equal(lean.asked, loop["asked"])
         assert np.array_equal(lean.answer, loop["answer"], equal_nan=True)
@@ -314,20 +340,20 @@ def test_replay_samples_continues_the_stream_like_steps(student_file) -> None:
     x[300:700, 1] = np.nan  # a hold that spans the switches between the two paths
     x[:40, 2] = np.nan
 
-    def make() -> OnlineDetector:
+    def make():
         op = make_operator("late", delay_s=0.1, seed=1, sample_rate_hz=50.0)
-        return OnlineDetector(Student.load(student_file), "uncertainty", op, tau=0.03)
+        return OnlineDetector(Student.load(student_file), "uncertainty", tau=0.03), op
 
-    loop_det = make()
-    loop = run_loop(loop_det, x, label)
-    mixed = make()
+    loop_det, loop_op = make()
+    loop = run_loop(loop_det, x, label, loop_op)
+    mixed, mixed_op = make()
     parts = []
     for a, b, fast in ((0, 10, True), (10, 400, False), (400, 1100, True), (1100, 1600, False)):
         if fast:
-            r = mixed.replay_samples(x[a:b], label[a:b])
+            r = replay_samples(mixed, x[a:b], label[a:b], mixed_op)
             parts.append({"score": r.score, "asked": r.asked, "answer": r.answer})
         else:
-            parts.append(run_loop(mixed, x[a:b], label[a:b]))
+            parts.append(run_loop(mixed, x[a:b], label[a:b], mixed_op))
     score = np.concatenate([p["score"] for p in parts])
     asked = np.concatenate([p["asked"] for p in parts])
     assert np.array_equal(asked, loop["asked"]) and asked.sum() > 10
@@ -337,19 +363,21 @@ def test_replay_samples_continues_the_stream_like_steps(student_file) -> None:
     assert mixed.step_index == loop_det.step_index == len(x)
     # the sample state moved on too: the next step scores the same
     nxt = np.array([0.3, -0.2, 0.1])
-    assert mixed.step(nxt, 0).score == pytest.approx(loop_det.step(nxt, 0).score, rel=1e-12)
+    s_mixed = step_with_operator(mixed, nxt, 0, mixed_op).score
+    assert s_mixed == pytest.approx(step_with_operator(loop_det, nxt, 0, loop_op).score, rel=1e-12)
     with pytest.raises(ValueError, match=r"samples have shape \(4, 2\)"):
-        mixed.replay_samples(np.zeros((4, 2)))
+        replay_samples(mixed, np.zeros((4, 2)))
 
 
 def test_replay_checks_its_inputs(student_file) -> None:
-    det = OnlineDetector(Student.load(student_file), "uncertainty", make_operator("oracle"))
+    det = OnlineDetector(Student.load(student_file), "uncertainty")
+    op = make_operator("oracle")
     with pytest.raises(ValueError, match=r"\(T, F\)"):
-        det.replay(np.zeros(10))
+        replay(det, np.zeros(10), operator=op)
     with pytest.raises(ValueError, match="labels have shape"):
-        det.replay(np.zeros((10, 85)), np.zeros(9))
+        replay(det, np.zeros((10, 85)), np.zeros(9), op)
     with pytest.raises(ValueError, match="needs the ground-truth labels"):
-        det.replay(np.zeros((10, 85)))
+        replay(det, np.zeros((10, 85)), operator=op)
 
 
 # ------------------------------------------------------------ state and memory
@@ -360,20 +388,21 @@ def test_state_round_trip_continues_bit_for_bit(student_file, operator) -> None:
     x, label = make_series(9, 700)
     x[300:420, 1] = np.nan  # a hold in progress at the cut
 
-    def make() -> OnlineDetector:
+    def make():
         op = make_operator(operator, flip_prob=0.2, delay_s=0.1, seed=2, sample_rate_hz=50.0)
-        return OnlineDetector(Student.load(student_file), "random", op, p=0.1, seed=4)
+        return OnlineDetector(Student.load(student_file), "random", p=0.1, seed=4), op
 
     # The uninterrupted run takes its checkpoint at 350 too: saving the head folds its
     # internal scale into Q (models.rls), which both runs must do at the same step.
-    full = make()
-    run_loop(full, x[:350], label[:350])
+    full, full_op = make()
+    run_loop(full, x[:350], label[:350], full_op)
     arrays, meta = full.get_state()
-    ref = run_loop(full, x[350:], label[350:])
-    meta = json.loads(json.dumps(meta))  # what a checkpoint keeps
-    second = make()
-    second.set_state(arrays, meta)
-    rest = run_loop(second, x[350:], label[350:])
+    meta = json.loads(json.dumps({"detector": meta, "operator": full_op.get_state()}))
+    ref = run_loop(full, x[350:], label[350:], full_op)
+    second, second_op = make()
+    second.set_state(arrays, meta["detector"])  # what a checkpoint keeps
+    second_op.set_state(meta["operator"])
+    rest = run_loop(second, x[350:], label[350:], second_op)
     assert np.array_equal(rest["score"], ref["score"], equal_nan=True)
     # the uncertainty tracker's state travels with the checkpoint (models/uncertainty.py)
     assert "unc.R" in arrays
@@ -387,15 +416,16 @@ def test_state_round_trip_continues_bit_for_bit(student_file, operator) -> None:
 
 def test_no_memory_growth_per_step(student_file) -> None:
     x, label = make_series(10, 3000)
-    det = OnlineDetector(Student.load(student_file), "uncertainty", make_operator("late"), tau=0.0)
+    det = OnlineDetector(Student.load(student_file), "uncertainty", tau=0.0)
+    op = make_operator("late")
     for k in range(300):
-        det.step(x[k], label[k])
+        step_with_operator(det, x[k], label[k], op)
     tracemalloc.start()
     for k in range(300, 800):
-        det.step(x[k], label[k])
+        step_with_operator(det, x[k], label[k], op)
     base, _ = tracemalloc.get_traced_memory()
     for k in range(800, 3000):
-        det.step(x[k], label[k])
+        step_with_operator(det, x[k], label[k], op)
     now, _ = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     assert now - base < 4096  # nothing kept per step (2,200 more steps)
@@ -408,13 +438,14 @@ def test_no_torch_in_the_online_runtime(student_file) -> None:
         import numpy as np
         from faultbed.detector.online.detector import OnlineDetector
         from faultbed.detector.online.operators import make_operator
+        from faultbed.detector.online.replay import step_with_operator
         from faultbed.detector.evaluation import vus
         from faultbed.detector.online import journal, strategies
         from faultbed.models.student import Student
-        det = OnlineDetector(Student.load({str(student_file)!r}), "uncertainty",
-                             make_operator("oracle"), tau=0.0)
+        det = OnlineDetector(Student.load({str(student_file)!r}), "uncertainty", tau=0.0)
+        op = make_operator("oracle")
         for k in range(40):
-            det.step(np.full(3, 0.1 * k), k % 2)
+            step_with_operator(det, np.full(3, 0.1 * k), k % 2, op)
         bad = sorted(m for m in sys.modules if m.split(".")[0] in
                      ("torch", "tsfm_public", "transformers", "TSB_AD"))
         print(",".join(bad) or "clean", det.stats["answers"])

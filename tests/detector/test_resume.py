@@ -186,10 +186,10 @@ def test_resume_uses_the_journal_and_refuses_another_run(setup, tmp_path, capsys
 
     real_step = OnlineDetector.step
 
-    def dying_step(self, sample, label=None):
+    def dying_step(self, sample, **kw):
         if self.step_index == 1000:
             raise RuntimeError("power cut")
-        return real_step(self, sample, label)
+        return real_step(self, sample, **kw)
 
     crashed = tmp_path / "crashed"
     monkeypatch.setattr(OnlineDetector, "step", dying_step)
@@ -256,16 +256,16 @@ def test_fast_mode_matches_the_loop_and_resumes_exactly(setup, tmp_path, capsys,
     assert sa["head_sha256"] == sb["head_sha256"] and sa["interventions"] == sb["interventions"]
 
     # interrupted inside the third batch (checkpoint at 800), then resumed
-    from faultbed.detector.online.detector import OnlineDetector
+    from faultbed.detector.online import replay as replay_mod
 
-    real = OnlineDetector.replay_samples
+    real = replay_mod.replay_samples
 
-    def dying(self, samples, labels=None, **kw):
-        if self.step_index >= 800:
+    def dying(det, samples, *args, **kw):
+        if det.step_index >= 800:
             raise RuntimeError("power cut")
-        return real(self, samples, labels, **kw)
+        return real(det, samples, *args, **kw)
 
-    monkeypatch.setattr(OnlineDetector, "replay_samples", dying)
+    monkeypatch.setattr(replay_mod, "replay_samples", dying)
     with pytest.raises(RuntimeError, match="power cut"):
         run_cli(small_args(cut, student, recs, "--fast"), capsys)
     monkeypatch.undo()
@@ -344,10 +344,10 @@ def test_the_loop_runs_on_one_blas_thread_whatever_the_caller_set(setup, tmp_pat
     seen: list[int] = []
     real = OnlineDetector.step
 
-    def spy(self, sample, label=None):
+    def spy(self, sample, **kw):
         if not seen:
             seen.extend(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
-        return real(self, sample, label)
+        return real(self, sample, **kw)
 
     OnlineDetector.step = spy
     try:
@@ -451,8 +451,8 @@ def test_uncertainty_needs_a_threshold_and_calibration_gives_runs_rule(setup, tm
 
 
 def test_a_locked_folder_is_refused_and_its_temp_files_kept(setup, tmp_path, capsys):
-    from faultbed.detector.cli.online import LOCK
     from faultbed.detector.online.journal import FolderLock
+    from faultbed.detector.online.session import LOCK
 
     _, student, _ = setup
     recs = write_recordings(tmp_path, (700,))

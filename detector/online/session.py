@@ -1,0 +1,540 @@
+"""The session of ``faultbed online``: recordings replayed through the online Student,
+resumably (fingerprint, answer journal, checkpoints, resume, final metrics).
+
+The recordings are replayed one after another as one stream, each recording a
+mission, by the evaluation's rule (:func:`faultbed.detector.evaluation.streams.scored_steps`):
+the head's learning carries from one mission to the next, but every mission starts
+its window afresh (:meth:`OnlineDetector.new_mission`), so its first L - 1 steps have
+no score, are never asked about and are left out of the final VUS-PR. The simulated
+operator stays outside the detector: this loop asks it and feeds its answers back
+(:func:`faultbed.detector.online.replay.step_with_operator`). Written into ``--out``:
+
+- ``scores.parquet``: one row per step: ``step``, ``t`` (the mission's own time),
+  ``mission`` (the recording's file stem), ``score``, ``uncertainty``, ``asked``,
+  ``answer`` (the answer to that step's question, NaN if none), ``label``;
+- ``summary.json``: final VUS-PR (TSB-AD's rule; the window from the stream's first
+  channel), VUS-PR of a constant score beside it, interventions, answers, refusals,
+  the options, and a SHA-256 of the final head;
+- ``checkpoint.npz`` (every ``--checkpoint-every`` steps and at the end) and
+  ``answers.sqlite`` (every answer, written before it is applied): see
+  :mod:`faultbed.detector.online.journal`; ``steps.bin``, the per-step results so far
+  (fixed-size records, fsync'ed before each checkpoint, truncated to the checkpoint
+  on resume: :class:`faultbed.detector.evaluation.streams.StepLog`). ``--resume``
+  continues from the checkpoint and takes the answers it meets again from the
+  journal; the result is the same, bit for bit, as a run that was never interrupted
+  (with the same ``--checkpoint-every``).
+
+By default every sample goes through
+:meth:`faultbed.detector.online.detector.OnlineDetector.step`, as on the robot.
+``--fast`` replays each checkpoint interval (cut at mission starts) in one batch
+(:func:`faultbed.detector.online.replay.replay_samples`): the same questions, answers
+and final head, scores equal to rounding, several times faster with a large Student;
+a fast run resumes only as a fast run (the option is part of the run's identity).
+
+Memory does not grow with the stream: recordings are read in batches of only the
+columns the run needs, results go to ``steps.bin`` as they are made, and
+``scores.parquet`` is written from it block by block; only the final VUS-PR holds the
+stream's scores and labels at once (:mod:`faultbed.detector.evaluation.streams`).
+
+The threshold of ``--strategy uncertainty``: the uncertainty has no unit shared across
+Students, so ``--calibration REC...`` sets it by the rule of ``faultbed run``
+(``--tau-scale`` x the ``--tau-quantile``-quantile of the Student's uncertainty on those
+held-out nominal recordings); ``--tau`` gives an explicit value instead. One of the two
+is required.
+
+Safety around the run: every input is checked before ``--out`` is created (a refused
+call leaves nothing); an exclusive ``flock`` on ``--out/.faultbed-online.lock`` is held
+for the life of the run (the kernel drops it on any exit, ``kill -9`` included), so a
+second process on the same folder is refused with one line; with the lock held, the
+temporary files of writes cut by a kill are stale and removed. BLAS runs on one thread
+(recorded in the fingerprint), so a resume under another ``OPENBLAS_NUM_THREADS`` is
+still bit-exact. SIGTERM stops the run like Ctrl-C (exit 143 and 130): the last
+checkpoint and the journal stay, ready for ``--resume``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from faultbed.detector.cli.common import echo, ensure_writable_dir
+from faultbed.detector.evaluation.streams import (
+    BATCH_ROWS,
+    RecordingStream,
+    StepLog,
+    scored_steps,
+)
+
+CHECKPOINT = "checkpoint.npz"
+JOURNAL = "answers.sqlite"
+SCORES = "scores.parquet"
+SUMMARY = "summary.json"
+STEPS = "steps.bin"
+
+
+#: Longest late-operator delay accepted (one day; more is a typo, not an operator).
+MAX_DELAY_S = 86_400.0
+#: The lock file that marks a folder in use by a live run (see detector.online.journal.FolderLock).
+LOCK = ".faultbed-online.lock"
+
+
+def check_options(options: dict[str, Any], calibration: list[Path]) -> None:
+    """Refuse bad option values before anything is read or created.
+
+    Raises
+    ------
+    ValueError
+        Naming the option and the accepted range.
+    """
+
+    def number(flag: str, key: str, lo: float, hi: float, *, open_lo: bool = False) -> None:
+        v = options[key]
+        ok = isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v)
+        ok = ok and v <= hi and (v > lo if open_lo else v >= lo)
+        if not ok:
+            rng = f"({lo:g}, {hi:g}]" if open_lo else f"[{lo:g}, {hi:g}]"
+            raise ValueError(f"{flag}: expected a number in {rng}, got {v!r}")
+
+    number("--p", "p", 0.0, 1.0)
+    number("--flip-prob", "flip_prob", 0.0, 1.0)
+    number("--delay", "delay_s", 0.0, MAX_DELAY_S)
+    number("--tau-quantile", "tau_quantile", 0.0, 1.0)
+    number("--tau-scale", "tau_scale", 0.0, 1e12, open_lo=True)
+    if options["tau"] is not None:
+        number("--tau", "tau", 0.0, 1e300)
+        if calibration:
+            raise ValueError("--tau and --calibration: give one of them, not both")
+    elif options["strategy"] == "uncertainty" and not calibration:
+        raise ValueError(
+            "--strategy uncertainty needs a threshold: --calibration REC (held-out nominal "
+            "recordings; tau = --tau-scale x the --tau-quantile-quantile of the Student's "
+            "uncertainty on them) or an explicit --tau"
+        )
+
+
+def _sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    try:
+        with open(path, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                h.update(block)
+    except OSError as exc:
+        raise OSError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    return h.hexdigest()
+
+
+def head_digest(head: Any) -> str:
+    """SHA-256 over the head's arrays (to compare final states bit for bit)."""
+    h = hashlib.sha256()
+    for name, a in sorted(head.to_arrays(prefix="").items()):
+        h.update(name.encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
+def calibrated_tau(
+    student: Any, paths: list[Path], scale: float, quantile: float
+) -> tuple[float, float]:
+    """``scale`` x the ``quantile``-quantile of the Student's uncertainty on ``paths``.
+
+    The rule of ``faultbed run`` (see :mod:`faultbed.detector.pipeline.config`): the
+    uncertainty has no unit shared across Students, so tau is set from the Student's
+    own uncertainty on held-out nominal recordings. Returns ``(tau, quantile value)``.
+
+    Raises
+    ------
+    ValueError
+        When the recordings lack a Student channel or hold no full window.
+    """
+    from faultbed.detector.evaluation.protocol import training_uncertainty
+
+    # Each recording starts its windows afresh, as the pipeline's calibration does.
+    series = []
+    for path in paths:
+        one = RecordingStream([path], tuple(student.channels))
+        series.append(np.concatenate([b["data"] for b in one.batches(0, BATCH_ROWS)]))
+    u = training_uncertainty(student, series)
+    if u.size == 0:
+        raise ValueError(
+            f"--calibration: the recordings hold no full window of {student.config.window} "
+            "finite samples"
+        )
+    ref = float(np.quantile(u, quantile))
+    return scale * ref, ref
+
+
+def run_online(
+    student_file: Path,
+    recordings: list[Path],
+    out: Path,
+    options: dict[str, Any],
+    *,
+    resume: bool = False,
+    quiet: bool = True,
+    calibration: list[Path] | None = None,
+) -> dict[str, Any]:
+    """The body of ``faultbed online`` (see the module docstring); returns the summary.
+
+    Everything is checked (options, Student, recordings, calibration, operator) before
+    anything is created; the folder is then locked for the life of the run
+    (:class:`faultbed.detector.online.journal.FolderLock`). A run that fails before its first step
+    removes what it created. BLAS is pinned to one thread, so that a resume under
+    another ``OPENBLAS_NUM_THREADS`` continues bit for bit.
+    """
+    from threadpoolctl import threadpool_limits
+
+    calibration = [Path(c) for c in calibration or []]
+    options = dict(options)
+    options.setdefault("tau_scale", 1.0)
+    options.setdefault("tau_quantile", 1.0)
+    check_options(options, calibration)
+    # One BLAS thread: results do not depend on the machine's or the shell's thread
+    # count, and small per-step BLAS calls are fastest so anyway (see pipeline.replay).
+    with threadpool_limits(BLAS_THREADS, user_api="blas"):
+        return _run_online(student_file, recordings, Path(out), options, resume, quiet, calibration)
+
+
+#: BLAS threads the online loop runs with (part of the run's fingerprint).
+BLAS_THREADS = 1
+
+
+def _run_online(
+    student_file: Path,
+    recordings: list[Path],
+    out: Path,
+    options: dict[str, Any],
+    resume: bool,
+    quiet: bool,
+    calibration: list[Path],
+) -> dict[str, Any]:
+    from faultbed.detector.evaluation.vus import find_window, vus_pr
+    from faultbed.detector.online.detector import OnlineDetector
+    from faultbed.detector.online.journal import (
+        AnswerJournal,
+        FolderLock,
+        atomic_write,
+        load_checkpoint,
+        save_checkpoint,
+    )
+    from faultbed.detector.online.operators import make_operator
+    from faultbed.detector.online.replay import replay_samples, step_with_operator
+    from faultbed.models.student import Student
+
+    if not Path(student_file).is_file():
+        raise OSError(f"{student_file}: no such Student file")
+    student = Student.load(student_file)
+    # Checks every recording in one bounded pass; the data is read again in batches.
+    stream = RecordingStream([Path(r) for r in recordings], tuple(student.channels))
+    n = stream.n
+    every = int(options["checkpoint_every"])
+    tau_rule = None
+    if options["tau"] is None and calibration:
+        tau, ref = calibrated_tau(
+            student, calibration, options["tau_scale"], options["tau_quantile"]
+        )
+        tau_rule = {
+            "calibration": [str(c) for c in calibration],
+            "quantile_value": ref,
+            "tau_scale": options["tau_scale"],
+            "tau_quantile": options["tau_quantile"],
+        }
+    else:
+        tau = options["tau"] if options["tau"] is not None else float("nan")
+    tau_used = float(tau)
+
+    seeds = np.random.SeedSequence(int(options["seed"])).spawn(2)
+    op = None
+    if options["strategy"] != "none":
+        op = make_operator(
+            options["operator"],
+            flip_prob=options["flip_prob"],
+            delay_s=options["delay_s"],
+            budget=options["budget"],
+            sample_rate_hz=stream.rate,
+            seed=seeds[1],
+        )
+    journal: Any = None
+
+    def journaled(a):
+        known = journal.lookup(a.query_step)
+        if known is None:
+            journal.append(a)  # on disk before it touches the head
+        elif known != a:
+            raise ValueError(
+                f"{journal_path}: journal answer for step {a.query_step} is "
+                f"{known.value} (arriving at {known.arrive_step}), the operator now gives "
+                f"{a.value} (at {a.arrive_step}): not the same run"
+            )
+        return a
+
+    det = OnlineDetector(
+        student,
+        options["strategy"],
+        tau=tau_used if np.isfinite(tau_used) else 0.0,  # unused by random / none
+        p=options["p"],
+        seed=seeds[0],
+        max_pending=op.max_pending if op is not None else 16,
+    )
+
+    fingerprint = hashlib.sha256(
+        json.dumps(
+            {
+                "student": _sha256_file(Path(student_file)),
+                "recordings": [_sha256_file(Path(r)) for r in recordings],
+                "calibration": [_sha256_file(c) for c in calibration],
+                "options": options,
+                "tau": tau_used if np.isfinite(tau_used) else None,
+                "blas_threads": BLAS_THREADS,
+                "layout": LAYOUT,
+            },
+            sort_keys=True,
+        ).encode()
+    ).hexdigest()
+
+    # Everything is checked: only now is anything created.
+    created = not out.exists()
+    out = ensure_writable_dir(out)
+    ckpt_path, journal_path, steps_path = out / CHECKPOINT, out / JOURNAL, out / STEPS
+    made: list[Path] = []
+    lock = FolderLock(out / LOCK)
+    steps: StepLog | None = None
+    try:
+        if not (out / LOCK).exists():
+            made.append(out / LOCK)
+        lock.acquire()
+        if not resume and any(p.exists() for p in (ckpt_path, journal_path, steps_path)):
+            raise ValueError(f"{out}: already holds an online run; use --resume or another --out")
+        # The lock is ours: no live process writes here, every temp file is stale.
+        for name in (CHECKPOINT, SCORES, SUMMARY):
+            for stale in out.glob(f".{name}.*.tmp"):  # a write cut by a kill
+                stale.unlink(missing_ok=True)
+        for path in (journal_path, steps_path):
+            if not path.exists():
+                made.append(path)
+        journal = AnswerJournal(journal_path, fingerprint=fingerprint)
+        steps = StepLog(steps_path)
+    except BaseException:
+        if journal is not None:
+            journal.close()
+        if steps is not None:
+            steps.close()
+        _remove_created(out, made, created)
+        lock.release()
+        raise
+    try:
+        start = 0
+        if resume and ckpt_path.exists():
+            arrays, meta = load_checkpoint(ckpt_path)
+            if meta.get("fingerprint") != fingerprint:
+                raise ValueError(
+                    f"{ckpt_path}: checkpoint of another run "
+                    "(different student, recordings or options)"
+                )
+            det.set_state(arrays, meta["detector"])
+            if op is not None:
+                op.set_state(meta["operator"])
+            start = int(meta["step"])
+            echo(f"resuming at step {start:,} of {n:,}", quiet=quiet)
+        elif resume:
+            echo(
+                f"{ckpt_path}: no checkpoint yet, starting over (the journal is kept)", quiet=quiet
+            )
+        steps.truncate(start)  # records past the checkpoint are replayed again
+
+        def checkpoint(step: int) -> None:
+            steps.sync()  # the records the checkpoint counts are on disk first
+            arrays, meta = det.get_state()
+            save_checkpoint(
+                ckpt_path,
+                arrays,
+                {
+                    "step": step,
+                    "n_steps": n,
+                    "fingerprint": fingerprint,
+                    "detector": meta,
+                    "operator": None if op is None else op.get_state(),
+                },
+            )
+
+        # Checkpoints at multiples of --checkpoint-every and at the end, for an
+        # uninterrupted and a resumed run alike (fast mode batches between them).
+        bounds = [*range((start // every + 1) * every, n, every), n] if start < n else []
+        fast = bool(options.get("fast"))
+        blocks = stream.batches(start, every if fast else min(every, BATCH_ROWS))
+        bar = tqdm_bar(n - start, "online (batch)" if fast else "online", quiet)
+        # Every recording is a mission: its window starts afresh (the one warm-up rule).
+        starts = np.cumsum([0, *stream.sizes[:-1]]).tolist()
+
+        def segment(k0: int, x: np.ndarray, lab: np.ndarray) -> None:
+            if k0 in starts:
+                det.new_mission()
+            m = lab.size
+            if fast:
+                res = replay_samples(det, x, lab, op, on_answer=journaled)
+                steps.append(res.score, res.uncertainty, res.asked, lab)
+                return
+            sc, un = np.full(m, np.nan), np.full(m, np.nan)
+            ask = np.zeros(m, dtype=bool)
+            for i in range(m):
+                if op is None:
+                    r = det.step(x[i])
+                else:
+                    r = step_with_operator(det, x[i], lab[i], op, on_answer=journaled)
+                sc[i], un[i], ask[i] = r.score, r.uncertainty, r.ask
+            steps.append(sc, un, ask, lab)
+
+        try:
+            k = start
+            for k1 in bounds:
+                while k < k1:
+                    block = next(blocks)
+                    x, lab = block["data"], block["label"]
+                    m = lab.size
+                    cuts = [0, *(c - k for c in starts if k < c < k + m), m]
+                    for a, b in itertools.pairwise(cuts):
+                        segment(k + a, x[a:b], lab[a:b])
+                    k += m
+                    bar.update(m)
+                checkpoint(k1)
+        finally:
+            bar.close()
+            blocks.close()
+
+        answers = {a.query_step: a.value for a in journal.all()}
+        label = steps.column("label")
+        score = steps.column("score")
+        # The evaluation's rule: each mission's first L - 1 steps are not scored (and
+        # a step whose features were not finite has no score either).
+        scored = scored_steps(stream.sizes, det.window) & np.isfinite(score)
+        window = find_window(stream.first_channel)
+        lab_s, sc_s = label[scored], score[scored]
+        del score
+        final = vus_pr(lab_s, sc_s, window, undefined="nan") if scored.any() else float("nan")
+        const = (
+            vus_pr(lab_s, np.zeros(lab_s.size), window, undefined="nan")
+            if scored.any()
+            else float("nan")
+        )
+        del lab_s, sc_s
+        n_asked = int(steps.column("asked").sum())
+        n_answers = len(answers)
+        summary = {
+            "vus_pr": final,
+            "vus_pr_constant": const,
+            "vus_window": window,
+            "interventions": n_asked,
+            "answers": n_answers,
+            "unanswered": n_asked - n_answers,
+            "n_steps": n,
+            "n_scored": int(scored.sum()),
+            "anomaly_ratio": float(label.mean()) if n else float("nan"),
+            "missions": list(dict.fromkeys(stream.missions())),
+            "recordings": [str(r) for r in recordings],
+            "student": str(student_file),
+            "options": options,
+            "tau": tau_used if np.isfinite(tau_used) else None,
+            "tau_rule": tau_rule,
+            "blas_threads": BLAS_THREADS,
+            "stats": det.stats,
+            "head_sha256": head_digest(det.head),
+            "head_updates": int(getattr(det.head, "n_updates", 0)),
+        }
+        del label, scored
+        atomic_write(
+            out / SCORES, lambda f: _write_scores(f, steps, stream, answers), what="the scores"
+        )
+        text = json.dumps(_no_nan(summary), indent=2, allow_nan=False) + "\n"
+        atomic_write(out / SUMMARY, lambda f: f.write(text.encode()), what="the summary")
+        return summary
+    finally:
+        journal.close()
+        steps.close()
+        lock.release()  # also released by the OS on any exit, kill -9 included
+
+
+def tqdm_bar(total: int, desc: str, quiet: bool) -> Any:
+    """A progress bar on stderr updated by hand (``update(n)``, ``close()``)."""
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=desc, disable=quiet, leave=False)
+
+
+def _write_scores(f: Any, steps: Any, stream: Any, answers: dict[int, float]) -> None:
+    """Write scores.parquet from the step log, one row group per block of steps."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    schema = pa.schema(
+        [
+            ("step", pa.int64()),
+            ("t", pa.float64()),
+            ("mission", pa.string()),
+            ("score", pa.float64()),
+            ("uncertainty", pa.float64()),
+            ("asked", pa.bool_()),
+            ("answer", pa.float64()),
+            ("label", pa.int8()),
+        ]
+    )
+    queries = np.array(sorted(answers), dtype=np.int64)
+    values = np.array([answers[q] for q in queries.tolist()], dtype=np.float64)
+    sink = pa.PythonFile(f, mode="w")
+    with pq.ParquetWriter(sink, schema) as writer:
+        k = 0
+        for mission, size in zip(stream.missions(), stream.sizes, strict=True):
+            for j in range(0, size, SCORE_ROWS):
+                m = min(SCORE_ROWS, size - j)
+                rec = steps.read(k, k + m)
+                step = np.arange(k, k + m, dtype=np.int64)
+                answer = np.full(m, np.nan)
+                lo, hi = np.searchsorted(queries, [k, k + m])
+                answer[queries[lo:hi] - k] = values[lo:hi]
+                t = np.arange(j, j + m, dtype=np.float64) / stream.rate
+                table = pa.table(
+                    {
+                        "step": pa.array(step),
+                        "t": pa.array(t),
+                        "mission": pa.array([mission] * m, type=pa.string()),
+                        "score": pa.array(rec["score"]),
+                        "uncertainty": pa.array(rec["uncertainty"]),
+                        "asked": pa.array(rec["asked"].astype(bool)),
+                        "answer": pa.array(answer),
+                        "label": pa.array(rec["label"]),
+                    },
+                    schema=schema,
+                )
+                writer.write_table(table)
+                k += m
+
+
+#: Rows per row group of scores.parquet (bounded memory when writing a long stream).
+SCORE_ROWS = 262_144
+#: Version of the run folder's layout (part of the fingerprint: an older run is refused).
+LAYOUT = 3
+
+
+def _remove_created(out: Path, made: list[Path], created: bool) -> None:
+    """Undo a start that failed before its first step: its files, and the folder if new."""
+    for path in made:
+        for p in (path, Path(f"{path}-wal"), Path(f"{path}-shm")):
+            p.unlink(missing_ok=True)
+    if created:
+        try:
+            out.rmdir()
+        except OSError:
+            pass  # someone put something else there
+
+
+def _no_nan(obj: Any) -> Any:
+    """NaN becomes null (JSON has no NaN)."""
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _no_nan(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_no_nan(v) for v in obj]
+    return obj
