@@ -50,8 +50,10 @@ directions it does not touch), so its answers come in bursts of near-duplicates.
 ``[eval]``     every (steps between cumulative VUS-PR points)
 ``[ablation]`` n_aug (list; empty skips the ablation), teachers (default: all)
 
-A user file is read over the ``default`` preset: every key it leaves out keeps the
-default preset's value (the dataclass defaults below are the same values).
+Every config, the presets and a user file alike, is read over the ``default``
+preset (``presets/default.toml``, the one source of defaults): every key it leaves
+out keeps the default preset's value (see :func:`parse_config` for the three keys
+that follow the config itself).
 
 Examples
 --------
@@ -63,10 +65,11 @@ Examples
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 import json
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -83,10 +86,10 @@ PRESETS = ("quick", "default", "paper")
 class RunSection:
     """Where the run writes and which seed everything is drawn from."""
 
-    seed: int = 0
-    out: str = "runs/default"
-    cache: str = "runs/cache"
-    jobs: int = 2
+    seed: int
+    out: str
+    cache: str
+    jobs: int
 
 
 @dataclass(frozen=True)
@@ -94,36 +97,36 @@ class SplitsSection:
     """First mission seed of each split (a split of n missions or seeds uses
     ``[first, first + n)``); the ranges are disjoint by construction (checked)."""
 
-    train_seed: int = 1_000_000
-    calibration_seed: int = 2_000_000
-    validation_seed: int = 3_000_000
-    test_seed: int = 4_000_000
+    train_seed: int
+    calibration_seed: int
+    validation_seed: int
+    test_seed: int
 
 
 @dataclass(frozen=True)
 class ValidationSection:
     """Seeds of the test scenario on which every setting is chosen (never the test's)."""
 
-    seeds: int = 1
+    seeds: int
 
 
 @dataclass(frozen=True)
 class TrainSection:
     """Nominal training missions (unlabeled, as the paper's training set)."""
 
-    scenario: str = "nominal"
-    missions: int = 4
-    duration_s: float = 180.0
-    calibration_missions: int = 1
+    scenario: str
+    missions: int
+    duration_s: float
+    calibration_missions: int
 
 
 @dataclass(frozen=True)
 class TestSection:
     """The replayed fault missions; ``duration_s`` 0 keeps the scenario's own."""
 
-    scenario: str = "paper_test_set"
-    duration_s: float = 0.0
-    seeds: int = 5
+    scenario: str
+    duration_s: float
+    seeds: int
 
 
 AUGMENTATIONS = ("statistical", "physical", "both")
@@ -133,51 +136,51 @@ AUGMENTATIONS = ("statistical", "physical", "both")
 class AugmentSection:
     """Which augmentation distils the Student (``n_aug`` itself is ``RunConfig.n_aug``)."""
 
-    n_physical: int = 6
-    kind: str = "select"
+    n_physical: int
+    kind: str
 
 
 @dataclass(frozen=True)
 class TeacherSection:
     """Teachers to compare; ``options[kind]`` goes to ``make_teacher(kind, ...)``."""
 
-    kinds: tuple[str, ...] = ("tspulse",)
-    time_budget_s: float = 300.0
-    options: dict[str, dict[str, Any]] = field(default_factory=dict)
+    kinds: tuple[str, ...]
+    time_budget_s: float
+    options: dict[str, dict[str, Any]]
 
 
 @dataclass(frozen=True)
 class StudentSection:
     """MiniRocket window and kernel count, RLS forgetting factor."""
 
-    window: int = 100
-    n_kernels: int = 2000
-    lam: float = 0.99
+    window: int
+    n_kernels: int
+    lam: float
 
 
 @dataclass(frozen=True)
 class OnlineSection:
     """Feedback strategies and the simulated operator."""
 
-    tau: float | None = None
-    tau_quantile: float = 1.0
-    tau_scale: float = 1.0
-    random_p: float = 0.01
-    budget_factor: float = 0.0
-    operator: str = "late"
-    operator_delay_s: float = 2.0
-    operator_flip_prob: float = 0.0
-    tau_sweep: tuple[float, ...] = ()
-    tau_sweep_scales: tuple[float, ...] = (1.0, 1.5, 2.0, 3.0)
-    random_p_sweep: tuple[float, ...] = (0.0025, 0.005, 0.01, 0.02)
-    variant: str = "select"
+    tau: float | None
+    tau_quantile: float
+    tau_scale: float
+    random_p: float
+    budget_factor: float
+    operator: str
+    operator_delay_s: float
+    operator_flip_prob: float
+    tau_sweep: tuple[float, ...]
+    tau_sweep_scales: tuple[float, ...]
+    random_p_sweep: tuple[float, ...]
+    variant: str
 
 
 @dataclass(frozen=True)
 class EvalSection:
     """Cumulative VUS-PR every ``every`` steps of the replayed stream."""
 
-    every: int = 500
+    every: int
 
 
 @dataclass(frozen=True)
@@ -185,27 +188,27 @@ class AblationSection:
     """Student VUS-PR against the Teacher for each n_aug (empty: skipped), for the
     Teachers in ``teachers`` (empty: every Teacher of the run)."""
 
-    n_aug: tuple[int, ...] = (0, 1, 2, 4, 6)
-    teachers: tuple[str, ...] = ()
+    n_aug: tuple[int, ...]
+    teachers: tuple[str, ...]
 
 
 @dataclass(frozen=True)
 class RunConfig:
     """A whole ``faultbed run`` configuration (see the module docstring)."""
 
-    name: str = "default"
-    run: RunSection = field(default_factory=RunSection)
-    splits: SplitsSection = field(default_factory=SplitsSection)
-    train: TrainSection = field(default_factory=TrainSection)
-    validation: ValidationSection = field(default_factory=ValidationSection)
-    test: TestSection = field(default_factory=TestSection)
-    n_aug: int = 6
-    augment: AugmentSection = field(default_factory=lambda: AugmentSection())
-    teacher: TeacherSection = field(default_factory=TeacherSection)
-    student: StudentSection = field(default_factory=StudentSection)
-    online: OnlineSection = field(default_factory=OnlineSection)
-    eval: EvalSection = field(default_factory=EvalSection)
-    ablation: AblationSection = field(default_factory=AblationSection)
+    name: str
+    run: RunSection
+    splits: SplitsSection
+    train: TrainSection
+    validation: ValidationSection
+    test: TestSection
+    n_aug: int
+    augment: AugmentSection
+    teacher: TeacherSection
+    student: StudentSection
+    online: OnlineSection
+    eval: EvalSection
+    ablation: AblationSection
 
     @property
     def teachers(self) -> tuple[str, ...]:
@@ -290,7 +293,13 @@ def _section(src: str, raw: dict, name: str, allowed: set[str]) -> tuple[str, di
 
 
 def parse_config(raw: dict[str, Any], src: str = "<config>", name: str = "custom") -> RunConfig:
-    """Validate a parsed TOML table and build a :class:`RunConfig`.
+    """Validate a parsed TOML table, laid on the default preset, into a :class:`RunConfig`.
+
+    Every key ``raw`` leaves out takes the default preset's value (``default.toml`` is
+    the one source of defaults; the dataclasses have none), except three that follow
+    the config itself: ``[run] out`` (``runs/<name>``), ``[ablation] teachers`` (every
+    Teacher of the config) and the ``[teacher.<kind>]`` option tables, which a config
+    that gives one replaces whole (an empty table: no options).
 
     Parameters
     ----------
@@ -313,53 +322,49 @@ def parse_config(raw: dict[str, Any], src: str = "<config>", name: str = "custom
         raise ValueError(
             f"{src}: unknown section [{unknown[0]}] (expected one of {', '.join(sorted(sections))})"
         )
-    d = RunConfig()
+    raw = _merge(_default_base(raw), raw)
 
     w, s = _section(src, raw, "run", {"seed", "out", "cache", "jobs"})
     run = RunSection(
-        seed=_int(w, "seed", s.get("seed", d.run.seed), 0, 2**63 - 1),
+        seed=_int(w, "seed", s["seed"], 0, 2**63 - 1),
         out=_str(w, "out", s.get("out", f"runs/{name}")),
-        cache=_str(w, "cache", s.get("cache", d.run.cache)),
-        jobs=_int(w, "jobs", s.get("jobs", d.run.jobs), 1, 64),
+        cache=_str(w, "cache", s["cache"]),
+        jobs=_int(w, "jobs", s["jobs"], 1, 64),
     )
 
     keys = {"train_seed", "calibration_seed", "validation_seed", "test_seed"}
     w, s = _section(src, raw, "splits", keys)
-    splits = SplitsSection(
-        **{k: _int(w, k, s.get(k, getattr(d.splits, k)), 0, 2**31 - 1) for k in sorted(keys)}
-    )
+    splits = SplitsSection(**{k: _int(w, k, s[k], 0, 2**31 - 1) for k in sorted(keys)})
     w, s = _section(src, raw, "validation", {"seeds"})
-    validation = ValidationSection(seeds=_int(w, "seeds", s.get("seeds", 1), 1, 100))
+    validation = ValidationSection(seeds=_int(w, "seeds", s["seeds"], 1, 100))
 
     w, s = _section(
         src, raw, "train", {"scenario", "missions", "duration_s", "calibration_missions"}
     )
     train = TrainSection(
-        scenario=_str(w, "scenario", s.get("scenario", d.train.scenario)),
-        missions=_int(w, "missions", s.get("missions", d.train.missions), 1, 1000),
-        duration_s=_num(w, "duration_s", s.get("duration_s", d.train.duration_s), 0, open_lo=True),
-        calibration_missions=_int(
-            w, "calibration_missions", s.get("calibration_missions", 1), 0, 100
-        ),
+        scenario=_str(w, "scenario", s["scenario"]),
+        missions=_int(w, "missions", s["missions"], 1, 1000),
+        duration_s=_num(w, "duration_s", s["duration_s"], 0, open_lo=True),
+        calibration_missions=_int(w, "calibration_missions", s["calibration_missions"], 0, 100),
     )
 
     w, s = _section(src, raw, "test", {"scenario", "duration_s", "seeds"})
     test = TestSection(
-        scenario=_str(w, "scenario", s.get("scenario", d.test.scenario)),
-        duration_s=_num(w, "duration_s", s.get("duration_s", d.test.duration_s), 0),
-        seeds=_int(w, "seeds", s.get("seeds", d.test.seeds), 1, 1000),
+        scenario=_str(w, "scenario", s["scenario"]),
+        duration_s=_num(w, "duration_s", s["duration_s"], 0),
+        seeds=_int(w, "seeds", s["seeds"], 1, 1000),
     )
 
     w, s = _section(src, raw, "augment", {"n_aug", "n_physical", "kind"})
-    n_aug = _int(w, "n_aug", s.get("n_aug", d.n_aug), 0, 100)
+    n_aug = _int(w, "n_aug", s["n_aug"], 0, 100)
     augment = AugmentSection(
-        n_physical=_int(w, "n_physical", s.get("n_physical", d.augment.n_physical), 0, 100),
-        kind=_str(w, "kind", s.get("kind", d.augment.kind), ("select", *AUGMENTATIONS)),
+        n_physical=_int(w, "n_physical", s["n_physical"], 0, 100),
+        kind=_str(w, "kind", s["kind"], ("select", *AUGMENTATIONS)),
     )
 
     teacher_keys = {"kinds", "time_budget_s", *TEACHER_KINDS}
     w, s = _section(src, raw, "teacher", teacher_keys)
-    kinds = _list(w, "kinds", s.get("kinds", list(d.teacher.kinds)))
+    kinds = _list(w, "kinds", s["kinds"])
     if not kinds:
         raise ValueError(f"{w} kinds: expected at least one Teacher kind")
     kinds = tuple(_str(w, "kinds", k, TEACHER_KINDS) for k in kinds)
@@ -368,48 +373,42 @@ def parse_config(raw: dict[str, Any], src: str = "<config>", name: str = "custom
     options = {}
     for k in TEACHER_KINDS:
         if k in s:
-            options[k] = dict(_expect(w, k, s[k], dict, "a table of make_teacher options"))
+            opts = dict(_expect(w, k, s[k], dict, "a table of make_teacher options"))
+            if opts:  # an empty table means no options, as no table does
+                options[k] = opts
     teacher = TeacherSection(
         kinds=kinds,
-        time_budget_s=_num(
-            w, "time_budget_s", s.get("time_budget_s", d.teacher.time_budget_s), 0, open_lo=True
-        ),
+        time_budget_s=_num(w, "time_budget_s", s["time_budget_s"], 0, open_lo=True),
         options=options,
     )
 
     w, s = _section(src, raw, "student", {"window", "n_kernels", "lam"})
     student = StudentSection(
-        window=_int(w, "window", s.get("window", d.student.window), 9, 100_000),
-        n_kernels=_int(w, "n_kernels", s.get("n_kernels", d.student.n_kernels), 84, 100_000),
-        lam=_num(w, "lam", s.get("lam", d.student.lam), 0, 1, open_lo=True),
+        window=_int(w, "window", s["window"], 9, 100_000),
+        n_kernels=_int(w, "n_kernels", s["n_kernels"], 84, 100_000),
+        lam=_num(w, "lam", s["lam"], 0, 1, open_lo=True),
     )
 
     keys = {"tau", "tau_quantile", "tau_scale", "random_p", "budget_factor", "operator"}
     keys |= {"operator_delay_s", "operator_flip_prob"}
     keys |= {"tau_sweep", "tau_sweep_scales", "random_p_sweep", "variant"}
     w, s = _section(src, raw, "online", keys)
-    sweep = _list(w, "tau_sweep", s.get("tau_sweep", list(d.online.tau_sweep)))
-    scales = _list(
-        w, "tau_sweep_scales", s.get("tau_sweep_scales", list(d.online.tau_sweep_scales))
-    )
-    p_sweep = _list(w, "random_p_sweep", s.get("random_p_sweep", list(d.online.random_p_sweep)))
-    variant = _str(w, "variant", s.get("variant", d.online.variant), ("select", *RLS_VARIANTS))
+    sweep = _list(w, "tau_sweep", s["tau_sweep"])
+    scales = _list(w, "tau_sweep_scales", s["tau_sweep_scales"])
+    p_sweep = _list(w, "random_p_sweep", s["random_p_sweep"])
+    variant = _str(w, "variant", s["variant"], ("select", *RLS_VARIANTS))
     online = OnlineSection(
         tau=_num(w, "tau", s["tau"], 0) if "tau" in s else None,
-        tau_quantile=_num(w, "tau_quantile", s.get("tau_quantile", d.online.tau_quantile), 0, 1),
-        tau_scale=_num(w, "tau_scale", s.get("tau_scale", d.online.tau_scale), 0, open_lo=True),
-        budget_factor=_num(w, "budget_factor", s.get("budget_factor", d.online.budget_factor), 0),
+        tau_quantile=_num(w, "tau_quantile", s["tau_quantile"], 0, 1),
+        tau_scale=_num(w, "tau_scale", s["tau_scale"], 0, open_lo=True),
+        budget_factor=_num(w, "budget_factor", s["budget_factor"], 0),
         tau_sweep_scales=tuple(
             sorted({_num(w, "tau_sweep_scales", q, 0, open_lo=True) for q in scales})
         ),
-        random_p=_num(w, "random_p", s.get("random_p", d.online.random_p), 0, 1),
-        operator=_str(w, "operator", s.get("operator", d.online.operator), OPERATORS),
-        operator_delay_s=_num(
-            w, "operator_delay_s", s.get("operator_delay_s", d.online.operator_delay_s), 0
-        ),
-        operator_flip_prob=_num(
-            w, "operator_flip_prob", s.get("operator_flip_prob", d.online.operator_flip_prob), 0, 1
-        ),
+        random_p=_num(w, "random_p", s["random_p"], 0, 1),
+        operator=_str(w, "operator", s["operator"], OPERATORS),
+        operator_delay_s=_num(w, "operator_delay_s", s["operator_delay_s"], 0),
+        operator_flip_prob=_num(w, "operator_flip_prob", s["operator_flip_prob"], 0, 1),
         tau_sweep=tuple(sorted({_num(w, "tau_sweep", t, 0) for t in sweep})),
         random_p_sweep=tuple(sorted({_num(w, "random_p_sweep", q, 0, 1) for q in p_sweep})),
         variant=variant,
@@ -418,10 +417,10 @@ def parse_config(raw: dict[str, Any], src: str = "<config>", name: str = "custom
         raise ValueError(f"{w} tau_sweep_scales: expected at least one scale")
 
     w, s = _section(src, raw, "eval", {"every"})
-    ev = EvalSection(every=_int(w, "every", s.get("every", d.eval.every), 10))
+    ev = EvalSection(every=_int(w, "every", s["every"], 10))
 
     w, s = _section(src, raw, "ablation", {"n_aug", "teachers"})
-    abl = _list(w, "n_aug", s.get("n_aug", list(d.ablation.n_aug)))
+    abl = _list(w, "n_aug", s["n_aug"])
     abl_t = _list(w, "teachers", s.get("teachers", []))
     abl_t = tuple(_str(w, "teachers", k, TEACHER_KINDS) for k in abl_t)
     missing = [k for k in abl_t if k not in kinds]
@@ -483,16 +482,31 @@ def load_config(preset_or_path: str | Path) -> RunConfig:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{src}: not valid TOML ({exc})") from None
-    if s not in PRESETS:
-        # A user file states what it changes; the rest is the default preset's.
-        base = tomllib.loads(
-            resources.files(__package__).joinpath("presets/default.toml").read_text("utf-8")
-        )
-        base.get("run", {}).pop("out", None)  # the output folder follows the file's name
-        # which Teachers the ablation covers follows the file's own [teacher] kinds
-        base.get("ablation", {}).pop("teachers", None)
-        raw = _merge(base, raw)
     return parse_config(raw, src=src, name=name)
+
+
+@functools.cache
+def _default_text() -> str:
+    return resources.files(__package__).joinpath("presets/default.toml").read_text("utf-8")
+
+
+def default_table() -> dict[str, Any]:
+    """The default preset as parsed TOML: the one source of every default value."""
+    return tomllib.loads(_default_text())
+
+
+def _default_base(raw: dict[str, Any]) -> dict[str, Any]:
+    """The default preset's table that ``raw`` is laid on (:func:`parse_config`)."""
+    base = default_table()
+    base["run"].pop("out")  # the output folder follows the config's name
+    # which Teachers the ablation covers follows the config's own [teacher] kinds
+    base["ablation"].pop("teachers", None)
+    own = raw.get("teacher")
+    if isinstance(own, dict):  # a config's Teacher option table replaces the preset's
+        for kind in TEACHER_KINDS:
+            if kind in own:
+                base["teacher"].pop(kind, None)
+    return base
 
 
 def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:

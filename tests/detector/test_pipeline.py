@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from faultbed.detector.pipeline.cache import StageCache, atomic_write_text, hash_array, source_hash
@@ -68,13 +70,47 @@ def test_missing_config_file_is_an_oserror(tmp_path):
         load_config(tmp_path / "nope.toml")
 
 
-def test_parse_config_defaults_equal_the_default_preset():
-    """The dataclass defaults are the default preset's values (one source of truth
-    for a user file is the preset it is laid on; the two must not drift)."""
+def test_default_toml_is_the_one_source_of_defaults(tmp_path):
+    """A config that leaves keys out gets the default preset's values, every one of
+    them; the dataclasses hold no second set of defaults that could drift."""
+    import dataclasses
+
+    from faultbed.detector.pipeline import config as C
+
     d = load_config("default").to_dict()
-    p = parse_config({}, name="default").to_dict()
-    for section in ("splits", "student", "online", "validation", "test", "eval"):
-        assert p[section] == d[section], section
+    cfg = load_config(_write(tmp_path, "[test]\nseeds = 3\n")).to_dict()
+    assert cfg["test"]["seeds"] == 3 and cfg["name"] == "my" and cfg["run"]["out"] == "runs/my"
+    # the three keys that follow the config itself, then everything else is the preset's
+    assert cfg["ablation"]["teachers"] == [] and d["ablation"]["teachers"] == ["residual"]
+    for c in (cfg, d):
+        c["test"]["seeds"] = c["name"] = c["run"]["out"] = c["ablation"]["teachers"] = None
+    assert cfg == d
+    assert cfg["online"]["operator_delay_s"] == 2.0 and cfg["online"]["tau_sweep_scales"]
+    # an empty config is the default preset too
+    assert parse_config({}, name="default").online == load_config("default").online
+    # the presets are laid on it as well: quick states neither jobs nor the split seeds
+    q, text = load_config("quick"), (Path(C.__file__).parent / "presets/quick.toml").read_text()
+    assert "jobs" not in text and "[splits]" not in text
+    assert (
+        q.run.jobs == load_config("default").run.jobs and q.splits == load_config("default").splits
+    )
+    for section in (C.RunSection, C.OnlineSection, C.TeacherSection, C.RunConfig):
+        assert all(
+            f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+            for f in dataclasses.fields(section)
+        ), section
+
+
+def test_a_teacher_option_table_replaces_the_presets(tmp_path):
+    d = load_config("default")
+    assert d.teacher.options == {"tspulse": {"max_steps": 40}}
+    kinds = "[teacher]\nkinds = ['tspulse']\n"
+    assert load_config(_write(tmp_path, kinds)).teacher.options == d.teacher.options
+    own = load_config(_write(tmp_path, kinds + "[teacher.tspulse]\nmax_time_s = 5.0\n"))
+    assert own.teacher_options("tspulse") == {"max_time_s": 5.0}  # not merged with max_steps
+    empty = load_config(_write(tmp_path, kinds + "[teacher.tspulse]\n"))
+    assert empty.teacher_options("tspulse") == {}
+    assert load_config("paper").teacher_options("tspulse") == {}  # the time budget ends it
 
 
 def test_a_user_file_gets_the_default_presets_values(tmp_path):
