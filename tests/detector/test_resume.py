@@ -478,3 +478,43 @@ def test_outputs_follow_the_umask(setup, tmp_path, capsys):
         os.umask(old)
     for name in ("scores.parquet", "summary.json", "checkpoint.npz"):
         assert stat.S_IMODE((tmp_path / "run" / name).stat().st_mode) == 0o640, name
+
+
+@pytest.mark.parametrize("fast", [False, True])
+def test_every_recording_is_a_mission_with_the_evaluations_warm_up(setup, tmp_path, capsys, fast):
+    """The one warm-up rule: each recording starts its window afresh, its first L - 1
+    steps are unscored, and the final VUS-PR is over the other steps only."""
+    from faultbed.detector.evaluation.protocol import static_scores
+    from faultbed.detector.evaluation.vus import find_window, vus_pr
+    from faultbed.models.student import Student
+
+    from tests.detector.test_online import L
+
+    _, student, _ = setup
+    sizes = (700, 500, 430)
+    recs = write_recordings(tmp_path, sizes)
+    out = tmp_path / "run"
+    args = [
+        "--student", str(student), "--out", str(out), "--checkpoint-every", "400",
+        "--strategy", "none", "--quiet", *(["--fast"] if fast else []), *map(str, recs),
+    ]  # fmt: skip
+    code, stdout, err = run_cli(args, capsys)
+    assert code == 0 and "VUS-PR" in stdout, err
+    table = pq.read_table(out / "scores.parquet").to_pydict()
+    score, label = np.array(table["score"]), np.array(table["label"])
+    st = Student.load(student)
+    starts = np.cumsum([0, *sizes[:-1]])
+    for start, path in zip(starts, recs, strict=True):
+        rec = Recording.read(path)
+        x = rec.data[:, [rec.channels.index(c) for c in st.channels]]
+        own = static_scores(st, st.stream_features(x))  # the recording on its own
+        mine = score[start : start + len(x)]
+        assert np.isnan(mine[: L - 1]).all() and np.isfinite(mine[L - 1 :]).all()
+        assert np.allclose(mine, own, rtol=1e-9, atol=1e-12, equal_nan=True)
+    summary = json.loads((out / "summary.json").read_text())
+    scored = np.isfinite(score)
+    assert summary["n_scored"] == sum(sizes) - len(sizes) * (L - 1) == scored.sum()
+    first = np.concatenate([Recording.read(p).data[:, 0] for p in recs])
+    window = find_window(first[:20_000])
+    expected = vus_pr(label[scored], score[scored], window, undefined="nan")
+    assert summary["vus_pr"] == pytest.approx(expected, rel=1e-12)
