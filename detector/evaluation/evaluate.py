@@ -50,11 +50,11 @@ from typing import Any
 import numpy as np
 from faultbed.detector.evaluation.protocol import (
     ALARM_QUANTILE,
-    SeedStream,
     group_by_kind,
     method_metrics,
 )
 from faultbed.detector.evaluation.stats import claim, mean_ci
+from faultbed.detector.evaluation.streams import SeedStream
 from faultbed.detector.pipeline.dataset import Dataset, load_dataset
 
 __all__ = ["Leaderboard", "ScoreFiles", "evaluate", "load_detector"]

@@ -34,17 +34,14 @@ chosen by
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from faultbed.detector.evaluation.streams import scored_steps
-from faultbed.detector.evaluation.vus import cumulative_vus_pr, find_window, vus_pr
+from faultbed.detector.evaluation.streams import MissionSpan, SeedStream
+from faultbed.detector.evaluation.vus import cumulative_vus_pr, vus_pr
 
 __all__ = [
     "ALARM_QUANTILE",
-    "MissionSpan",
-    "SeedStream",
     "alarm_metrics",
     "answers_to_reach",
     "best_within",
@@ -57,27 +54,6 @@ __all__ = [
 ALARM_QUANTILE = 0.999
 
 
-@dataclass(frozen=True)
-class MissionSpan:
-    """A mission's place in the replayed stream: steps ``[start, end)``."""
-
-    name: str
-    start: int
-    end: int
-    faults: str
-
-    def to_dict(self, label: np.ndarray) -> dict[str, Any]:
-        """JSON form with the mission's anomaly ratio."""
-        seg = label[self.start : self.end]
-        return {
-            "name": self.name,
-            "start": self.start,
-            "end": self.end,
-            "faults": self.faults,
-            "ratio": float(seg.mean()) if seg.size else float("nan"),
-        }
-
-
 def training_uncertainty(student: Any, series: Sequence[np.ndarray]) -> np.ndarray:
     """The Student's offline uncertainty on every full window of ``series`` (nominal),
     each series starting its windows afresh."""
@@ -87,94 +63,6 @@ def training_uncertainty(student: Any, series: Sequence[np.ndarray]) -> np.ndarr
         ok = np.isfinite(f).all(axis=1)
         out.append(student.head.uncertainty_many(f[ok].astype(np.float64)))
     return np.concatenate(out)
-
-
-@dataclass
-class SeedStream:
-    """The missions of one seed, their twins, and where each lies in the stream.
-
-    Attributes
-    ----------
-    faulty, twin : list of (T_m, C) arrays
-        Channels of each mission and of its twin.
-    label : (T,) int8
-        Ground truth of the faulty stream (all missions, in order).
-    missions : list of MissionSpan
-    window : int
-        The seed's VUS-PR window.
-    rate_hz : float
-        Sample rate.
-    """
-
-    faulty: list[np.ndarray]
-    twin: list[np.ndarray]
-    label: np.ndarray
-    missions: list[MissionSpan]
-    window: int
-    rate_hz: float = 50.0
-
-    @classmethod
-    def from_recordings(
-        cls,
-        faulty: Sequence[Any],
-        twins: Sequence[Any],
-        names: Sequence[str],
-        kinds: Sequence[str],
-    ) -> SeedStream:
-        """From ``faultbed.scenarios.recording.Recording`` objects (missions in order)."""
-        if len(faulty) != len(twins) or not faulty:
-            raise ValueError(f"{len(faulty)} missions but {len(twins)} twins")
-        channels = tuple(faulty[0].channels)
-        spans, start = [], 0
-        for rec, tw, name, kind in zip(faulty, twins, names, kinds, strict=True):
-            if tuple(rec.channels) != channels or tuple(tw.channels) != channels:
-                raise ValueError(f"mission {name}: channels differ from the first mission's")
-            if tw.data.shape != rec.data.shape:
-                raise ValueError(
-                    f"mission {name}: twin has shape {tw.data.shape}, mission {rec.data.shape}"
-                )
-            if np.any(np.asarray(tw.label) != 0):
-                raise ValueError(f"mission {name}: its twin has fault labels")
-            spans.append(MissionSpan(name, start, start + rec.n_samples, kind))
-            start += rec.n_samples
-        label = np.concatenate([np.asarray(r.label) for r in faulty]).astype(np.int8)
-        if not label.any():
-            raise ValueError("the replayed missions have no fault labels: nothing to detect")
-        data = [np.asarray(r.data, dtype=np.float64) for r in faulty]
-        return cls(
-            faulty=data,
-            twin=[np.asarray(r.data, dtype=np.float64) for r in twins],
-            label=label,
-            missions=spans,
-            window=int(find_window(np.concatenate(data[:3]))),
-            rate_hz=float(getattr(faulty[0], "sample_rate_hz", 50.0)),
-        )
-
-    @property
-    def n_steps(self) -> int:
-        """Steps of the whole stream."""
-        return int(self.label.size)
-
-    def per_mission(self, fn, which: str = "faulty") -> np.ndarray:
-        """``fn(mission array)`` for each mission, rows concatenated (no window
-        crosses a seam because each call starts afresh)."""
-        arrays = self.faulty if which == "faulty" else self.twin
-        return np.concatenate([np.asarray(fn(x)) for x in arrays])
-
-    def scored(self, L: int) -> np.ndarray:
-        """True on the steps with a full window of length ``L`` in their own mission
-        (the one warm-up rule, :func:`faultbed.detector.evaluation.streams.scored_steps`)."""
-        return scored_steps([sp.end - sp.start for sp in self.missions], L)
-
-    def summary(self, scored: np.ndarray) -> dict[str, Any]:
-        """JSON summary: steps, scored steps, missions and their anomaly ratios."""
-        return {
-            "n_steps": self.n_steps,
-            "n_scored": int(scored.sum()),
-            "anomaly_ratio": float(self.label[scored].mean()),
-            "vus_window": self.window,
-            "missions": [m.to_dict(self.label) for m in self.missions],
-        }
 
 
 def _segments(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -1,5 +1,9 @@
-"""Recordings stacked into one stream, its one warm-up rule, and the bounded-memory
-input and output of a long online run.
+"""Recordings stacked into one stream of missions, and its one warm-up rule.
+
+:class:`SeedStream` holds a stream in memory (``faultbed run`` and ``faultbed eval``:
+one test seed's missions and their twins); :class:`RecordingStream` reads one from
+files in bounded batches (``faultbed online``). Both place the missions by the same
+spans and score the same steps.
 
 **The warm-up rule** (:func:`scored_steps`), the same for ``faultbed run``,
 ``faultbed eval`` and ``faultbed online`` and for every method: the recordings are
@@ -8,37 +12,23 @@ first ``L - 1`` steps of every mission (L the Student's window) are not scored.
 
 A 10-hour stream at 50 Hz is 1.8 million steps; read whole, its recordings alone take
 gigabytes. Here the recordings are read in row batches of only the columns the run
-needs (:class:`RecordingStream`), and the per-step results go to an append-only file
-of fixed-size records (:class:`StepLog`), so a run's memory does not grow with its
-stream (the final VUS-PR, which needs every score at once, reads them back: 9 bytes a
-step).
-
-Examples
---------
->>> import tempfile, numpy as np
->>> log = StepLog(tempfile.mkdtemp() + "/steps.bin")
->>> log.append(np.array([0.5, 0.7]), np.array([1.0, 2.0]), np.array([False, True]),
-...            np.array([0, 1], dtype=np.int8))
->>> log.sync(); len(log), log.read(0, 2)["asked"].tolist()
-(2, [False, True])
->>> log.truncate(1); len(log)
-1
->>> log.close()
+needs (:class:`RecordingStream`); the per-step results go to an append-only file
+(:class:`faultbed.detector.online.steplog.StepLog`), so a run's memory does not grow
+with its stream.
 """
 
 from __future__ import annotations
 
-import os
 from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from faultbed.detector.evaluation.vus import find_window
 
-__all__ = ["STEP_RECORD", "RecordingStream", "StepLog", "scored_steps"]
+__all__ = ["MissionSpan", "RecordingStream", "SeedStream", "scored_steps"]
 
-#: One step's results on disk (18 bytes, little-endian, no padding).
-STEP_RECORD = np.dtype([("score", "<f8"), ("uncertainty", "<f8"), ("asked", "?"), ("label", "i1")])
 #: Rows read from a recording at a time.
 BATCH_ROWS = 65_536
 #: Samples of the first channel kept to choose the VUS window (find_window reads no more).
@@ -67,6 +57,115 @@ def scored_steps(sizes: Sequence[int], window: int) -> np.ndarray:
         m[start : start + min(n, int(window) - 1)] = False
         start += n
     return m
+
+
+@dataclass(frozen=True)
+class MissionSpan:
+    """A mission's place in the replayed stream: steps ``[start, end)``."""
+
+    name: str
+    start: int
+    end: int
+    faults: str
+
+    def to_dict(self, label: np.ndarray) -> dict[str, Any]:
+        """JSON form with the mission's anomaly ratio."""
+        seg = label[self.start : self.end]
+        return {
+            "name": self.name,
+            "start": self.start,
+            "end": self.end,
+            "faults": self.faults,
+            "ratio": float(seg.mean()) if seg.size else float("nan"),
+        }
+
+
+@dataclass
+class SeedStream:
+    """The missions of one seed, their twins, and where each lies in the stream.
+
+    Attributes
+    ----------
+    faulty, twin : list of (T_m, C) arrays
+        Channels of each mission and of its twin.
+    label : (T,) int8
+        Ground truth of the faulty stream (all missions, in order).
+    missions : list of MissionSpan
+    window : int
+        The seed's VUS-PR window.
+    rate_hz : float
+        Sample rate.
+    """
+
+    faulty: list[np.ndarray]
+    twin: list[np.ndarray]
+    label: np.ndarray
+    missions: list[MissionSpan]
+    window: int
+    rate_hz: float = 50.0
+
+    @classmethod
+    def from_recordings(
+        cls,
+        faulty: Sequence[Any],
+        twins: Sequence[Any],
+        names: Sequence[str],
+        kinds: Sequence[str],
+    ) -> SeedStream:
+        """From ``faultbed.scenarios.recording.Recording`` objects (missions in order)."""
+        if len(faulty) != len(twins) or not faulty:
+            raise ValueError(f"{len(faulty)} missions but {len(twins)} twins")
+        channels = tuple(faulty[0].channels)
+        spans, start = [], 0
+        for rec, tw, name, kind in zip(faulty, twins, names, kinds, strict=True):
+            if tuple(rec.channels) != channels or tuple(tw.channels) != channels:
+                raise ValueError(f"mission {name}: channels differ from the first mission's")
+            if tw.data.shape != rec.data.shape:
+                raise ValueError(
+                    f"mission {name}: twin has shape {tw.data.shape}, mission {rec.data.shape}"
+                )
+            if np.any(np.asarray(tw.label) != 0):
+                raise ValueError(f"mission {name}: its twin has fault labels")
+            spans.append(MissionSpan(name, start, start + rec.n_samples, kind))
+            start += rec.n_samples
+        label = np.concatenate([np.asarray(r.label) for r in faulty]).astype(np.int8)
+        if not label.any():
+            raise ValueError("the replayed missions have no fault labels: nothing to detect")
+        data = [np.asarray(r.data, dtype=np.float64) for r in faulty]
+        return cls(
+            faulty=data,
+            twin=[np.asarray(r.data, dtype=np.float64) for r in twins],
+            label=label,
+            missions=spans,
+            window=int(find_window(np.concatenate(data[:3]))),
+            rate_hz=float(getattr(faulty[0], "sample_rate_hz", 50.0)),
+        )
+
+    @property
+    def n_steps(self) -> int:
+        """Steps of the whole stream."""
+        return int(self.label.size)
+
+    def per_mission(self, fn, which: str = "faulty") -> np.ndarray:
+        """``fn(mission array)`` for each mission, rows concatenated (no window
+        crosses a seam because each call starts afresh)."""
+        arrays = self.faulty if which == "faulty" else self.twin
+        return np.concatenate([np.asarray(fn(x)) for x in arrays])
+
+    def scored(self, L: int) -> np.ndarray:
+        """True on the steps with a full window of length ``L`` in their own mission
+        (the one warm-up rule, :func:`faultbed.detector.evaluation.streams.scored_steps`)."""
+        return scored_steps([sp.end - sp.start for sp in self.missions], L)
+
+    def summary(self, scored: np.ndarray) -> dict[str, Any]:
+        """JSON summary: steps, scored steps, missions and their anomaly ratios."""
+        return {
+            "n_steps": self.n_steps,
+            "n_scored": int(scored.sum()),
+            "anomaly_ratio": float(self.label[scored].mean()),
+            "vus_window": self.window,
+            "missions": [m.to_dict(self.label) for m in self.missions],
+        }
 
 
 class RecordingStream:
@@ -246,73 +345,3 @@ def _open(path: Path) -> tuple[Any, list[str], float, int]:
     if not names:
         raise ValueError(f"{path}: recording has no channels")
     return pf, names, float(meta["sample_rate_hz"]), int(version)
-
-
-class StepLog:
-    """Append-only file of :data:`STEP_RECORD` records, one per step.
-
-    Written ahead of each checkpoint and ``fsync``'ed with it; on ``--resume`` it is
-    truncated to the checkpoint's step (records past it belong to the steps replayed
-    again). Reading back is by ranges, so no caller needs the whole file in memory.
-    """
-
-    def __init__(self, path: str | os.PathLike):
-        self.path = Path(path)
-        try:
-            self._f = open(self.path, "ab+")
-        except OSError as exc:
-            raise OSError(f"{self.path}: cannot write ({exc.strerror or exc})") from None
-
-    def __len__(self) -> int:
-        self._f.flush()
-        return os.fstat(self._f.fileno()).st_size // STEP_RECORD.itemsize
-
-    def append(
-        self, score: np.ndarray, uncertainty: np.ndarray, asked: np.ndarray, label: np.ndarray
-    ) -> None:
-        """Add one record per step (not yet durable: see :meth:`sync`)."""
-        rec = np.empty(len(score), dtype=STEP_RECORD)
-        rec["score"], rec["uncertainty"] = score, uncertainty
-        rec["asked"], rec["label"] = asked, label
-        self._f.write(rec.tobytes())
-
-    def sync(self) -> None:
-        """Make every appended record durable (before a checkpoint names them)."""
-        self._f.flush()
-        os.fsync(self._f.fileno())
-
-    def truncate(self, n: int) -> None:
-        """Keep the first ``n`` records.
-
-        Raises
-        ------
-        ValueError
-            When the file holds fewer than ``n`` (it does not belong to the checkpoint).
-        """
-        have = len(self)
-        if have < n:
-            raise ValueError(f"{self.path}: holds {have} steps, the checkpoint needs {n}")
-        self._f.truncate(n * STEP_RECORD.itemsize)
-        self._f.seek(0, os.SEEK_END)
-        self.sync()
-
-    def read(self, start: int, stop: int) -> np.ndarray:
-        """Records ``start`` to ``stop - 1``."""
-        self._f.flush()
-        count = max(0, stop - start)
-        self._f.seek(start * STEP_RECORD.itemsize)
-        data = self._f.read(count * STEP_RECORD.itemsize)
-        self._f.seek(0, os.SEEK_END)
-        return np.frombuffer(data, dtype=STEP_RECORD)
-
-    def column(self, name: str) -> np.ndarray:
-        """One field over every record (read in blocks)."""
-        n = len(self)
-        out = np.empty(n, dtype=STEP_RECORD[name])
-        for k in range(0, n, BATCH_ROWS * 4):
-            out[k : k + BATCH_ROWS * 4] = self.read(k, min(n, k + BATCH_ROWS * 4))[name]
-        return out
-
-    def close(self) -> None:
-        """Close the file (what was synced is on disk)."""
-        self._f.close()

@@ -19,7 +19,7 @@ operator stays outside the detector: this loop asks it and feeds its answers bac
   ``answers.sqlite`` (every answer, written before it is applied): see
   :mod:`faultbed.detector.online.journal`; ``steps.bin``, the per-step results so far
   (fixed-size records, fsync'ed before each checkpoint, truncated to the checkpoint
-  on resume: :class:`faultbed.detector.evaluation.streams.StepLog`). ``--resume``
+  on resume: :class:`faultbed.detector.online.steplog.StepLog`). ``--resume``
   continues from the checkpoint and takes the answers it meets again from the
   journal; the result is the same, bit for bit, as a run that was never interrupted
   (with the same ``--checkpoint-every``).
@@ -62,12 +62,8 @@ from typing import Any
 
 import numpy as np
 from faultbed.detector.cli.common import echo, ensure_writable_dir
-from faultbed.detector.evaluation.streams import (
-    BATCH_ROWS,
-    RecordingStream,
-    StepLog,
-    scored_steps,
-)
+from faultbed.detector.evaluation.streams import BATCH_ROWS, RecordingStream, scored_steps
+from faultbed.detector.online.steplog import StepLog
 
 CHECKPOINT = "checkpoint.npz"
 JOURNAL = "answers.sqlite"

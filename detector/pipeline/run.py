@@ -256,7 +256,7 @@ class Pipeline:
 
     def seed_stream(self, faulty: Missions, twins: Missions, use: str):
         """A :class:`~detector.evaluation.protocol.SeedStream` of one seed's missions."""
-        from faultbed.detector.evaluation.protocol import SeedStream
+        from faultbed.detector.evaluation.streams import SeedStream
 
         return SeedStream.from_recordings(
             self._load(faulty, use), self._load(twins, use), faulty.names, faulty.faults
@@ -892,7 +892,8 @@ def _seed_job(arg: tuple[str, dict[str, Any]]) -> tuple[int, dict[str, Any]]:
     """One test seed's replays, with its seed (runs in a worker process; BLAS on one
     thread)."""
     from faultbed.detector.evaluation.baselines import naive_from_arrays
-    from faultbed.detector.evaluation.protocol import SeedStream, run_seed
+    from faultbed.detector.evaluation.protocol import run_seed
+    from faultbed.detector.evaluation.streams import SeedStream
     from faultbed.models.student import Student
     from faultbed.scenarios.recording import Recording
     from threadpoolctl import threadpool_limits

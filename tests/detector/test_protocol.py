@@ -11,8 +11,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 from faultbed.detector.evaluation.protocol import (
-    MissionSpan,
-    SeedStream,
     alarm_metrics,
     answers_to_reach,
     best_within,
@@ -21,6 +19,7 @@ from faultbed.detector.evaluation.protocol import (
     student_features,
 )
 from faultbed.detector.evaluation.stats import claim, mean_ci
+from faultbed.detector.evaluation.streams import MissionSpan, SeedStream
 from faultbed.detector.online.strategies import ScheduledFeedback, random_schedule
 from faultbed.models.student import Student
 from scipy import stats as st

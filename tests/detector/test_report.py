@@ -7,8 +7,9 @@ import json
 
 import numpy as np
 import pytest
-from faultbed.detector.evaluation.protocol import MissionSpan, SeedStream, method_metrics
+from faultbed.detector.evaluation.protocol import method_metrics
 from faultbed.detector.evaluation.report import FIGURES, render_markdown, write_report
+from faultbed.detector.evaluation.streams import MissionSpan, SeedStream
 from faultbed.detector.evaluation.summary import summarise
 from faultbed.detector.evaluation.vus import vus_pr
 

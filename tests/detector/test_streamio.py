@@ -6,7 +6,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from faultbed.detector.evaluation.streams import RecordingStream, StepLog
+from faultbed.detector.evaluation.streams import RecordingStream
+from faultbed.detector.online.steplog import StepLog
 from faultbed.scenarios.recording import Recording, time_base
 
 from tests.scenarios.test_recording import _rewrite, good, rec  # noqa: F401 (fixtures)
