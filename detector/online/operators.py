@@ -12,7 +12,10 @@ An answer is 0 (nominal) or 1 (fault): the recording's label at the queried step
   n questions at once, each answered ``delay_s`` after it was asked;
 - every operator may have a ``budget``: the most answers it will ever give.
 
-How this meets the detector's ``ask`` flag (see :mod:`faultbed.detector.online.detector`):
+How this meets the detector's ``ask`` flag: the operator stays outside the detector;
+the loops of :mod:`faultbed.detector.online.replay` ask it and feed its answers back
+(:meth:`faultbed.detector.online.detector.OnlineDetector.answer`), and pass its
+:meth:`SimulatedOperator.refusal` to the step:
 
 - the detector asks at a step only if its strategy wants to **and**
   :meth:`SimulatedOperator.accepts` is true: the budget is not spent and fewer than
