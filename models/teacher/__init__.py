@@ -116,13 +116,6 @@ def load_teacher(directory: Path) -> Teacher:
     return WithoutDuplicates.wrap_loaded(inner, Path(directory))
 
 
-def __getattr__(name: str) -> Any:
-    # TEACHERS, the former closed tuple, now reads the registry (kept for old imports).
-    if name == "TEACHERS":
-        return teacher_kinds()
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
 __all__ = [
     "DUPLICATE_CHANNELS",
     "ENTRY_POINT_GROUP",

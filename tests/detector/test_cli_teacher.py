@@ -163,7 +163,7 @@ def test_a_registered_teacher_kind_is_usable_by_the_verbs_and_the_run_config(
     recs, tmp_path, capsys, monkeypatch
 ):
     import faultbed.detector.cli.teacher as verb  # imported before the kind is registered
-    from faultbed.detector.runconfig import parse_config
+    from faultbed.detector.pipeline.config import parse_config
     from faultbed.models.teacher import load_teacher, registry
 
     from tests.models.test_teacher_registry import register_doc_example

@@ -17,7 +17,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 from faultbed.detector.cli import main
-from faultbed.detector.journal import load_checkpoint
+from faultbed.detector.online.journal import load_checkpoint
 from faultbed.scenarios.recording import Recording, time_base
 
 from tests.detector.test_online import CHANNELS, build_student, make_series
@@ -182,14 +182,14 @@ def test_resume_uses_the_journal_and_refuses_another_run(setup, tmp_path, capsys
     assert code == 0 and (out / "scores.parquet").read_bytes() == first
 
     # a run that dies at step 1000: checkpoint at 800, answers journaled up to 999
-    from faultbed.detector.online import OnlineDetector
+    from faultbed.detector.online.detector import OnlineDetector
 
     real_step = OnlineDetector.step
 
-    def dying_step(self, sample, label=None):
+    def dying_step(self, sample, **kw):
         if self.step_index == 1000:
             raise RuntimeError("power cut")
-        return real_step(self, sample, label)
+        return real_step(self, sample, **kw)
 
     crashed = tmp_path / "crashed"
     monkeypatch.setattr(OnlineDetector, "step", dying_step)
@@ -256,16 +256,16 @@ def test_fast_mode_matches_the_loop_and_resumes_exactly(setup, tmp_path, capsys,
     assert sa["head_sha256"] == sb["head_sha256"] and sa["interventions"] == sb["interventions"]
 
     # interrupted inside the third batch (checkpoint at 800), then resumed
-    from faultbed.detector.online import OnlineDetector
+    from faultbed.detector.online import replay as replay_mod
 
-    real = OnlineDetector.replay_samples
+    real = replay_mod.replay_samples
 
-    def dying(self, samples, labels=None, **kw):
-        if self.step_index >= 800:
+    def dying(det, samples, *args, **kw):
+        if det.step_index >= 800:
             raise RuntimeError("power cut")
-        return real(self, samples, labels, **kw)
+        return real(det, samples, *args, **kw)
 
-    monkeypatch.setattr(OnlineDetector, "replay_samples", dying)
+    monkeypatch.setattr(replay_mod, "replay_samples", dying)
     with pytest.raises(RuntimeError, match="power cut"):
         run_cli(small_args(cut, student, recs, "--fast"), capsys)
     monkeypatch.undo()
@@ -336,7 +336,7 @@ def test_a_second_process_is_refused_and_resume_is_exact_under_other_blas_thread
 
 
 def test_the_loop_runs_on_one_blas_thread_whatever_the_caller_set(setup, tmp_path, capsys):
-    from faultbed.detector.online import OnlineDetector
+    from faultbed.detector.online.detector import OnlineDetector
     from threadpoolctl import threadpool_info, threadpool_limits
 
     _, student, _ = setup
@@ -344,10 +344,10 @@ def test_the_loop_runs_on_one_blas_thread_whatever_the_caller_set(setup, tmp_pat
     seen: list[int] = []
     real = OnlineDetector.step
 
-    def spy(self, sample, label=None):
+    def spy(self, sample, **kw):
         if not seen:
             seen.extend(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
-        return real(self, sample, label)
+        return real(self, sample, **kw)
 
     OnlineDetector.step = spy
     try:
@@ -406,7 +406,7 @@ def test_the_corrected_command_runs_where_a_rejected_one_failed(setup, tmp_path,
 
 
 def test_uncertainty_needs_a_threshold_and_calibration_gives_runs_rule(setup, tmp_path, capsys):
-    from faultbed.detector.protocol import training_uncertainty
+    from faultbed.detector.evaluation.protocol import training_uncertainty
     from faultbed.models.student import Student
 
     _, student, _ = setup
@@ -451,8 +451,8 @@ def test_uncertainty_needs_a_threshold_and_calibration_gives_runs_rule(setup, tm
 
 
 def test_a_locked_folder_is_refused_and_its_temp_files_kept(setup, tmp_path, capsys):
-    from faultbed.detector.cli.online import LOCK
-    from faultbed.detector.journal import FolderLock
+    from faultbed.detector.online.journal import FolderLock
+    from faultbed.detector.online.session import LOCK
 
     _, student, _ = setup
     recs = write_recordings(tmp_path, (700,))
@@ -478,3 +478,43 @@ def test_outputs_follow_the_umask(setup, tmp_path, capsys):
         os.umask(old)
     for name in ("scores.parquet", "summary.json", "checkpoint.npz"):
         assert stat.S_IMODE((tmp_path / "run" / name).stat().st_mode) == 0o640, name
+
+
+@pytest.mark.parametrize("fast", [False, True])
+def test_every_recording_is_a_mission_with_the_evaluations_warm_up(setup, tmp_path, capsys, fast):
+    """The one warm-up rule: each recording starts its window afresh, its first L - 1
+    steps are unscored, and the final VUS-PR is over the other steps only."""
+    from faultbed.detector.evaluation.protocol import static_scores
+    from faultbed.detector.evaluation.vus import find_window, vus_pr
+    from faultbed.models.student import Student
+
+    from tests.detector.test_online import L
+
+    _, student, _ = setup
+    sizes = (700, 500, 430)
+    recs = write_recordings(tmp_path, sizes)
+    out = tmp_path / "run"
+    args = [
+        "--student", str(student), "--out", str(out), "--checkpoint-every", "400",
+        "--strategy", "none", "--quiet", *(["--fast"] if fast else []), *map(str, recs),
+    ]  # fmt: skip
+    code, stdout, err = run_cli(args, capsys)
+    assert code == 0 and "VUS-PR" in stdout, err
+    table = pq.read_table(out / "scores.parquet").to_pydict()
+    score, label = np.array(table["score"]), np.array(table["label"])
+    st = Student.load(student)
+    starts = np.cumsum([0, *sizes[:-1]])
+    for start, path in zip(starts, recs, strict=True):
+        rec = Recording.read(path)
+        x = rec.data[:, [rec.channels.index(c) for c in st.channels]]
+        own = static_scores(st, st.stream_features(x))  # the recording on its own
+        mine = score[start : start + len(x)]
+        assert np.isnan(mine[: L - 1]).all() and np.isfinite(mine[L - 1 :]).all()
+        assert np.allclose(mine, own, rtol=1e-9, atol=1e-12, equal_nan=True)
+    summary = json.loads((out / "summary.json").read_text())
+    scored = np.isfinite(score)
+    assert summary["n_scored"] == sum(sizes) - len(sizes) * (L - 1) == scored.sum()
+    first = np.concatenate([Recording.read(p).data[:, 0] for p in recs])
+    window = find_window(first[:20_000])
+    expected = vus_pr(label[scored], score[scored], window, undefined="nan")
+    assert summary["vus_pr"] == pytest.approx(expected, rel=1e-12)

@@ -1,4 +1,5 @@
-"""faultbed.detector.vus against TSB-AD 1.5 itself (installed with --no-deps, test-only)."""
+"""faultbed.detector.evaluation.vus against TSB-AD 1.5 itself (installed with --no-deps,
+test-only)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import types
 
 import numpy as np
 import pytest
-from faultbed.detector.vus import (
+from faultbed.detector.evaluation.vus import (
     _acf,
     _next_regular,
     cumulative_vus_pr,
@@ -250,7 +251,7 @@ def test_find_window_bad_input() -> None:
 
 
 def test_local_maxima_equal_scipy_argrelextrema() -> None:
-    from faultbed.detector.vus import _strict_local_maxima
+    from faultbed.detector.evaluation.vus import _strict_local_maxima
     from scipy.signal import argrelextrema
 
     rng = np.random.default_rng(17)
@@ -267,7 +268,7 @@ def test_local_maxima_equal_scipy_argrelextrema() -> None:
 def test_chunked_passes_give_the_same_bits_at_every_chunk_boundary(monkeypatch) -> None:
     # the per-sample passes run in chunks of _CHUNK_SAMPLES (bounded memory on a
     # 10-hour stream); tiny chunks put boundaries inside segments and their buffers
-    import faultbed.detector.vus as vus
+    import faultbed.detector.evaluation.vus as vus
 
     rng = np.random.default_rng(11)
     cases = []

@@ -43,7 +43,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from faultbed.detector.operators import Answer
+from faultbed.detector.online.operators import Answer
 
 from faultbed.files import atomic_path
 

@@ -31,7 +31,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from faultbed.detector.bench_rows import (
+from faultbed.detector.bench.rows import (
     TARGETS,
     BenchPlan,
     bench_memory,
@@ -46,7 +46,7 @@ from faultbed.detector.bench_rows import (
     bench_vus,
     plan,
 )
-from faultbed.detector.benchtools import machine_info
+from faultbed.detector.bench.tools import machine_info
 from threadpoolctl import threadpool_limits
 
 from faultbed.files import write_text

@@ -10,7 +10,8 @@ removed). The rules (docs/evaluation.md has the full protocol):
   of each mission have no full Student window; they are *not scored*: every method
   is evaluated, asks and is counted on the scored steps only (the same steps for
   every method). The head's learning carries across missions (the lifelong case).
-- **VUS-PR** (TSB-AD 1.5's, :mod:`faultbed.detector.vus`) with one window per seed, chosen by
+- **VUS-PR** (TSB-AD 1.5's, :mod:`faultbed.detector.evaluation.vus`) with one window per seed,
+chosen by
   TSB-AD's rule on the faulty stream's first channel: pooled over the seed's scored
   steps, and per mission (reported as the mean over missions).
 - **Interventions** are answered questions. Uncertainty feedback asks when its
@@ -33,16 +34,14 @@ removed). The rules (docs/evaluation.md has the full protocol):
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from faultbed.detector.vus import cumulative_vus_pr, find_window, vus_pr
+from faultbed.detector.evaluation.streams import MissionSpan, SeedStream
+from faultbed.detector.evaluation.vus import cumulative_vus_pr, vus_pr
 
 __all__ = [
     "ALARM_QUANTILE",
-    "MissionSpan",
-    "SeedStream",
     "alarm_metrics",
     "answers_to_reach",
     "best_within",
@@ -55,27 +54,6 @@ __all__ = [
 ALARM_QUANTILE = 0.999
 
 
-@dataclass(frozen=True)
-class MissionSpan:
-    """A mission's place in the replayed stream: steps ``[start, end)``."""
-
-    name: str
-    start: int
-    end: int
-    faults: str
-
-    def to_dict(self, label: np.ndarray) -> dict[str, Any]:
-        """JSON form with the mission's anomaly ratio."""
-        seg = label[self.start : self.end]
-        return {
-            "name": self.name,
-            "start": self.start,
-            "end": self.end,
-            "faults": self.faults,
-            "ratio": float(seg.mean()) if seg.size else float("nan"),
-        }
-
-
 def training_uncertainty(student: Any, series: Sequence[np.ndarray]) -> np.ndarray:
     """The Student's offline uncertainty on every full window of ``series`` (nominal),
     each series starting its windows afresh."""
@@ -85,96 +63,6 @@ def training_uncertainty(student: Any, series: Sequence[np.ndarray]) -> np.ndarr
         ok = np.isfinite(f).all(axis=1)
         out.append(student.head.uncertainty_many(f[ok].astype(np.float64)))
     return np.concatenate(out)
-
-
-@dataclass
-class SeedStream:
-    """The missions of one seed, their twins, and where each lies in the stream.
-
-    Attributes
-    ----------
-    faulty, twin : list of (T_m, C) arrays
-        Channels of each mission and of its twin.
-    label : (T,) int8
-        Ground truth of the faulty stream (all missions, in order).
-    missions : list of MissionSpan
-    window : int
-        The seed's VUS-PR window.
-    rate_hz : float
-        Sample rate.
-    """
-
-    faulty: list[np.ndarray]
-    twin: list[np.ndarray]
-    label: np.ndarray
-    missions: list[MissionSpan]
-    window: int
-    rate_hz: float = 50.0
-
-    @classmethod
-    def from_recordings(
-        cls,
-        faulty: Sequence[Any],
-        twins: Sequence[Any],
-        names: Sequence[str],
-        kinds: Sequence[str],
-    ) -> SeedStream:
-        """From ``faultbed.scenarios.recording.Recording`` objects (missions in order)."""
-        if len(faulty) != len(twins) or not faulty:
-            raise ValueError(f"{len(faulty)} missions but {len(twins)} twins")
-        channels = tuple(faulty[0].channels)
-        spans, start = [], 0
-        for rec, tw, name, kind in zip(faulty, twins, names, kinds, strict=True):
-            if tuple(rec.channels) != channels or tuple(tw.channels) != channels:
-                raise ValueError(f"mission {name}: channels differ from the first mission's")
-            if tw.data.shape != rec.data.shape:
-                raise ValueError(
-                    f"mission {name}: twin has shape {tw.data.shape}, mission {rec.data.shape}"
-                )
-            if np.any(np.asarray(tw.label) != 0):
-                raise ValueError(f"mission {name}: its twin has fault labels")
-            spans.append(MissionSpan(name, start, start + rec.n_samples, kind))
-            start += rec.n_samples
-        label = np.concatenate([np.asarray(r.label) for r in faulty]).astype(np.int8)
-        if not label.any():
-            raise ValueError("the replayed missions have no fault labels: nothing to detect")
-        data = [np.asarray(r.data, dtype=np.float64) for r in faulty]
-        return cls(
-            faulty=data,
-            twin=[np.asarray(r.data, dtype=np.float64) for r in twins],
-            label=label,
-            missions=spans,
-            window=int(find_window(np.concatenate(data[:3]))),
-            rate_hz=float(getattr(faulty[0], "sample_rate_hz", 50.0)),
-        )
-
-    @property
-    def n_steps(self) -> int:
-        """Steps of the whole stream."""
-        return int(self.label.size)
-
-    def per_mission(self, fn, which: str = "faulty") -> np.ndarray:
-        """``fn(mission array)`` for each mission, rows concatenated (no window
-        crosses a seam because each call starts afresh)."""
-        arrays = self.faulty if which == "faulty" else self.twin
-        return np.concatenate([np.asarray(fn(x)) for x in arrays])
-
-    def scored(self, L: int) -> np.ndarray:
-        """True on the steps with a full window of length ``L`` in their own mission."""
-        m = np.ones(self.n_steps, dtype=bool)
-        for sp in self.missions:
-            m[sp.start : min(sp.end, sp.start + L - 1)] = False
-        return m
-
-    def summary(self, scored: np.ndarray) -> dict[str, Any]:
-        """JSON summary: steps, scored steps, missions and their anomaly ratios."""
-        return {
-            "n_steps": self.n_steps,
-            "n_scored": int(scored.sum()),
-            "anomaly_ratio": float(self.label[scored].mean()),
-            "vus_window": self.window,
-            "missions": [m.to_dict(self.label) for m in self.missions],
-        }
 
 
 def _segments(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -391,7 +279,7 @@ def with_variant(student: Any, variant: str) -> Any:
 
 
 def _operator(spec: Mapping[str, Any], seed: int, max_pending: int):
-    from faultbed.detector.operators import make_operator
+    from faultbed.detector.online.operators import make_operator
 
     spec = dict(spec)
     name = spec.pop("name")
@@ -412,16 +300,19 @@ def replay_strategy(
     """One replay from the Student's offline state (its head is copied first).
 
     ``prior_q`` is ``x^T P x`` of every row with the offline P
-    (:func:`faultbed.detector.online.quadratic_forms`), shared by the replays of a stream.
-    Returns :class:`faultbed.detector.online.ReplayResult`.
+    (:func:`faultbed.detector.online.replay.quadratic_forms`), shared by the replays of
+    a stream. Returns :class:`faultbed.detector.online.replay.ReplayResult`.
     """
-    from faultbed.detector.online import OnlineDetector
+    from faultbed.detector.online.detector import OnlineDetector
+    from faultbed.detector.online.replay import replay
 
     s = with_variant(student, student.head.variant)  # a fresh head of the same kind
     op = _operator(operator, seed, max_pending)
-    det = OnlineDetector(s, strategy, op, seed=seed)
+    det = OnlineDetector(s, strategy, seed=seed, max_pending=op.max_pending)
     need = strategy.needs_uncertainty
-    return det.replay(features, labels, with_uncertainty=need, prior_q=prior_q if need else None)
+    return replay(
+        det, features, labels, op, with_uncertainty=need, prior_q=prior_q if need else None
+    )
 
 
 def static_scores(student: Any, features: np.ndarray) -> np.ndarray:
@@ -488,7 +379,11 @@ def run_seed(
         Alarm thresholds: ``teacher``, ``student`` (static and adaptive Student
         rows) and ``naive``.
     """
-    from faultbed.detector.feedback import ScheduledFeedback, UncertaintyFeedback, random_schedule
+    from faultbed.detector.online.strategies import (
+        ScheduledFeedback,
+        UncertaintyFeedback,
+        random_schedule,
+    )
 
     L = int(student.config.window)
     scored = stream.scored(L)
@@ -502,7 +397,7 @@ def run_seed(
     ok = np.isfinite(feats).all(axis=1)
     if not np.array_equal(ok, scored):
         raise ValueError("the Student's features are not finite exactly on the scored steps")
-    from faultbed.detector.online import quadratic_forms
+    from faultbed.detector.online.replay import quadratic_forms
 
     P0 = student.head.P  # every variant starts from the offline P
     q_f, q_t = quadratic_forms(P0, feats, scored), quadratic_forms(P0, twin_feats, scored)
@@ -628,13 +523,13 @@ def validate_seed(
 
     Returns ``{"n_scored", "static", "fronts": {variant: [(scale, answered, vus)]}}``.
     """
-    from faultbed.detector.feedback import UncertaintyFeedback
+    from faultbed.detector.online.strategies import UncertaintyFeedback
 
     L = int(student.config.window)
     scored = stream.scored(L)
     lab = stream.label.astype(np.float64)
     feats = student_features(student, stream, "faulty")
-    from faultbed.detector.online import quadratic_forms
+    from faultbed.detector.online.replay import quadratic_forms
 
     q0 = quadratic_forms(student.head.P, feats, scored)
     w = stream.window
