@@ -34,6 +34,7 @@ from pathlib import Path
 
 __all__ = [
     "atomic_path",
+    "ensure_writable_dir",
     "file_mode",
     "fsync_dir",
     "remove_stale_temp_files",
@@ -129,6 +130,25 @@ def atomic_path(
         raise
     if durable:
         fsync_dir(folder)
+
+
+def ensure_writable_dir(path: str | os.PathLike) -> Path:
+    """Create the folder ``path`` if needed and check that files can be written into it.
+
+    Raises
+    ------
+    OSError
+        One line naming the folder, when it cannot be created or written.
+    """
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / ".faultbed-write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise OSError(f"{path}: cannot write there ({exc.strerror or exc})") from None
+    return path
 
 
 def write_bytes(

@@ -58,6 +58,18 @@ def test_no_module_imports_a_folder_by_its_bare_name() -> None:
     assert not broken, "\n".join(broken)
 
 
+def test_the_library_never_imports_the_command_line() -> None:
+    # verbs parse, call the library and print; the library knows no verb
+    broken = [
+        f"{p.relative_to(ROOT)} imports {n}"
+        for p in _sources("detector")
+        if "cli" not in p.relative_to(ROOT).parts
+        for n in imported(p)
+        if n.startswith("faultbed.detector.cli")
+    ]
+    assert not broken, "\n".join(broken)
+
+
 @pytest.mark.parametrize("leaf", LEAVES)
 def test_leaf_modules_import_nothing_of_faultbed(leaf: str) -> None:
     path = ROOT / "faultbed" / (leaf.split(".")[1] + ".py")

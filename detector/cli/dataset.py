@@ -9,7 +9,8 @@ import sys
 from pathlib import Path
 
 import click
-from faultbed.detector.cli.common import echo, quiet_option
+from faultbed.detector.cli.common import quiet_option
+from faultbed.detector.console import echo
 
 
 @click.group("dataset")

@@ -13,7 +13,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
-from faultbed.detector.cli.common import echo, quiet_option
+from faultbed.detector.cli.common import quiet_option
+from faultbed.detector.console import echo
 
 
 @click.command(name="distill")
@@ -86,7 +87,11 @@ def command(
     quiet: bool,
 ) -> None:
     """Distil a Teacher into a Student on nominal recordings."""
-    from faultbed.detector.cli.teacher import expand_recordings, read_recording, select_channels
+    from faultbed.detector.pipeline.scores import (
+        expand_recordings,
+        read_recording,
+        select_channels,
+    )
     from faultbed.models.distill import distill
     from faultbed.models.student import StudentConfig
     from faultbed.models.teacher import load_teacher

@@ -9,7 +9,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
-from faultbed.detector.cli.common import echo, quiet_option
+from faultbed.detector.cli.common import quiet_option
+from faultbed.detector.console import echo
 
 
 @click.command("eval")

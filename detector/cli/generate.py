@@ -6,7 +6,8 @@ from __future__ import annotations
 import math
 
 import click
-from faultbed.detector.cli.common import echo, output_folder, quiet_option
+from faultbed.detector.cli.common import output_folder, quiet_option
+from faultbed.detector.console import echo
 from faultbed.detector.pipeline.generate import MAX_COUNT, generate_recordings
 
 from faultbed.checks import check_int

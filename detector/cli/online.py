@@ -9,6 +9,7 @@ import click
 from faultbed.detector.cli.common import output_folder, quiet_option
 from faultbed.detector.online.operators import OPERATORS
 from faultbed.detector.online.session import MAX_DELAY_S, run_online
+from faultbed.detector.online.strategies import STRATEGIES
 
 
 @click.command(name="online")
@@ -27,7 +28,7 @@ from faultbed.detector.online.session import MAX_DELAY_S, run_online
 )
 @click.option(
     "--strategy",
-    type=click.Choice(["uncertainty", "random", "none"]),
+    type=click.Choice(STRATEGIES),
     default="uncertainty",
     show_default=True,
     help="When to ask the operator.",

@@ -6,7 +6,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
-from faultbed.detector.cli.common import echo, quiet_option
+from faultbed.detector.cli.common import quiet_option
+from faultbed.detector.console import echo
 from faultbed.detector.plotting import plot_recording
 
 

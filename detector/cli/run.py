@@ -6,13 +6,17 @@ import dataclasses
 from pathlib import Path
 
 import click
-from faultbed.detector.cli.common import echo, ensure_writable_dir, quiet_option
+from faultbed.detector.cli.common import quiet_option
+from faultbed.detector.console import echo
+from faultbed.detector.pipeline.config import PRESETS
+
+from faultbed.files import ensure_writable_dir
 
 
 @click.command(name="run")
 @click.option(
     "--preset",
-    type=click.Choice(["quick", "default", "paper"]),
+    type=click.Choice(PRESETS),
     default=None,
     help="A built-in configuration (default: default).",
 )

@@ -61,9 +61,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from faultbed.detector.cli.common import echo, ensure_writable_dir
+from faultbed.detector.console import echo
 from faultbed.detector.evaluation.streams import BATCH_ROWS, RecordingStream, scored_steps
 from faultbed.detector.online.steplog import StepLog
+
+from faultbed.files import ensure_writable_dir
 
 CHECKPOINT = "checkpoint.npz"
 JOURNAL = "answers.sqlite"

@@ -18,11 +18,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from faultbed.detector.cli.common import ensure_writable_dir, progress
+from faultbed.detector.console import progress
 from faultbed.detector.processes import pool_map
 
 from faultbed.checks import check_int
-from faultbed.files import remove_stale_temp_files
+from faultbed.files import ensure_writable_dir, remove_stale_temp_files
 
 #: Most seeds one call generates (a larger plan is a typo, and would not fit in memory).
 MAX_COUNT = 100_000

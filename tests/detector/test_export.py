@@ -8,8 +8,9 @@ import json
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from faultbed.detector.cli.export import command, export_results, export_student
+from faultbed.detector.cli.export import command
 from faultbed.detector.evaluation.report import write_report
+from faultbed.detector.export.jobs import export_results, export_student
 from faultbed.models.student import Student, StudentConfig
 
 from tests.detector.test_report import _results
