@@ -53,6 +53,7 @@ _API: dict[str, str] = {
     "RobotEnv": "faultbed.sim.env",
     # models: Teachers and the Student
     "make_teacher": "faultbed.models.teacher",
+    "distill": "faultbed.models.distill",
     "load_teacher": "faultbed.models.teacher",
     "register_teacher": "faultbed.models.teacher",
     "teacher_kinds": "faultbed.models.teacher",
@@ -60,6 +61,7 @@ _API: dict[str, str] = {
     "StudentConfig": "faultbed.models.student",
     # detector: online runtime and evaluation
     "OnlineDetector": "faultbed.detector.online.detector",
+    "make_strategy": "faultbed.detector.online.strategies",
     "vus_pr": "faultbed.detector.evaluation.vus",
 }
 

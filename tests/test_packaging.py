@@ -32,22 +32,20 @@ def test_every_source_folder_is_a_listed_subpackage() -> None:
 
 
 def test_the_wheel_holds_only_faultbed(tmp_path: Path) -> None:
+    # built from a copy: setuptools writes build/ and egg-info beside the sources
+    import shutil
+
+    src = tmp_path / "src"
+    ignore = shutil.ignore_patterns("__pycache__", "*.egg-info", "build")
+    for folder in ("faultbed", *SOURCE_FOLDERS):
+        shutil.copytree(ROOT / folder, src / folder, ignore=ignore)
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy2(ROOT / name, src / name)
     subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "pip",
-            "wheel",
-            "--quiet",
-            "--no-deps",
-            "--no-build-isolation",
-            "-w",
-            str(tmp_path),
-            str(ROOT),
-        ],
-        check=True,
-        capture_output=True,
-    )
+        [sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "--no-build-isolation",
+         "-w", str(tmp_path), str(src)],
+        check=True, capture_output=True,
+    )  # fmt: skip
     (wheel,) = tmp_path.glob("faultbed-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
     assert {n.split("/")[0] for n in names} == {

@@ -1,6 +1,6 @@
 """The online detector: one 50 Hz sample in; anomaly score, uncertainty and "ask?" out.
 
-This is the deployed half of the method (DESIGN.md section 3, step 6). Per step:
+This is the deployed half of the method (docs/method.md, step 6). Per step:
 
 1. the sample (a dict ``{channel: value}`` or an array in ``student.channels`` order)
    is checked and filled by the missing-value rule below;
