@@ -25,6 +25,7 @@ import numpy as np
 from faultbed.detector.evaluation.summary import METHODS
 from faultbed.models.rls import VARIANTS
 
+from faultbed.clock import SAMPLES_PER_S
 from faultbed.files import write_bytes, write_text
 
 #: results.json layout version (bump on any change of its keys)
@@ -490,7 +491,7 @@ def plot_cumulative(results: Mapping[str, Any]) -> bytes:
         if r is None or "curve_mean" not in r:
             continue
         y = _nan(r["curve_mean"])
-        x = np.minimum(np.arange(1, y.size + 1) * every, first["n_scored"]) / 50 / 60
+        x = np.minimum(np.arange(1, y.size + 1) * every, first["n_scored"]) / SAMPLES_PER_S / 60
         ax.plot(
             x,
             y,
@@ -631,7 +632,7 @@ def plot_stream(results: Mapping[str, Any], stream: Mapping[str, np.ndarray]) ->
     res = _primary(results)
     label = np.asarray(stream["label"], dtype=float)
     n = label.shape[0]
-    tmin = np.arange(n) / 50 / 60
+    tmin = np.arange(n) / SAMPLES_PER_S / 60
     missions = res["per_seed"][0]["stream"]["missions"]
     fig, axes = plt.subplots(3, 1, figsize=(10, 7), sharex=True)
     for ax in axes:
@@ -645,7 +646,7 @@ def plot_stream(results: Mapping[str, Any], stream: Mapping[str, np.ndarray]) ->
             lw=0,
             transform=ax.get_xaxis_transform(),
         )
-        _mission_lines(ax, missions, 1 / 50 / 60, label_top=ax is axes[0])
+        _mission_lines(ax, missions, 1 / SAMPLES_PER_S / 60, label_top=ax is axes[0])
     ax = axes[0]
     ax.plot(tmin, stream["score"], color=COLORS["uncertainty"], lw=0.6, label="adaptive Student")
     ax.plot(

@@ -27,6 +27,8 @@ from typing import Any
 import numpy as np
 from faultbed.detector.evaluation.vus import find_window
 
+from faultbed.clock import SAMPLE_RATE_HZ
+
 __all__ = ["MissionSpan", "RecordingStream", "SeedStream", "scored_steps"]
 
 #: Rows read from a recording at a time.
@@ -102,7 +104,7 @@ class SeedStream:
     label: np.ndarray
     missions: list[MissionSpan]
     window: int
-    rate_hz: float = 50.0
+    rate_hz: float = SAMPLE_RATE_HZ
 
     @classmethod
     def from_recordings(
@@ -138,7 +140,7 @@ class SeedStream:
             label=label,
             missions=spans,
             window=int(find_window(np.concatenate(data[:3]))),
-            rate_hz=float(getattr(faulty[0], "sample_rate_hz", 50.0)),
+            rate_hz=float(getattr(faulty[0], "sample_rate_hz", SAMPLE_RATE_HZ)),
         )
 
     @property

@@ -49,6 +49,8 @@ from typing import Any
 
 import numpy as np
 
+from faultbed.clock import SAMPLE_RATE_HZ
+
 __all__ = ["OPERATORS", "Answer", "SimulatedOperator", "make_operator"]
 
 OPERATORS = ("instant", "oracle", "noisy", "late")
@@ -214,7 +216,7 @@ def make_operator(
     delay_s: float = 2.0,
     budget: int | None = None,
     max_pending: int = 1,
-    sample_rate_hz: float = 50.0,
+    sample_rate_hz: float = SAMPLE_RATE_HZ,
     seed: int | np.random.SeedSequence = 0,
 ) -> SimulatedOperator:
     """Build a simulated operator by name: ``oracle``, ``noisy`` (``flip_prob``), ``late``

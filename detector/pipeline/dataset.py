@@ -48,6 +48,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from faultbed.clock import SAMPLE_PERIOD_S
 from faultbed.files import write_bytes
 
 __all__ = [
@@ -250,9 +251,11 @@ def load_suite(name_or_path: str | Path) -> Suite:
         isinstance(duration, bool)
         or not isinstance(duration, int | float)
         or not math.isfinite(duration)
-        or duration < 0.02
+        or duration < SAMPLE_PERIOD_S
     ):
-        raise ValueError(f"{path}: [suite] duration_s: expected seconds >= 0.02, got {duration!r}")
+        raise ValueError(
+            f"{path}: [suite] duration_s: expected seconds >= {SAMPLE_PERIOD_S:g}, got {duration!r}"
+        )
     twins = meta.get("twins", True)
     if not isinstance(twins, bool):
         raise ValueError(f"{path}: [suite] twins: expected true or false, got {twins!r}")
