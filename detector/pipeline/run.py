@@ -289,6 +289,14 @@ class Pipeline:
                 time_budget_s=c.teacher.time_budget_s,
                 progress=self.progress,
             )
+            fit = getattr(t, "fit_summary", None) or {}
+            if fit.get("stopped") == "budget":
+                # a fit cut by the clock depends on the machine and its load
+                self.say(
+                    f"  warning: the {kind} Teacher stopped on [teacher] time_budget_s = "
+                    f"{c.teacher.time_budget_s:g} s after {fit.get('steps')} steps, before its "
+                    "max_steps: this run will not reproduce on a slower or busier machine"
+                )
             t.save(tmp / "teacher")
 
         return self.stage("teacher", f"teacher {kind}: fit", inputs, build)
