@@ -53,7 +53,7 @@ from faultbed.models.augment import augment
 from faultbed.models.pseudolabels import pseudo_labels_many
 from faultbed.models.student import Student, StudentConfig
 
-__all__ = ["DistillReport", "compress_scores", "distill", "pseudo_targets"]
+__all__ = ["DistillReport", "compress_scores", "distill", "pseudo_targets", "ranking_agreement"]
 
 
 @dataclass
@@ -286,6 +286,87 @@ def pseudo_targets(
     if max_weight is None:
         return pairs
     return [(y, np.minimum(g, max_weight)) for y, g in pairs]
+
+
+def ranking_agreement(
+    student: np.ndarray, teacher: np.ndarray, label: np.ndarray, *, top: float = 0.1
+) -> dict[str, float]:
+    """How much of the Teacher's ranking a Student's scores keep, split by ground truth.
+
+    The Spearman rank correlation over all steps mixes two things: the order of the
+    fault steps against the nominal ones, and the order *among* nominal steps, where
+    a Teacher's score varies for reasons no Student trained on other missions can
+    predict (docs/teachers.md, "Does the Student keep the Teacher's ranking?").
+
+    Parameters
+    ----------
+    student, teacher : (T,) arrays
+        Scores of the same steps; pairs with a non-finite value are left out.
+    label : (T,) array
+        Ground truth, non-zero on fault steps.
+    top : float
+        Fraction of the Teacher's highest-scored steps ``top_auroc`` asks about.
+
+    Returns
+    -------
+    dict
+        ``all``, ``fault``, ``nominal``: Spearman on all, fault-only and nominal-only
+        steps (NaN with fewer than 3 steps or a constant input); ``top_auroc``: AUROC
+        of the Student's score for the Teacher's top ``top`` fraction against the rest
+        (ties count half); ``nominal_blind``: the all-step Spearman of a score equal to
+        the Teacher's on fault steps and carrying none of its order among the nominal
+        ones (its nominal values permuted, seeded): what a Student perfect on faults
+        and blind among nominal steps would reach.
+
+    Examples
+    --------
+    >>> t = np.arange(10.0)
+    >>> lab = (t >= 7).astype(int)
+    >>> r = ranking_agreement(t.copy(), t, lab)
+    >>> [round(r[k], 3) for k in ("all", "fault", "top_auroc")]
+    [1.0, 1.0, 1.0]
+    >>> round(ranking_agreement(-t, t, lab)["all"], 3)
+    -1.0
+    """
+    from scipy.stats import rankdata
+
+    s = np.asarray(student, dtype=np.float64)
+    t = np.asarray(teacher, dtype=np.float64)
+    lab = np.asarray(label)
+    if not s.shape == t.shape == lab.shape or s.ndim != 1:
+        raise ValueError(
+            f"ranking_agreement: shapes {s.shape}, {t.shape}, {lab.shape} must be one (T,)"
+        )
+    if not 0.0 < top < 1.0:
+        raise ValueError(f"ranking_agreement: top must be in (0, 1), got {top}")
+    ok = np.isfinite(s) & np.isfinite(t)
+    s, t, fault = s[ok], t[ok], lab[ok] != 0
+    out = {
+        "all": _rank_corr(s, t),
+        "fault": _rank_corr(s[fault], t[fault]),
+        "nominal": _rank_corr(s[~fault], t[~fault]),
+        "top_auroc": float("nan"),
+        "nominal_blind": float("nan"),
+    }
+    if t.size:
+        pos = t >= np.quantile(t, 1.0 - top)
+        n_p, n_n = int(pos.sum()), int((~pos).sum())
+        if n_p and n_n:
+            r = rankdata(s)
+            out["top_auroc"] = float((r[pos].sum() - n_p * (n_p + 1) / 2) / (n_p * n_n))
+        blind = t.copy()
+        idx = np.flatnonzero(~fault)
+        blind[idx] = t[np.random.default_rng(0).permutation(idx)]
+        out["nominal_blind"] = _rank_corr(blind, t)
+    return out
+
+
+def _rank_corr(a: np.ndarray, b: np.ndarray) -> float:
+    from scipy.stats import spearmanr
+
+    if a.size < 3 or np.std(a) == 0 or np.std(b) == 0:
+        return float("nan")
+    return float(spearmanr(a, b).statistic)
 
 
 def _check_target_options(score_transform: str, max_weight: float | None) -> None:

@@ -92,3 +92,41 @@ def test_pseudo_targets_are_what_the_student_learned():
     assert g.max() == 3.0
     (raw, _), _ = pseudo_targets(scores, 1, score_transform="none", max_weight=None)
     np.testing.assert_allclose(raw, pseudo_labels_many(scores, 1)[0][0][0])
+
+
+def test_ranking_agreement_splits_fault_and_nominal_steps():
+    from faultbed.models.distill import ranking_agreement
+
+    rng = np.random.default_rng(1)
+    t = rng.normal(size=2000)
+    lab = np.zeros(2000, int)
+    lab[1500:] = 1
+    t[1500:] += 5.0  # the Teacher scores every fault step above the nominal ones
+    # A Student that orders the fault steps like the Teacher, and nominal ones at random.
+    s = t.copy()
+    s[:1500] = rng.normal(size=1500)
+    r = ranking_agreement(s, t, lab)
+    assert r["fault"] == pytest.approx(1.0)
+    assert abs(r["nominal"]) < 0.1
+    assert r["top_auroc"] == pytest.approx(1.0)
+    # ... keeps about what the nominal-blind reference keeps, far below 1 over all steps
+    assert r["all"] == pytest.approx(r["nominal_blind"], abs=0.05)
+    assert r["all"] < 0.8
+    # non-finite pairs are left out, not propagated
+    s2 = s.copy()
+    s2[:10] = np.nan
+    assert np.isfinite(ranking_agreement(s2, t, lab)["all"])
+    # a reversed Student reads negative on fault steps
+    assert ranking_agreement(-t, t, lab)["fault"] == pytest.approx(-1.0)
+
+
+def test_ranking_agreement_refuses_bad_input():
+    from faultbed.models.distill import ranking_agreement
+
+    with pytest.raises(ValueError, match="shapes"):
+        ranking_agreement(np.zeros(3), np.zeros(4), np.zeros(3))
+    with pytest.raises(ValueError, match="top"):
+        ranking_agreement(np.zeros(3), np.zeros(3), np.zeros(3), top=1.5)
+    # no fault step: the fault-only Spearman is NaN, the rest is defined
+    r = ranking_agreement(np.arange(5.0), np.arange(5.0), np.zeros(5))
+    assert np.isnan(r["fault"]) and r["nominal"] == pytest.approx(1.0)
