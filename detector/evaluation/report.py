@@ -155,12 +155,21 @@ def _teacher_section(kind: str, res: Mapping[str, Any], primary: bool) -> list[s
                     a,
                     _ci(_mc(v["vus_pr"])),
                     _ci(_mc(v.get("spearman_heldout", []))),
+                    # fault steps only, and a Student perfect there, blind elsewhere
+                    *(
+                        _ci(_mc([r[k] for r in v.get("ranking", [])]))
+                        for k in ("fault", "nominal_blind")
+                    ),
                     v.get("spearman_augmented"),
                 ]
                 for a, v in aug["candidates"].items()
             ]
             head = ["augmentation", "static Student VUS-PR, validation"]
-            head += ["Spearman with Teacher, validation windows", "Spearman, augmented held-out"]
+            head += ["Spearman with Teacher, validation windows", "same, fault windows"]
+            head += [
+                "reference: perfect on faults, blind on nominal",
+                "Spearman, augmented held-out",
+            ]
             out += [
                 markdown_table(head, rows),
                 "",

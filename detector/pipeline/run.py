@@ -509,6 +509,7 @@ class Pipeline:
         """
         from faultbed.detector.evaluation.protocol import spearman, static_scores, student_features
         from faultbed.detector.evaluation.vus import vus_pr
+        from faultbed.models.distill import ranking_agreement
         from faultbed.models.student import Student
 
         c = self.cfg
@@ -539,17 +540,19 @@ class Pipeline:
 
                 def build(tmp: Path, path: Path = path) -> None:
                     s = Student.load(path / "student.npz")
-                    vus, rho = [], []
+                    vus, rho, rank = [], [], []
                     for (_, faulty, twins), tsc in zip(vals, val_teacher, strict=True):
                         st = self.seed_stream(faulty, twins, "select")
                         sc = st.scored(s.config.window)
                         f = static_scores(s, student_features(s, st))
                         vus.append(vus_pr(st.label[sc], f[sc], st.window))
                         rho.append(spearman(f[sc], tsc[sc]))
+                        rank.append(ranking_agreement(f[sc], tsc[sc], st.label[sc]))
                     d = json.loads((path / "distill.json").read_text())
                     out = {
                         "vus_pr": vus,
                         "spearman_heldout": rho,
+                        "ranking": rank,
                         "spearman_augmented": d.get("heldout_spearman"),
                     }
                     (tmp / "augment.json").write_text(json.dumps(out, default=float))

@@ -203,3 +203,27 @@ def test_report_without_stream_arrays_skips_only_the_stream_plot(tmp_path):
     assert not (tmp_path / "stream.png").exists()
     assert (tmp_path / "pareto.png").is_file()
     assert "not resolved" in render_markdown(_results(True, 1))
+
+
+def test_augmentation_table_shows_fault_window_ranking():
+    r = _results()
+    rank = {"all": 0.3, "fault": 0.62, "nominal": 0.05, "top_auroc": 0.9, "nominal_blind": 0.6}
+    r["teachers"]["pca"]["augmentation"] = {
+        "chosen": "both",
+        "why": "best mean static-Student VUS-PR on the validation seeds",
+        "candidates": {
+            "both": {"vus_pr": [0.5], "spearman_heldout": [0.3], "ranking": [rank]},
+            # an entry cached before the ranking split existed still renders
+            "statistical": {
+                "vus_pr": [0.4],
+                "spearman_heldout": [0.04],
+                "spearman_augmented": 0.27,
+            },
+        },
+    }
+    text = render_markdown(r)
+    assert "same, fault windows" in text
+    row = next(line for line in text.splitlines() if line.startswith("| both |"))
+    assert "0.620" in row and "0.600" in row
+    row = next(line for line in text.splitlines() if line.startswith("| statistical |"))
+    assert row.count("n/a") == 2
