@@ -19,7 +19,8 @@ sections or keys, wrong types and out-of-range values are refused with a one-lin
                validation seeds among statistical, physical and both)
 ``[teacher]``  kinds (the first is the primary one), time_budget_s, and one
                sub-table per kind whose keys go to ``make_teacher`` unchanged
-``[student]``  window, n_kernels, lam
+``[student]``  window, n_kernels, lam, max_log_weight (gamma capped at
+               e^max_log_weight; 0: every window weighs 1, docs/teachers.md)
 ``[online]``   tau, tau_quantile, tau_scale, random_p, budget_factor, operator,
                tau_sweep, tau_sweep_scales, random_p_sweep, variant (``select``:
                chosen on the validation seeds, or one of paper, bounded, directional)
@@ -151,11 +152,14 @@ class TeacherSection:
 
 @dataclass(frozen=True)
 class StudentSection:
-    """MiniRocket window and kernel count, RLS forgetting factor."""
+    """MiniRocket window and kernel count, RLS forgetting factor, and the log of the
+    cap on the pseudo-label weights gamma (0: an unweighted ridge; 3: e^3, the
+    distillation's own default)."""
 
     window: int
     n_kernels: int
     lam: float
+    max_log_weight: float
 
 
 @dataclass(frozen=True)
@@ -384,11 +388,12 @@ def parse_config(raw: dict[str, Any], src: str = "<config>", name: str = "custom
         options=options,
     )
 
-    w, s = _section(src, raw, "student", {"window", "n_kernels", "lam"})
+    w, s = _section(src, raw, "student", {"window", "n_kernels", "lam", "max_log_weight"})
     student = StudentSection(
         window=_int(w, "window", s["window"], 9, 100_000),
         n_kernels=_int(w, "n_kernels", s["n_kernels"], 84, 100_000),
         lam=_num(w, "lam", s["lam"], 0, 1, open_lo=True),
+        max_log_weight=_num(w, "max_log_weight", s["max_log_weight"], 0, 50),
     )
 
     keys = {"tau", "tau_quantile", "tau_scale", "random_p", "budget_factor", "operator"}

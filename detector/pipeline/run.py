@@ -41,6 +41,7 @@ from __future__ import annotations
 import dataclasses
 import io
 import json
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -404,6 +405,7 @@ class Pipeline:
                 config=cfg,
                 seed=c.run.seed,
                 extra=extra,
+                max_weight=math.exp(c.student.max_log_weight),
                 progress=self.progress,
             )
             student.save(tmp / "student.npz")

@@ -22,6 +22,9 @@ def test_presets_load_and_follow_the_paper_where_they_say_so(name):
         assert cfg.student.n_kernels == 2000 and cfg.n_aug == 6
         assert cfg.ablation.n_aug == (0, 1, 2, 4, 6) or 8 in cfg.ablation.n_aug
     assert cfg.online.random_p == 0.01
+    # uniform ridge weights where they were chosen (residual Teacher, validation
+    # seeds); the paper's gamma, capped at e^3, elsewhere
+    assert cfg.student.max_log_weight == (0.0 if name == "default" else 3.0)
 
 
 def _write(tmp_path, text):
@@ -131,6 +134,8 @@ def test_a_user_file_gets_the_default_presets_values(tmp_path):
         ("[online]\ntau_sweep_scales = []\n", "at least one scale"),
         ("[augment]\nkind = 'magic'\n", "[augment] kind: expected one of select"),
         ("[augment]\nn_physical = -1\n", "[augment] n_physical"),
+        ("[student]\nmax_log_weight = -1\n", "[student] max_log_weight"),
+        ("[student]\nmax_log_weight = 'e3'\n", "[student] max_log_weight"),
         ("[run]\njobs = 0\n", "[run] jobs"),
         ("[validation]\nseeds = 0\n", "[validation] seeds"),
     ],
