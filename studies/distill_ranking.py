@@ -14,7 +14,9 @@ causes (docs/teachers.md, "Does the Student keep the Teacher's ranking?"):
     L/2 steps can reorder), and the Student against the *smoothed* Teacher;
 (c) fit and capacity: Spearman with the pseudo-labels on the training windows, on
     the fit's own held-out tail, and on validation, for the ridge penalty chosen and
-    100x either side, without level features, and for other n_kernels and L;
+    100x either side, without level features, for other n_kernels and L, for caps
+    on the weights gamma of e^0 (unweighted), e^1, e^2 (default e^3), and for other
+    targets (no log compression; the Teacher's empirical distribution);
 (d) train/validation shift: the same Student distilled with one more validation
     seed's missions (faults of the kinds under test) in its corpus, scored on the
     other validation seed; and a linear probe fitted on the validation seed itself
@@ -24,17 +26,19 @@ Setting: the default preset's four nominal training missions of 180 s (training
 seeds 1,000,000-1,000,003), the residual Teacher fitted on them, six simulated
 physical copies per mission (fault kinds other than the test set's) and six
 statistical copies (n_aug), the Student of the default preset (k = 2,000, L = 100);
-held-out missions: the ``paper_test_set`` scenario at validation seeds 3,000,000 and
-3,000,001 (the [validation] range of detector/presets/default.toml; the script refuses
-any seed of the test range, which starts at 4,000,000) with their fault-free twins.
+held-out missions: the ``paper_test_set`` scenario at validation seeds 3,000,000 to
+3,000,002 (the [validation] range of detector/presets/default.toml, whose one seed is
+3,000,000; the script refuses any seed of the test range, which starts at 4,000,000)
+with their fault-free twins. (d) uses the first two of them.
 
-Run (from the repository root; about 15 minutes on one busy core, the simulations
-are cached under ``runs/study-distill/``)::
+Run (from the repository root; about 12 minutes on one busy core, 1.5 of them
+simulating; the simulations are cached under ``runs/study-distill/``)::
 
     OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1 nice python studies/distill_ranking.py \
         --out studies/results/distill_ranking.json
 
-``--quick`` runs only the default Student and the (a), (b), (d) measures.
+``--quick`` runs only the Students of (a), (b) and (d); ``--only NAME ...`` the
+Students named (e.g. ``--only "physical max_weight=e^0"``).
 Everything is seeded (run seed 0, as the preset); the same arguments give the same
 numbers.
 """
@@ -50,13 +54,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from faultbed.detector.vus import find_window, vus_pr
 from faultbed.models.distill import distill, pseudo_targets
 from faultbed.models.student import StudentConfig
 from faultbed.models.teacher import make_teacher
 from scipy.stats import rankdata, spearmanr
 
 TRAIN_SEEDS = (1_000_000, 1_000_001, 1_000_002, 1_000_003)
-VALIDATION_SEEDS = (3_000_000, 3_000_001)
+VALIDATION_SEEDS = (3_000_000, 3_000_001, 3_000_002)
 TEST_SEED_START = 4_000_000  # detector/runconfig.py: first test seed; never used here
 DURATION_S = 180.0
 N_AUG = 6
@@ -72,7 +77,7 @@ def simulate_all(cache: Path) -> dict[str, Any]:
 
     if any(s >= TEST_SEED_START for s in VALIDATION_SEEDS + TRAIN_SEEDS):
         raise SystemExit("refusing a seed of the test range")
-    f = cache / "data.npz"
+    f = cache / f"data-{len(VALIDATION_SEEDS)}.npz"
     if f.is_file():
         with np.load(f, allow_pickle=False) as z:
             d = {k: z[k] for k in z.files}
@@ -166,6 +171,19 @@ class Memo:
         return self._m[k]
 
 
+class Ecdf(Memo):
+    """The Teacher's score through the empirical CDF of its scores on the nominal
+    training missions (monotone: the same ranking, bounded targets)."""
+
+    def __init__(self, memo: Memo, train: list[np.ndarray]) -> None:
+        super().__init__(memo)
+        self._ref = np.sort(np.concatenate([memo.score(x) for x in train]))
+
+    def score(self, x: np.ndarray) -> np.ndarray:
+        s = self.t.score(x)
+        return np.searchsorted(self._ref, s, side="right") / self._ref.size
+
+
 def static(student: Any, x: np.ndarray) -> np.ndarray:
     """Offline head score x'w on every step (NaN in the warm-up), as the pipeline's."""
     f = student.stream_features(x)
@@ -189,6 +207,8 @@ def validation_measures(student: Any, memo: Memo, val: list, smooth: int) -> dic
     sf, tf, lb, st, tt = map(np.concatenate, (s_f, t_f, lab, s_t, t_t))
     kinds = np.concatenate(kind_of)
     sc = np.isfinite(sf)  # the pipeline's scored steps: past each mission's warm-up
+    # the pipeline's VUS-PR window: from the first three missions' data
+    win = int(find_window(np.concatenate([v[0] for v in val[:3]])))
     f, n = sc & (lb == 1), sc & (lb == 0)
     top = tf[sc] >= np.quantile(tf[sc], 0.9)
     r = {
@@ -204,6 +224,8 @@ def validation_measures(student: Any, memo: Memo, val: list, smooth: int) -> dic
         "auroc_fault_smoothed_teacher": auroc(ts_f[sc], lb[sc] == 1),
         # (b) on held-out data: how much of the raw ranking survives the smoothing
         "teacher_raw_vs_smoothed": spearman(tf[sc], ts_f[sc]),
+        "vus_pr_student": float(vus_pr(lb[sc], sf[sc], win)),
+        "vus_pr_teacher": float(vus_pr(lb[sc], tf[sc], win)),
         "fault_fraction": float(lb[sc].mean()),
         # (a) reference: a score equal to the Teacher's on the fault steps and carrying
         # none of its ranking among the nominal ones (its nominal values shuffled)
@@ -261,7 +283,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         data["train"], seed=RUN_SEED, time_budget_s=300.0
     )
     memo = Memo(teacher)
-    va, vb = (data[f"val{s}"] for s in VALIDATION_SEEDS)
+    va, vb = (data[f"val{s}"] for s in VALIDATION_SEEDS[:2])
     base = StudentConfig(window=100, n_kernels=2000, lam=0.99)
     res: dict[str, Any] = {
         "setting": {
@@ -282,9 +304,21 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         extra: list,
         evals: dict[str, list],
         train_m: bool = True,
+        teacher: Any = None,
+        **opts: Any,
     ) -> None:
+        if args.only and name not in args.only:
+            return
         t = time.perf_counter()
-        st, rep = distill(data["train"], memo, n_aug=n_aug, config=cfg, seed=RUN_SEED, extra=extra)
+        st, rep = distill(
+            data["train"],
+            teacher or memo,
+            n_aug=n_aug,
+            config=cfg,
+            seed=RUN_SEED,
+            extra=extra,
+            **opts,
+        )
         smooth = rep.smooth
         row: dict[str, Any] = {
             "config": {
@@ -294,6 +328,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 "level_features": cfg.level_features,
                 "n_aug": n_aug,
                 "n_extra": len(extra),
+                **opts,
             }
         }
         for vname, v in evals.items():
@@ -304,7 +339,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             corpus = {"originals": data["train"]}
             if extra:
                 corpus["extra"] = extra
-            row["train"] = training_measures(st, memo, corpus, smooth, rep)
+            row["train"] = training_measures(st, teacher or memo, corpus, smooth, rep)
         row["seconds"] = round(time.perf_counter() - t, 1)
         res["students"][name] = row
         first = row[next(iter(evals))]
@@ -314,7 +349,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             flush=True,
         )
 
-    ev = {f"val{VALIDATION_SEEDS[0]}": va, f"val{VALIDATION_SEEDS[1]}": vb}
+    ev = {f"val{s}": data[f"val{s}"] for s in VALIDATION_SEEDS}
     phys = data["physical"]
     one("both", base, N_AUG, phys, ev)
     one("statistical", base, N_AUG, [], ev)
@@ -327,13 +362,22 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     # in-sample ceiling: fitted on validation seed a itself, scored on it
     one("ceiling_val_a", base, 0, va_x, {f"val{VALIDATION_SEEDS[0]}": va}, train_m=False)
     if not args.quick:
-        alpha = res["students"]["both"]["train"]["alpha"]
+        alpha = res["students"].get("both", {}).get("train", {}).get("alpha", 2360.8286)
         for lab, a in (("alpha/100", alpha / 100), ("alpha*100", alpha * 100)):
             one(f"both {lab}", dataclasses.replace(base, alpha=a), N_AUG, phys, ev)
         one("both no-level", dataclasses.replace(base, level_features=False), N_AUG, phys, ev)
         one("both k=500", dataclasses.replace(base, n_kernels=500), N_AUG, phys, ev)
         one("both L=50", dataclasses.replace(base, window=50), N_AUG, phys, ev)
         one("both L=200", dataclasses.replace(base, window=200), N_AUG, phys, ev)
+        # targets: the ridge fits weighted squared error, not a ranking
+        # gamma's cap: 1 = unweighted ridge, e^3 = the default
+        for k in (0, 1, 2):
+            one(f"both max_weight=e^{k}", base, N_AUG, phys, ev, max_weight=math.exp(k))
+        one("physical max_weight=e^0", base, 0, phys, ev, max_weight=1.0)
+        one("statistical max_weight=e^0", base, N_AUG, [], ev, max_weight=1.0)
+        one("both transform=none", base, N_AUG, phys, ev, score_transform="none")
+        ecdf = Ecdf(memo, data["train"])
+        one("both ecdf-target", base, N_AUG, phys, ev, teacher=ecdf, score_transform="none")
     res["seconds"] = round(time.perf_counter() - t0, 1)
     return res
 
@@ -354,6 +398,7 @@ def main() -> None:
     p.add_argument("--cache", default="runs/study-distill")
     p.add_argument("--out", default=None, help="write the numbers as JSON here")
     p.add_argument("--quick", action="store_true")
+    p.add_argument("--only", nargs="*", default=None, help="run only these Students")
     args = p.parse_args()
     res = run(args)
     text = json.dumps(_finite(res), indent=1)
