@@ -31,7 +31,7 @@ held-out missions: the ``paper_test_set`` scenario at validation seeds 3,000,000
 3,000,000; the script refuses any seed of the test range, which starts at 4,000,000)
 with their fault-free twins. (d) uses the first two of them.
 
-Run (from the repository root; about 12 minutes on one busy core, 1.5 of them
+Run (from the repository root; about 11 minutes on one busy core, 1.5 of them
 simulating; the simulations are cached under ``runs/study-distill/``)::
 
     OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1 nice python studies/distill_ranking.py \
@@ -55,7 +55,7 @@ from typing import Any
 
 import numpy as np
 from faultbed.detector.vus import find_window, vus_pr
-from faultbed.models.distill import distill, pseudo_targets
+from faultbed.models.distill import distill, pseudo_targets, ranking_agreement
 from faultbed.models.student import StudentConfig
 from faultbed.models.teacher import make_teacher
 from scipy.stats import rankdata, spearmanr
@@ -209,16 +209,18 @@ def validation_measures(student: Any, memo: Memo, val: list, smooth: int) -> dic
     sc = np.isfinite(sf)  # the pipeline's scored steps: past each mission's warm-up
     # the pipeline's VUS-PR window: from the first three missions' data
     win = int(find_window(np.concatenate([v[0] for v in val[:3]])))
-    f, n = sc & (lb == 1), sc & (lb == 0)
-    top = tf[sc] >= np.quantile(tf[sc], 0.9)
+    f = sc & (lb == 1)
+    # (a): all, fault-only, nominal-only Spearman, the top-decile AUROC and the
+    # nominal-blind reference, as the pipeline's report computes them
+    agree = ranking_agreement(sf[sc], tf[sc], lb[sc], top=0.1)
     r = {
-        "spearman_all": spearman(sf[sc], tf[sc]),
-        "spearman_fault": spearman(sf[f], tf[f]),
-        "spearman_nominal": spearman(sf[n], tf[n]),
+        "spearman_all": agree["all"],
+        "spearman_fault": agree["fault"],
+        "spearman_nominal": agree["nominal"],
         "spearman_twins": spearman(st, tt),
         "spearman_all_vs_smoothed_teacher": spearman(sf[sc], ts_f[sc]),
         "spearman_fault_vs_smoothed_teacher": spearman(sf[f], ts_f[f]),
-        "auroc_teacher_top_decile": auroc(sf[sc], top),
+        "auroc_teacher_top_decile": agree["top_auroc"],
         "auroc_fault_student": auroc(sf[sc], lb[sc] == 1),
         "auroc_fault_teacher": auroc(tf[sc], lb[sc] == 1),
         "auroc_fault_smoothed_teacher": auroc(ts_f[sc], lb[sc] == 1),
@@ -229,20 +231,12 @@ def validation_measures(student: Any, memo: Memo, val: list, smooth: int) -> dic
         "fault_fraction": float(lb[sc].mean()),
         # (a) reference: a score equal to the Teacher's on the fault steps and carrying
         # none of its ranking among the nominal ones (its nominal values shuffled)
-        "reference_nominal_shuffled": _shuffled_nominal(tf[sc], lb[sc] == 1),
+        "reference_nominal_shuffled": agree["nominal_blind"],
     }
     for k in sorted(set(kinds.tolist())):
         m = sc & (kinds == k)
         r[f"spearman_mission_{k}"] = spearman(sf[m], tf[m])
     return r
-
-
-def _shuffled_nominal(t: np.ndarray, fault: np.ndarray) -> float:
-    """Spearman with ``t`` of ``t`` whose non-fault values are permuted (seeded)."""
-    s = t.copy()
-    idx = np.flatnonzero(~fault)
-    s[idx] = t[np.random.default_rng(0).permutation(idx)]
-    return spearman(s, t)
 
 
 def training_measures(
@@ -375,6 +369,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             one(f"both max_weight=e^{k}", base, N_AUG, phys, ev, max_weight=math.exp(k))
         one("physical max_weight=e^0", base, 0, phys, ev, max_weight=1.0)
         one("statistical max_weight=e^0", base, N_AUG, [], ev, max_weight=1.0)
+        # the shorter window ranked fault windows better at e^3: with e^0 too?
+        short = dataclasses.replace(base, window=50)
+        one("physical max_weight=e^0 L=50", short, 0, phys, ev, max_weight=1.0)
         one("both transform=none", base, N_AUG, phys, ev, score_transform="none")
         ecdf = Ecdf(memo, data["train"])
         one("both ecdf-target", base, N_AUG, phys, ev, teacher=ecdf, score_transform="none")
