@@ -27,9 +27,9 @@ seeds 1,000,000-1,000,003), the residual Teacher fitted on them, six simulated
 physical copies per mission (fault kinds other than the test set's) and six
 statistical copies (n_aug), the Student of the default preset (k = 2,000, L = 100);
 held-out missions: the ``paper_test_set`` scenario at validation seeds 3,000,000 to
-3,000,002 (the [validation] range of detector/presets/default.toml, whose one seed is
-3,000,000; the script refuses any seed of the test range, which starts at 4,000,000)
-with their fault-free twins. (d) uses the first two of them.
+3,000,002 (the [validation] range of detector/pipeline/presets/default.toml, whose one
+seed is 3,000,000; the script refuses any seed of the test range, which starts at
+4,000,000) with their fault-free twins. (d) uses the first two of them.
 
 Run (from the repository root; about 11 minutes on one busy core, 1.5 of them
 simulating; the simulations are cached under ``runs/study-distill/``)::
@@ -54,7 +54,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from faultbed.detector.vus import find_window, vus_pr
+from faultbed.detector.evaluation.vus import find_window, vus_pr
 from faultbed.models.distill import distill, pseudo_targets, ranking_agreement
 from faultbed.models.student import StudentConfig
 from faultbed.models.teacher import make_teacher
@@ -62,7 +62,7 @@ from scipy.stats import rankdata, spearmanr
 
 TRAIN_SEEDS = (1_000_000, 1_000_001, 1_000_002, 1_000_003)
 VALIDATION_SEEDS = (3_000_000, 3_000_001, 3_000_002)
-TEST_SEED_START = 4_000_000  # detector/runconfig.py: first test seed; never used here
+TEST_SEED_START = 4_000_000  # detector/pipeline/config.py: first test seed; never used here
 DURATION_S = 180.0
 N_AUG = 6
 N_PHYSICAL = 6
