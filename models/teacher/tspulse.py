@@ -744,11 +744,18 @@ class TSPulseTeacher:
         import torch
 
         before = torch.get_num_threads()
+        deterministic = torch.are_deterministic_algorithms_enabled()
         n = min(self.threads or available_cpus(), available_cpus())
         torch.set_num_threads(max(1, n))
+        # Same seed, same bytes: with several threads some CPU kernels reduce in an
+        # order that varies from run to run (a quick-preset fit differed in the last
+        # bits between two processes); torch's deterministic kernels do not. On a GPU
+        # an op without a deterministic kernel only warns.
+        torch.use_deterministic_algorithms(True, warn_only=self._device().type != "cpu")
         try:
             yield
         finally:
+            torch.use_deterministic_algorithms(deterministic)
             torch.set_num_threads(before)
 
 

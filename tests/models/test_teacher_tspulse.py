@@ -237,3 +237,30 @@ def test_default_model_quality_on_injected_faults():
     vus = generate_curve(lab, s, 25, version="opt", thre=250)[-1]
     const = generate_curve(lab, np.zeros_like(s), 25, version="opt", thre=250)[-1]
     assert vus > max(0.4, 3 * const)
+
+
+_TWO_THREAD_FIT = """
+import hashlib, numpy as np
+from faultbed.models.teacher import make_teacher
+rng = np.random.default_rng(0)
+x = np.cumsum(rng.normal(size=(3000, 12)), axis=0) * 0.1
+t = make_teacher("tspulse", tuple(f"c{i}" for i in range(12)), max_steps=8, context_length=128,
+                 d_model=8, num_layers=2, decoder_num_layers=1, eval_every=4, threads=2)
+t.fit([x[:1500], x[1500:]], seed=0, time_budget_s=600)
+print(hashlib.sha256(t.score(x).tobytes()).hexdigest())
+"""
+
+
+def test_two_threads_two_processes_same_bytes():
+    # torch's multi-threaded CPU kernels may reduce in a varying order; without its
+    # deterministic kernels this fit gave different bits in two processes
+    import subprocess
+    import sys
+
+    runs = [
+        subprocess.run(
+            [sys.executable, "-c", _TWO_THREAD_FIT], capture_output=True, text=True, check=True
+        ).stdout
+        for _ in range(3)
+    ]
+    assert len(set(runs)) == 1 and len(runs[0].strip()) == 64
