@@ -29,8 +29,15 @@ from faultbed.detector.evaluation.vus import find_window
 
 __all__ = ["MissionSpan", "RecordingStream", "SeedStream", "scored_steps"]
 
-#: Rows read from a recording at a time.
+#: Rows a caller takes at a time (the default block of :meth:`RecordingStream.batches`).
 BATCH_ROWS = 65_536
+#: Rows decoded from a recording at a time.
+READ_ROWS = 4_096
+#: Read buffer of each column (bytes). Without one, pyarrow holds every column chunk
+#: of a row group in memory while it decodes it: a 2-hour recording written in one row
+#: group (360,000 rows x 47 channels) then costs ~230 MB to read, however small the
+#: batches; with a 64 KiB buffer ~2 MB per column, whatever the row group's size.
+READ_BUFFER = 1 << 16
 #: Samples of the first channel kept to choose the VUS window (find_window reads no more).
 WINDOW_SAMPLES = 20_000
 
@@ -220,7 +227,7 @@ class RecordingStream:
             off = 0
             first_v1 = version == 1 and names[0] == "gnss.hdop" and "gnss.fix" in names
             cols = ["t", names[0], "label", "fault", *(["gnss.fix"] if first_v1 else [])]
-            for batch in pf.iter_batches(BATCH_ROWS, columns=cols):
+            for batch in pf.iter_batches(READ_ROWS, columns=cols):
                 t = batch.column(0).to_numpy()
                 m = t.size
                 if not np.array_equal(t, np.arange(off, off + m, dtype=np.float64) / rate):
@@ -263,35 +270,18 @@ class RecordingStream:
     def batches(self, start: int = 0, size: int = BATCH_ROWS) -> Iterator[dict[str, np.ndarray]]:
         """Successive ``{"data", "label"}`` blocks of exactly ``size`` rows from step
         ``start`` (the last one shorter), across recording boundaries."""
-        import pyarrow.parquet as pq
-
         buf_d: list[np.ndarray] = []
         buf_l: list[np.ndarray] = []
         have = 0
         offset = 0
-        n_ch = len(self.channels)
         for path, n, v1_hdop in zip(self.paths, self.sizes, self._v1_hdop, strict=True):
             if offset + n <= start:
                 offset += n
                 continue
-            skip = max(0, start - offset)
-            pf = pq.ParquetFile(path)
-            extra = ["gnss.fix"] if v1_hdop else []
-            for batch in pf.iter_batches(BATCH_ROWS, columns=[*self.channels, "label", *extra]):
-                m = batch.num_rows
-                if skip >= m:
-                    skip -= m
-                    continue
-                d = np.empty((m - skip, n_ch))
-                for i in range(n_ch):
-                    d[:, i] = batch.column(i).to_numpy()[skip:]
-                if v1_hdop:
-                    no_fix = batch.column(n_ch + 1).to_numpy()[skip:] == 0
-                    d[no_fix, self.channels.index("gnss.hdop")] = np.nan
+            for d, lab in self._read_rows(path, n, max(0, start - offset), v1_hdop):
                 buf_d.append(d)
-                buf_l.append(batch.column(n_ch).to_numpy()[skip:].astype(np.int8))
-                have += m - skip
-                skip = 0
+                buf_l.append(lab)
+                have += lab.size
                 while have >= size:
                     block = _take(buf_d, buf_l, size)
                     have -= size
@@ -300,9 +290,69 @@ class RecordingStream:
         if have:
             yield _take(buf_d, buf_l, have)
 
+    def _read_rows(
+        self, path: Path, n: int, skip: int, v1_hdop: bool
+    ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        """Rows ``skip`` to ``n - 1`` of one recording, ``(data, label)`` in blocks of
+        :data:`READ_ROWS`.
+
+        pyarrow decodes the columns of one reader together and holds every column chunk
+        of a row group while it does (a 2-hour recording is one row group: ~230 MB for
+        47 channels), and even one reader per column costs ~2 MB per column. So the
+        channels are first copied one column at a time into a column-major scratch file
+        (8 bytes a value, deleted on close), then read back row block by row block.
+        """
+        import tempfile
+
+        import pyarrow.parquet as pq
+
+        n_ch = len(self.channels)
+        pf = pq.ParquetFile(path, buffer_size=READ_BUFFER)
+        with tempfile.TemporaryFile(prefix="faultbed-stream-") as scratch:
+            fd = scratch.fileno()
+            m = n - skip
+            cols = [*self.channels, "label"]
+            for name in cols:
+                _spill(scratch, pf, name, skip, np.float64 if name != "label" else np.int8)
+            if v1_hdop:
+                _spill(scratch, pf, "gnss.fix", skip, np.float64)
+            scratch.flush()
+            base_label = n_ch * m * 8
+            for a in range(0, m, READ_ROWS):
+                b = min(m, a + READ_ROWS)
+                d = np.empty((b - a, n_ch))
+                for i in range(n_ch):
+                    d[:, i] = _pread(fd, i * m * 8 + a * 8, b - a, np.float64)
+                if v1_hdop:
+                    no_fix = _pread(fd, base_label + m + a * 8, b - a, np.float64) == 0
+                    d[no_fix, self.channels.index("gnss.hdop")] = np.nan
+                yield d, _pread(fd, base_label + a, b - a, np.int8)
+
     def missions(self) -> list[str]:
         """The recordings' file stems, in order (a step's ``mission`` column)."""
         return [p.stem for p in self.paths]
+
+
+def _spill(f: Any, pf: Any, name: str, skip: int, dtype: Any) -> None:
+    """Append column ``name`` of ``pf`` from row ``skip`` on to file ``f`` (one reader)."""
+    for batch in pf.iter_batches(READ_ROWS * 16, columns=[name], use_threads=False):
+        v = batch.column(0).to_numpy()
+        if skip >= v.size:
+            skip -= v.size
+            continue
+        f.write(np.ascontiguousarray(v[skip:], dtype=dtype).tobytes())
+        skip = 0
+
+
+def _pread(fd: int, offset: int, count: int, dtype: Any) -> np.ndarray:
+    """``count`` values of ``dtype`` at byte ``offset`` of file descriptor ``fd``."""
+    import os
+
+    size = count * np.dtype(dtype).itemsize
+    data = os.pread(fd, size, offset)
+    if len(data) != size:
+        raise OSError("scratch file of the recording stream is short")
+    return np.frombuffer(data, dtype=dtype)
 
 
 def _take(buf_d: list[np.ndarray], buf_l: list[np.ndarray], size: int) -> dict[str, np.ndarray]:
@@ -336,7 +386,7 @@ def _open(path: Path) -> tuple[Any, list[str], float, int]:
     if not path.is_file():
         raise OSError(f"{path}: not a file")
     try:
-        pf = pq.ParquetFile(path)
+        pf = pq.ParquetFile(path, buffer_size=READ_BUFFER)
     except PermissionError as exc:
         raise OSError(f"{path}: cannot read ({exc.strerror or exc})") from None
     except Exception:  # pyarrow raises several types for garbage

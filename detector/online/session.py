@@ -62,8 +62,8 @@ from typing import Any
 
 import numpy as np
 from faultbed.detector.cli.common import echo, ensure_writable_dir
-from faultbed.detector.evaluation.streams import BATCH_ROWS, RecordingStream, scored_steps
-from faultbed.detector.online.steplog import StepLog
+from faultbed.detector.evaluation.streams import BATCH_ROWS, RecordingStream
+from faultbed.detector.online.steplog import STEP_RECORD, StepLog
 
 CHECKPOINT = "checkpoint.npz"
 JOURNAL = "answers.sqlite"
@@ -402,22 +402,25 @@ def _run_online(
             blocks.close()
 
         answers = {a.query_step: a.value for a in journal.all()}
-        label = steps.column("label")
-        score = steps.column("score")
+        head_sha, head_updates = head_digest(det.head), int(getattr(det.head, "n_updates", 0))
+        stats, L = det.stats, det.window
+        # The detector (P alone is 8 k^2 bytes) is not needed past here: freed before
+        # the final VUS-PR, whose inputs are the only arrays as long as the stream.
+        det = student = None
+        window = find_window(stream.first_channel)
         # The evaluation's rule: each mission's first L - 1 steps are not scored (and
         # a step whose features were not finite has no score either).
-        scored = scored_steps(stream.sizes, det.window) & np.isfinite(score)
-        window = find_window(stream.first_channel)
-        lab_s, sc_s = label[scored], score[scored]
-        del score
-        final = vus_pr(lab_s, sc_s, window, undefined="nan") if scored.any() else float("nan")
+        lab_s, sc_s, counts = _vus_inputs(steps, stream.sizes, L)
+        scored_any = lab_s.size > 0
+        final = vus_pr(lab_s, sc_s, window, undefined="nan") if scored_any else float("nan")
+        del sc_s
         const = (
             vus_pr(lab_s, np.zeros(lab_s.size), window, undefined="nan")
-            if scored.any()
+            if scored_any
             else float("nan")
         )
-        del lab_s, sc_s
-        n_asked = int(steps.column("asked").sum())
+        del lab_s
+        n_asked = counts["asked"]
         n_answers = len(answers)
         summary = {
             "vus_pr": final,
@@ -427,8 +430,9 @@ def _run_online(
             "answers": n_answers,
             "unanswered": n_asked - n_answers,
             "n_steps": n,
-            "n_scored": int(scored.sum()),
-            "anomaly_ratio": float(label.mean()) if n else float("nan"),
+            "n_scored": counts["scored"],
+            # The mean of 0/1 labels, as label.mean() gives it (an exact integer sum).
+            "anomaly_ratio": counts["positive"] / n if n else float("nan"),
             "missions": list(dict.fromkeys(stream.missions())),
             "recordings": [str(r) for r in recordings],
             "student": str(student_file),
@@ -436,11 +440,10 @@ def _run_online(
             "tau": tau_used if np.isfinite(tau_used) else None,
             "tau_rule": tau_rule,
             "blas_threads": BLAS_THREADS,
-            "stats": det.stats,
-            "head_sha256": head_digest(det.head),
-            "head_updates": int(getattr(det.head, "n_updates", 0)),
+            "stats": stats,
+            "head_sha256": head_sha,
+            "head_updates": head_updates,
         }
-        del label, scored
         with atomic_path(out / SCORES, what="the scores", durable=True) as tmp:
             with open(tmp, "wb") as f:
                 _write_scores(f, steps, stream, answers)
@@ -451,6 +454,43 @@ def _run_online(
         journal.close()
         steps.close()
         lock.release()  # also released by the OS on any exit, kill -9 included
+
+
+def _vus_inputs(
+    steps: StepLog, sizes: list[int], window: int
+) -> tuple[np.ndarray, np.ndarray, dict[str, int]]:
+    """Labels (int8) and scores (float64) of the scored steps, read from the step log.
+
+    Two passes over the log in blocks: the first counts the scored steps, the second
+    fills arrays of exactly that size, so the stream's length costs 9 bytes a scored
+    step and nothing more (no full-length mask, score or label copies). Also returns
+    the counts of the summary: ``scored``, ``asked`` and ``positive`` (label 1).
+    """
+    starts = np.cumsum([0, *sizes[:-1]]).astype(np.int64)
+    n = int(sum(sizes))
+    counts = {"scored": 0, "asked": 0, "positive": 0}
+
+    def blocks():
+        for a in range(0, n, SCORE_ROWS):
+            b = min(n, a + SCORE_ROWS)
+            rec = steps.read(a, b)
+            k = np.arange(a, b, dtype=np.int64)
+            # Offset of each step in its own mission (the one warm-up rule of scored_steps).
+            off = k - starts[np.searchsorted(starts, k, side="right") - 1]
+            yield rec, (off >= window - 1) & np.isfinite(rec["score"])
+
+    for rec, ok in blocks():
+        counts["scored"] += int(ok.sum())
+        counts["asked"] += int(rec["asked"].sum())
+        counts["positive"] += int((rec["label"] == 1).sum())
+    lab_s = np.empty(counts["scored"], dtype=STEP_RECORD["label"])
+    sc_s = np.empty(counts["scored"], dtype=STEP_RECORD["score"])
+    j = 0
+    for rec, ok in blocks():
+        m = int(ok.sum())
+        lab_s[j : j + m], sc_s[j : j + m] = rec["label"][ok], rec["score"][ok]
+        j += m
+    return lab_s, sc_s, counts
 
 
 def tqdm_bar(total: int, desc: str, quiet: bool) -> Any:
