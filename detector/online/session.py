@@ -128,7 +128,7 @@ def head_digest(head: Any) -> str:
     h = hashlib.sha256()
     for name, a in sorted(head.to_arrays(prefix="").items()):
         h.update(name.encode())
-        h.update(np.ascontiguousarray(a).tobytes())
+        h.update(np.ascontiguousarray(a).reshape(-1).view(np.uint8))  # no copy of P (8 k^2 bytes)
     return h.hexdigest()
 
 
@@ -520,7 +520,9 @@ def _write_scores(f: Any, steps: Any, stream: Any, answers: dict[int, float]) ->
     queries = np.array(sorted(answers), dtype=np.int64)
     values = np.array([answers[q] for q in queries.tolist()], dtype=np.float64)
     sink = pa.PythonFile(f, mode="w")
-    with pq.ParquetWriter(sink, schema) as writer:
+    # Dictionary encoding only where values repeat: on the float columns pyarrow's
+    # dictionary builders grew with the stream (~80 MB at 1.8M steps) for no gain.
+    with pq.ParquetWriter(sink, schema, use_dictionary=["mission", "asked", "label"]) as writer:
         k = 0
         for mission, size in zip(stream.missions(), stream.sizes, strict=True):
             for j in range(0, size, SCORE_ROWS):
@@ -548,8 +550,9 @@ def _write_scores(f: Any, steps: Any, stream: Any, answers: dict[int, float]) ->
                 k += m
 
 
-#: Rows per row group of scores.parquet (bounded memory when writing a long stream).
-SCORE_ROWS = 262_144
+#: Rows per row group of scores.parquet, and per block read back from the step log
+#: (bounded memory when writing a long stream: ~30 MB at any length).
+SCORE_ROWS = 65_536
 #: Version of the run folder's layout (part of the fingerprint: an older run is refused).
 LAYOUT = 3
 
