@@ -63,8 +63,10 @@ _ACF_LAGS = 400
 _ACF_MAX_SAMPLES = 20_000
 _ACF_BASE = 3
 _FALLBACK_WINDOW = 125
-# Soft-label matrix elements computed at once (widths x nearby samples).
-_CHUNK_ELEMENTS = 1 << 21
+# Soft-label matrix elements computed at once (widths x nearby samples): ~10 MB of
+# temporaries (1 << 21 cost ~80 MB at 1.8M steps; each width's row is computed alone, so
+# the chunk size does not change a bit of the result).
+_CHUNK_ELEMENTS = 1 << 18
 # Samples per chunk of the per-sample passes, so that a 10-hour stream (1.8 million
 # steps) costs about 13 bytes per step beyond its inputs, not a hundred.
 _CHUNK_SAMPLES = 1 << 18
