@@ -32,6 +32,7 @@ TARGETS = {
     "sim": ">= 100x real time",
     "vus": ">= 20x TSB-AD",
     "memory": "<= 250 MB, no torch",
+    "online-stream": "<= 300 MB at 10 hours",
 }
 
 
@@ -54,6 +55,10 @@ class BenchPlan:
     vus_points: int
     vus_repeats: int
     memory_steps: int
+    #: Two stream lengths of the long-stream memory row (steps of `faultbed online`).
+    stream_steps: tuple[int, int] = (10_000, 40_000)
+    #: The stream that row extrapolates to (10 hours at 50 Hz).
+    stream_target_steps: int = 1_800_000
 
 
 def plan(quick: bool) -> BenchPlan:
@@ -75,6 +80,7 @@ def plan(quick: bool) -> BenchPlan:
             vus_points=50_000,
             vus_repeats=1,
             memory_steps=500,
+            stream_steps=(3_000, 9_000),
         )
     return BenchPlan(
         quick=False,
@@ -535,4 +541,178 @@ def bench_memory(p: BenchPlan, tmp: Path, seed: int = 0) -> dict[str, Any]:
         **r,
         "target": TARGETS["memory"],
         "met": ok,
+    }
+
+
+#: The missions a 10-hour stream is cut into (five 2-hour missions, as the lifelong
+#: scenario's).
+TEN_HOURS_MISSIONS = 5
+
+
+def _stream_recording(
+    path: Path, channels: tuple[str, ...], n: int, seed: int, faulty: bool = True
+) -> Path:
+    """A synthetic recording of ``n`` steps (robot-like channels, a fault a third of the
+    time unless not ``faulty``), written by :meth:`Recording.write` as a simulated
+    mission is (one row group)."""
+    from faultbed.scenarios.recording import Recording, time_base
+
+    x = _synthetic_series(n, len(channels), seed)
+    label = ((np.arange(n) // 1500) % 3 == 2).astype(np.int8) * int(faulty)
+    x[label == 1, 0] += 2.0  # a bias fault on the first channel
+    fault = np.where(label == 1, "bias", "").tolist()
+    return Recording(time_base(n), x, channels, label, fault, {"faults": []}).write(path)
+
+
+def _online_child_code(student: str, recording: str, tau: float, out: str, trace: bool) -> str:
+    """A child running the session of `faultbed online` (per-step loop, the default).
+
+    With ``trace``, tracemalloc runs and the live memory (Python and numpy allocations
+    plus pyarrow's pool) is recorded at every checkpoint: unlike the RSS, which moves
+    with what the allocator keeps, it shows any growth with the stream exactly.
+    """
+    return f"""
+from pathlib import Path
+import faultbed.detector.online.journal as journal
+from faultbed.detector.online.session import run_online
+live = []
+if {trace}:
+    import tracemalloc, pyarrow as pa
+    tracemalloc.start()
+    _save = journal.save_checkpoint
+    def _traced(path, arrays, meta):
+        live.append((meta["step"], (tracemalloc.get_traced_memory()[0]
+                                    + pa.total_allocated_bytes()) / 2**20))
+        return _save(path, arrays, meta)
+    journal.save_checkpoint = _traced
+opts = {{"strategy": "uncertainty", "tau": {tau!r}, "tau_scale": 1.0, "tau_quantile": 1.0,
+        "p": 0.01, "operator": "oracle", "flip_prob": 0.1, "delay_s": 2.0, "budget": None,
+        "checkpoint_every": 1000, "seed": 0, "fast": False}}
+s = run_online(Path({student!r}), [Path({recording!r})], Path({out!r}), opts, quiet=True)
+RESULT = {{"n_steps": s["n_steps"], "interventions": s["interventions"],
+          "head_updates": s["head_updates"], "live_mb": live}}
+"""
+
+
+def _final_stage_child_code(folder: str, n: int, missions: int, window: int, seed: int) -> str:
+    """A child running the stages of the session whose inputs are as long as the stream
+    (VUS-PR inputs from the step log, the two VUS-PR, scores.parquet), on a step log of
+    ``n`` steps that it writes first in blocks."""
+    return f"""
+import numpy as np
+from pathlib import Path
+from faultbed.detector.online import session
+from faultbed.detector.online.steplog import StepLog
+from faultbed.detector.evaluation.vus import vus_pr
+
+def rss():
+    with open("/proc/self/status") as f:
+        return [int(l.split()[1]) / 1024 for l in f if l.startswith("VmRSS")][0]
+
+n, parts = {n}, {missions}
+sizes = [n // parts] * (parts - 1) + [n - (n // parts) * (parts - 1)]
+log = StepLog(Path({folder!r}) / "steps.bin")
+rng = np.random.default_rng({seed})
+for a in range(0, n, 65536):
+    m = min(65536, n - a)
+    lab = (((np.arange(a, a + m) // 1500) % 3) == 2).astype(np.int8)
+    log.append(rng.random(m) + lab, rng.random(m), rng.random(m) < 0.001, lab)
+log.sync()
+
+class Stream:  # what _write_scores reads of the recording stream
+    rate = 50.0
+    def __init__(self):
+        self.sizes = sizes
+    def missions(self):
+        return [f"mission-{{i}}" for i in range(parts)]
+
+import pyarrow as pa
+pa.array(np.zeros(1))  # pyarrow's lazy imports (pandas), loaded in a session long before
+base = rss()
+lab_s, sc_s, counts = session._vus_inputs(log, sizes, 100)
+v = vus_pr(lab_s, sc_s, {window}, undefined="nan")
+del sc_s
+c = vus_pr(lab_s, np.zeros(lab_s.size), {window}, undefined="nan")
+del lab_s
+with open(Path({folder!r}) / "scores.parquet", "wb") as f:
+    session._write_scores(f, log, Stream(), {{}})
+log.close()
+RESULT = {{"base_rss_mb": base, "steps": n, "scored": counts["scored"], "vus_pr": v}}
+"""
+
+
+def bench_online_stream(p: BenchPlan, tmp: Path, seed: int = 0) -> dict[str, Any]:
+    """Peak resident memory of `faultbed online` at k = 2,000 against the stream's length.
+
+    The session (:func:`faultbed.detector.online.session.run_online`, per-step loop,
+    uncertainty feedback, the oracle operator) runs in a child process on synthetic
+    recordings of 47 robot-like channels at the two lengths of ``p.stream_steps``; tau
+    is calibrated beforehand in this process (the 0.99-quantile of the Student's
+    uncertainty on a nominal recording), so the children measure the stream alone.
+    The per-step loop at k = 2,000 is too slow to replay 10 hours in a benchmark
+    (about 0.3 ms a step: 9 minutes), so the 10-hour figure is extrapolated, as an
+    upper bound: the longer run's peak RSS, plus the growth of the live memory per
+    step (least squares over the checkpoints of a third, traced run of the longer
+    stream, past its first two) times the steps left, plus what the stages after the
+    loop (VUS-PR inputs, the two VUS-PR, scores.parquet) add at 1,800,000 steps,
+    measured in a fourth child on a step log of that length. Those stages run after
+    the detector is freed, so they do not stack on the loop's peak: adding them is
+    conservative.
+    """
+    from faultbed.detector.online.session import calibrated_tau
+
+    target = p.stream_target_steps
+    c = _n_channels(p)
+    L = 100
+    student, _ = _bench_student(L, 2000, c, seed)
+    spath = tmp / "stream-student.npz"
+    student.save(spath)
+    channels = tuple(student.channels)
+    nominal = _stream_recording(tmp / "stream-nominal.parquet", channels, 3000, seed + 11, False)
+    tau = calibrated_tau(student, [nominal], 1.0, 0.99)[0]
+    runs = []
+    for i, n in enumerate(p.stream_steps):
+        rec = _stream_recording(tmp / f"stream-{n}.parquet", channels, n, seed + 12 + i)
+        for trace in (False, True) if i == 1 else (False,):
+            out = tmp / f"stream-online-{n}-{int(trace)}"
+            t0 = time.perf_counter()
+            r = run_child(_online_child_code(str(spath), str(rec), tau, str(out), trace))
+            r["wall_s"] = time.perf_counter() - t0
+            runs.append(r)
+    (n1, n2), (r1, r2, traced) = p.stream_steps, runs
+    live = np.array(traced["live_mb"][2:], dtype=np.float64).reshape(-1, 2)
+    slope = float(np.polyfit(live[:, 0], live[:, 1], 1)[0]) if len(live) >= 2 else 0.0
+    folder = tmp / "stream-final"
+    folder.mkdir(exist_ok=True)
+    fin = run_child(
+        _final_stage_child_code(str(folder), target, TEN_HOURS_MISSIONS, 125, seed),
+        timeout_s=600,
+    )
+    final_mb = max(0.0, fin["peak_rss_mb"] - fin["base_rss_mb"])
+    left = target - n2
+    est = r2["peak_rss_mb"] + max(0.0, slope) * left + final_mb
+    return {
+        "name": "online, 10-hour stream, k = 2,000: peak RSS",
+        "summary": f"{est:.0f} MB, extrapolated to {target:,} steps (upper bound), "
+        f"from: peak RSS {r1['peak_rss_mb']:.0f} MB at {n1:,} steps and "
+        f"{r2['peak_rss_mb']:.0f} MB at {n2:,}; live memory "
+        f"{1e6 * slope:+.2f} MB per million steps over {len(live)} checkpoints; "
+        f"+{final_mb:.0f} MB for the VUS-PR and scores.parquet of {target:,} steps "
+        f"(measured). Per-step loop, synthetic 47-channel recordings (one row group each), "
+        f"{r2['interventions']} questions at {n2:,} steps",
+        "steps": list(p.stream_steps),
+        "target_steps": target,
+        "peak_rss_mb_runs": [r1["peak_rss_mb"], r2["peak_rss_mb"]],
+        "wall_s_runs": [r1["wall_s"], r2["wall_s"], traced["wall_s"]],
+        "interventions_runs": [r1["interventions"], r2["interventions"]],
+        "live_mb_at_checkpoints": traced["live_mb"],
+        "slope_mb_per_step": slope,
+        "final_stage_mb_at_10h": final_mb,
+        "final_stage_child": fin,
+        "tau": tau,
+        "peak_rss_mb": est,
+        "extrapolated": True,
+        "torch_imported": bool(r1["torch_imported"] or r2["torch_imported"]),
+        "target": TARGETS["online-stream"],
+        "met": bool(est <= 300),
     }

@@ -12,6 +12,12 @@ Rows (each with median, p99 and the ratio to a baseline measured in the same run
 - Simulation speed (times real time), Teacher scoring throughput (channel-steps per
   second) and fit time, VUS-PR against TSB-AD 1.5 on 50,000 points, and the peak
   resident memory of an online-detector process with k = 2,000 that imports no torch.
+- The peak resident memory of a whole `faultbed online` run at k = 2,000 against the
+  stream's length, extrapolated to a 10-hour stream (:func:`bench_online_stream`).
+
+``run_bench(only=...)`` measures some rows only; when ``benchmarks.json`` already sits
+beside ``out``, those rows replace the ones of the same name there (the others are
+kept, with the date of their own run) and both files are written again.
 
 Every timing is taken after warm-up calls (numba compilation, caches), with
 ``time.perf_counter_ns`` around each call. The paper's Jetson figures sit in a column
@@ -35,6 +41,7 @@ from faultbed.detector.bench.rows import (
     TARGETS,
     BenchPlan,
     bench_memory,
+    bench_online_stream,
     bench_pretrained,
     bench_replay,
     bench_residual,
@@ -79,6 +86,11 @@ def render_markdown(res: dict[str, Any]) -> str:
     lines += [
         f"Measured by `{res['command']}` on {res['date']} "
         f"({'quick' if res['quick'] else 'full'} run, {res['seconds']:.0f} s).",
+        *[
+            f"Rows {', '.join(u['rows'])} measured again by `{u['command']}` on {u['date']} "
+            f"({u['seconds']:.0f} s)."
+            for u in res.get("updates", [])
+        ],
         "",
         f"- CPU: {m['cpu']}; {m['usable_cores']} usable cores "
         f"({m['logical_cores']} logical, {m['physical_cores']} physical); "
@@ -179,7 +191,7 @@ def render_markdown(res: dict[str, Any]) -> str:
 
 
 MEASUREMENTS = ("rls", "student", "teacher", "sim", "teacher-throughput", "residual")
-MEASUREMENTS += ("replay", "vus", "memory")
+MEASUREMENTS += ("replay", "vus", "memory", "online-stream")
 
 
 def run_bench(
@@ -289,10 +301,38 @@ def run_bench(
         if "memory" in only:
             say("online detector process memory, k = 2,000")
             res["other"].append(_guard("memory", lambda: bench_memory(p, Path(tmp), seed)))
+        if "online-stream" in only:
+            say("online run memory against the stream's length, k = 2,000")
+            res["other"].append(
+                _guard("online, long stream", lambda: bench_online_stream(p, Path(tmp), seed))
+            )
     res["seconds"] = time.perf_counter() - t_start
+    previous = Path(out).with_name("benchmarks.json")
+    if set(only) != set(MEASUREMENTS) and previous.exists():
+        res = merge_results(json.loads(previous.read_text(encoding="utf-8")), res, only)
     res["checks"] = checks(res)
     write_benchmarks(res, Path(out))
     return res
+
+
+def merge_results(old: dict[str, Any], new: dict[str, Any], only: tuple[str, ...]) -> dict:
+    """``old`` with the rows measured in ``new`` put in place of those of the same name
+    (appended when new); the header stays the old run's, and the update is listed."""
+    out = dict(old)
+    names = []
+    for sec in ("table1", "table2", "other"):
+        rows = list(old.get(sec, []))
+        for r in new.get(sec, []):
+            names.append(r["name"])
+            at = next((i for i, o in enumerate(rows) if o.get("name") == r["name"]), None)
+            if at is None:
+                rows.append(r)
+            else:
+                rows[at] = r
+        out[sec] = rows
+    update = {k: new[k] for k in ("command", "date", "quick", "seconds", "machine")}
+    out["updates"] = [*old.get("updates", []), {**update, "only": list(only), "rows": names}]
+    return out
 
 
 def _guard(name: str, fn: Callable[[], Any], many: bool = False) -> Any:

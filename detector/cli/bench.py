@@ -24,15 +24,35 @@ from faultbed.detector.cli.common import echo, quiet_option
     show_default=True,
     help="Seed of the random inputs.",
 )
+@click.option(
+    "--only",
+    multiple=True,
+    metavar="NAME",
+    help="Measure only this row group (repeat for more): rls, student, teacher, sim, "
+    "teacher-throughput, residual, replay, vus, memory, online-stream. The rows measured "
+    "replace those of the same name in an existing benchmarks.json; the others are kept.",
+)
 @quiet_option
-def command(quick: bool, out: Path, seed: int, quiet: bool) -> None:
+def command(quick: bool, out: Path, seed: int, only: tuple[str, ...], quiet: bool) -> None:
     """Measure the Student's streaming step, the RLS update against k, the Teacher,
     the simulator, VUS-PR against TSB-AD and the online process's memory."""
-    from faultbed.detector.bench.run import run_bench
+    from faultbed.detector.bench.run import MEASUREMENTS, run_bench
 
     if out.parent and not out.parent.exists():
         raise OSError(f"{out.parent}: no such directory")
-    res = run_bench(quick, out=out, progress=lambda s: echo(f"bench: {s}", quiet=quiet), seed=seed)
+    unknown = [o for o in only if o not in MEASUREMENTS]
+    if unknown:
+        raise click.BadParameter(
+            f"unknown measurement {unknown[0]!r}; choose from {', '.join(MEASUREMENTS)}",
+            param_hint="--only",
+        )
+    res = run_bench(
+        quick,
+        out=out,
+        progress=lambda s: echo(f"bench: {s}", quiet=quiet),
+        seed=seed,
+        only=only or None,
+    )
     failed = [r["name"] for sec in ("table1", "table2", "other") for r in res[sec] if "error" in r]
     for c in res["checks"]:
         echo(f"{'met    ' if c['met'] else 'NOT met'} {c['what']} ({c['detail']})", quiet=quiet)

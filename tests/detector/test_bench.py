@@ -104,3 +104,46 @@ def test_render_markdown_handles_every_section():
     }
     text = render_markdown(res)
     assert "not measured: boom" in text and "150x" in text and "- sim: met" in text
+
+
+def test_only_rows_replace_theirs_and_keep_the_rest(tmp_path):
+    out = tmp_path / "BENCHMARKS.md"
+    first = run_bench(out=out, command="faultbed bench", only=("rls", "vus"), bench_plan=TINY)
+    again = run_bench(out=out, command="faultbed bench --only vus", only=("vus",), bench_plan=TINY)
+    back = json.loads((tmp_path / "benchmarks.json").read_text())
+    # The rls rows of the first run are kept, the vus row is the new one, once.
+    assert [r["k"] for r in back["table2"]] == [50, 100]
+    assert back["table2"] == first["table2"]
+    assert [r["name"] for r in back["other"]] == [first["other"][0]["name"]]
+    assert back["other"][0] == again["other"][0]
+    assert back["command"] == "faultbed bench"  # the header stays the full run's
+    assert back["updates"][0]["only"] == ["vus"] and back["updates"][0]["rows"]
+    assert "measured again by `faultbed bench --only vus`" in out.read_text()
+
+
+def test_bench_only_refuses_an_unknown_row_in_one_line(tmp_path, capsys):
+    from faultbed.detector.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["bench", "--only", "gpu", "--out", str(tmp_path / "B.md")])
+    err = capsys.readouterr().err.strip()
+    assert exc.value.code == 2 and "unknown measurement 'gpu'" in err and "\n" not in err
+    assert not (tmp_path / "B.md").exists()
+
+
+@pytest.mark.slow
+def test_online_stream_row_measures_two_lengths_and_the_final_stage(tmp_path):
+    plan = BenchPlan(
+        **{**TINY.__dict__, "stream_steps": (400, 1200), "stream_target_steps": 30_000}
+    )
+    res = run_bench(out=tmp_path / "B.md", only=("online-stream",), bench_plan=plan)
+    (row,) = res["other"]
+    assert "error" not in row, row
+    assert row["steps"] == [400, 1200] and row["target_steps"] == 30_000
+    assert len(row["peak_rss_mb_runs"]) == 2 and min(row["peak_rss_mb_runs"]) > 50
+    assert row["final_stage_child"]["steps"] == 30_000
+    # Checkpoints every 1,000 steps of the traced run, the last one at its end.
+    assert [s for s, _ in row["live_mb_at_checkpoints"]] == [1000, 1200]
+    assert row["extrapolated"] is True and row["torch_imported"] is False
+    assert row["peak_rss_mb"] >= row["peak_rss_mb_runs"][1]
+    assert "extrapolated to 30,000 steps" in row["summary"]

@@ -112,3 +112,48 @@ def test_a_version_1_file_streams_as_recording_read_converts_it(rec, tmp_path, g
     want = ref.data[:, [ref.channels.index(c) for c in chans]]
     assert np.isnan(got[:, 1]).sum() == int((fix == 0).sum())
     assert got.tobytes() == want.tobytes()  # NaN where no fix, as Recording.read converts
+
+
+@pytest.mark.parametrize("window", [1, 5, 100])
+def test_vus_inputs_are_the_scored_steps_by_the_one_warm_up_rule(tmp_path, window, monkeypatch):
+    from faultbed.detector.evaluation.streams import scored_steps
+    from faultbed.detector.online import session
+
+    monkeypatch.setattr(session, "SCORE_ROWS", 64)  # blocks cut missions and runs of NaN
+    sizes = [3, 150, 40, 401, 97]  # one mission shorter than the window, blocks across seams
+    n = sum(sizes)
+    rng = np.random.default_rng(window)
+    score = rng.random(n)
+    score[rng.random(n) < 0.1] = np.nan  # steps whose features were not finite
+    label = (rng.random(n) < 0.3).astype(np.int8)
+    asked = rng.random(n) < 0.05
+    log = StepLog(tmp_path / "steps.bin")
+    log.append(score, rng.random(n), asked, label)
+    lab_s, sc_s, counts = session._vus_inputs(log, sizes, window)
+    log.close()
+    scored = scored_steps(sizes, window) & np.isfinite(score)  # the rule, on whole arrays
+    assert lab_s.dtype == np.int8 and sc_s.dtype == np.float64
+    assert np.array_equal(lab_s, label[scored]) and np.array_equal(sc_s, score[scored])
+    assert counts == {
+        "scored": int(scored.sum()),
+        "asked": int(asked.sum()),
+        "positive": int(label.sum()),
+    }
+    assert counts["positive"] / n == float(label.mean())  # the summary's anomaly ratio
+
+
+def test_reading_holds_one_column_at_a_time_not_a_row_group(tmp_path) -> None:
+    # One row group of 100,000 rows x 20 channels (16 MB decoded), as Recording.write
+    # writes a simulated mission: reading all its channels together held every column
+    # chunk of the row group in pyarrow's memory, however small the batches.
+    names = tuple(f"c{i}" for i in range(20))
+    path = write(tmp_path / "long.parquet", 100_000, 3, names)
+    assert pq.ParquetFile(path).metadata.num_row_groups == 1
+    stream = RecordingStream([path], names)
+    most = 0
+    got = 0
+    for block in stream.batches(0, 5000):
+        most = max(most, pa.total_allocated_bytes())
+        got += block["label"].size
+    assert got == 100_000
+    assert most < 6 * 2**20, f"pyarrow held {most / 2**20:.1f} MB while streaming"
