@@ -84,7 +84,24 @@ def save_checkpoint(
     doc = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, **meta}
     payload[_META_KEY] = np.array(json.dumps(doc, sort_keys=True))
     with atomic_path(path, what="a checkpoint", durable=True) as tmp, open(tmp, "wb") as f:
-        np.savez(f, **payload)
+        _savez(f, payload)
+
+
+def _savez(f: Any, payload: dict[str, np.ndarray]) -> None:
+    """``np.savez(f, **payload)``, the same file, without its copies: numpy writes an
+    array into a zip member 16 MiB at a time through a copy (P alone is 8 k^2 bytes);
+    a C-contiguous array's own buffer is written here instead."""
+    import zipfile
+
+    fmt = np.lib.format
+    with zipfile.ZipFile(f, mode="w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
+        for name, a in payload.items():
+            with zf.open(name + ".npy", "w", force_zip64=True) as member:
+                if a.flags.c_contiguous and a.dtype.itemsize and not a.dtype.hasobject:
+                    fmt.write_array_header_1_0(member, fmt.header_data_from_array_1_0(a))
+                    member.write(a.reshape(-1).view(np.uint8))
+                else:
+                    fmt.write_array(member, a, allow_pickle=False)
 
 
 def load_checkpoint(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict[str, Any]]:

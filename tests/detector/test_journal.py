@@ -37,11 +37,11 @@ def test_failed_write_keeps_the_previous_checkpoint(tmp_path, monkeypatch) -> No
     path = tmp_path / "c.npz"
     save_checkpoint(path, {"w": np.zeros(3)}, {"step": 1})
 
-    def broken_savez(f, **arrays):
+    def broken_savez(f, payload):
         f.write(b"PK\x03\x04 half a zip")
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(journal_mod.np, "savez", broken_savez)
+    monkeypatch.setattr(journal_mod, "_savez", broken_savez)
     with pytest.raises(OSError, match="No space"):
         save_checkpoint(path, {"w": np.ones(3)}, {"step": 2})
     monkeypatch.undo()
@@ -117,3 +117,30 @@ def test_journal_keeps_every_answer_through_a_sigkill(tmp_path) -> None:
     assert len(got) >= len(written)  # it may have committed one more before the kill
     assert [a.query_step for a in got[: len(written)]] == written
     assert all(a == Answer(a.query_step, a.query_step + 2, float(a.query_step % 2)) for a in got)
+
+
+def test_checkpoint_members_are_the_bytes_of_np_savez(tmp_path) -> None:
+    import io
+    import zipfile
+
+    rng = np.random.default_rng(0)
+    arrays = {
+        "P": rng.random((64, 64)),
+        "ints": np.arange(5, dtype=np.int64),
+        "flags": np.array([True, False]),
+        "empty": np.zeros((0, 3)),
+        "fortran": np.asfortranarray(rng.random((4, 3))),
+        "strided": rng.random((6, 6))[::2],
+        "scalar": np.array(2.5),
+    }
+    save_checkpoint(tmp_path / "c.npz", arrays, {"step": 3})
+    ours = zipfile.ZipFile(tmp_path / "c.npz")
+    ref_file = io.BytesIO()
+    np.savez(ref_file, **arrays, __meta__=np.array("x"))
+    ref = zipfile.ZipFile(ref_file)
+    for name in arrays:  # the same member, byte for byte (the zip's timestamps aside)
+        assert ours.read(name + ".npy") == ref.read(name + ".npy"), name
+    back, meta = load_checkpoint(tmp_path / "c.npz")
+    assert meta["step"] == 3
+    for name, a in arrays.items():
+        assert back[name].dtype == a.dtype and np.array_equal(back[name], a), name
