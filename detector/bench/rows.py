@@ -585,12 +585,20 @@ if {trace}:
                                     + pa.total_allocated_bytes()) / 2**20))
         return _save(path, arrays, meta)
     journal.save_checkpoint = _traced
+after_loop = []
+import faultbed.detector.online.session as _session
+_inputs = _session._vus_inputs
+def _vus_inputs(*a):  # the loop is over and the detector freed: what the final stage adds to
+    with open("/proc/self/status") as f:
+        after_loop.append([int(l.split()[1]) / 1024 for l in f if l.startswith("VmRSS")][0])
+    return _inputs(*a)
+_session._vus_inputs = _vus_inputs
 opts = {{"strategy": "uncertainty", "tau": {tau!r}, "tau_scale": 1.0, "tau_quantile": 1.0,
         "p": 0.01, "operator": "oracle", "flip_prob": 0.1, "delay_s": 2.0, "budget": None,
         "checkpoint_every": 1000, "seed": 0, "fast": False}}
 s = run_online(Path({student!r}), [Path({recording!r})], Path({out!r}), opts, quiet=True)
 RESULT = {{"n_steps": s["n_steps"], "interventions": s["interventions"],
-          "head_updates": s["head_updates"], "live_mb": live}}
+          "head_updates": s["head_updates"], "live_mb": live, "after_loop_rss_mb": after_loop[0]}}
 """
 
 
@@ -650,14 +658,13 @@ def bench_online_stream(p: BenchPlan, tmp: Path, seed: int = 0) -> dict[str, Any
     is calibrated beforehand in this process (the 0.99-quantile of the Student's
     uncertainty on a nominal recording), so the children measure the stream alone.
     The per-step loop at k = 2,000 is too slow to replay 10 hours in a benchmark
-    (about 0.3 ms a step: 9 minutes), so the 10-hour figure is extrapolated, as an
-    upper bound: the longer run's peak RSS, plus the growth of the live memory per
-    step (least squares over the checkpoints of a third, traced run of the longer
-    stream, past its first two) times the steps left, plus what the stages after the
-    loop (VUS-PR inputs, the two VUS-PR, scores.parquet) add at 1,800,000 steps,
-    measured in a fourth child on a step log of that length. Those stages run after
-    the detector is freed, so they do not stack on the loop's peak: adding them is
-    conservative.
+    (about 0.3 ms a step: 9 minutes), so the 10-hour figure is extrapolated: the larger
+    of (1) the longer run's peak RSS plus the growth of the live memory per step (least
+    squares over the checkpoints of a third, traced run of the longer stream, past its
+    first two; counted only when positive) times the steps left, and (2) the RSS of
+    the longer run once its loop is over (the detector freed) plus what the stages
+    after the loop (VUS-PR inputs, the two VUS-PR, scores.parquet) add at
+    ``p.stream_target_steps``, measured in a fourth child on a step log that long.
     """
     from faultbed.detector.online.session import calibrated_tau
 
@@ -690,16 +697,19 @@ def bench_online_stream(p: BenchPlan, tmp: Path, seed: int = 0) -> dict[str, Any
     )
     final_mb = max(0.0, fin["peak_rss_mb"] - fin["base_rss_mb"])
     left = target - n2
-    est = r2["peak_rss_mb"] + max(0.0, slope) * left + final_mb
+    loop_mb = r2["peak_rss_mb"] + max(0.0, slope) * left
+    end_mb = r2["after_loop_rss_mb"] + final_mb
+    est = max(loop_mb, end_mb)
     return {
         "name": "online, 10-hour stream, k = 2,000: peak RSS",
-        "summary": f"{est:.0f} MB, extrapolated to {target:,} steps (upper bound), "
-        f"from: peak RSS {r1['peak_rss_mb']:.0f} MB at {n1:,} steps and "
-        f"{r2['peak_rss_mb']:.0f} MB at {n2:,}; live memory "
-        f"{1e6 * slope:+.2f} MB per million steps over {len(live)} checkpoints; "
-        f"+{final_mb:.0f} MB for the VUS-PR and scores.parquet of {target:,} steps "
-        f"(measured). Per-step loop, synthetic 47-channel recordings (one row group each), "
-        f"{r2['interventions']} questions at {n2:,} steps",
+        "summary": f"{est:.0f} MB, extrapolated to {target:,} steps: the loop "
+        f"{loop_mb:.0f} MB (peak RSS {r1['peak_rss_mb']:.0f} MB at {n1:,} steps, "
+        f"{r2['peak_rss_mb']:.0f} MB at {n2:,}; live memory {1e6 * slope:+.2f} MB per "
+        f"million steps over {len(live)} checkpoints), the end {end_mb:.0f} MB "
+        f"({r2['after_loop_rss_mb']:.0f} MB after the loop + {final_mb:.0f} MB for the "
+        f"VUS-PR and scores.parquet of {target:,} steps, measured). Per-step loop, "
+        f"synthetic 47-channel recordings (one row group each), {r2['interventions']} "
+        f"questions at {n2:,} steps",
         "steps": list(p.stream_steps),
         "target_steps": target,
         "peak_rss_mb_runs": [r1["peak_rss_mb"], r2["peak_rss_mb"]],
@@ -707,7 +717,10 @@ def bench_online_stream(p: BenchPlan, tmp: Path, seed: int = 0) -> dict[str, Any
         "interventions_runs": [r1["interventions"], r2["interventions"]],
         "live_mb_at_checkpoints": traced["live_mb"],
         "slope_mb_per_step": slope,
-        "final_stage_mb_at_10h": final_mb,
+        "final_stage_mb_at_target": final_mb,
+        "after_loop_rss_mb": r2["after_loop_rss_mb"],
+        "loop_mb_at_target": loop_mb,
+        "end_mb_at_target": end_mb,
         "final_stage_child": fin,
         "tau": tau,
         "peak_rss_mb": est,

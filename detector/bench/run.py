@@ -87,8 +87,9 @@ def render_markdown(res: dict[str, Any]) -> str:
         f"Measured by `{res['command']}` on {res['date']} "
         f"({'quick' if res['quick'] else 'full'} run, {res['seconds']:.0f} s).",
         *[
-            f"Rows {', '.join(u['rows'])} measured again by `{u['command']}` on {u['date']} "
-            f"({u['seconds']:.0f} s)."
+            f"Measured again by `{u['command']}` on {u['date']} ({u['seconds']:.0f} s): "
+            + "; ".join(u["rows"])
+            + "."
             for u in res.get("updates", [])
         ],
         "",

@@ -56,6 +56,7 @@ def command(quick: bool, out: Path, seed: int, only: tuple[str, ...], quiet: boo
     failed = [r["name"] for sec in ("table1", "table2", "other") for r in res[sec] if "error" in r]
     for c in res["checks"]:
         echo(f"{'met    ' if c['met'] else 'NOT met'} {c['what']} ({c['detail']})", quiet=quiet)
-    click.echo(f"wrote {out} and {out.with_name('benchmarks.json')} in {res['seconds']:.0f} s")
+    seconds = (res.get("updates") or [res])[-1]["seconds"]  # this run's, after a merge
+    click.echo(f"wrote {out} and {out.with_name('benchmarks.json')} in {seconds:.0f} s")
     if failed:
         raise ValueError(f"{len(failed)} measurement(s) failed: {', '.join(failed)}")

@@ -11,8 +11,9 @@ missions replayed one after another, no window crosses a mission boundary, and t
 first ``L - 1`` steps of every mission (L the Student's window) are not scored.
 
 A 10-hour stream at 50 Hz is 1.8 million steps; read whole, its recordings alone take
-gigabytes. Here the recordings are read in row batches of only the columns the run
-needs (:class:`RecordingStream`); the per-step results go to an append-only file
+gigabytes. Here the recordings are read one column at a time, only the columns the
+run needs, into a column-major scratch file and back in row blocks
+(:class:`RecordingStream`); the per-step results go to an append-only file
 (:class:`faultbed.detector.online.steplog.StepLog`), so a run's memory does not grow
 with its stream.
 """

@@ -31,10 +31,12 @@ By default every sample goes through
 and final head, scores equal to rounding, several times faster with a large Student;
 a fast run resumes only as a fast run (the option is part of the run's identity).
 
-Memory does not grow with the stream: recordings are read in batches of only the
-columns the run needs, results go to ``steps.bin`` as they are made, and
-``scores.parquet`` is written from it block by block; only the final VUS-PR holds the
-stream's scores and labels at once (:mod:`faultbed.detector.evaluation.streams`).
+Memory does not grow with the stream: recordings are read one column at a time into
+a scratch file and back in row blocks (:class:`RecordingStream`), results go to
+``steps.bin`` as they are made, and ``scores.parquet`` is written from it in row
+groups of :data:`SCORE_ROWS`. Only the final VUS-PR holds stream-long arrays: the
+label and score of the scored steps (9 bytes a step, read from ``steps.bin``), after
+the detector has been freed. See docs/command-line.md, "Long online runs".
 
 The threshold of ``--strategy uncertainty``: the uncertainty has no unit shared across
 Students, so ``--calibration REC...`` sets it by the rule of ``faultbed run``

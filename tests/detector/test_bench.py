@@ -118,7 +118,7 @@ def test_only_rows_replace_theirs_and_keep_the_rest(tmp_path):
     assert back["other"][0] == again["other"][0]
     assert back["command"] == "faultbed bench"  # the header stays the full run's
     assert back["updates"][0]["only"] == ["vus"] and back["updates"][0]["rows"]
-    assert "measured again by `faultbed bench --only vus`" in out.read_text()
+    assert "Measured again by `faultbed bench --only vus`" in out.read_text()
 
 
 def test_bench_only_refuses_an_unknown_row_in_one_line(tmp_path, capsys):
@@ -146,4 +146,5 @@ def test_online_stream_row_measures_two_lengths_and_the_final_stage(tmp_path):
     assert [s for s, _ in row["live_mb_at_checkpoints"]] == [1000, 1200]
     assert row["extrapolated"] is True and row["torch_imported"] is False
     assert row["peak_rss_mb"] >= row["peak_rss_mb_runs"][1]
+    assert 0 < row["after_loop_rss_mb"] and row["end_mb_at_target"] <= row["peak_rss_mb"]
     assert "extrapolated to 30,000 steps" in row["summary"]
