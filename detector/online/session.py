@@ -31,10 +31,12 @@ By default every sample goes through
 and final head, scores equal to rounding, several times faster with a large Student;
 a fast run resumes only as a fast run (the option is part of the run's identity).
 
-Memory does not grow with the stream: recordings are read in batches of only the
-columns the run needs, results go to ``steps.bin`` as they are made, and
-``scores.parquet`` is written from it block by block; only the final VUS-PR holds the
-stream's scores and labels at once (:mod:`faultbed.detector.evaluation.streams`).
+Memory does not grow with the stream: recordings are read one column at a time into
+a scratch file and back in row blocks (:class:`RecordingStream`), results go to
+``steps.bin`` as they are made, and ``scores.parquet`` is written from it in row
+groups of :data:`SCORE_ROWS`. Only the final VUS-PR holds stream-long arrays: the
+label and score of the scored steps (9 bytes a step, read from ``steps.bin``), after
+the detector has been freed. See docs/command-line.md, "Long online runs".
 
 The threshold of ``--strategy uncertainty``: the uncertainty has no unit shared across
 Students, so ``--calibration REC...`` sets it by the rule of ``faultbed run``
@@ -62,8 +64,8 @@ from typing import Any
 
 import numpy as np
 from faultbed.detector.console import echo
-from faultbed.detector.evaluation.streams import BATCH_ROWS, RecordingStream, scored_steps
-from faultbed.detector.online.steplog import StepLog
+from faultbed.detector.evaluation.streams import BATCH_ROWS, RecordingStream
+from faultbed.detector.online.steplog import STEP_RECORD, StepLog
 
 from faultbed.files import ensure_writable_dir
 
@@ -130,7 +132,7 @@ def head_digest(head: Any) -> str:
     h = hashlib.sha256()
     for name, a in sorted(head.to_arrays(prefix="").items()):
         h.update(name.encode())
-        h.update(np.ascontiguousarray(a).tobytes())
+        h.update(np.ascontiguousarray(a).reshape(-1).view(np.uint8))  # no copy of P (8 k^2 bytes)
     return h.hexdigest()
 
 
@@ -404,22 +406,25 @@ def _run_online(
             blocks.close()
 
         answers = {a.query_step: a.value for a in journal.all()}
-        label = steps.column("label")
-        score = steps.column("score")
+        head_sha, head_updates = head_digest(det.head), int(getattr(det.head, "n_updates", 0))
+        stats, L = det.stats, det.window
+        # The detector (P alone is 8 k^2 bytes) is not needed past here: freed before
+        # the final VUS-PR, whose inputs are the only arrays as long as the stream.
+        det = student = None
+        window = find_window(stream.first_channel)
         # The evaluation's rule: each mission's first L - 1 steps are not scored (and
         # a step whose features were not finite has no score either).
-        scored = scored_steps(stream.sizes, det.window) & np.isfinite(score)
-        window = find_window(stream.first_channel)
-        lab_s, sc_s = label[scored], score[scored]
-        del score
-        final = vus_pr(lab_s, sc_s, window, undefined="nan") if scored.any() else float("nan")
+        lab_s, sc_s, counts = _vus_inputs(steps, stream.sizes, L)
+        scored_any = lab_s.size > 0
+        final = vus_pr(lab_s, sc_s, window, undefined="nan") if scored_any else float("nan")
+        del sc_s
         const = (
             vus_pr(lab_s, np.zeros(lab_s.size), window, undefined="nan")
-            if scored.any()
+            if scored_any
             else float("nan")
         )
-        del lab_s, sc_s
-        n_asked = int(steps.column("asked").sum())
+        del lab_s
+        n_asked = counts["asked"]
         n_answers = len(answers)
         summary = {
             "vus_pr": final,
@@ -429,8 +434,9 @@ def _run_online(
             "answers": n_answers,
             "unanswered": n_asked - n_answers,
             "n_steps": n,
-            "n_scored": int(scored.sum()),
-            "anomaly_ratio": float(label.mean()) if n else float("nan"),
+            "n_scored": counts["scored"],
+            # The mean of 0/1 labels, as label.mean() gives it (an exact integer sum).
+            "anomaly_ratio": counts["positive"] / n if n else float("nan"),
             "missions": list(dict.fromkeys(stream.missions())),
             "recordings": [str(r) for r in recordings],
             "student": str(student_file),
@@ -438,11 +444,10 @@ def _run_online(
             "tau": tau_used if np.isfinite(tau_used) else None,
             "tau_rule": tau_rule,
             "blas_threads": BLAS_THREADS,
-            "stats": det.stats,
-            "head_sha256": head_digest(det.head),
-            "head_updates": int(getattr(det.head, "n_updates", 0)),
+            "stats": stats,
+            "head_sha256": head_sha,
+            "head_updates": head_updates,
         }
-        del label, scored
         with atomic_path(out / SCORES, what="the scores", durable=True) as tmp:
             with open(tmp, "wb") as f:
                 _write_scores(f, steps, stream, answers)
@@ -453,6 +458,43 @@ def _run_online(
         journal.close()
         steps.close()
         lock.release()  # also released by the OS on any exit, kill -9 included
+
+
+def _vus_inputs(
+    steps: StepLog, sizes: list[int], window: int
+) -> tuple[np.ndarray, np.ndarray, dict[str, int]]:
+    """Labels (int8) and scores (float64) of the scored steps, read from the step log.
+
+    Two passes over the log in blocks: the first counts the scored steps, the second
+    fills arrays of exactly that size, so the stream's length costs 9 bytes a scored
+    step and nothing more (no full-length mask, score or label copies). Also returns
+    the counts of the summary: ``scored``, ``asked`` and ``positive`` (label 1).
+    """
+    starts = np.cumsum([0, *sizes[:-1]]).astype(np.int64)
+    n = int(sum(sizes))
+    counts = {"scored": 0, "asked": 0, "positive": 0}
+
+    def blocks():
+        for a in range(0, n, SCORE_ROWS):
+            b = min(n, a + SCORE_ROWS)
+            rec = steps.read(a, b)
+            k = np.arange(a, b, dtype=np.int64)
+            # Offset of each step in its own mission (the one warm-up rule of scored_steps).
+            off = k - starts[np.searchsorted(starts, k, side="right") - 1]
+            yield rec, (off >= window - 1) & np.isfinite(rec["score"])
+
+    for rec, ok in blocks():
+        counts["scored"] += int(ok.sum())
+        counts["asked"] += int(rec["asked"].sum())
+        counts["positive"] += int((rec["label"] == 1).sum())
+    lab_s = np.empty(counts["scored"], dtype=STEP_RECORD["label"])
+    sc_s = np.empty(counts["scored"], dtype=STEP_RECORD["score"])
+    j = 0
+    for rec, ok in blocks():
+        m = int(ok.sum())
+        lab_s[j : j + m], sc_s[j : j + m] = rec["label"][ok], rec["score"][ok]
+        j += m
+    return lab_s, sc_s, counts
 
 
 def tqdm_bar(total: int, desc: str, quiet: bool) -> Any:
@@ -482,7 +524,9 @@ def _write_scores(f: Any, steps: Any, stream: Any, answers: dict[int, float]) ->
     queries = np.array(sorted(answers), dtype=np.int64)
     values = np.array([answers[q] for q in queries.tolist()], dtype=np.float64)
     sink = pa.PythonFile(f, mode="w")
-    with pq.ParquetWriter(sink, schema) as writer:
+    # Dictionary encoding only where values repeat: on the float columns pyarrow's
+    # dictionary builders grew with the stream (~80 MB at 1.8M steps) for no gain.
+    with pq.ParquetWriter(sink, schema, use_dictionary=["mission", "asked", "label"]) as writer:
         k = 0
         for mission, size in zip(stream.missions(), stream.sizes, strict=True):
             for j in range(0, size, SCORE_ROWS):
@@ -510,8 +554,9 @@ def _write_scores(f: Any, steps: Any, stream: Any, answers: dict[int, float]) ->
                 k += m
 
 
-#: Rows per row group of scores.parquet (bounded memory when writing a long stream).
-SCORE_ROWS = 262_144
+#: Rows per row group of scores.parquet, and per block read back from the step log
+#: (bounded memory when writing a long stream: ~30 MB at any length).
+SCORE_ROWS = 65_536
 #: Version of the run folder's layout (part of the fingerprint: an older run is refused).
 LAYOUT = 3
 
