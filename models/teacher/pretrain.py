@@ -192,7 +192,7 @@ def pretrain_tspulse(
     t.scaler = ChannelScaler().fit(train)
     train_z = [t.scaler.transform(x).astype(np.float32) for x in train]
     val_z = [t.scaler.transform(x).astype(np.float32) for x in val]
-    with t._torch_env(), torch.random.fork_rng(devices=[]):
+    with t._torch_env(training=True), torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         t.model = t._build_model()
         dev = t._device()

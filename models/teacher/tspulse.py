@@ -316,7 +316,7 @@ class TSPulseTeacher:
         train, held = holdout_split(series, self.holdout, length)
         self.scaler = ChannelScaler().fit(train)
         self._cache.clear()
-        with self._torch_env(), torch.random.fork_rng(devices=[]):
+        with self._torch_env(training=True), torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
             if self.weights is None:
                 # A fresh model each fit: fitting twice does not continue training.
@@ -740,18 +740,20 @@ class TSPulseTeacher:
         return torch.device("cpu")
 
     @contextlib.contextmanager
-    def _torch_env(self) -> Iterator[None]:
+    def _torch_env(self, *, training: bool = False) -> Iterator[None]:
         import torch
 
         before = torch.get_num_threads()
         deterministic = torch.are_deterministic_algorithms_enabled()
         n = min(self.threads or available_cpus(), available_cpus())
         torch.set_num_threads(max(1, n))
-        # Same seed, same bytes: with several threads some CPU kernels reduce in an
-        # order that varies from run to run (a quick-preset fit differed in the last
-        # bits between two processes); torch's deterministic kernels do not. On a GPU
-        # an op without a deterministic kernel only warns.
-        torch.use_deterministic_algorithms(True, warn_only=self._device().type != "cpu")
+        # Same seed, same bytes: with several threads some CPU kernels of the backward
+        # pass reduce in an order that varies from run to run (a quick-preset fit
+        # differed in the last bits between two processes); torch's deterministic
+        # kernels do not. Scoring (forward only) gave the same bits without them, and
+        # is faster so. On a GPU an op without a deterministic kernel only warns.
+        if training:
+            torch.use_deterministic_algorithms(True, warn_only=self._device().type != "cpu")
         try:
             yield
         finally:
