@@ -13,7 +13,7 @@ from faultbed.detector.evaluation.report import write_report
 from faultbed.detector.export.jobs import export_results, export_student
 from faultbed.models.student import Student, StudentConfig
 
-from tests.detector.test_report import _results
+from tests.detector.evaluation.test_report import _results
 
 
 @pytest.fixture(scope="module")

@@ -14,7 +14,7 @@ from faultbed.detector.cli import main
 from faultbed.detector.evaluation.evaluate import ScoreFiles, evaluate, load_detector
 from faultbed.detector.pipeline.dataset import build_dataset, load_dataset
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 
 @pytest.fixture(scope="module")

@@ -24,7 +24,7 @@ from faultbed.detector.online.strategies import ScheduledFeedback, random_schedu
 from faultbed.models.student import Student
 from scipy import stats as st
 
-from tests.detector.test_online import CHANNELS, L, build_student, make_series
+from tests.detector.online.test_online import CHANNELS, L, build_student, make_series
 
 
 @dataclasses.dataclass

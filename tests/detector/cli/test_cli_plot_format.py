@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from tests.detector.test_cli_inspect_plot import recording, run  # noqa: F401 (fixture)
+from tests.detector.cli.test_cli_inspect_plot import recording, run  # noqa: F401 (fixture)
 
 MAGIC = {".png": b"\x89PNG\r\n\x1a\n", ".pdf": b"%PDF-", ".svg": b"<?xml"}
 

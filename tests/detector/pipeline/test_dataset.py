@@ -20,7 +20,7 @@ from faultbed.detector.pipeline.dataset import (
     read_manifest,
 )
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 MINI = """
 [suite]
 name = "mini"

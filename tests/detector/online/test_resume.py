@@ -20,7 +20,7 @@ from faultbed.detector.cli import main
 from faultbed.detector.online.journal import load_checkpoint
 from faultbed.scenarios.recording import Recording, time_base
 
-from tests.detector.test_online import CHANNELS, build_student, make_series
+from tests.detector.online.test_online import CHANNELS, build_student, make_series
 
 OPTIONS = [
     "--strategy", "uncertainty", "--tau", "0.05", "--operator", "late", "--delay", "0.1",
@@ -488,7 +488,7 @@ def test_every_recording_is_a_mission_with_the_evaluations_warm_up(setup, tmp_pa
     from faultbed.detector.evaluation.vus import find_window, vus_pr
     from faultbed.models.student import Student
 
-    from tests.detector.test_online import L
+    from tests.detector.online.test_online import L
 
     _, student, _ = setup
     sizes = (700, 500, 430)
