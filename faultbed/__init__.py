@@ -11,7 +11,9 @@ stays cheap and the online runtime never pulls in torch)::
     twin = scenario.twin().simulate(seed=0)                 # the same mission, no fault
     teacher = faultbed.make_teacher("residual", rec.channels).fit([twin.data], seed=0)
     scores = teacher.score(rec.data)                        # one score per 50 Hz step
-    print(faultbed.vus_pr(rec.label, scores))
+    print(faultbed.vus_pr(rec.label, scores, window=100))
+
+The README's "Python API" runs the whole chain (Teacher, Student, online detector).
 
 The subpackages are the folders of the source tree: :mod:`faultbed.sim` (physics and
 sensors), :mod:`faultbed.scenarios` (missions, faults, recordings), :mod:`faultbed.models`
