@@ -46,6 +46,31 @@ def write_manifest(directory: Path, kind: str, channels: Sequence[str], **fields
     )
 
 
+def read_versioned_json(
+    path: Path, fmt: str, version: int, *, not_format: str = ""
+) -> dict[str, Any]:
+    """A JSON object whose ``format`` is ``fmt`` and ``version`` is ``version``.
+
+    The one reader of faultbed's manifests (Teacher directories, the pretrained
+    TSPulse). ``not_format`` ends the message of a wrong format (what the file is not).
+
+    Raises
+    ------
+    ValueError
+        Naming ``path`` and the field, when the file is not valid JSON, not an object,
+        or of another format or version.
+    """
+    try:
+        doc = json.loads(Path(path).read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(doc, dict) or doc.get("format") != fmt:
+        raise ValueError(f"{path}: field 'format' is not {fmt!r}{not_format}")
+    if doc.get("version") != version:
+        raise ValueError(f"{path}: field 'version' is {doc.get('version')!r}, expected {version}")
+    return doc
+
+
 def read_manifest(directory: Path, kind: str | None = None) -> dict[str, Any]:
     """Read and check ``faultbed.json``; ``kind``, when given, must match.
 
@@ -62,14 +87,7 @@ def read_manifest(directory: Path, kind: str | None = None) -> dict[str, Any]:
     path = directory / MANIFEST
     if not path.is_file():
         raise OSError(f"{directory}: not a faultbed Teacher directory (no {MANIFEST})")
-    try:
-        doc = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: not valid JSON ({exc})") from None
-    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-        raise ValueError(f"{path}: field 'format' is not {FORMAT!r}; not a faultbed Teacher")
-    if doc.get("version") != VERSION:
-        raise ValueError(f"{path}: field 'version' is {doc.get('version')!r}, expected {VERSION}")
+    doc = read_versioned_json(path, FORMAT, VERSION, not_format="; not a faultbed Teacher")
     if kind is not None and doc.get("kind") != kind:
         raise ValueError(f"{path}: field 'kind' is {doc.get('kind')!r}, expected {kind!r}")
     channels = doc.get("channels")

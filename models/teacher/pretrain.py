@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 from faultbed.models.preprocess import ChannelScaler
+from faultbed.models.teacher.artifact import read_versioned_json
 
 #: The pretrained TSPulse shipped with faultbed.
 BUILTIN = Path(__file__).resolve().parent / "pretrained" / "tspulse-faultbed"
@@ -69,14 +70,7 @@ def verify_pretrained(directory: Path) -> dict[str, Any]:
     path = directory / MANIFEST
     if not path.is_file():
         raise OSError(f"{directory}: no {MANIFEST} (not a faultbed pretrained TSPulse)")
-    try:
-        doc = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: not valid JSON ({exc})") from None
-    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-        raise ValueError(f"{path}: field 'format' is not {FORMAT!r}")
-    if doc.get("version") != VERSION:
-        raise ValueError(f"{path}: field 'version' is {doc.get('version')!r}, expected {VERSION}")
+    doc = read_versioned_json(path, FORMAT, VERSION)
     sha = doc.get("sha256")
     if not isinstance(sha, dict) or set(sha) != set(HASHED):
         raise ValueError(f"{path}: field 'sha256' must give the hash of {', '.join(HASHED)}")
