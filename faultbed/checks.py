@@ -21,11 +21,12 @@ ValueError: tau: expected a number in [0.0, 1.0], got nan
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 import numpy as np
 
-__all__ = ["check_int", "check_number", "is_finite_number", "is_number"]
+__all__ = ["check_int", "check_number", "first_shared", "is_finite_number", "is_number"]
 
 
 def is_number(value: Any) -> bool:
@@ -82,3 +83,25 @@ def check_number(
             what = f"a number in {lb}{low}, {high}{hb}"
         raise ValueError(f"{name}: expected {what}, got {value!r}")
     return float(value)
+
+
+def first_shared(groups: Mapping[str, Iterable[Any]]) -> tuple[str, str, Any] | None:
+    """The first two groups (in order) that share a value, and their smallest shared one.
+
+    None when the groups are disjoint; splits of seeds are checked with it.
+
+    Examples
+    --------
+    >>> first_shared({"train": [1, 2], "test": [3, 2]})
+    ('train', 'test', 2)
+    >>> first_shared({"train": [1], "test": [3]}) is None
+    True
+    """
+    names = list(groups)
+    sets = {n: set(groups[n]) for n in names}
+    for i, a in enumerate(names):
+        for b in names[i + 1 :]:
+            both = sorted(sets[a] & sets[b])
+            if both:
+                return a, b, both[0]
+    return None

@@ -48,6 +48,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from faultbed.checks import first_shared
 from faultbed.clock import SAMPLE_PERIOD_S
 from faultbed.files import write_bytes
 
@@ -124,16 +125,14 @@ class Suite:
             )
             for split, groups in self.splits.items()
         }
-        names = list(out)
-        for i, a in enumerate(names):
-            for b in names[i + 1 :]:
-                both = sorted(set(out[a]) & set(out[b]))
-                if both:
-                    raise ValueError(
-                        f"{self.path}: [splits] {a} and {b} missions share simulator seed "
-                        f"{both[0]} (scenario seed + mission seed_offset): move one split's "
-                        "seeds further away"
-                    )
+        shared = first_shared(out)
+        if shared:
+            a, b, seed = shared
+            raise ValueError(
+                f"{self.path}: [splits] {a} and {b} missions share simulator seed "
+                f"{seed} (scenario seed + mission seed_offset): move one split's "
+                "seeds further away"
+            )
         return out
 
     def jobs(self) -> list[Job]:

@@ -52,6 +52,7 @@ import numpy as np
 from faultbed.detector.pipeline.cache import StageCache, hash_array, source_hash
 from faultbed.detector.pipeline.config import RunConfig
 
+from faultbed.checks import first_shared
 from faultbed.files import write_bytes
 
 Say = Callable[[str], None]
@@ -214,15 +215,13 @@ class Pipeline:
             "validation": [m.seed(s) for s in seeds["validation"] for m in test.missions],
             "test": [m.seed(s) for s in seeds["test"] for m in test.missions],
         }
-        names = list(out)
-        for i, a in enumerate(names):
-            for b in names[i + 1 :]:
-                both = sorted(set(out[a]) & set(out[b]))
-                if both:
-                    raise ValueError(
-                        f"[splits] {a} and {b} missions share simulator seed {both[0]}: "
-                        "move one split's first seed further away"
-                    )
+        shared = first_shared(out)
+        if shared:
+            a, b, seed = shared
+            raise ValueError(
+                f"[splits] {a} and {b} missions share simulator seed {seed}: "
+                "move one split's first seed further away"
+            )
         return out
 
     def fault_missions(self, seed: int, split: str) -> tuple[Missions, Missions]:
