@@ -264,6 +264,15 @@ class Pipeline:
             self._load(faulty, use), self._load(twins, use), faulty.names, faulty.faults
         )
 
+    def _static_on_validation(self, student: Any, vals: Sequence, teacher_scores: Sequence):
+        """Per validation seed: its stream, scored mask, static scores and Teacher scores."""
+        from faultbed.detector.evaluation.protocol import static_scores, student_features
+
+        for (_, faulty, twins), tsc in zip(vals, teacher_scores, strict=True):
+            st = self.seed_stream(faulty, twins, "select")
+            sc = st.scored(student.config.window)
+            yield st, sc, static_scores(student, student_features(student, st)), tsc
+
     # -- teacher ------------------------------------------------------------------------
     def teacher(self, kind: str, train: Missions, channels: Sequence[str]) -> tuple[str, Path]:
         """Fit (or find) the Teacher of ``kind`` on the training missions."""
@@ -508,7 +517,7 @@ class Pipeline:
         other kinds than the test's) and ``both``. With ``kind = "select"`` the one
         whose static Student has the best mean VUS-PR on the validation seeds is kept.
         """
-        from faultbed.detector.evaluation.protocol import spearman, static_scores, student_features
+        from faultbed.detector.evaluation.protocol import spearman
         from faultbed.detector.evaluation.vus import vus_pr
         from faultbed.models.distill import ranking_agreement
         from faultbed.models.student import Student
@@ -542,10 +551,7 @@ class Pipeline:
                 def build(tmp: Path, path: Path = path) -> None:
                     s = Student.load(path / "student.npz")
                     vus, rho, rank = [], [], []
-                    for (_, faulty, twins), tsc in zip(vals, val_teacher, strict=True):
-                        st = self.seed_stream(faulty, twins, "select")
-                        sc = st.scored(s.config.window)
-                        f = static_scores(s, student_features(s, st))
+                    for st, sc, f, tsc in self._static_on_validation(s, vals, val_teacher):
                         vus.append(vus_pr(st.label[sc], f[sc], st.window))
                         rho.append(spearman(f[sc], tsc[sc]))
                         rank.append(ranking_agreement(f[sc], tsc[sc], st.label[sc]))
@@ -786,10 +792,7 @@ class Pipeline:
                         m &= sc
                         per.append(vus_pr(st.label[m], f[m], st.window, undefined="nan"))
                     vus_m.append(float(np.nanmean(per)))
-                for (_, faulty, twins), tsc in zip(vals, val_teacher, strict=True):
-                    st = self.seed_stream(faulty, twins, "select")
-                    sc = st.scored(s.config.window)
-                    f = static_scores(s, student_features(s, st))
+                for _, sc, f, tsc in self._static_on_validation(s, vals, val_teacher):
                     rho.append(spearman(f[sc], tsc[sc]))
                 d = json.loads((path / "distill.json").read_text())
                 info = {
