@@ -82,12 +82,14 @@ Examples
 
 from __future__ import annotations
 
-from typing import NamedTuple
+import mmap
+from collections.abc import Iterator
+from typing import Any, NamedTuple
 
 import numpy as np
 from scipy.linalg import blas, lapack
 
-__all__ = ["VARIANTS", "RLSHead", "RankOneChange", "rls_update_numpy"]
+__all__ = ["VARIANTS", "RLSHead", "RankOneChange", "SymmetricRows", "rls_update_numpy"]
 
 #: the forgetting variants (module notes), in the order of their code in ``rls.scalars``
 VARIANTS = ("paper", "bounded", "directional")
@@ -186,15 +188,9 @@ class RLSHead:
         if not (np.isfinite(p0) and p0 > 0.0):
             raise ValueError(f"p0 must be finite and > 0, got {p0}")
         self.w = w
-        # Upper triangle in column-major order: what dsymv/dsyr read in place.
-        if _take and P.flags.writeable and P.flags.c_contiguous:
-            # A symmetric array nobody else holds: its transpose is column-major
-            # with the same upper triangle, so no 8 k^2-byte copy is needed.
-            self._Q = P.T
-        elif _take and P.flags.writeable and P.flags.f_contiguous:
-            self._Q = P
-        else:
-            self._Q = np.array(P, dtype=np.float64, order="F")
+        # Upper triangle in column-major order: what dsymv/dsyr read in place. A C-order
+        # array handed over (``_take``) is read as its transpose, as it always was.
+        self._Q = _upper_triangle(P.T if _take and P.flags.c_contiguous else P)
         self._c = 1.0
         self._U = np.zeros((k, _DEFER), order="F")  # waiting downdates, columns
         self._s = np.zeros(_DEFER)  # their weights (in Q units)
@@ -374,7 +370,9 @@ class RLSHead:
         new = object.__new__(RLSHead)
         memo[id(self)] = new
         for name, value in self.__dict__.items():
-            if name in ("_Q", "_U"):  # column-major, as BLAS reads them
+            if name == "_Q":
+                value = _upper_triangle(value)
+            elif name == "_U":  # column-major, as BLAS reads it
                 value = np.array(value, order="F")
             elif name == "_P_full":
                 value = None
@@ -456,20 +454,23 @@ class RLSHead:
         or before saving)."""
         self._apply_waiting()
         if self._c != 1.0:
-            self._Q *= self._c
+            _scale_upper(self._Q, self._c)
             self._c = 1.0
 
     # ------------------------------------------------------------------ storage
-    def to_arrays(self, prefix: str = "rls.") -> dict[str, np.ndarray]:
+    def to_arrays(self, prefix: str = "rls.", *, copy: bool = True) -> dict[str, Any]:
         """Arrays that restore this head exactly (P full and symmetric, float64).
 
         The internal scale is folded first, so the saved head and this one carry the
-        same state bit for bit from here on.
+        same state bit for bit from here on. ``copy=False`` gives P as
+        :class:`SymmetricRows`, a view that makes its rows a block at a time (valid
+        until the head changes; ``np.asarray`` of it is the full copy): what a
+        checkpoint writes without holding a second k x k array.
         """
         self._fold()
         return {
             prefix + "w": self.w.copy(),
-            prefix + "P": _symmetric_copy(self._Q),
+            prefix + "P": _symmetric_copy(self._Q) if copy else SymmetricRows(self._Q),
             prefix + "scalars": np.array(
                 [
                     self.lam,
@@ -572,6 +573,61 @@ def _check_spd(P: np.ndarray, name: str) -> None:
     _, info = lapack.dpptrf(k, ap, lower=0, overwrite_ap=1)
     if info != 0:
         raise ValueError(f"array {name!r} is not positive definite")
+
+
+def _upper_triangle(P: np.ndarray) -> np.ndarray:
+    """A column-major k x k array holding the upper triangle of ``P``.
+
+    Its storage is a fresh anonymous mapping whose lower triangle is never written:
+    every BLAS and LAPACK call on Q is told ``uplo = 'U'``, and nothing else reads
+    below the diagonal, so those pages are never made resident (nearly half of the
+    8 k^2 bytes: 16 MB of a 2,000-feature head, within the online process's memory
+    budget). They read as zero.
+    """
+    k = P.shape[0]
+    if k == 0:
+        return np.zeros((0, 0), order="F")
+    # Private: a read of an untouched page maps the kernel's zero page (a shared
+    # anonymous mapping would allocate it).
+    buf = mmap.mmap(-1, 8 * k * k, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS)
+    Q = np.frombuffer(buf, dtype=np.float64).reshape((k, k), order="F")
+    for j in range(k):
+        Q[: j + 1, j] = P[: j + 1, j]
+    return Q
+
+
+def _scale_upper(Q: np.ndarray, c: float) -> None:
+    """``Q *= c`` on the upper triangle only (see :func:`_upper_triangle`)."""
+    for j in range(Q.shape[0]):
+        Q[: j + 1, j] *= c
+
+
+class SymmetricRows:
+    """The full symmetric P of an upper triangle ``Q``, row block by row block.
+
+    ``row_blocks()`` yields C-order blocks of rows, so P can be written out in 8 k
+    ``rows`` bytes of work space instead of a k x k copy; the bytes are those of
+    ``np.asarray(self)``, the full copy. A view: valid while ``Q`` is unchanged.
+    """
+
+    def __init__(self, Q: np.ndarray):
+        self._Q = Q
+        self.shape: tuple[int, ...] = Q.shape
+        self.dtype: np.dtype = Q.dtype
+
+    def __array__(self, dtype: Any = None, copy: Any = None) -> np.ndarray:
+        P = _symmetric_copy(self._Q)
+        return P if dtype is None else P.astype(dtype, copy=False)
+
+    def row_blocks(self, rows: int = 256) -> Iterator[np.ndarray]:
+        """Rows ``a`` to ``a + rows - 1`` of P, for a = 0, rows, 2 rows, ..."""
+        Q, k = self._Q, self.shape[0]
+        for a in range(0, k, rows):
+            b = min(k, a + rows)
+            block = np.array(Q[a:b], order="C")
+            for i in range(a, b):  # left of the diagonal, from the column above it
+                block[i - a, :i] = Q[:i, i]
+            yield block
 
 
 def _symmetric_copy(Q: np.ndarray) -> np.ndarray:

@@ -56,6 +56,8 @@ True
 
 from __future__ import annotations
 
+import os
+import tempfile
 from collections.abc import Mapping
 from typing import Any
 
@@ -89,6 +91,12 @@ class StreamingUncertainty:
         Steps after which one factorisation adopts the counted order (0: never).
     resync_every : int
         Steps between rebuilds of ``z`` from scratch.
+    spill : bool
+        Keep the factorisation's float64 work space (about 9/16 of P, 18 MB at
+        k = 2,027) in an unlinked temporary file instead of memory, one block row in
+        memory at a time: the same factor, bit for bit, for a process with a memory
+        budget (``faultbed online``), at the cost of about 90 MB of file I/O (page
+        cache) per factorisation.
     """
 
     def __init__(
@@ -100,6 +108,7 @@ class StreamingUncertainty:
         min_gap: int = 256,
         adapt_after: int = 512,
         resync_every: int = 8192,
+        spill: bool = False,
         _factor: bool = True,
     ):
         for name, v, lo in (
@@ -121,6 +130,7 @@ class StreamingUncertainty:
         self.min_gap = int(min_gap)
         self.adapt_after = int(adapt_after)
         self.resync_every = int(resync_every)
+        self.spill = bool(spill)
         self._offs = np.concatenate([[0], np.cumsum(np.arange(1, k + 1, dtype=np.int64))])
         self._perm = order.copy()
         self._R = np.zeros(int(self._offs[-1]), dtype=np.float32)
@@ -141,7 +151,12 @@ class StreamingUncertainty:
 
     @classmethod
     def from_state(
-        cls, head: Any, arrays: Mapping[str, np.ndarray], prefix: str = "unc."
+        cls,
+        head: Any,
+        arrays: Mapping[str, np.ndarray],
+        prefix: str = "unc.",
+        *,
+        spill: bool = False,
     ) -> StreamingUncertainty:
         """A tracker for ``head`` restored from :meth:`get_state` output (no factorisation)."""
         ints = np.asarray(arrays.get(prefix + "ints", ()))
@@ -154,6 +169,7 @@ class StreamingUncertainty:
             min_gap=int(ints[7]),
             adapt_after=int(ints[8]),
             resync_every=int(ints[9]),
+            spill=spill,
             _factor=False,
         )
         new.set_state(arrays, head, prefix)
@@ -164,7 +180,9 @@ class StreamingUncertainty:
         """Factor the head's current P in the counted (or given) order."""
         if self._counts.any():
             self._perm = np.argsort(-self._counts, kind="stable").astype(np.int64)
-        _cholesky_packed(self.head.scaled_parts(), self._perm, self._offs, self._R)
+        _cholesky_packed(
+            self.head.scaled_parts(), self._perm, self._offs, self._R, spill=self.spill
+        )
         self._alpha, self._gamma, self._r = 1.0, 0.0, 0
         self._mode = _FAST
         self._since_factor = 0
@@ -247,11 +265,12 @@ class StreamingUncertainty:
             q += float(self._beta[: self._r] @ (a * a))
         return (score if w is not None else float("nan")), float(head.sigma2) * q
 
-    def get_state(self, prefix: str = "unc.") -> dict[str, np.ndarray]:
-        """Arrays that let :meth:`set_state` continue exactly from here."""
+    def get_state(self, prefix: str = "unc.", *, copy: bool = True) -> dict[str, np.ndarray]:
+        """Arrays that let :meth:`set_state` continue exactly from here (with
+        ``copy=False`` the factor is the tracker's own, valid until the next step)."""
         r = self._r
         return {
-            prefix + "R": self._R.copy(),
+            prefix + "R": self._R.copy() if copy else self._R,
             prefix + "perm": self._perm.copy(),
             prefix + "z": self._z.copy(),
             prefix + "xprev": self._xprev.copy(),
@@ -319,14 +338,56 @@ class StreamingUncertainty:
 _BLOCKS = 8
 
 
-def _cholesky_packed(parts: tuple, perm: np.ndarray, offs: np.ndarray, out: np.ndarray) -> None:
+class _Blocks:
+    """The blocks of the factorisation's work matrix, by (block row, block column):
+    in a dict, or (``spill``) in an unlinked temporary file, read back into fresh
+    column-major arrays with the same bytes."""
+
+    def __init__(self, spill: bool):
+        self._mem: dict[tuple[int, int], np.ndarray] = {}
+        self._file = tempfile.TemporaryFile(prefix="faultbed-factor-") if spill else None
+        self._where: dict[tuple[int, int], tuple[int, tuple[int, int]]] = {}
+        self._end = 0
+
+    def put(self, key: tuple[int, int], blk: np.ndarray) -> None:
+        if self._file is None:
+            self._mem[key] = blk
+            return
+        if key not in self._where:
+            self._where[key] = (self._end, blk.shape)
+            self._end += blk.nbytes
+        raw = np.asfortranarray(blk).T.reshape(-1).view(np.uint8)  # column-major bytes
+        if os.pwrite(self._file.fileno(), raw, self._where[key][0]) != raw.size:
+            raise OSError("short write to the factorisation's scratch file")
+
+    def get(self, key: tuple[int, int]) -> np.ndarray:
+        if self._file is None:
+            return self._mem.pop(key)
+        offset, shape = self._where[key]
+        blk = np.empty(shape, order="F")
+        raw = blk.T.reshape(-1).view(np.uint8)  # a view: the read fills blk
+        if os.preadv(self._file.fileno(), [raw], offset) != raw.size:
+            raise OSError("short read from the factorisation's scratch file")
+        return blk
+
+    def close(self) -> None:
+        self._mem.clear()
+        if self._file is not None:
+            self._file.close()
+
+
+def _cholesky_packed(
+    parts: tuple, perm: np.ndarray, offs: np.ndarray, out: np.ndarray, *, spill: bool = False
+) -> None:
     """Upper Cholesky factor of ``P[perm][:, perm]`` into packed float32, where
     ``P = c (Q + U diag(s) U^T + d I)`` (:meth:`faultbed.models.rls.RLSHead.scaled_parts`).
 
     Blocked and right-looking, so that each finished block row goes to ``out`` and
     its float64 storage is released: the work space starts at about 9/16 of a full
-    k x k float64 matrix and shrinks (the online process stays within its memory
-    budget), while every operation is a level-3 BLAS/LAPACK call.
+    k x k float64 matrix and shrinks, while every operation is a level-3 BLAS/LAPACK
+    call. With ``spill`` the blocks wait in a temporary file and only the current
+    block row and one block are in memory; the operations and their order are the
+    same, so is the factor.
     """
     Q, c, U, s, d = parts
     c = float(c)
@@ -334,35 +395,53 @@ def _cholesky_packed(parts: tuple, perm: np.ndarray, offs: np.ndarray, out: np.n
     k = perm.shape[0]
     edges = np.linspace(0, k, min(_BLOCKS, k) + 1).astype(np.int64)
     n = edges.size - 1
-    S: dict[tuple[int, int], np.ndarray] = {}
-    for i in range(n):
-        for j in range(i, n):
-            blk = np.empty((edges[i + 1] - edges[i], edges[j + 1] - edges[j]), order="F")
-            _gather_block(Q, c, perm, edges[i], edges[j], blk)
-            if Us.shape[1]:
-                a, b = Us[edges[i] : edges[i + 1]], Us[edges[j] : edges[j + 1]]
-                blk += c * ((a * s) @ b.T)
-            if i == j and d:
-                np.einsum("ii->i", blk)[:] += c * d
-            S[i, j] = blk
-    for i in range(n):
-        Rii, info = lapack.dpotrf(S[i, i], lower=0, clean=0, overwrite_a=1)
-        if info != 0:
-            raise ValueError(f"P is not positive definite (leading minor {edges[i] + info})")
-        _pack_block(Rii, edges[i], edges[i], offs, out, True)
-        row = {}
-        for j in range(i + 1, n):
-            row[j] = blas.dtrsm(1.0, Rii, S[i, j], side=0, lower=0, trans_a=1, overwrite_b=1)
-            _pack_block(row[j], edges[i], edges[j], offs, out, False)
-        for j in range(i + 1, n):
-            S[j, j] = blas.dsyrk(-1.0, row[j], beta=1.0, c=S[j, j], trans=1, lower=0, overwrite_c=1)
-            for m in range(j + 1, n):
-                S[j, m] = blas.dgemm(
-                    -1.0, row[j], row[m], beta=1.0, c=S[j, m], trans_a=1, overwrite_c=1
+    S = _Blocks(spill)
+    try:
+        for i in range(n):
+            for j in range(i, n):
+                blk = np.empty((edges[i + 1] - edges[i], edges[j + 1] - edges[j]), order="F")
+                _gather_block(Q, c, perm, edges[i], edges[j], blk)
+                if Us.shape[1]:
+                    a, b = Us[edges[i] : edges[i + 1]], Us[edges[j] : edges[j + 1]]
+                    blk += c * ((a * s) @ b.T)
+                if i == j and d:
+                    np.einsum("ii->i", blk)[:] += c * d
+                S.put((i, j), blk)
+                del blk
+        for i in range(n):
+            Rii, info = lapack.dpotrf(S.get((i, i)), lower=0, clean=0, overwrite_a=1)
+            if info != 0:
+                raise ValueError(f"P is not positive definite (leading minor {edges[i] + info})")
+            _pack_block(Rii, edges[i], edges[i], offs, out, True)
+            row = {}
+            for j in range(i + 1, n):
+                row[j] = blas.dtrsm(
+                    1.0, Rii, S.get((i, j)), side=0, lower=0, trans_a=1, overwrite_b=1
                 )
-        for j in range(i, n):
-            del S[i, j]
-        del row, Rii
+                _pack_block(row[j], edges[i], edges[j], offs, out, False)
+            for j in range(i + 1, n):
+                S.put(
+                    (j, j),
+                    blas.dsyrk(
+                        -1.0, row[j], beta=1.0, c=S.get((j, j)), trans=1, lower=0, overwrite_c=1
+                    ),
+                )
+                for m in range(j + 1, n):
+                    S.put(
+                        (j, m),
+                        blas.dgemm(
+                            -1.0,
+                            row[j],
+                            row[m],
+                            beta=1.0,
+                            c=S.get((j, m)),
+                            trans_a=1,
+                            overwrite_c=1,
+                        ),
+                    )
+            del row, Rii
+    finally:
+        S.close()
 
 
 @njit(cache=True)

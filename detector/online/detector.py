@@ -110,6 +110,10 @@ class OnlineDetector:
     max_pending : int
         Questions that may wait for an answer at once (a simulated operator's own
         ``max_pending`` when one answers).
+    low_memory : bool
+        Factor the uncertainty tracker's P with its work space in a temporary file
+        (:class:`~faultbed.models.uncertainty.StreamingUncertainty`, ``spill``): the
+        same values, 18 MB less at the peak at k = 2,000, slower factorisations.
     """
 
     def __init__(
@@ -121,8 +125,10 @@ class OnlineDetector:
         p: float = 0.01,
         seed: int | np.random.SeedSequence = 0,
         max_pending: int = 16,
+        low_memory: bool = False,
     ):
         self.student = student
+        self.low_memory = bool(low_memory)
         self.strategy = (
             make_strategy(strategy, tau=tau, p=p, seed=seed)
             if isinstance(strategy, str)
@@ -252,7 +258,9 @@ class OnlineDetector:
                 if not np.all(np.isfinite(feats)):
                     return float("nan"), float("nan")
                 return float(head.predict(feats)), float(head.uncertainty(feats))
-            unc = self._unc = StreamingUncertainty(head, self._change_order())
+            unc = self._unc = StreamingUncertainty(
+                head, self._change_order(), spill=self.low_memory
+            )
         return unc.evaluate(feats, head.w)
 
     def _change_order(self) -> np.ndarray:
@@ -343,11 +351,18 @@ class OnlineDetector:
         self._n_seen = n_seen
 
     # ------------------------------------------------------------------ state
-    def get_state(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        """Everything needed to continue exactly: arrays and JSON-able metadata."""
+    def get_state(self, *, copy: bool = True) -> tuple[dict[str, Any], dict[str, Any]]:
+        """Everything needed to continue exactly: arrays and JSON-able metadata.
+
+        ``copy=False`` hands out the head's P as a
+        :class:`~faultbed.models.rls.SymmetricRows` view and the uncertainty factor
+        itself, both valid until the next step: a checkpoint written at once
+        (:func:`faultbed.detector.online.journal.save_checkpoint`) then needs no second
+        copy of the Student's largest arrays.
+        """
         n_keep = min(self._n_seen, self.window)
         order = (np.arange(self._n_seen - n_keep, self._n_seen)) % self.window
-        arrays = {f"head.{k}": np.asarray(v) for k, v in self.head.to_arrays(prefix="").items()}
+        arrays = dict(self.head.to_arrays(prefix="head.", copy=copy))
         arrays.update(
             {
                 "ring": self._ring[order].copy(),
@@ -358,7 +373,7 @@ class OnlineDetector:
         if self._pend_x is not None:
             arrays["pending_x"] = self._pend_x.copy()
         if self._unc is not None and self._unc.head is self.head:
-            arrays.update(self._unc.get_state(prefix="unc."))
+            arrays.update(self._unc.get_state(prefix="unc.", copy=copy))
         meta = {
             "step_index": self.step_index,
             "n_seen": self._n_seen,
@@ -390,7 +405,9 @@ class OnlineDetector:
         )
         self._unc = None
         if "unc.R" in arrays:
-            self._unc = StreamingUncertainty.from_state(self.head, arrays, prefix="unc.")
+            self._unc = StreamingUncertainty.from_state(
+                self.head, arrays, prefix="unc.", spill=self.low_memory
+            )
         self.step_index = int(meta["step_index"])
         self.stats = {k: int(v) for k, v in meta["stats"].items()}
 

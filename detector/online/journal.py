@@ -75,9 +75,10 @@ def save_checkpoint(
     path = Path(path)
     if _META_KEY in arrays:
         raise ValueError(f"checkpoint array name {_META_KEY!r} is reserved")
-    payload: dict[str, np.ndarray] = {}
+    payload: dict[str, Any] = {}
     for name, a in arrays.items():
-        a = np.asarray(a)
+        if not hasattr(a, "row_blocks"):  # SymmetricRows is written block by block
+            a = np.asarray(a)
         if a.dtype == object:
             raise ValueError(f"checkpoint array {name!r} has an object dtype")
         payload[name] = a
@@ -87,17 +88,28 @@ def save_checkpoint(
         _savez(f, payload)
 
 
-def _savez(f: Any, payload: dict[str, np.ndarray]) -> None:
+def _savez(f: Any, payload: dict[str, Any]) -> None:
     """``np.savez(f, **payload)``, the same file, without its copies: numpy writes an
     array into a zip member 16 MiB at a time through a copy (P alone is 8 k^2 bytes);
-    a C-contiguous array's own buffer is written here instead."""
+    a C-contiguous array's own buffer is written here instead, and an object with
+    ``row_blocks()`` (:class:`faultbed.models.rls.SymmetricRows`) one block of rows at
+    a time, under the header of the array it stands for."""
     import zipfile
 
     fmt = np.lib.format
     with zipfile.ZipFile(f, mode="w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
         for name, a in payload.items():
             with zf.open(name + ".npy", "w", force_zip64=True) as member:
-                if a.flags.c_contiguous and a.dtype.itemsize and not a.dtype.hasobject:
+                if hasattr(a, "row_blocks"):
+                    header = {
+                        "descr": fmt.dtype_to_descr(np.dtype(a.dtype)),
+                        "fortran_order": False,
+                        "shape": tuple(a.shape),
+                    }
+                    fmt.write_array_header_1_0(member, header)
+                    for block in a.row_blocks():
+                        member.write(np.ascontiguousarray(block).reshape(-1).view(np.uint8))
+                elif a.flags.c_contiguous and a.dtype.itemsize and not a.dtype.hasobject:
                     fmt.write_array_header_1_0(member, fmt.header_data_from_array_1_0(a))
                     member.write(a.reshape(-1).view(np.uint8))
                 else:

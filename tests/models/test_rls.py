@@ -321,3 +321,32 @@ def test_variants_round_trip_and_refuse_unknown():
     bad["rls.scalars"][6] = 7.0
     with pytest.raises(ValueError, match="variant code"):
         RLSHead.from_arrays(bad)
+
+
+def test_nothing_writes_below_the_diagonal_and_views_match_the_copy():
+    """Q's lower triangle is never written (so its pages never become resident):
+    after updates with waiting downdates, pulls and a fold it still reads zero, and
+    the row-block view of P gives the full symmetric copy's bytes."""
+    from faultbed.models.rls import SymmetricRows
+
+    rng = np.random.default_rng(3)
+    k = 40
+    A = rng.normal(size=(k, k))
+    P0 = A @ A.T / k + np.eye(k)
+    for variant in VARIANTS:
+        head = RLSHead(np.zeros(k), P0, lam=0.9, variant=variant, kappa=5.0)
+        for _ in range(30):
+            head.update(rng.normal(size=k), float(rng.normal()))
+        head._c *= 3.0  # forces the fold to scale Q
+        full = head.to_arrays(prefix="")["P"]
+        lower = np.tril(head._Q, -1)
+        assert not lower.any(), variant
+        view = head.to_arrays(prefix="", copy=False)["P"]
+        assert isinstance(view, SymmetricRows) and view.shape == (k, k)
+        np.testing.assert_array_equal(np.asarray(view), full)
+        for rows in (1, 7, 64):
+            np.testing.assert_array_equal(np.vstack(list(view.row_blocks(rows))), full)
+        np.testing.assert_array_equal(full, full.T)
+        copy = __import__("copy").deepcopy(head)
+        assert not np.tril(copy._Q, -1).any()
+        np.testing.assert_array_equal(copy.to_arrays(prefix="")["P"], full)

@@ -126,3 +126,30 @@ def test_bad_inputs_are_refused() -> None:
     bad = RLSHead(np.zeros(3), np.diag([1.0, -1.0, 1.0]), p0=1.0)  # not positive definite
     with pytest.raises(ValueError, match="positive definite"):
         StreamingUncertainty(bad)
+
+
+def test_a_spilled_factorisation_is_the_same_factor(tmp_path, monkeypatch) -> None:
+    """With its work space in a temporary file the tracker computes the same factor,
+    bit for bit, as in memory (waiting downdates and a pull included), and gives
+    every value the same along a stream with updates."""
+    monkeypatch.setenv("TMPDIR", str(tmp_path))
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", None)  # TMPDIR is read again
+    head = ridge_head(3, k=203)
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        head.update(rng.normal(size=203), float(rng.normal()))  # U and d wait in the head
+    kept = StreamingUncertainty(head)
+    spilled = StreamingUncertainty(head, spill=True)
+    assert spilled.spill and not kept.spill
+    np.testing.assert_array_equal(spilled._R, kept._R)
+    assert spilled._R.any()
+    for i, x in enumerate(sparse_stream(300, 9, k=203)):
+        assert spilled(x) == kept(x)
+        if i % 40 == 0:
+            change = head.update(x, 1.0)
+            kept.on_update(change)
+            spilled.on_update(change)
+    assert spilled.stats == kept.stats
+    assert list(tmp_path.iterdir()) == []  # the scratch file is unlinked

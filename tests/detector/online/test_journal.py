@@ -144,3 +144,20 @@ def test_checkpoint_members_are_the_bytes_of_np_savez(tmp_path) -> None:
     assert meta["step"] == 3
     for name, a in arrays.items():
         assert back[name].dtype == a.dtype and np.array_equal(back[name], a), name
+
+
+def test_a_checkpoint_of_views_is_the_file_of_the_copies(tmp_path) -> None:
+    """save_checkpoint writes a SymmetricRows view block by block: the same bytes as
+    the full array it stands for, and it loads back as that array."""
+    from faultbed.models.rls import RLSHead
+
+    rng = np.random.default_rng(0)
+    head = RLSHead.from_prior(300, lam=0.99)
+    for _ in range(5):
+        head.update(rng.normal(size=300), 1.0)
+    save_checkpoint(tmp_path / "a.npz", head.to_arrays(copy=False), {"step": 1})
+    save_checkpoint(tmp_path / "b.npz", head.to_arrays(copy=True), {"step": 1})
+    assert (tmp_path / "a.npz").read_bytes() == (tmp_path / "b.npz").read_bytes()
+    arrays, meta = load_checkpoint(tmp_path / "a.npz")
+    np.testing.assert_array_equal(arrays["rls.P"], head.P)
+    assert meta["step"] == 1
