@@ -33,7 +33,7 @@ chosen by
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -54,14 +54,54 @@ __all__ = [
 ALARM_QUANTILE = 0.999
 
 
+#: Rows per block when the uncertainty of a long series is computed: at k = 2,000 a
+#: block's work space is ~3 MB (512 rows took 23 MB; 128 rows cost ~25 % more time,
+#: each block recomputing the L - 1 rows of window before it).
+UNCERTAINTY_ROWS = 128
+
+
 def training_uncertainty(student: Any, series: Sequence[np.ndarray]) -> np.ndarray:
     """The Student's offline uncertainty on every full window of ``series`` (nominal),
     each series starting its windows afresh."""
-    out = []
+    out = [np.zeros(0)]
     for x in series:
-        f = student.stream_features(x)
+        x = np.asarray(x)
+        blocks = (x[a : a + UNCERTAINTY_ROWS] for a in range(0, x.shape[0], UNCERTAINTY_ROWS))
+        out.append(uncertainty_along(student, blocks))
+    return np.concatenate(out)
+
+
+def uncertainty_along(student: Any, blocks: Iterable[np.ndarray]) -> np.ndarray:
+    """The Student's uncertainty on every full window of one series given as
+    consecutive row blocks (raw channel values, NaN where missing), in memory
+    bounded by a block rather than by the series.
+
+    The same values as on the whole series at once: each block is prefixed with the
+    last ``L - 1`` rows before it, and a missing value is first replaced by its
+    channel's last valid one (the fill rule of
+    :class:`faultbed.models.preprocess.ChannelScaler`, carried across blocks), so
+    every window sees what it would see in the whole series.
+    """
+    from faultbed.models.preprocess import forward_fill
+
+    L = int(student.config.window)
+    last: np.ndarray | None = None
+    tail: np.ndarray | None = None
+    out = [np.zeros(0)]
+    for block in blocks:
+        x = np.asarray(block, dtype=np.float64)
+        if x.shape[0] == 0:
+            continue
+        if last is None:
+            last = np.full(x.shape[1], np.nan)
+            tail = x[:0]
+        x = forward_fill(np.vstack([last[None, :], x]), fill=np.nan)[1:]
+        last = x[-1]
+        ctx = np.vstack([tail, x])
+        f = student.stream_features(ctx)[tail.shape[0] :]
         ok = np.isfinite(f).all(axis=1)
         out.append(student.head.uncertainty_many(f[ok].astype(np.float64)))
+        tail = ctx[-(L - 1) :] if L > 1 else ctx[:0]
     return np.concatenate(out)
 
 

@@ -347,15 +347,57 @@ def _first_thresholds(score: np.ndarray, thre: int) -> np.ndarray:
     """
     n = score.size
     idx = np.linspace(0, n - 1, thre).astype(int)
-    part = np.partition(score, np.unique(n - 1 - idx))  # descending i = ascending n-1-i
-    thresholds = part[n - 1 - idx]
-    del part
+    if n <= _CHUNK_SAMPLES:
+        part = np.partition(score, np.unique(n - 1 - idx))  # descending i = ascending n-1-i
+        thresholds = part[n - 1 - idx]
+        del part
+    else:  # a long stream: no 8-bytes-a-sample copy
+        thresholds = _order_statistics(score, n - 1 - idx)
     ascending = thresholds[::-1]
     first = np.empty(n, dtype=np.int16 if thre < 32767 else np.int32)
     for a in range(0, n, _CHUNK_SAMPLES):
         b = min(n, a + _CHUNK_SAMPLES)
         first[a:b] = thre - np.searchsorted(ascending, score[a:b], side="right")
     return first
+
+
+_SIGN = np.uint64(1 << 63)
+
+
+def _order_statistics(score: np.ndarray, ranks: np.ndarray) -> np.ndarray:
+    """``np.sort(score)[ranks]`` (equal as numbers) in memory bounded by a chunk.
+
+    A radix selection: finite float64 values map to unsigned keys in the same order
+    (sign bit flipped for positives, all bits for negatives), and eight passes over
+    the scores, a chunk at a time, count the next 8 bits of the keys that share each
+    wanted rank's prefix found so far. ``np.partition`` would need a copy of the
+    scores (14 MB at 1.8 million steps).
+    """
+    ranks = np.asarray(ranks, dtype=np.int64)
+    prefix = np.zeros(ranks.size, dtype=np.uint64)
+    rest = ranks.copy()  # rank of the wanted value among the keys with its prefix
+    for shift in range(56, -8, -8):
+        groups, of_rank = np.unique(prefix, return_inverse=True)
+        counts = np.zeros(groups.size * 256, dtype=np.int64)
+        for a in range(0, score.size, _CHUNK_SAMPLES):
+            key = _sort_keys(score[a : a + _CHUNK_SAMPLES])
+            high = key >> np.uint64(shift + 8) if shift < 56 else np.zeros_like(key)
+            g = np.minimum(np.searchsorted(groups, high), groups.size - 1)
+            hit = groups[g] == high
+            digit = (key[hit] >> np.uint64(shift)) & np.uint64(255)
+            counts += np.bincount(g[hit] * 256 + digit.astype(np.int64), minlength=counts.size)
+        below = np.cumsum(counts.reshape(groups.size, 256), axis=1)[of_rank]  # (R, 256)
+        digit = (below <= rest[:, None]).sum(axis=1)  # first digit whose count passes rest
+        rest -= np.where(digit > 0, below[np.arange(ranks.size), digit - 1], 0)
+        prefix = (prefix << np.uint64(8)) | digit.astype(np.uint64)
+    bits = np.where(prefix & _SIGN, prefix ^ _SIGN, ~prefix)
+    return bits.view(np.float64)
+
+
+def _sort_keys(x: np.ndarray) -> np.ndarray:
+    """Unsigned keys ordered as the finite float64 values ``x`` (-0.0 before 0.0)."""
+    bits = np.ascontiguousarray(x, dtype=np.float64).view(np.uint64)
+    return np.where(bits & _SIGN, ~bits, bits | _SIGN)
 
 
 def _cumulative_counts(first: np.ndarray, mask: np.ndarray | None, thre: int) -> np.ndarray:

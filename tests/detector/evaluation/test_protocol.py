@@ -251,3 +251,30 @@ n_aug = []
     r = res["summary"]["methods"]["random"]
     assert r["answered"]["mean"] == round(0.01 * res["summary"]["n_scored"]["mean"])
     assert Path(tmp_path / "out" / "report.md").is_file()
+
+
+@pytest.mark.parametrize("rows", [1, L - 1, L, 37, 512])
+def test_uncertainty_in_blocks_is_the_whole_series_one(student, rows: int) -> None:
+    """Blocks carry the window and the last valid values across their seams: every
+    full window gets the uncertainty it has in the whole series (the dense formula on
+    the whole series' features), with gaps in the data crossing block boundaries and a
+    channel missing from the start."""
+    from faultbed.detector.evaluation.protocol import training_uncertainty, uncertainty_along
+
+    x, _ = make_series(7, 300)
+    x = x.copy()
+    x[:130, 0] = np.nan  # no valid value yet: the channel reads its training mean
+    x[140:175, 1] = np.nan  # a gap across several block seams
+    x[200, 2] = np.inf
+    f = student.stream_features(x)
+    ok = np.isfinite(f).all(axis=1)
+    F = f[ok].astype(np.float64)
+    P = student.head.P
+    dense = student.head.sigma2 * np.einsum("ij,jk,ik->i", F, P, F)
+    got = uncertainty_along(student, (x[a : a + rows] for a in range(0, 300, rows)))
+    assert got.shape == (300 - L + 1,) == dense.shape
+    np.testing.assert_allclose(got, dense, rtol=1e-10)
+    # The pipeline's calibration cuts its series into the same blocks: equal bits.
+    blocks = training_uncertainty(student, [x, x[:50]])
+    np.testing.assert_array_equal(blocks[: got.size], uncertainty_along(student, [x]))
+    assert blocks.size == got.size + max(0, 50 - L + 1)

@@ -17,6 +17,9 @@ from faultbed.detector.evaluation.vus import (
     vus_pr,
     vus_pr_reference,
 )
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
 
 
 def _random_label(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -284,3 +287,24 @@ def test_chunked_passes_give_the_same_bits_at_every_chunk_boundary(monkeypatch) 
         monkeypatch.setattr(vus, "_CHUNK_SAMPLES", chunk)
         for lab, score, window, whole in cases:
             assert vus.vus_pr(lab, score, window) == whole
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    values=hnp.arrays(
+        np.float64,
+        st.integers(1, 300),
+        elements=st.floats(allow_nan=False, allow_infinity=False, width=64),
+    ),
+    data=st.data(),
+)
+def test_radix_order_statistics_equal_sorting(values, data) -> None:
+    """The long-stream thresholds (radix selection, no copy of the scores) are the
+    sorted scores' order statistics: signs, zeros of both signs, subnormals, ties."""
+    import faultbed.detector.evaluation.vus as vus
+
+    ranks = np.sort(
+        np.array(data.draw(st.lists(st.integers(0, values.size - 1), min_size=1, max_size=20)))
+    )
+    got = vus._order_statistics(values, ranks)
+    assert np.array_equal(got, np.sort(values)[ranks])  # -0.0 == 0.0 as numbers
