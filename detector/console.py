@@ -8,10 +8,13 @@ piped; everything here goes to stderr and is silenced by ``quiet`` (the verbs'
 from __future__ import annotations
 
 from collections.abc import Iterable, Iterator
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import click
-from tqdm.auto import tqdm
+
+# autonotebook, not auto: the same bars, without importing asyncio (~6 MB resident,
+# counted in the online process's memory budget).
+from tqdm.autonotebook import tqdm
 
 T = TypeVar("T")
 
@@ -21,6 +24,11 @@ def progress(
 ) -> Iterator[T]:
     """Wrap an iterable in a progress bar on stderr, unless ``quiet``."""
     yield from tqdm(items, total=total, desc=desc, disable=quiet, leave=False, file=None)
+
+
+def progress_bar(total: int, *, desc: str = "", quiet: bool = False) -> Any:
+    """A progress bar on stderr advanced by hand (``update(n)``, ``close()``)."""
+    return tqdm(total=total, desc=desc, disable=quiet, leave=False)
 
 
 def echo(message: str, *, quiet: bool = False) -> None:

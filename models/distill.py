@@ -209,7 +209,7 @@ def distill(
 
     it: Any = corpus
     if progress:
-        from tqdm.auto import tqdm
+        from tqdm.autonotebook import tqdm
 
         it = tqdm(corpus, desc="Teacher scores", leave=False)
     scores = [np.asarray(teacher.score(x), dtype=np.float64) for x in it]

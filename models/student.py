@@ -400,7 +400,7 @@ class Student:
         feats: list[np.ndarray] = []
         it = range(len(zs))
         if progress:
-            from tqdm.auto import tqdm
+            from tqdm.autonotebook import tqdm
 
             it = tqdm(it, desc="Student features", leave=False)
         layout = FeatureLayout(mr.n_features, C, cfg.level_features, cfg.level_clip)

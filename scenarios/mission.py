@@ -376,7 +376,7 @@ def simulate(
     fault_col = [""] * n
     bar = None
     if progress:
-        from tqdm.auto import tqdm
+        from tqdm.autonotebook import tqdm
 
         bar = tqdm(total=n, desc="simulate", leave=False, unit="sample")
     try:

@@ -634,8 +634,7 @@ class Stream:  # what _write_scores reads of the recording stream
     def missions(self):
         return [f"mission-{{i}}" for i in range(parts)]
 
-import pyarrow as pa
-pa.array(np.zeros(1))  # pyarrow's lazy imports (pandas), loaded in a session long before
+import pyarrow.compute, pyarrow.parquet  # loaded in a session long before
 base = rss()
 lab_s, sc_s, counts = session._vus_inputs(log, sizes, 100)
 v = vus_pr(lab_s, sc_s, {window}, undefined="nan")
@@ -726,6 +725,7 @@ def bench_online_stream(p: BenchPlan, tmp: Path, seed: int = 0) -> dict[str, Any
         "peak_rss_mb": est,
         "extrapolated": True,
         "torch_imported": bool(r1["torch_imported"] or r2["torch_imported"]),
+        "pandas_imported": bool(r1["pandas_imported"] or r2["pandas_imported"]),
         "target": TARGETS["online-stream"],
         "met": bool(est <= 300),
     }

@@ -130,6 +130,7 @@ try:
 except (OSError, IndexError):
     _out["peak_rss_mb"] = _r.getrusage(_r.RUSAGE_SELF).ru_maxrss / 1024.0
 _out["torch_imported"] = "torch" in _s.modules
+_out["pandas_imported"] = "pandas" in _s.modules
 print("FAULTBED-RESULT " + _j.dumps(_out))
 """
 
@@ -138,8 +139,9 @@ def run_child(code: str, *, timeout_s: float = 300.0, env: dict | None = None) -
     """Run ``code`` in a fresh Python process and return what it reports.
 
     The child may set a global ``RESULT`` dict; to it are added ``peak_rss_mb`` (the
-    child's own peak resident set size, VmHWM from /proc, MiB) and
-    ``torch_imported``. A child that fails raises ``RuntimeError`` with its stderr tail.
+    child's own peak resident set size, VmHWM from /proc, MiB),
+    ``torch_imported`` and ``pandas_imported``. A child that fails raises
+    ``RuntimeError`` with its stderr tail.
     """
     full_env = dict(os.environ)
     full_env.setdefault("NUMBA_CACHE_DIR", os.path.join(os.getcwd(), ".cache", "numba"))

@@ -29,6 +29,7 @@ import numpy as np
 from faultbed.detector.evaluation.vus import find_window
 
 from faultbed.clock import SAMPLE_RATE_HZ
+from faultbed.columns import to_numpy
 
 __all__ = ["MissionSpan", "RecordingStream", "SeedStream", "scored_steps"]
 
@@ -231,15 +232,17 @@ class RecordingStream:
             first_v1 = version == 1 and names[0] == "gnss.hdop" and "gnss.fix" in names
             cols = ["t", names[0], "label", "fault", *(["gnss.fix"] if first_v1 else [])]
             for batch in pf.iter_batches(READ_ROWS, columns=cols):
-                t = batch.column(0).to_numpy()
+                fault = batch.column(3)
+                for col, values in (("t", batch.column(0)), ("label", batch.column(2))):
+                    if values.null_count:
+                        raise ValueError(f"{path}: column {col!r} has missing values")
+                if fault.null_count:
+                    raise ValueError(f"{path}: column 'fault' has missing values")
+                t = to_numpy(batch.column(0))
                 m = t.size
                 if not np.array_equal(t, np.arange(off, off + m, dtype=np.float64) / rate):
                     raise ValueError(f"{path}: time column is not an exact {rate:g} Hz time base")
-                label = batch.column(2).to_numpy(zero_copy_only=False)
-                fault = batch.column(3)
-                if fault.null_count or batch.column(2).null_count:
-                    col = "fault" if fault.null_count else "label"
-                    raise ValueError(f"{path}: column {col!r} has missing values")
+                label = to_numpy(batch.column(2))
                 bad = np.flatnonzero((label != 0) & (label != 1))
                 if bad.size:
                     k = int(bad[0])
@@ -247,7 +250,9 @@ class RecordingStream:
                         f"{path}: column 'label': row {off + k} holds {int(label[k])}, "
                         "expected 0 or 1"
                     )
-                active = pc.not_equal(fault, "").to_numpy(zero_copy_only=False)
+                active = (
+                    to_numpy(pc.binary_length(fault)) > 0
+                )  # no Python scalar: see faultbed.columns
                 bad = np.flatnonzero(active != (label == 1))
                 if bad.size:
                     k = int(bad[0])
@@ -257,9 +262,9 @@ class RecordingStream:
                     )
                 if kept < WINDOW_SAMPLES:
                     take = min(m, WINDOW_SAMPLES - kept)
-                    head = batch.column(1).to_numpy()[:take].astype(np.float64)
+                    head = to_numpy(batch.column(1))[:take].astype(np.float64)
                     if first_v1:
-                        head[batch.column(4).to_numpy()[:take] == 0] = np.nan
+                        head[to_numpy(batch.column(4))[:take] == 0] = np.nan
                     first.append(head)
                     kept += take
                 off += m
@@ -269,6 +274,7 @@ class RecordingStream:
         self.n = int(sum(self.sizes))
         #: The stream's first channel, as far as the VUS window needs it.
         self.first_channel = np.concatenate(first)
+        _release_arrow_memory()
 
     def batches(self, start: int = 0, size: int = BATCH_ROWS) -> Iterator[dict[str, np.ndarray]]:
         """Successive ``{"data", "label"}`` blocks of exactly ``size`` rows from step
@@ -320,6 +326,7 @@ class RecordingStream:
             if v1_hdop:
                 _spill(scratch, pf, "gnss.fix", skip, np.float64)
             scratch.flush()
+            _release_arrow_memory()
             base_label = n_ch * m * 8
             for a in range(0, m, READ_ROWS):
                 b = min(m, a + READ_ROWS)
@@ -336,10 +343,18 @@ class RecordingStream:
         return [p.stem for p in self.paths]
 
 
+def _release_arrow_memory() -> None:
+    """Give back what pyarrow's pool keeps of memory it freed (its allocator holds
+    ~10 MB after decoding a long recording's columns, for no later use here)."""
+    import pyarrow as pa
+
+    pa.default_memory_pool().release_unused()
+
+
 def _spill(f: Any, pf: Any, name: str, skip: int, dtype: Any) -> None:
     """Append column ``name`` of ``pf`` from row ``skip`` on to file ``f`` (one reader)."""
     for batch in pf.iter_batches(READ_ROWS * 16, columns=[name], use_threads=False):
-        v = batch.column(0).to_numpy()
+        v = to_numpy(batch.column(0), missing_as_nan=True)
         if skip >= v.size:
             skip -= v.size
             continue

@@ -244,7 +244,7 @@ def export_rosbags(
     epoch_ns = epoch_ns if epoch_ns is not None else rosbag.DEFAULT_EPOCH_NS
 
     def write(src: Path, tgt: Path) -> None:
-        from tqdm.auto import tqdm
+        from tqdm.autonotebook import tqdm
 
         rec = Recording.read(src)
         # One file: a bar over its samples (long missions take minutes); several: the

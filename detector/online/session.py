@@ -63,8 +63,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from faultbed.detector.console import echo
-from faultbed.detector.evaluation.streams import BATCH_ROWS, RecordingStream
+from faultbed.detector.console import echo, progress_bar
+from faultbed.detector.evaluation.streams import READ_ROWS, RecordingStream
 from faultbed.detector.online.steplog import STEP_RECORD, StepLog
 
 from faultbed.files import ensure_writable_dir
@@ -130,9 +130,11 @@ def _sha256_file(path: Path) -> str:
 def head_digest(head: Any) -> str:
     """SHA-256 over the head's arrays (to compare final states bit for bit)."""
     h = hashlib.sha256()
-    for name, a in sorted(head.to_arrays(prefix="").items()):
+    for name, a in sorted(head.to_arrays(prefix="", copy=False).items()):
         h.update(name.encode())
-        h.update(np.ascontiguousarray(a).reshape(-1).view(np.uint8))  # no copy of P (8 k^2 bytes)
+        # P a block of rows at a time: no second k x k array (8 k^2 bytes).
+        for block in a.row_blocks() if hasattr(a, "row_blocks") else [a]:
+            h.update(np.ascontiguousarray(block).reshape(-1).view(np.uint8))
     return h.hexdigest()
 
 
@@ -150,14 +152,17 @@ def calibrated_tau(
     ValueError
         When the recordings lack a Student channel or hold no full window.
     """
-    from faultbed.detector.evaluation.protocol import training_uncertainty
+    from faultbed.detector.evaluation.protocol import UNCERTAINTY_ROWS, uncertainty_along
 
-    # Each recording starts its windows afresh, as the pipeline's calibration does.
-    series = []
+    # Each recording starts its windows afresh, as the pipeline's calibration does, and
+    # is read in the blocks the pipeline cuts its series into (the same values, bit for
+    # bit), so a long calibration recording is never held whole.
+    parts = [np.zeros(0)]
     for path in paths:
         one = RecordingStream([path], tuple(student.channels))
-        series.append(np.concatenate([b["data"] for b in one.batches(0, BATCH_ROWS)]))
-    u = training_uncertainty(student, series)
+        blocks = (b["data"] for b in one.batches(0, UNCERTAINTY_ROWS))
+        parts.append(uncertainty_along(student, blocks))
+    u = np.concatenate(parts)
     if u.size == 0:
         raise ValueError(
             f"--calibration: the recordings hold no full window of {student.config.window} "
@@ -279,6 +284,7 @@ def _run_online(
         p=options["p"],
         seed=seeds[0],
         max_pending=op.max_pending if op is not None else 16,
+        low_memory=True,  # the process's memory budget (docs/command-line.md)
     )
 
     fingerprint = hashlib.sha256(
@@ -345,10 +351,11 @@ def _run_online(
                 f"{ckpt_path}: no checkpoint yet, starting over (the journal is kept)", quiet=quiet
             )
         steps.truncate(start)  # records past the checkpoint are replayed again
+        _return_freed_memory()  # the load's and the check's temporaries
 
         def checkpoint(step: int) -> None:
             steps.sync()  # the records the checkpoint counts are on disk first
-            arrays, meta = det.get_state()
+            arrays, meta = det.get_state(copy=False)
             save_checkpoint(
                 ckpt_path,
                 arrays,
@@ -365,8 +372,11 @@ def _run_online(
         # uninterrupted and a resumed run alike (fast mode batches between them).
         bounds = [*range((start // every + 1) * every, n, every), n] if start < n else []
         fast = bool(options.get("fast"))
-        blocks = stream.batches(start, every if fast else min(every, BATCH_ROWS))
-        bar = tqdm_bar(n - start, "online (batch)" if fast else "online", quiet)
+        # Fast mode replays a checkpoint interval at once; the per-step loop reads small
+        # blocks (a block of 4,096 rows of 47 channels is 1.5 MB) and cuts them at the
+        # checkpoints.
+        blocks = stream.batches(start, every if fast else min(every, READ_ROWS))
+        bar = progress_bar(n - start, desc="online (batch)" if fast else "online", quiet=quiet)
         # Every recording is a mission: its window starts afresh (the one warm-up rule).
         starts = np.cumsum([0, *stream.sizes[:-1]]).tolist()
 
@@ -390,17 +400,19 @@ def _run_online(
 
         try:
             k = start
-            for k1 in bounds:
-                while k < k1:
-                    block = next(blocks)
-                    x, lab = block["data"], block["label"]
-                    m = lab.size
-                    cuts = [0, *(c - k for c in starts if k < c < k + m), m]
-                    for a, b in itertools.pairwise(cuts):
-                        segment(k + a, x[a:b], lab[a:b])
-                    k += m
-                    bar.update(m)
-                checkpoint(k1)
+            due = iter(bounds)
+            next_checkpoint = next(due, None)
+            for block in blocks:
+                x, lab = block["data"], block["label"]
+                m = lab.size
+                inner = [c - k for c in (*starts, *bounds) if k < c < k + m]
+                for a, b in itertools.pairwise(sorted({0, m, *inner})):
+                    segment(k + a, x[a:b], lab[a:b])
+                    if k + b == next_checkpoint:
+                        checkpoint(next_checkpoint)
+                        next_checkpoint = next(due, None)
+                k += m
+                bar.update(m)
         finally:
             bar.close()
             blocks.close()
@@ -411,6 +423,7 @@ def _run_online(
         # The detector (P alone is 8 k^2 bytes) is not needed past here: freed before
         # the final VUS-PR, whose inputs are the only arrays as long as the stream.
         det = student = None
+        _return_freed_memory()
         window = find_window(stream.first_channel)
         # The evaluation's rule: each mission's first L - 1 steps are not scored (and
         # a step whose features were not finite has no score either).
@@ -497,17 +510,29 @@ def _vus_inputs(
     return lab_s, sc_s, counts
 
 
-def tqdm_bar(total: int, desc: str, quiet: bool) -> Any:
-    """A progress bar on stderr updated by hand (``update(n)``, ``close()``)."""
-    from tqdm.auto import tqdm
+def _return_freed_memory() -> None:
+    """Give the C heap's free pages back to the kernel (glibc's ``malloc_trim``).
 
-    return tqdm(total=total, desc=desc, disable=quiet, leave=False)
+    glibc keeps freed blocks below its (adaptive) mmap threshold in the process, so a
+    large temporary freed after loading the Student, or the detector freed before the
+    final VUS-PR, would still count in the resident size a long run is budgeted by
+    (docs/command-line.md, "Long online runs"). Elsewhere than glibc this does nothing.
+    """
+    import ctypes
+
+    try:
+        trim = ctypes.CDLL(None).malloc_trim
+    except (OSError, AttributeError):
+        return
+    trim(0)
 
 
 def _write_scores(f: Any, steps: Any, stream: Any, answers: dict[int, float]) -> None:
     """Write scores.parquet from the step log, one row group per block of steps."""
     import pyarrow as pa
     import pyarrow.parquet as pq
+
+    from faultbed.columns import from_numpy, repeated_string
 
     schema = pa.schema(
         [
@@ -539,14 +564,14 @@ def _write_scores(f: Any, steps: Any, stream: Any, answers: dict[int, float]) ->
                 t = np.arange(j, j + m, dtype=np.float64) / stream.rate
                 table = pa.table(
                     {
-                        "step": pa.array(step),
-                        "t": pa.array(t),
-                        "mission": pa.array([mission] * m, type=pa.string()),
-                        "score": pa.array(rec["score"]),
-                        "uncertainty": pa.array(rec["uncertainty"]),
-                        "asked": pa.array(rec["asked"].astype(bool)),
-                        "answer": pa.array(answer),
-                        "label": pa.array(rec["label"]),
+                        "step": from_numpy(step),
+                        "t": from_numpy(t),
+                        "mission": repeated_string(mission, m),
+                        "score": from_numpy(rec["score"]),
+                        "uncertainty": from_numpy(rec["uncertainty"]),
+                        "asked": from_numpy(rec["asked"].astype(bool)),
+                        "answer": from_numpy(answer),
+                        "label": from_numpy(rec["label"]),
                     },
                     schema=schema,
                 )

@@ -65,7 +65,7 @@ def build_corpus(
     series: list[np.ndarray] = []
     channels: tuple[str, ...] | None = None
     missions: list[dict[str, Any]] = []
-    from tqdm.auto import tqdm
+    from tqdm.autonotebook import tqdm
 
     for i in tqdm(range(n_missions), desc="corpus", disable=not progress, leave=False):
         seed = int(first_seed) + i

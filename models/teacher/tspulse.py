@@ -407,7 +407,7 @@ class TSPulseTeacher:
         training batch, at most 256).
         """
         import torch
-        from tqdm.auto import tqdm
+        from tqdm.autonotebook import tqdm
 
         model = self.model
         dev = self._device()
