@@ -68,8 +68,12 @@ _FALLBACK_WINDOW = 125
 # the chunk size does not change a bit of the result).
 _CHUNK_ELEMENTS = 1 << 18
 # Samples per chunk of the per-sample passes, so that a 10-hour stream (1.8 million
-# steps) costs about 13 bytes per step beyond its inputs, not a hundred.
-_CHUNK_SAMPLES = 1 << 18
+# steps) costs about 13 bytes per step beyond its inputs, not a hundred (each pass
+# holds a few int64 arrays of a chunk: ~4 MB at 1 << 16).
+_CHUNK_SAMPLES = 1 << 16
+# Up to this many samples the thresholds come from np.partition of a copy of the
+# scores (2 MB at most); above it, from the radix selection, which needs no copy.
+_PARTITION_MAX = 1 << 18
 
 
 def vus_pr(
@@ -277,7 +281,7 @@ def _segments(lab: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
     Like TSB-AD, a label that is 1 everywhere has no segment (no 0 -> 1 or 1 -> 0 edge).
     """
-    d = np.diff(lab.astype(np.int64))
+    d = np.diff(lab.astype(np.int8, copy=False))  # 0/1 labels: -1, 0 or 1 (1 byte a sample)
     starts = np.flatnonzero(d == 1) + 1
     ends = np.flatnonzero(d == -1)
     if ends.size and (starts.size == 0 or ends[0] < starts[0]):
@@ -347,7 +351,7 @@ def _first_thresholds(score: np.ndarray, thre: int) -> np.ndarray:
     """
     n = score.size
     idx = np.linspace(0, n - 1, thre).astype(int)
-    if n <= _CHUNK_SAMPLES:
+    if n <= _PARTITION_MAX:
         part = np.partition(score, np.unique(n - 1 - idx))  # descending i = ascending n-1-i
         thresholds = part[n - 1 - idx]
         del part

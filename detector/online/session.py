@@ -576,12 +576,15 @@ def _write_scores(f: Any, steps: Any, stream: Any, answers: dict[int, float]) ->
                     schema=schema,
                 )
                 writer.write_table(table)
+                del table
+                pa.default_memory_pool().release_unused()  # what the pool kept of the group
                 k += m
 
 
 #: Rows per row group of scores.parquet, and per block read back from the step log
-#: (bounded memory when writing a long stream: ~30 MB at any length).
-SCORE_ROWS = 65_536
+#: (bounded memory when writing a long stream: ~14 MB at any length; 65,536 rows took
+#: ~20 MB).
+SCORE_ROWS = 16_384
 #: Version of the run folder's layout (part of the fingerprint: an older run is refused).
 LAYOUT = 3
 

@@ -270,7 +270,8 @@ def test_local_maxima_equal_scipy_argrelextrema() -> None:
 
 def test_chunked_passes_give_the_same_bits_at_every_chunk_boundary(monkeypatch) -> None:
     # the per-sample passes run in chunks of _CHUNK_SAMPLES (bounded memory on a
-    # 10-hour stream); tiny chunks put boundaries inside segments and their buffers
+    # 10-hour stream), and past _PARTITION_MAX samples the thresholds come from the
+    # radix selection; tiny chunks put boundaries inside segments and their buffers
     import faultbed.detector.evaluation.vus as vus
 
     rng = np.random.default_rng(11)
@@ -285,6 +286,7 @@ def test_chunked_passes_give_the_same_bits_at_every_chunk_boundary(monkeypatch) 
         cases.append((lab, score, window, vus.vus_pr(lab, score, window)))
     for chunk in (1, 3, 64):
         monkeypatch.setattr(vus, "_CHUNK_SAMPLES", chunk)
+        monkeypatch.setattr(vus, "_PARTITION_MAX", chunk)  # thresholds by radix selection
         for lab, score, window, whole in cases:
             assert vus.vus_pr(lab, score, window) == whole
 
