@@ -3,7 +3,13 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
+
+# The session runs every BLAS call on one thread (threadpoolctl), but OpenBLAS keeps
+# buffers for the threads it was loaded for (~7 MB at 2): size it to one, unless the
+# caller chose, before this module's imports load numpy.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import click
 from faultbed.detector.cli.common import output_folder, quiet_option

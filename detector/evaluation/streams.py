@@ -353,7 +353,7 @@ def _release_arrow_memory() -> None:
 
 def _spill(f: Any, pf: Any, name: str, skip: int, dtype: Any) -> None:
     """Append column ``name`` of ``pf`` from row ``skip`` on to file ``f`` (one reader)."""
-    for batch in pf.iter_batches(READ_ROWS * 16, columns=[name], use_threads=False):
+    for batch in pf.iter_batches(READ_ROWS * 4, columns=[name], use_threads=False):
         v = to_numpy(batch.column(0), missing_as_nan=True)
         if skip >= v.size:
             skip -= v.size
