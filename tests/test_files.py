@@ -1,4 +1,5 @@
-"""faultbed.files (the one atomic write) and faultbed.checks (the value checks)."""
+"""faultbed.files (the one atomic write), faultbed.checks (the value checks) and
+faultbed.memory (freed memory given back)."""
 
 from __future__ import annotations
 
@@ -107,3 +108,26 @@ def test_check_number_bounds() -> None:
         check_number("x", math.inf)
     with pytest.raises(ValueError, match="x: expected a finite number, got True"):
         check_number("x", True)
+
+
+def test_give_back_freed_memory_lowers_the_resident_size() -> None:
+    """Memory freed inside the C heap (blocks below glibc's mmap threshold, between
+    live ones, so the heap's top cannot shrink) stays resident until it is given
+    back."""
+    import ctypes
+
+    from faultbed.memory import give_back_freed_memory
+
+    if not hasattr(ctypes.CDLL(None), "malloc_trim"):
+        pytest.skip("not glibc: nothing to give back this way")
+
+    def rss_mb() -> float:
+        with open("/proc/self/status") as f:
+            return next(int(line.split()[1]) / 1024 for line in f if line.startswith("RssAnon"))
+
+    blocks = [np.ones(12_000) for _ in range(2_000)]  # 96 KB each, 190 MB in the heap
+    keep = blocks[::10]  # noqa: F841  (live blocks between the freed ones)
+    del blocks
+    before = rss_mb()
+    give_back_freed_memory()
+    assert rss_mb() < before - 50

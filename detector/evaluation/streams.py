@@ -30,6 +30,7 @@ from faultbed.detector.evaluation.vus import find_window
 
 from faultbed.clock import SAMPLE_RATE_HZ
 from faultbed.columns import to_numpy
+from faultbed.memory import give_back_freed_memory
 
 __all__ = ["MissionSpan", "RecordingStream", "SeedStream", "scored_steps"]
 
@@ -274,7 +275,7 @@ class RecordingStream:
         self.n = int(sum(self.sizes))
         #: The stream's first channel, as far as the VUS window needs it.
         self.first_channel = np.concatenate(first)
-        _release_arrow_memory()
+        give_back_freed_memory()  # the decoding's buffers
 
     def batches(self, start: int = 0, size: int = BATCH_ROWS) -> Iterator[dict[str, np.ndarray]]:
         """Successive ``{"data", "label"}`` blocks of exactly ``size`` rows from step
@@ -326,7 +327,7 @@ class RecordingStream:
             if v1_hdop:
                 _spill(scratch, pf, "gnss.fix", skip, np.float64)
             scratch.flush()
-            _release_arrow_memory()
+            give_back_freed_memory()  # the decoding's buffers (~10 MB a recording)
             base_label = n_ch * m * 8
             for a in range(0, m, READ_ROWS):
                 b = min(m, a + READ_ROWS)
@@ -341,14 +342,6 @@ class RecordingStream:
     def missions(self) -> list[str]:
         """The recordings' file stems, in order (a step's ``mission`` column)."""
         return [p.stem for p in self.paths]
-
-
-def _release_arrow_memory() -> None:
-    """Give back what pyarrow's pool keeps of memory it freed (its allocator holds
-    ~10 MB after decoding a long recording's columns, for no later use here)."""
-    import pyarrow as pa
-
-    pa.default_memory_pool().release_unused()
 
 
 def _spill(f: Any, pf: Any, name: str, skip: int, dtype: Any) -> None:

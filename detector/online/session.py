@@ -68,6 +68,7 @@ from faultbed.detector.evaluation.streams import READ_ROWS, RecordingStream
 from faultbed.detector.online.steplog import STEP_RECORD, StepLog
 
 from faultbed.files import ensure_writable_dir
+from faultbed.memory import give_back_freed_memory
 
 CHECKPOINT = "checkpoint.npz"
 JOURNAL = "answers.sqlite"
@@ -351,7 +352,7 @@ def _run_online(
                 f"{ckpt_path}: no checkpoint yet, starting over (the journal is kept)", quiet=quiet
             )
         steps.truncate(start)  # records past the checkpoint are replayed again
-        _return_freed_memory()  # the load's and the check's temporaries
+        give_back_freed_memory()  # the load's and the check's temporaries
 
         def checkpoint(step: int) -> None:
             steps.sync()  # the records the checkpoint counts are on disk first
@@ -423,7 +424,7 @@ def _run_online(
         # The detector (P alone is 8 k^2 bytes) is not needed past here: freed before
         # the final VUS-PR, whose inputs are the only arrays as long as the stream.
         det = student = None
-        _return_freed_memory()
+        give_back_freed_memory()
         window = find_window(stream.first_channel)
         # The evaluation's rule: each mission's first L - 1 steps are not scored (and
         # a step whose features were not finite has no score either).
@@ -510,23 +511,6 @@ def _vus_inputs(
     return lab_s, sc_s, counts
 
 
-def _return_freed_memory() -> None:
-    """Give the C heap's free pages back to the kernel (glibc's ``malloc_trim``).
-
-    glibc keeps freed blocks below its (adaptive) mmap threshold in the process, so a
-    large temporary freed after loading the Student, or the detector freed before the
-    final VUS-PR, would still count in the resident size a long run is budgeted by
-    (docs/command-line.md, "Long online runs"). Elsewhere than glibc this does nothing.
-    """
-    import ctypes
-
-    try:
-        trim = ctypes.CDLL(None).malloc_trim
-    except (OSError, AttributeError):
-        return
-    trim(0)
-
-
 def _write_scores(f: Any, steps: Any, stream: Any, answers: dict[int, float]) -> None:
     """Write scores.parquet from the step log, one row group per block of steps."""
     import pyarrow as pa
@@ -577,7 +561,7 @@ def _write_scores(f: Any, steps: Any, stream: Any, answers: dict[int, float]) ->
                 )
                 writer.write_table(table)
                 del table
-                pa.default_memory_pool().release_unused()  # what the pool kept of the group
+                pa.default_memory_pool().release_unused()  # what it kept of the group
                 k += m
 
 
