@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +26,24 @@ def test_presets_load_and_follow_the_paper_where_they_say_so(name):
     # uniform ridge weights where they were chosen (residual Teacher, validation
     # seeds); the paper's gamma, capped at e^3, elsewhere
     assert cfg.student.max_log_weight == (0.0 if name == "default" else 3.0)
+    # the paper preset's TSPulse is the shipped pretrained one, zero-shot, as the
+    # paper's; quick fits a tiny one from scratch
+    weights = cfg.teacher_options("tspulse").get("weights")
+    assert weights == ("builtin" if name == "paper" else None)
+
+
+def test_the_paper_presets_teacher_is_the_shipped_pretrained_tspulse():
+    """The options of the paper preset build the pretrained model (its manifest and
+    sha256 checked), set to fit no weights: only its scaling and calibration."""
+    pytest.importorskip("tsfm_public")  # the tspulse extra, as in the Teacher's own tests
+    from faultbed.models.teacher import make_teacher
+    from faultbed.models.teacher.pretrain import MANIFEST, resolve_weights
+
+    cfg = load_config("paper")
+    channels = json.loads((resolve_weights("builtin") / MANIFEST).read_text())["channels"]
+    teacher = make_teacher("tspulse", tuple(channels), **cfg.teacher_options("tspulse"))
+    assert teacher.pretrained is not None and not teacher.finetune
+    assert teacher.model is not None
 
 
 def _write(tmp_path, text):
@@ -113,7 +132,8 @@ def test_a_teacher_option_table_replaces_the_presets(tmp_path):
     assert own.teacher_options("tspulse") == {"max_time_s": 5.0}  # not merged with max_steps
     empty = load_config(_write(tmp_path, kinds + "[teacher.tspulse]\n"))
     assert empty.teacher_options("tspulse") == {}
-    assert load_config("paper").teacher_options("tspulse") == {}  # the time budget ends it
+    # the paper preset's own table: the pretrained weights, none of default's max_steps
+    assert load_config("paper").teacher_options("tspulse") == {"weights": "builtin"}
 
 
 def test_a_user_file_gets_the_default_presets_values(tmp_path):
