@@ -580,8 +580,8 @@ def _upper_triangle(P: np.ndarray) -> np.ndarray:
 
     Its storage is a fresh anonymous mapping whose lower triangle is never written:
     every BLAS and LAPACK call on Q is told ``uplo = 'U'``, and nothing else reads
-    below the diagonal, so those pages are never made resident (nearly half of the
-    8 k^2 bytes: 16 MB of a 2,000-feature head, within the online process's memory
+    below the diagonal, so the pages wholly below it are never made resident (about
+    10 MB of the 33 MB of a 2,000-feature head; the online process has a memory
     budget). They read as zero.
     """
     k = P.shape[0]

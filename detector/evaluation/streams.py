@@ -345,14 +345,18 @@ class RecordingStream:
 
 
 def _spill(f: Any, pf: Any, name: str, skip: int, dtype: Any) -> None:
-    """Append column ``name`` of ``pf`` from row ``skip`` on to file ``f`` (one reader)."""
-    for batch in pf.iter_batches(READ_ROWS * 4, columns=[name], use_threads=False):
+    """Append column ``name`` of ``pf`` from row ``skip`` on to file ``f`` (one reader;
+    what pyarrow's pool kept of it is released after it)."""
+    import pyarrow as pa
+
+    for batch in pf.iter_batches(READ_ROWS, columns=[name], use_threads=False):
         v = to_numpy(batch.column(0), missing_as_nan=True)
         if skip >= v.size:
             skip -= v.size
             continue
-        f.write(np.ascontiguousarray(v[skip:], dtype=dtype).tobytes())
+        f.write(memoryview(np.ascontiguousarray(v[skip:], dtype=dtype)))
         skip = 0
+    pa.default_memory_pool().release_unused()
 
 
 def _pread(fd: int, offset: int, count: int, dtype: Any) -> np.ndarray:
