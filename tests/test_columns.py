@@ -27,7 +27,11 @@ DTYPES = [np.float64, np.float32, np.int8, np.int32, np.int64, np.uint8, np.bool
 def test_round_trip_and_slices_match_pyarrow(data, dtype, n: int) -> None:
     values = data.draw(hnp.arrays(dtype, n))
     col = from_numpy(values)
-    assert col.equals(pa.array(values))  # pyarrow's own conversion as the reference
+    ref = pa.array(values)  # pyarrow's own conversion as the reference
+    assert col.type == ref.type and col.null_count == ref.null_count == 0
+    if dtype is not np.bool_:  # the same bytes (NaN payloads included)
+        assert col.buffers()[1].to_pybytes() == ref.buffers()[1].to_pybytes()
+    np.testing.assert_array_equal(ref.to_numpy(zero_copy_only=False), to_numpy(col))
     a = data.draw(st.integers(0, n))
     b = data.draw(st.integers(a, n))
     part = col.slice(a, b - a)  # a non-zero offset into the buffers

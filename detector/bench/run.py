@@ -332,7 +332,9 @@ def merge_results(old: dict[str, Any], new: dict[str, Any], only: tuple[str, ...
                 rows[at] = r
         out[sec] = rows
     update = {k: new[k] for k in ("command", "date", "quick", "seconds", "machine")}
-    out["updates"] = [*old.get("updates", []), {**update, "only": list(only), "rows": names}]
+    # An earlier update whose rows were all measured again no longer describes any row.
+    kept = [u for u in old.get("updates", []) if not set(u.get("rows", ())) <= set(names)]
+    out["updates"] = [*kept, {**update, "only": list(only), "rows": names}]
     return out
 
 

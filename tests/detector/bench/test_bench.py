@@ -119,6 +119,11 @@ def test_only_rows_replace_theirs_and_keep_the_rest(tmp_path):
     assert back["command"] == "faultbed bench"  # the header stays the full run's
     assert back["updates"][0]["only"] == ["vus"] and back["updates"][0]["rows"]
     assert "Measured again by `faultbed bench --only vus`" in out.read_text()
+    # measured a third time: the second update no longer describes a row, and goes
+    run_bench(out=out, command="faultbed bench --only vus -q", only=("vus",), bench_plan=TINY)
+    back = json.loads((tmp_path / "benchmarks.json").read_text())
+    assert [u["command"] for u in back["updates"]] == ["faultbed bench --only vus -q"]
+    assert out.read_text().count("Measured again") == 1
 
 
 def test_bench_only_refuses_an_unknown_row_in_one_line(tmp_path, capsys):
