@@ -251,9 +251,8 @@ class RecordingStream:
                         f"{path}: column 'label': row {off + k} holds {int(label[k])}, "
                         "expected 0 or 1"
                     )
-                active = (
-                    to_numpy(pc.binary_length(fault)) > 0
-                )  # no Python scalar: see faultbed.columns
+                # Not pc.not_equal(fault, ""): a Python scalar loads pandas (faultbed.columns).
+                active = to_numpy(pc.binary_length(fault)) > 0
                 bad = np.flatnonzero(active != (label == 1))
                 if bad.size:
                     k = int(bad[0])

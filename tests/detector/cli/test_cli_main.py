@@ -73,3 +73,22 @@ def test_top_level_help_imports_no_heavy_module() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip().splitlines()[-1] == "HEAVY="
     assert "generate" in out.stdout
+
+
+@pytest.mark.parametrize("given, expected", [(None, 1), ("2", 2)])
+def test_the_online_verb_loads_openblas_for_one_thread_unless_told(given, expected):
+    """`faultbed online` runs BLAS on one thread; OpenBLAS is loaded for one thread
+    (its buffers for more would count in the run's memory) unless the user set it."""
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    if given is not None:
+        env["OPENBLAS_NUM_THREADS"] = given
+    code = (
+        "import faultbed.detector.cli.online\n"
+        "from threadpoolctl import threadpool_info\n"
+        "print(max(i['num_threads'] for i in threadpool_info() if i['internal_api'] == 'openblas'))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-1000:]
+    assert int(out.stdout.split()[-1]) == min(expected, os.cpu_count() or 1)
