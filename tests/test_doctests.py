@@ -18,6 +18,14 @@ SUBPACKAGES = ("faultbed.sim", "faultbed.scenarios", "faultbed.models", "faultbe
 
 def _modules() -> list[str]:
     names = ["faultbed"]
+    top = importlib.import_module("faultbed")
+    # the leaf modules beside the subpackages (clock, files, checks, columns, memory);
+    # __main__ would run the command line
+    names += [
+        f"faultbed.{m.name}"
+        for m in pkgutil.iter_modules(top.__path__)
+        if not m.ispkg and m.name != "__main__"
+    ]
     for name in SUBPACKAGES:
         package = importlib.import_module(name)
         names.append(name)
@@ -32,6 +40,7 @@ def test_walk_finds_the_whole_tree() -> None:
     # a walk that silently found nothing would make every doctest below vacuous
     assert len(MODULES) > 80
     assert "faultbed.detector.cli.online" in MODULES
+    assert {"faultbed.clock", "faultbed.columns", "faultbed.memory"} <= set(MODULES)
     assert "faultbed.scenarios.faults.power_drain" in MODULES
 
 
