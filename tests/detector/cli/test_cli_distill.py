@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from faultbed.detector.cli import main
 from faultbed.models.student import Student
 from faultbed.models.teacher import make_teacher
 from faultbed.scenarios.recording import Recording, time_base
+
+from tests.cli_helpers import run_cli
 
 CHANNELS = ("wheel.fl.speed", "wheel.fl.current", "battery.voltage", "imu.gyro.z")
 
@@ -26,13 +27,7 @@ def _write(path, n=800, seed=0, channels=CHANNELS):
 
 
 def _run(argv, capsys):
-    code = 0
-    try:
-        main(argv)
-    except SystemExit as exc:
-        code = exc.code or 0
-    out = capsys.readouterr()
-    return code, out.out, out.err
+    return run_cli(capsys, *argv)
 
 
 @pytest.fixture(scope="module")

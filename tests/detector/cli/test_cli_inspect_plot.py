@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import pytest
-from faultbed.detector.cli import main
 from faultbed.scenarios.mission import MissionSpec, simulate
+
+from tests.cli_helpers import run_cli
 
 
 class Window:
@@ -33,19 +34,8 @@ def recording(tmp_path_factory):
     return rec.write(tmp_path_factory.mktemp("rec") / "m.parquet")
 
 
-def run(capsys, *args):
-    """Run the CLI entry point; returns (exit code, stdout, stderr)."""
-    try:
-        main(list(args))
-        code = 0
-    except SystemExit as exc:
-        code = exc.code
-    out = capsys.readouterr()
-    return code, out.out, out.err
-
-
 def test_inspect_prints_metadata_channels_and_faults(recording, capsys):
-    code, out, _ = run(capsys, "inspect", str(recording))
+    code, out, _ = run_cli(capsys, "inspect", str(recording))
     assert code == 0
     assert "seed 3" in out and "scenario   cli" in out
     assert "samples    400 at 50 Hz" in out
@@ -97,7 +87,7 @@ def test_fault_table_columns_line_up_and_show_vectors():
 def test_inspect_json_is_the_metadata(recording, capsys):
     import json
 
-    code, out, _ = run(capsys, "inspect", "--json", str(recording))
+    code, out, _ = run_cli(capsys, "inspect", "--json", str(recording))
     assert code == 0
     assert json.loads(out)["faults"][0]["name"] == "drain-1"
 
@@ -106,11 +96,11 @@ def test_inspect_and_plot_refuse_foreign_files(tmp_path, capsys):
     bad = tmp_path / "notes.parquet"
     bad.write_text("hello")
     for verb in ("inspect", "plot"):
-        code, _, err = run(capsys, verb, str(bad))
+        code, _, err = run_cli(capsys, verb, str(bad))
         assert code == 2
         assert err.startswith("faultbed: error:") and "notes.parquet" in err
         assert len(err.strip().splitlines()) == 1
-    code, _, err = run(capsys, "inspect", str(tmp_path / "absent.parquet"))
+    code, _, err = run_cli(capsys, "inspect", str(tmp_path / "absent.parquet"))
     assert code == 2 and "absent.parquet" in err
 
 
@@ -136,14 +126,14 @@ def test_malformed_metadata_and_labels_exit_2_with_one_line(recording, tmp_path,
         t = t.replace_schema_metadata({b"faultbed": json.dumps(doc).encode()})
         pq.write_table(t, tmp_path / name)
         for verb in ("inspect", "plot"):
-            code, _, err = run(capsys, verb, str(tmp_path / name))
+            code, _, err = run_cli(capsys, verb, str(tmp_path / name))
             assert code == 2, (verb, name)
             assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
             assert name in err and expected in err, err
 
 
 def test_plot_writes_a_png_beside_the_file(recording, capsys):
-    code, out, _ = run(capsys, "plot", "--quiet", str(recording))
+    code, out, _ = run_cli(capsys, "plot", "--quiet", str(recording))
     png = recording.with_suffix(".png")
     assert code == 0 and out.strip() == str(png)
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
@@ -151,7 +141,7 @@ def test_plot_writes_a_png_beside_the_file(recording, capsys):
 
 def test_plot_channel_globs_and_out(recording, tmp_path, capsys):
     out_png = tmp_path / "few.png"
-    code, _, _ = run(
+    code, _, _ = run_cli(
         capsys,
         "plot",
         "-q",
@@ -162,9 +152,9 @@ def test_plot_channel_globs_and_out(recording, tmp_path, capsys):
         str(recording),
     )
     assert code == 0 and out_png.read_bytes()[:4] == b"\x89PNG"
-    code, _, err = run(capsys, "plot", "--channels", "lidar.*", str(recording))
+    code, _, err = run_cli(capsys, "plot", "--channels", "lidar.*", str(recording))
     assert code == 2 and "lidar.*" in err
-    code, _, err = run(capsys, "plot", "--out", str(tmp_path / "no" / "x.png"), str(recording))
+    code, _, err = run_cli(capsys, "plot", "--out", str(tmp_path / "no" / "x.png"), str(recording))
     assert code == 2 and "x.png" in err
 
 

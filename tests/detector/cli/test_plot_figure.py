@@ -7,36 +7,21 @@ import struct
 import matplotlib
 import numpy as np
 import pytest
-from faultbed.detector.cli import main
 from faultbed.detector.plotting import TWIN_COLOUR, build_figure, fault_colours, panels
 from faultbed.scenarios.mission import MissionSpec, simulate
 from faultbed.scenarios.recording import Recording
 from matplotlib.colors import to_rgb
 
+from tests.cli_helpers import DrainWindow, run_cli
+
 matplotlib.use("Agg")
-
-
-class Window:
-    kind = "power_drain"
-
-    def __init__(self, name, start, end):
-        self.name, self.start, self.end = name, start, end
-
-    def intensity(self, t):
-        return 1.0 if self.start <= t < self.end else 0.0
-
-    def apply(self, effects, level):
-        effects.parasitic_conductance = 0.3
-
-    def window(self):
-        return {"name": self.name, "kind": self.kind, "start": self.start, "end": self.end}
 
 
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):
     """A 6 s mission with overlapping faults drain-a [2, 4) and drain-b [3, 5), and its twin."""
     d = tmp_path_factory.mktemp("plot")
-    faults = [Window("drain-a", 2.0, 4.0), Window("drain-b", 3.0, 5.0)]
+    faults = [DrainWindow("drain-a", 2.0, 4.0), DrainWindow("drain-b", 3.0, 5.0)]
     rec = simulate(MissionSpec(duration_s=6.0), 7, faults=faults, scenario={"name": "p"})
     twin = simulate(MissionSpec(duration_s=6.0), 7, scenario={"name": "p"})
     return rec.write(d / "m.parquet"), twin.write(d / "twin.parquet")
@@ -49,16 +34,6 @@ def recs(files):
 
 def by_label(fig, prefix):
     return [ax for ax in fig.axes if ax.get_label().startswith(prefix)]
-
-
-def run(capsys, *args):
-    try:
-        main(list(args))
-        code = 0
-    except SystemExit as exc:
-        code = exc.code
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 def test_panels_hold_one_unit_and_every_line_names_its_unit(recs):
@@ -175,7 +150,7 @@ def test_map_shows_the_track_with_fault_segments_coloured(recs):
 def test_cli_twin_map_dpi_and_their_errors(files, tmp_path, capsys):
     path, twin = files
     png = tmp_path / "f.png"
-    code, out, _ = run(
+    code, out, _ = run_cli(
         capsys, "plot", "-q", str(path), "--twin", str(twin), "--map", "--dpi", "40",
         "--channels", "cmd.*", "--out", str(png),
     )  # fmt: skip
@@ -184,7 +159,7 @@ def test_cli_twin_map_dpi_and_their_errors(files, tmp_path, capsys):
     assert head[:8] == b"\x89PNG\r\n\x1a\n"
     width = struct.unpack(">I", head[16:20])[0]
     assert width == 11 * 40  # one column of panels: 11 in wide
-    code, _, _ = run(capsys, "plot", "-q", str(path), "--channels", "cmd.*", "--out", str(png))
+    code, _, _ = run_cli(capsys, "plot", "-q", str(path), "--channels", "cmd.*", "--out", str(png))
     assert struct.unpack(">I", png.read_bytes()[16:20])[0] == 11 * 100  # default dpi
 
     few = Recording.read(path)
@@ -196,9 +171,9 @@ def test_cli_twin_map_dpi_and_their_errors(files, tmp_path, capsys):
         (["--twin", str(tmp_path / "absent.parquet")], "absent.parquet"),
         (["--dpi", "5"], "--dpi"),
     ):
-        code, _, err = run(capsys, "plot", str(path), "--out", str(png), *args)
+        code, _, err = run_cli(capsys, "plot", str(path), "--out", str(png), *args)
         assert code == 2 and needle in err and len(err.strip().splitlines()) == 1, err
-    code, _, err = run(capsys, "plot", str(only_cmd), "--map", "--out", str(png))
+    code, _, err = run_cli(capsys, "plot", str(only_cmd), "--map", "--out", str(png))
     assert code == 2 and "--map" in err and "few.parquet" in err
 
 

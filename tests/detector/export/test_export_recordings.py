@@ -9,7 +9,6 @@ import sys
 import numpy as np
 import pandas as pd
 import pytest
-from faultbed.detector.cli import main
 from faultbed.detector.export import rosbag as rb
 from faultbed.detector.export.geodesy import DEFAULT_ORIGIN, enu_to_geodetic, geodetic_to_enu
 from faultbed.detector.export.tables import hold_nan
@@ -17,29 +16,13 @@ from faultbed.scenarios.mission import MissionSpec, simulate
 from faultbed.scenarios.recording import Recording
 from faultbed.sim.imu import quat_to_euler
 
-
-class Window:
-    """A fault active on [start, end) that drains the battery."""
-
-    kind = "power_drain"
-
-    def __init__(self, name, start, end):
-        self.name, self.start, self.end = name, start, end
-
-    def intensity(self, t):
-        return 1.0 if self.start <= t < self.end else 0.0
-
-    def apply(self, effects, level):
-        effects.parasitic_conductance = 0.3
-
-    def window(self):
-        return {"name": self.name, "kind": self.kind, "start": self.start, "end": self.end}
+from tests.cli_helpers import DrainWindow, run_cli
 
 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory):
     """A 6 s mission with two overlapping faults and a GNSS outage (NaN position)."""
-    faults = [Window("drain-a", 2.0, 4.0), Window("drain-b", 3.0, 5.0)]
+    faults = [DrainWindow("drain-a", 2.0, 4.0), DrainWindow("drain-b", 3.0, 5.0)]
     rec = simulate(MissionSpec(duration_s=6.0), 5, faults=faults, scenario={"name": "exp"})
     data = rec.data.copy()
     col = {c: i for i, c in enumerate(rec.channels)}
@@ -52,16 +35,6 @@ def recording(tmp_path_factory):
     path = tmp_path_factory.mktemp("rec") / "mission.parquet"
     rec.write(path)
     return path, Recording.read(path)
-
-
-def run(capsys, *args):
-    try:
-        main(list(args))
-        code = 0
-    except SystemExit as exc:
-        code = exc.code
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 def same(a, b, **kw):
@@ -171,7 +144,7 @@ def test_geodesy_matches_textbook_distances_and_inverts():
 
 def test_rosbag_round_trips_every_value_and_timestamp(recording, tmp_path, capsys):
     path, rec = recording
-    code, out, err = run(
+    code, out, err = run_cli(
         capsys, "export", "rosbag", "-q", str(path), "--out", str(tmp_path), "--epoch", "1e9"
     )
     assert code == 0, err
@@ -285,7 +258,7 @@ def test_rosbag_round_trips_every_value_and_timestamp(recording, tmp_path, capsy
 
 def test_rosbag_mcap_file_is_what_foxglove_and_plotjuggler_read(recording, tmp_path, capsys):
     path, rec = recording
-    assert run(capsys, "export", "rosbag", "-q", str(path), "--out", str(tmp_path))[0] == 0
+    assert run_cli(capsys, "export", "rosbag", "-q", str(path), "--out", str(tmp_path))[0] == 0
     profile, schemas, channels, count, meta = mcap_summary(tmp_path / "mission" / "mission.mcap")
     assert profile == "ros2"
     assert {enc for _, enc, _ in schemas} == {"ros2msg"}
@@ -301,7 +274,7 @@ def test_rosbag_mcap_file_is_what_foxglove_and_plotjuggler_read(recording, tmp_p
 
 def test_rosbag_origin_and_default_epoch(recording, tmp_path, capsys):
     path, rec = recording
-    code, _, err = run(
+    code, _, err = run_cli(
         capsys, "export", "rosbag", "-q", str(path), "--out", str(tmp_path),
         "--origin", "-33.9,18.4,10",
     )  # fmt: skip
@@ -321,15 +294,19 @@ def test_rosbag_refuses_existing_output_and_replaces_it_with_force(recording, tm
     bag = tmp_path / "mission"
     bag.mkdir()
     (bag / "keep.txt").write_text("mine")
-    code, _, err = run(capsys, "export", "rosbag", str(path), "--out", str(tmp_path))
+    code, _, err = run_cli(capsys, "export", "rosbag", str(path), "--out", str(tmp_path))
     assert code == 2 and "already exists" in err and "--force" in err
     assert len(err.strip().splitlines()) == 1
     assert (bag / "keep.txt").read_text() == "mine"
-    code, _, _ = run(capsys, "export", "rosbag", "-q", "--force", str(path), "--out", str(tmp_path))
+    code, _, _ = run_cli(
+        capsys, "export", "rosbag", "-q", "--force", str(path), "--out", str(tmp_path)
+    )
     assert code == 0 and not (bag / "keep.txt").exists() and (bag / "metadata.yaml").is_file()
     assert [p.name for p in tmp_path.iterdir()] == ["mission"]  # no staging left behind
     first = (bag / "mission.mcap").read_bytes()
-    code, _, _ = run(capsys, "export", "rosbag", "-q", "--force", str(path), "--out", str(tmp_path))
+    code, _, _ = run_cli(
+        capsys, "export", "rosbag", "-q", "--force", str(path), "--out", str(tmp_path)
+    )
     assert code == 0 and (bag / "mission.mcap").read_bytes() == first  # same input, same bytes
 
 
@@ -350,14 +327,16 @@ def test_rosbag_failure_midway_leaves_nothing_and_keeps_the_old_bag(
         return real(rec, bag, on_progress=stop, **kw)
 
     monkeypatch.setattr(rb, "write_rosbag", broken)
-    code, _, _ = run(capsys, "export", "rosbag", "-q", str(path), "--out", str(tmp_path))
+    code, _, _ = run_cli(capsys, "export", "rosbag", "-q", str(path), "--out", str(tmp_path))
     assert code == 130
     assert list(tmp_path.iterdir()) == []
     monkeypatch.setattr(rb, "write_rosbag", real)
-    assert run(capsys, "export", "rosbag", "-q", str(path), "--out", str(tmp_path))[0] == 0
+    assert run_cli(capsys, "export", "rosbag", "-q", str(path), "--out", str(tmp_path))[0] == 0
     before = (tmp_path / "mission" / "mission.mcap").read_bytes()
     monkeypatch.setattr(rb, "write_rosbag", broken)
-    code, _, _ = run(capsys, "export", "rosbag", "-q", "--force", str(path), "--out", str(tmp_path))
+    code, _, _ = run_cli(
+        capsys, "export", "rosbag", "-q", "--force", str(path), "--out", str(tmp_path)
+    )
     assert code == 130
     assert (tmp_path / "mission" / "mission.mcap").read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["mission"]
@@ -375,7 +354,7 @@ def test_export_bad_inputs_are_one_line_errors(recording, tmp_path, capsys):
             ([str(path), str(path)], "would both be exported"),
             ([str(tmp_path)], "is a directory"),
         ):
-            code, _, err = run(capsys, "export", verb, *args, "--out", str(out))
+            code, _, err = run_cli(capsys, "export", verb, *args, "--out", str(out))
             assert code == 2, (verb, args, err)
             assert needle in err and len(err.strip().splitlines()) == 1, (verb, err)
             assert not out.exists() or not any(out.iterdir())
@@ -386,14 +365,14 @@ def test_export_bad_inputs_are_one_line_errors(recording, tmp_path, capsys):
         (["--epoch", "yesterday"], "--epoch"),
         (["--epoch", "-5"], "--epoch"),
     ):
-        code, _, err = run(capsys, "export", "rosbag", str(path), "--out", str(out), *args)
+        code, _, err = run_cli(capsys, "export", "rosbag", str(path), "--out", str(out), *args)
         assert code == 2 and needle in err and len(err.strip().splitlines()) == 1, err
-    code, _, err = run(capsys, "export", "rosbag", "--out", str(out))
+    code, _, err = run_cli(capsys, "export", "rosbag", "--out", str(out))
     assert code == 2 and "FILES" in err
     rec = Recording.read(path)
     empty = Recording(rec.t[:0], rec.data[:0], rec.channels, rec.label[:0], [], rec.meta)
     empty_path = empty.write(tmp_path / "empty.parquet")
-    code, _, err = run(capsys, "export", "rosbag", str(empty_path), "--out", str(out))
+    code, _, err = run_cli(capsys, "export", "rosbag", str(empty_path), "--out", str(out))
     assert code == 2 and "empty.parquet: the recording has no samples" in err
     assert not (out / "empty").exists()
 
@@ -403,14 +382,14 @@ def test_rosbag_without_the_extra_names_it(recording, tmp_path, capsys, monkeypa
     for mod in [m for m in sys.modules if m == "rosbags" or m.startswith("rosbags.")]:
         monkeypatch.delitem(sys.modules, mod)
     monkeypatch.setitem(sys.modules, "rosbags", None)  # makes `import rosbags` fail
-    code, _, err = run(capsys, "export", "rosbag", str(path), "--out", str(tmp_path / "o"))
+    code, _, err = run_cli(capsys, "export", "rosbag", str(path), "--out", str(tmp_path / "o"))
     assert code == 2 and "faultbed[ros]" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "o").exists()
 
 
 def test_csv_reads_back_with_pandas_to_the_same_arrays(recording, tmp_path, capsys):
     path, rec = recording
-    code, out, _ = run(capsys, "export", "csv", "-q", str(path), "--out", str(tmp_path))
+    code, out, _ = run_cli(capsys, "export", "csv", "-q", str(path), "--out", str(tmp_path))
     assert code == 0 and out.strip() == str(tmp_path / "mission.csv")
     df = pd.read_csv(tmp_path / "mission.csv", float_precision="round_trip")
     assert list(df.columns) == ["t", *rec.channels, "label", "fault"]
@@ -427,7 +406,7 @@ def test_csv_reads_back_with_pandas_to_the_same_arrays(recording, tmp_path, caps
 
 def test_tsb_ad_layout_reads_back_as_tsb_ad_reads_it(recording, tmp_path, capsys):
     path, rec = recording
-    code, out, _ = run(capsys, "export", "tsb-ad", "-q", str(path), "--out", str(tmp_path))
+    code, out, _ = run_cli(capsys, "export", "tsb-ad", "-q", str(path), "--out", str(tmp_path))
     first = int(np.flatnonzero(rec.label)[0])
     name = f"mission_tr_{first}_1st_{first}.csv"
     assert code == 0 and out.strip() == str(tmp_path / name)
@@ -452,10 +431,10 @@ def test_many_files_and_legacy_student_form(recording, tmp_path, capsys):
     other = tmp_path / "second.parquet"
     rec.write(other)
     o = str(tmp_path / "o")
-    code, out, err = run(capsys, "export", "csv", str(path), str(other), "--out", o)
+    code, out, err = run_cli(capsys, "export", "csv", str(path), str(other), "--out", o)
     assert code == 0 and len(out.strip().splitlines()) == 2
     assert "exported 2 recording(s)" in err
-    code, _, err = run(capsys, "export", "--out", str(tmp_path))
+    code, _, err = run_cli(capsys, "export", "--out", str(tmp_path))
     assert code == 2 and "exactly one of" in err
-    code, _, err = run(capsys, "export", "student", str(tmp_path / "none.npz"), "--out", "x")
+    code, _, err = run_cli(capsys, "export", "student", str(tmp_path / "none.npz"), "--out", "x")
     assert code == 2 and "no such Student file" in err

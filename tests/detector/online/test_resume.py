@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-from faultbed.detector.cli import main
 from faultbed.detector.online.journal import load_checkpoint
 from faultbed.scenarios.recording import Recording, time_base
 
+from tests import cli_helpers
 from tests.detector.online.test_online import CHANNELS, build_student, make_series
 
 OPTIONS = [
@@ -147,13 +147,7 @@ def test_sigkill_and_resume_equal_an_uninterrupted_run(setup, tmp_path) -> None:
 
 
 def run_cli(args: list[str], capsys) -> tuple[int, str, str]:
-    try:
-        main(["online", *args])
-        code = 0
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    out = capsys.readouterr()
-    return code, out.out, out.err
+    return cli_helpers.run_cli(capsys, "online", *args)
 
 
 def small_args(out: Path, student: Path, recs: list[Path], *extra: str) -> list[str]:
