@@ -18,15 +18,21 @@ from __future__ import annotations
 import ctypes
 import sys
 
-__all__ = ["give_back_freed_memory"]
+__all__ = ["give_back_arrow_memory", "give_back_freed_memory"]
+
+
+def give_back_arrow_memory() -> None:
+    """Return what pyarrow's pool keeps of memory it freed (if pyarrow is loaded):
+    cheap enough to call after each column or row group a long loop decodes."""
+    pa = sys.modules.get("pyarrow")
+    if pa is not None:
+        pa.default_memory_pool().release_unused()
 
 
 def give_back_freed_memory() -> None:
     """Return the free pages of pyarrow's pool (if pyarrow is loaded) and of the C
     heap (glibc's ``malloc_trim``; nothing elsewhere) to the operating system."""
-    pa = sys.modules.get("pyarrow")
-    if pa is not None:
-        pa.default_memory_pool().release_unused()
+    give_back_arrow_memory()
     try:
         trim = ctypes.CDLL(None).malloc_trim
     except (OSError, AttributeError):  # not glibc

@@ -30,7 +30,7 @@ from faultbed.detector.evaluation.vus import find_window
 
 from faultbed.clock import SAMPLE_RATE_HZ
 from faultbed.columns import to_numpy
-from faultbed.memory import give_back_freed_memory
+from faultbed.memory import give_back_arrow_memory, give_back_freed_memory
 
 __all__ = ["MissionSpan", "RecordingStream", "SeedStream", "scored_steps"]
 
@@ -346,8 +346,6 @@ class RecordingStream:
 def _spill(f: Any, pf: Any, name: str, skip: int, dtype: Any) -> None:
     """Append column ``name`` of ``pf`` from row ``skip`` on to file ``f`` (one reader;
     what pyarrow's pool kept of it is released after it)."""
-    import pyarrow as pa
-
     for batch in pf.iter_batches(READ_ROWS, columns=[name], use_threads=False):
         v = to_numpy(batch.column(0), missing_as_nan=True)
         if skip >= v.size:
@@ -355,7 +353,7 @@ def _spill(f: Any, pf: Any, name: str, skip: int, dtype: Any) -> None:
             continue
         f.write(memoryview(np.ascontiguousarray(v[skip:], dtype=dtype)))
         skip = 0
-    pa.default_memory_pool().release_unused()
+    give_back_arrow_memory()
 
 
 def _pread(fd: int, offset: int, count: int, dtype: Any) -> np.ndarray:

@@ -68,7 +68,7 @@ from faultbed.detector.evaluation.streams import READ_ROWS, RecordingStream
 from faultbed.detector.online.steplog import STEP_RECORD, StepLog
 
 from faultbed.files import ensure_writable_dir
-from faultbed.memory import give_back_freed_memory
+from faultbed.memory import give_back_arrow_memory, give_back_freed_memory
 
 CHECKPOINT = "checkpoint.npz"
 JOURNAL = "answers.sqlite"
@@ -561,7 +561,7 @@ def _write_scores(f: Any, steps: Any, stream: Any, answers: dict[int, float]) ->
                 )
                 writer.write_table(table)
                 del table
-                pa.default_memory_pool().release_unused()  # what it kept of the group
+                give_back_arrow_memory()  # what pyarrow kept of the row group
                 k += m
 
 
