@@ -272,9 +272,9 @@ def test_writing_refuses_what_reading_would_refuse_and_keeps_the_old_file(rec, t
     assert path.read_bytes() == before
 
 
-def test_version_1_files_are_converted_hdop_99_becomes_nan(rec, tmp_path, good):
+def write_as_version_1(rec, good, path):
+    """``good`` rewritten as format version 1 wrote it: HDOP 99 without a fix."""
     fix = rec.channel("gnss.fix")
-    assert (fix == 0).any() and (fix > 0).any()
 
     def as_v1(c):
         hd = c["gnss.hdop"].to_numpy().copy()
@@ -288,7 +288,13 @@ def test_version_1_files_are_converted_hdop_99_becomes_nan(rec, tmp_path, good):
                 ch.update(may_be_nan=False, description="hdop (99 without fix)")
         return {**d, "format_version": 1, "channels": chans}
 
-    path = _rewrite(good, tmp_path / "v1.parquet", meta=meta_v1, columns=as_v1)
+    return _rewrite(good, path, meta=meta_v1, columns=as_v1)
+
+
+def test_version_1_files_are_converted_hdop_99_becomes_nan(rec, tmp_path, good):
+    fix = rec.channel("gnss.fix")
+    assert (fix == 0).any() and (fix > 0).any()
+    path = write_as_version_1(rec, good, tmp_path / "v1.parquet")
     old = Recording.read(path)
     assert old.meta["format_version"] == 2 and old.meta["converted_from_version"] == 1
     hd = old.channel("gnss.hdop")

@@ -10,7 +10,7 @@ from faultbed.detector.evaluation.streams import RecordingStream
 from faultbed.detector.online.steplog import StepLog
 from faultbed.scenarios.recording import Recording, time_base
 
-from tests.scenarios.test_recording import _rewrite, good, rec  # noqa: F401 (fixtures)
+from tests.scenarios.test_recording import _rewrite, good, rec, write_as_version_1  # noqa: F401 (fixtures)
 
 
 def write(path, n, seed, names=("x", "a", "b", "c")):
@@ -92,20 +92,7 @@ def test_step_log_appends_truncates_and_refuses_a_short_file(tmp_path) -> None:
 def test_a_version_1_file_streams_as_recording_read_converts_it(rec, tmp_path, good) -> None:  # noqa: F811
     fix = rec.channel("gnss.fix")
     assert (fix == 0).any()
-
-    def as_v1(c):
-        hd = c["gnss.hdop"].to_numpy().copy()
-        hd[fix == 0] = 99.0
-        return {**c, "gnss.hdop": pa.array(hd)}
-
-    def meta_v1(d):
-        chans = [{k: v for k, v in ch.items() if k != "nan_when"} for ch in d["channels"]]
-        for ch in chans:
-            if ch["name"] == "gnss.hdop":
-                ch.update(may_be_nan=False, description="hdop (99 without fix)")
-        return {**d, "format_version": 1, "channels": chans}
-
-    path = _rewrite(good, tmp_path / "v1.parquet", meta=meta_v1, columns=as_v1)
+    path = write_as_version_1(rec, good, tmp_path / "v1.parquet")
     chans = ("wheel.fl.speed", "gnss.hdop")
     got = np.concatenate([b["data"] for b in RecordingStream([path], chans).batches(0, 333)])
     ref = Recording.read(path)
