@@ -11,7 +11,6 @@ import pytest
 
 pytest.importorskip("tsfm_public")
 
-from faultbed.detector.cli import main
 from faultbed.models.teacher import make_teacher
 from faultbed.models.teacher.pretrain import (
     BUILTIN,
@@ -22,6 +21,8 @@ from faultbed.models.teacher.pretrain import (
     verify_pretrained,
     write_pretrained,
 )
+
+from tests.cli_helpers import run_cli
 
 CHANNELS = tuple(f"ch{i}" for i in range(4))
 TINY = dict(
@@ -269,13 +270,7 @@ def test_auto_device_trains_where_torch_can():
 
 # ------------------------------------------------------------------ CLI
 def run(argv, capsys):
-    try:
-        main(argv)
-        code = 0
-    except SystemExit as exc:
-        code = exc.code
-    out = capsys.readouterr()
-    return code, out.out, out.err
+    return run_cli(capsys, *argv)
 
 
 @pytest.mark.parametrize(

@@ -7,21 +7,16 @@ import stat
 
 import numpy as np
 import pytest
-from faultbed.detector.cli import main
 from faultbed.detector.pipeline.generate import plan
 from faultbed.scenarios import Recording, load_scenario
 from faultbed.scenarios.schema import list_scenarios
 
+from tests.cli_helpers import run_cli
+
 
 def run(argv, capsys):
     """Run the CLI; return (exit code, stdout, stderr)."""
-    try:
-        main(argv)
-        code = 0
-    except SystemExit as exc:
-        code = exc.code
-    out = capsys.readouterr()
-    return code, out.out, out.err
+    return run_cli(capsys, *argv)
 
 
 def test_single_mission_with_twin(tmp_path, capsys):
