@@ -43,7 +43,7 @@ import io
 import json
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -152,6 +152,22 @@ class Pipeline:
         self.say(f"{label}: done in {dt:.1f} s")
         return key, self.cache.path(stage, key)
 
+    def _map(
+        self, fn: Callable[[Any], Any], tasks: Sequence[Any], ordered: bool = True
+    ) -> Iterator[Any]:
+        """``fn`` over ``tasks`` in ``[run] jobs`` worker processes when there are
+        several (in this process otherwise); results in task order, or as they come
+        without ``ordered``. ``fn`` is a module-level function that pins BLAS to one
+        thread itself, so its result does not depend on where it ran."""
+        tasks = list(tasks)
+        n = min(self.cfg.run.jobs, len(tasks))
+        if n <= 1:
+            return map(fn, tasks)
+        from faultbed.detector.processes import pool_map
+
+        # Workers stop at once with a Ctrl-C or SIGTERM, and die with the parent.
+        return pool_map(fn, tasks, n, ordered=ordered, context="spawn")
+
     def _load(self, missions: Missions, use: str) -> list:
         self.access[use].update(str(p) for p in missions.paths)
         return missions.load()
@@ -228,7 +244,6 @@ class Pipeline:
         """The test scenario's missions and their twins at ``seed``."""
         c = self.cfg
         scen = self._test_scenario()
-        twin = scen.twin()
         names = tuple(m.name or f"mission-{i}" for i, m in enumerate(scen.missions))
         kinds = tuple("+".join(sorted({f.kind for f in m.faults})) for m in scen.missions)
         if not any(kinds):
@@ -241,10 +256,20 @@ class Pipeline:
         }
 
         def build(tmp: Path) -> None:
-            for i, name in enumerate(names):
-                self.say(f"  simulating {name} and its twin (seed {seed})")
-                scen.simulate(seed, i, progress=self.progress).write(tmp / f"test-{i:02d}.parquet")
-                twin.simulate(seed, i, progress=self.progress).write(tmp / f"twin-{i:02d}.parquet")
+            self.say(f"  simulating {len(names)} missions and their twins (seed {seed})")
+            tasks = [
+                (
+                    c.test.scenario,
+                    c.test.duration_s,
+                    twin,
+                    seed,
+                    i,
+                    str(tmp / f"{which}-{i:02d}.parquet"),
+                )
+                for i in range(len(names))
+                for which, twin in (("test", False), ("twin", True))
+            ]
+            list(self._map(_simulate_job, tasks))
 
         key, path = self.stage("fault-missions", f"{split} missions, seed {seed}", inputs, build)
         n = len(names)
@@ -335,12 +360,8 @@ class Pipeline:
     def physical_missions(self, train: Missions) -> Missions:
         """Simulated copies of each training mission with physical faults of kinds the
         test scenario does not hold (:mod:`faultbed.scenarios.augment`)."""
-        from faultbed.scenarios.augment import physical_copies
-        from faultbed.scenarios.schema import load_scenario
-
         c = self.cfg
         n = c.augment.n_physical
-        scen = load_scenario(c.train.scenario).with_duration(c.train.duration_s)
         test = self._test_scenario()
         exclude = sorted({f.kind for m in test.missions for f in m.faults})
         seeds = c.split_seeds()["train"]
@@ -354,12 +375,22 @@ class Pipeline:
         names = tuple(f"{m}-phys-{j:02d}" for m in train.names for j in range(n))
 
         def build(tmp: Path) -> None:
-            for i, (name, seed) in enumerate(zip(train.names, seeds, strict=True)):
-                self.say(f"  {n} simulated copies of {name} (faults other than {exclude})")
-                draw = int(np.random.SeedSequence([c.run.seed, 7, i]).generate_state(1)[0])
-                recs = physical_copies(scen, seed, n, seed=draw, exclude_kinds=exclude)
-                for j, r in enumerate(recs):
-                    r.write(tmp / f"{name}-phys-{j:02d}.parquet")
+            self.say(
+                f"  {n} simulated copies of each training mission (faults other than {exclude})"
+            )
+            tasks = [
+                (
+                    c.train.scenario,
+                    c.train.duration_s,
+                    seed,
+                    n,
+                    int(np.random.SeedSequence([c.run.seed, 7, i]).generate_state(1)[0]),
+                    exclude,
+                    [str(tmp / f"{name}-phys-{j:02d}.parquet") for j in range(n)],
+                )
+                for i, (name, seed) in enumerate(zip(train.names, seeds, strict=True))
+            ]
+            list(self._map(_physical_job, tasks))
 
         key, path = self.stage("physical-missions", "simulation-driven copies", inputs, build)
         return Missions(
@@ -606,9 +637,8 @@ class Pipeline:
         the sweep point with the best mean VUS-PR among those whose mean answers stay
         within ``B`` (the fewest answers when none does).
         """
-        from faultbed.detector.evaluation.protocol import best_within, validate_seed
+        from faultbed.detector.evaluation.protocol import best_within
         from faultbed.models.rls import VARIANTS
-        from faultbed.models.student import Student
 
         c = self.cfg
         grid = self.tau_grid(ref)
@@ -622,26 +652,39 @@ class Pipeline:
         }
 
         def build(tmp: Path) -> None:
-            from threadpoolctl import threadpool_limits
-
-            student = Student.load(student_dir / "student.npz")
+            # Each seed's variant x tau replays, shared out over the processes: each
+            # share computes the stream's features once and replays its points.
+            points = [(v, i) for v in VARIANTS for i in range(len(grid))]
+            shares = max(1, min(c.run.jobs, len(points)))
+            cut = np.linspace(0, len(points), shares + 1).round().astype(int)
+            tasks = [
+                (
+                    (j, k),
+                    str(student_dir / "student.npz"),
+                    [str(q) for q in faulty.paths],
+                    [str(q) for q in twins.paths],
+                    list(faulty.names),
+                    list(faulty.faults),
+                    grid,
+                    points[cut[k] : cut[k + 1]],
+                    self.operator_spec(),
+                    c.run.seed,
+                )
+                for j, (_, faulty, twins) in enumerate(streams)
+                for k in range(shares)
+            ]
+            self.say(
+                f"  {len(streams)} validation seed(s): {len(VARIANTS)} variants x {len(grid)} "
+                f"tau, in {shares} share(s) each"
+            )
+            parts = dict(self._map(_validate_job, tasks, ordered=False))
             rows = []
-            with threadpool_limits(1, user_api="blas"):
-                for seed, faulty, twins in streams:
-                    self.say(
-                        f"  validation seed {seed}: {len(VARIANTS)} variants x {len(grid)} tau"
-                    )
-                    st = self.seed_stream(faulty, twins, "select")
-                    rows.append(
-                        validate_seed(
-                            st,
-                            student,
-                            variants=VARIANTS,
-                            sweep=grid,
-                            operator=self.operator_spec(),
-                            seed=c.run.seed,
-                        )
-                    )
+            for j in range(len(streams)):
+                row = {**parts[j, 0], "fronts": {}}
+                for k in range(shares):
+                    for v, front in parts[j, k]["fronts"].items():
+                        row["fronts"].setdefault(v, []).extend(front)
+                rows.append(row)
             (tmp / "validation.json").write_text(json.dumps(rows))
 
         _, path = self.stage("validation", "validation: RLS variants x tau sweep", inputs, build)
@@ -689,26 +732,27 @@ class Pipeline:
         }
 
     def seed_replays(
-        self,
-        student_key: str,
-        student_dir: Path,
-        jobs: list[dict[str, Any]],
-    ) -> list[dict[str, Any]]:
-        """Every method on each test seed (cached per seed; misses run in parallel)."""
+        self, batches: Sequence[tuple[str, Path, list[dict[str, Any]]]]
+    ) -> list[list[dict[str, Any]]]:
+        """Every method on each test seed, for each ``(student key, student dir, jobs)``
+        batch (one per Teacher); cached per seed, and the misses of every batch run in
+        one pool of ``[run] jobs`` processes, so that no process waits for the next
+        Teacher's Student. Returns each batch's results in job order."""
         todo, keys = [], []
-        for job in jobs:
-            inputs = {k: v for k, v in job.items() if k not in ("paths", "teacher_npz")}
-            inputs["student"] = student_key
-            inputs["src"] = self.src("models", "detector", "scenarios")
-            key = self.cache.key("seed-replay", inputs)
-            keys.append((key, inputs))
-            if self.cache.get("seed-replay", key) is None:
-                todo.append(job)
-        by_seed = {job["seed"]: (job, inputs) for job, (_, inputs) in zip(jobs, keys, strict=True)}
+        for b, (student_key, student_dir, jobs) in enumerate(batches):
+            for j, job in enumerate(jobs):
+                inputs = {k: v for k, v in job.items() if k not in ("paths", "teacher_npz")}
+                inputs["student"] = student_key
+                inputs["src"] = self.src("models", "detector", "scenarios")
+                key = self.cache.key("seed-replay", inputs)
+                keys.append(((b, j), key, inputs))
+                if self.cache.get("seed-replay", key) is None:
+                    todo.append(((b, j), str(student_dir), job))
+        by_job = {bj: inputs for bj, _, inputs in keys}
 
-        def store(seed: int, res: dict[str, Any]) -> None:
+        def store(bj: tuple[int, int], res: dict[str, Any]) -> None:
             # Into the cache as soon as a seed is done: a crash loses no finished seed.
-            _, inputs = by_seed[seed]
+            seed = batches[bj[0]][2][bj[1]]["seed"]
 
             def build(tmp: Path) -> None:
                 arrays = res.pop("arrays", None)
@@ -716,36 +760,32 @@ class Pipeline:
                 if arrays is not None:
                     _save_npz(tmp / "stream.npz", **arrays)
 
-            self.stage("seed-replay", f"test seed {seed}", inputs, build)
+            self.stage("seed-replay", f"test seed {seed}", by_job[bj], build)
 
         if todo:
             n = min(self.cfg.run.jobs, len(todo))
-            self.say(f"test replays: {len(todo)} seeds on {n} process(es)")
+            what = f"{len(todo)} seeds" + (
+                f" of {len(batches)} Teachers" if len(batches) > 1 else ""
+            )
+            self.say(f"test replays: {what} on {n} process(es)")
             t0 = time.perf_counter()
-            args = [(str(student_dir), job) for job in todo]
-            if n > 1:
-                from faultbed.detector.processes import pool_map
-
-                # Workers stop at once with a Ctrl-C or SIGTERM, and die with the parent.
-                for seed, res in pool_map(_seed_job, args, n, context="spawn"):
-                    store(seed, res)
-            else:
-                for a in args:
-                    store(*_seed_job(a))
+            for bj, res in self._map(_seed_job, todo, ordered=False):
+                store(bj, res)
             self.timer.add(
                 "seed-replay", "test replays (all seeds)", time.perf_counter() - t0, False
             )
-        out = []
-        for _, inputs in by_seed.values():
-            path = self.cache.get("seed-replay", self.cache.key("seed-replay", inputs))
+        out: list[list[dict[str, Any]]] = [[] for _ in batches]
+        for (b, _), key, _ in keys:
+            path = self.cache.get("seed-replay", key)
             if path is None:
                 raise RuntimeError("a test seed's replay is missing from the cache")
             r = json.loads((path / "seed.json").read_text())
             if (path / "stream.npz").is_file():
                 r["_stream_npz"] = str(path / "stream.npz")
-            out.append(r)
-        for job in jobs:
-            self.access["test"].update(job["paths"])
+            out[b].append(r)
+        for _, _, jobs in batches:
+            for job in jobs:
+                self.access["test"].update(job["paths"])
         return out
 
     def ablation(
@@ -759,54 +799,157 @@ class Pipeline:
         val_teacher: list[np.ndarray],
     ) -> list[dict[str, Any]]:
         """Static Student of each n_aug on every test seed, and its rank correlation
-        with the Teacher on the validation seeds' (unaugmented, held-out) windows."""
-        from faultbed.detector.evaluation.protocol import spearman, static_scores, student_features
-        from faultbed.models.student import Student
+        with the Teacher on the validation seeds' (unaugmented, held-out) windows.
 
-        rows = []
-        for n in self.cfg.ablation.n_aug:
-            key, path = self.student(
-                kind, teacher_key, teacher_dir, train, n, naive=n == self.cfg.n_aug
-            )
+        The Students are distilled first, one after the other; then the seeds of every
+        n_aug not yet cached are scored in one pool of ``[run] jobs`` processes, and
+        each n_aug is cached as soon as its last seed is done.
+        """
+        c = self.cfg
+        entries = []
+        for n in c.ablation.n_aug:
+            key, path = self.student(kind, teacher_key, teacher_dir, train, n, naive=n == c.n_aug)
             inputs = {
                 "student": key,
                 "tests": [m.key for _, m, _ in tests],
                 "vals": [m.key for _, m, _ in vals],
                 "src": self.src("models", "detector"),
             }
-
-            def build(tmp: Path, path: Path = path) -> None:
-                from faultbed.detector.evaluation.vus import vus_pr
-
-                s = Student.load(path / "student.npz")
-                vus, vus_m, rho = [], [], []
-                for _, faulty, twins in tests:
-                    st = self.seed_stream(faulty, twins, "test")
-                    sc = st.scored(s.config.window)
-                    f = static_scores(s, student_features(s, st))
-                    vus.append(vus_pr(st.label[sc], f[sc], st.window))
-                    per = []
-                    for sp in st.missions:
-                        m = np.zeros(st.n_steps, bool)
-                        m[sp.start : sp.end] = True
-                        m &= sc
-                        per.append(vus_pr(st.label[m], f[m], st.window, undefined="nan"))
-                    vus_m.append(float(np.nanmean(per)))
-                for _, sc, f, tsc in self._static_on_validation(s, vals, val_teacher):
-                    rho.append(spearman(f[sc], tsc[sc]))
-                d = json.loads((path / "distill.json").read_text())
-                info = {
-                    "vus_pr": vus,
-                    "mission_mean": vus_m,
-                    "spearman_heldout": rho,
-                    "spearman_augmented": d.get("heldout_spearman"),
-                }
-                (tmp / "ablation.json").write_text(json.dumps(info, default=float))
-
-            _, p = self.stage("ablation", f"ablation ({kind}, n_aug = {n})", inputs, build)
-            info = json.loads((p / "ablation.json").read_text())
-            rows.append({"n_aug": n, **info})
+            entries.append((n, path, inputs))
+        missing = [
+            i
+            for i, (_, _, inputs) in enumerate(entries)
+            if self.cache.get("ablation", self.cache.key("ablation", inputs)) is None
+        ]
+        if missing:
+            val_npz = []
+            for (_, faulty, _), scores in zip(vals, val_teacher, strict=True):
+                name = f"{teacher_key[:16]}-{faulty.key[:16]}-select.npz"
+                npz = self.cache.root / "tmp-teacher" / name
+                npz.parent.mkdir(parents=True, exist_ok=True)
+                _save_npz(npz, score=scores)
+                val_npz.append(str(npz))
+            tasks = []
+            for i in missing:
+                npz = str(entries[i][1] / "student.npz")
+                for split, streams, teacher in (("test", tests, None), ("val", vals, val_npz)):
+                    for j, (_, faulty, twins) in enumerate(streams):
+                        files = ([str(q) for q in faulty.paths], [str(q) for q in twins.paths])
+                        meta = (list(faulty.names), list(faulty.faults))
+                        t = None if teacher is None else teacher[j]
+                        tasks.append(((i, split, j), npz, *files, *meta, t))
+            n_jobs = min(c.run.jobs, len(tasks))
+            self.say(
+                f"ablation ({kind}): {len(missing)} Students on {len(tests) + len(vals)} "
+                f"seeds each, {n_jobs} process(es)"
+            )
+            done: dict[int, dict[tuple[str, int], dict[str, float]]] = {i: {} for i in missing}
+            for (i, split, j), res in self._map(_static_seed_job, tasks, ordered=False):
+                done[i][(split, j)] = res
+                if len(done[i]) == len(tests) + len(vals):
+                    self._store_ablation(kind, *entries[i], done.pop(i), len(tests), len(vals))
+            for _, faulty, twins in tests:
+                self.access["test"].update(str(q) for q in (*faulty.paths, *twins.paths))
+            for _, faulty, twins in vals:
+                self.access["select"].update(str(q) for q in (*faulty.paths, *twins.paths))
+        rows = []
+        for n, _, inputs in entries:
+            path = self.cache.get("ablation", self.cache.key("ablation", inputs))
+            if path is None:
+                raise RuntimeError(f"the ablation of n_aug = {n} is missing from the cache")
+            rows.append({"n_aug": n, **json.loads((path / "ablation.json").read_text())})
         return rows
+
+    def _store_ablation(
+        self,
+        kind: str,
+        n: int,
+        student_dir: Path,
+        inputs: dict[str, Any],
+        res: dict[tuple[str, int], dict[str, float]],
+        n_tests: int,
+        n_vals: int,
+    ) -> None:
+        """Cache one n_aug's ablation row from its seeds' results."""
+        d = json.loads((student_dir / "distill.json").read_text())
+        info = {
+            "vus_pr": [res["test", j]["vus_pr"] for j in range(n_tests)],
+            "mission_mean": [res["test", j]["mission_mean"] for j in range(n_tests)],
+            "spearman_heldout": [res["val", j]["spearman"] for j in range(n_vals)],
+            "spearman_augmented": d.get("heldout_spearman"),
+        }
+
+        def build(tmp: Path) -> None:
+            (tmp / "ablation.json").write_text(json.dumps(info, default=float))
+
+        self.stage("ablation", f"ablation ({kind}, n_aug = {n})", inputs, build)
+
+    def _prepare_replays(
+        self,
+        kind: str,
+        train: Missions,
+        calib: Missions,
+        vals: list[tuple[int, Missions, Missions]],
+        tests: list[tuple[int, Missions, Missions]],
+        channels: Sequence[str],
+    ) -> dict[str, Any]:
+        """One Teacher up to its test replays: fit, scores, augmentation, calibration,
+        validation, and the replay job of every test seed."""
+        c = self.cfg
+        t_key, t_dir = self.teacher(kind, train, channels)
+        t_calib = self.teacher_scores(kind, t_key, t_dir, calib, "calibrate")
+        val_t = [self.teacher_scores(kind, t_key, t_dir, m, "select") for _, m, _ in vals]
+        main, aug = self.augmentation(kind, t_key, t_dir, train, vals, val_t)
+        cal = self.calibration(main[0], main[1], calib, t_calib)
+        ref = cal["uncertainty"]["quantile"]
+        val = self.validation(main[0], main[1], vals, ref)
+        chosen = val["chosen"]
+        taus = {
+            v: (c.online.tau if c.online.tau is not None else info["tau"])
+            for v, info in val["variants"].items()
+        }
+        sweep = self.tau_grid(ref)
+        jobs = []
+        for i, (s, faulty, twins) in enumerate(tests):
+            tf = self.teacher_scores(kind, t_key, t_dir, faulty, "test")
+            tt = self.teacher_scores(kind, t_key, t_dir, twins, "test")
+            npz = self.cache.root / "tmp-teacher" / f"{t_key[:16]}-{faulty.key[:16]}.npz"
+            npz.parent.mkdir(parents=True, exist_ok=True)
+            _save_npz(npz, faulty=tf, twin=tt)
+            jobs.append(
+                {
+                    "seed": s,
+                    "missions": faulty.key,
+                    "teacher": hash_array(np.r_[tf, tt]),
+                    "variant": chosen,
+                    "taus": taus,
+                    "sweep": sweep,
+                    "random_p": c.online.random_p,
+                    "p_sweep": list(c.online.random_p_sweep),
+                    "operator": self.operator_spec(),
+                    "thresholds": cal["thresholds"],
+                    "run_seed": c.run.seed,
+                    "every": c.eval.every,
+                    "keep_arrays": i == 0 and kind == c.teachers[0],
+                    "paths": [str(p) for p in (*faulty.paths, *twins.paths)],
+                    "names": list(faulty.names),
+                    "kinds": list(faulty.faults),
+                    "teacher_npz": str(npz),
+                }
+            )
+        return {
+            "teacher": (t_key, t_dir),
+            "val_t": val_t,
+            "student": main,
+            "jobs": jobs,
+            "result": {
+                "calibration": cal,
+                "validation": val,
+                "augmentation": aug,
+                "variant": chosen,
+                "taus": taus,
+            },
+        }
 
     # -- the whole chain ------------------------------------------------------------------
     def run(self) -> tuple[Path, dict[str, Any]]:
@@ -836,61 +979,17 @@ class Pipeline:
             "operator": self.operator_spec(),
             "teachers": {},
         }
+        prepared = [
+            self._prepare_replays(kind, train, calib, vals, tests, channels) for kind in c.teachers
+        ]
+        replayed = self.seed_replays(
+            [(p["student"][0], p["student"][1], p["jobs"]) for p in prepared]
+        )
         stream_arrays = None
-        for kind in c.teachers:
-            t_key, t_dir = self.teacher(kind, train, channels)
-            t_calib = self.teacher_scores(kind, t_key, t_dir, calib, "calibrate")
-            val_t = [self.teacher_scores(kind, t_key, t_dir, m, "select") for _, m, _ in vals]
-            main, aug = self.augmentation(kind, t_key, t_dir, train, vals, val_t)
-            cal = self.calibration(main[0], main[1], calib, t_calib)
-            ref = cal["uncertainty"]["quantile"]
-            val = self.validation(main[0], main[1], vals, ref)
-            chosen = val["chosen"]
-            taus = {
-                v: (c.online.tau if c.online.tau is not None else info["tau"])
-                for v, info in val["variants"].items()
-            }
-            sweep = self.tau_grid(ref)
-            jobs = []
-            for i, (s, faulty, twins) in enumerate(tests):
-                tf = self.teacher_scores(kind, t_key, t_dir, faulty, "test")
-                tt = self.teacher_scores(kind, t_key, t_dir, twins, "test")
-                npz = self.cache.root / "tmp-teacher" / f"{t_key[:16]}-{faulty.key[:16]}.npz"
-                npz.parent.mkdir(parents=True, exist_ok=True)
-                _save_npz(npz, faulty=tf, twin=tt)
-                jobs.append(
-                    {
-                        "seed": s,
-                        "missions": faulty.key,
-                        "teacher": hash_array(np.r_[tf, tt]),
-                        "variant": chosen,
-                        "taus": taus,
-                        "sweep": sweep,
-                        "random_p": c.online.random_p,
-                        "p_sweep": list(c.online.random_p_sweep),
-                        "operator": self.operator_spec(),
-                        "thresholds": cal["thresholds"],
-                        "run_seed": c.run.seed,
-                        "every": c.eval.every,
-                        "keep_arrays": i == 0 and kind == c.teachers[0],
-                        "paths": [str(p) for p in (*faulty.paths, *twins.paths)],
-                        "names": list(faulty.names),
-                        "kinds": list(faulty.faults),
-                        "teacher_npz": str(npz),
-                    }
-                )
-            per_seed = self.seed_replays(main[0], main[1], jobs)
-            res: dict[str, Any] = {
-                "calibration": cal,
-                "validation": val,
-                "augmentation": aug,
-                "variant": chosen,
-                "taus": taus,
-                "per_seed": per_seed,
-                "test_seeds": seeds["test"],
-            }
+        for kind, p, per_seed in zip(c.teachers, prepared, replayed, strict=True):
+            res: dict[str, Any] = {**p["result"], "per_seed": per_seed, "test_seeds": seeds["test"]}
             if c.ablation.n_aug and kind in (c.ablation.teachers or c.teachers):
-                res["ablation"] = self.ablation(kind, t_key, t_dir, train, tests, vals, val_t)
+                res["ablation"] = self.ablation(kind, *p["teacher"], train, tests, vals, p["val_t"])
             npz = per_seed[0].pop("_stream_npz", None)
             for r in per_seed:
                 r.pop("_stream_npz", None)
@@ -905,9 +1004,9 @@ class Pipeline:
         return report, results
 
 
-def _seed_job(arg: tuple[str, dict[str, Any]]) -> tuple[int, dict[str, Any]]:
-    """One test seed's replays, with its seed (runs in a worker process; BLAS on one
-    thread)."""
+def _seed_job(arg: tuple[Any, str, dict[str, Any]]) -> tuple[Any, dict[str, Any]]:
+    """One test seed's replays, returned with the tag it came with: ``(tag, student
+    dir, job)`` (runs in a worker process; BLAS on one thread)."""
     from faultbed.detector.evaluation.baselines import naive_from_arrays
     from faultbed.detector.evaluation.protocol import run_seed
     from faultbed.detector.evaluation.streams import SeedStream
@@ -915,7 +1014,7 @@ def _seed_job(arg: tuple[str, dict[str, Any]]) -> tuple[int, dict[str, Any]]:
     from faultbed.scenarios.recording import Recording
     from threadpoolctl import threadpool_limits
 
-    student_dir, job = arg
+    tag, student_dir, job = arg
     with threadpool_limits(1, user_api="blas"):
         student = Student.load(Path(student_dir) / "student.npz")
         naive = naive_from_arrays(_load_npz(Path(student_dir) / "naive.npz"), student.channels)
@@ -923,7 +1022,7 @@ def _seed_job(arg: tuple[str, dict[str, Any]]) -> tuple[int, dict[str, Any]]:
         n = len(recs) // 2
         stream = SeedStream.from_recordings(recs[:n], recs[n:], job["names"], job["kinds"])
         teacher = _load_npz(Path(job["teacher_npz"]))
-        return job["seed"], run_seed(
+        return tag, run_seed(
             stream,
             student,
             naive,
@@ -939,6 +1038,96 @@ def _seed_job(arg: tuple[str, dict[str, Any]]) -> tuple[int, dict[str, Any]]:
             every=job["every"],
             keep_arrays=job["keep_arrays"],
         )
+
+
+def _validate_job(arg: tuple[Any, ...]) -> tuple[Any, dict[str, Any]]:
+    """A share of one validation seed's variant x tau replays, returned with its tag:
+    ``(tag, student.npz, faulty recordings, twin recordings, mission names, fault
+    kinds, sweep, (variant, sweep index) points, operator, seed)``
+    (:func:`~faultbed.detector.evaluation.protocol.validate_seed`)."""
+    from faultbed.detector.evaluation.protocol import validate_seed
+    from faultbed.detector.evaluation.streams import SeedStream
+    from faultbed.models.student import Student
+    from faultbed.scenarios.recording import Recording
+    from threadpoolctl import threadpool_limits
+
+    tag, student_npz, faulty, twins, names, kinds, sweep, points, operator, seed = arg
+    with threadpool_limits(1, user_api="blas"):
+        student = Student.load(Path(student_npz))
+        st = SeedStream.from_recordings(
+            [Recording.read(p) for p in faulty], [Recording.read(p) for p in twins], names, kinds
+        )
+        variants = sorted({v for v, _ in points})
+        res = validate_seed(
+            st,
+            student,
+            variants=variants,
+            sweep=[tuple(x) for x in sweep],
+            operator=operator,
+            seed=seed,
+            points=[tuple(x) for x in points],
+        )
+    return tag, res
+
+
+def _simulate_job(arg: tuple[str, float, bool, int, int, str]) -> None:
+    """Simulate one mission of a scenario (or of its fault-free twin) into a file:
+    ``(scenario, duration_s or 0, twin, seed, mission index, path)``."""
+    from faultbed.scenarios.schema import load_scenario
+
+    name, duration_s, twin, seed, index, path = arg
+    scen = load_scenario(name)
+    if duration_s > 0:
+        scen = scen.with_duration(duration_s)
+    (scen.twin() if twin else scen).simulate(seed, index).write(path)
+
+
+def _physical_job(arg: tuple[str, float, int, int, int, list[str], list[str]]) -> None:
+    """The simulated copies of one training mission with physical faults, into files:
+    ``(scenario, duration_s, mission seed, copies, draw seed, excluded kinds, paths)``."""
+    from faultbed.scenarios.augment import physical_copies
+    from faultbed.scenarios.schema import load_scenario
+
+    name, duration_s, seed, n, draw, exclude, paths = arg
+    scen = load_scenario(name).with_duration(duration_s)
+    for r, path in zip(
+        physical_copies(scen, seed, n, seed=draw, exclude_kinds=exclude), paths, strict=True
+    ):
+        r.write(path)
+
+
+def _static_seed_job(arg: tuple[Any, ...]) -> tuple[Any, dict[str, float]]:
+    """The static Student on one seed's stream, returned with the tag it came with:
+    ``(tag, student.npz, faulty recordings, twin recordings, mission names, fault
+    kinds, Teacher scores .npz or None)``. Gives VUS-PR pooled over the scored steps
+    and the mean over missions, and with Teacher scores their Spearman correlation
+    with the Student's on the scored steps.
+    """
+    from faultbed.detector.evaluation.protocol import spearman, static_scores, student_features
+    from faultbed.detector.evaluation.streams import SeedStream
+    from faultbed.detector.evaluation.vus import vus_pr
+    from faultbed.models.student import Student
+    from faultbed.scenarios.recording import Recording
+    from threadpoolctl import threadpool_limits
+
+    tag, student_npz, faulty, twins, names, kinds, teacher_npz = arg
+    with threadpool_limits(1, user_api="blas"):
+        s = Student.load(Path(student_npz))
+        st = SeedStream.from_recordings(
+            [Recording.read(p) for p in faulty], [Recording.read(p) for p in twins], names, kinds
+        )
+        sc = st.scored(s.config.window)
+        f = static_scores(s, student_features(s, st))
+    per = []
+    for sp in st.missions:
+        m = np.zeros(st.n_steps, bool)
+        m[sp.start : sp.end] = True
+        m &= sc
+        per.append(vus_pr(st.label[m], f[m], st.window, undefined="nan"))
+    out = {"vus_pr": vus_pr(st.label[sc], f[sc], st.window), "mission_mean": float(np.nanmean(per))}
+    if teacher_npz is not None:
+        out["spearman"] = spearman(f[sc], _load_npz(Path(teacher_npz))["score"][sc])
+    return tag, out
 
 
 def _save_npz(path: Path, **arrays: np.ndarray) -> None:
