@@ -558,13 +558,10 @@ def validate_seed(
     sweep: Sequence[tuple[float, float]],
     operator: Mapping[str, Any],
     seed: int,
-    points: Sequence[tuple[str, int]] | None = None,
 ) -> dict[str, Any]:
     """Each variant's uncertainty front on one validation seed (faulty stream).
 
     Returns ``{"n_scored", "static", "fronts": {variant: [(scale, answered, vus)]}}``.
-    With ``points`` (``(variant, index into sweep)`` pairs) only those replays run,
-    each variant's rows in the order given: a share of the work for one process.
     """
     from faultbed.detector.online.strategies import UncertaintyFeedback
 
@@ -581,21 +578,14 @@ def validate_seed(
         "static": vus_pr(stream.label[scored], static_scores(student, feats)[scored], w),
         "fronts": {},
     }
-    if points is None:
-        points = [(v, i) for v in variants for i in range(len(sweep))]
-    for v, i in points:
-        scale, tau = sweep[i]
-        r = replay_strategy(
-            with_variant(student, v),
-            feats,
-            lab,
-            UncertaintyFeedback(tau),
-            operator,
-            seed,
-            prior_q=q0,
-        )
-        vus = vus_pr(stream.label[scored], r.score[scored], w)
-        out["fronts"].setdefault(v, []).append(
-            (float(scale), int(np.isfinite(r.answer).sum()), vus)
-        )
+    for v in variants:
+        sv = with_variant(student, v)
+        rows = []
+        for scale, tau in sweep:
+            r = replay_strategy(
+                sv, feats, lab, UncertaintyFeedback(tau), operator, seed, prior_q=q0
+            )
+            vus = vus_pr(stream.label[scored], r.score[scored], w)
+            rows.append((float(scale), int(np.isfinite(r.answer).sum()), vus))
+        out["fronts"][v] = rows
     return out

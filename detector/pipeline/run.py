@@ -652,39 +652,25 @@ class Pipeline:
         }
 
         def build(tmp: Path) -> None:
-            # Each seed's variant x tau replays, shared out over the processes: each
-            # share computes the stream's features once and replays its points.
-            points = [(v, i) for v in VARIANTS for i in range(len(grid))]
-            shares = max(1, min(c.run.jobs, len(points)))
-            cut = np.linspace(0, len(points), shares + 1).round().astype(int)
+            # One task per validation seed: each computes its stream's features and
+            # quadratic forms once, then replays every variant x tau point on them.
             tasks = [
                 (
-                    (j, k),
                     str(student_dir / "student.npz"),
                     [str(q) for q in faulty.paths],
                     [str(q) for q in twins.paths],
                     list(faulty.names),
                     list(faulty.faults),
                     grid,
-                    points[cut[k] : cut[k + 1]],
                     self.operator_spec(),
                     c.run.seed,
                 )
-                for j, (_, faulty, twins) in enumerate(streams)
-                for k in range(shares)
+                for _, faulty, twins in streams
             ]
             self.say(
-                f"  {len(streams)} validation seed(s): {len(VARIANTS)} variants x {len(grid)} "
-                f"tau, in {shares} share(s) each"
+                f"  {len(streams)} validation seed(s): {len(VARIANTS)} variants x {len(grid)} tau"
             )
-            parts = dict(self._map(_validate_job, tasks, ordered=False))
-            rows = []
-            for j in range(len(streams)):
-                row = {**parts[j, 0], "fronts": {}}
-                for k in range(shares):
-                    for v, front in parts[j, k]["fronts"].items():
-                        row["fronts"].setdefault(v, []).extend(front)
-                rows.append(row)
+            rows = list(self._map(_validate_job, tasks))
             (tmp / "validation.json").write_text(json.dumps(rows))
 
         _, path = self.stage("validation", "validation: RLS variants x tau sweep", inputs, build)
@@ -843,11 +829,14 @@ class Pipeline:
                 f"ablation ({kind}): {len(missing)} Students on {len(tests) + len(vals)} "
                 f"seeds each, {n_jobs} process(es)"
             )
+            t0 = time.perf_counter()
             done: dict[int, dict[tuple[str, int], dict[str, float]]] = {i: {} for i in missing}
             for (i, split, j), res in self._map(_static_seed_job, tasks, ordered=False):
                 done[i][(split, j)] = res
                 if len(done[i]) == len(tests) + len(vals):
                     self._store_ablation(kind, *entries[i], done.pop(i), len(tests), len(vals))
+            what = f"ablation ({kind}): static Students on every seed"
+            self.timer.add("ablation", what, time.perf_counter() - t0, False)
             for _, faulty, twins in tests:
                 self.access["test"].update(str(q) for q in (*faulty.paths, *twins.paths))
             for _, faulty, twins in vals:
@@ -1040,34 +1029,31 @@ def _seed_job(arg: tuple[Any, str, dict[str, Any]]) -> tuple[Any, dict[str, Any]
         )
 
 
-def _validate_job(arg: tuple[Any, ...]) -> tuple[Any, dict[str, Any]]:
-    """A share of one validation seed's variant x tau replays, returned with its tag:
-    ``(tag, student.npz, faulty recordings, twin recordings, mission names, fault
-    kinds, sweep, (variant, sweep index) points, operator, seed)``
+def _validate_job(arg: tuple[Any, ...]) -> dict[str, Any]:
+    """One validation seed's variant x tau replays: ``(student.npz, faulty
+    recordings, twin recordings, mission names, fault kinds, sweep, operator, seed)``
     (:func:`~faultbed.detector.evaluation.protocol.validate_seed`)."""
     from faultbed.detector.evaluation.protocol import validate_seed
     from faultbed.detector.evaluation.streams import SeedStream
+    from faultbed.models.rls import VARIANTS
     from faultbed.models.student import Student
     from faultbed.scenarios.recording import Recording
     from threadpoolctl import threadpool_limits
 
-    tag, student_npz, faulty, twins, names, kinds, sweep, points, operator, seed = arg
+    student_npz, faulty, twins, names, kinds, sweep, operator, seed = arg
     with threadpool_limits(1, user_api="blas"):
         student = Student.load(Path(student_npz))
         st = SeedStream.from_recordings(
             [Recording.read(p) for p in faulty], [Recording.read(p) for p in twins], names, kinds
         )
-        variants = sorted({v for v, _ in points})
-        res = validate_seed(
+        return validate_seed(
             st,
             student,
-            variants=variants,
+            variants=VARIANTS,
             sweep=[tuple(x) for x in sweep],
             operator=operator,
             seed=seed,
-            points=[tuple(x) for x in points],
         )
-    return tag, res
 
 
 def _simulate_job(arg: tuple[str, float, bool, int, int, str]) -> None:
