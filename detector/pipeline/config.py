@@ -302,8 +302,9 @@ def parse_config(raw: dict[str, Any], src: str = "<config>", name: str = "custom
     Every key ``raw`` leaves out takes the default preset's value (``default.toml`` is
     the one source of defaults; the dataclasses have none), except three that follow
     the config itself: ``[run] out`` (``runs/<name>``), ``[ablation] teachers`` (every
-    Teacher of the config) and the ``[teacher.<kind>]`` option tables, which a config
-    that gives one replaces whole (an empty table: no options).
+    Teacher of a config that gives its own ``[teacher] kinds``; the default preset's
+    otherwise) and the ``[teacher.<kind>]`` option tables, which a config that gives
+    one replaces whole (an empty table: no options).
 
     Parameters
     ----------
@@ -506,9 +507,10 @@ def _default_base(raw: dict[str, Any]) -> dict[str, Any]:
     """The default preset's table that ``raw`` is laid on (:func:`parse_config`)."""
     base = default_table()
     base["run"].pop("out")  # the output folder follows the config's name
-    # which Teachers the ablation covers follows the config's own [teacher] kinds
-    base["ablation"].pop("teachers", None)
     own = raw.get("teacher")
+    if isinstance(own, dict) and "kinds" in own:
+        # which Teachers the ablation covers follows the config's own [teacher] kinds
+        base["ablation"].pop("teachers", None)
     if isinstance(own, dict):  # a config's Teacher option table replaces the preset's
         for kind, options in list(base["teacher"].items()):
             if isinstance(options, dict) and kind in own:

@@ -127,8 +127,10 @@ def test_quick_preset_end_to_end(tmp_path):
 def test_default_preset_end_to_end(tmp_path):
     _proc, out = _run("default", tmp_path, timeout=3600)
     res = json.loads((out / "results.json").read_text())
-    for r in res["teachers"].values():
+    assert list(res["teachers"]) == ["residual", "tspulse"]
+    for kind, r in res["teachers"].items():
         assert len(r["per_seed"]) == 5
         for m in METHODS:
             assert _finite01(r["summary"]["methods"][m]["vus_pr"]["mean"])
-        assert len(r["ablation"]) == 5
+        # the ablation covers the primary Teacher only
+        assert len(r.get("ablation", [])) == (5 if kind == "residual" else 0)

@@ -26,20 +26,26 @@ def test_presets_load_and_follow_the_paper_where_they_say_so(name):
     # uniform ridge weights where they were chosen (residual Teacher, validation
     # seeds); the paper's gamma, capped at e^3, elsewhere
     assert cfg.student.max_log_weight == (0.0 if name == "default" else 3.0)
-    # the paper preset's TSPulse is the shipped pretrained one, zero-shot, as the
-    # paper's; quick fits a tiny one from scratch
+    # the TSPulse of default and paper is the shipped pretrained one, zero-shot, as
+    # the paper's; quick fits a tiny one from scratch
+    assert "tspulse" in cfg.teachers
     weights = cfg.teacher_options("tspulse").get("weights")
-    assert weights == ("builtin" if name == "paper" else None)
+    assert weights == (None if name == "quick" else "builtin")
+    # default ablates its primary Teacher only (a full ablation costs minutes)
+    if name == "default":
+        assert cfg.teachers == ("residual", "tspulse") and cfg.ablation.teachers == ("residual",)
 
 
-def test_the_paper_presets_teacher_is_the_shipped_pretrained_tspulse():
-    """The options of the paper preset build the pretrained model (its manifest and
-    sha256 checked), set to fit no weights: only its scaling and calibration."""
+@pytest.mark.parametrize("name", ["default", "paper"])
+def test_the_presets_tspulse_is_the_shipped_pretrained_one(name):
+    """The options of the default and paper presets build the pretrained model (its
+    manifest and sha256 checked), set to fit no weights: only its scaling and
+    calibration."""
     pytest.importorskip("tsfm_public")  # the tspulse extra, as in the Teacher's own tests
     from faultbed.models.teacher import make_teacher
     from faultbed.models.teacher.pretrain import MANIFEST, resolve_weights
 
-    cfg = load_config("paper")
+    cfg = load_config(name)
     channels = json.loads((resolve_weights("builtin") / MANIFEST).read_text())["channels"]
     teacher = make_teacher("tspulse", tuple(channels), **cfg.teacher_options("tspulse"))
     assert teacher.pretrained is not None and not teacher.finetune
@@ -102,8 +108,11 @@ def test_default_toml_is_the_one_source_of_defaults(tmp_path):
     d = load_config("default").to_dict()
     cfg = load_config(_write(tmp_path, "[test]\nseeds = 3\n")).to_dict()
     assert cfg["test"]["seeds"] == 3 and cfg["name"] == "my" and cfg["run"]["out"] == "runs/my"
-    # the three keys that follow the config itself, then everything else is the preset's
-    assert cfg["ablation"]["teachers"] == [] and d["ablation"]["teachers"] == ["residual"]
+    # the three keys that follow the config itself, then everything else is the preset's;
+    # the ablation's Teachers follow the config's only where it names its own Teachers
+    assert cfg["ablation"]["teachers"] == d["ablation"]["teachers"] == ["residual"]
+    own = load_config(_write(tmp_path, "[teacher]\nkinds = ['residual', 'pca']\n"))
+    assert own.ablation.teachers == ()
     for c in (cfg, d):
         c["test"]["seeds"] = c["name"] = c["run"]["out"] = c["ablation"]["teachers"] = None
     assert cfg == d
@@ -125,15 +134,15 @@ def test_default_toml_is_the_one_source_of_defaults(tmp_path):
 
 def test_a_teacher_option_table_replaces_the_presets(tmp_path):
     d = load_config("default")
-    assert d.teacher.options == {"tspulse": {"max_steps": 40}}
+    assert d.teacher.options == {"tspulse": {"weights": "builtin"}}
     kinds = "[teacher]\nkinds = ['tspulse']\n"
     assert load_config(_write(tmp_path, kinds)).teacher.options == d.teacher.options
     own = load_config(_write(tmp_path, kinds + "[teacher.tspulse]\nmax_time_s = 5.0\n"))
-    assert own.teacher_options("tspulse") == {"max_time_s": 5.0}  # not merged with max_steps
+    assert own.teacher_options("tspulse") == {"max_time_s": 5.0}  # not merged with weights
     empty = load_config(_write(tmp_path, kinds + "[teacher.tspulse]\n"))
     assert empty.teacher_options("tspulse") == {}
-    # the paper preset's own table: the pretrained weights, none of default's max_steps
-    assert load_config("paper").teacher_options("tspulse") == {"weights": "builtin"}
+    # quick's own table: a tiny TSPulse from scratch, without default's weights
+    assert "weights" not in load_config("quick").teacher_options("tspulse")
 
 
 def test_a_user_file_gets_the_default_presets_values(tmp_path):
@@ -287,3 +296,24 @@ def test_run_cli_bad_config_is_one_line_and_exit_2(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["run", "--preset", "quick", "--config", str(bad)])
     assert exc.value.code != 0
+
+
+def test_simulation_stages_give_the_same_bytes_in_worker_processes(tmp_path):
+    """The fault missions, their twins and the simulated training copies are built in
+    ``[run] jobs`` worker processes: the files are those one process writes."""
+    text = (
+        "[train]\nmissions = 2\nduration_s = 2.0\ncalibration_missions = 1\n"
+        "[test]\nduration_s = 2.0\n[augment]\nn_physical = 1\n"
+    )
+    built = {}
+    for jobs in (1, 2):
+        cfg = load_config(_write(tmp_path, text + f"[run]\njobs = {jobs}\n"))
+        pipe = Pipeline(cfg, out=tmp_path / "out", cache=tmp_path / f"cache-{jobs}")
+        train, _ = pipe.train_missions()
+        faulty, twins = pipe.fault_missions(4_000_000, "test")
+        physical = pipe.physical_missions(train)
+        files = (*faulty.paths, *twins.paths, *physical.paths)
+        built[jobs] = {p.name: p.read_bytes() for p in files}
+        assert pipe.timer.entries[-1]["cached"] is False
+    assert len(built[1]) == 6 + 6 + 2
+    assert built[2] == built[1]
