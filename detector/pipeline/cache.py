@@ -87,19 +87,32 @@ _HASHED_SUFFIXES = {".py", ".xml", ".toml", ".json", ".safetensors"}
 
 
 def source_hash(*packages: str) -> str:
-    """SHA-256 over the source files (.py, .xml, .toml) of top-level ``packages``,
-    and the shipped model files (.json, .safetensors: the pretrained TSPulse).
+    """SHA-256 over the source files (.py, .xml, .toml) of faultbed's subpackages
+    ``packages`` (``"models"`` is ``faultbed.models``) and the shipped model files
+    (.json, .safetensors: the pretrained TSPulse), with the leaf modules every
+    subpackage may use (``faultbed/*.py``: checks, columns, files, ...).
 
     Part of a stage's key, so that editing the code a stage runs (or replacing the
-    weights it loads) invalidates its cached outputs.
+    weights it loads) invalidates its cached outputs. Each package is found where
+    Python imports it from (a source checkout or an installed wheel lay them out
+    differently); a name that is not one raises ``ValueError``.
     """
-    root = Path(__file__).resolve().parent.parent
+    from importlib.util import find_spec
+
+    import faultbed
+
     h = hashlib.sha256()
+    for p in sorted(Path(faultbed.__file__).parent.glob("*.py")):
+        h.update(f"faultbed/{p.name}".encode())
+        h.update(p.read_bytes())
     for pkg in sorted(packages):
-        base = root / pkg
+        spec = find_spec(f"faultbed.{pkg}")
+        if spec is None or not spec.submodule_search_locations:
+            raise ValueError(f"source_hash: faultbed.{pkg} is not a faultbed subpackage")
+        base = Path(next(iter(spec.submodule_search_locations)))
         files = sorted(p for p in base.rglob("*") if p.suffix in _HASHED_SUFFIXES and p.is_file())
         for p in files:
-            h.update(str(p.relative_to(root)).encode())
+            h.update(f"{pkg}/{p.relative_to(base).as_posix()}".encode())
             h.update(p.read_bytes())
     return h.hexdigest()[:24]
 

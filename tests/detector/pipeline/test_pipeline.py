@@ -246,6 +246,35 @@ def test_hashes():
     assert len(source_hash("detector")) == 24
 
 
+def test_source_hash_covers_the_code_a_stage_runs():
+    """The hash is over the package's own files, found where Python imports them: a
+    different package, a different hash, and never the hash of nothing (which a
+    wrong root gave, so that editing the code kept serving the old cache)."""
+    import hashlib
+
+    import faultbed.models
+
+    import faultbed
+
+    nothing = hashlib.sha256().hexdigest()[:24]
+    hashes = {p: source_hash(p) for p in ("models", "detector", "sim", "scenarios")}
+    assert nothing not in hashes.values() and len(set(hashes.values())) == 4
+    assert source_hash("models", "detector") not in (hashes["models"], hashes["detector"])
+    # recomputed independently from the leaf modules and the files of faultbed.models
+    base = Path(faultbed.models.__file__).parent
+    h = hashlib.sha256()
+    for p in sorted(Path(faultbed.__file__).parent.glob("*.py")):
+        h.update(f"faultbed/{p.name}".encode())
+        h.update(p.read_bytes())
+    suffixes = (".py", ".xml", ".toml", ".json", ".safetensors")
+    for p in sorted(q for q in base.rglob("*") if q.suffix in suffixes and q.is_file()):
+        h.update(f"models/{p.relative_to(base).as_posix()}".encode())
+        h.update(p.read_bytes())
+    assert hashes["models"] == h.hexdigest()[:24]
+    with pytest.raises(ValueError, match=r"faultbed\.nope is not a faultbed subpackage"):
+        source_hash("nope")
+
+
 def test_mission_stage_is_keyed_by_the_scenario_content(tmp_path):
     scen = tmp_path / "mine.toml"
     scen.write_text('description = "tiny"\n[mission]\nduration_s = 2.0\n')
