@@ -488,34 +488,44 @@ def _primary(results: Mapping[str, Any]) -> Mapping[str, Any]:
 
 
 def plot_cumulative(results: Mapping[str, Any]) -> bytes:
-    """Cumulative VUS-PR over the replayed stream, mean over test seeds, per method."""
+    """Cumulative VUS-PR over the replayed stream, mean over test seeds, per method:
+    one panel per Teacher, in the run's order."""
     plt = _plt()
-    res = _primary(results)
-    S = res["summary"]
-    every = results["eval_every"]
-    fig, ax = plt.subplots(figsize=(9, 4.2))
-    first = res["per_seed"][0]["stream"]
-    for m in ("teacher", "static", "uncertainty", "random", "naive_uncertainty", "constant"):
-        r = S["methods"].get(m)
-        if r is None or "curve_mean" not in r:
-            continue
-        y = _nan(r["curve_mean"])
-        x = np.minimum(np.arange(1, y.size + 1) * every, first["n_scored"]) / SAMPLES_PER_S / 60
-        ax.plot(
-            x,
-            y,
-            color=COLORS.get(m, "k"),
-            lw=1.2,
-            label=METHODS[m],
-            ls="--" if m == "constant" else "-",
-        )
-    ax.set_xlabel("scored steps of the replayed stream (minutes)")
-    ax.set_ylabel("cumulative VUS-PR")
-    ax.set_ylim(0, 1)
-    ax.set_title(
-        f"Cumulative VUS-PR, mean over {S['n_seeds']} test seeds ({results['primary']} Teacher)"
+    kinds = list(results["teachers"])
+    fig, axes = plt.subplots(
+        len(kinds), 1, figsize=(9, 1.2 + 3.2 * len(kinds)), sharex=True, squeeze=False
     )
-    ax.legend(fontsize=7, loc="lower right")
+    every = results["eval_every"]
+    for ax, kind in zip(axes[:, 0], kinds, strict=True):
+        res = results["teachers"][kind]
+        S = res["summary"]
+        first = res["per_seed"][0]["stream"]
+        for m in ("teacher", "static", "uncertainty", "random", "naive_uncertainty", "constant"):
+            r = S["methods"].get(m)
+            if r is None or "curve_mean" not in r:
+                continue
+            y = _nan(r["curve_mean"])
+            x = np.minimum(np.arange(1, y.size + 1) * every, first["n_scored"])
+            ax.plot(
+                x / SAMPLES_PER_S / 60,
+                y,
+                color=COLORS.get(m, "k"),
+                lw=1.2,
+                label=METHODS[m],
+                ls="--" if m == "constant" else "-",
+            )
+        ax.set_ylabel("cumulative VUS-PR")
+        ax.set_ylim(0, 1)
+        ax.set_title(
+            f"Cumulative VUS-PR, mean over {S['n_seeds']} test seeds ({kind} Teacher)",
+            fontsize=10,
+        )
+    axes[-1, 0].set_xlabel("scored steps of the replayed stream (minutes)")
+    # one legend for every panel, below them: inside a panel it hides curves
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    axes[-1, 0].legend(
+        handles, labels, fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.18)
+    )
     out = _png(fig)
     plt.close(fig)
     return out
@@ -527,11 +537,25 @@ def _nan(values: list) -> np.ndarray:
 
 def plot_pareto(results: Mapping[str, Any]) -> bytes:
     """VUS-PR against answered interventions: the tau sweep and the p sweep, with
-    95 % intervals over test seeds (symlog axis: 0 answers is the static Student)."""
+    95 % intervals over test seeds (symlog axis: 0 answers is the static Student); one
+    panel per Teacher, in the run's order, on a shared VUS-PR axis."""
     plt = _plt()
-    res = _primary(results)
-    S = res["summary"]
-    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    kinds = list(results["teachers"])
+    fig, axes = plt.subplots(
+        1, len(kinds), figsize=(1.5 + 6 * len(kinds), 4.5), sharey=True, squeeze=False
+    )
+    for ax, kind in zip(axes[0], kinds, strict=True):
+        _pareto_panel(ax, results["teachers"][kind]["summary"])
+        ax.set_title(f"{kind} Teacher", fontsize=10)
+    axes[0, 0].set_ylabel("VUS-PR")
+    fig.suptitle("VUS-PR against operator answers (mean, 95 % interval)")
+    out = _png(fig)
+    plt.close(fig)
+    return out
+
+
+def _pareto_panel(ax: Any, S: Mapping[str, Any]) -> None:
+    """One Teacher's fronts (its run summary ``S``) into ``ax``."""
     for key, color, what in (
         ("uncertainty", COLORS["uncertainty"], "tau"),
         ("random", COLORS["random"], "p"),
@@ -582,12 +606,7 @@ def plot_pareto(results: Mapping[str, Any]) -> bytes:
     ax.set_xscale("symlog", linthresh=10)
     ax.set_xlim(left=-1)
     ax.set_xlabel("answered interventions per test seed (0 = static Student)")
-    ax.set_ylabel("VUS-PR")
-    ax.set_title("VUS-PR against operator answers (mean, 95 % interval)")
     ax.legend(fontsize=7, loc="best")
-    out = _png(fig)
-    plt.close(fig)
-    return out
 
 
 def plot_ablation(results: Mapping[str, Any]) -> bytes:

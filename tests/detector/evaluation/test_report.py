@@ -227,3 +227,25 @@ def test_augmentation_table_shows_fault_window_ranking():
     assert "0.620" in row and "0.600" in row
     row = next(line for line in text.splitlines() if line.startswith("| statistical |"))
     assert row.count("n/a") == 2
+
+
+def test_figures_have_one_panel_per_teacher(tmp_path):
+    """With two Teachers the fronts are side by side and the cumulative curves one
+    above the other: the figures grow by a panel's width and height."""
+    import struct
+
+    def size(path):
+        return struct.unpack(">II", path.read_bytes()[16:24])  # the PNG header's IHDR
+
+    one = _results()
+    two = {
+        **one,
+        "teachers": {"pca": one["teachers"]["pca"], "residual": _results(False)["teachers"]["pca"]},
+    }
+    write_report(one, tmp_path / "one", None)
+    write_report(two, tmp_path / "two", None)
+    (w1, h1), (w2, h2) = size(tmp_path / "one/pareto.png"), size(tmp_path / "two/pareto.png")
+    assert w2 > 1.5 * w1 and abs(h2 - h1) < 0.1 * h1
+    (w1, h1), (w2, h2) = (size(tmp_path / f"{n}/cumulative.png") for n in ("one", "two"))
+    assert h2 > 1.4 * h1 and abs(w2 - w1) < 0.1 * w1
+    assert "Teacher `residual`" in (tmp_path / "two/report.md").read_text()
