@@ -168,6 +168,13 @@ class Pipeline:
         # Workers stop at once with a Ctrl-C or SIGTERM, and die with the parent.
         return pool_map(fn, tasks, n, ordered=ordered, context="spawn")
 
+    def _scratch_npz(self, name: str, **arrays: np.ndarray) -> Path:
+        """``arrays`` into ``<cache>/tmp-teacher/<name>.npz``, for worker processes."""
+        path = self.cache.root / "tmp-teacher" / f"{name}.npz"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        _save_npz(path, **arrays)
+        return path
+
     def _load(self, missions: Missions, use: str) -> list:
         self.access[use].update(str(p) for p in missions.paths)
         return missions.load()
@@ -657,10 +664,7 @@ class Pipeline:
             tasks = [
                 (
                     str(student_dir / "student.npz"),
-                    [str(q) for q in faulty.paths],
-                    [str(q) for q in twins.paths],
-                    list(faulty.names),
-                    list(faulty.faults),
+                    _stream_files(faulty, twins),
                     grid,
                     self.operator_spec(),
                     c.run.seed,
@@ -808,22 +812,17 @@ class Pipeline:
             if self.cache.get("ablation", self.cache.key("ablation", inputs)) is None
         ]
         if missing:
-            val_npz = []
-            for (_, faulty, _), scores in zip(vals, val_teacher, strict=True):
-                name = f"{teacher_key[:16]}-{faulty.key[:16]}-select.npz"
-                npz = self.cache.root / "tmp-teacher" / name
-                npz.parent.mkdir(parents=True, exist_ok=True)
-                _save_npz(npz, score=scores)
-                val_npz.append(str(npz))
+            val_npz = [
+                str(self._scratch_npz(f"{teacher_key[:16]}-{faulty.key[:16]}-select", score=t))
+                for (_, faulty, _), t in zip(vals, val_teacher, strict=True)
+            ]
             tasks = []
             for i in missing:
                 npz = str(entries[i][1] / "student.npz")
                 for split, streams, teacher in (("test", tests, None), ("val", vals, val_npz)):
                     for j, (_, faulty, twins) in enumerate(streams):
-                        files = ([str(q) for q in faulty.paths], [str(q) for q in twins.paths])
-                        meta = (list(faulty.names), list(faulty.faults))
                         t = None if teacher is None else teacher[j]
-                        tasks.append(((i, split, j), npz, *files, *meta, t))
+                        tasks.append(((i, split, j), npz, _stream_files(faulty, twins), t))
             n_jobs = min(c.run.jobs, len(tasks))
             self.say(
                 f"ablation ({kind}): {len(missing)} Students on {len(tests) + len(vals)} "
@@ -902,9 +901,7 @@ class Pipeline:
         for i, (s, faulty, twins) in enumerate(tests):
             tf = self.teacher_scores(kind, t_key, t_dir, faulty, "test")
             tt = self.teacher_scores(kind, t_key, t_dir, twins, "test")
-            npz = self.cache.root / "tmp-teacher" / f"{t_key[:16]}-{faulty.key[:16]}.npz"
-            npz.parent.mkdir(parents=True, exist_ok=True)
-            _save_npz(npz, faulty=tf, twin=tt)
+            npz = self._scratch_npz(f"{t_key[:16]}-{faulty.key[:16]}", faulty=tf, twin=tt)
             jobs.append(
                 {
                     "seed": s,
@@ -998,18 +995,16 @@ def _seed_job(arg: tuple[Any, str, dict[str, Any]]) -> tuple[Any, dict[str, Any]
     dir, job)`` (runs in a worker process; BLAS on one thread)."""
     from faultbed.detector.evaluation.baselines import naive_from_arrays
     from faultbed.detector.evaluation.protocol import run_seed
-    from faultbed.detector.evaluation.streams import SeedStream
     from faultbed.models.student import Student
-    from faultbed.scenarios.recording import Recording
     from threadpoolctl import threadpool_limits
 
     tag, student_dir, job = arg
     with threadpool_limits(1, user_api="blas"):
         student = Student.load(Path(student_dir) / "student.npz")
         naive = naive_from_arrays(_load_npz(Path(student_dir) / "naive.npz"), student.channels)
-        recs = [Recording.read(p) for p in job["paths"]]
-        n = len(recs) // 2
-        stream = SeedStream.from_recordings(recs[:n], recs[n:], job["names"], job["kinds"])
+        n = len(job["paths"]) // 2
+        paths = job["paths"][:n], job["paths"][n:]
+        stream = _read_stream((*paths, job["names"], job["kinds"]))
         teacher = _load_npz(Path(job["teacher_npz"]))
         return tag, run_seed(
             stream,
@@ -1029,25 +1024,38 @@ def _seed_job(arg: tuple[Any, str, dict[str, Any]]) -> tuple[Any, dict[str, Any]
         )
 
 
+def _stream_files(faulty: Missions, twins: Missions) -> tuple[list[str], ...]:
+    """What a worker needs to read one seed's stream (:func:`_read_stream`): the
+    faulty and twin recordings, the mission names and their fault kinds."""
+    paths = [str(q) for q in faulty.paths], [str(q) for q in twins.paths]
+    return (*paths, list(faulty.names), list(faulty.faults))
+
+
+def _read_stream(files: Sequence[Sequence[str]]) -> Any:
+    """The :class:`~detector.evaluation.streams.SeedStream` of :func:`_stream_files`."""
+    from faultbed.detector.evaluation.streams import SeedStream
+    from faultbed.scenarios.recording import Recording
+
+    faulty, twins, names, kinds = files
+    return SeedStream.from_recordings(
+        [Recording.read(p) for p in faulty], [Recording.read(p) for p in twins], names, kinds
+    )
+
+
 def _validate_job(arg: tuple[Any, ...]) -> dict[str, Any]:
-    """One validation seed's variant x tau replays: ``(student.npz, faulty
-    recordings, twin recordings, mission names, fault kinds, sweep, operator, seed)``
+    """One validation seed's variant x tau replays: ``(student.npz, stream files
+    (:func:`_stream_files`), sweep, operator, seed)``
     (:func:`~faultbed.detector.evaluation.protocol.validate_seed`)."""
     from faultbed.detector.evaluation.protocol import validate_seed
-    from faultbed.detector.evaluation.streams import SeedStream
     from faultbed.models.rls import VARIANTS
     from faultbed.models.student import Student
-    from faultbed.scenarios.recording import Recording
     from threadpoolctl import threadpool_limits
 
-    student_npz, faulty, twins, names, kinds, sweep, operator, seed = arg
+    student_npz, stream, sweep, operator, seed = arg
     with threadpool_limits(1, user_api="blas"):
         student = Student.load(Path(student_npz))
-        st = SeedStream.from_recordings(
-            [Recording.read(p) for p in faulty], [Recording.read(p) for p in twins], names, kinds
-        )
         return validate_seed(
-            st,
+            _read_stream(stream),
             student,
             variants=VARIANTS,
             sweep=[tuple(x) for x in sweep],
@@ -1084,24 +1092,20 @@ def _physical_job(arg: tuple[str, float, int, int, int, list[str], list[str]]) -
 
 def _static_seed_job(arg: tuple[Any, ...]) -> tuple[Any, dict[str, float]]:
     """The static Student on one seed's stream, returned with the tag it came with:
-    ``(tag, student.npz, faulty recordings, twin recordings, mission names, fault
-    kinds, Teacher scores .npz or None)``. Gives VUS-PR pooled over the scored steps
-    and the mean over missions, and with Teacher scores their Spearman correlation
-    with the Student's on the scored steps.
+    ``(tag, student.npz, stream files (:func:`_stream_files`), Teacher scores .npz or
+    None)``. Gives VUS-PR pooled over the scored steps and the mean over missions, and
+    with Teacher scores their Spearman correlation with the Student's on the scored
+    steps.
     """
     from faultbed.detector.evaluation.protocol import spearman, static_scores, student_features
-    from faultbed.detector.evaluation.streams import SeedStream
     from faultbed.detector.evaluation.vus import vus_pr
     from faultbed.models.student import Student
-    from faultbed.scenarios.recording import Recording
     from threadpoolctl import threadpool_limits
 
-    tag, student_npz, faulty, twins, names, kinds, teacher_npz = arg
+    tag, student_npz, stream, teacher_npz = arg
     with threadpool_limits(1, user_api="blas"):
         s = Student.load(Path(student_npz))
-        st = SeedStream.from_recordings(
-            [Recording.read(p) for p in faulty], [Recording.read(p) for p in twins], names, kinds
-        )
+        st = _read_stream(stream)
         sc = st.scored(s.config.window)
         f = static_scores(s, student_features(s, st))
     per = []
