@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 PRESET ?= default
 export NUMBA_CACHE_DIR ?= $(CURDIR)/.cache/numba
 
-.PHONY: install run test test-all lint bench clean
+.PHONY: install run test test-exact test-all lint bench clean
 
 $(BIN)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -23,6 +23,12 @@ run: install
 
 test: install
 	$(BIN)/pytest -q
+
+# The tests that assert equal bits or determinism, again on other kernels: OpenBLAS's
+# oldest x86-64 one and torch's plain CPU kernels. A claim that holds on one CPU's
+# kernels only fails here, not on a user's machine (CI runs it after `make test`).
+test-exact: install
+	OPENBLAS_CORETYPE=Prescott ATEN_CPU_CAPABILITY=default $(BIN)/pytest -q -m 'exact and not slow'
 
 test-all: install
 	$(BIN)/pytest -q -m ''

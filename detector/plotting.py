@@ -131,11 +131,77 @@ def fault_colours(names: list[str]) -> dict[str, str]:
     return {n: FAULT_COLOURS[i % len(FAULT_COLOURS)] for i, n in enumerate(names)}
 
 
+#: Samples larger than this in magnitude are drawn as markers at their panel's edge:
+#: matplotlib's tick arithmetic overflows on an axis that spans ~1e308, and a value
+#: this far out would squash every other line of its panel flat anyway.
+OFF_SCALE = 1e100
+
+
+def off_scale(rec: Any, names: list[str]) -> list[str]:
+    """One line per channel of ``names`` with finite samples beyond :data:`OFF_SCALE`.
+
+    Examples
+    --------
+    >>> class Rec:
+    ...     def channel(self, n):
+    ...         return np.array([0.0, 1e308, -1e200, 2.0])
+    >>> off_scale(Rec(), ["imu.accel.x"])
+    ['imu.accel.x: 2 samples beyond ±1e+100 (largest 1e+308), drawn as markers at the panel edge']
+    """
+    notes = []
+    for n in names:
+        y = np.asarray(rec.channel(n), dtype=np.float64)
+        big = np.isfinite(y) & (np.abs(y) > OFF_SCALE)
+        if big.any():
+            k = int(big.sum())
+            peak = float(y[big][np.argmax(np.abs(y[big]))])
+            notes.append(
+                f"{n}: {k} sample{'s' if k > 1 else ''} beyond ±{OFF_SCALE:g} "
+                f"(largest {peak:g}), drawn as marker{'s' if k > 1 else ''} at the panel edge"
+            )
+    return notes
+
+
+def _plottable(y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The values to draw as a line (off-scale ones removed) and the off-scale mask."""
+    y = np.asarray(y, dtype=np.float64)
+    big = np.isfinite(y) & (np.abs(y) > OFF_SCALE)
+    return (np.where(big, np.nan, y) if big.any() else y), big
+
+
+def _mark_off_scale(ax: Any, t: np.ndarray, ys: list[np.ndarray]) -> None:
+    """Off-scale samples as red triangles on the edge their sign points to."""
+    marks = [(np.asarray(t)[big], y[big]) for y, big in ys if big.any()]
+    if not marks:
+        return
+    lo, hi = ax.get_ylim()
+    for tt, yy in marks:
+        for sign, edge, marker in ((1, hi, "^"), (-1, lo, "v")):
+            m = np.sign(yy) == sign
+            if m.any():
+                ax.plot(tt[m], np.full(m.sum(), edge), marker, color="red", ms=6, clip_on=False)
+                ax.annotate(
+                    f"{yy[m][0]:.3g} (off scale)",
+                    (tt[m][0], edge),
+                    fontsize=6,
+                    color="red",
+                    xytext=(4, -8 * sign),
+                    textcoords="offset points",
+                )
+    ax.set_ylim(lo, hi)
+
+
 def _select(names: list[str], channels: str | None, path: Path) -> list[str]:
-    if not channels:
+    if channels is None:
         return names
+    patterns = [p.strip() for p in channels.split(",") if p.strip()]
+    if not patterns:
+        raise ValueError(
+            f"--channels: the pattern list {channels!r} is empty; "
+            "give glob patterns such as 'wheel.*.current,imu.*'"
+        )
     chosen: list[str] = []
-    for pat in (p.strip() for p in channels.split(",") if p.strip()):
+    for pat in patterns:
         hits = fnmatch.filter(names, pat)
         if not hits:
             raise ValueError(f"--channels: {pat!r} matches no channel of {path}")
@@ -240,12 +306,20 @@ def build_figure(
         ax = fig.add_subplot(grid[row, col], sharex=share or (timelines[0] if timelines else None))
         share = share or ax
         ax.set_label(f"panel:{name}")
+        marks, twin_marks = [], []
         for n in members:
             if twin is not None:
-                ax.plot(twin.t, twin.channel(n), lw=0.9, color=TWIN_COLOUR, zorder=1)
+                y, big = _plottable(twin.channel(n))
+                twin_marks.append((np.asarray(twin.channel(n), dtype=np.float64), big))
+                ax.plot(twin.t, y, lw=0.9, color=TWIN_COLOUR, zorder=1)
         for n in members:
             u = units.get(n, "")
-            ax.plot(rec.t, rec.channel(n), lw=0.7, label=f"{n} [{u}]" if u else n, zorder=2)
+            y, big = _plottable(rec.channel(n))
+            marks.append((np.asarray(rec.channel(n), dtype=np.float64), big))
+            ax.plot(rec.t, y, lw=0.7, label=f"{n} [{u}]" if u else n, zorder=2)
+        _mark_off_scale(ax, rec.t, marks)
+        if twin is not None:
+            _mark_off_scale(ax, twin.t, twin_marks)
         for fname, ss in spans.items():
             for a, b in ss:
                 ax.axvspan(a, b, color=colours[fname], alpha=0.16, lw=0, zorder=0)
@@ -361,14 +435,18 @@ def plot_recording(
     twin: Path | None = None,
     show_map: bool = False,
     dpi: int = 100,
+    notes: list[str] | None = None,
 ) -> Path:
     """Draw the recording at ``path`` into a figure file (PNG, PDF or SVG by the suffix of
     ``out``); returns its path.
 
     ``channels`` is a comma-separated list of glob patterns (``wheel.*.current,imu.*``);
     ``twin`` a fault-free twin recording drawn in grey; ``show_map`` adds a trajectory
-    map; ``dpi`` the resolution. Raises ValueError naming the pattern when it matches
-    no channel, OSError / ValueError naming a missing or foreign file.
+    map; ``dpi`` the resolution. Samples beyond :data:`OFF_SCALE` are drawn as
+    markers at their panel's edge, and ``notes`` (when given) receives one line per
+    such channel (:func:`off_scale`). Raises ValueError naming the pattern when it
+    matches no channel or the list is empty, OSError / ValueError naming a missing or
+    foreign file.
     """
     import matplotlib
 
@@ -392,6 +470,11 @@ def plot_recording(
         title=Path(path).name,
         source=Path(path),
     )
+    if notes is not None:
+        drawn = _select(list(rec.channels), channels, Path(path))
+        notes += off_scale(rec, drawn)
+        if twin_rec is not None:
+            notes += [f"twin {n}" for n in off_scale(twin_rec, drawn)]
     try:
         with atomic_path(out, what="the figure") as tmp:
             # The format comes from --out's suffix, not from the temporary name's.

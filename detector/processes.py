@@ -6,6 +6,11 @@ Design (the same for every verb that starts processes):
   as SIGINT raises ``KeyboardInterrupt``: the stack unwinds through the ``finally``
   blocks, temporary files are removed, journals closed, and ``faultbed`` exits with
   ``128 + signum`` (130 for Ctrl-C, 143 for SIGTERM).
+- A signal the process inherited as ignored stays ignored, as the Unix convention
+  has it: ``nohup faultbed ...`` survives a hangup, and a background job of a
+  non-interactive shell (``faultbed ... &`` in a script), which starts with SIGINT
+  ignored, is not stopped by SIGINT (Python then installs no ``KeyboardInterrupt``
+  handler either). SIGTERM stops those as any other.
 - Workers (:func:`pool_map`) never decide for themselves: they ignore SIGINT (a Ctrl-C
   in a terminal reaches the whole process group; the parent answers it) and take
   SIGTERM's default action, which is to die at once. When the parent is interrupted,
@@ -71,6 +76,8 @@ def terminate_on_signals() -> Iterator[None]:
         raise Terminated(signum)
 
     wanted = [signal.SIGTERM] + ([signal.SIGHUP] if hasattr(signal, "SIGHUP") else [])
+    # A signal inherited as ignored stays ignored (``nohup`` relies on it for SIGHUP).
+    wanted = [s for s in wanted if signal.getsignal(s) is not signal.SIG_IGN]
     previous = {s: signal.signal(s, handler) for s in wanted}
     try:
         yield

@@ -3,9 +3,17 @@ that drains the battery over a window (for missions whose faults a test places).
 
 from __future__ import annotations
 
+import signal
 from typing import Any
 
 from faultbed.detector.cli import main
+
+
+def sigint_at_default() -> None:
+    """``preexec_fn`` for a child that a test sends SIGINT: a background job of a
+    non-interactive shell starts its children with SIGINT ignored, and faultbed (as
+    Unix programs do) keeps an inherited "ignore", so the test must not assume it."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def run_cli(capsys: Any, *args: str) -> tuple[int, str, str]:

@@ -18,6 +18,7 @@ from faultbed.columns import from_numpy, repeated_string, to_numpy
 DTYPES = [np.float64, np.float32, np.int8, np.int32, np.int64, np.uint8, np.bool_]
 
 
+@pytest.mark.exact
 @settings(max_examples=60, deadline=None)
 @given(
     data=st.data(),
@@ -41,6 +42,7 @@ def test_round_trip_and_slices_match_pyarrow(data, dtype, n: int) -> None:
     np.testing.assert_array_equal(got, values[a:b])
 
 
+@pytest.mark.exact
 def test_chunked_columns_concatenate_and_nulls_are_refused_or_nan() -> None:
     chunked = pa.chunked_array([pa.array([1.0, 2.0]), pa.array([3.0])])
     assert to_numpy(chunked).tolist() == [1.0, 2.0, 3.0]

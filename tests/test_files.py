@@ -14,6 +14,7 @@ from faultbed.checks import check_int, check_number, is_finite_number, is_number
 from faultbed.files import atomic_path, remove_stale_temp_files, write_bytes, write_text
 
 
+@pytest.mark.exact
 def test_write_replaces_whole_and_leaves_no_temp(tmp_path: Path) -> None:
     target = tmp_path / "a.bin"
     target.write_bytes(b"old")

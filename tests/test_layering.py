@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-LEAVES = ("faultbed.clock", "faultbed.files", "faultbed.checks")
+LEAVES = ("faultbed.clock", "faultbed.files", "faultbed.checks", "faultbed.kernels")
 FORBIDDEN = {
     "sim": ("faultbed.scenarios", "faultbed.models", "faultbed.detector"),
     "scenarios": ("faultbed.models", "faultbed.detector"),

@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from faultbed.kernels import cpu_model, kernel_identity
+
 VERSIONED = ("faultbed", "numpy", "numba", "scipy", "aeon", "mujoco", "dm-control", "torch")
 VERSIONED += ("granite-tsfm", "TSB-AD")
 
@@ -65,18 +67,6 @@ def timing_stats(samples_s: np.ndarray) -> dict[str, float]:
     }
 
 
-def cpu_model() -> str:
-    """The CPU model name from /proc/cpuinfo (Linux), else the platform's string."""
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as f:
-            for line in f:
-                if line.lower().startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def machine_info() -> dict[str, Any]:
     """CPU model, cores available to us, memory, OS, Python and package versions.
 
@@ -103,6 +93,7 @@ def machine_info() -> dict[str, Any]:
         "os": f"{platform.system()} {platform.release()}",
         "python": platform.python_version(),
         "versions": versions,
+        "kernels": kernel_identity(),
     }
 
 

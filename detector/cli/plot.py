@@ -51,6 +51,11 @@ def command(
 
     Each line is labelled with its channel and unit; panels hold one unit each.
     """
-    written = plot_recording(file, out, channels, twin=twin, show_map=show_map, dpi=dpi)
+    notes: list[str] = []
+    written = plot_recording(
+        file, out, channels, twin=twin, show_map=show_map, dpi=dpi, notes=notes
+    )
+    for note in notes:
+        click.echo(f"faultbed plot: {note}", err=True)
     echo(f"wrote {written}", quiet=quiet)
     click.echo(str(written))

@@ -749,8 +749,10 @@ def write_report(
     return write_text(out / "report.md", render_markdown(results))
 
 
-def provenance() -> dict[str, str]:
-    """The faultbed version and, from a git checkout, its commit ("unknown" else)."""
+def provenance() -> dict[str, Any]:
+    """The faultbed version, from a git checkout its commit ("unknown" else), and the
+    numerical kernels of this process (:func:`faultbed.kernels.kernel_identity`), so
+    that two results from two machines can be told apart."""
     import subprocess
     from importlib.metadata import PackageNotFoundError, version
 
@@ -772,7 +774,9 @@ def provenance() -> dict[str, str]:
             commit = r.stdout.strip()
     except (OSError, subprocess.SubprocessError):
         pass
-    return {"version": ver, "commit": commit}
+    from faultbed.kernels import kernel_identity
+
+    return {"version": ver, "commit": commit, "kernels": kernel_identity()}
 
 
 def _clean(obj: Any) -> Any:

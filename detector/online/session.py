@@ -236,6 +236,13 @@ def _run_online(
     student = Student.load(student_file)
     # Checks every recording in one bounded pass; the data is read again in batches.
     stream = RecordingStream([Path(r) for r in recordings], tuple(student.channels))
+    window_len = int(student.config.window)
+    for path, size in zip(stream.paths, stream.sizes, strict=True):
+        if size < window_len:
+            raise ValueError(
+                f"{path}: {size} sample{'s' if size != 1 else ''}; faultbed online needs at "
+                f"least {window_len} per recording (one full window of the Student)"
+            )
     n = stream.n
     every = int(options["checkpoint_every"])
     tau_rule = None

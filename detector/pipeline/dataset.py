@@ -486,7 +486,10 @@ def _signals_raise() -> Iterator[None]:
         yield
         return
 
-    old = {s: signal.signal(s, _raise_interrupted) for s in (signal.SIGINT, signal.SIGTERM)}
+    # a signal inherited as ignored stays ignored (faultbed.detector.processes)
+    both = (signal.SIGINT, signal.SIGTERM)
+    wanted = [s for s in both if signal.getsignal(s) is not signal.SIG_IGN]
+    old = {s: signal.signal(s, _raise_interrupted) for s in wanted}
     try:
         yield
     finally:

@@ -132,6 +132,7 @@ def test_tampered_student_arrays(student_file: Path, data: st.DataObject) -> Non
         assert "\n" not in str(exc)
 
 
+@pytest.mark.exact
 @FUZZ
 @given(data=mutations)
 def test_mutated_pca_teacher_files(pca_dir: Path, data: st.DataObject) -> None:
@@ -211,6 +212,7 @@ def test_student_head_invariants_checked_on_load(
     assert message.startswith(str(path)) and STUDENT_CORPUS[case] in message, message
 
 
+@pytest.mark.exact
 @pytest.mark.parametrize("keep", [0.0, 0.1, 0.5, 0.99])
 def test_truncated_student_file(student_file: Path, tmp_path: Path, keep: float) -> None:
     data = student_file.read_bytes()
@@ -221,6 +223,7 @@ def test_truncated_student_file(student_file: Path, tmp_path: Path, keep: float)
     assert str(info.value).startswith(str(path))
 
 
+@pytest.mark.exact
 @pytest.mark.parametrize("keep", [0.0, 0.3, 0.9])
 def test_truncated_pca_file(pca_dir: Path, tmp_path: Path, keep: float) -> None:
     copy = tmp_path / "teacher"
@@ -357,6 +360,7 @@ def test_tspulse_spike_scores_above_everything(tsp_dir: Path) -> None:
     assert s[200] > clean.max()
 
 
+@pytest.mark.exact
 @pytest.mark.timeout(600)
 @settings(
     FUZZ, max_examples=min(FUZZ.max_examples, int(os.environ.get("FAULTBED_FUZZ_TSPULSE", 12)))

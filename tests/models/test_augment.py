@@ -24,6 +24,7 @@ def outside_mask(aug: Augmented, shape: tuple[int, int]) -> np.ndarray:
     return ~touched
 
 
+@pytest.mark.exact
 def test_same_seed_same_bytes_other_seed_differs():
     x = series()
     a = augment(x, 3, seed=7)
@@ -35,6 +36,7 @@ def test_same_seed_same_bytes_other_seed_differs():
     assert a[0].segments != c[0].segments
 
 
+@pytest.mark.exact
 def test_first_copies_do_not_depend_on_n_aug():
     x = series()
     a = augment(x, 2, seed=3)
@@ -43,6 +45,7 @@ def test_first_copies_do_not_depend_on_n_aug():
     assert a[1].data.tobytes() == b[1].data.tobytes()
 
 
+@pytest.mark.exact
 def test_only_chosen_segments_change():
     x = series()
     for aug in augment(x, 6, seed=1):

@@ -56,6 +56,7 @@ def test_student_follows_the_teacher_on_held_out_windows(distilled):
     assert gap > 0.3
 
 
+@pytest.mark.exact
 def test_distill_is_deterministic(distilled):
     student, report, teacher, train = distilled
     cfg = StudentConfig(window=30, n_kernels=168, stride=2)

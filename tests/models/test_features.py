@@ -73,6 +73,7 @@ def test_level_block_is_numpy_mean_and_std_of_the_scaled_held_window(small):
     assert np.ptp(got[:, 4]) > 0.01  # a real, varying level block, not zeros
 
 
+@pytest.mark.exact
 def test_stream_with_layout_equals_the_batch_over_a_long_stream():
     rng = np.random.default_rng(0)
     T, C, Lw = 1200, 4, 50
@@ -101,6 +102,7 @@ def test_stream_with_layout_equals_the_batch_over_a_long_stream():
         level_block(x, np.array([3]), Lw, 10.0)
 
 
+@pytest.mark.exact
 def test_old_file_without_the_field_loads_with_level_features_off(small, tmp_path):
     student, x, y = small
     cfg = dataclasses.replace(student.config, level_features=False)

@@ -31,6 +31,7 @@ def _assert_close_to_aeon(ours: np.ndarray, ref: np.ndarray, L: int, p: MiniRock
     assert (diff > 1e-6).mean() < 1e-3
 
 
+@pytest.mark.exact
 @pytest.mark.parametrize(
     ("C", "L", "k"),
     [(1, 40, 84), (5, 60, 500), (12, 100, 2000)],
@@ -51,6 +52,7 @@ def test_batch_transform_equals_aeon(C, L, k):
     np.testing.assert_array_equal(transform_windows(p, W), ours)
 
 
+@pytest.mark.exact
 def test_fit_leaves_global_random_state_alone():
     x = _series(200, 3, 0)
     before = np.random.get_state()[1].copy()  # noqa: NPY002
@@ -58,6 +60,7 @@ def test_fit_leaves_global_random_state_alone():
     np.testing.assert_array_equal(np.random.get_state()[1], before)  # noqa: NPY002
 
 
+@pytest.mark.exact
 @pytest.mark.parametrize(("C", "L", "k"), [(2, 9, 840), (4, 50, 1000), (3, 512, 2000)])
 def test_stream_equals_batch_and_aeon_over_a_long_stream(C, L, k):
     T = 3 * L + 1500 if L < 200 else L + 400
@@ -86,6 +89,7 @@ def test_stream_equals_batch_and_aeon_over_a_long_stream(C, L, k):
     assert s.push(x[0]) is None and s.n_seen == 1
 
 
+@pytest.mark.exact
 @pytest.mark.parametrize(("C", "L", "k"), [(1, 17, 168), (7, 33, 840), (47, 100, 2000)])
 def test_stream_equals_windows_from_scratch_at_every_step(C, L, k):
     # The stream and the series pass share the lane kernels; windows from scratch
@@ -104,6 +108,7 @@ def test_stream_equals_windows_from_scratch_at_every_step(C, L, k):
     np.testing.assert_array_equal(again, got[100:])
 
 
+@pytest.mark.exact
 def test_stream_with_more_channels_per_combination_than_aeon_draws():
     # aeon draws at most 9 channels per combination; parameters from elsewhere may
     # have more, and the stream's channel-by-channel sums must keep their order.
@@ -120,6 +125,7 @@ def test_stream_with_more_channels_per_combination_than_aeon_draws():
     np.testing.assert_array_equal(got, transform_at_ends(q, x, np.arange(L - 1, x.shape[0])))
 
 
+@pytest.mark.exact
 @pytest.mark.parametrize("stride", [1, 3, 20])
 def test_series_at_a_stride_and_offset(stride):
     L = 30
@@ -131,6 +137,7 @@ def test_series_at_a_stride_and_offset(stride):
     assert transform_series(p, x[:20]).shape == (0, p.n_features)
 
 
+@pytest.mark.exact
 def test_parameters_round_trip_and_validation():
     x = _series(120, 3, 1)
     p = fit_minirocket(stack_windows(x, np.arange(29, 120, 5), 30), 84, seed=0)

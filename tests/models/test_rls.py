@@ -144,6 +144,7 @@ def test_bounded_over_a_million_steps_full_size():
     _soak(k=1933, n_steps=1_000_000, every=50, seed=4)
 
 
+@pytest.mark.exact
 def test_arrays_round_trip_bit_identical_and_in_place():
     rng = np.random.default_rng(5)
     h = RLSHead.from_prior(12, lam=0.97, p0=0.5)
@@ -166,6 +167,7 @@ def test_arrays_round_trip_bit_identical_and_in_place():
         RLSHead.from_arrays({k: v for k, v in a.items() if k != "rls.w"})
 
 
+@pytest.mark.exact
 def test_deepcopy_is_independent_and_updates_like_the_original():
     import copy
 
@@ -212,6 +214,7 @@ def test_bad_arguments():
     assert h.n_updates == 0
 
 
+@pytest.mark.exact
 def test_waiting_downdates_are_read_exactly_and_reading_changes_nothing():
     # Downdates wait in U and are applied to Q every eighth update (module notes):
     # every read must include them, and reading must not change what follows.
@@ -323,6 +326,7 @@ def test_variants_round_trip_and_refuse_unknown():
         RLSHead.from_arrays(bad)
 
 
+@pytest.mark.exact
 def test_nothing_writes_below_the_diagonal_and_views_match_the_copy():
     """Q's lower triangle is never written (so its pages never become resident):
     after updates with waiting downdates, pulls and a fold it still reads zero, and

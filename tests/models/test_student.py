@@ -84,6 +84,7 @@ def test_head_P_is_the_regularised_inverse_gram(fitted):
     np.testing.assert_allclose(head.P, np.linalg.inv(A), rtol=1e-5, atol=1e-10)
 
 
+@pytest.mark.exact
 def test_stream_gives_stream_features_bit_for_bit(fitted):
     student, (xs, _, _) = fitted
     x = xs[1][:200]
@@ -100,6 +101,7 @@ def test_stream_gives_stream_features_bit_for_bit(fitted):
     np.testing.assert_allclose(sc[L - 1 :], student.score_features(batch[L - 1 :]))
 
 
+@pytest.mark.exact
 def test_leading_nan_reads_the_training_mean(fitted):
     student, (xs, _, _) = fitted
     x = xs[0][:80].copy()
@@ -109,6 +111,7 @@ def test_leading_nan_reads_the_training_mean(fitted):
     np.testing.assert_array_equal(student.stream_features(x), student.stream_features(y))
 
 
+@pytest.mark.exact
 def test_save_load_is_bit_identical(fitted, tmp_path):
     student, (xs, _, _) = fitted
     path = student.save(tmp_path / "s.npz")
@@ -137,6 +140,7 @@ def _write(path, arrays):
     return path
 
 
+@pytest.mark.exact
 def test_load_refuses_foreign_truncated_and_mismatched_files(fitted, tmp_path):
     student, _ = fitted
     good = student.to_arrays()
@@ -170,6 +174,7 @@ def test_load_refuses_foreign_truncated_and_mismatched_files(fitted, tmp_path):
         assert msg.startswith(str(tmp_path / name)) and "\n" not in msg, msg
 
 
+@pytest.mark.exact
 def test_fit_is_deterministic_for_a_seed():
     xs, ys, gs = _data(1, n=1, T=400)
     cfg = dataclasses.replace(CFG, n_kernels=84, alpha=1.0)

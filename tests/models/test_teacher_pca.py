@@ -62,6 +62,7 @@ def test_vus_pr_on_the_augmentations_own_faults_far_above_constant(fitted):
     assert vus > max(0.6, 2.5 * const)
 
 
+@pytest.mark.exact
 def test_save_load_round_trip_identical(fitted, tmp_path):
     fitted.save(tmp_path / "t")
     assert sorted(p.name for p in (tmp_path / "t").iterdir()) == ["faultbed.json", "pca.npz"]
@@ -71,6 +72,7 @@ def test_save_load_round_trip_identical(fitted, tmp_path):
     assert back.score(x).tobytes() == fitted.score(x).tobytes()
 
 
+@pytest.mark.exact
 def test_same_seed_same_teacher():
     data = [correlated(1500, s) for s in range(2)]
     a = make_teacher("pca", CHANNELS, window=8, max_train_windows=300).fit(data, seed=5)

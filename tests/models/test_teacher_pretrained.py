@@ -74,6 +74,7 @@ def tiny(tmp_path_factory):
 
 
 # ------------------------------------------------------------------ shipped weights
+@pytest.mark.exact
 def test_shipped_weights_verify_and_load():
     doc = verify_pretrained(BUILTIN)
     for name in HASHED:
@@ -110,6 +111,7 @@ def test_shipped_weights_zero_shot_scores_nominal_data():
     assert s.shape == (x.shape[0],) and np.all(np.isfinite(s))
 
 
+@pytest.mark.exact
 def test_teacher_fitted_from_builtin_saves_and_reloads_identically(tmp_path):
     # The pipeline fits, saves and reloads the Teacher before scoring.
     from faultbed.models.teacher import load_teacher
@@ -149,6 +151,7 @@ def test_builtin_refuses_other_channels():
 
 
 # ------------------------------------------------------------------ tampering
+@pytest.mark.exact
 def test_tampered_weights_are_refused(tmp_path):
     d = tmp_path / "w"
     shutil.copytree(BUILTIN, d)
@@ -161,6 +164,7 @@ def test_tampered_weights_are_refused(tmp_path):
     assert "\n" not in str(e.value)
 
 
+@pytest.mark.exact
 def test_wrong_manifest_sha_is_refused(tmp_path):
     d = tmp_path / "w"
     shutil.copytree(BUILTIN, d)
@@ -184,6 +188,7 @@ def test_missing_weights_file_is_refused(tmp_path):
 
 
 # ------------------------------------------------------------------ pretraining
+@pytest.mark.exact
 def test_pretrain_writes_a_complete_manifest(tiny):
     t, summary, d, doc = tiny
     assert summary["steps"] == 6 and summary["stopped"] == "max_steps"

@@ -104,6 +104,7 @@ def test_power_balance_coefficients_are_the_least_squares_solution():
 
 
 # ---------------------------------------------------------------- the protocol
+@pytest.mark.exact
 def test_causal_future_samples_do_not_change_past_scores(fitted, sims):
     _, drain, _ = sims
     x = drain.data.copy()
@@ -132,6 +133,7 @@ def test_one_finite_score_per_step_with_nan_gnss(fitted, sims):
     assert fitted.last_score_stats["steps_per_s"] > 0
 
 
+@pytest.mark.exact
 def test_power_drain_scores_above_its_twin(fitted, sims):
     _, drain, twin = sims
     sf, st = fitted.score(drain.data), fitted.score(twin.data)
@@ -156,6 +158,7 @@ def test_no_residual_reads_a_duplicate_channel():
 
 
 # ---------------------------------------------------------------- artifacts
+@pytest.mark.exact
 def test_save_load_round_trip_identical(fitted, sims, tmp_path):
     _, drain, _ = sims
     assert isinstance(fitted, WithoutDuplicates)  # the recording has duplicates
@@ -170,6 +173,7 @@ def test_save_load_round_trip_identical(fitted, sims, tmp_path):
     assert inner.channels == independent_channels(fitted.channels)
 
 
+@pytest.mark.exact
 def test_corrupt_or_missing_files_refused(fitted, tmp_path):
     d = tmp_path / "t"
     fitted.save(d)
@@ -222,6 +226,7 @@ def test_corrupt_or_missing_files_refused(fitted, tmp_path):
 
 
 # ---------------------------------------------------------------- duplicates
+@pytest.mark.exact
 def test_duplicates_hold_on_a_simulated_recording(sims):
     """Each listed duplicate is what the simulator writes: a fixed function of others."""
     rec = sims[0][0]
@@ -245,6 +250,7 @@ def test_duplicates_hold_on_a_simulated_recording(sims):
     assert {n for n, _ in DUPLICATE_CHANNELS} <= set(rec.channels)
 
 
+@pytest.mark.exact
 def test_every_teacher_ignores_the_duplicates(sims):
     train, drain, _ = sims
     ch = train[0].channels

@@ -122,6 +122,7 @@ def test_vus_pr_on_injected_faults_above_constant(fitted):
     assert vus > 2 * const
 
 
+@pytest.mark.exact
 def test_cache_serves_unchanged_units_identically(fitted):
     x = correlated(640, 13)
     first = fitted.score(x)
@@ -134,6 +135,7 @@ def test_cache_serves_unchanged_units_identically(fitted):
     assert fitted.score(x).tobytes() == first.tobytes()
 
 
+@pytest.mark.exact
 def test_save_load_round_trip_identical(fitted, tmp_path):
     fitted.save(tmp_path / "t")
     names = sorted(p.name for p in (tmp_path / "t").iterdir())
@@ -159,6 +161,7 @@ def test_pretrained_weights_directory_any_channel_count(fitted, train, tmp_path)
     assert np.isfinite(four.score(x[:, :4])).all()
 
 
+@pytest.mark.exact
 def test_same_seed_same_model(train):
     a = tiny_teacher(max_steps=10).fit(train, seed=3)
     b = tiny_teacher(max_steps=10).fit(train, seed=3)
@@ -166,6 +169,7 @@ def test_same_seed_same_model(train):
     assert a.score(x).tobytes() == b.score(x).tobytes()
 
 
+@pytest.mark.exact
 def test_ensemble_round_trip(train, tmp_path):
     from faultbed.models.teacher.ensemble import EnsembleTeacher
 
@@ -251,6 +255,7 @@ print(hashlib.sha256(t.score(x).tobytes()).hexdigest())
 """
 
 
+@pytest.mark.exact
 def test_two_threads_two_processes_same_bytes():
     # torch's multi-threaded CPU kernels may reduce in a varying order; without its
     # deterministic kernels this fit gave different bits in two processes

@@ -128,6 +128,7 @@ def test_bad_inputs_are_refused() -> None:
         StreamingUncertainty(bad)
 
 
+@pytest.mark.exact
 def test_a_spilled_factorisation_is_the_same_factor(tmp_path, monkeypatch) -> None:
     """With its work space in a temporary file the tracker computes the same factor,
     bit for bit, as in memory (waiting downdates and a pull included), and gives

@@ -176,6 +176,7 @@ def test_max_faults_caps_the_count(nominal):
 
 
 # -- the simulated copies -----------------------------------------------------------------
+@pytest.mark.exact
 def test_same_seed_same_bytes(nominal, copies):
     again = physical_copies(nominal, MISSION_SEED, 2, seed=11, exclude_kinds=PAPER)
     for a, b in zip(again, copies[:2], strict=True):
@@ -184,6 +185,7 @@ def test_same_seed_same_bytes(nominal, copies):
         assert a.meta["faults"] == b.meta["faults"]
 
 
+@pytest.mark.exact
 def test_each_copy_is_the_original_until_its_first_fault(original, copies):
     assert original.label.sum() == 0
     for rec in copies:
@@ -214,6 +216,7 @@ def test_every_copy_has_labelled_samples_and_faults_inside_the_mission(copies):
         assert aug["method"] == "physical" and aug["exclude_kinds"] == sorted(PAPER)
 
 
+@pytest.mark.exact
 def test_a_gnss_only_fault_leaves_every_other_channel_unchanged(nominal, original):
     others = [k for k in fault_kinds() if k != "gnss_multipath"]
     (rec,) = physical_copies(nominal, MISSION_SEED, 1, seed=2, exclude_kinds=others)
@@ -223,6 +226,7 @@ def test_a_gnss_only_fault_leaves_every_other_channel_unchanged(nominal, origina
         assert same == (ch not in ("gnss.east", "gnss.north", "gnss.up")), ch
 
 
+@pytest.mark.exact
 def test_a_copy_writes_and_reads_back_with_its_augmentation_record(nominal, copies, tmp_path):
     # Kinds given as an iterator are read once, and the record says which they were.
     (rec,) = physical_copies(nominal, MISSION_SEED, 1, seed=np.int64(11), exclude_kinds=iter(PAPER))
@@ -238,6 +242,7 @@ def test_a_copy_writes_and_reads_back_with_its_augmentation_record(nominal, copi
     assert back.data.tobytes() == rec.data.tobytes() and back.fault == rec.fault
 
 
+@pytest.mark.exact
 def test_copy_arrays_are_the_data_in_order_without_labels(copies):
     arrays = copy_arrays(copies)
     assert len(arrays) == len(copies)
@@ -295,6 +300,7 @@ def test_bad_mission_seed_is_refused_before_simulating(nominal):
         physical_copies(nominal, -1, 1, seed=0, exclude_kinds=PAPER)
 
 
+@pytest.mark.exact
 def test_a_frozen_sensor_holds_while_every_other_channel_is_unchanged(nominal, original):
     others = [k for k in fault_kinds() if k != "sensor_freeze"]
     for rec in physical_copies(nominal, MISSION_SEED, 2, seed=8, exclude_kinds=others):

@@ -68,6 +68,7 @@ def runs():
     return get
 
 
+@pytest.mark.exact
 @pytest.mark.parametrize(("name", "mission"), list(_cases()))
 def test_scenario_contract(runs, name, mission):
     scenario, rec, twin = runs(name, mission)

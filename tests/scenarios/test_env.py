@@ -62,6 +62,7 @@ def _episode(env, controller):
     return steps
 
 
+@pytest.mark.exact
 def test_driven_by_the_mission_follower_it_is_the_recording(scenario, recording):
     env = ScenarioEnv(scenario, seed=SEED)
     steps = _episode(env, lambda e: e.mission_command())

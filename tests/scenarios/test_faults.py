@@ -113,6 +113,7 @@ def expected_active(profile: str, start, duration, ramp=None, period=None, duty=
     return out
 
 
+@pytest.mark.exact
 @pytest.mark.parametrize("profile", ["abrupt", "ramp", "intermittent"])
 def test_intensity_is_exact_at_sample_times(profile):
     rng = np.random.default_rng(7)

@@ -22,6 +22,7 @@ def nominal():
     return simulate(MissionSpec(duration_s=45.0), 11)
 
 
+@pytest.mark.exact
 def test_same_seed_same_bytes_other_seed_other_mission(nominal):
     again = simulate(MissionSpec(duration_s=45.0), 11)
     assert again.data.tobytes() == nominal.data.tobytes()

@@ -39,6 +39,7 @@ def rec():
     )
 
 
+@pytest.mark.exact
 def test_round_trip_preserves_every_value_and_the_metadata(rec, tmp_path):
     assert np.isnan(rec.data).any()  # the NaN path is exercised
     path = rec.write(tmp_path / "m.parquet")
@@ -72,6 +73,7 @@ def test_parquet_layout_follows_the_design(rec, tmp_path):
     assert {c["name"] for c in meta["channels"] if c["may_be_nan"]} >= {"gnss.east"}
 
 
+@pytest.mark.exact
 def test_write_is_atomic_and_errors_name_the_path(rec, tmp_path):
     path = tmp_path / "a.parquet"
     rec.write(path)
@@ -91,6 +93,7 @@ def _plain_parquet(path, metadata=None):
     pq.write_table(table, path)
 
 
+@pytest.mark.exact
 def test_foreign_and_corrupt_files_are_refused(rec, tmp_path):
     missing = tmp_path / "missing.parquet"
     with pytest.raises(OSError, match=r"missing.parquet"):
@@ -256,6 +259,7 @@ def test_wrong_columns_and_types_are_named(good, tmp_path):
         Recording.read(path)
 
 
+@pytest.mark.exact
 def test_writing_refuses_what_reading_would_refuse_and_keeps_the_old_file(rec, tmp_path):
     path = rec.write(tmp_path / "keep.parquet")
     before = path.read_bytes()
@@ -291,6 +295,7 @@ def write_as_version_1(rec, good, path):
     return _rewrite(good, path, meta=meta_v1, columns=as_v1)
 
 
+@pytest.mark.exact
 def test_version_1_files_are_converted_hdop_99_becomes_nan(rec, tmp_path, good):
     fix = rec.channel("gnss.fix")
     assert (fix == 0).any() and (fix > 0).any()

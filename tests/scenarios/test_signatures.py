@@ -225,6 +225,7 @@ def test_encoder_dropout_zeroes_one_wheel_and_a_quarter_of_odometry(twin, window
     assert ratio == pytest.approx(0.75, abs=0.05)  # one of four wheels reads 0
 
 
+@pytest.mark.exact
 def test_sensor_freeze_holds_the_last_value(twin, window):
     rec, f = faulty("sensor_freeze", target="imu.gyro.*")
     k0 = round(START * 50)
@@ -235,6 +236,7 @@ def test_sensor_freeze_holds_the_last_value(twin, window):
     np.testing.assert_array_equal(rec.channel("imu.accel.x"), twin.channel("imu.accel.x"))
 
 
+@pytest.mark.exact
 def test_gnss_multipath_offsets_the_fix_exactly(twin, window):
     offset = np.array([6.0, -4.0, 2.0])
     rec, _ = faulty("gnss_multipath", offset_m=list(offset))

@@ -30,6 +30,7 @@ def test_nominal_sats_and_hdop_move_over_a_mission(nominal):
     assert np.isfinite(nominal.channel("gnss.cn0")).all()
 
 
+@pytest.mark.exact
 def test_same_seed_same_bytes_other_seed_other_sky(nominal):
     again = simulate(MissionSpec(duration_s=60.0), 11)
     assert again.data.tobytes() == nominal.data.tobytes()
@@ -39,6 +40,7 @@ def test_same_seed_same_bytes_other_seed_other_sky(nominal):
     assert not np.array_equal(sky.directions(9.0), other.directions(9.0))
 
 
+@pytest.mark.exact
 def test_hdop_and_position_are_nan_exactly_without_a_fix():
     flat = TerrainParams(size_m=60.0, slope_deg=0.0, bumps=0, friction_patches=0)
     sim = Simulator(SimConfig(terrain=flat, flat=True), SimStreams.from_seed(2))

@@ -19,6 +19,7 @@ def run(argv, capsys):
     return run_cli(capsys, *argv)
 
 
+@pytest.mark.exact
 def test_single_mission_with_twin(tmp_path, capsys):
     out = tmp_path / "rec"
     code, stdout, _ = run(
@@ -58,6 +59,7 @@ def test_single_mission_with_twin(tmp_path, capsys):
     assert api.data.tobytes() == rec.data.tobytes()
 
 
+@pytest.mark.exact
 def test_multi_mission_count_and_parallel_jobs_match_serial(tmp_path, capsys):
     serial, parallel = tmp_path / "serial", tmp_path / "parallel"
     args = [
@@ -86,6 +88,7 @@ def test_multi_mission_count_and_parallel_jobs_match_serial(tmp_path, capsys):
     assert len(seeds) == 12  # every mission of every seed its own stream
 
 
+@pytest.mark.exact
 def test_refuses_to_overwrite_without_flag(tmp_path, capsys):
     args = [
         "generate",

@@ -132,6 +132,7 @@ def test_malformed_metadata_and_labels_exit_2_with_one_line(recording, tmp_path,
             assert name in err and expected in err, err
 
 
+@pytest.mark.exact
 def test_plot_writes_a_png_beside_the_file(recording, capsys):
     code, out, _ = run_cli(capsys, "plot", "--quiet", str(recording))
     png = recording.with_suffix(".png")
@@ -139,6 +140,7 @@ def test_plot_writes_a_png_beside_the_file(recording, capsys):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
 
 
+@pytest.mark.exact
 def test_plot_channel_globs_and_out(recording, tmp_path, capsys):
     out_png = tmp_path / "few.png"
     code, _, _ = run_cli(
@@ -166,3 +168,46 @@ def test_fault_spans_and_groups():
     groups = channel_groups(["gnss.east", "gnss.north", "gnss.fix", "gnss.sats", "gnss.cn0"])
     assert groups["gnss position"] == ["gnss.east", "gnss.north"]
     assert groups["gnss fix, sats"] == ["gnss.fix", "gnss.sats"]
+
+
+def test_plot_draws_a_finite_extreme_sample_and_says_so(recording, tmp_path, capsys):
+    """A finite 1e308 (the format accepts it) overflowed matplotlib's tick formatter."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(recording)
+    i = table.schema.get_field_index("imu.accel.x")
+    x = table.column(i).to_numpy().copy()
+    x[100], x[200] = 1e308, -3e200
+    big = tmp_path / "big.parquet"
+    pq.write_table(table.set_column(i, "imu.accel.x", pa.array(x)), big)
+    out_png = tmp_path / "big.png"
+    code, out, err = run_cli(capsys, "plot", "-q", "--out", str(out_png), str(big))
+    assert code == 0 and out.strip() == str(out_png), err
+    assert out_png.read_bytes()[:4] == b"\x89PNG"
+    assert err.strip() == (
+        "faultbed plot: imu.accel.x: 2 samples beyond ±1e+100 (largest 1e+308), "
+        "drawn as markers at the panel edge"
+    )
+    # the markers sit on the panel's edges, which the other samples set
+    import matplotlib.pyplot as plt
+    from faultbed.detector.plotting import build_figure
+    from faultbed.scenarios.recording import Recording
+
+    fig = build_figure(Recording.read(big), channels="imu.accel.*")
+    try:
+        (ax,) = [a for a in fig.axes if a.get_label() == "panel:imu accel"]
+        lo, hi = ax.get_ylim()
+        assert -1e3 < lo < hi < 1e3
+        edges = [ln.get_ydata()[0] for ln in ax.lines if ln.get_marker() in ("^", "v")]
+        assert sorted(edges) == [lo, hi]
+        assert any("1e+308 (off scale)" in t.get_text() for t in ax.texts)
+    finally:
+        plt.close(fig)
+
+
+@pytest.mark.parametrize("patterns", [",", " , ,", ""])
+def test_plot_refuses_an_empty_pattern_list(recording, capsys, patterns):
+    code, _, err = run_cli(capsys, "plot", "--channels", patterns, str(recording))
+    assert code == 2 and err.count("\n") == 1, err
+    assert "--channels: the pattern list" in err and "is empty" in err

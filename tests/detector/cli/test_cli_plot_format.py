@@ -10,6 +10,7 @@ from tests.detector.cli.test_cli_inspect_plot import recording  # noqa: F401 (fi
 MAGIC = {".png": b"\x89PNG\r\n\x1a\n", ".pdf": b"%PDF-", ".svg": b"<?xml"}
 
 
+@pytest.mark.exact
 @pytest.mark.parametrize("suffix", [".png", ".pdf", ".svg", ".PDF"])
 def test_the_suffix_picks_the_format(recording, tmp_path, capsys, suffix) -> None:  # noqa: F811
     out = tmp_path / f"fig{suffix}"

@@ -147,6 +147,7 @@ def test_map_shows_the_track_with_fault_segments_coloured(recs):
         plt.close(fig)
 
 
+@pytest.mark.exact
 def test_cli_twin_map_dpi_and_their_errors(files, tmp_path, capsys):
     path, twin = files
     png = tmp_path / "f.png"

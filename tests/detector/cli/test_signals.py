@@ -15,13 +15,22 @@ import pytest
 from faultbed.scenarios.recording import Recording
 
 from faultbed.files import remove_stale_temp_files, temp_name_prefix
+from tests.cli_helpers import sigint_at_default
 
 # Long enough that a worker is always mid-mission when the signal comes (about 0.5 s
 # each), short enough for CI; many seeds so the plan is never done before the signal.
 GENERATE = ["generate", "-s", "nominal", "--seed", "0", "--duration", "60", "--count", "40"]
 
 
-def start(out: Path, *extra: str, jobs: int = 2) -> subprocess.Popen:
+def start(out: Path, *extra: str, jobs: int = 2, ignored: tuple[int, ...] = ()) -> subprocess.Popen:
+    """``generate`` in its own process group, SIGINT at its default disposition
+    unless listed in ``ignored`` (inherited as ignored, as ``nohup`` or ``cmd &`` do)."""
+
+    def dispositions() -> None:
+        sigint_at_default()
+        for s in ignored:
+            signal.signal(s, signal.SIG_IGN)
+
     cmd = [sys.executable, "-c", "from faultbed.detector.cli import main; main()", *GENERATE]
     return subprocess.Popen(
         [*cmd, "--jobs", str(jobs), "-q", "--out", str(out), *extra],
@@ -29,6 +38,7 @@ def start(out: Path, *extra: str, jobs: int = 2) -> subprocess.Popen:
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,  # its own process group, as a shell job would be
+        preexec_fn=dispositions,
     )
 
 
@@ -101,6 +111,28 @@ def test_ctrl_c_to_the_whole_group_and_sigterm_to_a_serial_run(tmp_path) -> None
     proc = start(out, jobs=1)
     wait_until(lambda: any(out.glob("*.parquet")), proc)
     time.sleep(0.3)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 128 + signal.SIGTERM, err
+    assert_clean_and_quiet(out)
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_a_signal_inherited_as_ignored_stays_ignored(tmp_path, jobs) -> None:
+    """``cmd &`` in a script ignores SIGINT, ``nohup`` ignores SIGHUP: faultbed keeps
+    both ignored (it runs on), and SIGTERM still stops it cleanly."""
+    out = tmp_path / "out"
+    proc = start(out, jobs=jobs, ignored=(signal.SIGINT, signal.SIGHUP))
+    if jobs == 2:
+        workers = running_workers(proc, out)
+    else:
+        wait_until(lambda: any(out.glob("*.parquet")), proc)
+    os.killpg(proc.pid, signal.SIGINT)
+    proc.send_signal(signal.SIGHUP)
+    time.sleep(1.0)
+    assert proc.poll() is None, proc.stderr.read()
+    if jobs == 2:
+        assert all(p.is_running() for p in workers)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 128 + signal.SIGTERM, err

@@ -58,6 +58,7 @@ class Lookahead(Level):
         return np.r_[s[1:], s[-1]] + s.mean()
 
 
+@pytest.mark.exact
 def test_leaderboard_rows_and_files(ds: Path, tmp_path: Path) -> None:
     board = evaluate(ds, [Level(), Lookahead()], out=tmp_path / "b")
     rows = {r["name"]: r for r in board.rows}

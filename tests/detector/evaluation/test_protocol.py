@@ -274,7 +274,11 @@ def test_uncertainty_in_blocks_is_the_whole_series_one(student, rows: int) -> No
     got = uncertainty_along(student, (x[a : a + rows] for a in range(0, 300, rows)))
     assert got.shape == (300 - L + 1,) == dense.shape
     np.testing.assert_allclose(got, dense, rtol=1e-10)
-    # The pipeline's calibration cuts its series into the same blocks: equal bits.
+    # The pipeline's calibration cuts each series into UNCERTAINTY_ROWS blocks: the
+    # whole series' values to rounding. Not to the bit: the batch size changes the
+    # dsymm call, and OpenBLAS's last bit depends on its kernel and the shape.
     blocks = training_uncertainty(student, [x, x[:50]])
-    np.testing.assert_array_equal(blocks[: got.size], uncertainty_along(student, [x]))
+    np.testing.assert_allclose(blocks[: got.size], uncertainty_along(student, [x]), rtol=1e-12)
     assert blocks.size == got.size + max(0, 50 - L + 1)
+    # Its series start their windows afresh: the second is the first's head, alone.
+    np.testing.assert_allclose(blocks[got.size :], training_uncertainty(student, [x[:50]]))

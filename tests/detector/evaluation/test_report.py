@@ -163,6 +163,7 @@ def test_verdicts_follow_the_data():
     assert set(one.values()) == {"not resolved"}  # one seed decides nothing
 
 
+@pytest.mark.exact
 def test_write_report_writes_every_file(tmp_path):
     r = _results()
     seed0 = r["teachers"]["pca"]["per_seed"][0]
@@ -229,6 +230,7 @@ def test_augmentation_table_shows_fault_window_ranking():
     assert row.count("n/a") == 2
 
 
+@pytest.mark.exact
 def test_figures_have_one_panel_per_teacher(tmp_path):
     """With two Teachers the fronts are side by side and the cumulative curves one
     above the other: the figures grow by a panel's width and height."""

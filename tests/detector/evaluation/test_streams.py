@@ -21,6 +21,7 @@ def write(path, n, seed, names=("x", "a", "b", "c")):
                      {}).write(path)  # fmt: skip
 
 
+@pytest.mark.exact
 @pytest.mark.parametrize(
     ("start", "size"), [(0, 1000), (0, 7), (1234, 5000), (2999, 64), (0, 9999)]
 )
@@ -89,6 +90,7 @@ def test_step_log_appends_truncates_and_refuses_a_short_file(tmp_path) -> None:
     log.close()
 
 
+@pytest.mark.exact
 def test_a_version_1_file_streams_as_recording_read_converts_it(rec, tmp_path, good) -> None:  # noqa: F811
     fix = rec.channel("gnss.fix")
     assert (fix == 0).any()

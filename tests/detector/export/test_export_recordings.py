@@ -142,6 +142,7 @@ def test_geodesy_matches_textbook_distances_and_inverts():
         np.testing.assert_allclose(a, b, atol=1e-7)
 
 
+@pytest.mark.exact
 def test_rosbag_round_trips_every_value_and_timestamp(recording, tmp_path, capsys):
     path, rec = recording
     code, out, err = run_cli(
@@ -289,6 +290,7 @@ def test_rosbag_origin_and_default_epoch(recording, tmp_path, capsys):
     assert json.loads(custom["faultbed.origin"])["latitude_deg"] == -33.9
 
 
+@pytest.mark.exact
 def test_rosbag_refuses_existing_output_and_replaces_it_with_force(recording, tmp_path, capsys):
     path, _ = recording
     bag = tmp_path / "mission"
@@ -310,6 +312,7 @@ def test_rosbag_refuses_existing_output_and_replaces_it_with_force(recording, tm
     assert code == 0 and (bag / "mission.mcap").read_bytes() == first  # same input, same bytes
 
 
+@pytest.mark.exact
 def test_rosbag_failure_midway_leaves_nothing_and_keeps_the_old_bag(
     recording, tmp_path, capsys, monkeypatch
 ):

@@ -146,6 +146,7 @@ def test_checkpoint_members_are_the_bytes_of_np_savez(tmp_path) -> None:
         assert back[name].dtype == a.dtype and np.array_equal(back[name], a), name
 
 
+@pytest.mark.exact
 def test_a_checkpoint_of_views_is_the_file_of_the_copies(tmp_path) -> None:
     """save_checkpoint writes a SymmetricRows view block by block: the same bytes as
     the full array it stands for, and it loads back as that array."""

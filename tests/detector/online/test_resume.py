@@ -20,7 +20,7 @@ from faultbed.detector.online.journal import load_checkpoint
 from faultbed.scenarios.recording import Recording, time_base
 
 from tests import cli_helpers
-from tests.detector.online.test_online import CHANNELS, build_student, make_series
+from tests.detector.online.test_online import CHANNELS, L, build_student, make_series
 
 OPTIONS = [
     "--strategy", "uncertainty", "--tau", "0.05", "--operator", "late", "--delay", "0.1",
@@ -111,6 +111,7 @@ def kill_after_a_checkpoint(
     return checkpoint_step(ckpt)
 
 
+@pytest.mark.exact
 def test_sigkill_and_resume_equal_an_uninterrupted_run(setup, tmp_path) -> None:
     _, student, recs = setup
     rng = np.random.default_rng(int.from_bytes(os.urandom(4), "little"))
@@ -157,6 +158,7 @@ def small_args(out: Path, student: Path, recs: list[Path], *extra: str) -> list[
     ]  # fmt: skip
 
 
+@pytest.mark.exact
 def test_resume_uses_the_journal_and_refuses_another_run(setup, tmp_path, capsys, monkeypatch):
     _, student, _ = setup
     recs = write_recordings(tmp_path, (1500, 900))
@@ -225,6 +227,14 @@ def test_bad_inputs_are_one_line_errors(setup, tmp_path, capsys) -> None:
     )
     code, _, err = run_cli(small_args(tmp_path / "b", student, [bad]), capsys)
     assert code == 2 and "two.parquet: recording has no channel 'c'" in err
+    # shorter than one window: refused naming the file and the length it needs
+    for rows in (1, L - 1):
+        short = Recording(time_base(rows), x[:rows], list(CHANNELS), label[:rows],
+                          names[:rows], {}).write(tmp_path / f"short{rows}.parquet")  # fmt: skip
+        code, _, err = run_cli(small_args(tmp_path / f"s{rows}", student, [recs[0], short]), capsys)
+        assert code == 2 and err.count("\n") == 1, err
+        assert f"short{rows}.parquet: {rows} sample" in err and f"at least {L} per" in err
+        assert not (tmp_path / f"s{rows}").exists()  # nothing created
     (tmp_path / "junk.parquet").write_bytes(b"nope")
     code, _, err = run_cli(small_args(tmp_path / "c", student, [tmp_path / "junk.parquet"]), capsys)
     assert code == 2 and "junk.parquet" in err
@@ -235,6 +245,7 @@ def test_bad_inputs_are_one_line_errors(setup, tmp_path, capsys) -> None:
     assert code == 2 and "delay" in err
 
 
+@pytest.mark.exact
 def test_fast_mode_matches_the_loop_and_resumes_exactly(setup, tmp_path, capsys, monkeypatch):
     _, student, _ = setup
     recs = write_recordings(tmp_path, (1700, 900))
@@ -271,6 +282,7 @@ def test_fast_mode_matches_the_loop_and_resumes_exactly(setup, tmp_path, capsys,
     assert json.loads((cut / "summary.json").read_text()) == sb
 
 
+@pytest.mark.exact
 def test_a_second_process_is_refused_and_resume_is_exact_under_other_blas_threads(
     setup, tmp_path
 ) -> None:

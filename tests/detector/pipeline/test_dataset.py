@@ -20,6 +20,8 @@ from faultbed.detector.pipeline.dataset import (
     read_manifest,
 )
 
+from tests.cli_helpers import sigint_at_default
+
 ROOT = Path(__file__).resolve().parents[3]
 MINI = """
 [suite]
@@ -104,6 +106,7 @@ def test_bad_suites_are_one_line_errors(tmp_path: Path, body: str, needle: str, 
     assert not out.exists()  # validated before anything is created
 
 
+@pytest.mark.exact
 def test_build_manifest_card_and_resume(tmp_path: Path) -> None:
     p = suite(tmp_path)
     out = tmp_path / "ds"
@@ -157,6 +160,7 @@ def test_other_suite_or_folder_refused(tmp_path: Path) -> None:
         build_dataset(suite(tmp_path), junk)
 
 
+@pytest.mark.exact
 def test_jobs_and_ray_give_the_same_bytes(tmp_path: Path) -> None:
     pytest.importorskip("ray")
     p = suite(tmp_path)
@@ -195,6 +199,7 @@ def test_ray_missing_is_one_line_naming_the_extra(tmp_path: Path) -> None:
     assert not (tmp_path / "d").exists()
 
 
+@pytest.mark.exact
 @pytest.mark.parametrize(
     "sig",
     [signal.SIGTERM, pytest.param(signal.SIGINT, marks=pytest.mark.slow)],
@@ -208,7 +213,10 @@ def test_signal_stops_workers_and_resume_completes(tmp_path: Path, sig: int) -> 
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     cmd = [sys.executable, "-m", "faultbed",
            "dataset", "build", str(p), "--out", str(out), "--jobs", "2", "-q"]  # fmt: skip
-    proc = subprocess.Popen(cmd, env=env, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    proc = subprocess.Popen(
+        cmd, env=env, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        preexec_fn=sigint_at_default,
+    )  # fmt: skip
     man = out / "manifest.jsonl"
     deadline = time.monotonic() + 240
     while time.monotonic() < deadline and proc.poll() is None:

@@ -36,6 +36,7 @@ def test_presets_load_and_follow_the_paper_where_they_say_so(name):
         assert cfg.teachers == ("residual", "tspulse") and cfg.ablation.teachers == ("residual",)
 
 
+@pytest.mark.exact
 @pytest.mark.parametrize("name", ["default", "paper"])
 def test_the_presets_tspulse_is_the_shipped_pretrained_one(name):
     """The options of the default and paper presets build the pretrained model (its
@@ -246,6 +247,7 @@ def test_hashes():
     assert len(source_hash("detector")) == 24
 
 
+@pytest.mark.exact
 def test_source_hash_covers_the_code_a_stage_runs():
     """The hash is over the package's own files, found where Python imports them: a
     different package, a different hash, and never the hash of nothing (which a
@@ -327,6 +329,7 @@ def test_run_cli_bad_config_is_one_line_and_exit_2(tmp_path, capsys):
     assert exc.value.code != 0
 
 
+@pytest.mark.exact
 def test_simulation_stages_give_the_same_bytes_in_worker_processes(tmp_path):
     """The fault missions, their twins and the simulated training copies are built in
     ``[run] jobs`` worker processes: the files are those one process writes."""
