@@ -80,6 +80,26 @@ class GnssParams:
         return asdict(self)
 
 
+def _inverse_diagonal(m: list[list[float]], i: int) -> float:
+    """``(m^-1)[i, i]`` by Gaussian elimination with partial pivoting on ``m e_i``
+    (NaN when a pivot is exactly zero: the geometry is singular)."""
+    k = len(m)
+    a = [[*row, 1.0 if r == i else 0.0] for r, row in enumerate(m)]
+    for c in range(k):
+        p = max(range(c, k), key=lambda r: abs(a[r][c]))
+        if a[p][c] == 0.0:
+            return NAN
+        a[c], a[p] = a[p], a[c]
+        for r in range(c + 1, k):
+            f = a[r][c] / a[c][c]
+            if f != 0.0:
+                a[r] = [x - f * y for x, y in zip(a[r], a[c], strict=True)]
+    x = [0.0] * k
+    for r in range(k - 1, -1, -1):
+        x[r] = (a[r][k] - sum(a[r][j] * x[j] for j in range(r + 1, k))) / a[r][r]
+    return x[i]
+
+
 def hdop_from_geometry(los: np.ndarray, solve_height: bool = True) -> float:
     """HDOP of a solution from the unit line-of-sight vectors of its satellites.
 
@@ -90,10 +110,14 @@ def hdop_from_geometry(los: np.ndarray, solve_height: bool = True) -> float:
     height, so its ``G`` has no up column. NaN where the geometry is singular (too
     few satellites, or all on one line).
 
-    It is written here on numpy's linear algebra because no maintained Python
-    package offers DOP on plain arrays: gnss-lib-py computes it, but on its own
-    ``NavData`` tables (pandas, one epoch at a time), far too heavy for a 5 Hz
-    simulator loop and a dependency of its own.
+    It is written here because no maintained Python package offers DOP on plain
+    arrays: gnss-lib-py computes it, but on its own ``NavData`` tables (pandas, one
+    epoch at a time), far too heavy for a 5 Hz simulator loop and a dependency of its
+    own. It is written in scalar float arithmetic, not on numpy's linear algebra:
+    BLAS and LAPACK sum in an order that depends on the kernel OpenBLAS picks for the
+    CPU, and this value scales the GNSS noise, so a recording would differ in its
+    last bits from one machine to the next. Here the same seed gives the same bytes
+    on any IEEE-754 machine (the matrix is at most 4 x 4: a few microseconds).
 
     Examples
     --------
@@ -110,14 +134,10 @@ def hdop_from_geometry(los: np.ndarray, solve_height: bool = True) -> float:
     cols = 3 if solve_height else 2
     if los.ndim != 2 or los.shape[0] < cols + 1:
         return NAN
-    g = np.ones((los.shape[0], cols + 1))
-    g[:, :cols] = los[:, :cols]
-    m = g.T @ g
-    try:
-        q = np.linalg.inv(m)
-    except np.linalg.LinAlgError:
-        return NAN
-    h = q[0, 0] + q[1, 1]
+    rows = [[float(v) for v in r[:cols]] + [1.0] for r in los]
+    k = cols + 1
+    m = [[sum(r[i] * r[j] for r in rows) for j in range(k)] for i in range(k)]
+    h = _inverse_diagonal(m, 0) + _inverse_diagonal(m, 1)
     # A near-singular geometry inverts to huge (callers cap HDOP) or negative values.
     if not (h > 0.0 and math.isfinite(h)):
         return NAN

@@ -71,3 +71,44 @@ def test_the_body_mask_follows_the_heading():
     u = g.sky.directions(0.0)
     seen = [g.sky.line_of_sight(u, 0.0, 0.0, yaw) for yaw in np.linspace(0, 2 * np.pi, 8)]
     assert len({tuple(s) for s in seen}) >= 4
+
+
+def test_hdop_equals_the_closed_form_inverse_on_random_skies() -> None:
+    from faultbed.sim.gnss import hdop_from_geometry
+
+    rng = np.random.default_rng(5)
+    for _ in range(300):
+        n = int(rng.integers(5, 13))
+        el = rng.uniform(np.radians(10), np.radians(90), n)
+        az = rng.uniform(0, 2 * np.pi, n)
+        los = np.c_[np.cos(el) * np.sin(az), np.cos(el) * np.cos(az), np.sin(el)]
+        for three_d in (True, False):
+            cols = 3 if three_d else 2
+            g = np.c_[los[:, :cols], np.ones(n)]
+            q = np.linalg.inv(g.T @ g)
+            want = np.sqrt(q[0, 0] + q[1, 1])
+            assert hdop_from_geometry(los, three_d) == pytest.approx(want, rel=1e-9)
+    flat = np.array([[1.0, 0, 0], [0.5, 0, 0.5], [-1.0, 0, 0], [0.2, 0, 0.9]])  # one plane
+    assert np.isnan(hdop_from_geometry(flat, solve_height=True))
+
+
+@pytest.mark.exact
+def test_a_recording_is_the_same_bytes_on_other_blas_kernels(tmp_path) -> None:
+    """HDOP scales the GNSS noise: computed through BLAS, its last bit (and so every
+    GNSS channel's) depended on the kernel OpenBLAS picked for the CPU."""
+    import os
+    import subprocess
+    import sys
+
+    args = ["generate", "-s", "gnss_jamming", "--seed", "2", "--duration", "20", "-q"]
+    files = []
+    for core in ("", "Prescott", "SandyBridge"):
+        out = tmp_path / (core or "native")
+        env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_CORETYPE"}
+        env |= {"OPENBLAS_CORETYPE": core} if core else {}
+        code = "from faultbed.detector.cli import main; main()"
+        subprocess.run([sys.executable, "-c", code, *args, "--out", str(out)], env=env,
+                       check=True, capture_output=True)  # fmt: skip
+        (f,) = out.glob("*.parquet")
+        files.append(f.read_bytes())
+    assert files[0] == files[1] == files[2]
