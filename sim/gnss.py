@@ -80,14 +80,20 @@ class GnssParams:
         return asdict(self)
 
 
+#: A pivot this small relative to the largest entry of ``G^T G`` means a singular
+#: geometry (all satellites in one plane, say): rounding keeps it from exact zero.
+_SINGULAR = 1e-10
+
+
 def _inverse_diagonal(m: list[list[float]], i: int) -> float:
     """``(m^-1)[i, i]`` by Gaussian elimination with partial pivoting on ``m e_i``
-    (NaN when a pivot is exactly zero: the geometry is singular)."""
+    (NaN when a pivot is below :data:`_SINGULAR` of the scale: singular geometry)."""
     k = len(m)
+    tiny = _SINGULAR * max(abs(v) for row in m for v in row)
     a = [[*row, 1.0 if r == i else 0.0] for r, row in enumerate(m)]
     for c in range(k):
         p = max(range(c, k), key=lambda r: abs(a[r][c]))
-        if a[p][c] == 0.0:
+        if not abs(a[p][c]) > tiny:
             return NAN
         a[c], a[p] = a[p], a[c]
         for r in range(c + 1, k):
