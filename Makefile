@@ -21,8 +21,9 @@ install: $(BIN)/.installed
 run: install
 	$(BIN)/faultbed run --preset $(PRESET)
 
+# Both cores (pytest-xdist); `--dist load` hands tests out one by one as workers free.
 test: install
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q -n 2 --dist load
 
 # The tests that assert equal bits or determinism, again on other kernels: OpenBLAS's
 # oldest x86-64 one and torch's plain CPU kernels. A claim that holds on one CPU's

@@ -53,7 +53,7 @@ from faultbed.detector.evaluation.protocol import (
     group_by_kind,
     method_metrics,
 )
-from faultbed.detector.evaluation.stats import claim, mean_ci
+from faultbed.detector.evaluation.stats import claim, figure_ci, format_ci
 from faultbed.detector.evaluation.streams import SeedStream
 from faultbed.detector.pipeline.dataset import Dataset, load_dataset
 
@@ -197,22 +197,31 @@ class Leaderboard:
             "| detected | delay (s) | false alarms / h |",
             "|---|---|---|---|---|---|---|---|---|---|",
         ]
-        for i, r in enumerate(self.rows, 1):
+        # The constant score is the chance level every detector must beat: a reference
+        # row after the ranked ones, not a competitor with a rank.
+        ranked = [r for r in self.rows if not r.get("constant")]
+        reference = [r for r in self.rows if r.get("constant")]
+        for i, r in enumerate([*ranked, *reference], 1):
             c = r["causal"] if r["causal_check"] != "failed" else f"{r['causal']} (check failed)"
+            name = r["name"].replace("|", "\\|")  # a name may hold the table's separator
+            rank, name = (i, name) if not r.get("constant") else ("ref", f"*{name}*")
             out.append(
-                f"| {i} | {r['name']} | {c} | {_ci(r['vus_pr'])} | {_ci(r['twin_vus_pr'])} | "
+                f"| {rank} | {name} | {c} | {_ci(r['vus_pr'])} | {_ci(r['twin_vus_pr'])} | "
                 f"{r['above_twin']['verdict']} | {_ci(r['mission_mean'])} | "
                 f"{_ci(r['detected'])} | {_ci(r['delay_s'], 1)} | "
                 f"{_ci(r['false_alarms_per_h'], 1)} |"
             )
+        if reference:
+            out += ["", f"*{reference[0]['name']}*: the reference (chance level of the "
+                    "fault share), not ranked."]  # fmt: skip
         kinds = sorted({k for r in self.rows for k in r["per_kind"]})
         if kinds:
             out += ["", "## VUS-PR per fault kind (mission mean)", ""]
             out.append("| detector | " + " | ".join(kinds) + " |")
             out.append("|---|" + "---|" * len(kinds))
-            for r in self.rows:
+            for r in [*ranked, *reference]:
                 cells = [_ci(r["per_kind"].get(k, {}).get("vus_pr", {})) for k in kinds]
-                out.append(f"| {r['name']} | " + " | ".join(cells) + " |")
+                out.append(f"| {r['name'].replace('|', chr(92) + '|')} | " + " | ".join(cells) + " |")
         return "\n".join(out) + "\n"
 
     def write(self, out: str | Path) -> dict[str, Path]:
@@ -234,13 +243,8 @@ class Leaderboard:
 
 
 def _ci(d: Mapping[str, float], digits: int = 3) -> str:
-    m = d.get("mean", float("nan"))
-    if not np.isfinite(m):
-        return "-"
-    lo, hi = d.get("lo", float("nan")), d.get("hi", float("nan"))
-    if not (np.isfinite(lo) and np.isfinite(hi)):
-        return f"{m:.{digits}f}"
-    return f"{m:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+    text = format_ci(d, digits)
+    return "-" if text == "n/a" else text
 
 
 def _finite(x: Any) -> Any:
@@ -264,8 +268,10 @@ def _figure(board: Leaderboard, path: Path) -> None:
 
     from faultbed.files import write_bytes
 
-    rows = board.rows
-    kinds = sorted({k for r in rows for k in r["per_kind"]})
+    # the constant score is drawn as a reference line, not as a bar among the detectors
+    rows = [r for r in board.rows if not r.get("constant")]
+    ref = next((r for r in board.rows if r.get("constant")), None)
+    kinds = sorted({k for r in board.rows for k in r["per_kind"]})
     fig, (a, b) = plt.subplots(1, 2, figsize=(12, 0.5 * len(rows) + 2.5), width_ratios=[1, 2])
     y = np.arange(len(rows))[::-1]
 
@@ -276,6 +282,8 @@ def _figure(board: Leaderboard, path: Path) -> None:
     means = [r["vus_pr"]["mean"] for r in rows]
     a.barh(y, means, xerr=np.array([err(r["vus_pr"]) for r in rows]).T, color="C0", label="faulty")
     a.plot([r["twin_vus_pr"]["mean"] for r in rows], y, "k|", ms=14, mew=2, label="twin")
+    if ref is not None:
+        a.axvline(ref["vus_pr"]["mean"], color="0.4", ls="--", lw=1, label=ref["name"])
     a.set_yticks(y, [r["name"] for r in rows])
     a.set_xlabel("VUS-PR (mean, 95 % interval over seeds)")
     a.set_xlim(0, 1)
@@ -286,6 +294,10 @@ def _figure(board: Leaderboard, path: Path) -> None:
         for i, r in enumerate(rows):
             v = [r["per_kind"].get(k, {}).get("vus_pr", {}).get("mean", np.nan) for k in kinds]
             b.bar(x + i * w, v, w, label=r["name"])
+        if ref is not None:
+            v = [ref["per_kind"].get(k, {}).get("vus_pr", {}).get("mean", np.nan) for k in kinds]
+            b.hlines(v, x - w / 2, x + 0.8 - w / 2, colors="0.4", linestyles="--", lw=1,
+                     label=ref["name"])  # fmt: skip
         b.set_xticks(x + 0.4 - w / 2, kinds, rotation=30, ha="right", fontsize=8)
         b.set_ylabel("VUS-PR per fault kind (mission mean)")
         b.set_ylim(0, 1)
@@ -482,9 +494,9 @@ def _aggregate(
     per_seed: list[dict[str, Any]], streams: list[SeedStream], seeds: list[int]
 ) -> dict[str, Any]:
     """Means and intervals over seeds, per kind, per mission, above twin."""
-    out: dict[str, Any] = {f: mean_ci([m[f] for m in per_seed]) for f in _ROW_FIELDS}
+    out: dict[str, Any] = {f: figure_ci(f, [m[f] for m in per_seed]) for f in _ROW_FIELDS}
     for f in _ALARM_FIELDS:
-        out[f] = mean_ci([m.get("alarms", {}).get(f, float("nan")) for m in per_seed])
+        out[f] = figure_ci(f, [m.get("alarms", {}).get(f, float("nan")) for m in per_seed])
     out["above_twin"] = {
         k: v
         for k, v in claim(
@@ -500,14 +512,18 @@ def _aggregate(
             kinds[k][0].append(a[k])
             kinds[k][1].append(b[k])
     out["per_kind"] = {
-        k: {"vus_pr": mean_ci(a), "twin": mean_ci(b), "minus_twin": claim(a, b)}
+        k: {
+            "vus_pr": figure_ci("vus_pr", a),
+            "twin": figure_ci("twin", b),
+            "minus_twin": claim(a, b),
+        }
         for k, (a, b) in kinds.items()
     }
     missions: dict[str, list[float]] = {}
     for m, st in zip(per_seed, streams, strict=True):
         for sp, v in zip(st.missions, m["per_mission"], strict=True):
             missions.setdefault(sp.name, []).append(v)
-    out["per_mission"] = {k: mean_ci(v) for k, v in missions.items()}
+    out["per_mission"] = {k: figure_ci("vus_pr", v) for k, v in missions.items()}
     out["per_seed"] = [
         {"seed": s, **{k: m[k] for k in ("vus_pr", "twin_vus_pr", "mission_mean")},
          "alarms": m.get("alarms")}

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from faultbed.detector.evaluation.stats import UNIT
 from faultbed.detector.evaluation.summary import METHODS
 from faultbed.models.rls import VARIANTS
 
@@ -74,14 +75,10 @@ def _fmt(v: Any, digits: int = 3) -> str:
 
 
 def _ci(c: Mapping[str, Any] | None, digits: int = 3) -> str:
-    """``mean [lo, hi]`` (just the mean with one seed)."""
-    if not c or c.get("n", 0) == 0 or not math.isfinite(c.get("mean", float("nan"))):
-        return "n/a"
-    m = f"{c['mean']:.{digits}f}"
-    lo, hi = c.get("lo"), c.get("hi")
-    if lo is None or hi is None or not (math.isfinite(lo) and math.isfinite(hi)):
-        return m
-    return f"{m} [{lo:.{digits}f}, {hi:.{digits}f}]"
+    """``mean [lo, hi]`` (no interval below three seeds: stats.format_ci)."""
+    from faultbed.detector.evaluation.stats import format_ci
+
+    return format_ci(c, digits)
 
 
 def _count(c: Mapping[str, Any] | None) -> str:
@@ -153,7 +150,7 @@ def _teacher_section(kind: str, res: Mapping[str, Any], primary: bool) -> list[s
             rows = [
                 [
                     a,
-                    _ci(_mc(v["vus_pr"])),
+                    _ci(_mc(v["vus_pr"], UNIT)),
                     _ci(_mc(v.get("spearman_heldout", []))),
                     # fault steps only, and a Student perfect there, blind elsewhere
                     *(
@@ -308,8 +305,8 @@ def _teacher_section(kind: str, res: Mapping[str, Any], primary: bool) -> list[s
             rows.append(
                 [
                     a["n_aug"],
-                    _ci(_mc(a["vus_pr"])),
-                    _ci(_mc(a["mission_mean"])),
+                    _ci(_mc(a["vus_pr"], UNIT)),
+                    _ci(_mc(a["mission_mean"], UNIT)),
                     _ci(_mc(a["spearman_heldout"])),
                     a.get("spearman_augmented"),
                 ]
@@ -366,10 +363,10 @@ def claims_table(S: Mapping[str, Any]) -> str:
     return markdown_table(["claim", "difference [95 % interval]", "verdict"], rows)
 
 
-def _mc(values):
+def _mc(values, bounds: tuple[float, float] = (-math.inf, math.inf)):
     from faultbed.detector.evaluation.stats import mean_ci
 
-    return mean_ci([v if v is not None else float("nan") for v in values])
+    return mean_ci([v if v is not None else float("nan") for v in values], bounds=bounds)
 
 
 def _ablation_reading(rows: list[Mapping[str, Any]]) -> str:
@@ -621,7 +618,7 @@ def plot_ablation(results: Mapping[str, Any]) -> bytes:
             ("vus_pr", COLORS["static"], "static Student VUS-PR"),
             ("spearman_heldout", "tab:gray", "Spearman with Teacher (held-out)"),
         ):
-            cis = [_mc(r[key]) for r in rows]
+            cis = [_mc(r[key], UNIT if key == "vus_pr" else (-1.0, 1.0)) for r in rows]
             y = np.array([c["mean"] for c in cis])
             lo = np.array([c["lo"] for c in cis], float)
             hi = np.array([c["hi"] for c in cis], float)

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 from faultbed.detector.evaluation.protocol import answers_to_reach, front_at
-from faultbed.detector.evaluation.stats import claim, mean_ci
+from faultbed.detector.evaluation.stats import claim, figure_ci
 
 __all__ = ["METHODS", "summarise"]
 
@@ -72,12 +72,12 @@ def summarise(res: Mapping[str, Any], cfg: Any = None) -> dict[str, Any]:
     n = len(seeds)
     methods = [m for m in METHODS if m in seeds[0]["methods"]]
     out: dict[str, Any] = {"n_seeds": n, "methods": {}, "per_kind": {}, "claims": []}
-    out["anomaly_ratio"] = mean_ci([s["stream"]["anomaly_ratio"] for s in seeds])
-    out["n_scored"] = mean_ci([s["stream"]["n_scored"] for s in seeds])
+    out["anomaly_ratio"] = figure_ci("anomaly_ratio", [s["stream"]["anomaly_ratio"] for s in seeds])
+    out["n_scored"] = figure_ci("n_scored", [s["stream"]["n_scored"] for s in seeds])
     for m in methods:
-        row = {f: mean_ci(_col(seeds, m, f)) for f in _FIELDS}
+        row = {f: figure_ci(f, _col(seeds, m, f)) for f in _FIELDS}
         for f in ("detected", "delay_s", "false_alarms_per_h"):
-            row[f] = mean_ci(_col(seeds, m, f))
+            row[f] = figure_ci(f, _col(seeds, m, f))
         first = seeds[0]["methods"][m]
         for k in ("tau", "variant", "p"):
             if k in first:
@@ -101,7 +101,11 @@ def summarise(res: Mapping[str, Any], cfg: Any = None) -> dict[str, Any]:
                 kinds[k][0].append(float(np.nanmean([a for a, _ in vals])))
                 kinds[k][1].append(float(np.nanmean([b for _, b in vals])))
         out["per_kind"][m] = {
-            k: {"vus_pr": mean_ci(a), "twin": mean_ci(b), "minus_twin": claim(a, b)}
+            k: {
+                "vus_pr": figure_ci("vus_pr", a),
+                "twin": figure_ci("twin", b),
+                "minus_twin": claim(a, b),
+            }
             for k, (a, b) in kinds.items()
         }
     # Fronts and the equal-budget comparison, seed by seed.
@@ -112,8 +116,8 @@ def summarise(res: Mapping[str, Any], cfg: Any = None) -> dict[str, Any]:
         out["fronts"][k] = [
             {
                 "setting": fs[0][i][2],
-                "answered": mean_ci([f[i][0] for f in fs]),
-                "vus_pr": mean_ci([f[i][1] for f in fs]),
+                "answered": figure_ci("answered", [f[i][0] for f in fs]),
+                "vus_pr": figure_ci("vus_pr", [f[i][1] for f in fs]),
             }
             for i in range(len(fs[0]))
         ]
@@ -122,10 +126,10 @@ def summarise(res: Mapping[str, Any], cfg: Any = None) -> dict[str, Any]:
     rnd_at = [front_at(_pts(f), b) for f, b in zip(fronts["random"], unc_n, strict=True)]
     rnd_need = [answers_to_reach(_pts(f), v) for f, v in zip(fronts["random"], unc_v, strict=True)]
     out["equal_budget"] = {
-        "budget": mean_ci(unc_n),
-        "uncertainty": mean_ci(unc_v),
-        "random_at_budget": mean_ci(rnd_at),
-        "random_answers_to_match": mean_ci(rnd_need),
+        "budget": figure_ci("budget", unc_n),
+        "uncertainty": figure_ci("uncertainty", unc_v),
+        "random_at_budget": figure_ci("random_at_budget", rnd_at),
+        "random_answers_to_match": figure_ci("random_answers_to_match", rnd_need),
         "random_answers_to_match_per_seed": rnd_need,
     }
     twin_ratio = [
@@ -136,7 +140,7 @@ def summarise(res: Mapping[str, Any], cfg: Any = None) -> dict[str, Any]:
             strict=True,
         )
     ]
-    out["twin_ask_ratio"] = mean_ci(twin_ratio)
+    out["twin_ask_ratio"] = figure_ci("twin_ask_ratio", twin_ratio)
 
     def add(name: str, text: str, a: list[float], b: list[float]) -> None:
         out["claims"].append({"name": name, "claim": text, **claim(a, b)})

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 from faultbed.detector.evaluation.report import FIGURES
+from faultbed.detector.evaluation.stats import MIN_SEEDS
 
 METHODS = ("constant", "teacher", "static", "uncertainty", "random")
 METHODS += ("naive_uncertainty", "naive_random")
@@ -90,10 +91,15 @@ def _check_results(out: Path, proc: subprocess.CompletedProcess) -> dict:
             assert len(fu) == 1 + len(cfg["online"]["tau_sweep_scales"])
             assert fu[0][0] == 0 and fu[0][1] == M["static"]["vus_pr"]
         S = r["summary"]
-        # intervals: every headline figure has a mean and a 95 % interval over seeds
+        # intervals: every headline figure has a mean and, from three seeds on, a 95 %
+        # interval over seeds inside [0, 1]; below three, none (a t of 12.7 says nothing)
         for m in METHODS:
             ci = S["methods"][m]["vus_pr"]
-            assert ci["n"] == len(seeds["test"]) and ci["lo"] <= ci["mean"] <= ci["hi"]
+            assert ci["n"] == len(seeds["test"])
+            if ci["n"] >= MIN_SEEDS:
+                assert 0 <= ci["lo"] <= ci["mean"] <= ci["hi"] <= 1
+            else:
+                assert ci["lo"] is None and ci["hi"] is None  # NaN is written as null
         verdicts = {c["name"]: c["verdict"] for c in S["claims"]}
         assert set(verdicts.values()) <= {"holds", "fails", "not resolved"}
         for name in ("adaptive-static", "adaptive-teacher", "uncertainty-random"):

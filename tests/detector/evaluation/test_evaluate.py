@@ -65,7 +65,7 @@ def test_leaderboard_rows_and_files(ds: Path, tmp_path: Path) -> None:
     assert set(rows) == {"level", "lookahead", "Constant score"}
     assert rows["level"]["causal_check"] == "passed"
     assert rows["lookahead"]["causal_check"] == "failed"
-    assert rows["Constant score"]["vus_pr"]["n"] == 2  # two test seeds
+    assert rows["Constant score"]["vus_pr"]["n"] == 3  # three test seeds
     assert set(rows["level"]["per_kind"]) == {"power_drain", "overload", "gnss_jamming"}
     # a power drain pulls the battery voltage: the level detector beats the constant
     pd = rows["level"]["per_kind"]["power_drain"]["vus_pr"]["mean"]
@@ -82,6 +82,22 @@ def test_leaderboard_rows_and_files(ds: Path, tmp_path: Path) -> None:
     md = (tmp_path / "b" / "leaderboard.md").read_text()
     assert "True (check failed)" in md and "| power_drain |" not in md.split("##")[0]
     assert (tmp_path / "b" / "leaderboard.png").read_bytes()[:4] == b"\x89PNG"
+    # the constant score is the reference row, after the ranked ones, without a rank
+    table = [ln for ln in md.split("##")[0].splitlines() if ln.startswith("| ")][1:]
+    assert [ln.split(" | ")[0] for ln in table] == ["| 1", "| 2", "| ref"]
+    assert "*Constant score*" in table[-1]
+
+
+def test_the_demo_dataset_has_a_realistic_anomaly_ratio(ds: Path) -> None:
+    """With faults over ~60 % of the scored steps, the constant score beat every first
+    detector a user tried (the new-user issue): a fifth is what a benchmark should have."""
+    board = evaluate(ds, [Level()])
+    const = next(r for r in board.rows if r.get("constant"))
+    # the constant score's VUS-PR is the share of fault steps among the scored ones
+    assert 0.1 < const["vus_pr"]["mean"] <= 0.25
+    d = load_dataset(ds)
+    faulty = [e for e in d.split("test") if not e["twin"]]
+    assert len(faulty) == 9 and all(0 < e["label"]["ratio"] <= 0.2 for e in faulty)
 
 
 def test_score_files_equal_the_detector(ds: Path, tmp_path: Path) -> None:
@@ -171,5 +187,5 @@ def test_the_guide_example_runs_as_written(tmp_path: Path) -> None:
     r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
                        capture_output=True, text=True, timeout=600)  # fmt: skip
     assert r.returncode == 0, r.stderr[-2000:]
-    assert "max |z| over channels" in r.stdout and "Constant score" in r.stdout
+    assert "max \\|z\\| over channels" in r.stdout and "| ref | *Constant score* |" in r.stdout
     assert (tmp_path / "tiny-board" / "leaderboard.json").is_file()

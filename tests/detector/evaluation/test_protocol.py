@@ -184,6 +184,27 @@ def test_intervals_are_students_t_and_verdicts_follow_them() -> None:
     assert claim([0.4, 0.45, 0.42], [0.5, 0.52, 0.49])["verdict"] == "fails"
     assert claim([0.6, 0.4, 0.5], [0.5, 0.5, 0.5])["verdict"] == "not resolved"
     assert claim([0.9], [0.1])["verdict"] == "not resolved"  # one seed decides nothing
+    # two seeds: t = 12.7, no interval and no verdict, however far apart the pair
+    assert claim([0.9, 0.91], [0.1, 0.12])["verdict"] == "not resolved"
+
+
+def test_intervals_stay_inside_the_range_of_their_figure() -> None:
+    """The issue's leaderboard printed VUS-PR 0.910 [0.775, 1.044] and false alarms per
+    hour 150.0 [-1755.9, 2055.9]: the cut keeps the t interval's inner end."""
+    from faultbed.detector.evaluation.stats import FIGURE_BOUNDS, figure_ci, format_ci
+
+    v = [0.99, 0.97, 1.0, 0.88]
+    whole = mean_ci(v)
+    cut = figure_ci("vus_pr", v)
+    assert whole["hi"] > 1 and cut["hi"] == 1.0 and cut["lo"] == whole["lo"]
+    fa = figure_ci("false_alarms_per_h", [0.0, 0.0, 600.0])
+    assert fa["lo"] == 0.0 and fa["hi"] == mean_ci([0.0, 0.0, 600.0])["hi"] > 600
+    assert FIGURE_BOUNDS["delay_s"][0] == 0 and FIGURE_BOUNDS["detected"] == (0.0, 1.0)
+    two = figure_ci("vus_pr", [0.84, 0.98])
+    assert np.isnan(two["lo"]) and np.isnan(two["hi"]) and two["n"] == 2
+    assert format_ci(two) == "0.910 (2 seeds: no interval)"
+    assert format_ci(cut) == f"{cut['mean']:.3f} [{cut['lo']:.3f}, 1.000]"
+    assert format_ci(mean_ci([0.5])) == "0.500" and format_ci(mean_ci([])) == "n/a"
 
 
 def test_no_test_recording_reaches_a_fit_a_calibration_or_a_selection(tmp_path, monkeypatch):
