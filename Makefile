@@ -14,6 +14,9 @@ $(BIN)/.installed: pyproject.toml
 	$(BIN)/pip install --quiet -e '.[dev]'
 	# TSB-AD is the reference VUS-PR for tests only; its own dependency list is huge.
 	$(BIN)/pip install --quiet --no-deps TSB-AD==1.5
+	# Compile the Numba kernels once into .cache/numba (~35 s), so that neither the
+	# first run nor each test worker process compiles them again.
+	$(BIN)/python -m faultbed.detector.compile
 	touch $@
 
 install: $(BIN)/.installed

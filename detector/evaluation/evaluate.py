@@ -221,7 +221,9 @@ class Leaderboard:
             out.append("|---|" + "---|" * len(kinds))
             for r in [*ranked, *reference]:
                 cells = [_ci(r["per_kind"].get(k, {}).get("vus_pr", {})) for k in kinds]
-                out.append(f"| {r['name'].replace('|', chr(92) + '|')} | " + " | ".join(cells) + " |")
+                out.append(
+                    f"| {r['name'].replace('|', chr(92) + '|')} | " + " | ".join(cells) + " |"
+                )
         return "\n".join(out) + "\n"
 
     def write(self, out: str | Path) -> dict[str, Path]:
