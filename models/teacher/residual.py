@@ -5,7 +5,8 @@ with regressors ``A`` built causally from the channels (a step's row uses sample
 to that step only) and coefficients ``b`` identified by ordinary least squares
 (:func:`numpy.linalg.lstsq`) on nominal recordings. No coefficient is taken from the
 simulator: torque constants, resistances, efficiencies, the OCV curve and the
-kinematics all come out of the fit. Per wheel ``w`` (fl, fr, rl, rr; left side fl,
+kinematics all come out of the fit (copper's temperature coefficient, a material
+constant, is the one number given). Per wheel ``w`` (fl, fr, rl, rr; left side fl,
 rl), with ``u`` the driver voltage, ``i`` the current, ``omega`` the encoder speed:
 
 ``power_balance``
@@ -15,11 +16,15 @@ rl), with ``u`` the driver voltage, ``i`` the current, ``omega`` the encoder spe
 ``battery_voltage``
     an equivalent circuit: ``V = OCV(soc) - R0 I - V_rc``; OCV as a piecewise-linear
     curve of ``battery.soc`` (hat functions on knots at the training charges'
-    quantiles, extended linearly outside), ``V_rc`` from the current low-passed at
-    10, 60 and 300 s.
+    quantiles, at least :data:`SOC_KNOT_SPACING` apart), ``V_rc`` from the current
+    low-passed at 10, 60 and 300 s. Beyond the training charges by more than
+    :data:`SOC_MARGIN` the residual is missing: the OCV there would be an
+    extrapolation, and the residual stands aside rather than alarm at every step.
 ``wheel.<w>.electrical``
-    the motor law ``i = (u - K omega) / R(T)``, linearised in the winding temperature:
-    regressors ``u, omega, u T, omega T, 1``.
+    the motor law ``i = (u - K omega) / R(T)``, with ``R(T) = R_20 (1 + alpha (T -
+    20))`` and alpha copper's temperature coefficient (:data:`COPPER_ALPHA`, a
+    material constant, the one number not fitted): ``i (1 + alpha (T - 20))`` against
+    ``u, omega, 1``.
 ``wheel.<w>.load``
     the current the wheel's motion asks for: rolling resistance (``tanh(omega / 0.5)``),
     viscous drag (``omega``), inertia (the wheel's acceleration), the body's
@@ -239,20 +244,63 @@ def _soc_basis(soc: np.ndarray, knots: np.ndarray) -> np.ndarray:
     return out
 
 
+#: How far (state of charge) beyond the training missions' charges the OCV curve is
+#: still trusted. Further out the curve is an extrapolation, and its error (tens of
+#: mV a cell at 0.1 beyond a narrow band) would read as tens of standard deviations
+#: of a residual fitted to within the sensor's noise: the residual stands aside there
+#: (missing: it adds nothing to the score) instead of alarming at every step.
+SOC_MARGIN = 0.01
+#: Fewest state of charge between two OCV knots: knots at quantiles of a few
+#: missions' charges otherwise crowd inside one mission's small range, where their
+#: segments' slopes are fitted to noise.
+SOC_KNOT_SPACING = 0.02
+
+
+def soc_knots(soc: np.ndarray, n: int) -> np.ndarray:
+    """Up to ``n`` OCV knots at quantiles of the training charges ``soc``, at least
+    :data:`SOC_KNOT_SPACING` apart, the first and last at the charges' extremes.
+
+    Examples
+    --------
+    >>> soc = np.r_[np.linspace(0.648, 0.652, 50), np.linspace(0.778, 0.782, 50)]
+    >>> soc_knots(soc, 6).round(3).tolist()  # two clusters: no knot inside one
+    [0.648, 0.782]
+    """
+    q = np.quantile(soc, np.linspace(0.001, 0.999, n))
+    lo, hi = float(q[0]), float(q[-1])
+    if hi - lo < SOC_KNOT_SPACING:
+        return np.array([lo, max(hi, lo + 1e-3)])
+    kept = [lo]
+    for k in q[1:-1]:
+        if k - kept[-1] >= SOC_KNOT_SPACING and hi - k >= SOC_KNOT_SPACING:
+            kept.append(float(k))
+    return np.array([*kept, hi])
+
+
 def _battery_voltage(s: _Signals) -> tuple[np.ndarray, np.ndarray]:
     if s.soc_knots is None:
         raise ValueError("residual: battery_voltage needs the state-of-charge knots")
     i = s.ch("battery.current")
-    cols = [_soc_basis(s.ch("battery.soc"), s.soc_knots)]
+    soc = s.ch("battery.soc")
+    cols = [_soc_basis(soc, s.soc_knots)]
     cols += [np.stack([i, ema(i, 500.0), ema(i, 3000.0), ema(i, 15000.0)], axis=1)]
-    return s.ch("battery.voltage"), np.concatenate(cols, axis=1)
+    inside = (soc >= s.soc_knots[0] - SOC_MARGIN) & (soc <= s.soc_knots[-1] + SOC_MARGIN)
+    return np.where(inside, s.ch("battery.voltage"), np.nan), np.concatenate(cols, axis=1)
+
+
+#: Resistance temperature coefficient of copper (1/K), a material constant: the
+#: winding resistance is ``R(T) = R_20 (1 + alpha (T - 20))``. Fitted instead (as the
+#: terms ``u T`` and ``omega T`` were), it is unidentifiable from missions at one
+#: ambient temperature, and the motor law then fails at any other.
+COPPER_ALPHA = 0.00393
 
 
 def _electrical(w: str) -> Callable[[_Signals], tuple[np.ndarray, np.ndarray]]:
     def build(s: _Signals) -> tuple[np.ndarray, np.ndarray]:
         u, om, temp = s.ch(f"wheel.{w}.voltage"), s.omega(w), s.ch(f"wheel.{w}.temp")
-        a = np.stack([u, om, u * temp, om * temp, np.ones_like(u)], axis=1)
-        return s.ch(f"wheel.{w}.current"), a
+        # i R(T) / R_20 = (u - K omega) / R_20: the current the winding would carry at 20 C
+        i20 = s.ch(f"wheel.{w}.current") * (1.0 + COPPER_ALPHA * (temp - 20.0))
+        return i20, np.stack([u, om, np.ones_like(u)], axis=1)
 
     return build
 
@@ -363,7 +411,9 @@ def _specs() -> tuple[ResidualSpec, ...]:
             ("battery.voltage", "battery.current", "battery.soc"),
             ("OCV(soc) hats", "I", "I low-passed 10 s", "I 60 s", "I 300 s"),
             0,
-            1e-4,
+            # the voltage sensor's noise (0.01 V a sample): a fit closer than that to
+            # its training missions says nothing about the next mission's model error
+            0.01,
             _battery_voltage,
         ),
     ]
@@ -373,7 +423,7 @@ def _specs() -> tuple[ResidualSpec, ...]:
             ResidualSpec(
                 f"wheel.{w}.electrical",
                 tuple(f"wheel.{w}.{k}" for k in ("voltage", "speed", "temp", "current")),
-                ("u", "omega", "u*T", "omega*T", "1"),
+                ("u", "omega", "1"),
                 0,
                 1e-4,
                 _electrical(w),
@@ -467,7 +517,9 @@ def _specs() -> tuple[ResidualSpec, ...]:
             _gnss_speed,
         ),
         ResidualSpec("gnss.cn0", ("gnss.cn0",), ("1",), -1, 0.05, _level("gnss.cn0")),
-        ResidualSpec("gnss.sats", ("gnss.sats",), ("1",), -1, 0.25, _level("gnss.sats")),
+        # Two satellites: another mission's sky has a couple more or fewer in view than
+        # the training missions' (a floor of 0.25 read one fewer as z = 4 at every step).
+        ResidualSpec("gnss.sats", ("gnss.sats",), ("1",), -1, 2.0, _level("gnss.sats")),
         ResidualSpec("gnss.no_fix", ("gnss.east",), ("1",), 1, 0.02, _no_fix),
     ]
     return tuple(out)
@@ -560,7 +612,8 @@ class ResidualTeacher:
     combine : {"max", "rms", "sumsq"}
         How the standardised residuals make one score per step.
     soc_knots : int
-        Number of knots of the OCV(soc) curve.
+        Most knots of the OCV(soc) curve (fewer where the training charges are too
+        close together for them: :func:`soc_knots`).
     warmup : int
         Steps at the start of each training series left out of the fit (filters
         starting up).
@@ -688,10 +741,7 @@ class ResidualTeacher:
         if "battery.soc" in self._index:
             soc = np.concatenate([forward_fill(x[:, [self._index["battery.soc"]]]) for x in xs])
             # Knots at quantiles: data near every knot, whatever the missions' charges.
-            knots = np.quantile(soc, np.linspace(0.001, 0.999, self.n_soc_knots))
-            if not np.all(np.diff(knots) > 1e-6):
-                knots = np.linspace(knots[0], max(knots[-1], knots[0] + 1e-3), knots.size)
-            self.soc_knots_ = knots
+            self.soc_knots_ = soc_knots(soc[:, 0], self.n_soc_knots)
         raws = [self._raw(x) for x in xs]
         self.coef_ = {}
         pairs = list(zip(raws, splits, strict=True))
@@ -857,7 +907,10 @@ class ResidualTeacher:
             "start": (n_res,),
         }
         if any(s.name == "battery_voltage" for s in t.specs):
-            expect["soc_knots"] = (t.n_soc_knots,)
+            k = arrays.get("soc_knots")
+            # 2 to soc_knots knots: those closer than SOC_KNOT_SPACING were merged
+            n = k.shape[0] if k is not None and k.ndim == 1 else 0
+            expect["soc_knots"] = (min(max(n, 2), t.n_soc_knots),)
         for name, shape in expect.items():
             a = arrays.get(name)
             if a is None or a.shape != shape:

@@ -314,3 +314,90 @@ def test_run_config_accepts_the_residual_kind_and_its_options(tmp_path):
     assert cfg.teacher_options("residual") == {"smooth": 10}
     t = make_teacher("residual", POWER_CHANNELS, residuals=["power_balance"], smooth=10)
     assert t.smooth == 10.0
+
+
+# ---------------------------------------------------------------- nominal shift
+def _mission(name: str, seed: int, *, twin: bool = False, **spec_changes):
+    """A library scenario's mission, 60 s, with its nominal conditions replaced."""
+    import dataclasses
+
+    from faultbed.scenarios.mission import simulate
+
+    sc = load_scenario(name).with_duration(60.0)
+    sc = sc.twin() if twin else sc
+    m = sc.get()
+    spec = dataclasses.replace(m.spec, **spec_changes)
+    return simulate(spec, m.seed(seed), m.faults, scenario=sc.metadata(m))
+
+
+@pytest.fixture(scope="module")
+def narrow():
+    """Fitted on three nominal missions whose charges lie in [0.64, 0.78] at 20 C."""
+    train = [
+        _mission("nominal", 4100 + i, battery_soc=[s, s])
+        for i, s in enumerate((0.648, 0.685, 0.78))
+    ]
+    t = make_teacher("residual", train[0].channels).fit([r.data for r in train], seed=0)
+    inside = _mission("nominal", 77, battery_soc=[0.7, 0.7])
+    return t, float(np.quantile(t.score(inside.data), 0.99))
+
+
+def _auroc(fault: np.ndarray, twin: np.ndarray) -> float:
+    """P(a fault step's score > the twin's same step), ties counted half."""
+    from scipy.stats import mannwhitneyu
+
+    return float(mannwhitneyu(fault, twin).statistic) / (fault.size * twin.size)
+
+
+@pytest.mark.parametrize(
+    "shift",
+    [
+        {"battery_soc": [0.55, 0.55]},  # below the training charges
+        {"battery_soc": [0.95, 0.95]},  # above them
+        {"ambient_temp_c": 35.0},  # another ambient than the training missions' 20 C
+    ],
+    ids=["soc-0.55", "soc-0.95", "ambient-35C"],
+)
+def test_a_shifted_mission_stays_nominal_and_its_faults_still_separate(narrow, shift):
+    """Fitted on a narrow band of charges at one temperature, scored outside it: the
+    battery residual read 20 to 160 standard deviations at every step, and the motor
+    law (its temperature terms unidentifiable at one ambient) 7 to 8."""
+    teacher, inside_p99 = narrow
+    twin = teacher.score(_mission("overload", 77, twin=True, **shift).data)
+    # the fault-free twin scores like an in-range nominal mission, not 20 x above it
+    assert np.quantile(twin, 0.99) <= 2.0 * inside_p99, (np.quantile(twin, 0.99), inside_p99)
+    for kind in ("overload", "power_drain"):
+        f = _mission(kind, 77, **shift)
+        tw = _mission(kind, 77, twin=True, **shift)
+        lab = f.label > 0
+        auc = _auroc(teacher.score(f.data)[lab], teacher.score(tw.data)[lab])
+        assert auc >= 0.9, (kind, auc)
+
+
+def test_ocv_knots_keep_their_spacing_and_the_residual_stands_aside_outside():
+    from faultbed.models.teacher.residual import SOC_KNOT_SPACING, SOC_MARGIN, soc_knots
+
+    rng = np.random.default_rng(0)
+    soc = np.r_[
+        0.648 + 0.002 * rng.random(500),
+        0.685 + 0.002 * rng.random(500),
+        0.78 + 0.002 * rng.random(500),
+    ]
+    k = soc_knots(soc, 6)
+    assert np.all(np.diff(k) >= SOC_KNOT_SPACING - 1e-12) and k.size >= 2
+    assert k[0] == pytest.approx(np.quantile(soc, 0.001)) and k[-1] == pytest.approx(
+        np.quantile(soc, 0.999)
+    )
+    assert SOC_MARGIN > 0
+
+
+def test_a_saved_knot_count_outside_its_bounds_is_refused(fitted, tmp_path):
+    d = tmp_path / "t"
+    fitted.save(d)
+    path = d / "residual.npz"
+    with np.load(path) as z:
+        arrays = {k: z[k] for k in z.files}
+    for bad in (np.array([0.7]), np.linspace(0.6, 0.9, 7)):
+        np.savez(path, **{**arrays, "soc_knots": bad})
+        with pytest.raises(ValueError, match="'soc_knots' should have shape"):
+            load_teacher(d)
