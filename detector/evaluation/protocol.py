@@ -33,6 +33,8 @@ chosen by
 
 from __future__ import annotations
 
+import itertools
+import math
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
@@ -42,12 +44,16 @@ from faultbed.detector.evaluation.vus import cumulative_vus_pr, vus_pr
 
 __all__ = [
     "ALARM_QUANTILE",
+    "ONSET_WINDOW_S",
+    "WINDUP_EDGES",
     "alarm_metrics",
     "answers_to_reach",
     "best_within",
     "envelope",
     "front_at",
     "method_metrics",
+    "targeting",
+    "windup",
 ]
 
 #: quantile of a method's nominal calibration scores that sets its alarm threshold
@@ -58,6 +64,10 @@ ALARM_QUANTILE = 0.999
 #: block's work space is ~3 MB (512 rows took 23 MB; 128 rows cost ~25 % more time,
 #: each block recomputing the L - 1 rows of window before it).
 UNCERTAINTY_ROWS = 128
+
+#: A question within this many seconds of a fault window's onset (and inside the
+#: window) covers that onset: the operator is asked while the fault is still news.
+ONSET_WINDOW_S = 10.0
 
 
 def training_uncertainty(student: Any, series: Sequence[np.ndarray]) -> np.ndarray:
@@ -151,6 +161,87 @@ def alarm_metrics(
     }
 
 
+def targeting(
+    label: np.ndarray,
+    scored: np.ndarray,
+    asked: np.ndarray,
+    missions: Sequence[MissionSpan],
+    rate_hz: float,
+) -> dict[str, float]:
+    """Where one method's questions land, on the scored steps of one seed.
+
+    Returns ``question_lift`` (share of questions inside fault windows over the
+    anomaly ratio of the scored steps: 1 for questions placed at random, NaN with no
+    question), ``onset_coverage`` (share of fault windows with a question within
+    :data:`ONSET_WINDOW_S` of their onset), ``first_question_delay_s`` (mean delay
+    from onset to the first question inside a window, over the windows that get one)
+    and ``questions_per_h_fault`` / ``questions_per_h_nominal`` (questions per hour of
+    scored fault steps and of scored nominal steps of the same stream).
+    """
+    lab = np.asarray(label) > 0
+    sc = np.asarray(scored, dtype=bool)
+    a = np.asarray(asked, dtype=bool) & sc
+    ratio = float(lab[sc].mean()) if sc.any() else float("nan")
+    share = float(lab[a].mean()) if a.any() else float("nan")
+    near = round(ONSET_WINDOW_S * rate_hz)
+    covered, delays, n_windows = 0, [], 0
+    for sp in missions:
+        sl = slice(sp.start, sp.end)
+        in_window = lab[sl] & sc[sl]
+        q = a[sl]
+        for s0, s1 in zip(*_segments(in_window), strict=True):
+            n_windows += 1
+            hit = np.flatnonzero(q[s0:s1])
+            if hit.size:
+                delays.append(hit[0] / rate_hz)
+                covered += int(hit[0] < near)
+    h_fault = float((lab & sc).sum()) / rate_hz / 3600.0
+    h_nom = float((~lab & sc).sum()) / rate_hz / 3600.0
+    return {
+        "question_lift": share / ratio if ratio > 0 else float("nan"),
+        "onset_coverage": covered / n_windows if n_windows else float("nan"),
+        "first_question_delay_s": float(np.mean(delays)) if delays else float("nan"),
+        "questions_per_h_fault": float((a & lab).sum()) / h_fault if h_fault else float("nan"),
+        "questions_per_h_nominal": float((a & ~lab).sum()) / h_nom if h_nom else float("nan"),
+    }
+
+
+#: Bins of the number of answers so far for :func:`windup`: [1, 2), [2, 4), ...
+WINDUP_EDGES = (0, 1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024, 2048, 4096, 8192)
+
+
+def windup(
+    uncertainty: np.ndarray,
+    answer: np.ndarray,
+    label: np.ndarray,
+    scored: np.ndarray,
+    edges: Sequence[int] = WINDUP_EDGES,
+) -> list[float]:
+    """Median uncertainty on the nominal scored steps against the answers so far.
+
+    Entry i is the median of ``uncertainty`` over the scored steps with label 0 at
+    which between ``edges[i]`` and ``edges[i + 1] - 1`` questions had been answered
+    (counted at the step each was asked), NaN where the stream never was. A head
+    whose P winds up shows it as a median that climbs with the answers.
+
+    Examples
+    --------
+    >>> u = np.array([1.0, 1.0, 2.0, 4.0, 4.0, 8.0]); ans = np.array([0, 1, 0, 1, 0, 0.0])
+    >>> ans[[0, 2, 4, 5]] = np.nan
+    >>> windup(u, ans, np.zeros(6), np.ones(6, dtype=bool), edges=(0, 1, 2, 4))
+    [1.0, 3.0, 6.0]
+    """
+    done = np.cumsum(np.isfinite(np.asarray(answer, float)))
+    n_before = np.r_[0, done[:-1]]  # answers to questions asked before this step
+    keep = np.asarray(scored, bool) & (np.asarray(label) == 0)
+    u = np.asarray(uncertainty, float)
+    out = []
+    for lo, hi in itertools.pairwise(edges):
+        m = keep & (n_before >= lo) & (n_before < hi) & np.isfinite(u)
+        out.append(float(np.median(u[m])) if m.any() else float("nan"))
+    return out
+
+
 def method_metrics(
     stream: SeedStream,
     scored: np.ndarray,
@@ -201,7 +292,8 @@ def method_metrics(
         out["dropped"] = int(a.sum()) - answered
         out["suppressed"] = int(suppressed)
         out["twin_asked"] = int(np.count_nonzero(twin_asked)) if twin_asked is not None else 0
-        out["asked_in_fault"] = float(lab[a].mean()) if a.any() else float("nan")
+        out["asked_in_fault"] = float(lab[a & sc].mean()) if (a & sc).any() else float("nan")
+        out.update(targeting(lab, sc, a, stream.missions, stream.rate_hz))
     else:
         out.update(asked=0, answered=0, dropped=0, suppressed=0, twin_asked=0)
         out["asked_in_fault"] = float("nan")
@@ -265,6 +357,74 @@ def best_within(points: Sequence[tuple[float, float]], budget: float) -> float:
     n, v = envelope(points)
     ok = n <= budget
     return float(v[ok][-1]) if ok.any() else float("nan")
+
+
+def _random_front(row: Mapping[str, Any], variant: str) -> list[tuple[float, float]]:
+    """Random feedback's (answers, VUS-PR) on one validation seed, from the static
+    Student at 0 answers."""
+    return [(0, row["static"]), *[(q[1], q[2]) for q in row["random"][variant]]]
+
+
+def gain_over_random(
+    rows: Sequence[Mapping[str, Any]],
+    variants: Sequence[str],
+    grid: Sequence[tuple[float, float]],
+) -> dict[str, dict[str, Any]]:
+    """The validation rule: each variant's tau point of greatest gain over random.
+
+    ``rows`` are :func:`validate_seed`'s results, one per validation seed. A tau
+    point's gain is its VUS-PR minus random feedback's front (same variant, starting
+    at the static Student) at the same number of answers, averaged over the seeds;
+    NaN when the point lies outside random's front on some seed. Per variant: the
+    point of greatest gain (the fewest answers when none has one), its ``tau`` from
+    ``grid``, its mean front, and ``rank`` (its gain, -inf without one) to compare
+    variants by.
+
+    Examples
+    --------
+    >>> row = {"static": 0.3, "fronts": {"paper": [(1.0, 10, 0.5), (2.0, 40, 0.9)]},
+    ...        "random": {"paper": [(0.01, 20, 0.5), (0.02, 50, 0.6)]}}
+    >>> g = gain_over_random([row], ["paper"], [(1.0, 0.1), (2.0, 0.2)])["paper"]
+    >>> g["scale"], g["tau"], round(g["gain_over_random"], 3)
+    (2.0, 0.2, 0.333)
+    """
+    out: dict[str, dict[str, Any]] = {}
+    for v in variants:
+        fronts = [r["fronts"][v] for r in rows]
+        answers = np.array([[p[1] for p in f] for f in fronts], float)
+        vus = np.array([[p[2] for p in f] for f in fronts], float)
+        gain = np.array(
+            [
+                [
+                    p[2]
+                    - front_at([(0, r["static"]), *[(q[1], q[2]) for q in r["random"][v]]], p[1])
+                    for p in r["fronts"][v]
+                ]
+                for r in rows
+            ],
+            float,
+        ).mean(axis=0)
+        scales = [p[0] for p in fronts[0]]
+        mean_n, mean_v = answers.mean(axis=0), vus.mean(axis=0)
+        ok = np.flatnonzero(np.isfinite(gain))
+        pick = int(ok[np.argmax(gain[ok])]) if ok.size else int(np.argmin(mean_n))
+        out[v] = {
+            "gain_over_random": float(gain[pick]),
+            "rank": float(gain[pick]) if ok.size else -math.inf,
+            "tau_index": pick,
+            "scale": scales[pick],
+            "tau": float(grid[pick][1]),
+            "front": [
+                {
+                    "scale": scales[i],
+                    "answered": float(mean_n[i]),
+                    "vus_pr": float(mean_v[i]),
+                    "gain_over_random": float(gain[i]),
+                }
+                for i in range(len(scales))
+            ],
+        }
+    return out
 
 
 def answers_to_reach(points: Sequence[tuple[float, float]], target: float) -> float:
@@ -422,6 +582,7 @@ def run_seed(
     from faultbed.detector.online.strategies import (
         ScheduledFeedback,
         UncertaintyFeedback,
+        oracle_schedule,
         random_schedule,
     )
 
@@ -477,6 +638,7 @@ def run_seed(
         record(key, f.score, t.score, thresholds["student"], f, t)
         M[key]["tau"] = float(tau)
         M[key]["variant"] = v
+        M[key]["windup"] = windup(f.uncertainty, f.answer, stream.label, scored)
         if v == variant and keep_arrays:
             out["arrays"] = {
                 "label": stream.label,
@@ -503,6 +665,15 @@ def run_seed(
     rf, rt = scheduled_run(sv, feats, lab, mask), scheduled_run(sv, twin_feats, zeros, mask)
     record("random", rf.score, rt.score, thresholds["student"], rf, rt)
     M["random"]["p"] = float(random_p)
+
+    # The oracle reads the labels: random's number of questions, at the fault onsets.
+    def oracle(p):
+        return oracle_schedule(stream.label, scored, round(p * int(scored.sum())), delay)
+
+    om = oracle(random_p)
+    of, ot = scheduled_run(sv, feats, lab, om), scheduled_run(sv, twin_feats, zeros, om)
+    record("oracle", of.score, ot.score, thresholds["student"], of, ot)
+    M["oracle"]["p"] = float(random_p)
 
     # The naive baseline, answered at random feedback's steps and at uncertainty's.
     nf = naive_features(naive, stream, scored, "faulty")
@@ -547,6 +718,17 @@ def run_seed(
             )
         )
     out["fronts"]["random"] = front
+    front = [base]
+    for p in p_sweep:
+        r = of if np.isclose(p, random_p) else scheduled_run(sv, feats, lab, oracle(p))
+        front.append(
+            (
+                int(np.isfinite(r.answer).sum()),
+                vus_pr(stream.label[scored], r.score[scored], stream.window),
+                float(p),
+            )
+        )
+    out["fronts"]["oracle"] = front
     return out
 
 
@@ -558,12 +740,20 @@ def validate_seed(
     sweep: Sequence[tuple[float, float]],
     operator: Mapping[str, Any],
     seed: int,
+    p_sweep: Sequence[float] = (),
 ) -> dict[str, Any]:
-    """Each variant's uncertainty front on one validation seed (faulty stream).
+    """Each variant's uncertainty front on one validation seed (faulty stream), and
+    random feedback's front along ``p_sweep`` with each variant (as the test seeds
+    replay random feedback with the chosen variant).
 
-    Returns ``{"n_scored", "static", "fronts": {variant: [(scale, answered, vus)]}}``.
+    Returns ``{"n_scored", "static", "fronts": {variant: [(scale, answered, vus)]},
+    "random": {variant: [(p, answered, vus)]}}``.
     """
-    from faultbed.detector.online.strategies import UncertaintyFeedback
+    from faultbed.detector.online.strategies import (
+        ScheduledFeedback,
+        UncertaintyFeedback,
+        random_schedule,
+    )
 
     L = int(student.config.window)
     scored = stream.scored(L)
@@ -573,11 +763,16 @@ def validate_seed(
 
     q0 = quadratic_forms(student.head.P, feats, scored)
     w = stream.window
+    delay = 0
+    if operator["name"] == "late":
+        delay = round(float(operator.get("delay_s", 0.0)) * stream.rate_hz)
     out: dict[str, Any] = {
         "n_scored": int(scored.sum()),
         "static": vus_pr(stream.label[scored], static_scores(student, feats)[scored], w),
         "fronts": {},
+        "random": {},
     }
+    n_q = int(scored.sum()) + 1
     for v in variants:
         sv = with_variant(student, v)
         rows = []
@@ -588,4 +783,11 @@ def validate_seed(
             vus = vus_pr(stream.label[scored], r.score[scored], w)
             rows.append((float(scale), int(np.isfinite(r.answer).sum()), vus))
         out["fronts"][v] = rows
+        rows = []
+        for p in p_sweep:
+            mask = ScheduledFeedback(random_schedule(scored, p, delay, seed))
+            r = replay_strategy(sv, feats, lab, mask, operator, seed, max_pending=n_q)
+            vus = vus_pr(stream.label[scored], r.score[scored], w)
+            rows.append((float(p), int(np.isfinite(r.answer).sum()), vus))
+        out["random"][v] = rows
     return out

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from faultbed.detector.evaluation.protocol import ONSET_WINDOW_S
 from faultbed.detector.evaluation.stats import UNIT
 from faultbed.detector.evaluation.summary import METHODS
 from faultbed.models.rls import VARIANTS
@@ -30,7 +31,7 @@ from faultbed.clock import SAMPLES_PER_S
 from faultbed.files import write_bytes, write_text
 
 #: results.json layout version (bump on any change of its keys)
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 
 # The paper's figures (its robot was real, ours is simulated: a comparison in kind).
 PAPER_VUS: dict[str, str] = {
@@ -49,8 +50,9 @@ COLORS: dict[str, str] = {
     "random": "tab:orange",
     "naive_uncertainty": "tab:red",
     "naive_random": "tab:brown",
+    "oracle": "0.2",
 }
-FIGURES = ("cumulative.png", "pareto.png", "ablation.png", "stream.png")
+FIGURES = ("cumulative.png", "pareto.png", "windup.png", "ablation.png", "stream.png")
 HEADLINE = (
     "constant",
     "teacher",
@@ -115,26 +117,30 @@ def _teacher_section(kind: str, res: Mapping[str, Any], primary: bool) -> list[s
     out += [
         "### Settings chosen on the validation seeds",
         "",
-        f"Validation seeds {', '.join(map(str, val['seeds']))} (never a test seed). Budget "
-        f"B = {val['budget']:.0f} answers (random feedback at p = "
-        f"{res['per_seed'][0]['methods']['random'].get('p', 0):g} of the scored steps). "
+        f"Validation seeds {', '.join(map(str, val['seeds']))} (never a test seed). Each "
+        "tau point's gain is its VUS-PR minus random feedback's front at the same number "
+        "of answers (n/a outside that front); random feedback at p = "
+        f"{res['per_seed'][0]['methods']['random'].get('p', 0):g} is answered "
+        f"{val['budget']:.0f} times. "
         f"Chosen RLS variant: **{val['chosen']}** ({val['why']}).",
         "",
     ]
     rows = []
     for v, info in val["variants"].items():
         front = ", ".join(
-            f"{p['scale']:g}x: {p['answered']:.0f} / {p['vus_pr']:.3f}" for p in info["front"]
+            f"{p['scale']:g}x: {p['answered']:.0f} / {p['vus_pr']:.3f} / "
+            f"{_fmt(p.get('gain_over_random'), 3)}"
+            for p in info["front"]
         )
-        rows.append([v, info["score_at_budget"], f"{info['scale']:g}", info["tau"], front])
+        rows.append([v, info["gain_over_random"], f"{info['scale']:g}", info["tau"], front])
     out += [
         markdown_table(
             [
                 "variant",
-                "best VUS-PR within B",
+                "gain over random at equal answers",
                 "tau scale chosen",
                 "tau",
-                "sweep (scale: answers / VUS-PR)",
+                "sweep (scale: answers / VUS-PR / gain)",
             ],
             rows,
         ),
@@ -200,14 +206,29 @@ def _teacher_section(kind: str, res: Mapping[str, Any], primary: bool) -> list[s
         f"Uncertainty feedback answered {_ci(eb['budget'], 0)} questions for VUS-PR "
         f"{_ci(eb['uncertainty'])}; random feedback's front at that many answers gives "
         f"{_ci(eb['random_at_budget'])}, and it needs {_ci(eb['random_answers_to_match'], 0)} "
-        "answers to reach the same VUS-PR (n/a where its front never does). Asks on the "
-        f"twins per ask on the faulty stream: {_ci(S['twin_ask_ratio'])}.",
+        "answers to reach the same VUS-PR (n/a where its front never does)"
+        + (
+            f"; the oracle's front (questions at the fault onsets, read from the labels) "
+            f"gives {_ci(eb['oracle_at_budget'])} at that many answers: the ceiling "
+            "targeting could buy"
+            if "oracle_at_budget" in eb
+            else ""
+        )
+        + f". Asks on the twins per ask on the faulty stream: {_ci(S['twin_ask_ratio'])}.",
         "",
-        "### Targeting and alarms",
+        "### Where the questions land",
         "",
-        "Share of questions inside fault windows against the anomaly ratio; detection "
-        "delay after onset and false alarms per hour on the twins, at each method's "
-        "calibrated threshold.",
+        "Question lift: the share of questions inside fault windows over the anomaly "
+        f"ratio ({_ci(S['anomaly_ratio'])}); random questions have 1. Onsets covered: "
+        f"fault windows with a question within {ONSET_WINDOW_S:g} s of their onset. "
+        "Questions per hour in the fault windows and on the nominal stretches of the "
+        "same stream.",
+        "",
+    ]
+    out += [targeting_table(S, res), "", "### Alarms", ""]
+    out += [
+        "Detection delay after onset and false alarms per hour on the twins, at each "
+        "method's calibrated threshold.",
         "",
     ]
     rows = []
@@ -218,8 +239,6 @@ def _teacher_section(kind: str, res: Mapping[str, Any], primary: bool) -> list[s
         rows.append(
             [
                 METHODS[m],
-                _ci(r["asked_in_fault"]),
-                _ci(S["anomaly_ratio"]),
                 _ci(r["detected"]),
                 _ci(r["delay_s"], 1),
                 _ci(r["false_alarms_per_h"], 1),
@@ -227,14 +246,7 @@ def _teacher_section(kind: str, res: Mapping[str, Any], primary: bool) -> list[s
         )
     out += [
         markdown_table(
-            [
-                "method",
-                "questions in faults",
-                "anomaly ratio",
-                "fault windows detected",
-                "delay (s)",
-                "false alarms / h (twins)",
-            ],
+            ["method", "fault windows detected", "delay (s)", "false alarms / h (twins)"],
             rows,
         ),
         "",
@@ -281,6 +293,7 @@ def _teacher_section(kind: str, res: Mapping[str, Any], primary: bool) -> list[s
                 _count(r["answered"]),
                 _count(r["twin_asked"]),
                 _ci(r["asked_in_fault"]),
+                _ci(r.get("question_lift"), 2),
             ]
         )
     out += [
@@ -293,6 +306,7 @@ def _teacher_section(kind: str, res: Mapping[str, Any], primary: bool) -> list[s
                 "answered",
                 "asked on twins",
                 "questions in faults",
+                "question lift",
             ],
             rows,
         ),
@@ -327,6 +341,42 @@ def _teacher_section(kind: str, res: Mapping[str, Any], primary: bool) -> list[s
             "",
         ]
     return out
+
+
+def targeting_table(S: Mapping[str, Any], res: Mapping[str, Any]) -> str:
+    """Where each adaptive method's questions land (markdown)."""
+    keys = ["uncertainty", "random", "oracle"]
+    keys += [f"uncertainty_{v}" for v in VARIANTS if v != res.get("variant")]
+    rows = []
+    for m in keys:
+        r = S["methods"].get(m)
+        if r is None or "question_lift" not in r:
+            continue
+        rows.append(
+            [
+                METHODS[m],
+                _count(r["answered"]),
+                _ci(r["asked_in_fault"]),
+                _ci(r["question_lift"], 2),
+                _ci(r["onset_coverage"], 2),
+                _ci(r["first_question_delay_s"], 1),
+                _ci(r["questions_per_h_fault"], 0),
+                _ci(r["questions_per_h_nominal"], 0),
+            ]
+        )
+    return markdown_table(
+        [
+            "method",
+            "answered",
+            "questions in faults",
+            "question lift",
+            "onsets covered",
+            "first question after onset (s)",
+            "questions / h in faults",
+            "questions / h nominal",
+        ],
+        rows,
+    )
 
 
 def headline_table(S: Mapping[str, Any]) -> str:
@@ -553,10 +603,18 @@ def plot_pareto(results: Mapping[str, Any]) -> bytes:
 
 def _pareto_panel(ax: Any, S: Mapping[str, Any]) -> None:
     """One Teacher's fronts (its run summary ``S``) into ``ax``."""
+    names = {
+        "uncertainty": "uncertainty feedback (tau sweep)",
+        "random": "random feedback (p sweep)",
+        "oracle": "oracle: asks at fault onsets (reads labels)",
+    }
     for key, color, what in (
         ("uncertainty", COLORS["uncertainty"], "tau"),
         ("random", COLORS["random"], "p"),
+        ("oracle", COLORS["oracle"], "p"),
     ):
+        if key not in S["fronts"]:
+            continue
         pts = S["fronts"][key]
         x = np.array([p["answered"]["mean"] for p in pts])
         y = np.array([p["vus_pr"]["mean"] for p in pts])
@@ -569,11 +627,7 @@ def _pareto_panel(ax: Any, S: Mapping[str, Any]) -> None:
         o = np.argsort(x)
         yerr = np.vstack([y - lo, hi - y])
         yerr = np.where(np.isfinite(yerr), yerr, 0)
-        name = (
-            "uncertainty feedback (tau sweep)"
-            if key == "uncertainty"
-            else "random feedback (p sweep)"
-        )
+        name = names[key]
         ax.errorbar(
             x[o],
             y[o],
@@ -583,10 +637,11 @@ def _pareto_panel(ax: Any, S: Mapping[str, Any]) -> None:
             ms=4,
             capsize=3,
             lw=1.2,
+            ls="--" if key == "oracle" else "-",
             label=name,
         )
         for p, xx, yy in zip(pts, x, y, strict=True):
-            if p["setting"] is not None:
+            if p["setting"] is not None and key != "oracle":
                 txt = f"{p['setting']:g}x" if what == "tau" else f"{100 * p['setting']:g}%"
                 ax.annotate(
                     txt,
@@ -604,6 +659,43 @@ def _pareto_panel(ax: Any, S: Mapping[str, Any]) -> None:
     ax.set_xlim(left=-1)
     ax.set_xlabel("answered interventions per test seed (0 = static Student)")
     ax.legend(fontsize=7, loc="best")
+
+
+def plot_windup(results: Mapping[str, Any]) -> bytes:
+    """The covariance wind-up: median uncertainty on nominal scored steps, over tau,
+    against the answers so far (median over test seeds), per RLS variant; one panel per
+    Teacher. Above 1 the Student asks on nominal data."""
+    from faultbed.detector.evaluation.protocol import WINDUP_EDGES
+
+    plt = _plt()
+    kinds = list(results["teachers"])
+    fig, axes = plt.subplots(
+        1, len(kinds), figsize=(1.5 + 5 * len(kinds), 4), sharey=True, squeeze=False
+    )
+    x = np.array(WINDUP_EDGES[:-1], float)
+    styles = dict(zip(VARIANTS, ("-", "--", ":"), strict=False))
+    for ax, kind in zip(axes[0], kinds, strict=True):
+        res = results["teachers"][kind]
+        for v in VARIANTS:
+            key = "uncertainty" if res["variant"] == v else f"uncertainty_{v}"
+            r = res["summary"]["methods"].get(key)
+            if r is None or "windup" not in r:
+                continue
+            y = _nan(r["windup"]) / float(r["tau"])
+            ok = np.isfinite(y) & (y > 0)
+            name = v + (" (chosen)" if res["variant"] == v else "")
+            ax.plot(x[ok] + 1, y[ok], marker="o", ms=3, ls=styles[v], color="tab:green", label=name)
+        ax.axhline(1.0, color="k", lw=0.8, ls="--", label="tau")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("answers so far + 1")
+        ax.set_title(f"{kind} Teacher", fontsize=10)
+        ax.legend(fontsize=7)
+    axes[0, 0].set_ylabel("median nominal uncertainty / tau")
+    fig.suptitle("Covariance wind-up: nominal uncertainty against answers (median over seeds)")
+    out = _png(fig)
+    plt.close(fig)
+    return out
 
 
 def plot_ablation(results: Mapping[str, Any]) -> bytes:
@@ -740,6 +832,7 @@ def write_report(
     write_text(out / "results.json", text)
     write_bytes(out / "cumulative.png", plot_cumulative(results))
     write_bytes(out / "pareto.png", plot_pareto(results))
+    write_bytes(out / "windup.png", plot_windup(results))
     write_bytes(out / "ablation.png", plot_ablation(results))
     if stream is not None:
         write_bytes(out / "stream.png", plot_stream(results, stream))

@@ -66,13 +66,15 @@ NON_NEGATIVE = (0.0, math.inf)
 FIGURE_BOUNDS: dict[str, tuple[float, float]] = {
     **dict.fromkeys(
         ("vus_pr", "twin_vus_pr", "mission_mean", "mission_mean_twin", "detected",
-         "anomaly_ratio", "twin", "uncertainty", "random_at_budget"),
+         "anomaly_ratio", "twin", "uncertainty", "random_at_budget", "oracle_at_budget",
+         "asked_in_fault", "onset_coverage"),
         UNIT,
     ),
     **dict.fromkeys(
-        ("asked", "answered", "dropped", "suppressed", "twin_asked", "asked_in_fault",
-         "delay_s", "false_alarms_per_h", "n_scored", "budget", "random_answers_to_match",
-         "twin_ask_ratio"),
+        ("asked", "answered", "dropped", "suppressed", "twin_asked", "delay_s",
+         "false_alarms_per_h", "n_scored", "budget", "random_answers_to_match",
+         "twin_ask_ratio", "question_lift", "first_question_delay_s",
+         "questions_per_h_fault", "questions_per_h_nominal"),
         NON_NEGATIVE,
     ),
 }  # fmt: skip

@@ -30,6 +30,7 @@ METHODS = {
     "random": "Adaptive Student, random feedback",
     "naive_uncertainty": "Naive RLS on raw channels, uncertainty's answers",
     "naive_random": "Naive RLS on raw channels, random's answers",
+    "oracle": "Oracle questions (reads the labels), random's number",
     "uncertainty_paper": "Uncertainty feedback, RLS variant paper",
     "uncertainty_bounded": "Uncertainty feedback, RLS variant bounded",
     "uncertainty_directional": "Uncertainty feedback, RLS variant directional",
@@ -46,6 +47,11 @@ _FIELDS = (
     "suppressed",
     "twin_asked",
     "asked_in_fault",
+    "question_lift",
+    "onset_coverage",
+    "first_question_delay_s",
+    "questions_per_h_fault",
+    "questions_per_h_nominal",
 )
 
 
@@ -82,6 +88,11 @@ def summarise(res: Mapping[str, Any], cfg: Any = None) -> dict[str, Any]:
         for k in ("tau", "variant", "p"):
             if k in first:
                 row[k] = first[k]
+        if all("windup" in s["methods"][m] for s in seeds):
+            arr = np.asarray([s["methods"][m]["windup"] for s in seeds], float)
+            with warnings.catch_warnings():  # bins no seed reached are NaN
+                warnings.simplefilter("ignore", RuntimeWarning)
+                row["windup"] = np.nanmedian(arr, axis=0).tolist()
         curves = [s["methods"][m].get("curve") for s in seeds]
         if all(c is not None for c in curves) and len({len(c) for c in curves}) == 1:
             arr = np.asarray(curves, float)
@@ -109,7 +120,11 @@ def summarise(res: Mapping[str, Any], cfg: Any = None) -> dict[str, Any]:
             for k, (a, b) in kinds.items()
         }
     # Fronts and the equal-budget comparison, seed by seed.
-    fronts = {k: [s["fronts"][k] for s in seeds] for k in ("uncertainty", "random")}
+    fronts = {
+        k: [s["fronts"][k] for s in seeds]
+        for k in ("uncertainty", "random", "oracle")
+        if all(k in s["fronts"] for s in seeds)
+    }
     out["fronts"] = {}
     for k, fs in fronts.items():
         # every seed's front has the same settings in the same order
@@ -129,6 +144,16 @@ def summarise(res: Mapping[str, Any], cfg: Any = None) -> dict[str, Any]:
         "budget": figure_ci("budget", unc_n),
         "uncertainty": figure_ci("uncertainty", unc_v),
         "random_at_budget": figure_ci("random_at_budget", rnd_at),
+        **(
+            {}
+            if "oracle" not in fronts
+            else {
+                "oracle_at_budget": figure_ci(
+                    "oracle_at_budget",
+                    [front_at(_pts(f), b) for f, b in zip(fronts["oracle"], unc_n, strict=True)],
+                )
+            }
+        ),
         "random_answers_to_match": figure_ci("random_answers_to_match", rnd_need),
         "random_answers_to_match_per_seed": rnd_need,
     }
@@ -170,11 +195,20 @@ def summarise(res: Mapping[str, Any], cfg: Any = None) -> dict[str, Any]:
         v["uncertainty"],
         v["naive_uncertainty"],
     )
+    lift = _col(seeds, "uncertainty", "question_lift")
     add(
-        "asks-target-faults",
-        "Uncertainty feedback asks more on the faulty stream than on its fault-free twins",
-        _col(seeds, "uncertainty", "asked"),
-        _col(seeds, "uncertainty", "twin_asked"),
+        "question-lift",
+        "Uncertainty feedback's questions land in fault windows more than random ones "
+        "(question lift above 1)",
+        lift,
+        [1.0] * len(lift),
+    )
+    add(
+        "asks-in-faults",
+        "Uncertainty feedback asks more per hour in fault windows than on the nominal "
+        "stretches of the same stream",
+        _col(seeds, "uncertainty", "questions_per_h_fault"),
+        _col(seeds, "uncertainty", "questions_per_h_nominal"),
     )
     for m in methods:
         if m == "constant":

@@ -287,6 +287,7 @@ class OnlineDetector:
         self._pend_step[slot] = k
         self._pend_x[slot] = feats
         self.stats["queries"] += 1
+        self.strategy.on_ask()
 
     def answer(self, answer: Answer) -> None:
         """Apply an operator's :class:`~faultbed.detector.online.operators.Answer` to the

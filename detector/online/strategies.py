@@ -1,22 +1,41 @@
 """Feedback strategies: when does the online detector want to ask the operator?
 
-Three strategies, the paper's comparison (docs/method.md, steps 6-7):
+The paper's comparison (docs/method.md, steps 6-7), and two strategies from the
+stream active-learning literature that a covariance wind-up cannot drive:
 
 - ``none``: the static Student, it never asks, the head never changes;
 - ``uncertainty``: ask when the uncertainty ``sigma^2 x^T P x`` is at least ``tau``
   (the paper's method; ``tau = 0`` asks at every step);
 - ``random``: ask with probability ``p`` at each step (1% in the paper), seeded;
+- ``relative``: ask when the uncertainty is at least ``ratio`` times a running
+  reference of its own recent values (:class:`RelativeUncertainty`): a P that winds up
+  raises the reference with it;
+- ``variable``: variable uncertainty (Zliobaite, Bifet, Pfahringer, Holmes, "Active
+  learning with drifting streaming data", 2014): a threshold that falls after each
+  step without a question and rises after each question, inside a ``budget`` of
+  questions per scored step (:class:`VariableUncertainty`);
 - ``scheduled``: ask at given scored steps. The evaluation uses it for random
   feedback at an exact budget (:func:`random_schedule`: ``round(p * n)`` of the ``n``
   scored steps, drawn without replacement, so "p of the scored steps" is what is
-  answered whatever the operator) and to give a baseline the very steps another
-  strategy asked at.
+  answered whatever the operator), to give a baseline the very steps another
+  strategy asked at, and for the oracle (:func:`oracle_schedule`), which reads the
+  labels to show what targeting could buy at a given number of answers.
 
 A strategy is consulted once per *scored* step (a step with features, that is after
 the L-sample warm-up), and only says whether it *wants* to ask; the detector asks
-only if the operator also accepts (see :mod:`faultbed.detector.online.operators`). The random
-strategy draws exactly one uniform number per scored step, whether or not the
-operator accepts, so its draws do not depend on the operator or on the head.
+only if the operator also accepts (see :mod:`faultbed.detector.online.operators`)
+and then tells the strategy (:meth:`Strategy.on_ask`). The random strategy draws
+exactly one uniform number per scored step, whether or not the operator accepts, so
+its draws do not depend on the operator or on the head.
+
+While an answer is pending (verification latency, Castellani, Schmitt and Hammer,
+2022), the operator refuses new questions. ``uncertainty``, ``random`` and
+``relative`` do not change what they want; a refused wish is simply not asked.
+``variable`` counts a refused wish as a step without a question: its threshold keeps
+falling while it waits, so it asks at the first free step that is uncertain enough.
+
+``STRATEGIES`` is the registry: name -> class; :func:`make_strategy` builds one from
+its name and options.
 
 Examples
 --------
@@ -38,14 +57,15 @@ __all__ = [
     "STRATEGIES",
     "NoFeedback",
     "RandomFeedback",
+    "RelativeUncertainty",
     "ScheduledFeedback",
     "Strategy",
     "UncertaintyFeedback",
+    "VariableUncertainty",
     "make_strategy",
+    "oracle_schedule",
     "random_schedule",
 ]
-
-STRATEGIES = ("none", "uncertainty", "random")
 
 
 class Strategy:
@@ -68,6 +88,9 @@ class Strategy:
 
     def advance(self, n: int) -> None:
         """Consume the draws of ``n`` scored steps (after :meth:`wants_block`)."""
+
+    def on_ask(self) -> None:
+        """The last step consumed (by :meth:`wants` or :meth:`advance`) asked."""
 
     def get_state(self) -> dict[str, Any]:
         """JSON-able state (for checkpoints)."""
@@ -179,6 +202,182 @@ class RandomFeedback(Strategy):
         return {"strategy": self.name, "p": self.p}
 
 
+class RelativeUncertainty(Strategy):
+    """Ask when the uncertainty is at least ``ratio`` times its own running reference.
+
+    The reference is ``exp(m)``, with ``m`` an exponential moving average of
+    ``log(uncertainty)`` over the scored steps before this one (half-life
+    ``half_life`` steps; the first scored step only sets it). Every answer of a
+    forgetting RLS multiplies the uncertainty of the windows it does not excite by up
+    to ``1 / lambda``; the reference follows such a slow rise, so only an uncertainty
+    that jumps above its recent level asks, as at a fault's onset.
+
+    Decision at step t: ``log u_t - m_{t-1} >= log(ratio)``; then
+    ``m_t = a m_{t-1} + (1 - a) log u_t`` with ``a = 0.5 ** (1 / half_life)``.
+
+    Examples
+    --------
+    >>> s = RelativeUncertainty(ratio=4.0, half_life=10)
+    >>> [s.wants(u) for u in (1.0, 1.1, 1.2, 1.3, 20.0, 1.2)]
+    [False, False, False, False, True, False]
+    """
+
+    name = "relative"
+    needs_uncertainty = True
+
+    def __init__(self, ratio: float = 4.0, half_life: float = 1500.0):
+        ratio, half_life = float(ratio), float(half_life)
+        if not np.isfinite(ratio) or ratio <= 0:
+            raise ValueError(f"relative uncertainty: ratio must be > 0, got {ratio}")
+        if not np.isfinite(half_life) or half_life <= 0:
+            raise ValueError(f"relative uncertainty: half_life must be > 0 steps, got {half_life}")
+        self.ratio, self.half_life = ratio, half_life
+        self._a = 0.5 ** (1.0 / half_life)
+        self._log_ratio = float(np.log(ratio))
+        self._m = float("nan")  # no scored step seen yet
+        self._block_m = np.empty(0)
+
+    @staticmethod
+    def _log(u: float) -> float:
+        return float(np.log(u)) if u > 0 else -745.0  # log of the smallest double
+
+    def wants(self, uncertainty: float) -> bool:
+        u = float(uncertainty)
+        if not np.isfinite(u):
+            return False
+        x = self._log(u)
+        want = bool(np.isfinite(self._m) and x - self._m >= self._log_ratio)
+        self._m = x if not np.isfinite(self._m) else self._a * self._m + (1.0 - self._a) * x
+        return want
+
+    def wants_block(self, uncertainty: np.ndarray) -> np.ndarray:
+        # the same recursion as wants(), step by step: the bits must agree
+        u = np.asarray(uncertainty, dtype=np.float64)
+        out = np.zeros(u.size, dtype=bool)
+        ms = np.empty(u.size)
+        m, a, lr = self._m, self._a, self._log_ratio
+        for j in range(u.size):
+            if np.isfinite(u[j]):
+                x = float(np.log(u[j])) if u[j] > 0 else -745.0
+                out[j] = np.isfinite(m) and x - m >= lr
+                m = x if not np.isfinite(m) else a * m + (1.0 - a) * x
+            ms[j] = m
+        self._block_m = ms
+        return out
+
+    def advance(self, n: int) -> None:
+        if n > 0:
+            self._m = float(self._block_m[n - 1])
+
+    def get_state(self) -> dict[str, Any]:
+        return {"name": self.name, "m": self._m}
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        super().set_state(state)
+        m = state["m"]
+        self._m = float("nan") if m is None else float(m)
+
+    def describe(self) -> dict[str, Any]:
+        return {"strategy": self.name, "ratio": self.ratio, "half_life": self.half_life}
+
+
+class VariableUncertainty(Strategy):
+    """Variable uncertainty (Zliobaite et al. 2014, their Algorithm 3), for an
+    uncertainty that is high where the Student is unsure.
+
+    The spending estimate ``s`` counts questions with forgetting over ``window``
+    steps (``s <- s lambda_w + asked``, ``lambda_w = (window - 1) / window``). A step
+    may ask only while ``s / window < budget``; on such a step it asks when
+    ``uncertainty >= theta``, and then ``theta <- theta (1 + step)``; on a step that
+    may ask but does not (or whose wish the operator refuses), ``theta <- theta (1 -
+    step)``. So the threshold falls until a question comes, and spending stays near
+    the budget whatever the uncertainty's scale or drift. ``theta`` starts at ``tau``.
+
+    Examples
+    --------
+    >>> s = VariableUncertainty(tau=1.0, budget=0.5, step=0.5, window=4)
+    >>> out = []
+    >>> for u in (0.6, 0.6, 0.6, 0.6):
+    ...     w = s.wants(u)
+    ...     if w:
+    ...         s.on_ask()
+    ...     out.append(w)
+    >>> out, s.theta  # the threshold fell to 0.5 and 0.375 before each question
+    ([False, True, False, True], 0.5625)
+    """
+
+    name = "variable"
+    needs_uncertainty = True
+
+    def __init__(self, tau: float, budget: float = 0.01, step: float = 0.01, window: int = 3000):
+        tau, budget, step = float(tau), float(budget), float(step)
+        if not np.isfinite(tau) or tau <= 0:
+            raise ValueError(f"variable uncertainty: tau must be > 0, got {tau}")
+        if not 0.0 < budget <= 1.0:
+            raise ValueError(f"variable uncertainty: budget must be in (0, 1], got {budget}")
+        if not 0.0 < step < 1.0:
+            raise ValueError(f"variable uncertainty: step must be in (0, 1), got {step}")
+        if int(window) < 1:
+            raise ValueError(f"variable uncertainty: window must be >= 1 step, got {window}")
+        self.tau, self.budget, self.step, self.window = tau, budget, step, int(window)
+        self.theta = tau
+        self._lam = (self.window - 1) / self.window
+        self._spent = 0.0
+
+    @property
+    def spending(self) -> float:
+        """The estimated share of recent scored steps that asked (``s / window``)."""
+        return self._spent / self.window
+
+    def _open(self, n: int) -> np.ndarray:
+        """Whether each of the next n steps may ask, were none of them to ask."""
+        decay = self._lam ** np.arange(n) if self._lam > 0 else (np.arange(n) == 0) * 1.0
+        return self._spent * decay < self.budget * self.window
+
+    def wants(self, uncertainty: float) -> bool:
+        may = bool(self._spent < self.budget * self.window)
+        self._spent *= self._lam
+        if not may:
+            return False
+        want = bool(uncertainty >= self.theta)
+        self.theta *= 1.0 - self.step  # corrected by on_ask when it did ask
+        return want
+
+    def wants_block(self, uncertainty: np.ndarray) -> np.ndarray:
+        u = np.asarray(uncertainty, dtype=np.float64)
+        may = self._open(u.size)
+        before = np.cumsum(may) - may  # open steps before each, none of them asking
+        theta = self.theta * (1.0 - self.step) ** before
+        return may & (u >= theta)
+
+    def advance(self, n: int) -> None:
+        if n <= 0:
+            return
+        k = int(self._open(n).sum())
+        self._spent *= self._lam**n
+        self.theta *= (1.0 - self.step) ** k
+
+    def on_ask(self) -> None:
+        self._spent += 1.0
+        self.theta *= (1.0 + self.step) / (1.0 - self.step)
+
+    def get_state(self) -> dict[str, Any]:
+        return {"name": self.name, "theta": self.theta, "spent": self._spent}
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        super().set_state(state)
+        self.theta, self._spent = float(state["theta"]), float(state["spent"])
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "strategy": self.name,
+            "tau": self.tau,
+            "budget": self.budget,
+            "step": self.step,
+            "window": self.window,
+        }
+
+
 class ScheduledFeedback(Strategy):
     """Ask at the scored steps where ``mask`` is True (``mask[i]``: the i-th scored step).
 
@@ -275,15 +474,85 @@ def random_schedule(
     return mask
 
 
+def oracle_schedule(
+    label: np.ndarray, scored: np.ndarray, n: int, delay_steps: int = 0
+) -> np.ndarray:
+    """Mask over the scored steps of the oracle: ``n`` questions that know the labels.
+
+    It asks at the onsets of the fault windows (the first scored step of each; with
+    fewer questions than windows, at evenly spaced windows) and spreads the rest
+    evenly over the nominal scored steps. Steps whose answer would arrive after the
+    stream's end are never chosen. Not a strategy a robot could run: the ceiling
+    that targeting could buy at ``n`` answers on this stream.
+
+    Examples
+    --------
+    >>> lab = np.zeros(100); lab[20:30] = 1; lab[60:70] = 1
+    >>> m = oracle_schedule(lab, np.ones(100, dtype=bool), 4)
+    >>> np.flatnonzero(m).tolist()
+    [20, 30, 60, 80]
+    """
+    scored = np.asarray(scored, dtype=bool)
+    idx = np.flatnonzero(scored)
+    T = scored.size
+    ok = idx + int(delay_steps) < T
+    lab = np.asarray(label)[idx] > 0
+    if n > int(ok.sum()):
+        raise ValueError(f"the oracle cannot ask {n} questions: {int(ok.sum())} answerable steps")
+    edge = np.diff(np.r_[False, lab].astype(np.int8)) == 1
+    onsets = np.flatnonzero(edge & ok)
+    mask = np.zeros(idx.size, dtype=bool)
+    if n <= onsets.size:
+        pick = np.unique(np.round(np.linspace(0, onsets.size - 1, n)).astype(int)) if n else []
+        mask[onsets[pick]] = True
+        return mask
+    mask[onsets] = True
+    nominal = np.flatnonzero(~lab & ok)
+    rest = min(n - onsets.size, nominal.size)
+    if rest:
+        # the middles of ``rest`` equal parts of the nominal steps
+        mask[nominal[((np.arange(rest) + 0.5) * nominal.size / rest).astype(int)]] = True
+    if int(mask.sum()) < n:  # more questions than nominal steps: fill in the windows
+        free = np.flatnonzero(~mask & ok)
+        mask[free[: n - int(mask.sum())]] = True
+    return mask
+
+
+#: The registry: every strategy a user can name (the scheduled ones are the protocol's).
+STRATEGIES: dict[str, type[Strategy]] = {
+    "none": NoFeedback,
+    "uncertainty": UncertaintyFeedback,
+    "random": RandomFeedback,
+    "relative": RelativeUncertainty,
+    "variable": VariableUncertainty,
+}
+
+
 def make_strategy(
-    name: str, *, tau: float = 0.01, p: float = 0.01, seed: int | np.random.SeedSequence = 0
+    name: str,
+    *,
+    tau: float = 0.01,
+    p: float = 0.01,
+    seed: int | np.random.SeedSequence = 0,
+    ratio: float = 4.0,
+    half_life: float = 1500.0,
+    budget: float = 0.01,
+    step: float = 0.01,
+    window: int = 3000,
 ) -> Strategy:
-    """Build a strategy by name: ``none``, ``uncertainty`` (``tau``), ``random`` (``p``)."""
+    """Build a strategy of :data:`STRATEGIES` by name, with the options it reads:
+    ``uncertainty`` (``tau``), ``random`` (``p``, ``seed``), ``relative`` (``ratio``,
+    ``half_life`` in scored steps), ``variable`` (``tau`` as its starting threshold,
+    ``budget``, ``step``, ``window``)."""
     if name == "none":
         return NoFeedback()
     if name == "uncertainty":
         return UncertaintyFeedback(tau)
     if name == "random":
         return RandomFeedback(p, seed)
+    if name == "relative":
+        return RelativeUncertainty(ratio, half_life)
+    if name == "variable":
+        return VariableUncertainty(tau, budget, step, window)
     expected = ", ".join(STRATEGIES)
     raise ValueError(f"unknown feedback strategy {name!r} (expected one of {expected})")

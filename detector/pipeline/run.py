@@ -637,14 +637,16 @@ class Pipeline:
     ) -> dict[str, Any]:
         """Each variant's tau sweep on the validation seeds, and what it selects.
 
-        The selection rule, fixed before any test seed is seen: the budget ``B`` is
-        what random feedback at ``random_p`` is answered on a validation stream; the
-        variant is the one with the best VUS-PR reachable with at most ``B`` answers
-        along its front (mean over validation seeds), and each variant's tau scale is
-        the sweep point with the best mean VUS-PR among those whose mean answers stay
-        within ``B`` (the fewest answers when none does).
+        The selection rule, fixed before any test seed is seen: for each variant and
+        tau point, its *gain* is its VUS-PR minus random feedback's front (same
+        variant, ``random_p_sweep``) at the same number of answers, seed by seed, in
+        the mean over validation seeds. The chosen variant and tau are the point of
+        greatest gain; a point whose answers fall outside random's front on some
+        seed has no gain and cannot be chosen (the fewest answers when no point has
+        one). ``budget`` (what random feedback at ``random_p`` is answered) is kept
+        for reference.
         """
-        from faultbed.detector.evaluation.protocol import best_within
+        from faultbed.detector.evaluation.protocol import gain_over_random
         from faultbed.models.rls import VARIANTS
 
         c = self.cfg
@@ -653,6 +655,7 @@ class Pipeline:
             "student": student_key,
             "seeds": [m.key for _, m, _ in streams],
             "grid": grid,
+            "p_sweep": list(c.online.random_p_sweep),
             "operator": self.operator_spec(),
             "seed": c.run.seed,
             "src": self.src("models", "detector"),
@@ -668,11 +671,13 @@ class Pipeline:
                     grid,
                     self.operator_spec(),
                     c.run.seed,
+                    list(c.online.random_p_sweep),
                 )
                 for _, faulty, twins in streams
             ]
             self.say(
                 f"  {len(streams)} validation seed(s): {len(VARIANTS)} variants x {len(grid)} tau"
+                f", random feedback at {len(c.online.random_p_sweep)} p"
             )
             rows = list(self._map(_validate_job, tasks))
             (tmp / "validation.json").write_text(json.dumps(rows))
@@ -682,33 +687,12 @@ class Pipeline:
             self.access["select"].update(str(p) for p in (*m.paths, *t.paths))
         rows = json.loads((path / "validation.json").read_text())
         budget = float(np.mean([round(c.online.random_p * r["n_scored"]) for r in rows]))
-        per_variant: dict[str, Any] = {}
-        for v in VARIANTS:
-            pts = np.array([[p[1] for p in r["fronts"][v]] for r in rows], float)  # answers
-            vus = np.array([[p[2] for p in r["fronts"][v]] for r in rows], float)
-            scales = [p[0] for p in rows[0]["fronts"][v]]
-            best = [
-                best_within([(0, r["static"]), *[(p[1], p[2]) for p in r["fronts"][v]]], budget)
-                for r in rows
-            ]
-            mean_n, mean_v = pts.mean(axis=0), vus.mean(axis=0)
-            within = np.flatnonzero(mean_n <= budget)
-            pick = int(within[np.argmax(mean_v[within])]) if within.size else int(np.argmin(mean_n))
-            per_variant[v] = {
-                "score_at_budget": float(np.mean(best)),
-                "tau_index": pick,
-                "scale": scales[pick],
-                "tau": grid[pick][1],
-                "front": [
-                    {"scale": scales[i], "answered": float(mean_n[i]), "vus_pr": float(mean_v[i])}
-                    for i in range(len(scales))
-                ],
-            }
+        per_variant = gain_over_random(rows, VARIANTS, grid)
         if c.online.variant == "select":
-            chosen = max(VARIANTS, key=lambda v: per_variant[v]["score_at_budget"])
+            chosen = max(VARIANTS, key=lambda v: per_variant[v]["rank"])
             why = (
-                f"best validation VUS-PR reachable with at most {budget:.0f} answers "
-                f"(random feedback's at p = {c.online.random_p:g})"
+                "greatest mean validation gain in VUS-PR over random feedback's front at "
+                "the same number of answers"
             )
         else:
             chosen, why = c.online.variant, "fixed in the configuration"
@@ -1044,14 +1028,14 @@ def _read_stream(files: Sequence[Sequence[str]]) -> Any:
 
 def _validate_job(arg: tuple[Any, ...]) -> dict[str, Any]:
     """One validation seed's variant x tau replays: ``(student.npz, stream files
-    (:func:`_stream_files`), sweep, operator, seed)``
+    (:func:`_stream_files`), sweep, operator, seed, random p sweep)``
     (:func:`~faultbed.detector.evaluation.protocol.validate_seed`)."""
     from faultbed.detector.evaluation.protocol import validate_seed
     from faultbed.models.rls import VARIANTS
     from faultbed.models.student import Student
     from threadpoolctl import threadpool_limits
 
-    student_npz, stream, sweep, operator, seed = arg
+    student_npz, stream, sweep, operator, seed, p_sweep = arg
     with threadpool_limits(1, user_api="blas"):
         student = Student.load(Path(student_npz))
         return validate_seed(
@@ -1061,6 +1045,7 @@ def _validate_job(arg: tuple[Any, ...]) -> dict[str, Any]:
             sweep=[tuple(x) for x in sweep],
             operator=operator,
             seed=seed,
+            p_sweep=p_sweep,
         )
 
 

@@ -87,6 +87,10 @@ def _check_results(out: Path, proc: subprocess.CompletedProcess) -> dict:
             for v in ("paper", "bounded", "directional"):
                 key = "uncertainty" if r["variant"] == v else f"uncertainty_{v}"
                 assert M[key]["variant"] == v
+            # the oracle: random's number of questions, all answered, at the fault onsets
+            assert M["oracle"]["answered"] == M["random"]["answered"]
+            assert M["oracle"]["onset_coverage"] == 1.0
+            assert len(s["fronts"]["oracle"]) == len(s["fronts"]["random"])
             fu = s["fronts"]["uncertainty"]
             assert len(fu) == 1 + len(cfg["online"]["tau_sweep_scales"])
             assert fu[0][0] == 0 and fu[0][1] == M["static"]["vus_pr"]
@@ -102,7 +106,13 @@ def _check_results(out: Path, proc: subprocess.CompletedProcess) -> dict:
                 assert ci["lo"] is None and ci["hi"] is None  # NaN is written as null
         verdicts = {c["name"]: c["verdict"] for c in S["claims"]}
         assert set(verdicts.values()) <= {"holds", "fails", "not resolved"}
-        for name in ("adaptive-static", "adaptive-teacher", "uncertainty-random"):
+        for name in (
+            "adaptive-static",
+            "adaptive-teacher",
+            "uncertainty-random",
+            "question-lift",
+            "asks-in-faults",
+        ):
             assert name in verdicts
         assert r["validation"]["chosen"] in ("paper", "bounded", "directional")
         assert r["validation"]["seeds"] == seeds["validation"]

@@ -11,10 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 from faultbed.detector.evaluation.protocol import (
+    WINDUP_EDGES,
     alarm_metrics,
     answers_to_reach,
     best_within,
     front_at,
+    method_metrics,
     run_seed,
     student_features,
 )
@@ -149,6 +151,16 @@ def test_run_seed_reports_every_method_with_exact_budgets(student) -> None:
     assert fr[2][1] == M["random"]["vus_pr"]  # the main random run is the sweep's 2 %
     assert M["uncertainty"]["asked"] > 0
     assert 0 <= M["uncertainty"]["asked_in_fault"] <= 1
+    # the oracle: random's budget, all answered, and better targeted than random
+    fo = res["fronts"]["oracle"]
+    assert M["oracle"]["answered"] == M["random"]["answered"]
+    assert [p[0] for p in fo[1:]] == [p[0] for p in fr[1:]]
+    # every onset asked (at once), the rest of its questions on nominal steps
+    assert M["oracle"]["onset_coverage"] == 1.0
+    assert M["oracle"]["first_question_delay_s"] == 0.0
+    # the wind-up: one median per bin of answers, the first before any answer
+    wu = M["uncertainty"]["windup"]
+    assert len(wu) == len(WINDUP_EDGES) - 1 and np.isfinite(wu[0])
 
 
 def test_alarm_metrics_delay_and_false_alarms_by_hand() -> None:
@@ -303,3 +315,60 @@ def test_uncertainty_in_blocks_is_the_whole_series_one(student, rows: int) -> No
     assert blocks.size == got.size + max(0, 50 - L + 1)
     # Its series start their windows afresh: the second is the first's head, alone.
     np.testing.assert_allclose(blocks[got.size :], training_uncertainty(student, [x[:50]]))
+
+
+def test_targeting_metrics_on_a_hand_made_stream() -> None:
+    """Question lift, onset coverage, first-question delay and questions per hour in
+    fault windows and on nominal stretches, by hand on two missions of 100 s."""
+    label = np.zeros(10_000, dtype=np.int8)
+    label[2000:3000] = 1  # a 20 s fault in the first mission, onset at 40 s
+    label[7000:8000] = 1  # one in the second, onset at 140 s
+    missions = [MissionSpan("a", 0, 5000, "x"), MissionSpan("b", 5000, 10_000, "y")]
+    st = SeedStream([np.zeros((5000, 1))] * 2, [np.zeros((5000, 1))] * 2, label, missions, 20)
+    scored = np.ones(10_000, dtype=bool)
+    asked = np.zeros(10_000, dtype=bool)
+    asked[[2150, 2900]] = True  # 3 s after the first onset, and late in that window
+    asked[[8500, 100, 4000]] = True  # after the second window, and two nominal steps
+    z = np.zeros(10_000)
+    m = method_metrics(st, scored, z, z, asked=asked, answer=np.where(asked, 1.0, np.nan))
+    assert m["asked_in_fault"] == pytest.approx(2 / 5)
+    assert m["question_lift"] == pytest.approx((2 / 5) / 0.2)  # anomaly ratio 0.2
+    assert m["onset_coverage"] == pytest.approx(1 / 2)  # the second onset gets none
+    assert m["first_question_delay_s"] == pytest.approx(3.0)
+    assert m["questions_per_h_fault"] == pytest.approx(2 / (40.0 / 3600))
+    assert m["questions_per_h_nominal"] == pytest.approx(3 / (160.0 / 3600))
+    # random questions: lift near 1 by construction
+    rng = np.random.default_rng(0)
+    rand = rng.random(10_000) < 0.05
+    r = method_metrics(st, scored, z, z, asked=rand, answer=np.where(rand, 1.0, np.nan))
+    assert 0.8 < r["question_lift"] < 1.2
+    # no question at all: lift and coverage say so, not 0/0 errors
+    none = method_metrics(
+        st, scored, z, z, asked=np.zeros(10_000, bool), answer=np.full(10_000, np.nan)
+    )
+    assert np.isnan(none["question_lift"]) and none["onset_coverage"] == 0.0
+    assert np.isnan(none["first_question_delay_s"]) and none["questions_per_h_fault"] == 0.0
+
+
+def test_oracle_schedule_asks_at_onsets_first() -> None:
+    from faultbed.detector.online.strategies import oracle_schedule
+
+    lab = np.zeros(1000)
+    for a in (100, 400, 700):
+        lab[a : a + 50] = 1
+    scored = np.ones(1000, dtype=bool)
+    scored[:20] = False  # the warm-up
+    idx = np.flatnonzero(scored)
+    for n in (0, 1, 2, 3, 10, 200):
+        m = oracle_schedule(lab, scored, n)
+        assert m.size == idx.size and int(m.sum()) == n
+        at = idx[m]
+        onsets = [a for a in (100, 400, 700) if a in at]
+        assert len(onsets) == min(n, 3)
+        if n > 3:  # the rest on nominal steps only
+            assert lab[at].sum() == 3
+    # an operator's delay: no question whose answer would come after the end
+    m = oracle_schedule(lab, scored, 900, delay_steps=80)
+    assert idx[m].max() + 80 < 1000
+    with pytest.raises(ValueError, match="cannot ask"):
+        oracle_schedule(lab, scored, 1000)

@@ -90,7 +90,7 @@ def _results(good: bool = True, n_seeds: int = 4) -> dict:
             "why": "best validation VUS-PR within 40 answers",
             "variants": {
                 v: {
-                    "score_at_budget": 0.5,
+                    "gain_over_random": 0.01,
                     "scale": 1.0,
                     "tau": 0.01,
                     "front": [{"scale": 1.0, "answered": 40.0, "vus_pr": 0.5}],

@@ -14,6 +14,7 @@ import pytest
 from faultbed.detector.online.detector import OnlineDetector
 from faultbed.detector.online.operators import make_operator
 from faultbed.detector.online.replay import replay, replay_samples, step_with_operator
+from faultbed.detector.online.strategies import make_strategy
 from faultbed.models.student import Student, StudentConfig
 
 CHANNELS = ("a", "b", "c")
@@ -291,6 +292,11 @@ def test_late_answers_apply_to_the_queried_features_and_budget_stops_asking(stud
         ("uncertainty", "late", {"delay_s": 0.2, "budget": 40}, "paper"),
         ("uncertainty", "oracle", {}, "directional"),
         ("uncertainty", "late", {"delay_s": 0.2, "budget": 40}, "directional"),
+        # the stateful strategies: their state moves the same way on both paths
+        ("relative", "oracle", {}, "paper"),
+        ("relative", "late", {"delay_s": 0.2, "budget": 40}, "bounded"),
+        ("variable", "oracle", {}, "paper"),
+        ("variable", "late", {"delay_s": 0.2, "budget": 40}, "bounded"),
     ],
 )
 def test_replay_equals_the_per_sample_loop(student_file, strategy, operator, kw, variant) -> None:
@@ -302,7 +308,10 @@ def test_replay_equals_the_per_sample_loop(student_file, strategy, operator, kw,
         op = make_operator(operator, seed=11, sample_rate_hz=50.0, **kw)
         st = Student.load(student_file)
         st.head = st.head.with_variant(variant)
-        return OnlineDetector(st, strategy, tau=tau, p=0.05, seed=5), op
+        # ratio, half-life, budget and window sized for this short series
+        opts = {"ratio": 1.2, "half_life": 30, "budget": 0.05, "window": 100}
+        strat = make_strategy(strategy, tau=tau, p=0.05, seed=5, **opts)
+        return OnlineDetector(st, strat, seed=5), op
 
     loop_det, loop_op = make()
     loop = run_loop(loop_det, x, label, loop_op)
@@ -321,7 +330,7 @@ def test_replay_equals_the_per_sample_loop(student_file, strategy, operator, kw,
     assert fast.stats == loop_det.stats and fast_det.step_index == loop_det.step_index
     if strategy != "none":
         assert fast.interventions > 5
-    if strategy != "uncertainty":  # decisions that do not read it: it may be skipped
+    if not fast_det.strategy.needs_uncertainty:  # decisions that do not read it: skipped
         lean_det, lean_op = make()
         lean = replay(lean_det, feats, label, lean_op, with_uncertainty=False)
         assert np.isnan(lean.uncertainty).all()

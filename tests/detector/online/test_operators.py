@@ -173,3 +173,101 @@ def test_make_strategy_and_bad_p() -> None:
         make_strategy("always")
     with pytest.raises(ValueError, match="probability p"):
         make_strategy("random", p=1.2)
+
+
+def _drive(strategy, u, free=None):
+    """Step a strategy over an uncertainty series as the detector does: ``on_ask``
+    after each wish the operator takes (``free[t]``: it can take one at t)."""
+    asked = []
+    for t, v in enumerate(u):
+        w = strategy.wants(float(v))
+        take = bool(w and (free is None or free[t]))
+        if take:
+            strategy.on_ask()
+        asked.append(take)
+    return np.array(asked)
+
+
+def _drive_blocks(strategy, u, size):
+    """The replay's way (wants_block, advance, on_ask), with an always-free operator."""
+    asked = np.zeros(len(u), dtype=bool)
+    k = 0
+    while k < len(u):
+        w = strategy.wants_block(np.asarray(u[k : k + size]))
+        hit = np.flatnonzero(w)
+        if hit.size == 0:
+            strategy.advance(w.size)
+            k += w.size
+            continue
+        strategy.advance(int(hit[0]) + 1)
+        strategy.on_ask()
+        asked[k + int(hit[0])] = True
+        k += int(hit[0]) + 1
+    return asked
+
+
+def test_relative_uncertainty_asks_at_jumps_not_at_a_slow_wind_up() -> None:
+    from faultbed.detector.online.strategies import RelativeUncertainty
+
+    t = np.arange(6000)
+    u = 1e-3 * 1.001**t  # a wind-up: x 400 over the series, 0.1 % a step
+    u[[1000, 4000]] *= 10  # two jumps, as at fault onsets
+    s = RelativeUncertainty(ratio=4.0, half_life=200)
+    asked = _drive(s, u)
+    assert np.flatnonzero(asked).tolist() == [1000, 4000]
+    # a plain threshold at the series' start would ask at every late step instead
+    assert (u >= 4e-3).sum() > 4000
+    # block decisions are the step-by-step ones, whatever the block size
+    for size in (1, 7, 512):
+        assert np.array_equal(_drive_blocks(RelativeUncertainty(4.0, 200), u, size), asked)
+    # NaN steps neither ask nor move the reference
+    s1, s2 = RelativeUncertainty(4.0, 200), RelativeUncertainty(4.0, 200)
+    with_nan = np.insert(u[:1500], 500, np.nan)
+    assert np.array_equal(np.delete(_drive(s1, with_nan), 500), _drive(s2, u[:1500]))
+    with pytest.raises(ValueError, match="ratio"):
+        RelativeUncertainty(ratio=0.0)
+
+
+def test_variable_uncertainty_follows_its_budget_on_any_scale() -> None:
+    from faultbed.detector.online.strategies import VariableUncertainty
+
+    rng = np.random.default_rng(3)
+    for scale in (1e-6, 1.0, 1e4):  # tau 1: far above, at, far below the uncertainty
+        u = scale * rng.lognormal(0.0, 1.0, 20_000)
+        s = VariableUncertainty(tau=1.0, budget=0.01, step=0.05, window=1000)
+        asked, spending = [], []
+        for v in u:
+            asked.append(s.wants(float(v)))
+            if asked[-1]:
+                s.on_ask()
+            spending.append(s.spending)
+        asked = np.array(asked)
+        # the estimate never passes the budget by more than one question, and the
+        # budget is spent once the threshold found its level: about 1 % of steps ask
+        assert max(spending) <= 0.01 + 1 / 1000
+        assert 0.006 < asked[5000:].mean() <= 0.01 + 1 / 1000
+        assert np.array_equal(
+            _drive_blocks(VariableUncertainty(1.0, 0.01, 0.05, 1000), u, 64), asked
+        )
+    # while the operator is busy, the threshold keeps falling: it asks when free
+    s = VariableUncertainty(tau=1.0, budget=0.5, step=0.1, window=10)
+    free = np.zeros(30, dtype=bool)
+    free[20] = True
+    asked = _drive(s, np.full(30, 0.2), free)
+    assert np.flatnonzero(asked).tolist() == [20]
+    with pytest.raises(ValueError, match="budget"):
+        VariableUncertainty(tau=1.0, budget=0.0)
+
+
+def test_new_strategies_are_registered_and_round_trip() -> None:
+    from faultbed.detector.online.strategies import STRATEGIES
+
+    assert {"relative", "variable"} <= set(STRATEGIES)
+    for name in ("relative", "variable"):
+        a = make_strategy(name, tau=0.5, ratio=3.0, half_life=50, budget=0.2, window=20)
+        assert isinstance(a, STRATEGIES[name])
+        u = np.random.default_rng(1).lognormal(0, 1, 400)
+        _drive(a, u[:200])
+        b = make_strategy(name, tau=0.5, ratio=3.0, half_life=50, budget=0.2, window=20)
+        b.set_state(json.loads(json.dumps(a.get_state())))
+        assert np.array_equal(_drive(a, u[200:]), _drive(b, u[200:]))
