@@ -37,6 +37,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from faultbed.detector.bench.jobs import bench_job
 from faultbed.detector.bench.rows import (
     TARGETS,
     BenchPlan,
@@ -184,6 +185,22 @@ def render_markdown(res: dict[str, Any]) -> str:
             f"| {r['name']} | {r['summary']} | {base} | {_ratio(r)} | {r.get('target', '')} | "
             f"{'' if r.get('met') is None else ('yes' if r['met'] else 'NO')} |"
         )
+    hist = res.get("history", [])
+    if hist:
+        lines += ["", "## Whole jobs: history", ""]
+        lines += [
+            "Every measurement of `faultbed bench --only run-quick / run-default / suite`, "
+            "oldest first: wall time from an empty cache (the run) or of the default test "
+            "suite on both cores, and the peak memory of the largest process.",
+            "",
+            "| date | commit | job | seconds | largest process MB | load at start | CPU |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for h in hist:
+            lines.append(
+                f"| {h['date']} | {h['commit']} | {h['job']} | {h['seconds']:.0f} | "
+                f"{h['peak_rss_mb']:.0f} | {h['load_average']} | {h['cpu']} ({h['cores']} cores) |"
+            )
     lines += ["", "## Budgets checked", ""]
     for c in res.get("checks", []):
         lines.append(f"- {c['what']}: {'met' if c['met'] else 'NOT met'} ({c['detail']})")
@@ -193,6 +210,9 @@ def render_markdown(res: dict[str, Any]) -> str:
 
 MEASUREMENTS = ("rls", "student", "teacher", "sim", "teacher-throughput", "residual")
 MEASUREMENTS += ("replay", "vus", "memory", "online-stream")
+#: Whole jobs (minutes each): measured only when named with ``only``; every
+#: measurement joins the history in benchmarks.json.
+JOBS = ("run-quick", "run-default", "suite")
 
 
 def run_bench(
@@ -232,10 +252,10 @@ def run_bench(
     say = progress or (lambda s: None)
     p = bench_plan or plan(quick)
     only = only or MEASUREMENTS
-    unknown = sorted(set(only) - set(MEASUREMENTS))
+    unknown = sorted(set(only) - set(MEASUREMENTS) - set(JOBS))
     if unknown:
         raise ValueError(
-            f"unknown measurement {unknown[0]!r}; choose from {', '.join(MEASUREMENTS)}"
+            f"unknown measurement {unknown[0]!r}; choose from {', '.join(MEASUREMENTS + JOBS)}"
         )
     t_start = time.perf_counter()
     res: dict[str, Any] = {
@@ -307,13 +327,41 @@ def run_bench(
             res["other"].append(
                 _guard("online, long stream", lambda: bench_online_stream(p, Path(tmp), seed))
             )
+    for job in (j for j in JOBS if j in only):
+        say(f"whole job {job} (minutes)")
+        res["other"].append(_guard(f"whole job {job}", lambda job=job: bench_job(job)))
     res["seconds"] = time.perf_counter() - t_start
     previous = Path(out).with_name("benchmarks.json")
-    if set(only) != set(MEASUREMENTS) and previous.exists():
-        res = merge_results(json.loads(previous.read_text(encoding="utf-8")), res, only)
+    old = json.loads(previous.read_text(encoding="utf-8")) if previous.exists() else {}
+    history = list(old.get("history", []))
+    commit = provenance_commit()
+    for r in res["other"]:
+        if "job" in r:
+            history.append(
+                {
+                    "job": r["job"],
+                    "date": res["date"],
+                    "commit": commit,
+                    "cpu": res["machine"]["cpu"],
+                    "cores": res["machine"]["usable_cores"],
+                    "load_average": r["load_average"],
+                    "seconds": round(r["seconds"], 1),
+                    "peak_rss_mb": round(r["peak_rss_mb"], 1),
+                }
+            )
+    if set(only) != set(MEASUREMENTS) and old:
+        res = merge_results(old, res, only)
+    res["history"] = history
     res["checks"] = checks(res)
     write_benchmarks(res, Path(out))
     return res
+
+
+def provenance_commit() -> str:
+    """The checkout's commit (``unknown`` outside a git checkout)."""
+    from faultbed.detector.evaluation.report import provenance
+
+    return str(provenance()["commit"])
 
 
 def merge_results(old: dict[str, Any], new: dict[str, Any], only: tuple[str, ...]) -> dict:

@@ -30,21 +30,24 @@ from faultbed.detector.console import echo
     multiple=True,
     metavar="NAME",
     help="Measure only this row group (repeat for more): rls, student, teacher, sim, "
-    "teacher-throughput, residual, replay, vus, memory, online-stream. The rows measured "
-    "replace those of the same name in an existing benchmarks.json; the others are kept.",
+    "teacher-throughput, residual, replay, vus, memory, online-stream; or a whole job, "
+    "never measured unless named: run-quick, run-default (faultbed run from an empty "
+    "cache, minutes), suite (the default test suite, from a checkout). The rows measured "
+    "replace those of the same name in an existing benchmarks.json; the others are kept, "
+    "and every whole job joins its history.",
 )
 @quiet_option
 def command(quick: bool, out: Path, seed: int, only: tuple[str, ...], quiet: bool) -> None:
     """Measure the Student's streaming step, the RLS update against k, the Teacher,
     the simulator, VUS-PR against TSB-AD and the online process's memory."""
-    from faultbed.detector.bench.run import MEASUREMENTS, run_bench
+    from faultbed.detector.bench.run import JOBS, MEASUREMENTS, run_bench
 
     if out.parent and not out.parent.exists():
         raise OSError(f"{out.parent}: no such directory")
-    unknown = [o for o in only if o not in MEASUREMENTS]
+    unknown = [o for o in only if o not in MEASUREMENTS + JOBS]
     if unknown:
         raise click.BadParameter(
-            f"unknown measurement {unknown[0]!r}; choose from {', '.join(MEASUREMENTS)}",
+            f"unknown measurement {unknown[0]!r}; choose from {', '.join(MEASUREMENTS + JOBS)}",
             param_hint="--only",
         )
     res = run_bench(

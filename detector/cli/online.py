@@ -34,7 +34,7 @@ from faultbed.detector.online.strategies import STRATEGIES
 )
 @click.option(
     "--strategy",
-    type=click.Choice(STRATEGIES),
+    type=click.Choice(list(STRATEGIES)),
     default="uncertainty",
     show_default=True,
     help="When to ask the operator.",
@@ -71,6 +71,29 @@ from faultbed.detector.online.strategies import STRATEGIES
 )
 @click.option(
     "--p", "p", type=float, default=0.01, show_default=True, help="Random feedback probability."
+)
+@click.option(
+    "--ratio",
+    type=float,
+    default=4.0,
+    show_default=True,
+    help="Relative uncertainty: ask when the uncertainty is this many times its running "
+    "reference (> 0).",
+)
+@click.option(
+    "--half-life",
+    "half_life_s",
+    type=float,
+    default=20.0,
+    show_default=True,
+    help="Relative uncertainty: half-life of the running reference (s of scored steps).",
+)
+@click.option(
+    "--share",
+    type=float,
+    default=0.01,
+    show_default=True,
+    help="Variable uncertainty: share of the scored steps it may ask at, in (0, 1].",
 )
 @click.option(
     "--operator",
@@ -126,6 +149,9 @@ def command(
     tau_quantile: float,
     tau: float | None,
     p: float,
+    ratio: float,
+    half_life_s: float,
+    share: float,
     operator: str,
     flip_prob: float,
     delay: float,
@@ -139,8 +165,10 @@ def command(
 ) -> None:
     """Replay RECORDINGS (one stream) through the Student, asking a simulated operator.
 
-    With --strategy uncertainty, tau comes from --calibration (nominal recordings the
-    Student was not trained on) or from an explicit --tau. Writes scores.parquet and
+    With --strategy uncertainty (or variable, whose threshold starts there), tau comes
+    from --calibration (nominal recordings the Student was not trained on) or from an
+    explicit --tau. relative asks when the uncertainty jumps --ratio times above its
+    running reference; variable keeps to --share of the scored steps. Writes scores.parquet and
     summary.json into --out; prints the final VUS-PR.
     """
     folder = output_folder(out)
@@ -150,6 +178,9 @@ def command(
         "tau_scale": tau_scale,
         "tau_quantile": tau_quantile,
         "p": p,
+        "ratio": ratio,
+        "half_life_s": half_life_s,
+        "share": share,
         "operator": operator,
         "flip_prob": flip_prob,
         "delay_s": delay,

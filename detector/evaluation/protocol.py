@@ -44,13 +44,16 @@ from faultbed.detector.evaluation.vus import cumulative_vus_pr, vus_pr
 
 __all__ = [
     "ALARM_QUANTILE",
+    "EXTRA_STRATEGIES",
     "ONSET_WINDOW_S",
     "WINDUP_EDGES",
     "alarm_metrics",
     "answers_to_reach",
     "best_within",
     "envelope",
+    "extra_strategy",
     "front_at",
+    "gain_over_random",
     "method_metrics",
     "targeting",
     "windup",
@@ -369,6 +372,7 @@ def gain_over_random(
     rows: Sequence[Mapping[str, Any]],
     variants: Sequence[str],
     grid: Sequence[tuple[float, float]],
+    strategy: str | None = None,
 ) -> dict[str, dict[str, Any]]:
     """The validation rule: each variant's tau point of greatest gain over random.
 
@@ -378,7 +382,8 @@ def gain_over_random(
     NaN when the point lies outside random's front on some seed. Per variant: the
     point of greatest gain (the fewest answers when none has one), its ``tau`` from
     ``grid``, its mean front, and ``rank`` (its gain, -inf without one) to compare
-    variants by.
+    variants by. ``strategy`` names one of :data:`EXTRA_STRATEGIES` (its fronts are
+    ``row["extra"][strategy]``); None is uncertainty feedback.
 
     Examples
     --------
@@ -390,20 +395,16 @@ def gain_over_random(
     """
     out: dict[str, dict[str, Any]] = {}
     for v in variants:
-        fronts = [r["fronts"][v] for r in rows]
+        fronts = [(r["fronts"] if strategy is None else r["extra"][strategy])[v] for r in rows]
         answers = np.array([[p[1] for p in f] for f in fronts], float)
         vus = np.array([[p[2] for p in f] for f in fronts], float)
         gain = np.array(
             [
-                [
-                    p[2]
-                    - front_at([(0, r["static"]), *[(q[1], q[2]) for q in r["random"][v]]], p[1])
-                    for p in r["fronts"][v]
-                ]
-                for r in rows
+                [p[2] - front_at(_random_front(r, v), p[1]) for p in f]
+                for r, f in zip(rows, fronts, strict=True)
             ],
             float,
-        ).mean(axis=0)
+        ).mean(axis=0)  # NaN where some seed's point lies outside random's front
         scales = [p[0] for p in fronts[0]]
         mean_n, mean_v = answers.mean(axis=0), vus.mean(axis=0)
         ok = np.flatnonzero(np.isfinite(gain))
@@ -515,6 +516,31 @@ def replay_strategy(
     )
 
 
+#: The strategies the protocol replays beside uncertainty feedback, and what their
+#: sweep's setting is: the ratio of relative uncertainty, the budget (questions per
+#: scored step) of variable uncertainty.
+EXTRA_STRATEGIES = {"relative": "ratio", "variable": "budget"}
+
+
+def extra_strategy(
+    name: str, setting: float, *, tau_ref: float, options: Mapping[str, float], rate_hz: float
+) -> Any:
+    """One of :data:`EXTRA_STRATEGIES` at one setting of its sweep.
+
+    ``options`` are the preset's fixed settings (``relative_half_life_s``,
+    ``variable_step``, ``variable_window_s``); variable uncertainty starts its
+    threshold at ``tau_ref`` (the calibration reference).
+    """
+    from faultbed.detector.online.strategies import RelativeUncertainty, VariableUncertainty
+
+    if name == "relative":
+        return RelativeUncertainty(setting, float(options["relative_half_life_s"]) * rate_hz)
+    if name == "variable":
+        window = max(1, round(float(options["variable_window_s"]) * rate_hz))
+        return VariableUncertainty(tau_ref, setting, float(options["variable_step"]), window)
+    raise ValueError(f"unknown strategy {name!r} (expected one of {', '.join(EXTRA_STRATEGIES)})")
+
+
 def static_scores(student: Any, features: np.ndarray) -> np.ndarray:
     """``x' w`` of the offline head on every finite row (NaN elsewhere)."""
     X = np.asarray(features)
@@ -560,6 +586,9 @@ def run_seed(
     seed: int,
     every: int,
     keep_arrays: bool = False,
+    extras: Mapping[str, Mapping[str, Any]] | None = None,
+    extra_options: Mapping[str, float] | None = None,
+    tau_ref: float | None = None,
 ) -> dict[str, Any]:
     """Every method on one seed's stream and its twins (module notes).
 
@@ -578,6 +607,11 @@ def run_seed(
     thresholds : mapping
         Alarm thresholds: ``teacher``, ``student`` (static and adaptive Student
         rows) and ``naive``.
+    extras : mapping name -> {"variant", "setting"}, optional
+        The strategies of :data:`EXTRA_STRATEGIES` to replay, each at its RLS variant
+        and setting (both chosen on validation; their fronts are validation's), on
+        the faulty stream and its twins; built by :func:`extra_strategy` from
+        ``extra_options`` and ``tau_ref``.
     """
     from faultbed.detector.online.strategies import (
         ScheduledFeedback,
@@ -688,6 +722,21 @@ def run_seed(
 
     # Fronts (faulty stream): (answered, VUS-PR, setting), the static Student at 0.
     base = (0, M["static"]["vus_pr"], None)
+    for name, spec in (extras or {}).items():
+        se = with_variant(student, spec["variant"])
+
+        def build(x, name=name):
+            return extra_strategy(
+                name, x, tau_ref=float(tau_ref), options=extra_options, rate_hz=stream.rate_hz
+            )
+
+        f = replay_strategy(se, feats, lab, build(spec["setting"]), operator, seed, prior_q=q_f)
+        t = replay_strategy(
+            se, twin_feats, zeros, build(spec["setting"]), operator, seed, prior_q=q_t
+        )
+        record(name, f.score, t.score, thresholds["student"], f, t)
+        M[name].update(variant=spec["variant"], setting=float(spec["setting"]))
+        M[name]["windup"] = windup(f.uncertainty, f.answer, stream.label, scored)
     front = [base]
     for scale, tau in sweep:
         if np.isclose(tau, taus[variant], rtol=1e-12):
@@ -741,13 +790,20 @@ def validate_seed(
     operator: Mapping[str, Any],
     seed: int,
     p_sweep: Sequence[float] = (),
+    extras: Mapping[str, Sequence[float]] | None = None,
+    extra_options: Mapping[str, float] | None = None,
+    tau_ref: float | None = None,
 ) -> dict[str, Any]:
     """Each variant's uncertainty front on one validation seed (faulty stream), and
     random feedback's front along ``p_sweep`` with each variant (as the test seeds
     replay random feedback with the chosen variant).
 
+    ``extras`` (name -> settings) adds each strategy of :data:`EXTRA_STRATEGIES`
+    along its settings with every variant.
+
     Returns ``{"n_scored", "static", "fronts": {variant: [(scale, answered, vus)]},
-    "random": {variant: [(p, answered, vus)]}}``.
+    "random": {variant: [(p, answered, vus)]}, "extra": {name: {variant: [(setting,
+    answered, vus)]}}}``.
     """
     from faultbed.detector.online.strategies import (
         ScheduledFeedback,
@@ -771,6 +827,7 @@ def validate_seed(
         "static": vus_pr(stream.label[scored], static_scores(student, feats)[scored], w),
         "fronts": {},
         "random": {},
+        "extra": {name: {} for name in extras or {}},
     }
     n_q = int(scored.sum()) + 1
     for v in variants:
@@ -790,4 +847,14 @@ def validate_seed(
             vus = vus_pr(stream.label[scored], r.score[scored], w)
             rows.append((float(p), int(np.isfinite(r.answer).sum()), vus))
         out["random"][v] = rows
+        for name, settings in (extras or {}).items():
+            rows = []
+            for x in settings:
+                st = extra_strategy(
+                    name, x, tau_ref=float(tau_ref), options=extra_options, rate_hz=stream.rate_hz
+                )
+                r = replay_strategy(sv, feats, lab, st, operator, seed, prior_q=q0)
+                vus = vus_pr(stream.label[scored], r.score[scored], w)
+                rows.append((float(x), int(np.isfinite(r.answer).sum()), vus))
+            out["extra"][name][v] = rows
     return out

@@ -51,6 +51,8 @@ COLORS: dict[str, str] = {
     "naive_uncertainty": "tab:red",
     "naive_random": "tab:brown",
     "oracle": "0.2",
+    "relative": "tab:olive",
+    "variable": "tab:pink",
 }
 FIGURES = ("cumulative.png", "pareto.png", "windup.png", "ablation.png", "stream.png")
 HEADLINE = (
@@ -58,7 +60,10 @@ HEADLINE = (
     "teacher",
     "static",
     "uncertainty",
+    "relative",
+    "variable",
     "random",
+    "oracle",
     "naive_uncertainty",
     "naive_random",
 )
@@ -146,6 +151,33 @@ def _teacher_section(kind: str, res: Mapping[str, Any], primary: bool) -> list[s
         ),
         "",
     ]
+    rows = []
+    for name, info in val.get("strategies", {}).items():
+        for v, g in info["variants"].items():
+            front = ", ".join(
+                f"{p['scale']:g}: {p['answered']:.0f} / {p['vus_pr']:.3f} / "
+                f"{_fmt(p.get('gain_over_random'), 3)}"
+                for p in g["front"]
+            )
+            chosen = " (chosen)" if v == info["variant"] else ""
+            rows.append([name, v + chosen, g["gain_over_random"], f"{g['tau']:g}", front])
+    if rows:
+        out += [
+            "The other strategies on the validation seeds (setting: relative's ratio, "
+            "variable's budget per scored step):",
+            "",
+            markdown_table(
+                [
+                    "strategy",
+                    "variant",
+                    "gain over random at equal answers",
+                    "setting chosen",
+                    "sweep (setting: answers / VUS-PR / gain)",
+                ],
+                rows,
+            ),
+            "",
+        ]
     aug = res.get("augmentation")
     if aug:
         out += [
@@ -216,6 +248,11 @@ def _teacher_section(kind: str, res: Mapping[str, Any], primary: bool) -> list[s
         )
         + f". Asks on the twins per ask on the faulty stream: {_ci(S['twin_ask_ratio'])}.",
         "",
+        "### Which questions beat random ones",
+        "",
+    ]
+    out += strategies_section(S, res)
+    out += [
         "### Where the questions land",
         "",
         "Question lift: the share of questions inside fault windows over the anomaly "
@@ -343,9 +380,72 @@ def _teacher_section(kind: str, res: Mapping[str, Any], primary: bool) -> list[s
     return out
 
 
+def strategies_section(S: Mapping[str, Any], res: Mapping[str, Any]) -> list[str]:
+    """Each strategy's VUS-PR against random's and the oracle's fronts at its own
+    answers, and the two verdicts of the one chosen on validation."""
+    val = res.get("validation", {})
+    tau = res.get("taus", {}).get(res.get("variant"))
+    info = {"uncertainty": {"variant": res.get("variant"), "setting": tau}}
+    info |= val.get("strategies", {})
+    eb = S["equal_budget"]
+    per = {
+        "uncertainty": {
+            "budget": eb["budget"],
+            "vus_pr": eb["uncertainty"],
+            "random_at_budget": eb["random_at_budget"],
+            "oracle_at_budget": eb.get("oracle_at_budget"),
+        },
+        **S.get("strategies", {}),
+    }
+    verdicts = {c["name"]: c for c in S["claims"]}
+    claim_of = {"uncertainty": ("uncertainty-random", "question-lift")}
+    rows = []
+    for k, e in per.items():
+        c_r, c_l = claim_of.get(k, (f"{k}-random", f"{k}-lift"))
+        setting = info.get(k, {}).get("setting")
+        rows.append(
+            [
+                METHODS[k] + (" (chosen)" if S.get("chosen_strategy") == k else ""),
+                info.get(k, {}).get("variant", ""),
+                "" if setting is None else f"{setting:g}",
+                _count(e["budget"]),
+                _ci(e["vus_pr"]),
+                _ci(e["random_at_budget"]),
+                _ci(e.get("oracle_at_budget")),
+                f"{_ci(verdicts[c_r])} ({verdicts[c_r]['verdict']})" if c_r in verdicts else "",
+                f"{_ci(S['methods'][k]['question_lift'], 2)} ({verdicts[c_l]['verdict']})"
+                if c_l in verdicts
+                else "",
+            ]
+        )
+    chosen = S.get("chosen_strategy", "uncertainty")
+    return [
+        f"Validation chose **{METHODS[chosen]}** (greatest gain over random feedback's "
+        "front at equal answers, docs/evaluation.md). Each strategy at its own validation "
+        "choice, against random feedback's and the oracle's fronts at the same number "
+        "of answers:",
+        "",
+        markdown_table(
+            [
+                "strategy",
+                "variant",
+                "setting",
+                "answered",
+                "VUS-PR",
+                "random at these answers",
+                "oracle at these answers",
+                "minus random (verdict)",
+                "question lift (verdict)",
+            ],
+            rows,
+        ),
+        "",
+    ]
+
+
 def targeting_table(S: Mapping[str, Any], res: Mapping[str, Any]) -> str:
     """Where each adaptive method's questions land (markdown)."""
-    keys = ["uncertainty", "random", "oracle"]
+    keys = ["uncertainty", "relative", "variable", "random", "oracle"]
     keys += [f"uncertainty_{v}" for v in VARIANTS if v != res.get("variant")]
     rows = []
     for m in keys:
@@ -605,6 +705,8 @@ def _pareto_panel(ax: Any, S: Mapping[str, Any]) -> None:
     """One Teacher's fronts (its run summary ``S``) into ``ax``."""
     names = {
         "uncertainty": "uncertainty feedback (tau sweep)",
+        "relative": "relative uncertainty (validation's ratio)",
+        "variable": "variable uncertainty (validation's budget)",
         "random": "random feedback (p sweep)",
         "oracle": "oracle: asks at fault onsets (reads labels)",
     }
@@ -641,7 +743,7 @@ def _pareto_panel(ax: Any, S: Mapping[str, Any]) -> None:
             label=name,
         )
         for p, xx, yy in zip(pts, x, y, strict=True):
-            if p["setting"] is not None and key != "oracle":
+            if p["setting"] is not None and key in ("uncertainty", "random"):
                 txt = f"{p['setting']:g}x" if what == "tau" else f"{100 * p['setting']:g}%"
                 ax.annotate(
                     txt,
@@ -651,6 +753,23 @@ def _pareto_panel(ax: Any, S: Mapping[str, Any]) -> None:
                     fontsize=6,
                     color=color,
                 )
+    for key in ("relative", "variable"):  # one point each: their fronts are validation's
+        r = S["methods"].get(key)
+        if r is None:
+            continue
+        y, lo, hi = (r["vus_pr"].get(q) for q in ("mean", "lo", "hi"))
+        err = [[y - lo], [hi - y]] if lo is not None and hi is not None else None
+        ax.errorbar(
+            [r["answered"]["mean"]],
+            [y],
+            yerr=err,
+            color=COLORS[key],
+            marker="s",
+            ms=6,
+            capsize=3,
+            ls="none",
+            label=names[key],
+        )
     t = S["methods"]["teacher"]["vus_pr"]["mean"]
     c = S["methods"]["constant"]["vus_pr"]["mean"]
     ax.axhline(t, color=COLORS["teacher"], ls="--", lw=0.8, label="Teacher alone")

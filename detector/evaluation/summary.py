@@ -16,7 +16,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from faultbed.detector.evaluation.protocol import answers_to_reach, front_at
+from faultbed.detector.evaluation.protocol import EXTRA_STRATEGIES, answers_to_reach, front_at
 from faultbed.detector.evaluation.stats import claim, figure_ci
 
 __all__ = ["METHODS", "summarise"]
@@ -28,6 +28,8 @@ METHODS = {
     "static": "Static Student",
     "uncertainty": "Adaptive Student, uncertainty feedback",
     "random": "Adaptive Student, random feedback",
+    "relative": "Adaptive Student, relative uncertainty",
+    "variable": "Adaptive Student, variable uncertainty",
     "naive_uncertainty": "Naive RLS on raw channels, uncertainty's answers",
     "naive_random": "Naive RLS on raw channels, random's answers",
     "oracle": "Oracle questions (reads the labels), random's number",
@@ -85,7 +87,7 @@ def summarise(res: Mapping[str, Any], cfg: Any = None) -> dict[str, Any]:
         for f in ("detected", "delay_s", "false_alarms_per_h"):
             row[f] = figure_ci(f, _col(seeds, m, f))
         first = seeds[0]["methods"][m]
-        for k in ("tau", "variant", "p"):
+        for k in ("tau", "variant", "p", "setting"):
             if k in first:
                 row[k] = first[k]
         if all("windup" in s["methods"][m] for s in seeds):
@@ -122,7 +124,7 @@ def summarise(res: Mapping[str, Any], cfg: Any = None) -> dict[str, Any]:
     # Fronts and the equal-budget comparison, seed by seed.
     fronts = {
         k: [s["fronts"][k] for s in seeds]
-        for k in ("uncertainty", "random", "oracle")
+        for k in seeds[0]["fronts"]
         if all(k in s["fronts"] for s in seeds)
     }
     out["fronts"] = {}
@@ -157,6 +159,24 @@ def summarise(res: Mapping[str, Any], cfg: Any = None) -> dict[str, Any]:
         "random_answers_to_match": figure_ci("random_answers_to_match", rnd_need),
         "random_answers_to_match_per_seed": rnd_need,
     }
+    # The other strategies against random's front at their own answers.
+    out["strategies"] = {}
+    for k in [m for m in methods if m in EXTRA_STRATEGIES]:
+        n_k, v_k = _col(seeds, k, "answered"), _col(seeds, k, "vus_pr")
+        out["strategies"][k] = {
+            "budget": figure_ci("budget", n_k),
+            "vus_pr": figure_ci("vus_pr", v_k),
+            "random_at_budget": figure_ci(
+                "random_at_budget",
+                [front_at(_pts(f), b) for f, b in zip(fronts["random"], n_k, strict=True)],
+            ),
+        }
+        if "oracle" in fronts:
+            out["strategies"][k]["oracle_at_budget"] = figure_ci(
+                "oracle_at_budget",
+                [front_at(_pts(f), b) for f, b in zip(fronts["oracle"], n_k, strict=True)],
+            )
+    out["chosen_strategy"] = res.get("validation", {}).get("strategy", "uncertainty")
     twin_ratio = [
         t / a if a > 0 else float("nan")
         for t, a in zip(
@@ -210,6 +230,22 @@ def summarise(res: Mapping[str, Any], cfg: Any = None) -> dict[str, Any]:
         _col(seeds, "uncertainty", "questions_per_h_fault"),
         _col(seeds, "uncertainty", "questions_per_h_nominal"),
     )
+    for k in out["strategies"]:
+        n_k = _col(seeds, k, "answered")
+        add(
+            f"{k}-random",
+            f"{METHODS[k]} above random feedback at the same number of answers",
+            v[k],
+            [front_at(_pts(f), b) for f, b in zip(fronts["random"], n_k, strict=True)],
+        )
+        lift_k = _col(seeds, k, "question_lift")
+        add(
+            f"{k}-lift",
+            f"{METHODS[k]}: questions land in fault windows more than random ones "
+            "(question lift above 1)",
+            lift_k,
+            [1.0] * len(lift_k),
+        )
     for m in methods:
         if m == "constant":
             continue

@@ -79,6 +79,8 @@ STEPS = "steps.bin"
 
 #: Longest late-operator delay accepted (one day; more is a typo, not an operator).
 MAX_DELAY_S = 86_400.0
+#: Variable uncertainty counts its spending over this many seconds of scored steps.
+VARIABLE_WINDOW_S = 60.0
 #: The lock file that marks a folder in use by a live run (see detector.online.journal.FolderLock).
 LOCK = ".faultbed-online.lock"
 
@@ -109,12 +111,19 @@ def check_options(options: dict[str, Any], calibration: list[Path]) -> None:
         number("--tau", "tau", 0.0, 1e300)
         if calibration:
             raise ValueError("--tau and --calibration: give one of them, not both")
-    elif options["strategy"] == "uncertainty" and not calibration:
+    elif options["strategy"] in ("uncertainty", "variable") and not calibration:
         raise ValueError(
-            "--strategy uncertainty needs a threshold: --calibration REC (held-out nominal "
-            "recordings; tau = --tau-scale x the --tau-quantile-quantile of the Student's "
-            "uncertainty on them) or an explicit --tau"
+            f"--strategy {options['strategy']} needs a threshold: --calibration REC "
+            "(held-out nominal recordings; tau = --tau-scale x the --tau-quantile-quantile "
+            "of the Student's uncertainty on them) or an explicit --tau"
         )
+    for flag, key, lo, hi, open_lo in (
+        ("--ratio", "ratio", 0.0, 1e12, True),
+        ("--half-life", "half_life_s", 0.0, MAX_DELAY_S, True),
+        ("--share", "share", 0.0, 1.0, True),
+    ):
+        if key in options:
+            number(flag, key, lo, hi, open_lo=open_lo)
 
 
 def _sha256_file(path: Path) -> str:
@@ -227,6 +236,7 @@ def _run_online(
     )
     from faultbed.detector.online.operators import make_operator
     from faultbed.detector.online.replay import replay_samples, step_with_operator
+    from faultbed.detector.online.strategies import make_strategy
     from faultbed.models.student import Student
 
     from faultbed.files import atomic_path, write_text
@@ -285,11 +295,19 @@ def _run_online(
             )
         return a
 
-    det = OnlineDetector(
-        student,
+    strategy = make_strategy(
         options["strategy"],
         tau=tau_used if np.isfinite(tau_used) else 0.0,  # unused by random / none
         p=options["p"],
+        seed=seeds[0],
+        ratio=options.get("ratio", 4.0),
+        half_life=options.get("half_life_s", 20.0) * stream.rate,
+        budget=options.get("share", 0.01),
+        window=round(VARIABLE_WINDOW_S * stream.rate),
+    )
+    det = OnlineDetector(
+        student,
+        strategy,
         seed=seeds[0],
         max_pending=op.max_pending if op is not None else 16,
         low_memory=True,  # the process's memory budget (docs/command-line.md)

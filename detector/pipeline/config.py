@@ -69,6 +69,7 @@ import dataclasses
 import functools
 import itertools
 import json
+import math
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
@@ -178,6 +179,23 @@ class OnlineSection:
     tau_sweep_scales: tuple[float, ...]
     random_p_sweep: tuple[float, ...]
     variant: str
+    strategies: tuple[str, ...]
+    relative_ratios: tuple[float, ...]
+    relative_half_life_s: float
+    variable_step: float
+    variable_window_s: float
+
+    def extra_options(self) -> dict[str, float]:
+        """The fixed settings of the strategies beside uncertainty feedback."""
+        return {
+            "relative_half_life_s": self.relative_half_life_s,
+            "variable_step": self.variable_step,
+            "variable_window_s": self.variable_window_s,
+        }
+
+    def extra_sweep(self, name: str) -> tuple[float, ...]:
+        """The settings validation sweeps for ``name`` (variable: random's budgets)."""
+        return self.relative_ratios if name == "relative" else self.random_p_sweep
 
 
 @dataclass(frozen=True)
@@ -262,6 +280,9 @@ def _int(where: str, key: str, v: Any, lo: int, hi: int | None = None) -> int:
 def _num(where: str, key: str, v: Any, lo: float, hi: float | None = None, *, open_lo=False):
     _expect(where, key, v, (int, float), "a number")
     v = float(v)
+    # TOML reads nan and inf as floats, and nan passes every comparison below.
+    if not math.isfinite(v):
+        raise ValueError(f"{where} {key}: expected a finite number, got {v}")
     bad = v <= lo if open_lo else v < lo
     if bad or (hi is not None and v > hi):
         left = "(" if open_lo else "["
@@ -400,7 +421,16 @@ def parse_config(raw: dict[str, Any], src: str = "<config>", name: str = "custom
     keys = {"tau", "tau_quantile", "tau_scale", "random_p", "budget_factor", "operator"}
     keys |= {"operator_delay_s", "operator_flip_prob"}
     keys |= {"tau_sweep", "tau_sweep_scales", "random_p_sweep", "variant"}
+    keys |= {"strategies", "relative_ratios", "relative_half_life_s", "variable_step"}
+    keys |= {"variable_window_s"}
     w, s = _section(src, raw, "online", keys)
+    extra = tuple(
+        dict.fromkeys(
+            _str(w, "strategies", x, ("relative", "variable"))
+            for x in _list(w, "strategies", s["strategies"])
+        )
+    )
+    ratios = _list(w, "relative_ratios", s["relative_ratios"])
     sweep = _list(w, "tau_sweep", s["tau_sweep"])
     scales = _list(w, "tau_sweep_scales", s["tau_sweep_scales"])
     p_sweep = _list(w, "random_p_sweep", s["random_p_sweep"])
@@ -420,7 +450,22 @@ def parse_config(raw: dict[str, Any], src: str = "<config>", name: str = "custom
         tau_sweep=tuple(sorted({_num(w, "tau_sweep", t, 0) for t in sweep})),
         random_p_sweep=tuple(sorted({_num(w, "random_p_sweep", q, 0, 1) for q in p_sweep})),
         variant=variant,
+        strategies=extra,
+        relative_ratios=tuple(
+            sorted({_num(w, "relative_ratios", q, 1, open_lo=True) for q in ratios})
+        ),
+        relative_half_life_s=_num(
+            w, "relative_half_life_s", s["relative_half_life_s"], 0, open_lo=True
+        ),
+        variable_step=_num(w, "variable_step", s["variable_step"], 0, 1, open_lo=True),
+        variable_window_s=_num(w, "variable_window_s", s["variable_window_s"], 0, open_lo=True),
     )
+    if online.variable_step >= 1:
+        raise ValueError(
+            f"{w} variable_step: expected a number in (0, 1), got {online.variable_step:g}"
+        )
+    if "relative" in extra and not online.relative_ratios:
+        raise ValueError(f"{w} relative_ratios: expected at least one ratio for 'relative'")
     if not online.tau_sweep and not online.tau_sweep_scales:
         raise ValueError(f"{w} tau_sweep_scales: expected at least one scale")
 

@@ -651,35 +651,53 @@ class Pipeline:
 
         c = self.cfg
         grid = self.tau_grid(ref)
+        extras = {name: list(c.online.extra_sweep(name)) for name in c.online.strategies}
         inputs = {
             "student": student_key,
             "seeds": [m.key for _, m, _ in streams],
             "grid": grid,
             "p_sweep": list(c.online.random_p_sweep),
+            "extras": extras,
+            "extra_options": c.online.extra_options(),
+            "tau_ref": ref,
             "operator": self.operator_spec(),
             "seed": c.run.seed,
             "src": self.src("models", "detector"),
         }
 
         def build(tmp: Path) -> None:
-            # One task per validation seed: each computes its stream's features and
-            # quadratic forms once, then replays every variant x tau point on them.
-            tasks = [
-                (
-                    str(student_dir / "student.npz"),
-                    _stream_files(faulty, twins),
-                    grid,
-                    self.operator_spec(),
-                    c.run.seed,
-                    list(c.online.random_p_sweep),
-                )
-                for _, faulty, twins in streams
-            ]
+            # Per validation seed, one task for uncertainty and random feedback and one
+            # for the other strategies (so that one seed keeps both cores busy): each
+            # computes the stream's features and quadratic forms once, then replays
+            # every variant x setting on them.
+            def task(sweep, p_sweep, extra):
+                return [
+                    (
+                        str(student_dir / "student.npz"),
+                        _stream_files(faulty, twins),
+                        sweep,
+                        self.operator_spec(),
+                        c.run.seed,
+                        p_sweep,
+                        extra,
+                        c.online.extra_options(),
+                        ref,
+                    )
+                    for _, faulty, twins in streams
+                ]
+
+            tasks = task(grid, list(c.online.random_p_sweep), {})
+            if extras:
+                tasks += task([], [], extras)
             self.say(
                 f"  {len(streams)} validation seed(s): {len(VARIANTS)} variants x {len(grid)} tau"
                 f", random feedback at {len(c.online.random_p_sweep)} p"
+                + "".join(f", {n} at {len(x)} settings" for n, x in extras.items())
             )
-            rows = list(self._map(_validate_job, tasks))
+            done = list(self._map(_validate_job, tasks))
+            rows = done[: len(streams)]
+            for row, more in zip(rows, done[len(streams) :], strict=False):
+                row["extra"] = more["extra"]
             (tmp / "validation.json").write_text(json.dumps(rows))
 
         _, path = self.stage("validation", "validation: RLS variants x tau sweep", inputs, build)
@@ -688,6 +706,19 @@ class Pipeline:
         rows = json.loads((path / "validation.json").read_text())
         budget = float(np.mean([round(c.online.random_p * r["n_scored"]) for r in rows]))
         per_variant = gain_over_random(rows, VARIANTS, grid)
+        # The other strategies: each at its variant and setting of greatest gain.
+        strategies: dict[str, Any] = {}
+        for name, settings in extras.items():
+            g = gain_over_random(rows, VARIANTS, [(x, x) for x in settings], strategy=name)
+            v = max(VARIANTS, key=lambda v, g=g: g[v]["rank"])
+            strategies[name] = {
+                "variant": v,
+                "setting": g[v]["tau"],
+                "gain_over_random": g[v]["gain_over_random"],
+                "rank": g[v]["rank"],
+                "sweep": settings,
+                "variants": g,
+            }
         if c.online.variant == "select":
             chosen = max(VARIANTS, key=lambda v: per_variant[v]["rank"])
             why = (
@@ -696,9 +727,14 @@ class Pipeline:
             )
         else:
             chosen, why = c.online.variant, "fixed in the configuration"
+        # The strategy the headline claims test: the greatest gain of them all.
+        gains = {"uncertainty": per_variant[chosen]["rank"]}
+        gains |= {n: info["rank"] for n, info in strategies.items()}
         return {
             "budget": budget,
             "variants": per_variant,
+            "strategies": strategies,
+            "strategy": max(gains, key=lambda n: gains[n]),
             "chosen": chosen,
             "why": why,
             "static": [r["static"] for r in rows],
@@ -896,6 +932,12 @@ class Pipeline:
                     "sweep": sweep,
                     "random_p": c.online.random_p,
                     "p_sweep": list(c.online.random_p_sweep),
+                    "extras": {
+                        n: {k: info[k] for k in ("variant", "setting")}
+                        for n, info in val["strategies"].items()
+                    },
+                    "extra_options": c.online.extra_options(),
+                    "tau_ref": ref,
                     "operator": self.operator_spec(),
                     "thresholds": cal["thresholds"],
                     "run_seed": c.run.seed,
@@ -1005,6 +1047,9 @@ def _seed_job(arg: tuple[Any, str, dict[str, Any]]) -> tuple[Any, dict[str, Any]
             seed=job["run_seed"],
             every=job["every"],
             keep_arrays=job["keep_arrays"],
+            extras=job["extras"],
+            extra_options=job["extra_options"],
+            tau_ref=job["tau_ref"],
         )
 
 
@@ -1028,14 +1073,15 @@ def _read_stream(files: Sequence[Sequence[str]]) -> Any:
 
 def _validate_job(arg: tuple[Any, ...]) -> dict[str, Any]:
     """One validation seed's variant x tau replays: ``(student.npz, stream files
-    (:func:`_stream_files`), sweep, operator, seed, random p sweep)``
+    (:func:`_stream_files`), sweep, operator, seed, random p sweep, the other
+    strategies' settings, their options, tau reference)``
     (:func:`~faultbed.detector.evaluation.protocol.validate_seed`)."""
     from faultbed.detector.evaluation.protocol import validate_seed
     from faultbed.models.rls import VARIANTS
     from faultbed.models.student import Student
     from threadpoolctl import threadpool_limits
 
-    student_npz, stream, sweep, operator, seed, p_sweep = arg
+    student_npz, stream, sweep, operator, seed, p_sweep, extras, options, ref = arg
     with threadpool_limits(1, user_api="blas"):
         student = Student.load(Path(student_npz))
         return validate_seed(
@@ -1046,6 +1092,9 @@ def _validate_job(arg: tuple[Any, ...]) -> dict[str, Any]:
             operator=operator,
             seed=seed,
             p_sweep=p_sweep,
+            extras=extras,
+            extra_options=options,
+            tau_ref=ref,
         )
 
 

@@ -115,6 +115,7 @@ def _check_results(out: Path, proc: subprocess.CompletedProcess) -> dict:
         ):
             assert name in verdicts
         assert r["validation"]["chosen"] in ("paper", "bounded", "directional")
+        assert r["validation"]["strategy"] in ("uncertainty", "relative", "variable")
         assert r["validation"]["seeds"] == seeds["validation"]
         assert [a["n_aug"] for a in r.get("ablation", [])] in ([], [0, 2])
     for f in FIGURES:

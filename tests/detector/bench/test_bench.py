@@ -7,6 +7,7 @@ written (timings depend on the machine and on what else runs on it).
 from __future__ import annotations
 
 import json
+import sys
 
 import numpy as np
 import pytest
@@ -153,3 +154,55 @@ def test_online_stream_row_measures_two_lengths_and_the_final_stage(tmp_path):
     assert row["peak_rss_mb"] >= row["peak_rss_mb_runs"][1]
     assert 0 < row["after_loop_rss_mb"] and row["end_mb_at_target"] <= row["peak_rss_mb"]
     assert "extrapolated to 30,000 steps" in row["summary"]
+
+
+def test_time_command_measures_wall_time_and_the_largest_process(tmp_path):
+    from faultbed.detector.bench.jobs import time_command
+
+    # 300 MB, every page touched, for 0.3 s
+    code = "import time; b = bytearray(300 << 20); b[::4096] = b'x' * (75 << 10); time.sleep(0.3)"
+    r = time_command([sys.executable, "-c", code], log=tmp_path / "a.log", timeout_s=60)
+    assert r["seconds"] >= 0.3 and r["peak_rss_mb"] >= 300
+    with pytest.raises(RuntimeError, match="exit status 3"):
+        time_command(
+            [sys.executable, "-c", "raise SystemExit(3)"], log=tmp_path / "b.log", timeout_s=60
+        )
+    with pytest.raises(RuntimeError, match="over 1 s"):
+        time_command(
+            [sys.executable, "-c", "import time; time.sleep(5)"],
+            log=tmp_path / "c.log",
+            timeout_s=1,
+        )
+
+
+def test_the_suite_job_needs_a_checkout(tmp_path):
+    from faultbed.detector.bench.jobs import bench_job
+
+    with pytest.raises(RuntimeError, match="not a faultbed checkout"):
+        bench_job("suite", repo=tmp_path)
+
+
+def test_whole_jobs_join_the_history_run_after_run(tmp_path, monkeypatch):
+    import faultbed.detector.bench.run as bench_run
+
+    calls = []
+
+    def fake(job):
+        calls.append(job)
+        return {"name": f"whole job: {job}", "job": job, "summary": "s",
+                "seconds": 10.0 * len(calls), "peak_rss_mb": 100.0, "load_average": 0.1,
+                "target": "", "met": None}  # fmt: skip
+
+    monkeypatch.setattr(bench_run, "bench_job", fake)
+    out = tmp_path / "BENCHMARKS.md"
+    run_bench(out=out, command="a", only=("vus",), bench_plan=TINY)  # no job: no history
+    assert calls == [] and json.loads((tmp_path / "benchmarks.json").read_text())["history"] == []
+    run_bench(out=out, command="b", only=("suite",), bench_plan=TINY)
+    run_bench(out=out, command="c", only=("run-quick", "suite"), bench_plan=TINY)
+    back = json.loads((tmp_path / "benchmarks.json").read_text())
+    assert [(h["job"], h["seconds"]) for h in back["history"]] == [
+        ("suite", 10.0), ("run-quick", 20.0), ("suite", 30.0)
+    ]  # fmt: skip
+    assert all(h["commit"] and h["cpu"] for h in back["history"])
+    text = out.read_text()
+    assert "Whole jobs: history" in text and text.count("| suite |") == 2

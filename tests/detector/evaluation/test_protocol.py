@@ -127,9 +127,21 @@ def test_run_seed_reports_every_method_with_exact_budgets(student) -> None:
         thresholds={"teacher": 1.0, "student": 0.5, "naive": 0.5},
         seed=0,
         every=200,
+        extras={
+            "relative": {"variant": "paper", "setting": 2.0},
+            "variable": {"variant": "bounded", "setting": 0.02},
+        },
+        extra_options={"relative_half_life_s": 1.0, "variable_step": 0.05, "variable_window_s": 4},
+        tau_ref=tau,
     )
     M = res["methods"]
     n = int(scored.sum())
+    # the other strategies: at their variant and setting, on the stream and its twins
+    for name, v, x in (("relative", "paper", 2.0), ("variable", "bounded", 0.02)):
+        assert M[name]["variant"] == v and M[name]["setting"] == x
+        assert M[name]["answered"] > 0 and 0 <= M[name]["twin_vus_pr"] <= 1
+    # variable uncertainty keeps to its budget (one question over, at most, per window)
+    assert 0 < M["variable"]["asked"] <= (0.02 + 1 / 200) * n
     assert M["random"]["answered"] == M["random"]["asked"] == round(0.02 * n)
     assert M["random"]["twin_asked"] == M["random"]["asked"]  # the same schedule
     assert M["naive_random"]["answered"] == M["random"]["answered"]
@@ -372,3 +384,34 @@ def test_oracle_schedule_asks_at_onsets_first() -> None:
     assert idx[m].max() + 80 < 1000
     with pytest.raises(ValueError, match="cannot ask"):
         oracle_schedule(lab, scored, 1000)
+
+
+def test_gain_over_random_by_hand_for_every_strategy() -> None:
+    from faultbed.detector.evaluation.protocol import gain_over_random
+
+    # two validation seeds; random's front from the static Student (0.3) at 0 answers
+    rows = [
+        {
+            "static": 0.3,
+            "fronts": {"paper": [(1.0, 100, 0.5), (2.0, 10, 0.35)]},
+            "random": {"paper": [(0.01, 100, 0.4), (0.02, 200, 0.6)]},
+            "extra": {"relative": {"paper": [(2.0, 50, 0.5), (4.0, 20, 0.4), (8.0, 300, 0.9)]}},
+        },
+        {
+            "static": 0.3,
+            "fronts": {"paper": [(1.0, 100, 0.6), (2.0, 10, 0.3)]},
+            "random": {"paper": [(0.01, 100, 0.5), (0.02, 200, 0.7)]},
+            "extra": {"relative": {"paper": [(2.0, 50, 0.3), (4.0, 20, 0.44), (8.0, 150, 0.9)]}},
+        },
+    ]
+    g = gain_over_random(rows, ["paper"], [(1.0, 0.1), (2.0, 0.2)])["paper"]
+    # tau 1x: 0.5 - 0.4 and 0.6 - 0.5; tau 2x: 0.35 - 0.31 and 0.3 - 0.32
+    assert [p["gain_over_random"] for p in g["front"]] == pytest.approx([0.1, 0.01])
+    assert g["tau"] == 0.1 and g["rank"] == pytest.approx(0.1)
+    r = gain_over_random(rows, ["paper"], [(2.0, 2.0), (4.0, 4.0), (8.0, 8.0)], "relative")
+    r = r["paper"]
+    # ratio 2: 0.5 - 0.35, 0.3 - 0.4; ratio 4: 0.4 - 0.32, 0.44 - 0.34; ratio 8: beyond
+    # random's front on the first seed (300 > 200 answers): no gain, never chosen
+    front = [p["gain_over_random"] for p in r["front"]]
+    assert front[:2] == pytest.approx([0.025, 0.09]) and np.isnan(front[2])
+    assert r["tau"] == 4.0 and r["front"][1]["answered"] == 20.0

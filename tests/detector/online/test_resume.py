@@ -524,3 +524,43 @@ def test_every_recording_is_a_mission_with_the_evaluations_warm_up(setup, tmp_pa
     window = find_window(first[:20_000])
     expected = vus_pr(label[scored], score[scored], window, undefined="nan")
     assert summary["vus_pr"] == pytest.approx(expected, rel=1e-12)
+
+
+def test_relative_and_variable_strategies_from_the_command_line(setup, tmp_path, capsys):
+    _, student, _ = setup
+    recs = write_recordings(tmp_path, (3000,))
+    base = [
+        "--student", str(student), "--checkpoint-every", "1000", "--operator", "oracle",
+        "--quiet",
+    ]  # fmt: skip
+    # variable uncertainty starts at tau: it needs one, as uncertainty feedback does
+    code, _, err = run_cli(
+        [*base, "--strategy", "variable", "--out", str(tmp_path / "v0"), *map(str, recs)], capsys
+    )
+    assert code == 2 and "--strategy variable needs a threshold" in err
+    code, _, err = run_cli(
+        [*base, "--strategy", "variable", "--tau", "0.05", "--share", "0.02",
+         "--out", str(tmp_path / "v"), *map(str, recs)],
+        capsys,
+    )  # fmt: skip
+    assert code == 0, err
+    asked = pq.read_table(tmp_path / "v" / "scores.parquet")["asked"].to_numpy()
+    # its spending estimate (questions counted with forgetting over 60 s) stays below
+    # share x window + 1; every question of the T scored steps counts at least lam^T
+    window, n_scored = 60 * 50, 3000 - L + 1
+    lam = (window - 1) / window
+    assert 0 < asked.sum() <= (0.02 * window + 1) / lam**n_scored
+    code, _, err = run_cli(
+        [*base, "--strategy", "relative", "--ratio", "1.5", "--half-life", "2",
+         "--out", str(tmp_path / "r"), *map(str, recs)],
+        capsys,
+    )  # fmt: skip
+    assert code == 0, err
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert summary["interventions"] > 0
+    code, _, err = run_cli(
+        [*base, "--strategy", "relative", "--ratio", "0", "--out", str(tmp_path / "r0"),
+         *map(str, recs)],
+        capsys,
+    )  # fmt: skip
+    assert code == 2 and "--ratio" in err

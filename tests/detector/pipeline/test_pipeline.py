@@ -75,6 +75,9 @@ def test_user_file_overrides_only_what_it_states(tmp_path):
         ("[student]\nwindow = 3\n", "[student] window: expected an integer in [9"),
         ("[student]\nlam = 1.5\n", "[student] lam: expected a number in (0"),
         ("[student]\nlam = true\n", "[student] lam: expected a number"),
+        ("[student]\nlam = nan\n", "[student] lam: expected a finite number, got nan"),
+        ("[online]\noperator_delay_s = inf\n", "[online] operator_delay_s: expected a finite"),
+        ("[online]\ntau_sweep = [0.1, -inf]\n", "[online] tau_sweep: expected a finite"),
         ("[teacher]\nkinds = ['gpt']\n", "[teacher] kinds: expected one of tspulse"),
         ("[teacher]\nkinds = []\n", "[teacher] kinds: expected at least one"),
         ("[teacher]\nkinds = ['pca', 'pca']\n", "listed twice"),
@@ -168,6 +171,11 @@ def test_a_user_file_gets_the_default_presets_values(tmp_path):
         ("[student]\nmax_log_weight = 'e3'\n", "[student] max_log_weight"),
         ("[run]\njobs = 0\n", "[run] jobs"),
         ("[validation]\nseeds = 0\n", "[validation] seeds"),
+        ("[online]\nstrategies = ['magic']\n", "[online] strategies: expected one of relative"),
+        ("[online]\nrelative_ratios = [0.5]\n", "[online] relative_ratios"),
+        ("[online]\nrelative_ratios = []\n", "at least one ratio"),
+        ("[online]\nvariable_step = 1.0\n", "[online] variable_step"),
+        ("[online]\nvariable_window_s = 0\n", "[online] variable_window_s"),
     ],
 )
 def test_bad_protocol_settings_are_refused(tmp_path, text, needle):
