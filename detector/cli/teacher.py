@@ -34,6 +34,7 @@ from faultbed.detector.pipeline.scores import (
     select_channels,
     write_scores,
 )
+from faultbed.models.teacher.pretrain import pretrain_defaults
 
 from faultbed.files import ensure_writable_dir
 
@@ -204,6 +205,10 @@ def _positive_finite(name: str, value: float | None) -> None:
         raise ValueError(f"{name} must be a positive finite number of seconds, got {value}")
 
 
+# One declaration of each default: pretrain_tspulse's own keywords.
+_PRETRAIN = pretrain_defaults()
+
+
 @command.command(name="pretrain")
 @click.option("--out", type=click.Path(path_type=Path), required=True, help="Weights directory.")
 @click.option("--missions", type=int, default=48, show_default=True, help="Corpus missions.")
@@ -228,7 +233,7 @@ def _positive_finite(name: str, value: float | None) -> None:
     "--max-time",
     "max_time",
     type=float,
-    default=540.0,
+    default=_PRETRAIN["max_time_s"],
     show_default=True,
     help="Training time cap (s), corpus simulation excluded.",
 )
@@ -236,51 +241,87 @@ def _positive_finite(name: str, value: float | None) -> None:
 @click.option(
     "--patience",
     type=int,
-    default=8,
+    default=_PRETRAIN["patience"],
     show_default=True,
     help="Evaluations without improvement before stopping.",
 )
 @click.option(
-    "--eval-every", type=int, default=20, show_default=True, help="Steps between validation losses."
+    "--eval-every",
+    type=int,
+    default=_PRETRAIN["eval_every"],
+    show_default=True,
+    help="Steps between validation losses.",
 )
-@click.option("--batch-windows", type=int, default=8, show_default=True, help="Windows per batch.")
-@click.option("--val-windows", type=int, default=64, show_default=True, help="Validation windows.")
-@click.option("--lr", type=float, default=2e-3, show_default=True, help="Learning rate.")
+@click.option(
+    "--batch-windows",
+    type=int,
+    default=_PRETRAIN["batch_windows"],
+    show_default=True,
+    help="Windows per batch.",
+)
+@click.option(
+    "--val-windows",
+    type=int,
+    default=_PRETRAIN["val_windows"],
+    show_default=True,
+    help="Validation windows.",
+)
+@click.option("--lr", type=float, default=_PRETRAIN["lr"], show_default=True, help="Learning rate.")
 @click.option(
     "--context",
     "context_length",
     type=int,
-    default=256,
+    default=_PRETRAIN["context_length"],
     show_default=True,
     help="Context length (steps).",
 )
 @click.option(
-    "--patch", "patch_length", type=int, default=16, show_default=True, help="Patch length (steps)."
+    "--patch",
+    "patch_length",
+    type=int,
+    default=_PRETRAIN["patch_length"],
+    show_default=True,
+    help="Patch length (steps).",
 )
-@click.option("--d-model", type=int, default=16, show_default=True, help="Model width.")
 @click.option(
-    "--layers", "num_layers", type=int, default=4, show_default=True, help="Encoder layers."
+    "--d-model", type=int, default=_PRETRAIN["d_model"], show_default=True, help="Model width."
 )
-@click.option("--decoder-layers", type=int, default=2, show_default=True, help="Decoder layers.")
+@click.option(
+    "--layers",
+    "num_layers",
+    type=int,
+    default=_PRETRAIN["num_layers"],
+    show_default=True,
+    help="Encoder layers.",
+)
+@click.option(
+    "--decoder-layers",
+    type=int,
+    default=_PRETRAIN["decoder_num_layers"],
+    show_default=True,
+    help="Decoder layers.",
+)
 @click.option(
     "--mode",
     type=click.Choice(["mix_channel", "common_channel"]),
-    default="mix_channel",
+    default=_PRETRAIN["mode"],
     show_default=True,
     help="Channel mixing (mix_channel) or channel-independent.",
 )
-@click.option("--revin/--no-revin", default=False, show_default=True, help="Per-window RevIN.")
+@click.option(
+    "--revin/--no-revin", default=_PRETRAIN["revin"], show_default=True, help="Per-window RevIN."
+)
 @click.option(
     "--device",
     type=click.Choice(["cpu", "cuda", "auto"]),
-    default="cpu",
+    default=_PRETRAIN["device"],
     show_default=True,
     help="Where to train (auto: CUDA when torch sees a GPU).",
 )
 @click.option(
     "--threads",
     type=int,
-    default=1,
+    default=_PRETRAIN["threads"],
     show_default=True,
     help="torch CPU threads (1: the same weights on any core count, and no thread "
     "spinning on a busy machine).",

@@ -17,6 +17,7 @@ uses them with ``weights="builtin"``.
 from __future__ import annotations
 
 import hashlib
+import inspect
 import json
 import math
 import platform
@@ -211,6 +212,29 @@ def pretrain_tspulse(
     summary["final_train_loss"] = summary["train_history"][-1] if summary["train_history"] else None
     summary["final_val_loss"] = summary["val_history"][-1] if summary["val_history"] else None
     return t, summary
+
+
+def pretrain_defaults() -> dict[str, Any]:
+    """The keyword defaults of :func:`pretrain_tspulse`, the one place they are declared.
+
+    ``faultbed teacher pretrain`` takes its option defaults from here, so the command
+    line and Python cannot drift apart. They are the built-in weights' architecture
+    (``patch_length`` 16, ``mix_channel``), which differs on purpose from a Teacher
+    built from scratch in a run (:class:`~faultbed.models.teacher.tspulse.TSPulseTeacher`:
+    ``patch_length`` 8, ``common_channel``, a smaller model trained on a few missions).
+
+    Examples
+    --------
+    >>> d = pretrain_defaults()
+    >>> d["patch_length"], d["mode"]
+    (16, 'mix_channel')
+    """
+    sig = inspect.signature(pretrain_tspulse)
+    return {
+        name: p.default
+        for name, p in sig.parameters.items()
+        if p.kind is inspect.Parameter.KEYWORD_ONLY and p.default is not inspect.Parameter.empty
+    }
 
 
 def write_pretrained(

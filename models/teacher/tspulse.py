@@ -139,7 +139,11 @@ class TSPulseTeacher:
         Extra or overriding ``TSPulseConfig`` fields for a model built from scratch
         (tests build tiny models this way).
     context_length, patch_length, d_model, num_layers, decoder_num_layers : int
-        Model size when built from scratch.
+        Model size when built from scratch. These defaults (``patch_length`` 8,
+        ``common_channel``) are a run's own small model, fitted on a few missions; the
+        built-in weights have the pretraining architecture
+        (:func:`~faultbed.models.teacher.pretrain.pretrain_defaults`), and weights
+        loaded from a directory keep their own config.
     mode : {"common_channel", "mix_channel"}
         Channel-independent (folded, cached) or channel-mixing model.
     revin : bool

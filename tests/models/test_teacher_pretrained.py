@@ -16,6 +16,7 @@ from faultbed.models.teacher.pretrain import (
     BUILTIN,
     HASHED,
     MANIFEST,
+    pretrain_defaults,
     pretrain_tspulse,
     sha256_file,
     verify_pretrained,
@@ -96,6 +97,26 @@ def test_shipped_weights_verify_and_load():
     assert doc["command"].startswith("faultbed teacher pretrain")
     assert math.isfinite(doc["training"]["final_val_loss"])
     assert doc["training"]["steps"] > 0 and doc["training"]["wall_s_total"] > 0
+
+
+def test_pretrain_defaults_are_declared_once_and_are_the_builtins():
+    """The command line's defaults are pretrain_tspulse's keywords, and those are the
+    architecture of the shipped weights (a change of one shows in the others)."""
+    from faultbed.detector.cli.teacher import pretrain_command
+
+    d = pretrain_defaults()
+    dest = {"max_time": "max_time_s", "decoder_layers": "decoder_num_layers"}
+    seen = 0
+    for opt in pretrain_command.params:
+        key = dest.get(opt.name, opt.name)
+        if key in d:
+            assert opt.default == d[key], opt.name
+            seen += 1
+    assert seen >= 14
+    cfg = json.loads((BUILTIN / "config.json").read_text())
+    for key in ("patch_length", "context_length", "d_model", "num_layers", "mode"):
+        assert cfg[key] == d[key], key
+    assert cfg["decoder_num_layers"] == d["decoder_num_layers"]
 
 
 def test_shipped_weights_zero_shot_scores_nominal_data():
