@@ -18,7 +18,7 @@ What is drawn
 -------------
 Per copy, the number of faults is uniform in 1 to ``max_faults`` (at most the number
 of kinds left), and the kinds are distinct, drawn uniformly without replacement from
-the kinds of :data:`DRAWS` not excluded. Per fault:
+the kinds not excluded whose class states its draws (:func:`kind_draws`). Per fault:
 
 - duration: a whole number of 20 ms samples, uniform from 3 s to 60 s, the bounds
   capped at a quarter and at half the mission (a 20 s mission gets 3 s to 10 s);
@@ -59,11 +59,13 @@ tyre_grip_loss     friction_scale 0.2 to 0.6                      a wheel
 =================  =============================================  =====================
 
 The ranges surround the library's own scenarios (``scenarios/library/*.toml``) and lie
-inside every parameter's declared bounds (:class:`~scenarios.faults.Param`); a kind
-registered elsewhere (a plugin) has no range here and is never drawn, but may be
-excluded. Every copy is built as a scenario document and validated by
-:func:`~scenarios.schema.parse_scenario`, like a file would be: each fault lies inside
-the mission and labels at least one sample.
+inside every parameter's declared bounds (:class:`~scenarios.faults.Param`). Each
+kind states them itself (its class attribute ``draws``,
+:class:`~scenarios.faults.draws.KindDraw`), so a plugin's kind that states draws is
+drawn too; one that does not is never drawn, but may be excluded. Every copy is built
+as a scenario document and validated by :func:`~scenarios.schema.parse_scenario`,
+like a file would be: each fault lies inside the mission and labels at least one
+sample.
 
 Randomness: copy i draws from the i-th child of ``numpy.random.SeedSequence(seed)``,
 so the first copies do not depend on ``n_copies``; same seed, same bytes.
@@ -84,16 +86,14 @@ False
 from __future__ import annotations
 
 import dataclasses
-import math
-from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Iterable, Sequence
 from typing import Any
 
 import numpy as np
 from faultbed.scenarios.faults import fault_kinds
+from faultbed.scenarios.faults.draws import KindDraw
 from faultbed.scenarios.recording import Recording
 from faultbed.scenarios.schema import Scenario, parse_scenario
-from faultbed.sim.effects import WHEELS
 
 from faultbed.checks import check_int
 from faultbed.clock import SAMPLES_PER_S
@@ -104,104 +104,20 @@ MAX_FAULT_SAMPLES = 60 * SAMPLES_PER_S
 # A mission shorter than this leaves no room for a window with a nominal part around it.
 MIN_MISSION_S = 1.0
 PROFILE_NAMES = ("abrupt", "ramp", "intermittent")
-FREEZE_TARGETS: tuple[str, ...] = (
-    "imu.gyro.*",
-    "imu.accel.*",
-    "imu.orient.*",
-    *(f"wheel.{w}.speed" for w in WHEELS),
-    "battery.voltage",
-    "battery.current",
-)
 
 
-@dataclass(frozen=True)
-class Uniform:
-    """A parameter range: uniform in ``[low, high]``; ``signed`` adds a random sign.
+def kind_draws() -> dict[str, KindDraw]:
+    """Every registered kind that states its draws, kind -> :class:`KindDraw`, sorted.
+
+    Read from the registry at each call, so a kind registered later (a plugin) is
+    drawn too.
 
     Examples
     --------
-    >>> Uniform(2.0, 8.0, signed=True).describe()
-    '±(2 to 8)'
+    >>> kind_draws()["power_drain"].parameters["resistance_ohm"].describe()
+    '5 to 12'
     """
-
-    low: float
-    high: float
-    signed: bool = False
-
-    def draw(self, rng: np.random.Generator) -> float:
-        """One value, rounded to 4 significant digits (a readable scenario)."""
-        value = float(rng.uniform(self.low, self.high))
-        if self.signed and rng.random() < 0.5:
-            value = -value
-        rounded = float(f"{value:.4g}")
-        # Rounding must not leave the range (a bound may be a Param's bound).
-        mag = min(max(abs(rounded), self.low), self.high)
-        if not self.signed or mag == 0.0:
-            return mag + 0.0  # never -0.0 in a scenario document
-        return math.copysign(mag, rounded)
-
-    def describe(self) -> str:
-        """The range in words, as in the module's table."""
-        text = f"{self.low:g} to {self.high:g}"
-        return f"±({text})" if self.signed else text
-
-
-@dataclass(frozen=True)
-class KindDraw:
-    """How one fault kind is drawn: a range per parameter, and its possible targets.
-
-    A float parameter has one :class:`Uniform`, a ``vector3`` parameter a tuple of
-    three; ``targets`` is empty for a kind that takes none.
-    """
-
-    parameters: Mapping[str, Uniform | tuple[Uniform, Uniform, Uniform]] = field(
-        default_factory=dict
-    )
-    targets: tuple[str, ...] = ()
-
-    def draw(self, rng: np.random.Generator) -> tuple[dict[str, Any], str | None]:
-        """Parameters (as a scenario file writes them) and a target (or None)."""
-        params: dict[str, Any] = {}
-        for key, spec in self.parameters.items():
-            if isinstance(spec, Uniform):
-                params[key] = spec.draw(rng)
-            else:
-                params[key] = [u.draw(rng) for u in spec]
-        target = self.targets[int(rng.integers(len(self.targets)))] if self.targets else None
-        return params, target
-
-
-def _s(low: float, high: float) -> Uniform:
-    return Uniform(low, high, signed=True)
-
-
-#: The built-in kinds augmentation draws, with their ranges (the module's table).
-DRAWS: dict[str, KindDraw] = {
-    "battery_ageing": KindDraw({"resistance_scale": Uniform(2.0, 6.0)}),
-    "bearing_drag": KindDraw({"drag_nms": Uniform(0.2, 0.8)}, WHEELS),
-    "encoder_dropout": KindDraw({}, WHEELS),
-    "gnss_jamming": KindDraw({"suppression_db": Uniform(15.0, 40.0)}),
-    "gnss_multipath": KindDraw({"offset_m": (_s(2.0, 8.0), _s(2.0, 8.0), _s(0.0, 3.0))}),
-    "imu_drift": KindDraw(
-        {
-            "gyro_bias_rad_s": (_s(0.0, 0.005), _s(0.0, 0.005), _s(0.01, 0.04)),
-            "accel_bias_m_s2": (_s(0.1, 0.4), _s(0.1, 0.4), _s(0.0, 0.1)),
-        }
-    ),
-    "motor_degradation": KindDraw(
-        {"resistance_scale": Uniform(1.5, 3.0), "kt_scale": Uniform(0.6, 0.9)}, WHEELS
-    ),
-    "overload": KindDraw(
-        {
-            "mass_kg": Uniform(15.0, 40.0),
-            "com_offset_m": (_s(0.0, 0.15), _s(0.0, 0.1), Uniform(0.0, 0.1)),
-        }
-    ),
-    "power_drain": KindDraw({"resistance_ohm": Uniform(5.0, 12.0)}),
-    "sensor_freeze": KindDraw({}, FREEZE_TARGETS),
-    "tyre_deflation": KindDraw({"radius_scale": Uniform(0.8, 0.95)}, WHEELS),
-    "tyre_grip_loss": KindDraw({"friction_scale": Uniform(0.2, 0.6)}, WHEELS),
-}
+    return {k: cls.draws for k, cls in fault_kinds().items() if cls.draws is not None}
 
 
 def drawable_kinds(exclude_kinds: Iterable[str] = ()) -> tuple[str, ...]:
@@ -219,12 +135,12 @@ def drawable_kinds(exclude_kinds: Iterable[str] = ()) -> tuple[str, ...]:
     False
     """
     excluded = _check_excluded(exclude_kinds)
-    registered = fault_kinds()
-    kinds = tuple(k for k in sorted(DRAWS) if k in registered and k not in excluded)
+    draws = kind_draws()
+    kinds = tuple(k for k in draws if k not in excluded)
     if not kinds:
         raise ValueError(
             f"exclude_kinds: {sorted(excluded)} leaves no fault kind to draw "
-            f"(augmentation draws {', '.join(sorted(DRAWS))})"
+            f"(augmentation draws {', '.join(draws)})"
         )
     return kinds
 
@@ -297,7 +213,7 @@ def _draw_fault(kind: str, n_samples: int, rng: np.random.Generator) -> dict[str
         period = int(rng.integers(shortest, min(10 * SAMPLES_PER_S, length) + 1))
         entry["period_s"] = period / SAMPLES_PER_S
         entry["duty"] = round(float(rng.uniform(0.3, 0.7)), 3)
-    params, target = DRAWS[kind].draw(rng)
+    params, target = fault_kinds()[kind].draws.draw(rng)
     if target is not None:
         entry["target"] = target
     entry["parameters"] = params

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
+from faultbed.scenarios.faults.draws import KindDraw
 from faultbed.scenarios.faults.profiles import TIME_EPS, Abrupt, Profile
 from faultbed.sim.channels import CHANNEL_NAMES
 from faultbed.sim.effects import WHEELS, Effects
@@ -131,11 +132,14 @@ class Fault:
         The fault's name in the ``fault`` column and metadata; defaults to the kind.
 
     Subclasses set the class attributes ``kind`` (registry name), ``target_kind``
-    (``None``, ``"wheel"`` or ``"channel"``) and implement :meth:`apply`.
+    (``None``, ``"wheel"`` or ``"channel"``) and implement :meth:`apply`. Setting
+    ``draws`` (a :class:`~scenarios.faults.draws.KindDraw`) lets simulation-driven
+    augmentation draw the kind; left ``None``, it is never drawn.
     """
 
     kind: ClassVar[str] = ""
     target_kind: ClassVar[str | None] = None
+    draws: ClassVar[KindDraw | None] = None
 
     start: float
     duration: float

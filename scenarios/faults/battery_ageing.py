@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from faultbed.scenarios.faults.base import Fault, param, register_fault, scaled
+from faultbed.scenarios.faults.draws import KindDraw, Uniform
 from faultbed.sim.effects import Effects
 
 
@@ -26,6 +27,7 @@ class BatteryAgeing(Fault):
     """
 
     kind = "battery_ageing"
+    draws = KindDraw({"resistance_scale": Uniform(2.0, 6.0)})
 
     resistance_scale: float = param(
         unit="1", doc="factor on the internal resistance", low=1, high=50, low_open=True

@@ -5,7 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from faultbed.scenarios.faults.base import Fault, param, register_fault
-from faultbed.sim.effects import Effects
+from faultbed.scenarios.faults.draws import KindDraw, Uniform
+from faultbed.sim.effects import WHEELS, Effects
 
 
 @register_fault
@@ -28,6 +29,7 @@ class BearingDrag(Fault):
 
     kind = "bearing_drag"
     target_kind = "wheel"
+    draws = KindDraw({"drag_nms": Uniform(0.2, 0.8)}, WHEELS)
 
     drag_nms: float = param(
         unit="N·m·s/rad", doc="extra viscous drag on the axle", low=0, low_open=True

@@ -5,7 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from faultbed.scenarios.faults.base import Fault, register_fault
-from faultbed.sim.effects import Effects
+from faultbed.scenarios.faults.draws import KindDraw
+from faultbed.sim.effects import WHEELS, Effects
 
 
 @register_fault
@@ -28,6 +29,7 @@ class EncoderDropout(Fault):
 
     kind = "encoder_dropout"
     target_kind = "wheel"
+    draws = KindDraw({}, WHEELS)
 
     def apply(self, effects: Effects, level: float) -> None:
         effects.encoder_dropout[self.wheel()] = True

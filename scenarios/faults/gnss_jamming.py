@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from faultbed.scenarios.faults.base import Fault, param, register_fault
+from faultbed.scenarios.faults.draws import KindDraw, Uniform
 from faultbed.sim.effects import Effects
 
 
@@ -29,6 +30,7 @@ class GnssJamming(Fault):
     """
 
     kind = "gnss_jamming"
+    draws = KindDraw({"suppression_db": Uniform(15.0, 40.0)})
 
     suppression_db: float = param(
         unit="dB", doc="drop of carrier-to-noise density", low=0, low_open=True, high=60

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from faultbed.scenarios.faults.base import Fault, param, register_fault
+from faultbed.scenarios.faults.draws import KindDraw, signed
 from faultbed.sim.effects import Effects
 
 
@@ -27,6 +28,7 @@ class GnssMultipath(Fault):
     """
 
     kind = "gnss_multipath"
+    draws = KindDraw({"offset_m": (signed(2.0, 8.0), signed(2.0, 8.0), signed(0.0, 3.0))})
 
     offset_m: tuple[float, float, float] = param(
         "vector3", unit="m", doc="position offset at full level, east/north/up"

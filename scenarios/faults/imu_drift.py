@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from faultbed.scenarios.faults.base import Fault, param, register_fault
+from faultbed.scenarios.faults.draws import KindDraw, signed
 from faultbed.sim.effects import Effects
 
 
@@ -27,6 +28,12 @@ class ImuDrift(Fault):
     """
 
     kind = "imu_drift"
+    draws = KindDraw(
+        {
+            "gyro_bias_rad_s": (signed(0.0, 0.005), signed(0.0, 0.005), signed(0.01, 0.04)),
+            "accel_bias_m_s2": (signed(0.1, 0.4), signed(0.1, 0.4), signed(0.0, 0.1)),
+        }
+    )
 
     gyro_bias_rad_s: tuple[float, float, float] = param(
         "vector3", unit="rad/s", doc="gyro bias at full level, x/y/z", default=(0.0, 0.0, 0.0)

@@ -5,7 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from faultbed.scenarios.faults.base import Fault, param, register_fault, scaled
-from faultbed.sim.effects import Effects
+from faultbed.scenarios.faults.draws import KindDraw, Uniform
+from faultbed.sim.effects import WHEELS, Effects
 
 
 @register_fault
@@ -28,6 +29,7 @@ class MotorDegradation(Fault):
 
     kind = "motor_degradation"
     target_kind = "wheel"
+    draws = KindDraw({"resistance_scale": Uniform(1.5, 3.0), "kt_scale": Uniform(0.6, 0.9)}, WHEELS)
 
     resistance_scale: float = param(
         unit="1", doc="factor on the winding resistance", default=1.0, low=1, high=10

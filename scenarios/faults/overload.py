@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from faultbed.scenarios.faults.base import Fault, param, register_fault
+from faultbed.scenarios.faults.draws import KindDraw, Uniform, signed
 from faultbed.sim.effects import Effects
 
 
@@ -27,6 +28,12 @@ class Overload(Fault):
     """
 
     kind = "overload"
+    draws = KindDraw(
+        {
+            "mass_kg": Uniform(15.0, 40.0),
+            "com_offset_m": (signed(0.0, 0.15), signed(0.0, 0.1), Uniform(0.0, 0.1)),
+        }
+    )
 
     mass_kg: float = param(unit="kg", doc="extra payload mass", low=0, low_open=True)
     com_offset_m: tuple[float, float, float] = param(

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from faultbed.scenarios.faults.base import Fault, param, register_fault
+from faultbed.scenarios.faults.draws import KindDraw, Uniform
 from faultbed.sim.effects import Effects
 
 
@@ -27,6 +28,7 @@ class PowerDrain(Fault):
     """
 
     kind = "power_drain"
+    draws = KindDraw({"resistance_ohm": Uniform(5.0, 12.0)})
 
     resistance_ohm: float = param(
         unit="ohm", doc="parasitic resistance across the battery", low=0, low_open=True

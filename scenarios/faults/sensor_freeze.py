@@ -5,7 +5,18 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from faultbed.scenarios.faults.base import Fault, register_fault
-from faultbed.sim.effects import Effects
+from faultbed.scenarios.faults.draws import KindDraw
+from faultbed.sim.effects import WHEELS, Effects
+
+#: The channel groups augmentation freezes (one drawn per copy).
+FREEZE_TARGETS: tuple[str, ...] = (
+    "imu.gyro.*",
+    "imu.accel.*",
+    "imu.orient.*",
+    *(f"wheel.{w}.speed" for w in WHEELS),
+    "battery.voltage",
+    "battery.current",
+)
 
 
 @register_fault
@@ -27,6 +38,7 @@ class SensorFreeze(Fault):
 
     kind = "sensor_freeze"
     target_kind = "channel"
+    draws = KindDraw({}, FREEZE_TARGETS)
 
     def apply(self, effects: Effects, level: float) -> None:
         effects.frozen_channels.update(self.channels())

@@ -5,7 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from faultbed.scenarios.faults.base import Fault, param, register_fault, scaled
-from faultbed.sim.effects import Effects
+from faultbed.scenarios.faults.draws import KindDraw, Uniform
+from faultbed.sim.effects import WHEELS, Effects
 
 
 @register_fault
@@ -27,6 +28,7 @@ class TyreGripLoss(Fault):
 
     kind = "tyre_grip_loss"
     target_kind = "wheel"
+    draws = KindDraw({"friction_scale": Uniform(0.2, 0.6)}, WHEELS)
 
     friction_scale: float = param(
         unit="1",
@@ -64,6 +66,7 @@ class TyreDeflation(Fault):
 
     kind = "tyre_deflation"
     target_kind = "wheel"
+    draws = KindDraw({"radius_scale": Uniform(0.8, 0.95)}, WHEELS)
 
     radius_scale: float = param(
         unit="1",

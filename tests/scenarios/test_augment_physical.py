@@ -4,19 +4,29 @@ from __future__ import annotations
 
 import fnmatch
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
 from faultbed.scenarios.augment import (
-    DRAWS,
-    FREEZE_TARGETS,
-    Uniform,
     copy_arrays,
     drawable_kinds,
+    kind_draws,
     physical_copies,
     physical_scenarios,
 )
-from faultbed.scenarios.faults import Intermittent, Ramp, fault_class, fault_kinds
+from faultbed.scenarios.faults import (
+    Fault,
+    Intermittent,
+    Ramp,
+    fault_class,
+    fault_kinds,
+    param,
+    register_fault,
+)
+from faultbed.scenarios.faults import base as fault_base
+from faultbed.scenarios.faults.draws import KindDraw, Uniform
+from faultbed.scenarios.faults.sensor_freeze import FREEZE_TARGETS
 from faultbed.scenarios.schema import load_scenario
 from faultbed.sim.channels import CHANNEL_NAMES
 from faultbed.sim.effects import WHEELS
@@ -50,8 +60,9 @@ def test_every_builtin_kind_has_ranges_inside_its_declared_bounds():
     builtin = {
         k for k, c in fault_kinds().items() if c.__module__.startswith("faultbed.scenarios.faults.")
     }
-    assert builtin == set(DRAWS)
-    for kind, draw in DRAWS.items():
+    draws = kind_draws()
+    assert builtin == set(draws)
+    for kind, draw in draws.items():
         cls = fault_class(kind)
         declared = cls.declared()
         assert set(draw.parameters) <= set(declared), kind
@@ -74,7 +85,44 @@ def test_every_builtin_kind_has_ranges_inside_its_declared_bounds():
             assert draw.targets and all(fnmatch.filter(CHANNEL_NAMES, t) for t in draw.targets)
         else:
             assert draw.targets == ()
-    assert DRAWS["sensor_freeze"].targets == FREEZE_TARGETS
+    assert draws["sensor_freeze"].targets == FREEZE_TARGETS
+
+
+def test_a_kind_registered_later_with_draws_is_drawn_and_one_without_is_not(nominal):
+    """A plugin's kind states its own draws; augmentation reads them from the registry
+    at each call, so nothing central is edited."""
+
+    @dataclass(frozen=True, kw_only=True)
+    class Heater(Fault):
+        """A test-only kind: a parasitic load."""
+
+        kind = "test_drawn_heater"
+        draws = KindDraw({"ohm": Uniform(5.0, 6.0)})
+        ohm: float = param(unit="ohm", doc="parasitic resistance", low=0, low_open=True)
+
+        def apply(self, effects, level):
+            effects.parasitic_conductance += level / self.ohm
+
+    @dataclass(frozen=True, kw_only=True)
+    class Silent(Heater):
+        """A test-only kind without draws."""
+
+        kind = "test_undrawn_heater"
+        draws = None
+
+    register_fault(Heater)
+    register_fault(Silent)
+    try:
+        assert "test_drawn_heater" in drawable_kinds(PAPER)
+        assert "test_undrawn_heater" not in drawable_kinds(PAPER)
+        only = [k for k in fault_kinds() if k != "test_drawn_heater"]
+        (plan,) = physical_scenarios(nominal, 1, seed=3, exclude_kinds=only)
+        (f,) = plan.faults
+        assert f.kind == "test_drawn_heater" and 5.0 <= f.ohm <= 6.0
+    finally:
+        fault_base._REGISTRY.pop("test_drawn_heater", None)
+        fault_base._REGISTRY.pop("test_undrawn_heater", None)
+    assert "test_drawn_heater" not in kind_draws()
 
 
 def test_uniform_draws_stay_in_range_after_rounding():
@@ -101,7 +149,7 @@ def test_excluded_kinds_never_drawn_over_many_seeds(nominal):
             seen.update(kinds)
     assert counts == {1, 2, 3}
     # Every kind that is allowed does come up.
-    assert seen == set(drawable_kinds(PAPER)) == set(DRAWS) - set(PAPER)
+    assert seen == set(drawable_kinds(PAPER)) == set(kind_draws()) - set(PAPER)
 
 
 def test_drawn_windows_profiles_and_parameters_in_their_documented_ranges(nominal):
@@ -122,7 +170,7 @@ def test_drawn_windows_profiles_and_parameters_in_their_documented_ranges(nomina
                 elif isinstance(f.profile, Intermittent):
                     assert min(1.0, f.duration) <= f.profile.period_s <= min(10.0, f.duration)
                     assert 0.3 <= f.profile.duty <= 0.7
-                draw = DRAWS[f.kind]
+                draw = kind_draws()[f.kind]
                 for key, spec in draw.parameters.items():
                     value = getattr(f, key)
                     pairs = (
@@ -271,7 +319,7 @@ def test_a_full_length_copy_of_the_default_training_mission():
         ({"exclude_kinds": ["power_drain", "nope"]}, r"^exclude_kinds: unknown fault kind 'nope'"),
         ({"exclude_kinds": "overload"}, r"^exclude_kinds: expected a sequence"),
         ({"exclude_kinds": 3}, r"^exclude_kinds: expected a sequence"),
-        ({"exclude_kinds": sorted(DRAWS)}, r"^exclude_kinds: .* leaves no fault kind"),
+        ({"exclude_kinds": sorted(kind_draws())}, r"^exclude_kinds: .* leaves no fault kind"),
         ({"n_copies": -1}, r"^n_copies: expected an integer >= 0, got -1$"),
         ({"n_copies": True}, r"^n_copies: expected an integer"),
         ({"n_copies": 1.5}, r"^n_copies: expected an integer"),
