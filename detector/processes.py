@@ -60,6 +60,12 @@ class Terminated(BaseException):
         self.signum = signum
 
 
+def raise_terminated(signum: int, frame: object) -> None:
+    """A signal handler that raises :class:`Terminated` (for code that must set it
+    again after a library replaced it, such as ``ray.init``)."""
+    raise Terminated(signum)
+
+
 @contextmanager
 def terminate_on_signals() -> Iterator[None]:
     """Turn SIGTERM and SIGHUP into :class:`Terminated` for the duration of the block.
@@ -71,10 +77,7 @@ def terminate_on_signals() -> Iterator[None]:
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-
-    def handler(signum: int, frame: object) -> None:
-        raise Terminated(signum)
-
+    handler = raise_terminated
     wanted = [signal.SIGTERM] + ([signal.SIGHUP] if hasattr(signal, "SIGHUP") else [])
     # A signal inherited as ignored stays ignored (``nohup`` relies on it for SIGHUP).
     wanted = [s for s in wanted if signal.getsignal(s) is not signal.SIG_IGN]

@@ -10,6 +10,9 @@ most a hidden temporary file whose name says which process wrote it, so that
 ``open()`` would give them (``0o666`` less the umask): ``mkstemp``'s ``0600`` would hide
 a shared dataset from the rest of the team.
 
+A folder that one process must own while it writes (an online run's output, a dataset
+being built) is held with :class:`FolderLock`, an OS lock that dies with its holder.
+
 This module imports nothing of faultbed's, so every layer may use it.
 
 Examples
@@ -25,6 +28,7 @@ PosixPath('...a.txt')
 
 from __future__ import annotations
 
+import errno
 import os
 import re
 import tempfile
@@ -207,3 +211,77 @@ def _alive(pid: int) -> bool:
     except PermissionError:  # someone else's live process
         return True
     return True
+
+
+class FolderLock:
+    """An exclusive OS lock on a run's folder, held for the life of the run.
+
+    ``flock`` on a small lock file in the folder (which holds the owner's pid, for the
+    message). The kernel releases the lock when the process ends in any way, ``kill -9``
+    included, so a lock is never stale and never needs breaking by hand. The file
+    descriptor is not inherited by child processes.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> d = tempfile.mkdtemp()
+    >>> a, b = FolderLock(f"{d}/.lock"), FolderLock(f"{d}/.lock")
+    >>> a.acquire()
+    >>> try:
+    ...     b.acquire()
+    ... except ValueError as e:
+    ...     print(str(e).split(":")[1].strip())
+    in use by another faultbed process (pid ...
+    >>> a.release(); b.acquire(); b.release()
+    """
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+        self._fd: int | None = None
+
+    def acquire(self) -> None:
+        """Take the lock now, or refuse.
+
+        Raises
+        ------
+        ValueError
+            When another live process holds it (one line naming the folder and pid).
+        OSError
+            When the lock file cannot be created.
+        """
+        import fcntl
+
+        try:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
+        except OSError as exc:
+            raise OSError(f"{self.path}: cannot create the lock ({exc.strerror or exc})") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            os.close(fd)
+            if exc.errno not in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
+                raise OSError(f"{self.path}: cannot lock ({exc.strerror or exc})") from None
+            try:
+                owner = self.path.read_text().strip() or "?"
+            except OSError:
+                owner = "?"
+            raise ValueError(
+                f"{self.path.parent}: in use by another faultbed process (pid {owner}); "
+                "wait for it to end or use another --out"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        self._fd = fd
+
+    def release(self) -> None:
+        """Give the lock back (the file stays; an unlocked file means nothing)."""
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+    def __enter__(self) -> FolderLock:
+        self.acquire()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()

@@ -5,7 +5,6 @@ The library is :mod:`faultbed.detector.pipeline.dataset`; this module only parse
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import click
@@ -50,9 +49,8 @@ def build(suite: str, out: Path, jobs: int, ray_address: str | None, quiet: bool
     Writes the recordings and twins, manifest.jsonl, dataset.json and the dataset card
     README.md into --out. Rerunning verifies what is there and simulates the rest.
     """
-    import signal
-
-    from faultbed.detector.pipeline.dataset import build_dataset, last_signal
+    from faultbed.detector.pipeline.dataset import build_dataset
+    from faultbed.detector.processes import Terminated
 
     try:
         rep = build_dataset(
@@ -62,11 +60,10 @@ def build(suite: str, out: Path, jobs: int, ray_address: str | None, quiet: bool
             ray=ray_address,
             say=lambda line: echo(line, quiet=quiet),
         )
-    except KeyboardInterrupt as exc:  # our Interrupted, or Ray's re-raise of it
-        signum = getattr(exc, "signum", None) or last_signal() or signal.SIGINT
-        name = signal.Signals(signum).name
-        echo(f"faultbed: stopped by {name}; rerun the same command to resume", quiet=False)
-        sys.exit(128 + signum)
+    except (KeyboardInterrupt, Terminated):
+        # faultbed's main reports the signal and exits 128 + its number.
+        echo("faultbed: rerun the same command to resume the build", quiet=False)
+        raise
     echo(
         f"{rep.total} recording(s) in {rep.out}: {rep.written} simulated, {rep.kept} verified "
         f"and kept ({rep.seconds:.1f} s)",

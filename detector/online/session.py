@@ -67,7 +67,7 @@ from faultbed.detector.console import echo, progress_bar
 from faultbed.detector.evaluation.streams import READ_ROWS, RecordingStream
 from faultbed.detector.online.steplog import STEP_RECORD, StepLog
 
-from faultbed.files import ensure_writable_dir
+from faultbed.files import FolderLock, ensure_writable_dir
 from faultbed.memory import give_back_arrow_memory, give_back_freed_memory
 
 CHECKPOINT = "checkpoint.npz"
@@ -81,7 +81,7 @@ STEPS = "steps.bin"
 MAX_DELAY_S = 86_400.0
 #: Variable uncertainty counts its spending over this many seconds of scored steps.
 VARIABLE_WINDOW_S = 60.0
-#: The lock file that marks a folder in use by a live run (see detector.online.journal.FolderLock).
+#: The lock file that marks a folder in use by a live run (see faultbed.files.FolderLock).
 LOCK = ".faultbed-online.lock"
 
 
@@ -196,7 +196,7 @@ def run_online(
 
     Everything is checked (options, Student, recordings, calibration, operator) before
     anything is created; the folder is then locked for the life of the run
-    (:class:`faultbed.detector.online.journal.FolderLock`). A run that fails before its first step
+    (:class:`faultbed.files.FolderLock`). A run that fails before its first step
     removes what it created. BLAS is pinned to one thread, so that a resume under
     another ``OPENBLAS_NUM_THREADS`` continues bit for bit.
     """
@@ -230,7 +230,6 @@ def _run_online(
     from faultbed.detector.online.detector import OnlineDetector
     from faultbed.detector.online.journal import (
         AnswerJournal,
-        FolderLock,
         load_checkpoint,
         save_checkpoint,
     )

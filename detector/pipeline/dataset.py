@@ -24,10 +24,11 @@ Guarantees
   is simulated again. A kill at any moment loses nothing already written and leaves
   nothing half-written that looks complete.
 - **Prompt stop.** SIGINT and SIGTERM stop the build within a second or two: worker
-  processes are killed (and die with their parent even on ``kill -9``: Linux
-  ``PR_SET_PDEATHSIG``), pending Ray tasks are cancelled, nothing is written after.
-- **One writer.** The build holds an exclusive lock on ``DIR/.lock`` for its life; a
-  second build of the same folder is refused with one line.
+  processes are stopped and die with their parent even on ``kill -9``, pending Ray
+  tasks are cancelled, nothing is written after. The workers and signals are every
+  verb's (:mod:`faultbed.detector.processes`).
+- **One writer.** The build holds :class:`faultbed.files.FolderLock` on ``DIR/.lock``
+  for its life; a second build of the same folder is refused with one line.
 """
 
 from __future__ import annotations
@@ -39,7 +40,6 @@ import json
 import math
 import os
 import signal
-import sys
 import tempfile
 import time
 import tomllib
@@ -48,15 +48,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from faultbed.detector.processes import pool_map, raise_terminated, terminate_on_signals
+
 from faultbed.checks import first_shared
 from faultbed.clock import SAMPLE_PERIOD_S
-from faultbed.files import write_bytes
+from faultbed.files import FolderLock, write_bytes
 
 __all__ = [
     "SPLITS",
     "SUITES",
     "Dataset",
-    "Interrupted",
     "Job",
     "Suite",
     "build_dataset",
@@ -78,14 +79,6 @@ _SPLIT_KEYS = ("scenarios", "seeds", "first_seed", "count")
 MAX_SEEDS = 100_000
 
 Say = Callable[[str], None]
-
-
-class Interrupted(KeyboardInterrupt):
-    """The build was stopped by SIGINT or SIGTERM (``signum`` says which)."""
-
-    def __init__(self, signum: int) -> None:
-        super().__init__(signal.Signals(signum).name)
-        self.signum = signum
 
 
 # ---------------------------------------------------------------------------- suites
@@ -446,99 +439,14 @@ def read_manifest(path: Path) -> list[dict[str, Any]]:
     return out
 
 
-@contextlib.contextmanager
-def _folder_lock(out: Path) -> Iterator[None]:
-    import fcntl
-
-    fd = os.open(out / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise OSError(
-                f"{out}: another `faultbed dataset build` is writing this folder"
-            ) from None
-        yield
-    finally:
-        os.close(fd)  # releases the lock (the OS does so on any exit, kill -9 too)
-
-
-_LAST_SIGNAL: list[int] = []
-
-
-def last_signal() -> int | None:
-    """The last SIGINT / SIGTERM a build received (Ray may re-raise it as a plain
-    KeyboardInterrupt; the CLI reports this one)."""
-    return _LAST_SIGNAL[-1] if _LAST_SIGNAL else None
-
-
-def _raise_interrupted(signum: int, frame: Any) -> None:
-    _LAST_SIGNAL.append(signum)
-    raise Interrupted(signum)
-
-
-@contextlib.contextmanager
-def _signals_raise() -> Iterator[None]:
-    """SIGTERM (and SIGINT) raise :class:`Interrupted` in the main thread."""
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    # a signal inherited as ignored stays ignored (faultbed.detector.processes)
-    both = (signal.SIGINT, signal.SIGTERM)
-    wanted = [s for s in both if signal.getsignal(s) is not signal.SIG_IGN]
-    old = {s: signal.signal(s, _raise_interrupted) for s in wanted}
-    try:
-        yield
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-
-
 # ---------------------------------------------------------------------------- engines
-def _worker_init() -> None:
-    """Worker processes: leave SIGINT to the parent and die with it, even on kill -9."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    if sys.platform.startswith("linux"):
-        with contextlib.suppress(Exception):
-            import ctypes
-
-            libc = ctypes.CDLL(None, use_errno=True)
-            libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-
-
 def _run_local(jobs: list[Job], n: int) -> Iterator[dict[str, Any]]:
     if n <= 1:
         for j in jobs:
             yield simulate_job(j)
         return
-    import concurrent.futures as cf
-    import multiprocessing as mp
-
-    pool = cf.ProcessPoolExecutor(n, mp_context=mp.get_context("spawn"), initializer=_worker_init)
-    clean = False
-    try:
-        futures = [pool.submit(simulate_job, j) for j in jobs]
-        for fut in cf.as_completed(futures):
-            yield fut.result()
-        clean = True
-    finally:
-        if clean:
-            pool.shutdown(wait=True)
-        else:
-            # Stop now: the workers write nothing, so killing them loses nothing.
-            procs = list(getattr(pool, "_processes", {}).values())
-            for p in procs:
-                with contextlib.suppress(Exception):
-                    p.kill()
-            pool.shutdown(wait=False, cancel_futures=True)
-            for p in procs:
-                with contextlib.suppress(Exception):
-                    p.join(2.0)
+    # The workers write nothing: stopping them (processes.pool_map) loses nothing.
+    yield from pool_map(simulate_job, jobs, n, context="spawn")
 
 
 def ray_module() -> Any:
@@ -569,7 +477,7 @@ def _run_ray(jobs: list[Job], address: str, n: int) -> Iterator[dict[str, Any]]:
 
         if threading.current_thread() is threading.main_thread():
             # ray.init installs its own SIGTERM handler (sys.exit); ours cancels the tasks
-            signal.signal(signal.SIGTERM, _raise_interrupted)
+            signal.signal(signal.SIGTERM, raise_terminated)
     task = ray.remote(num_cpus=1, max_retries=2)(simulate_job)
     pending = [task.remote(j) for j in jobs]
     try:
@@ -629,8 +537,8 @@ def build_dataset(
         Bad suite, a folder of another suite, a second build on the same folder.
     models.extras.MissingExtra
         ``ray`` given without Ray installed.
-    Interrupted
-        SIGINT / SIGTERM (everything written until then is kept and verified).
+    KeyboardInterrupt, faultbed.detector.processes.Terminated
+        SIGINT, or SIGTERM / SIGHUP (everything written until then is kept and verified).
     """
     say = say or (lambda s: None)
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
@@ -661,7 +569,7 @@ def build_dataset(
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OSError(f"{out}: cannot create ({exc.strerror or exc})") from None
-    with _folder_lock(out), _signals_raise():
+    with FolderLock(out / LOCK), terminate_on_signals():
         for split in s.splits:
             (out / split).mkdir(exist_ok=True)
         # Temporary files of an earlier, killed build (we hold the lock: they are ours).

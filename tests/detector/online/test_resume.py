@@ -457,8 +457,9 @@ def test_uncertainty_needs_a_threshold_and_calibration_gives_runs_rule(setup, tm
 
 
 def test_a_locked_folder_is_refused_and_its_temp_files_kept(setup, tmp_path, capsys):
-    from faultbed.detector.online.journal import FolderLock
     from faultbed.detector.online.session import LOCK
+
+    from faultbed.files import FolderLock
 
     _, student, _ = setup
     recs = write_recordings(tmp_path, (700,))

@@ -256,7 +256,7 @@ def test_second_build_on_the_same_folder_is_refused(tmp_path: Path) -> None:
     fd = os.open(out / ".lock", os.O_RDWR | os.O_CREAT)
     fcntl.flock(fd, fcntl.LOCK_EX)  # as a running build holds it
     try:
-        with pytest.raises(OSError, match="another `faultbed dataset build`"):
+        with pytest.raises(ValueError, match=r"ds: in use by another faultbed process"):
             build_dataset(suite(tmp_path), out)
     finally:
         os.close(fd)
