@@ -25,6 +25,9 @@ from faultbed.models.extras import MissingExtra
 
 from faultbed.files import atomic_path, ensure_writable_dir, write_bytes, write_text
 
+#: the version of the export manifest (CHANGELOG.md)
+EXPORT_VERSION = 1
+
 COMPUTATION = (
     "per sample s (C,): z = (s - scaler_mean) / scaler_scale, a non-finite z_c holds its "
     "last finite value (0 before any); the newest L rows of z feed MiniRocket "
@@ -80,7 +83,7 @@ def export_student(path: Path, out: Path) -> Path:
     h = s.head
     manifest = {
         "format": "faultbed.student.export",
-        "version": 1,
+        "version": EXPORT_VERSION,
         "source": str(path),
         "window": s.config.window,
         "channels": list(s.channels),

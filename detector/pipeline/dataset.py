@@ -73,6 +73,8 @@ MANIFEST = "manifest.jsonl"
 INFO = "dataset.json"
 CARD = "README.md"
 LOCK = ".lock"
+#: the version of dataset.json and the folder's layout (CHANGELOG.md)
+FORMAT_VERSION = 1
 _SUITE_KEYS = ("suite", "splits")
 _SUITE_TABLE_KEYS = ("name", "description", "duration_s", "twins")
 _SPLIT_KEYS = ("scenarios", "seeds", "first_seed", "count")
@@ -649,7 +651,7 @@ def _version() -> str:
 def _info(s: Suite, fp: str) -> dict[str, Any]:
     return {
         "format": "faultbed-dataset",
-        "format_version": 1,
+        "format_version": FORMAT_VERSION,
         "suite": {"name": s.name, "description": s.description, "as_given": s.raw},
         "plan_sha256": fp,
         "faultbed_version": _version(),
