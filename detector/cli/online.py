@@ -15,7 +15,7 @@ import click
 from faultbed.detector.cli.common import output_folder, quiet_option
 from faultbed.detector.online.operators import OPERATORS
 from faultbed.detector.online.session import MAX_DELAY_S, run_online
-from faultbed.detector.online.strategies import STRATEGIES
+from faultbed.detector.online.strategies import strategy_names
 
 
 @click.command(name="online")
@@ -34,10 +34,10 @@ from faultbed.detector.online.strategies import STRATEGIES
 )
 @click.option(
     "--strategy",
-    type=click.Choice(list(STRATEGIES)),
     default="uncertainty",
     show_default=True,
-    help="When to ask the operator.",
+    help=f"When to ask the operator: {', '.join(strategy_names())}, or a strategy class "
+    "of your own as module:Class (docs/method.md, 'Your own strategy').",
 )
 @click.option(
     "--calibration",

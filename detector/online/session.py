@@ -102,6 +102,12 @@ def check_options(options: dict[str, Any], calibration: list[Path]) -> None:
             rng = f"({lo:g}, {hi:g}]" if open_lo else f"[{lo:g}, {hi:g}]"
             raise ValueError(f"{flag}: expected a number in {rng}, got {v!r}")
 
+    from faultbed.detector.online.strategies import STRATEGIES
+
+    try:
+        STRATEGIES.resolve(options["strategy"])
+    except ValueError as exc:
+        raise ValueError(f"--strategy: {exc}") from None
     number("--p", "p", 0.0, 1.0)
     number("--flip-prob", "flip_prob", 0.0, 1.0)
     number("--delay", "delay_s", 0.0, MAX_DELAY_S)

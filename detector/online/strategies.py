@@ -34,8 +34,11 @@ While an answer is pending (verification latency, Castellani, Schmitt and Hammer
 ``variable`` counts a refused wish as a step without a question: its threshold keeps
 falling while it waits, so it asks at the first free step that is uncertain enough.
 
-``STRATEGIES`` is the registry: name -> class; :func:`make_strategy` builds one from
-its name and options.
+``STRATEGIES`` is the registry (:func:`register_strategy`; entry points of the group
+``faultbed.strategies`` and the modules of ``FAULTBED_STRATEGY_MODULES`` add to it);
+:func:`make_strategy` builds one from its name, or from a ``"module:Class"`` path, and
+options; :func:`faultbed.detector.online.checks.check_strategy` checks that a class keeps
+the contract.
 
 Examples
 --------
@@ -49,9 +52,12 @@ True
 
 from __future__ import annotations
 
+import inspect
 from typing import Any
 
 import numpy as np
+
+from faultbed.plugins import Registry
 
 __all__ = [
     "STRATEGIES",
@@ -65,6 +71,8 @@ __all__ = [
     "make_strategy",
     "oracle_schedule",
     "random_schedule",
+    "register_strategy",
+    "strategy_names",
 ]
 
 
@@ -126,7 +134,7 @@ class UncertaintyFeedback(Strategy):
     name = "uncertainty"
     needs_uncertainty = True
 
-    def __init__(self, tau: float):
+    def __init__(self, tau: float = 0.01):
         tau = float(tau)
         if not np.isfinite(tau) or tau < 0:
             raise ValueError(f"tau must be a finite number >= 0, got {tau}")
@@ -153,7 +161,7 @@ class RandomFeedback(Strategy):
     name = "random"
     _CHUNK = 4096
 
-    def __init__(self, p: float, seed: int | np.random.SeedSequence = 0):
+    def __init__(self, p: float = 0.01, seed: int | np.random.SeedSequence = 0):
         p = float(p)
         if not 0.0 <= p <= 1.0:
             raise ValueError(f"random feedback probability p must be in [0, 1], got {p}")
@@ -309,7 +317,9 @@ class VariableUncertainty(Strategy):
     name = "variable"
     needs_uncertainty = True
 
-    def __init__(self, tau: float, budget: float = 0.01, step: float = 0.01, window: int = 3000):
+    def __init__(
+        self, tau: float = 0.01, budget: float = 0.01, step: float = 0.01, window: int = 3000
+    ):
         tau, budget, step = float(tau), float(budget), float(step)
         if not np.isfinite(tau) or tau <= 0:
             raise ValueError(f"variable uncertainty: tau must be > 0, got {tau}")
@@ -518,41 +528,79 @@ def oracle_schedule(
     return mask
 
 
-#: The registry: every strategy a user can name (the scheduled ones are the protocol's).
-STRATEGIES: dict[str, type[Strategy]] = {
-    "none": NoFeedback,
-    "uncertainty": UncertaintyFeedback,
-    "random": RandomFeedback,
-    "relative": RelativeUncertainty,
-    "variable": VariableUncertainty,
-}
+#: The registry (:class:`faultbed.plugins.Registry`): every strategy a user can name,
+#: the built-in ones, entry points of ``faultbed.strategies`` and the modules of
+#: ``FAULTBED_STRATEGY_MODULES``. The scheduled ones are the protocol's, not named.
+STRATEGIES = Registry(
+    "strategy",
+    "register_strategy",
+    group="faultbed.strategies",
+    env="FAULTBED_STRATEGY_MODULES",
+    attr="name",
+    methods=("wants", "wants_block", "advance", "on_ask", "get_state", "set_state", "describe"),
+)
+for _cls in (
+    NoFeedback,
+    UncertaintyFeedback,
+    RandomFeedback,
+    RelativeUncertainty,
+    VariableUncertainty,
+):
+    STRATEGIES.register(_cls.name, _cls)
 
 
-def make_strategy(
-    name: str,
-    *,
-    tau: float = 0.01,
-    p: float = 0.01,
-    seed: int | np.random.SeedSequence = 0,
-    ratio: float = 4.0,
-    half_life: float = 1500.0,
-    budget: float = 0.01,
-    step: float = 0.01,
-    window: int = 3000,
-) -> Strategy:
-    """Build a strategy of :data:`STRATEGIES` by name, with the options it reads:
-    ``uncertainty`` (``tau``), ``random`` (``p``, ``seed``), ``relative`` (``ratio``,
-    ``half_life`` in scored steps), ``variable`` (``tau`` as its starting threshold,
-    ``budget``, ``step``, ``window``)."""
-    if name == "none":
-        return NoFeedback()
-    if name == "uncertainty":
-        return UncertaintyFeedback(tau)
-    if name == "random":
-        return RandomFeedback(p, seed)
-    if name == "relative":
-        return RelativeUncertainty(ratio, half_life)
-    if name == "variable":
-        return VariableUncertainty(tau, budget, step, window)
-    expected = ", ".join(STRATEGIES)
-    raise ValueError(f"unknown feedback strategy {name!r} (expected one of {expected})")
+def register_strategy(name: str, target: type | str | None = None) -> Any:
+    """Register a strategy class under ``name`` (a class, ``"module:Class"``, or, without
+    ``target``, a class decorator); see :class:`faultbed.plugins.Registry`.
+
+    Examples
+    --------
+    >>> @register_strategy("every_tenth")
+    ... class EveryTenth(ScheduledFeedback):
+    ...     def __init__(self):
+    ...         super().__init__([i % 10 == 0 for i in range(10_000)])
+    >>> make_strategy("every_tenth").wants(0.0)
+    True
+    >>> del STRATEGIES.entries["every_tenth"]
+    """
+    return STRATEGIES.register(name, target)
+
+
+def strategy_names() -> tuple[str, ...]:
+    """Every registered strategy name, the built-in ones first."""
+    return STRATEGIES.names()
+
+
+def make_strategy(name: str, **options: Any) -> Strategy:
+    """Build a strategy by registered name or ``"module:Class"`` path.
+
+    Each class takes the options its ``__init__`` names and ignores the others, so
+    one set of options serves every strategy: ``uncertainty`` reads ``tau``,
+    ``random`` ``p`` and ``seed``, ``relative`` ``ratio`` and ``half_life`` (scored
+    steps), ``variable`` ``tau`` (its starting threshold), ``budget``, ``step`` and
+    ``window``. Defaults are the classes' own.
+
+    Raises
+    ------
+    ValueError
+        An unknown name (listing the known ones), a path that does not import, or a
+        bad option value (one line naming it).
+    """
+    try:
+        cls = STRATEGIES.resolve(name)
+    except ValueError as exc:
+        msg = str(exc)
+        if msg.startswith("unknown strategy"):
+            known = ", ".join(strategy_names())
+            msg = f"unknown feedback strategy {name!r} (expected one of {known}, or module:Class)"
+        raise ValueError(msg) from None
+    return build_strategy(cls, **options)
+
+
+def build_strategy(cls: type, **options: Any) -> Strategy:
+    """``cls`` built with the options its ``__init__`` names (all of them if it takes
+    ``**kwargs``); the rule :func:`make_strategy` applies."""
+    params = inspect.signature(cls).parameters
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+        return cls(**options)
+    return cls(**{k: v for k, v in options.items() if k in params})

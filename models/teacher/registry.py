@@ -32,15 +32,14 @@ ValueError: register_teacher: kind must be a lower-case identifier (a-z, 0-9, _)
 
 from __future__ import annotations
 
-import importlib
-import importlib.metadata
-import os
-import re
-from typing import Any, TypeVar
+from typing import Any
+
+from faultbed.plugins import Registry
 
 __all__ = [
     "ENTRY_POINT_GROUP",
     "MODULES_VAR",
+    "TEACHERS",
     "register_teacher",
     "teacher_class",
     "teacher_kinds",
@@ -49,36 +48,16 @@ __all__ = [
 ENTRY_POINT_GROUP = "faultbed.teachers"
 MODULES_VAR = "FAULTBED_TEACHER_MODULES"
 
-# Kind names appear in manifests, TOML tables and on the command line.
-_KIND = re.compile(r"[a-z][a-z0-9_]*\Z")
-_PATH = re.compile(r"[A-Za-z_][\w.]*:[A-Za-z_][\w.]*\Z")
-# kind -> class, or "module:Class" until first used; in registration order.
-_REGISTRY: dict[str, Any] = {}
-_PLUGINS = {"loaded": False}
-# What every Teacher class must offer (the Teacher protocol, models/teacher/__init__).
-_METHODS = ("fit", "score", "save", "load")
-
-T = TypeVar("T", bound=type)
-
-
-def _where(target: Any) -> str:
-    return target if isinstance(target, str) else f"{target.__module__}:{target.__qualname__}"
-
-
-def _check_class(kind: str, cls: Any) -> None:
-    if not isinstance(cls, type):
-        raise ValueError(f"register_teacher: {kind!r}: expected a class, got {cls!r}")
-    missing = [m for m in _METHODS if not callable(getattr(cls, m, None))]
-    if missing:
-        raise ValueError(
-            f"register_teacher: {cls.__name__} lacks {', '.join(missing)} "
-            "(a Teacher has fit, score, save and load)"
-        )
-    own = cls.__dict__.get("kind")  # its own: a kind inherited from a base is replaced
-    if own is not None and own != kind:
-        raise ValueError(
-            f"register_teacher: {cls.__name__}.kind is {own!r}, registered as {kind!r}"
-        )
+#: The registry (:class:`faultbed.plugins.Registry`); every Teacher class has the
+#: methods of the Teacher protocol (models/teacher/__init__).
+TEACHERS = Registry(
+    "Teacher",
+    "register_teacher",
+    group=ENTRY_POINT_GROUP,
+    env=MODULES_VAR,
+    attr="kind",
+    methods=("fit", "score", "save", "load"),
+)
 
 
 def register_teacher(kind: str, target: type | str | None = None) -> Any:
@@ -111,41 +90,12 @@ def register_teacher(kind: str, target: type | str | None = None) -> Any:
     <faultbed.models.teacher.load_teacher>` reads back). Registering the same class
     (or the class a path names) again is harmless, so a module may be imported twice.
     """
-    if not (isinstance(kind, str) and _KIND.match(kind)):
-        raise ValueError(
-            f"register_teacher: kind must be a lower-case identifier (a-z, 0-9, _), got {kind!r}"
-        )
-    if target is None:
-
-        def decorator(cls: T) -> T:
-            register_teacher(kind, cls)
-            return cls
-
-        return decorator
-    if isinstance(target, str):
-        if not _PATH.match(target):
-            raise ValueError(f"register_teacher: {kind!r}: expected 'module:Class', got {target!r}")
-    else:
-        _check_class(kind, target)
-    old = _REGISTRY.get(kind)
-    if old is not None and old is not target and _where(old) != _where(target):
-        raise ValueError(
-            f"register_teacher: Teacher kind {kind!r} is already registered by {_where(old)}"
-        )
-    if isinstance(target, str):
-        if old is None:
-            _REGISTRY[kind] = target
-        return None
-    if target.__dict__.get("kind") is None:
-        target.kind = kind
-    _REGISTRY[kind] = target
-    return target
+    return TEACHERS.register(kind, target)
 
 
 def teacher_kinds() -> tuple[str, ...]:
     """Every registered Teacher kind, in registration order (the built-in ones first)."""
-    _load_plugins()
-    return tuple(_REGISTRY)
+    return TEACHERS.names()
 
 
 def teacher_class(kind: str) -> type:
@@ -156,56 +106,7 @@ def teacher_class(kind: str) -> type:
     ValueError
         For an unknown kind (listing the known ones) or a path that cannot be imported.
     """
-    kinds = teacher_kinds()
-    if kind not in _REGISTRY:
-        raise ValueError(f"unknown Teacher {kind!r}; choose from {', '.join(kinds)}")
-    target = _REGISTRY[kind]
-    if isinstance(target, str):
-        module, _, name = target.partition(":")
-        try:
-            obj: Any = importlib.import_module(module)
-            for part in name.split("."):
-                obj = getattr(obj, part)
-        except Exception as exc:  # a user's module failing: one line naming the entry
-            raise ValueError(
-                f"Teacher kind {kind!r}: cannot import {target} ({type(exc).__name__}: {exc})"
-            ) from None
-        _check_class(kind, obj)
-        # The module may have registered it already (a decorator beside the path).
-        register_teacher(kind, obj)
-        target = _REGISTRY[kind]
-    return target
-
-
-def _load_plugins() -> None:
-    """Load the entry points and ``FAULTBED_TEACHER_MODULES`` once per process."""
-    if _PLUGINS["loaded"]:
-        return
-    _PLUGINS["loaded"] = True  # set first: a plugin may read the registry as it loads
-    try:
-        for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
-            _load(f"entry point {ENTRY_POINT_GROUP}:{ep.name} = {ep.value!r}", ep.value, ep.name)
-        for entry in os.environ.get(MODULES_VAR, "").split(","):
-            if entry.strip():
-                _load(f"{MODULES_VAR}: {entry.strip()}", entry.strip(), None)
-    except BaseException:
-        _PLUGINS["loaded"] = False  # the error again on the next read, not a partial list
-        raise
-
-
-def _load(where: str, value: str, kind: str | None) -> None:
-    if kind is not None and ":" in value:
-        try:
-            register_teacher(kind, value)
-        except ValueError as exc:
-            raise ValueError(f"{where}: {exc}") from None
-        return
-    try:
-        importlib.import_module(value)
-    except Exception as exc:
-        raise ValueError(
-            f"{where}: cannot import the module ({type(exc).__name__}: {exc})"
-        ) from None
+    return TEACHERS.get(kind)
 
 
 _BUILTIN: dict[str, str] = {

@@ -27,8 +27,8 @@ BUILTIN = ("tspulse", "pca", "ensemble", "residual")
 @pytest.fixture
 def fresh(monkeypatch):
     """A copy of the registry for one test, so that test kinds never leak out."""
-    monkeypatch.setattr(reg, "_REGISTRY", dict(reg._REGISTRY))
-    monkeypatch.setattr(reg, "_PLUGINS", dict(reg._PLUGINS))
+    monkeypatch.setattr(reg.TEACHERS, "entries", dict(reg.TEACHERS.entries))
+    monkeypatch.setattr(reg.TEACHERS, "plugins_loaded", reg.TEACHERS.plugins_loaded)
     return reg
 
 
@@ -172,16 +172,16 @@ def test_kinds_from_the_environment_and_entry_points(fresh, tmp_path, monkeypatc
         seen.append(group)
         return [ep]
 
-    monkeypatch.setattr(reg.importlib.metadata, "entry_points", entry_points)
-    fresh._PLUGINS["loaded"] = False
+    monkeypatch.setattr("importlib.metadata.entry_points", entry_points)
+    fresh.TEACHERS.plugins_loaded = False
     assert teacher_kinds() == (*BUILTIN, "from_ep", "from_env")
     assert seen == ["faultbed.teachers"]
     assert teacher_class("from_ep").__name__ == "Ep" and teacher_class("from_ep").kind == "from_ep"
     assert teacher_class("from_env").kind == "from_env"  # a subclass gets its own kind
     # A module that cannot be imported: one line naming the variable, every time.
-    monkeypatch.setattr(reg, "_REGISTRY", dict(reg._REGISTRY))
+    monkeypatch.setattr(reg.TEACHERS, "entries", dict(reg.TEACHERS.entries))
     monkeypatch.setenv(reg.MODULES_VAR, "no_such_teacher_module")
-    fresh._PLUGINS["loaded"] = False
+    fresh.TEACHERS.plugins_loaded = False
     for _ in range(2):
         with pytest.raises(ValueError) as exc:
             teacher_kinds()

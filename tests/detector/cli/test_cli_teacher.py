@@ -174,7 +174,7 @@ def test_a_registered_teacher_kind_is_usable_by_the_verbs_and_the_run_config(
         parse_config(raw)
     code, _, err = run([*fit, "--out", str(tmp_path / "no")], capsys)
     assert code == 2 and "'zscore' is not one of" in err and "Traceback" not in err
-    monkeypatch.setattr(registry, "_REGISTRY", dict(registry._REGISTRY))
+    monkeypatch.setattr(registry.TEACHERS, "entries", dict(registry.TEACHERS.entries))
     register_doc_example()
     choice = next(p for p in verb.fit_command.params if p.name == "kind").type
     assert "zscore" in choice.choices

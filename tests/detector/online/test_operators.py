@@ -260,12 +260,12 @@ def test_variable_uncertainty_follows_its_budget_on_any_scale() -> None:
 
 
 def test_new_strategies_are_registered_and_round_trip() -> None:
-    from faultbed.detector.online.strategies import STRATEGIES
+    from faultbed.detector.online.strategies import STRATEGIES, strategy_names
 
-    assert {"relative", "variable"} <= set(STRATEGIES)
+    assert {"relative", "variable"} <= set(strategy_names())
     for name in ("relative", "variable"):
         a = make_strategy(name, tau=0.5, ratio=3.0, half_life=50, budget=0.2, window=20)
-        assert isinstance(a, STRATEGIES[name])
+        assert isinstance(a, STRATEGIES.get(name))
         u = np.random.default_rng(1).lognormal(0, 1, 400)
         _drive(a, u[:200])
         b = make_strategy(name, tau=0.5, ratio=3.0, half_life=50, budget=0.2, window=20)

@@ -565,3 +565,35 @@ def test_relative_and_variable_strategies_from_the_command_line(setup, tmp_path,
         capsys,
     )  # fmt: skip
     assert code == 2 and "--ratio" in err
+
+
+def test_a_users_strategy_by_module_path_runs_online(setup, tmp_path, capsys, monkeypatch):
+    _, student, _ = setup
+    recs = write_recordings(tmp_path, (1200,))
+    (tmp_path / "my_online_strategy.py").write_text(
+        "from faultbed.detector.online.strategies import ScheduledFeedback\n"
+        "class EveryHundredth(ScheduledFeedback):\n"
+        "    name = 'every_hundredth'\n"
+        "    def __init__(self):\n"
+        "        super().__init__([t % 100 == 99 for t in range(100_000)])\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    base = ["--student", str(student), "--tau", "0.05", "--delay", "0"]
+    code, _, err = run_cli(
+        [*base, "--strategy", "my_online_strategy:EveryHundredth", "--out", str(tmp_path / "u"),
+         *map(str, recs)],
+        capsys,
+    )  # fmt: skip
+    assert code == 0, err
+    asked = pq.read_table(tmp_path / "u" / "scores.parquet")["asked"].to_numpy()
+    n_scored = 1200 - L + 1
+    assert asked.sum() == n_scored // 100
+    # the 100th, 200th, ... scored step: the first L - 1 rows have no window
+    assert np.flatnonzero(asked).tolist() == [L - 1 + 99 + 100 * k for k in range(n_scored // 100)]
+    code, _, err = run_cli(
+        [*base, "--strategy", "no_such_module:Nope", "--out", str(tmp_path / "n"), *map(str, recs)],
+        capsys,
+    )  # fmt: skip
+    assert code == 2 and err.count("\n") == 1
+    assert "--strategy: cannot import no_such_module:Nope" in err
+    assert not (tmp_path / "n").exists()
