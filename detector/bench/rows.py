@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from faultbed.detector.bench.tools import run_child, time_calls, timing_stats
+from faultbed.detector.bench.tools import run_bench_child, time_calls, timing_stats
 
 # The paper's Table 1 (Jetson Orin Nano): mean ms, p99 ms, peak MB.
 PAPER_TABLE1 = {
@@ -233,19 +233,14 @@ def bench_teacher_window(p: BenchPlan, tmp: Path, seed: int = 0) -> dict[str, An
     t = make_teacher("tspulse", names, **_tspulse_options(512, 2), device="cpu")
     t.fit([x], seed=seed, time_budget_s=30)
     t.save(tmp / "teacher512")
-    code = f"""
-import numpy as np, time
-from faultbed.models.teacher import load_teacher
-t = load_teacher({str(tmp / "teacher512")!r})
-rng = np.random.default_rng({seed})
-x = rng.standard_normal((512, {c}))
-ts = []
-for i in range({p.teacher_repeats} + 2):
-    x += 1e-3  # defeat the Teacher's cache of (window, channel) units already seen
-    t0 = time.perf_counter_ns(); t.score(x); ts.append((time.perf_counter_ns() - t0) * 1e-9)
-RESULT = {{"samples": ts[2:]}}
-"""
-    child = run_child(code, timeout_s=300)
+    child = run_bench_child(
+        "teacher_window",
+        timeout_s=300,
+        teacher=str(tmp / "teacher512"),
+        seed=seed,
+        channels=c,
+        repeats=p.teacher_repeats,
+    )
     stats = timing_stats(np.array(child["samples"]))
     return {
         "name": "Teacher (TSPulse), CPU",
@@ -480,8 +475,14 @@ def bench_student(p: BenchPlan, L: int, tmp: Path, seed: int = 0) -> dict[str, A
     )
     path = tmp / f"student-{L}.npz"
     student.save(path)
-    mem = run_child(
-        _memory_child_code(str(path), L, p.student_kernels, c, p.memory_steps, seed, feedback=False)
+    mem = run_bench_child(
+        "online_memory",
+        student=str(path),
+        window=L,
+        channels=c,
+        steps=p.memory_steps,
+        seed=seed,
+        feedback=False,
     )
     return make_row(
         f"Student (MiniRocket + RLS), streaming, L = {L}",
@@ -501,28 +502,6 @@ def bench_student(p: BenchPlan, L: int, tmp: Path, seed: int = 0) -> dict[str, A
     )
 
 
-def _memory_child_code(
-    path: str, L: int, k: int, c: int, steps: int, seed: int, feedback: bool
-) -> str:
-    """A child that loads a saved Student and runs the online loop (never imports aeon)."""
-    return f"""
-import numpy as np
-from faultbed.models.student import Student
-from faultbed.detector.online.detector import OnlineDetector
-from faultbed.detector.bench.rows import _synthetic_series
-student = Student.load({path!r})
-x = _synthetic_series({steps} + {L}, {c}, {seed})
-det = OnlineDetector(student, strategy={"'uncertainty', tau=0.0" if feedback else "'none'"})
-n_upd = 0
-for i, row in enumerate(x):
-    out = det.step(row)
-    if {feedback} and out.ask:
-        det.feedback(float(i % 7 == 0))
-        n_upd += 1
-RESULT = {{"updates": n_upd, "features": student.minirocket.n_features}}
-"""
-
-
 def bench_memory(p: BenchPlan, tmp: Path, seed: int = 0) -> dict[str, Any]:
     """Peak resident memory of an online-detector process, k = 2,000 (a child process
     that loads a saved Student and runs the loop with an update at every step)."""
@@ -531,7 +510,15 @@ def bench_memory(p: BenchPlan, tmp: Path, seed: int = 0) -> dict[str, Any]:
     student, _ = _bench_student(L, 2000, c, seed)
     path = tmp / "student.npz"
     student.save(path)
-    r = run_child(_memory_child_code(str(path), L, 2000, c, p.memory_steps, seed, feedback=True))
+    r = run_bench_child(
+        "online_memory",
+        student=str(path),
+        window=L,
+        channels=c,
+        steps=p.memory_steps,
+        seed=seed,
+        feedback=True,
+    )
     ok = r["peak_rss_mb"] <= 250 and not r["torch_imported"]
     return {
         "name": "online detector process, k = 2,000, L = 100, updates every step",
@@ -562,90 +549,6 @@ def _stream_recording(
     x[label == 1, 0] += 2.0  # a bias fault on the first channel
     fault = np.where(label == 1, "bias", "").tolist()
     return Recording(time_base(n), x, channels, label, fault, {"faults": []}).write(path)
-
-
-def _online_child_code(student: str, recording: str, tau: float, out: str, trace: bool) -> str:
-    """A child running the session of `faultbed online` (per-step loop, the default).
-
-    With ``trace``, tracemalloc runs and the live memory (Python and numpy allocations
-    plus pyarrow's pool) is recorded at every checkpoint: unlike the RSS, which moves
-    with what the allocator keeps, it shows any growth with the stream exactly.
-    """
-    return f"""
-from pathlib import Path
-import faultbed.detector.online.journal as journal
-from faultbed.detector.online.session import run_online
-live = []
-if {trace}:
-    import tracemalloc, pyarrow as pa
-    tracemalloc.start()
-    _save = journal.save_checkpoint
-    def _traced(path, arrays, meta):
-        live.append((meta["step"], (tracemalloc.get_traced_memory()[0]
-                                    + pa.total_allocated_bytes()) / 2**20))
-        return _save(path, arrays, meta)
-    journal.save_checkpoint = _traced
-after_loop = []
-import faultbed.detector.online.session as _session
-_inputs = _session._vus_inputs
-def _vus_inputs(*a):  # the loop is over and the detector freed: what the final stage adds to
-    with open("/proc/self/status") as f:
-        after_loop.append([int(l.split()[1]) / 1024 for l in f if l.startswith("VmRSS")][0])
-    return _inputs(*a)
-_session._vus_inputs = _vus_inputs
-opts = {{"strategy": "uncertainty", "tau": {tau!r}, "tau_scale": 1.0, "tau_quantile": 1.0,
-        "p": 0.01, "operator": "oracle", "flip_prob": 0.1, "delay_s": 2.0, "budget": None,
-        "checkpoint_every": 1000, "seed": 0, "fast": False}}
-s = run_online(Path({student!r}), [Path({recording!r})], Path({out!r}), opts, quiet=True)
-RESULT = {{"n_steps": s["n_steps"], "interventions": s["interventions"],
-          "head_updates": s["head_updates"], "live_mb": live, "after_loop_rss_mb": after_loop[0]}}
-"""
-
-
-def _final_stage_child_code(folder: str, n: int, missions: int, window: int, seed: int) -> str:
-    """A child running the stages of the session whose inputs are as long as the stream
-    (VUS-PR inputs from the step log, the two VUS-PR, scores.parquet), on a step log of
-    ``n`` steps that it writes first in blocks."""
-    return f"""
-import numpy as np
-from pathlib import Path
-from faultbed.detector.online import session
-from faultbed.detector.online.steplog import StepLog
-from faultbed.detector.evaluation.vus import vus_pr
-
-def rss():
-    with open("/proc/self/status") as f:
-        return [int(l.split()[1]) / 1024 for l in f if l.startswith("VmRSS")][0]
-
-n, parts = {n}, {missions}
-sizes = [n // parts] * (parts - 1) + [n - (n // parts) * (parts - 1)]
-log = StepLog(Path({folder!r}) / "steps.bin")
-rng = np.random.default_rng({seed})
-for a in range(0, n, 65536):
-    m = min(65536, n - a)
-    lab = (((np.arange(a, a + m) // 1500) % 3) == 2).astype(np.int8)
-    log.append(rng.random(m) + lab, rng.random(m), rng.random(m) < 0.001, lab)
-log.sync()
-
-class Stream:  # what _write_scores reads of the recording stream
-    rate = 50.0
-    def __init__(self):
-        self.sizes = sizes
-    def missions(self):
-        return [f"mission-{{i}}" for i in range(parts)]
-
-import pyarrow.compute, pyarrow.parquet  # loaded in a session long before
-base = rss()
-lab_s, sc_s, counts = session._vus_inputs(log, sizes, 100)
-v = vus_pr(lab_s, sc_s, {window}, undefined="nan")
-del sc_s
-c = vus_pr(lab_s, np.zeros(lab_s.size), {window}, undefined="nan")
-del lab_s
-with open(Path({folder!r}) / "scores.parquet", "wb") as f:
-    session._write_scores(f, log, Stream(), {{}})
-log.close()
-RESULT = {{"base_rss_mb": base, "steps": n, "scored": counts["scored"], "vus_pr": v}}
-"""
 
 
 def bench_online_stream(p: BenchPlan, tmp: Path, seed: int = 0) -> dict[str, Any]:
@@ -682,7 +585,14 @@ def bench_online_stream(p: BenchPlan, tmp: Path, seed: int = 0) -> dict[str, Any
         for trace in (False, True) if i == 1 else (False,):
             out = tmp / f"stream-online-{n}-{int(trace)}"
             t0 = time.perf_counter()
-            r = run_child(_online_child_code(str(spath), str(rec), tau, str(out), trace))
+            r = run_bench_child(
+                "online_stream",
+                student=str(spath),
+                recording=str(rec),
+                tau=float(tau),
+                out=str(out),
+                trace=trace,
+            )
             r["wall_s"] = time.perf_counter() - t0
             runs.append(r)
     (n1, n2), (r1, r2, traced) = p.stream_steps, runs
@@ -690,9 +600,14 @@ def bench_online_stream(p: BenchPlan, tmp: Path, seed: int = 0) -> dict[str, Any
     slope = float(np.polyfit(live[:, 0], live[:, 1], 1)[0]) if len(live) >= 2 else 0.0
     folder = tmp / "stream-final"
     folder.mkdir(exist_ok=True)
-    fin = run_child(
-        _final_stage_child_code(str(folder), target, TEN_HOURS_MISSIONS, 125, seed),
+    fin = run_bench_child(
+        "final_stage",
         timeout_s=600,
+        folder=str(folder),
+        n=target,
+        missions=TEN_HOURS_MISSIONS,
+        window=125,
+        seed=seed,
     )
     final_mb = max(0.0, fin["peak_rss_mb"] - fin["base_rss_mb"])
     left = target - n2

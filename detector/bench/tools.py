@@ -97,33 +97,53 @@ def machine_info() -> dict[str, Any]:
     }
 
 
-# Prepended to a child's code: it dies with the bench (kill -9 of `faultbed bench` must
-# not leave a benchmark running for minutes; SIGTERM already kills it via subprocess.run).
+# Prepended to a child's code: it dies with the bench; appended: it reports (both in
+# faultbed.detector.bench.children, where the bench's own child programs live).
 _PROLOGUE = """
-import os as _o, signal as _sg, sys as _sy
-if _sy.platform.startswith("linux"):
-    import ctypes as _ct
-    _ct.CDLL(None).prctl(1, _sg.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
-if _o.getppid() != {parent}:
-    _o._exit(1)
+from faultbed.detector.bench.children import die_with_parent as _die_with_parent
+_die_with_parent({parent})
+"""
+_EPILOGUE = """
+from faultbed.detector.bench.children import report as _report
+_report(dict(globals().get("RESULT", {})))
 """
 
-# Appended to a child's code: report its peak RSS and whether torch got imported.
-# VmHWM is this process's own high-water mark; getrusage's ru_maxrss survives execve on
-# Linux, so a child forked from a big parent would report the parent's peak.
-_EPILOGUE = """
-import json as _j, resource as _r, sys as _s
-_out = dict(globals().get("RESULT", {}))
-try:
-    with open("/proc/self/status") as _f:
-        _hwm = [l for l in _f if l.startswith("VmHWM:")][0]
-    _out["peak_rss_mb"] = int(_hwm.split()[1]) / 1024.0
-except (OSError, IndexError):
-    _out["peak_rss_mb"] = _r.getrusage(_r.RUSAGE_SELF).ru_maxrss / 1024.0
-_out["torch_imported"] = "torch" in _s.modules
-_out["pandas_imported"] = "pandas" in _s.modules
-print("FAULTBED-RESULT " + _j.dumps(_out))
-"""
+
+def _result(proc: subprocess.CompletedProcess) -> dict[str, Any]:
+    from faultbed.detector.bench.children import RESULT_PREFIX
+
+    if proc.returncode != 0:
+        tail = proc.stderr.strip().splitlines()[-3:]
+        raise RuntimeError("child process failed: " + " | ".join(tail))
+    for line in reversed(proc.stdout.splitlines()):
+        if line.startswith(RESULT_PREFIX):
+            return json.loads(line[len(RESULT_PREFIX) :])
+    raise RuntimeError("child process printed no result")
+
+
+def _child_env(env: dict | None) -> dict[str, str]:
+    full_env = dict(os.environ)
+    full_env.setdefault("NUMBA_CACHE_DIR", os.path.join(os.getcwd(), ".cache", "numba"))
+    if env:
+        full_env.update(env)
+    return full_env
+
+
+def run_bench_child(name: str, *, timeout_s: float = 300.0, **args: Any) -> dict[str, Any]:
+    """Run the program ``name`` of :mod:`faultbed.detector.bench.children` with ``args``
+    (JSON-able) in a fresh Python process, and return what it reports (its result,
+    ``peak_rss_mb``, ``torch_imported``, ``pandas_imported``).
+
+    Raises
+    ------
+    RuntimeError
+        The child failed (with its stderr tail) or printed no result.
+    """
+    from faultbed.detector.bench.children import PARENT_VAR
+
+    env = _child_env({PARENT_VAR: str(os.getpid())})
+    cmd = [sys.executable, "-m", "faultbed.detector.bench.children", name, json.dumps(args)]
+    return _result(subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, env=env))
 
 
 def run_child(code: str, *, timeout_s: float = 300.0, env: dict | None = None) -> dict[str, Any]:
@@ -132,23 +152,15 @@ def run_child(code: str, *, timeout_s: float = 300.0, env: dict | None = None) -
     The child may set a global ``RESULT`` dict; to it are added ``peak_rss_mb`` (the
     child's own peak resident set size, VmHWM from /proc, MiB),
     ``torch_imported`` and ``pandas_imported``. A child that fails raises
-    ``RuntimeError`` with its stderr tail.
+    ``RuntimeError`` with its stderr tail. The bench's own measurements are programs
+    of :mod:`faultbed.detector.bench.children` (:func:`run_bench_child`); this runs any
+    code the same way.
     """
-    full_env = dict(os.environ)
-    full_env.setdefault("NUMBA_CACHE_DIR", os.path.join(os.getcwd(), ".cache", "numba"))
-    if env:
-        full_env.update(env)
     proc = subprocess.run(
         [sys.executable, "-c", _PROLOGUE.format(parent=os.getpid()) + code + "\n" + _EPILOGUE],
         capture_output=True,
         text=True,
         timeout=timeout_s,
-        env=full_env,
+        env=_child_env(env),
     )
-    if proc.returncode != 0:
-        tail = proc.stderr.strip().splitlines()[-3:]
-        raise RuntimeError("child process failed: " + " | ".join(tail))
-    for line in reversed(proc.stdout.splitlines()):
-        if line.startswith("FAULTBED-RESULT "):
-            return json.loads(line[len("FAULTBED-RESULT ") :])
-    raise RuntimeError("child process printed no result")
+    return _result(proc)

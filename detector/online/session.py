@@ -59,6 +59,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -197,8 +198,14 @@ def run_online(
     resume: bool = False,
     quiet: bool = True,
     calibration: list[Path] | None = None,
+    on_checkpoint: Callable[[int], None] | None = None,
+    on_loop_end: Callable[[], None] | None = None,
 ) -> dict[str, Any]:
     """The body of ``faultbed online`` (see the module docstring); returns the summary.
+
+    ``on_checkpoint(step)`` is called before each checkpoint is written, and
+    ``on_loop_end()`` once the loop is over and the detector freed, before the final
+    stages (the benchmark measures memory there; nothing else needs them).
 
     Everything is checked (options, Student, recordings, calibration, operator) before
     anything is created; the folder is then locked for the life of the run
@@ -216,7 +223,17 @@ def run_online(
     # One BLAS thread: results do not depend on the machine's or the shell's thread
     # count, and small per-step BLAS calls are fastest so anyway (see pipeline.replay).
     with threadpool_limits(BLAS_THREADS, user_api="blas"):
-        return _run_online(student_file, recordings, Path(out), options, resume, quiet, calibration)
+        return _run_online(
+            student_file,
+            recordings,
+            Path(out),
+            options,
+            resume,
+            quiet,
+            calibration,
+            on_checkpoint,
+            on_loop_end,
+        )
 
 
 #: BLAS threads the online loop runs with (part of the run's fingerprint).
@@ -231,6 +248,8 @@ def _run_online(
     resume: bool,
     quiet: bool,
     calibration: list[Path],
+    on_checkpoint: Callable[[int], None] | None,
+    on_loop_end: Callable[[], None] | None,
 ) -> dict[str, Any]:
     from faultbed.detector.evaluation.vus import find_window, vus_pr
     from faultbed.detector.online.detector import OnlineDetector
@@ -385,6 +404,8 @@ def _run_online(
         give_back_freed_memory()  # the load's and the check's temporaries
 
         def checkpoint(step: int) -> None:
+            if on_checkpoint is not None:
+                on_checkpoint(step)
             steps.sync()  # the records the checkpoint counts are on disk first
             arrays, meta = det.get_state(copy=False)
             save_checkpoint(
@@ -455,10 +476,12 @@ def _run_online(
         # the final VUS-PR, whose inputs are the only arrays as long as the stream.
         det = student = None
         give_back_freed_memory()
+        if on_loop_end is not None:
+            on_loop_end()
         window = find_window(stream.first_channel)
         # The evaluation's rule: each mission's first L - 1 steps are not scored (and
         # a step whose features were not finite has no score either).
-        lab_s, sc_s, counts = _vus_inputs(steps, stream.sizes, L)
+        lab_s, sc_s, counts = vus_inputs(steps, stream.sizes, L)
         scored_any = lab_s.size > 0
         final = vus_pr(lab_s, sc_s, window, undefined="nan") if scored_any else float("nan")
         del sc_s
@@ -494,7 +517,7 @@ def _run_online(
         }
         with atomic_path(out / SCORES, what="the scores", durable=True) as tmp:
             with open(tmp, "wb") as f:
-                _write_scores(f, steps, stream, answers)
+                write_scores(f, steps, stream, answers)
         text = json.dumps(_no_nan(summary), indent=2, allow_nan=False) + "\n"
         write_text(out / SUMMARY, text, what="the summary")
         return summary
@@ -504,7 +527,7 @@ def _run_online(
         lock.release()  # also released by the OS on any exit, kill -9 included
 
 
-def _vus_inputs(
+def vus_inputs(
     steps: StepLog, sizes: list[int], window: int
 ) -> tuple[np.ndarray, np.ndarray, dict[str, int]]:
     """Labels (int8) and scores (float64) of the scored steps, read from the step log.
@@ -541,8 +564,11 @@ def _vus_inputs(
     return lab_s, sc_s, counts
 
 
-def _write_scores(f: Any, steps: Any, stream: Any, answers: dict[int, float]) -> None:
-    """Write scores.parquet from the step log, one row group per block of steps."""
+def write_scores(f: Any, steps: Any, stream: Any, answers: dict[int, float]) -> None:
+    """Write scores.parquet from the step log, one row group per block of steps.
+
+    ``stream`` needs ``rate``, ``sizes`` and ``missions()``; ``answers`` maps an asked
+    step to the operator's answer."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 

@@ -118,7 +118,7 @@ def test_vus_inputs_are_the_scored_steps_by_the_one_warm_up_rule(tmp_path, windo
     asked = rng.random(n) < 0.05
     log = StepLog(tmp_path / "steps.bin")
     log.append(score, rng.random(n), asked, label)
-    lab_s, sc_s, counts = session._vus_inputs(log, sizes, window)
+    lab_s, sc_s, counts = session.vus_inputs(log, sizes, window)
     log.close()
     scored = scored_steps(sizes, window) & np.isfinite(score)  # the rule, on whole arrays
     assert lab_s.dtype == np.int8 and sc_s.dtype == np.float64
