@@ -240,9 +240,10 @@ def _teacher_section(kind: str, res: Mapping[str, Any], primary: bool) -> list[s
         f"{_ci(eb['random_at_budget'])}, and it needs {_ci(eb['random_answers_to_match'], 0)} "
         "answers to reach the same VUS-PR (n/a where its front never does)"
         + (
-            f"; the oracle's front (questions at the fault onsets, read from the labels) "
-            f"gives {_ci(eb['oracle_at_budget'])} at that many answers: the ceiling "
-            "targeting could buy"
+            f"; the oracle's front (questions at the fault onsets first, read from the "
+            f"labels, the rest spread over nominal steps) gives {_ci(eb['oracle_at_budget'])} "
+            "at that many answers: what placing questions at onsets alone buys, not a "
+            "ceiling"
             if "oracle_at_budget" in eb
             else ""
         )
