@@ -36,7 +36,7 @@ import dataclasses
 import math
 import re
 import tomllib
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -215,6 +215,53 @@ class Scenario:
             self, missions=tuple(missions), duration_override=float(duration_s)
         )
 
+    def with_faults(self, lines: Sequence[str]) -> Scenario:
+        """The scenario with one-line faults added (:mod:`faultbed.scenarios.inline`).
+
+        Each line is parsed into a ``[[faults]]`` table and checked exactly as a file's
+        would be (window inside the mission, at least one labelled sample, a unique
+        name); the raw document gains the tables, and the name gains the kinds
+        (``nominal+overload``), so the recordings say what they hold.
+
+        Raises
+        ------
+        ValueError
+            One line naming the ``--fault`` text and the key; also for a scenario of
+            several missions (a one-line fault has no mission to name).
+        """
+        from faultbed.scenarios.inline import parse_fault_line
+
+        if not lines:
+            return self
+        if len(self.missions) != 1:
+            raise ValueError(
+                f"--fault: {self.name} has {len(self.missions)} missions; one-line faults "
+                "go into a single-mission scenario (write a scenario file for more)"
+            )
+        m = self.missions[0]
+        names = {f.name for f in m.faults}
+        entries, added = [], []
+        for text in lines:
+            entry = parse_fault_line(text)
+            where = f"--fault {text!r}"
+            try:
+                fault = _parse_entry(entry, m.spec, where, names)
+            except ValueError as exc:
+                # The schema names a file's keys (".parameters.mass_kg"); say the line's.
+                msg = str(exc).replace(f"{where}.parameters.", f"{where}: ")
+                raise ValueError(msg.replace(f"{where}.", f"{where}: ", 1)) from None
+            names.add(fault.name)
+            entries.append(entry)
+            added.append(fault)
+        raw = copy.deepcopy(self.raw)
+        raw["faults"] = [*raw.get("faults", []), *entries]
+        return dataclasses.replace(
+            self,
+            name="+".join([self.name, *(f.kind for f in added)]),
+            missions=(dataclasses.replace(m, faults=(*m.faults, *added)),),
+            raw=raw,
+        )
+
     # -- running ------------------------------------------------------------------------
     def metadata(self, mission: ScenarioMission) -> dict[str, Any]:
         """The ``scenario`` entry a recording of ``mission`` carries in its metadata."""
@@ -365,23 +412,26 @@ def _parse_faults(entries: Any, spec: MissionSpec, where: str) -> tuple[Fault, .
     faults: list[Fault] = []
     names: set[str] = set()
     for i, entry in enumerate(entries):
-        loc = f"{where}[{i}]"
-        _check_table(entry, loc)
-        _check_keys(entry, _FAULT_KEYS, loc)
-        fault = _parse_fault(entry, loc)
-        if fault.end > spec.duration_s + TIME_EPS:
-            raise ValueError(
-                f"{loc}: window {fault.start:g}..{fault.end:g} s ends after the mission "
-                f"(expected start + duration <= duration_s = {spec.duration_s:g})"
-            )
-        _check_sampled(fault, spec.n_samples, loc)
-        if fault.name in names:
-            raise ValueError(
-                f"{loc}.name: duplicate fault name {fault.name!r} (give each one a name)"
-            )
+        fault = _parse_entry(entry, spec, f"{where}[{i}]", names)
         names.add(fault.name)
         faults.append(fault)
     return tuple(faults)
+
+
+def _parse_entry(entry: Any, spec: MissionSpec, loc: str, names: set[str]) -> Fault:
+    """One ``[[faults]]`` table, checked against its mission and the names taken."""
+    _check_table(entry, loc)
+    _check_keys(entry, _FAULT_KEYS, loc)
+    fault = _parse_fault(entry, loc)
+    if fault.end > spec.duration_s + TIME_EPS:
+        raise ValueError(
+            f"{loc}: window {fault.start:g}..{fault.end:g} s ends after the mission "
+            f"(expected start + duration <= duration_s = {spec.duration_s:g})"
+        )
+    _check_sampled(fault, spec.n_samples, loc)
+    if fault.name in names:
+        raise ValueError(f"{loc}.name: duplicate fault name {fault.name!r} (give each one a name)")
+    return fault
 
 
 def _parse_fault(entry: Mapping[str, Any], loc: str) -> Fault:

@@ -62,6 +62,14 @@ def _parse_duration(text: str | None) -> float | None:
     help=f"Number of seeds: N, N+1, ..., N+K-1 (at most {MAX_COUNT:,}).",
 )
 @click.option("--jobs", "-j", default="1", metavar="J", show_default=True, help="Worker processes.")
+@click.option(
+    "--fault",
+    "faults",
+    multiple=True,
+    metavar="KIND:K=V,...",
+    help="Add a fault on one line, e.g. 'overload:start=60,duration=30,mass_kg=25' "
+    "(repeat for more; docs/scenario-format.md, 'One-line faults').",
+)
 @click.option("--twin", is_flag=True, help="Also write each faulty mission's fault-free twin.")
 @click.option("--overwrite", is_flag=True, help="Replace existing recordings.")
 @click.option(
@@ -78,6 +86,7 @@ def command(
     duration: str | None,
     count: str,
     jobs: str,
+    faults: tuple[str, ...],
     twin: bool,
     overwrite: bool,
     out: str,
@@ -85,8 +94,8 @@ def command(
 ) -> None:
     """Simulate missions of a scenario and write one Parquet recording each.
 
-    Files are named SCENARIO[_MISSION]_seedN[_twin].parquet; the paths written are
-    printed on stdout.
+    Files are named SCENARIO[_MISSION]_seedN[_twin].parquet (SCENARIO+KIND... with
+    --fault); the paths written are printed on stdout.
     """
     folder = output_folder(out)
     paths = generate_recordings(
@@ -99,6 +108,7 @@ def command(
         jobs=_parse_int("jobs", jobs, 1),
         overwrite=overwrite,
         quiet=quiet,
+        faults=faults,
     )
     for p in paths:
         click.echo(str(p))

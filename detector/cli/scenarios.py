@@ -66,12 +66,29 @@ def describe(scenario) -> list[str]:
 @command.command("show")
 @click.argument("name")
 @click.option("--source", is_flag=True, help="Print the TOML file as written instead.")
+@click.option(
+    "--fault",
+    "faults",
+    multiple=True,
+    metavar="KIND:K=V,...",
+    help="Add a one-line fault (as `faultbed generate --fault`) and print the scenario "
+    "file it makes.",
+)
 @quiet_option
-def show_cmd(name: str, source: bool, quiet: bool) -> None:
-    """Show a scenario (built-in NAME or a FILE): missions and fault windows."""
+def show_cmd(name: str, source: bool, faults: tuple[str, ...], quiet: bool) -> None:
+    """Show a scenario (built-in NAME or a FILE): missions and fault windows.
+
+    With --fault, print the TOML scenario file that NAME plus those faults make: save
+    it, edit it, and generate from it."""
     from faultbed.scenarios.schema import load_scenario
 
     scenario = load_scenario(name)
+    if faults:
+        import tomli_w
+
+        doc = scenario.with_faults(faults).raw
+        click.echo(tomli_w.dumps(doc).rstrip("\n"))
+        return
     if source:
         click.echo(Path(scenario.path).read_text(encoding="utf-8"), nl=False)
         return

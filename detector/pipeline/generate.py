@@ -38,6 +38,8 @@ class Task:
     duration_s: float | None
     twin: bool
     path: Path
+    #: one-line faults added to the scenario (:mod:`faultbed.scenarios.inline`)
+    faults: tuple[str, ...] = ()
 
 
 def recording_name(scenario: str, mission: str | None, seed: int, twin: bool = False) -> str:
@@ -61,8 +63,10 @@ def plan(
     count: int = 1,
     duration_s: float | None = None,
     twin: bool = False,
+    faults: tuple[str, ...] = (),
 ) -> list[Task]:
-    """Every recording ``generate`` would write, in order (validates the scenario).
+    """Every recording ``generate`` would write, in order (validates the scenario and
+    the one-line ``faults``, added after the duration override).
 
     Raises
     ------
@@ -81,12 +85,22 @@ def plan(
 
     # Workers re-load the scenario: a built-in by name, a file by absolute path.
     ref = scenario.name if path.parent == LIBRARY else str(path.resolve())
+    faults = tuple(faults)
+    scenario = scenario.with_faults(faults)
     tasks = []
     for s in range(seed, seed + count):
         for i, m in enumerate(scenario.missions):
             name = m.name if len(scenario.missions) > 1 else None
             tasks.append(
-                Task(ref, i, s, duration_s, False, out / recording_name(scenario.name, name, s))
+                Task(
+                    ref,
+                    i,
+                    s,
+                    duration_s,
+                    False,
+                    out / recording_name(scenario.name, name, s),
+                    faults,
+                )
             )
             if twin and m.faults:
                 tasks.append(
@@ -97,6 +111,7 @@ def plan(
                         duration_s,
                         True,
                         out / recording_name(scenario.name, name, s, twin=True),
+                        faults,
                     )
                 )
     return tasks
@@ -109,6 +124,7 @@ def run_task(task: Task, show_progress: bool = False) -> Path:
     scenario = load_scenario(task.source)
     if task.duration_s is not None:
         scenario = scenario.with_duration(task.duration_s)
+    scenario = scenario.with_faults(task.faults)
     if task.twin:
         scenario = scenario.twin()
     rec = scenario.simulate(task.seed, task.mission, progress=show_progress)
@@ -126,6 +142,7 @@ def generate_recordings(
     jobs: int = 1,
     overwrite: bool = False,
     quiet: bool = True,
+    faults: tuple[str, ...] = (),
 ) -> list[Path]:
     """Write the recordings of a scenario for seeds ``seed .. seed + count - 1``.
 
@@ -137,6 +154,10 @@ def generate_recordings(
         Output folder (created if needed).
     jobs : int
         Worker processes (1 runs in this process).
+    faults : tuple of str
+        One-line faults added to a single-mission scenario
+        (:mod:`faultbed.scenarios.inline`); the files are named after the scenario
+        and the kinds (``nominal+overload_seed0.parquet``).
     overwrite : bool
         Replace existing files; without it an existing target is an error and
         nothing is written.
@@ -154,7 +175,7 @@ def generate_recordings(
     """
     check_int("jobs", jobs, 1)
     out = Path(out)
-    tasks = plan(source, out, seed, count, duration_s, twin)
+    tasks = plan(source, out, seed, count, duration_s, twin, faults)
     ensure_writable_dir(out)
     existing = [t.path for t in tasks if t.path.exists()]
     if existing and not overwrite:
