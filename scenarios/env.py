@@ -14,6 +14,12 @@ scenario's faults act, aligned with :attr:`ScenarioEnv.fault_names`). A controll
 under test should not read them; an evaluation does. The episode ends at the
 mission's duration as a truncation.
 
+Faults can also start and end at run time (:meth:`ScenarioEnv.inject`,
+:meth:`ScenarioEnv.clear`); an injected fault is the one a scenario file would declare
+from the next sample on, so the rows are those of that file's recording. It joins
+:attr:`~ScenarioEnv.fault_names` and ``active`` (whose length, and
+:meth:`~ScenarioEnv.observation_spec`, grow with it) until the next reset.
+
 Examples
 --------
 >>> env = ScenarioEnv("power_drain", seed=3, duration_s=2.0)
@@ -24,6 +30,15 @@ Examples
 ...     ts = env.step(env.mission_command())
 >>> ts.step_type.name, ts.discount, int(ts.observation["label"]), env.active_faults
 ('LAST', 1.0, 0, ())
+>>> ts = env.reset()
+>>> env.inject("overload", mass_kg=25.0, duration=1.0)
+'overload'
+>>> ts = env.step(env.mission_command())
+>>> int(ts.observation["label"]), env.active_faults, env.fault_names
+(1, ('overload',), ('power_drain', 'overload'))
+>>> env.clear("overload"); ts = env.step(env.mission_command())
+>>> env.active_faults
+()
 """
 
 from __future__ import annotations
@@ -39,6 +54,8 @@ from faultbed.scenarios.schedule import FaultSchedule
 from faultbed.scenarios.schema import Scenario, ScenarioMission, load_scenario
 from faultbed.sim.env import RobotEnv
 from faultbed.sim.simulator import Simulator
+
+from faultbed.clock import SAMPLES_PER_S
 
 
 class ScenarioEnv(RobotEnv):
@@ -84,7 +101,7 @@ class ScenarioEnv(RobotEnv):
         self._n = spec.n_samples  # the recording's sample count
         self._t = time_base(self._n)  # the recording's sample times
         self.run: MissionRun | None = None
-        self.schedule = FaultSchedule(self.mission.faults)
+        self.schedule = FaultSchedule(self.mission.faults, live=True)
         self._active: tuple[str, ...] = ()
 
     @property
@@ -109,9 +126,101 @@ class ScenarioEnv(RobotEnv):
     def _start(self, seed: int) -> Simulator:
         self.run = MissionRun(self.mission.spec, self.mission.seed(seed))
         self.config = self.run.config  # this episode's world and robot
-        self.schedule = FaultSchedule(self.mission.faults)
+        # Faults injected in the last episode do not carry over: each starts as the file.
+        self.schedule = FaultSchedule(self.mission.faults, live=True)
         self._active = ()
         return self.run.sim
+
+    # -- faults at run time -------------------------------------------------------------
+    def _next_time(self, what: str) -> float:
+        if self.run is None or self._reset_next:
+            raise ValueError(f"{what}: no episode running; call reset() first")
+        return float(self._t[self._k])
+
+    def inject(
+        self,
+        kind: str,
+        *,
+        duration: float | None = None,
+        name: str | None = None,
+        target: str | None = None,
+        profile: str = "abrupt",
+        ramp_s: float | None = None,
+        period_s: float | None = None,
+        duty: float | None = None,
+        **parameters: float | list[float] | bool,
+    ) -> str:
+        """Start a fault at the next step, as PX4's ``failure`` command does.
+
+        The fault is the one a scenario file would declare with ``start`` the time of
+        the next sample and ``duration`` (default: to the end of the episode): the
+        same channels, labels and ``active`` entries, sample for sample. It lasts for
+        this episode only; :meth:`reset` returns to the scenario's own faults.
+
+        Parameters
+        ----------
+        kind : str
+            A registered fault kind (``faultbed scenarios kinds``); every kind has a
+            run-time form, because a fault acts only through the per-sample effects.
+        duration : float, optional
+            Seconds from the next sample.
+        name, target, profile, ramp_s, period_s, duty
+            As in a scenario file's ``[[faults]]`` table.
+        **parameters
+            The kind's own parameters (``mass_kg=25``).
+
+        Returns
+        -------
+        str
+            The fault's name (for :meth:`clear`); ``active`` and :attr:`fault_names`
+            gain it at the end.
+
+        Raises
+        ------
+        ValueError
+            One line naming the field: an unknown kind or parameter, a value out of
+            bounds, a window past the episode's end, a name already used, no episode.
+        """
+        from faultbed.scenarios.faults import make_fault, make_profile
+
+        t = self._next_time("inject")
+        left = self._n / SAMPLES_PER_S - t  # seconds to the episode's end
+        if duration is None:
+            duration = left
+        try:
+            fault = make_fault(
+                kind,
+                start=t,
+                duration=duration,
+                profile=make_profile(profile, ramp_s=ramp_s, period_s=period_s, duty=duty),
+                target=target,
+                name=name,
+                parameters=parameters,
+            )
+            if fault.end > t + left + 1e-9:
+                raise ValueError(
+                    f"duration: {duration:g} s from t = {t:g} s ends after the episode "
+                    f"({t + left:g} s)"
+                )
+            self.schedule.add(fault)
+        except ValueError as exc:
+            raise ValueError(f"inject: {str(exc).removeprefix('parameters.')}") from None
+        return fault.name
+
+    def clear(self, name: str) -> None:
+        """End the active fault ``name`` from the next step on (a scenario file's window
+        that ends at the next sample).
+
+        Raises
+        ------
+        ValueError
+            When no fault of that name acted on the last sample.
+        """
+        t = self._next_time("clear")
+        if name not in self._active:
+            now = ", ".join(self._active) or "none"
+            raise ValueError(f"clear: fault {name!r} is not active (active now: {now})")
+        self.schedule.stop(name, t)
 
     def _sample(self, v: float, w: float) -> np.ndarray:
         row, self._active = self.schedule.sample(

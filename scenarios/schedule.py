@@ -14,6 +14,7 @@ from collections.abc import Callable, Iterable
 from typing import Any, Protocol
 
 import numpy as np
+from faultbed.scenarios.faults.profiles import TIME_EPS
 from faultbed.sim.effects import Effects
 from faultbed.sim.observation import FreezeChannels
 
@@ -63,12 +64,37 @@ class FaultSchedule:
     (0.1, [True])
     """
 
-    def __init__(self, faults: Iterable[Fault] = ()):
+    def __init__(self, faults: Iterable[Fault] = (), *, live: bool = False):
         self.faults = tuple(faults)
         self.names = tuple(f.name for f in self.faults)
         self.effects = Effects()
         self.active = np.zeros(len(self.faults), dtype=bool)
         self._freeze = FreezeChannels()
+        # live: faults may be added while it runs (ScenarioEnv.inject), so every row goes
+        # through the freeze transform, which must have seen the row before a freeze.
+        self._live = live
+        self._until: dict[int, float] = {}
+
+    def add(self, fault: Fault) -> None:
+        """Add a fault while the run goes on (a live schedule's; its name must be new).
+
+        Raises
+        ------
+        ValueError
+            For a name already in the schedule, or a schedule not made ``live``.
+        """
+        if not self._live:
+            raise ValueError("add: this schedule was not made live (FaultSchedule(live=True))")
+        if fault.name in self.names:
+            raise ValueError(f"name: a fault named {fault.name!r} is already in the schedule")
+        self.faults = (*self.faults, fault)
+        self.names = (*self.names, fault.name)
+        self.active = np.append(self.active, False)
+
+    def stop(self, name: str, t: float) -> None:
+        """End the fault ``name`` at time ``t`` (s): it acts on no sample from ``t`` on."""
+        i = self.names.index(name)
+        self._until[i] = min(float(t), self._until.get(i, float("inf")))
 
     def apply(self, t: float) -> tuple[str, ...]:
         """Write the faults acting at time ``t`` (s) into :attr:`effects`; their names.
@@ -81,8 +107,11 @@ class FaultSchedule:
         effects.reset()
         active = self.active
         names = []
+        until = self._until
         for i, f in enumerate(self.faults):
             level = float(f.intensity(t))
+            if until and i in until and t >= until[i] - TIME_EPS:
+                level = 0.0
             on = level > 0.0
             active[i] = on
             if on:
@@ -92,7 +121,7 @@ class FaultSchedule:
 
     def observe(self, row: np.ndarray) -> np.ndarray:
         """Apply the observation-only effects to the row just simulated (in place)."""
-        if not self.faults:
+        if not self.faults and not self._live:
             return row  # the effects stay neutral
         return self._freeze(row, self.effects.frozen_channels)
 

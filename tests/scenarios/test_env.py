@@ -7,7 +7,7 @@ import dm_env
 import numpy as np
 import pytest
 from faultbed.scenarios.env import ScenarioEnv
-from faultbed.scenarios.schema import parse_scenario
+from faultbed.scenarios.schema import load_scenario, parse_scenario
 from faultbed.sim.channels import CHANNEL_INDEX
 
 # 12 s on a waypoint square with pedestrians: a ramped GNSS offset, a gyro freeze and an
@@ -138,3 +138,82 @@ def test_bad_input_is_named(scenario):
     env.reset()
     with pytest.raises(ValueError, match=r"action"):
         env.step((1.0, float("inf")))
+
+
+# -- faults at run time ----------------------------------------------------------------
+def _drive(env, actions):
+    """Run an episode; ``actions[k]`` (a callable of env) runs before step k."""
+    ts, rows, labels, active = env.reset(), [], [], []
+    k = 0
+    while not ts.last():
+        if k in actions:
+            actions[k](env)
+        ts = env.step(env.mission_command())
+        rows.append(ts.observation["channels"].copy())
+        labels.append(int(ts.observation["label"]))
+        active.append(env.active_faults)
+        k += 1
+    return np.array(rows), np.array(labels), active
+
+
+@pytest.mark.exact
+def test_an_injected_and_cleared_fault_is_the_file_fault_sample_for_sample():
+    env = ScenarioEnv("nominal", seed=5, duration_s=8.0)
+    rows, labels, active = _drive(
+        env,
+        {
+            100: lambda e: e.inject("overload", duration=2.0, mass_kg=30.0),
+            150: lambda e: e.inject("sensor_freeze", target="imu.gyro.*", name="frz"),
+            250: lambda e: e.clear("frz"),
+        },
+    )
+    same = (
+        load_scenario("nominal")
+        .with_duration(8.0)
+        .with_faults(
+            [
+                "overload:start=2,duration=2,mass_kg=30",
+                "sensor_freeze:start=3,duration=2,target=imu.gyro.*,name=frz",
+            ]
+        )
+        .simulate(5)
+    )
+    assert rows.tobytes() == same.data.tobytes()
+    assert np.array_equal(labels, same.label)
+    assert active[99] == () and active[100] == ("overload",)
+    assert active[199] == ("overload", "frz") and active[200] == ("frz",)
+    assert active[249] == ("frz",) and active[250] == ()
+    assert env.fault_names == ("overload", "frz")
+    assert env.observation_spec()["active"].shape == (2,)
+    # the next episode is the scenario's own again
+    env.reset()
+    assert env.fault_names == () and env.observation_spec()["active"].shape == (0,)
+
+
+def test_run_time_fault_errors_are_one_line_naming_the_field():
+    env = ScenarioEnv("nominal", seed=1, duration_s=2.0)
+    with pytest.raises(ValueError, match=r"^inject: no episode running; call reset\(\) first$"):
+        env.inject("overload", mass_kg=1.0)
+    env.reset()
+    env.step(env.mission_command())
+    cases = [
+        (dict(kind="overlaod"), "inject: kind: unknown fault kind 'overlaod'"),
+        (dict(kind="overload"), "inject: mass_kg: missing"),
+        (dict(kind="overload", mass_kg=-2.0), "inject: mass_kg: expected a number > 0"),
+        (dict(kind="overload", mass_kg=1.0, duration=5.0), "ends after the episode (2 s)"),
+        (dict(kind="sensor_freeze", target="imu.nope.*"), "inject: target: 'imu.nope.*'"),
+        (dict(kind="overload", mass_kg=1.0, profile="saw"), "inject: profile"),
+    ]
+    for kwargs, needle in cases:
+        with pytest.raises(ValueError) as err:
+            env.inject(**kwargs)
+        assert needle in str(err.value) and "\n" not in str(err.value), kwargs
+    assert env.inject("overload", mass_kg=1.0) == "overload"
+    with pytest.raises(ValueError, match="inject: name: a fault named 'overload' is already"):
+        env.inject("overload", mass_kg=2.0)
+    with pytest.raises(ValueError, match=r"clear: fault 'overload' is not active \(active now"):
+        env.clear("overload")  # injected, but no step has run under it yet
+    env.step(env.mission_command())
+    env.clear("overload")
+    with pytest.raises(ValueError, match="clear: fault 'power_drain' is not active"):
+        env.clear("power_drain")
