@@ -44,6 +44,7 @@ VERBS: dict[str, tuple[str, str]] = {
         "Build a train/validation/test dataset from a suite.",
     ),
     "eval": ("faultbed.detector.cli.eval", "Benchmark any detector (or scores) on a dataset."),
+    "check": ("faultbed.detector.cli.check", "Gate a method on a suite for CI (exit 1 on a miss)."),
 }
 
 

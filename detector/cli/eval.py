@@ -34,6 +34,32 @@ from faultbed.detector.console import echo
     help="A folder of scores computed elsewhere: <recording stem>.npy or .csv (repeatable).",
 )
 @click.option(
+    "--online",
+    "online",
+    multiple=True,
+    metavar="MODULE:CLASS",
+    help="An online method (reset/score_one/wants_label/learn_one; repeatable), replayed "
+    "with a simulated operator (docs/benchmark-your-online-method.md).",
+)
+@click.option(
+    "--operator",
+    type=click.Choice(["late", "instant", "noisy"]),
+    default="late",
+    show_default=True,
+    help="With --online: who answers the questions.",
+)
+@click.option(
+    "--delay", type=float, default=2.0, show_default=True, help="With --online: late answers (s)."
+)
+@click.option(
+    "--flip-prob",
+    type=float,
+    default=0.1,
+    show_default=True,
+    help="With --online --operator noisy: chance an answer is wrong.",
+)
+@click.option("--budget", type=int, default=None, help="With --online: most answers per stream.")
+@click.option(
     "--out",
     "-o",
     required=True,
@@ -42,17 +68,45 @@ from faultbed.detector.console import echo
 )
 @quiet_option
 def command(
-    dataset: Path, specs: tuple[str, ...], score_dirs: tuple[Path, ...], out: Path, quiet: bool
+    dataset: Path,
+    specs: tuple[str, ...],
+    score_dirs: tuple[Path, ...],
+    online: tuple[str, ...],
+    operator: str,
+    delay: float,
+    flip_prob: float,
+    budget: int | None,
+    out: Path,
+    quiet: bool,
 ) -> None:
     """Fit each detector on DATASET's train split, score its test split, write a leaderboard.
 
-    DATASET is a folder written by `faultbed dataset build`. The leaderboard's table is
-    printed on stdout.
+    DATASET is a folder written by `faultbed dataset build`. With --online, replay online
+    methods instead, asking a simulated operator. The leaderboard's table is printed on
+    stdout.
     """
     from faultbed.detector.evaluation.evaluate import ScoreFiles, evaluate, load_detector
 
+    if online:
+        if specs or score_dirs:
+            raise click.UsageError("--online replaces --detector and --scores: give one kind")
+        from faultbed.detector.evaluation.online_eval import evaluate_online
+
+        board = evaluate_online(
+            dataset,
+            list(online),
+            operator=operator,
+            delay_s=delay,
+            flip_prob=flip_prob,
+            budget=budget,
+            out=out,
+            say=lambda line: echo(line, quiet=quiet),
+        )
+        click.echo(board.markdown(), nl=False)
+        echo(f"wrote {out / 'leaderboard.md'}, leaderboard.json and leaderboard.png", quiet=quiet)
+        return
     if not specs and not score_dirs:
-        raise click.UsageError("give at least one --detector or --scores")
+        raise click.UsageError("give at least one --detector, --scores or --online")
     dets = [load_detector(s) for s in specs] + [ScoreFiles(d) for d in score_dirs]
     board = evaluate(dataset, dets, out=out, say=lambda line: echo(line, quiet=quiet))
     click.echo(board.markdown(), nl=False)

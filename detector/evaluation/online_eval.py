@@ -1,0 +1,367 @@
+"""``faultbed eval --online``: any online method, with questions and late answers.
+
+The online method protocol, in the manner of river's ``learn_one`` / ``score_one``; it
+names no faultbed class, so a pure-numpy class implements it
+(docs/benchmark-your-online-method.md)::
+
+    class MyMethod:
+        def reset(self, channels, units, rate_hz): ...  # a mission starts
+        def score_one(self, x) -> float: ...            # one (C,) sample; higher = worse
+        def wants_label(self) -> bool: ...              # ask about the step just scored?
+        def learn_one(self, step, y): ...               # an answer arrives
+
+Optional attributes: ``name`` (the leaderboard's row) and ``warmup`` (steps at the
+start of each mission whose score may be NaN; default 1). The runner, per test seed:
+
+- builds a fresh instance (``cls(**options)``) for each stream: the faulty stream,
+  its fault-free twins, and the validation split's fault-free recordings;
+- for each mission calls ``reset(channels, units, rate_hz)``; what the method keeps
+  across missions is its own choice (faultbed's Student keeps its head);
+- at each step ``k`` of the stream (counted over all its missions): delivers the
+  answers that have arrived (``learn_one(q, y)``: the step ``q`` asked about and its
+  label 0 or 1), then ``score_one(x_k)``, then, if ``wants_label()`` and the simulated
+  operator accepts a question (one at a time, with its delay, flips and budget:
+  :mod:`faultbed.detector.online.operators`), asks about step ``k``. An immediate
+  answer is delivered right after that step was scored; a late one before the step
+  it arrives at is scored;
+- runs the same class again with its questions at random steps, as many as it asked
+  on that seed (**random at equal answers**), so a method is compared with random
+  feedback at its own budget, as in ``faultbed run``;
+- scores everything with ``faultbed run``'s figures (:func:`~faultbed.detector.
+  evaluation.protocol.method_metrics`): VUS-PR pooled and per mission, against the
+  twins, asked and answered questions, question lift and onset coverage, detection
+  delay and false alarms per hour at the 99.9 % quantile of the validation scores.
+
+Every figure is a mean over test seeds with a 95 % interval. Anything a method does
+wrong is one line naming it and the step: a missing method, a score that is not one
+number, a NaN score past the warm-up, an exception mid-stream.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from faultbed.detector.evaluation.evaluate import Leaderboard, _aggregate, _ci
+from faultbed.detector.evaluation.protocol import ALARM_QUANTILE, method_metrics
+from faultbed.detector.evaluation.stats import figure_ci
+from faultbed.detector.evaluation.streams import SeedStream
+from faultbed.detector.online.operators import make_operator
+from faultbed.detector.online.strategies import random_schedule
+from faultbed.detector.pipeline.dataset import Dataset, load_dataset
+
+__all__ = ["METHODS", "OnlineLeaderboard", "check_online_method", "evaluate_online", "load_method"]
+
+#: What every online method has (the module notes).
+METHODS = ("reset", "score_one", "wants_label", "learn_one")
+_QUESTION_FIELDS = ("asked", "answered", "twin_asked", "question_lift", "onset_coverage")
+
+
+def check_online_method(cls: Any, what: str) -> None:
+    """ValueError naming ``what`` unless ``cls`` is a class with the protocol's methods."""
+    if not isinstance(cls, type):
+        raise ValueError(f"online method {what}: expected a class, got {cls!r}")
+    missing = [m for m in METHODS if not callable(getattr(cls, m, None))]
+    if missing:
+        raise ValueError(
+            f"online method {what}: has no {', '.join(m + '()' for m in missing)} "
+            f"(an online method has {', '.join(METHODS)})"
+        )
+
+
+def load_method(spec: str) -> type:
+    """The class ``module:Class`` names, checked against the protocol.
+
+    Raises
+    ------
+    ValueError
+        A malformed spec, a module or class that does not exist, or a class without
+        the protocol's methods.
+    """
+    if spec.count(":") != 1 or not all(spec.split(":")):
+        raise ValueError(f"--online {spec!r}: expected module:Class")
+    mod, name = spec.split(":")
+    try:
+        module = importlib.import_module(mod)
+    except ImportError as exc:
+        raise ValueError(f"--online {spec!r}: cannot import {mod} ({exc})") from None
+    cls = getattr(module, name, None)
+    if cls is None:
+        raise ValueError(f"--online {spec!r}: {mod} has no {name}")
+    check_online_method(cls, spec)
+    return cls
+
+
+class _Run:
+    """One method instance driven over one stream by one operator."""
+
+    def __init__(self, cls: type, options: Mapping[str, Any], name: str) -> None:
+        self.cls, self.options, self.name = cls, dict(options), name
+        self.warmup = max(1, int(getattr(cls, "warmup", 1)))
+
+    def replay(
+        self,
+        missions: Sequence[np.ndarray],
+        label: np.ndarray,
+        channels: Sequence[str],
+        units: Sequence[str],
+        rate_hz: float,
+        operator: Mapping[str, Any],
+        seed: int,
+        where: str,
+        schedule: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, int]:
+        """Scores (T,), the asked mask (T,) and the number of answers delivered."""
+        m = self.cls(**self.options)
+        # Scheduled questions are all answered, as faultbed run's random feedback is: the
+        # operator holds as many as the schedule asks (each still answered late).
+        pending = max(1, int(schedule.sum())) if schedule is not None else 1
+        op = make_operator(**operator, sample_rate_hz=rate_hz, seed=seed, max_pending=pending)
+        n = int(sum(len(x) for x in missions))
+        score = np.full(n, np.nan)
+        asked = np.zeros(n, dtype=bool)
+        delivered = 0
+        k = 0
+
+        def call(fn: Callable[..., Any], *args: Any) -> Any:
+            try:
+                return fn(*args)
+            except Exception as exc:  # a user's method failing: one line naming the step
+                raise ValueError(
+                    f"online method {self.name}: {fn.__name__}() raised at step {k} of "
+                    f"{where} ({type(exc).__name__}: {exc})"
+                ) from None
+
+        for x in missions:
+            call(m.reset, list(channels), list(units), float(rate_hz))
+            for i in range(len(x)):
+                for a in op.due(k):
+                    call(m.learn_one, a.query_step, int(a.value))
+                    delivered += 1
+                s = call(m.score_one, x[i].copy())
+                try:
+                    s = float(s)
+                except (TypeError, ValueError):
+                    raise ValueError(
+                        f"online method {self.name}: score_one() at step {k} of {where} "
+                        f"returned {type(s).__name__}, not one number"
+                    ) from None
+                if not math.isfinite(s) and i >= self.warmup - 1:
+                    raise ValueError(
+                        f"online method {self.name}: score_one() is {s} at step {k} of "
+                        f"{where} (only a mission's first warmup - 1 = {self.warmup - 1} "
+                        "steps may be NaN)"
+                    )
+                score[k] = s
+                want = bool(schedule[k]) if schedule is not None else bool(call(m.wants_label))
+                if want and op.accepts():
+                    asked[k] = True
+                    a = op.query(k, float(label[k]))
+                    if a is not None:
+                        call(m.learn_one, a.query_step, int(a.value))
+                        delivered += 1
+                k += 1
+        return score, asked, delivered
+
+
+class OnlineLeaderboard(Leaderboard):
+    """The leaderboard of online methods: ``faultbed eval``'s, with the questions."""
+
+    def markdown(self) -> str:
+        """The table (mean and 95 % interval over test seeds)."""
+        n = self.info.get("n_seeds", 0)
+        op = self.info.get("operator", {})
+        out = [
+            f"# Online leaderboard: {self.dataset}",
+            "",
+            f"{n} test seeds; mean [95 % interval]. Operator: {op.get('kind')}, delay "
+            f"{op.get('delay_s', 0):g} s, flip probability {op.get('flip_prob', 0):g}, one "
+            "question at a time. *random at equal answers*: the same method asking at "
+            "random steps, as many as it asked. Question lift: share of questions in "
+            "fault windows over the anomaly ratio (random questions have 1). Alarms at "
+            f"the {ALARM_QUANTILE:.1%} quantile of the validation split's fault-free scores.",
+            "",
+            "| rank | method | VUS-PR | twin VUS-PR | above twin | asked | answered "
+            "| asked on twins | question lift | onsets covered | delay (s) | false alarms / h |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        ranked = [r for r in self.rows if not r.get("constant")]
+        ref = [r for r in self.rows if r.get("constant")]
+        for i, r in enumerate([*ranked, *ref], 1):
+            name = r["name"].replace("|", "\\|")
+            rank, name = (i, name) if not r.get("constant") else ("ref", f"*{name}*")
+            out.append(
+                f"| {rank} | {name} | {_ci(r['vus_pr'])} | {_ci(r['twin_vus_pr'])} | "
+                f"{r['above_twin']['verdict']} | {_ci(r['asked'], 1)} | "
+                f"{_ci(r['answered'], 1)} | {_ci(r['twin_asked'], 1)} | "
+                f"{_ci(r['question_lift'], 2)} | {_ci(r['onset_coverage'], 2)} | "
+                f"{_ci(r['delay_s'], 1)} | {_ci(r['false_alarms_per_h'], 1)} |"
+            )
+        return "\n".join(out) + "\n"
+
+
+def _options_name(cls: type, options: Mapping[str, Any]) -> str:
+    base = getattr(cls, "name", None)
+    base = base if isinstance(base, str) and base else cls.__name__
+    return base + (f" ({', '.join(f'{k}={v}' for k, v in options.items())})" if options else "")
+
+
+def evaluate_online(
+    dataset: str | Any,
+    methods: Sequence[type | str | tuple[type | str, Mapping[str, Any]]],
+    *,
+    operator: str = "late",
+    delay_s: float = 2.0,
+    flip_prob: float = 0.0,
+    budget: int | None = None,
+    random_rows: bool = True,
+    out: str | None = None,
+    say: Callable[[str], None] | None = None,
+    seed: int = 0,
+) -> OnlineLeaderboard:
+    """Replay every online method on ``dataset``'s test split; the leaderboard.
+
+    Parameters
+    ----------
+    dataset : path or Dataset
+        A folder written by ``faultbed dataset build``.
+    methods : sequence
+        Classes of the online protocol (module notes), ``"module:Class"`` strings, or
+        ``(class, options)`` pairs; each run builds ``cls(**options)``.
+    operator, delay_s, flip_prob, budget
+        The simulated operator (:func:`~faultbed.detector.online.operators.make_operator`).
+    random_rows : bool
+        Also run each method with random questions at its own number of answers.
+    out : path, optional
+        Where ``leaderboard.md`` / ``.json`` / ``.png`` go.
+    seed : int
+        Seeds the operators' flips and the random questions.
+
+    Raises
+    ------
+    ValueError, OSError
+        A bad dataset, method or operator; a method that misbehaves (module notes).
+    """
+    from faultbed.scenarios.recording import Recording
+
+    say = say or (lambda s: None)
+    ds = dataset if isinstance(dataset, Dataset) else load_dataset(dataset)
+    specs: list[tuple[type, dict[str, Any]]] = []
+    for m in methods:
+        cls, opts = m if isinstance(m, tuple) else (m, {})
+        cls = load_method(cls) if isinstance(cls, str) else cls
+        check_online_method(cls, getattr(cls, "__name__", repr(cls)))
+        specs.append((cls, dict(opts)))
+    if not specs:
+        raise ValueError("eval: no online method given (--online)")
+    op_kw = {"name": operator, "delay_s": delay_s, "flip_prob": flip_prob, "budget": budget}
+    make_operator(**op_kw)  # refuses a bad operator before anything runs
+    test_e = ds.split("test", twins=False)
+    val_e = [e for e in ds.split("validation") if e["label"]["fault_steps"] == 0]
+    if not test_e:
+        raise ValueError(f"{ds.root}: the dataset has no test recordings")
+    if not val_e:
+        raise ValueError(f"{ds.root}: no fault-free validation recording for the thresholds")
+    by_file = {e["file"]: e for e in ds.entries}
+    seeds = sorted({e["seed"] for e in test_e})
+    streams, first = [], None
+    for s in seeds:
+        fe = [e for e in test_e if e["seed"] == s]
+        te = [by_file[e["twin_file"]] if e["twin_file"] else e for e in fe]
+        faulty = [Recording.read(ds.path(e)) for e in fe]
+        twins = [Recording.read(ds.path(e)) for e in te]
+        first = first or faulty[0]
+        names = [e["mission"] or e["scenario"] for e in fe]
+        streams.append(
+            (s, SeedStream.from_recordings(faulty, twins, names, [e["faults"] for e in fe]))
+        )
+    val = [Recording.read(ds.path(e)).data for e in val_e]
+    channels = list(first.channels)
+    from faultbed.sim.channels import CHANNELS
+
+    unit_of = {c.name: c.unit for c in CHANNELS}
+    units = [unit_of.get(c, "") for c in channels]
+    rate = float(first.sample_rate_hz)
+    delay_steps = round(delay_s * rate)
+
+    # The same scored steps for every row, the constant score's included (as in eval).
+    warm = max(max(1, int(getattr(cls, "warmup", 1))) for cls, _ in specs)
+    rows: list[dict[str, Any]] = []
+    for cls, opts in specs:
+        name = _options_name(cls, opts)
+        run = _Run(cls, opts, name)
+        t0 = time.perf_counter()
+        vs, _, _ = run.replay(
+            val, np.zeros(sum(len(v) for v in val)), channels, units, rate, op_kw, seed,
+            "the validation recordings",
+        )  # fmt: skip
+        starts = np.cumsum([0, *[len(v) for v in val[:-1]]])
+        keep = np.concatenate(
+            [np.arange(a + run.warmup - 1, a + len(v)) for a, v in zip(starts, val, strict=True)]
+        )
+        thr = float(np.quantile(vs[keep], ALARM_QUANTILE))
+        own, rnd = [], []
+        for i, (s, st) in enumerate(streams):
+            sc = st.scored(warm)
+            where = f"test seed {s}"
+            f, a, _ = run.replay(st.faulty, st.label, channels, units, rate, op_kw, seed + i, where)
+            tw, ta, _ = run.replay(
+                st.twin, np.zeros_like(st.label), channels, units, rate, op_kw, seed + i,
+                f"test seed {s} (twins)",
+            )  # fmt: skip
+            own.append(method_metrics(st, sc, f, tw, asked=a, twin_asked=ta, threshold=thr))
+            if random_rows:
+                n_sc = int(sc.sum())
+                p = float(a.sum()) / n_sc if n_sc else 0.0
+                mask = np.zeros(st.n_steps, dtype=bool)
+                mask[sc] = random_schedule(sc, p, delay_steps, seed=[seed, i])
+                rf, ra, _ = run.replay(
+                    st.faulty, st.label, channels, units, rate, op_kw, seed + i,
+                    where + " (random questions)", schedule=mask,
+                )  # fmt: skip
+                rt, rta, _ = run.replay(
+                    st.twin, np.zeros_like(st.label), channels, units, rate, op_kw, seed + i,
+                    where + " (random questions, twins)", schedule=mask,
+                )  # fmt: skip
+                rnd.append(method_metrics(st, sc, rf, rt, asked=ra, twin_asked=rta, threshold=thr))
+        say(f"{name}: {len(streams)} seed(s) in {time.perf_counter() - t0:.1f} s")
+        for label, ps in ((name, own), (f"{name}, random at equal answers", rnd)):
+            if not ps:
+                continue
+            row = {"name": label, "threshold": thr, "causal": True, "causal_check": "online"}
+            row.update(_aggregate(ps, [st for _, st in streams], seeds))
+            for fld in _QUESTION_FIELDS:
+                row[fld] = figure_ci(fld, [float(m.get(fld, float("nan"))) for m in ps])
+            rows.append(row)
+    # the constant score: the chance level (no questions)
+    const = []
+    for _, st in streams:
+        z = np.zeros(st.n_steps)
+        const.append(method_metrics(st, st.scored(warm), z, z, threshold=None))
+    row = {"name": "Constant score", "constant": True, "causal": True, "causal_check": "online"}
+    row.update(_aggregate(const, [st for _, st in streams], seeds))
+    for fld in _QUESTION_FIELDS:
+        row[fld] = figure_ci(fld, [float("nan")] * len(const))
+    rows.append(row)
+    rows.sort(key=lambda r: (bool(r.get("constant")), -np.nan_to_num(r["vus_pr"]["mean"], nan=-1)))
+    info = {
+        "n_seeds": len(seeds),
+        "test_seeds": seeds,
+        "scored_from_step": warm,
+        "operator": {
+            "kind": operator,
+            "delay_s": delay_s,
+            "flip_prob": flip_prob,
+            "budget": budget,
+        },
+        "alarm_quantile": ALARM_QUANTILE,
+        "protocol": "online (docs/benchmark-your-online-method.md)",
+    }
+    board = OnlineLeaderboard(ds.info.get("suite", {}).get("name") or ds.root.name, rows, info)
+    if out is not None:
+        board.write(out)
+    return board

@@ -1,0 +1,242 @@
+"""faultbed eval --online and faultbed check: the online method protocol and its gates."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+import pytest
+from faultbed.detector.evaluation.gates import check_gates, load_gates
+from faultbed.detector.evaluation.online_eval import evaluate_online
+from faultbed.detector.pipeline.dataset import build_dataset, load_dataset
+from faultbed.scenarios.recording import Recording
+
+from tests.cli_helpers import run_cli
+
+ROOT = Path(__file__).resolve().parents[3]
+GUIDE = ROOT / "docs" / "benchmark-your-online-method.md"
+
+
+@pytest.fixture(scope="module")
+def ds(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("online-eval") / "tiny"
+    build_dataset("tiny", out)
+    return out
+
+
+class Recorder:
+    """Asks every 25th step; records what the runner hands it, to check the protocol."""
+
+    name = "recorder"
+    log: ClassVar[list] = []
+
+    def reset(self, channels, units, rate_hz):
+        Recorder.log.append(("reset", len(channels), len(units), rate_hz))
+
+    def score_one(self, x):
+        Recorder.log.append(("score", x.shape))
+        self.k = getattr(self, "k", -1) + 1
+        return float(np.nansum(np.abs(x)))
+
+    def wants_label(self):
+        return self.k % 25 == 0
+
+    def learn_one(self, step, y):
+        Recorder.log.append(("learn", step, y, self.k))
+
+
+def _labels(ds: Path, seed: int) -> np.ndarray:
+    d = load_dataset(ds)
+    return np.concatenate(
+        [Recording.read(d.path(e)).label for e in d.split("test", twins=False) if e["seed"] == seed]
+    )
+
+
+@pytest.mark.parametrize(("operator", "delay"), [("late", 2.0), ("instant", 0.0)])
+def test_answers_arrive_when_the_operator_gives_them(ds, operator, delay):
+    """A late answer is delivered right before its arrival step is scored, an instant
+    one right after the step it is about; the samples and resets are the recording's."""
+    Recorder.log = []
+    evaluate_online(ds, [Recorder], operator=operator, delay_s=delay, random_rows=False)
+    learns = [e for e in Recorder.log if e[0] == "learn"]
+    assert learns
+    for _, step, y, last_scored in learns:
+        assert y in (0, 1) and step % 25 == 0
+        if delay:
+            assert last_scored + 1 == step + round(delay * 50)
+        else:
+            assert last_scored == step
+    shapes = {e[1] for e in Recorder.log if e[0] == "score"}
+    resets = {e[1:] for e in Recorder.log if e[0] == "reset"}
+    assert shapes == {(47,)} and resets == {(47, 47, 50.0)}
+
+
+def test_answers_match_the_faulty_streams_labels_exactly(ds):
+    """With the instant operator and one seed's stream, every answer is that step's label."""
+
+    class Probe(Recorder):
+        calls: ClassVar[list] = []
+
+        def reset(self, channels, units, rate_hz):
+            Probe.calls.append(("reset",))
+
+        def learn_one(self, step, y):
+            Probe.calls.append(("learn", step, y))
+
+    Probe.calls = []
+    board = evaluate_online(ds, [Probe], operator="instant", random_rows=False)
+    seeds = board.info["test_seeds"]
+    lab = _labels(ds, seeds[0])
+    d = load_dataset(ds)
+    n_val = sum(1 for e in d.split("validation") if e["label"]["fault_steps"] == 0)
+    n_mis = sum(1 for e in d.split("test", twins=False) if e["seed"] == seeds[0])
+    # calls: validation (n_val resets), then seed 0 faulty (n_mis resets), then its twins
+    resets = [i for i, c in enumerate(Probe.calls) if c[0] == "reset"]
+    faulty = Probe.calls[resets[n_val] : resets[n_val + n_mis]]
+    answers = [(s, y) for c, *rest in faulty if c == "learn" for s, y in [rest]]
+    assert answers and all(lab[s] == y for s, y in answers)
+    assert any(y == 1 for _, y in answers) and any(y == 0 for _, y in answers)
+    row = next(r for r in board.rows if r["name"] == "recorder")
+    assert row["answered"]["mean"] == row["asked"]["mean"] > 0
+
+
+def test_the_guide_example_runs_as_written(tmp_path):
+    code = re.search(r"```python\n(.*?)```", GUIDE.read_text(), re.S).group(1)
+    cls = code[code.index("class RunningZ") : code.index("\n\nbuild_dataset")]
+    assert len(cls.strip().splitlines()) < 40
+    # .ci/run gates the same class: the importable copy must not drift from the guide
+    assert cls.strip() in (ROOT / "tests" / "data" / "running_z.py").read_text()
+    import os
+
+    env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"}
+    env.update({k: v for k, v in os.environ.items() if k.startswith(("NUMBA", "OPENBLAS"))})
+    r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
+                       capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "| 1 | running z" in r.stdout or "| 2 | running z" in r.stdout
+    assert "running z, random at equal answers" in r.stdout
+    board = json.loads((tmp_path / "tiny-online" / "leaderboard.json").read_text())
+    rows = {x["name"]: x for x in board["rows"]}
+    own, rnd = rows["running z"], rows["running z, random at equal answers"]
+    # random questions at the method's own number of answers, seed by seed
+    assert [s["seed"] for s in own["per_seed"]] == [s["seed"] for s in rnd["per_seed"]]
+    assert own["answered"]["mean"] == rnd["answered"]["mean"] > 0
+    assert rows["Constant score"]["constant"] is True
+
+
+class Raises(Recorder):
+    name = "raises"
+
+    def score_one(self, x):
+        self.k = getattr(self, "k", -1) + 1
+        if self.k == 30:
+            raise RuntimeError("boom")
+        return 0.0
+
+
+class TwoNumbers(Recorder):
+    name = "two"
+
+    def score_one(self, x):
+        self.k = 0
+        return np.array([1.0, 2.0])
+
+
+class LateNaN(Recorder):
+    name = "late-nan"
+    warmup = 10
+
+    def score_one(self, x):
+        self.k = getattr(self, "k", -1) + 1
+        return float("nan") if self.k == 20 else 0.0
+
+
+class NoLearn:
+    def reset(self, *a):
+        pass
+
+    def score_one(self, x):
+        return 0.0
+
+    def wants_label(self):
+        return False
+
+
+@pytest.mark.parametrize(
+    ("cls", "needle"),
+    [
+        (Raises, "online method raises: score_one() raised at step 30 of the validation "
+                 "recordings (RuntimeError: boom)"),
+        (TwoNumbers, "score_one() at step 0 of the validation recordings returned ndarray"),
+        (LateNaN, "score_one() is nan at step 20 of the validation recordings (only a "
+                  "mission's first warmup - 1 = 9 steps"),
+        (NoLearn, "has no learn_one() (an online method has reset, score_one"),
+    ],
+)  # fmt: skip
+def test_a_misbehaving_method_is_one_line_naming_the_step(ds, tmp_path, cls, needle):
+    with pytest.raises(ValueError) as err:
+        evaluate_online(ds, [cls], out=tmp_path / "board")
+    assert needle in str(err.value) and "\n" not in str(err.value)
+    assert not (tmp_path / "board").exists()  # nothing half-written
+
+
+def test_gate_files_and_their_bad_input(tmp_path):
+    good = tmp_path / "g.toml"
+    good.write_text('[gates]\nvus_pr = { min = 0.5 }\n"vus_pr.lo" = { min = 0.1, max = 1 }\n')
+    gates = load_gates(good)
+    assert [g.key for g in gates] == ["vus_pr", "vus_pr.lo"]
+    board = {
+        "rows": [
+            {"name": "a", "vus_pr": {"mean": 0.6, "lo": 0.05, "hi": 0.9}},
+            {"name": "a, random at equal answers", "vus_pr": {"mean": 0.1, "lo": 0, "hi": 1}},
+            {"name": "Constant score", "constant": True, "vus_pr": {"mean": 0.2}},
+        ]
+    }
+    res = check_gates(board, gates)
+    assert [(r.gate, r.passed) for r in res] == [("vus_pr", True), ("vus_pr.lo", False)]
+    assert res[1].message == "a: vus_pr.lo = 0.05, expected >= 0.1 and <= 1"
+    base = {"rows": [{"name": "a", "vus_pr": {"mean": 0.7, "lo": 0.65}}]}
+    (b,) = check_gates(board, [], base)
+    assert not b.passed and "below the baseline's interval (lower end 0.65)" in b.message
+    (b,) = check_gates(board, [], {"rows": [{"name": "a", "vus_pr": {"mean": 0.7, "lo": 0.5}}]})
+    assert b.passed
+    cases = [
+        ("[gates]\nvus = { min = 1 }\n", "[gates] vus: unknown figure 'vus'"),
+        ("[gates]\n'vus_pr.median' = { min = 1 }\n", "expected .mean, .lo or .hi"),
+        ("[gates]\nvus_pr = 0.5\n", "vus_pr: expected { min = x }"),
+        ("[gates]\nvus_pr = { min = nan }\n", "vus_pr.min: expected a finite number"),
+        ("[gate]\nvus_pr = { min = 1 }\n", "unknown table or key 'gate'"),
+        ("[gates\n", "not valid TOML"),
+    ]
+    for text, needle in cases:
+        bad = tmp_path / "bad.toml"
+        bad.write_text(text)
+        with pytest.raises(ValueError) as err:
+            load_gates(bad)
+        assert needle in str(err.value) and "bad.toml" in str(err.value), text
+
+
+def test_check_exits_1_per_failed_gate_and_writes_junit(ds, tmp_path, capsys, monkeypatch):
+    monkeypatch.syspath_prepend(str(ROOT / "tests" / "data"))
+    ok, bad = tmp_path / "ok.toml", tmp_path / "bad.toml"
+    ok.write_text((ROOT / "tests" / "data" / "gates.toml").read_text())
+    bad.write_text("[gates]\nvus_pr = { min = 0.99 }\nquestion_lift = { min = 100 }\n")
+    base = [str(ds), "--online", "running_z:RunningZ", "--out", str(tmp_path / "c")]
+    code, _, err = run_cli(capsys, "check", *base, "--gates", str(ok), "--junit",
+                           str(tmp_path / "ok.xml"))  # fmt: skip
+    assert code == 0, err
+    assert 'failures="0"' in (tmp_path / "ok.xml").read_text()
+    code, _, err = run_cli(capsys, "check", *base, "--gates", str(bad), "--junit",
+                           str(tmp_path / "bad.xml"))  # fmt: skip
+    assert code == 1
+    failed = [line for line in err.splitlines() if line.startswith("faultbed check: FAILED")]
+    assert len(failed) == 2 and "running z: vus_pr = " in failed[0]
+    xml = (tmp_path / "bad.xml").read_text()
+    assert 'tests="2" failures="2"' in xml and "<failure" in xml
+    code, _, err = run_cli(capsys, "check", *base)
+    assert code == 2 and "--gates FILE and/or --baseline" in err
