@@ -116,7 +116,12 @@ class _Run:
         schedule: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray, int]:
         """Scores (T,), the asked mask (T,) and the number of answers delivered."""
-        m = self.cls(**self.options)
+        try:
+            m = self.cls(**self.options)
+        except Exception as exc:  # a user's constructor failing: one line
+            raise ValueError(
+                f"online method {self.name}: cannot be built ({type(exc).__name__}: {exc})"
+            ) from None
         # Scheduled questions are all answered, as faultbed run's random feedback is: the
         # operator holds as many as the schedule asks (each still answered late).
         pending = max(1, int(schedule.sum())) if schedule is not None else 1
@@ -178,8 +183,7 @@ class OnlineLeaderboard(Leaderboard):
         out = [
             f"# Online leaderboard: {self.dataset}",
             "",
-            f"{n} test seeds; mean [95 % interval]. Operator: {op.get('kind')}, delay "
-            f"{op.get('delay_s', 0):g} s, flip probability {op.get('flip_prob', 0):g}, one "
+            f"{n} test seeds; mean [95 % interval]. Operator: {_operator_words(op)}, one "
             "question at a time. *random at equal answers*: the same method asking at "
             "random steps, as many as it asked. Question lift: share of questions in "
             "fault windows over the anomaly ratio (random questions have 1). Alarms at "
@@ -202,6 +206,17 @@ class OnlineLeaderboard(Leaderboard):
                 f"{_ci(r['delay_s'], 1)} | {_ci(r['false_alarms_per_h'], 1)} |"
             )
         return "\n".join(out) + "\n"
+
+
+def _operator_words(op: Mapping[str, Any]) -> str:
+    kind = op.get("kind")
+    if kind == "late":
+        words = f"late ({op.get('delay_s', 0):g} s)"
+    elif kind == "noisy":
+        words = f"noisy (flip probability {op.get('flip_prob', 0):g})"
+    else:
+        words = str(kind)
+    return words + (f", at most {op['budget']} answers" if op.get("budget") is not None else "")
 
 
 def _options_name(cls: type, options: Mapping[str, Any]) -> str:
@@ -314,7 +329,7 @@ def evaluate_online(
                 f"test seed {s} (twins)",
             )  # fmt: skip
             own.append(method_metrics(st, sc, f, tw, asked=a, twin_asked=ta, threshold=thr))
-            if random_rows:
+            if random_rows and a.any():  # a method that never asks has no random twin row
                 n_sc = int(sc.sum())
                 p = float(a.sum()) / n_sc if n_sc else 0.0
                 mask = np.zeros(st.n_steps, dtype=bool)

@@ -240,3 +240,21 @@ def test_check_exits_1_per_failed_gate_and_writes_junit(ds, tmp_path, capsys, mo
     assert 'tests="2" failures="2"' in xml and "<failure" in xml
     code, _, err = run_cli(capsys, "check", *base)
     assert code == 2 and "--gates FILE and/or --baseline" in err
+
+
+def test_river_learners_are_rows_of_the_same_leaderboard(ds):
+    pytest.importorskip("river")
+    from faultbed.detector.evaluation.river_adapters import HalfSpaceTrees, LogisticOnAnswers
+
+    board = evaluate_online(ds, [HalfSpaceTrees, LogisticOnAnswers], operator="instant")
+    rows = {r["name"]: r for r in board.rows}
+    hst, lr = rows["river HalfSpaceTrees"], rows["river logistic regression on answers"]
+    assert hst["asked"]["mean"] == 0  # unsupervised: it never asks, and has no random row
+    assert "river HalfSpaceTrees, random at equal answers" not in rows
+    assert lr["answered"]["mean"] > 0
+    assert (
+        rows["river logistic regression on answers, random at equal answers"]["answered"]["mean"]
+        == lr["answered"]["mean"]
+    )
+    for r in (hst, lr):
+        assert 0 <= r["vus_pr"]["mean"] <= 1
