@@ -18,6 +18,7 @@ def _versions() -> dict[str, int]:
     from faultbed.detector.pipeline.cache import CACHE_VERSION
     from faultbed.models import student
     from faultbed.models.teacher import artifact, pretrain
+    from faultbed.scenarios import truth
     from faultbed.scenarios.recording_schema import FORMAT_VERSION
 
     return {
@@ -30,6 +31,7 @@ def _versions() -> dict[str, int]:
         "Student export (`manifest.json`)": EXPORT_VERSION,
         "online checkpoint": CHECKPOINT_VERSION,
         "stage cache entry": CACHE_VERSION,
+        "ground truth (`<stem>.truth.json`)": truth.VERSION,
     }
 
 

@@ -70,7 +70,12 @@ def _parse_duration(text: str | None) -> float | None:
     help="Add a fault on one line, e.g. 'overload:start=60,duration=30,mass_kg=25' "
     "(repeat for more; docs/scenario-format.md, 'One-line faults').",
 )
-@click.option("--twin", is_flag=True, help="Also write each faulty mission's fault-free twin.")
+@click.option(
+    "--twin",
+    is_flag=True,
+    help="Also write each faulty mission's fault-free twin, and the ground truth the two "
+    "give (SCENARIO_seedN.truth.json: the channels each fault moved, when it is observable).",
+)
 @click.option("--overwrite", is_flag=True, help="Replace existing recordings.")
 @click.option(
     "--out",

@@ -16,6 +16,7 @@ def describe(path: Path, as_json: bool = False) -> str:
     Raises ValueError / OSError naming the file when it is not a faultbed recording.
     """
     from faultbed.scenarios.recording import Recording
+    from faultbed.scenarios.truth import read_truth
 
     rec = Recording.read(path)
     meta = rec.meta
@@ -61,6 +62,21 @@ def describe(path: Path, as_json: bool = False) -> str:
         lines.append("  none (nominal mission)")
     else:
         lines += ["  " + row for row in fault_table(faults)]
+    truth = read_truth(path)
+    if truth is not None:
+        lines.append("")
+        lines.append(
+            f"ground truth (from the twin {truth.get('twin', '?')}): observable "
+            f"{truth['observable_steps']} of {truth['labelled_steps']} labelled samples"
+        )
+        for w in truth["windows"]:
+            top = ", ".join(w["affected"][:6]) or "none"
+            more = len(w["affected"]) - 6
+            lines.append(
+                f"  {w['name']}: {len(w['affected'])} channel(s) affected, "
+                f"observable {100.0 * w['observable_share']:.0f} %: {top}"
+                + (f" (+{more} more)" if more > 0 else "")
+            )
     lines.append("")
     lines.append(f"channels ({len(rec.channels)})")
     width = max((len(c) for c in rec.channels), default=4)

@@ -201,4 +201,18 @@ def generate_recordings(
         )
         for _ in progress(results, total=len(tasks), desc="missions", quiet=quiet):
             pass
+    write_truths(tasks)
     return [t.path for t in tasks]
+
+
+def write_truths(tasks: list[Task]) -> list[Path]:
+    """The ground truth (:mod:`faultbed.scenarios.truth`) of every faulty recording the
+    tasks wrote with its twin, as ``<stem>.truth.json`` beside it."""
+    from faultbed.scenarios.truth import write_truth
+
+    twins = {(t.mission, t.seed): t.path for t in tasks if t.twin}
+    return [
+        write_truth(t.path, twins[(t.mission, t.seed)])
+        for t in tasks
+        if not t.twin and (t.mission, t.seed) in twins
+    ]

@@ -106,8 +106,9 @@ def test_generate_with_one_line_faults_and_their_twin(tmp_path, capsys):
         "--fault", "overload:start=4,duration=4,mass_kg=30", "--twin", "--out", str(out),
     )  # fmt: skip
     assert code == 0, err
-    files = sorted(p.name for p in out.iterdir())
+    files = sorted(p.name for p in out.iterdir() if p.suffix == ".parquet")
     assert files == ["nominal+overload_seed4.parquet", "nominal+overload_seed4_twin.parquet"]
+    assert (out / "nominal+overload_seed4.truth.json").is_file()  # from the twin
     assert stdout.split() == [str(out / f) for f in files]
     rec, twin = (Recording.read(out / f) for f in files)
     (w,) = rec.fault_windows

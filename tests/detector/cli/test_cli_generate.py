@@ -38,8 +38,11 @@ def test_single_mission_with_twin(tmp_path, capsys):
         capsys,
     )
     assert code == 0
-    files = sorted(p.name for p in out.iterdir())
+    files = sorted(p.name for p in out.iterdir() if p.suffix == ".parquet")
     assert files == ["power_drain_seed2.parquet", "power_drain_seed2_twin.parquet"]
+    assert sorted(p.name for p in out.iterdir() if p.suffix == ".json") == [
+        "power_drain_seed2.truth.json"  # the ground truth the twin gives
+    ]
     assert stdout.split() == [str(out / f) for f in files]
     rec = Recording.read(out / files[0])
     twin = Recording.read(out / files[1])
