@@ -79,6 +79,9 @@ class Effects:
         computed from the encoders, sees a stopped wheel.
     frozen_channels : set of str
         Channel names that hold their last recorded value (a stuck sensor).
+    sensor : list of sim.sensors.SensorEffect
+        Generic sensor faults on what channels read (:mod:`sim.sensors`): bias, gain,
+        noise, stuck, dropout, delay, quantise, spike; derived channels follow.
 
     Examples
     --------
@@ -108,6 +111,7 @@ class Effects:
     gnss_offset_enu: np.ndarray = field(default_factory=_zeros(3))
     encoder_dropout: np.ndarray = field(default_factory=lambda: np.zeros(4, dtype=bool))
     frozen_channels: set[str] = field(default_factory=set)
+    sensor: list = field(default_factory=list)
 
     def __post_init__(self) -> None:
         # The arrays this object owns: reset() refills these in place, so an array a

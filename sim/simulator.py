@@ -52,6 +52,7 @@ from faultbed.sim.robot import (
     make_physics,
     payload_inertia,
 )
+from faultbed.sim.sensors import SensorState, apply_sensors
 from faultbed.sim.terrain import Terrain, TerrainParams
 
 from faultbed.clock import SAMPLE_PERIOD_S
@@ -161,6 +162,9 @@ class Simulator:
         self.imu = Imu(streams.imu, cfg.imu, SAMPLE_PERIOD_S)
         self.gnss = Gnss(streams.gnss, cfg.gnss, SAMPLE_PERIOD_S, 0.5 * cfg.terrain.size_m)
         self._noise = NormalRows(streams.motor, 11)
+        # Sensor faults draw from their own generators, keyed by this mission's seed.
+        self._sensor_state = SensorState(getattr(streams.motor.bit_generator, "seed_seq", None))
+        self._prev_row: list[float] | None = None
         geo, mp = cfg.geometry, cfg.motor
         self.driver = WheelDriver(
             geo.wheel_radius,
@@ -482,6 +486,13 @@ class Simulator:
             r0 * 0.5 * (left + right),
             r0 * (right - left) / cfg.geometry.track_eff,
         ]
+        if effects.sensor:
+            # What the channels read; the controller above saw the true values.
+            self._sensor_state.previous = self._prev_row
+            self._prev_row = list(row)
+            apply_sensors(row, effects.sensor, self._sensor_state, cfg.geometry)
+        else:
+            self._prev_row = row
         self.cmd = (float(cmd_v), float(cmd_w))
         self.k += 1
         self.t = self.k * SAMPLE_PERIOD_S

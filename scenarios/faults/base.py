@@ -35,8 +35,9 @@ _REQUIRED = dataclasses.MISSING
 class Param:
     """Declaration of one fault parameter: type, unit, meaning and bounds.
 
-    ``type`` is ``"float"`` (a number), ``"vector3"`` (three numbers) or ``"bool"``.
-    Bounds apply to a float; ``low_open`` / ``high_open`` make them strict.
+    ``type`` is ``"float"`` (a number), ``"vector3"`` (three numbers), ``"bool"`` or
+    ``"choice"`` (one of the strings ``choices``). Bounds apply to a float;
+    ``low_open`` / ``high_open`` make them strict.
     """
 
     type: str
@@ -46,6 +47,7 @@ class Param:
     high: float | None = None
     low_open: bool = False
     high_open: bool = False
+    choices: tuple[str, ...] = ()
 
     def expected(self) -> str:
         """What a valid value looks like, in words (for error messages)."""
@@ -53,6 +55,8 @@ class Param:
             return f"a list of 3 numbers ({self.unit})"
         if self.type == "bool":
             return "true or false"
+        if self.type == "choice":
+            return f"one of {', '.join(self.choices)}"
         lo = "" if self.low is None else f"{'>' if self.low_open else '>='} {self.low:g}"
         hi = "" if self.high is None else f"{'<' if self.high_open else '<='} {self.high:g}"
         bounds = " and ".join(b for b in (lo, hi) if b)
@@ -67,6 +71,10 @@ class Param:
             Naming ``key`` and what was expected.
         """
         bad = ValueError(f"{key}: expected {self.expected()}, got {value!r}")
+        if self.type == "choice":
+            if not isinstance(value, str) or value not in self.choices:
+                raise bad
+            return value
         if self.type == "bool":
             if not isinstance(value, bool | np.bool_):
                 raise bad
@@ -97,6 +105,7 @@ def param(
     high: float | None = None,
     low_open: bool = False,
     high_open: bool = False,
+    choices: tuple[str, ...] = (),
 ) -> Any:
     """Declare a fault parameter as a dataclass field (no ``default``: required).
 
@@ -109,7 +118,7 @@ def param(
     >>> Demo.declared()["gain"].expected()
     'a number >= 0 (1)'
     """
-    spec = Param(type, unit, doc, low, high, low_open, high_open)
+    spec = Param(type, unit, doc, low, high, low_open, high_open, tuple(choices))
     return field(default=default, metadata={"param": spec})
 
 

@@ -61,7 +61,9 @@ def test_every_builtin_kind_has_ranges_inside_its_declared_bounds():
         k for k, c in fault_kinds().items() if c.__module__.startswith("faultbed.scenarios.faults.")
     }
     draws = kind_draws()
-    assert builtin == set(draws)
+    # `sensor` has modes with different parameters, which no fixed range draws: it is
+    # the one built-in kind augmentation leaves out (docs/augmentation.md)
+    assert builtin - set(draws) == {"sensor"} and set(draws) <= builtin
     for kind, draw in draws.items():
         cls = fault_class(kind)
         declared = cls.declared()
