@@ -77,6 +77,17 @@ class Effects:
     encoder_dropout : ndarray (4,) of bool
         Wheels whose encoder reads 0: ``wheel.*.speed`` is 0, and odometry, which is
         computed from the encoders, sees a stopped wheel.
+    wheel_lock : ndarray (4,) of bool
+        Wheels whose axle is blocked (a seized brake or gearbox): a large viscous
+        torque holds them; the motor, still driven, draws its stall current.
+    motor_open : ndarray (4,) of bool
+        Motors gone open-circuit: no current, no torque, no back-EMF braking.
+    motor_torque_scale : ndarray (4,)
+        Each motor's torque limit as a fraction of its peak (torque constant times
+        the driver's current limit; 1 = nominal): the current saturates there.
+    command_delay_samples : int
+        The (v, w) command reaches the wheel driver this many 20 ms samples late; the
+        ``cmd.*`` channels still record it when it was sent.
     frozen_channels : set of str
         Channel names that hold their last recorded value (a stuck sensor).
     sensor : list of sim.sensors.SensorEffect
@@ -110,6 +121,10 @@ class Effects:
     gnss_cn0_suppression_db: float = 0.0
     gnss_offset_enu: np.ndarray = field(default_factory=_zeros(3))
     encoder_dropout: np.ndarray = field(default_factory=lambda: np.zeros(4, dtype=bool))
+    wheel_lock: np.ndarray = field(default_factory=lambda: np.zeros(4, dtype=bool))
+    motor_open: np.ndarray = field(default_factory=lambda: np.zeros(4, dtype=bool))
+    motor_torque_scale: np.ndarray = field(default_factory=_ones4)
+    command_delay_samples: int = 0
     frozen_channels: set[str] = field(default_factory=set)
     sensor: list = field(default_factory=list)
 

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import mujoco
@@ -59,6 +60,11 @@ from faultbed.clock import SAMPLE_PERIOD_S
 
 SUBSTEPS = 4  # physics substeps of 5 ms per sample
 SETTLE_S = 0.6  # time the robot settles on the ground before t = 0
+#: Extra axle damping (N·m·s/rad) of a locked wheel: it turns at about a thousandth of
+#: the driver's stall torque per rad/s, blocked for any purpose the channels can show.
+LOCK_DAMPING = 1000.0
+#: The longest command delay (samples: 10 s) the history keeps.
+MAX_COMMAND_DELAY = 500
 
 
 @dataclass(frozen=True)
@@ -165,6 +171,8 @@ class Simulator:
         # Sensor faults draw from their own generators, keyed by this mission's seed.
         self._sensor_state = SensorState(getattr(streams.motor.bit_generator, "seed_seq", None))
         self._prev_row: list[float] | None = None
+        self._cmd_history: deque[tuple[float, float]] = deque(maxlen=MAX_COMMAND_DELAY + 1)
+        self._tscale_now = [1.0] * 4
         geo, mp = cfg.geometry, cfg.motor
         self.driver = WheelDriver(
             geo.wheel_radius,
@@ -331,6 +339,9 @@ class Simulator:
         drag = as_floats(e.bearing_drag)
         kscale = as_floats(e.motor_kt_scale)
         resscale = as_floats(e.motor_resistance_scale)
+        lock = as_floats(e.wheel_lock)
+        opened = as_floats(e.motor_open)
+        tscale = as_floats(e.motor_torque_scale)
         friction = self.terrain.friction
         xy = self._wheel_xy
         fric, size, rbound = self._v_friction, self._v_size, self._v_rbound
@@ -354,11 +365,12 @@ class Simulator:
                 size[g] = self._base_radius[i] * rscale[i]
                 rbound[g] = self._base_rbound[i] * rscale[i]
                 self._radius_now[i] = rscale[i]
-            if drag[i] != last_drag[i]:
+            total = drag[i] + (LOCK_DAMPING if lock[i] else 0.0)
+            if total != last_drag[i]:
                 if not drag[i] >= 0.0:
                     _bad("bearing_drag", i, drag[i], ">= 0")
-                damping[self._wheel_dofs[i]] = self._base_damping[i] + drag[i]
-                last_drag[i] = drag[i]
+                damping[self._wheel_dofs[i]] = self._base_damping[i] + total
+                last_drag[i] = total
             if not (kscale[i] > 0.01 and resscale[i] > 0.05):
                 if not kscale[i] > 0.01:
                     _bad("motor_kt_scale", i, kscale[i], "> 0.01")
@@ -367,8 +379,19 @@ class Simulator:
             r = r0 * (1.0 + COPPER_ALPHA * (temps[i] - 20.0)) * resscale[i]
             k_now[i], r_now[i] = k, r
             a = self._motors[i]
-            gain[a] = k / r
-            bias[a] = -k * k / r
+            if opened[i]:
+                gain[a] = bias[a] = 0.0  # an open circuit: no torque, no back-EMF braking
+            else:
+                gain[a] = k / r
+                bias[a] = -k * k / r
+            if tscale[i] != self._tscale_now[i]:
+                if not 0.0 < tscale[i] <= 1.0:
+                    _bad("motor_torque_scale", i, tscale[i], "in (0, 1]")
+                limited = tscale[i] < 1.0
+                peak = tscale[i] * k0 * mp.current_limit
+                m.actuator_forcelimited[a] = limited
+                m.actuator_forcerange[a] = (-peak, peak) if limited else (0.0, 0.0)
+                self._tscale_now[i] = tscale[i]
         self._k_now, self._r_now = k_now, r_now
 
         volts = self.driver.voltages(cmd_v, cmd_w, self._enc, self._omega, self.battery.voltage)
@@ -419,7 +442,13 @@ class Simulator:
             A (len(CHANNELS),) float64 array to write the row into.
         """
         cfg = self.config
-        accel, gyro, volts = self._physics_step(cmd_v, cmd_w, effects)
+        # The commands of the last seconds, for a command delay (the driver reads the
+        # one sent that many samples ago; cmd.* records what was sent now).
+        hist = self._cmd_history
+        hist.append((float(cmd_v), float(cmd_w)))
+        lag = int(effects.command_delay_samples)
+        drive_v, drive_w = hist[max(0, len(hist) - 1 - lag)] if lag > 0 else (cmd_v, cmd_w)
+        accel, gyro, volts = self._physics_step(drive_v, drive_w, effects)
         n = self._noise.next()
         omega = self._omega
         k_now, r_now = self._k_now, self._r_now
@@ -428,8 +457,15 @@ class Simulator:
         eta = cfg.battery.driver_efficiency
         amb = cfg.ambient_temp_c
         mp = cfg.motor
+        opened = as_floats(effects.motor_open)
+        tscale = as_floats(effects.motor_torque_scale)
         for i in range(4):
             cur = (volts[i] - k_now[i] * omega[i]) / r_now[i]
+            if opened[i]:
+                cur = 0.0
+            elif tscale[i] < 1.0:
+                lim = tscale[i] * mp.current_limit
+                cur = min(max(cur, -lim), lim)
             p_el = volts[i] * cur
             p_drive += p_el / eta if p_el > 0.0 else p_el * eta
             temp = self.motor_temp[i]

@@ -18,7 +18,7 @@ A module that cannot be loaded is a one-line ``ValueError`` naming the entry.
 Examples
 --------
 >>> sorted(fault_kinds())[:3]
-['battery_ageing', 'bearing_drag', 'encoder_dropout']
+['battery_ageing', 'bearing_drag', 'command_delay']
 """
 
 from __future__ import annotations

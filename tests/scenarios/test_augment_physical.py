@@ -61,9 +61,10 @@ def test_every_builtin_kind_has_ranges_inside_its_declared_bounds():
         k for k, c in fault_kinds().items() if c.__module__.startswith("faultbed.scenarios.faults.")
     }
     draws = kind_draws()
-    # `sensor` has modes with different parameters, which no fixed range draws: it is
-    # the one built-in kind augmentation leaves out (docs/augmentation.md)
-    assert builtin - set(draws) == {"sensor"} and set(draws) <= builtin
+    # `sensor` has modes with different parameters, which no fixed range draws; the
+    # actuator kinds wait for a rerun of the default protocol (docs/augmentation.md)
+    undrawn = {"sensor", "wheel_lock", "motor_open", "motor_saturation", "command_delay"}
+    assert builtin - set(draws) == undrawn and set(draws) <= builtin
     for kind, draw in draws.items():
         cls = fault_class(kind)
         declared = cls.declared()
