@@ -10,8 +10,10 @@ names no faultbed class, so a pure-numpy class implements it
         def wants_label(self) -> bool: ...              # ask about the step just scored?
         def learn_one(self, step, y): ...               # an answer arrives
 
-Optional attributes: ``name`` (the leaderboard's row) and ``warmup`` (steps at the
-start of each mission whose score may be NaN; default 1). The runner, per test seed:
+Optional: ``name`` (the leaderboard's row), ``warmup`` (steps at the start of each
+mission whose score may be NaN; default 1) and ``on_question(step)``, called when the
+operator takes a question about ``step`` (the method's own wish, or a random-questions
+run's schedule, for which ``wants_label`` is not called). The runner, per test seed:
 
 - builds a fresh instance (``cls(**options)``) for each stream: the faulty stream,
   its fault-free twins, and the validation split's fault-free recordings;
@@ -99,9 +101,8 @@ def load_method(spec: str) -> type:
 class _Run:
     """One method instance driven over one stream by one operator."""
 
-    def __init__(self, cls: type, options: Mapping[str, Any], name: str) -> None:
-        self.cls, self.options, self.name = cls, dict(options), name
-        self.warmup = max(1, int(getattr(cls, "warmup", 1)))
+    def __init__(self, cls: type, options: Mapping[str, Any], name: str, warmup: int) -> None:
+        self.cls, self.options, self.name, self.warmup = cls, dict(options), name, warmup
 
     def replay(
         self,
@@ -141,6 +142,7 @@ class _Run:
                     f"{where} ({type(exc).__name__}: {exc})"
                 ) from None
 
+        on_question = getattr(m, "on_question", None)
         for x in missions:
             call(m.reset, list(channels), list(units), float(rate_hz))
             for i in range(len(x)):
@@ -165,6 +167,8 @@ class _Run:
                 want = bool(schedule[k]) if schedule is not None else bool(call(m.wants_label))
                 if want and op.accepts():
                     asked[k] = True
+                    if on_question is not None:
+                        call(on_question, k)
                     a = op.query(k, float(label[k]))
                     if a is not None:
                         call(m.learn_one, a.query_step, int(a.value))
@@ -301,14 +305,30 @@ def evaluate_online(
     unit_of = {c.name: c.unit for c in CHANNELS}
     units = [unit_of.get(c, "") for c in channels]
     rate = float(first.sample_rate_hz)
-    delay_steps = round(delay_s * rate)
+    delay_steps = round(delay_s * rate) if operator == "late" else 0
 
-    # The same scored steps for every row, the constant score's included (as in eval).
-    warm = max(max(1, int(getattr(cls, "warmup", 1))) for cls, _ in specs)
-    rows: list[dict[str, Any]] = []
+    # Name and warm-up may be set per instance (a Student's window): read them from one.
+    probes = []
     for cls, opts in specs:
-        name = _options_name(cls, opts)
-        run = _Run(cls, opts, name)
+        label = _options_name(cls, opts)
+        try:
+            probe = cls(**opts)
+        except Exception as exc:  # a user's constructor failing: one line
+            raise ValueError(
+                f"online method {label}: cannot be built ({type(exc).__name__}: {exc})"
+            ) from None
+        own = getattr(probe, "name", None)
+        name = own if isinstance(own, str) and own else label
+        probes.append((cls, opts, name, max(1, int(getattr(probe, "warmup", 1)))))
+    names = [p[2] for p in probes]
+    for nm in names:
+        if names.count(nm) > 1:
+            raise ValueError(f"eval: two online methods are both named {nm!r}; give them names")
+    # The same scored steps for every row, the constant score's included (as in eval).
+    warm = max(p[3] for p in probes)
+    rows: list[dict[str, Any]] = []
+    for cls, opts, name, warmup in probes:
+        run = _Run(cls, opts, name, warmup)
         t0 = time.perf_counter()
         vs, _, _ = run.replay(
             val, np.zeros(sum(len(v) for v in val)), channels, units, rate, op_kw, seed,

@@ -150,6 +150,7 @@ class OnlineDetector:
         self._pend_step = np.full(cap, -1, dtype=np.int64)
         self._pend_x: np.ndarray | None = None  # (cap, F), allocated at the first ask
         self._unc: StreamingUncertainty | None = None  # built at the first scored step
+        self._last_feats: np.ndarray | None = None  # the last scored step's, for ask_now
         self._lowrank: Any = None  # the replay's quadratic forms, during a replay only
         self.stats = {
             "scored": 0,
@@ -220,12 +221,14 @@ class OnlineDetector:
         feats = self._stream.push(x)
         score = uncertainty = float("nan")
         ask = False
+        self._last_feats = None
         if feats is not None:
             score, uncertainty = self._evaluate(feats)
             if not np.isfinite(score):
                 self.stats["nonfinite_features"] += 1
             else:
                 self.stats["scored"] += 1
+                self._last_feats = feats
                 if self.strategy.wants(uncertainty):
                     if refusal is None:
                         ask = True
@@ -234,6 +237,22 @@ class OnlineDetector:
                         self.refuse(refusal)
         self.step_index = k + 1
         return StepResult(k, score, uncertainty, ask)
+
+    def ask_now(self) -> None:
+        """Ask about the step just processed, whatever the strategy wanted (a question
+        its strategy did not choose, e.g. at a random step; the strategy is told, as
+        of any question). Its features wait for :meth:`answer` / :meth:`feedback`.
+
+        Raises
+        ------
+        ValueError
+            When the last step had no finite features (warm-up) or already asked.
+        """
+        if self._last_feats is None:
+            raise ValueError(f"step {self.step_index - 1} has no features to ask about")
+        if (self._pend_step == self.step_index - 1).any():
+            raise ValueError(f"step {self.step_index - 1} has asked already")
+        self._ask(self.step_index - 1, self._last_feats)
 
     def refuse(self, why: str, n: int = 1) -> None:
         """Count ``n`` wishes to ask that were refused for reason ``why``."""

@@ -258,3 +258,67 @@ def test_river_learners_are_rows_of_the_same_leaderboard(ds):
     )
     for r in (hst, lr):
         assert 0 <= r["vus_pr"]["mean"] <= 1
+
+
+STUDENT_CHANNELS = ("battery.current", "battery.voltage", "wheel.fl.current", "imu.gyro.z")
+
+
+@pytest.fixture(scope="module")
+def student(ds, tmp_path_factory) -> Path:
+    """A tiny Student on four channels of the tiny dataset's training missions."""
+    from faultbed.models.student import Student, StudentConfig
+
+    d = load_dataset(ds)
+    recs = [Recording.read(d.path(e)) for e in d.split("train")]
+    cols = [list(recs[0].channels).index(c) for c in STUDENT_CHANNELS]
+    xs = [r.data[:, cols] for r in recs]
+    ys = [np.convolve(np.abs(x[:, 0] - x[:, 0].mean()), np.ones(8) / 8, "same") for x in xs]
+    cfg = StudentConfig(window=16, n_kernels=84, stride=2, fit_windows=64,
+                        channels=STUDENT_CHANNELS, level_features=False)  # fmt: skip
+    path = tmp_path_factory.mktemp("student") / "student.npz"
+    Student.fit(xs, ys, [np.ones(len(y)) for y in ys], cfg, seed=0).save(path)
+    return path
+
+
+def test_faultbeds_student_is_a_row_through_the_same_interface(ds, student):
+    from faultbed.detector.evaluation.online_adapters import StudentMethod
+
+    board = evaluate_online(
+        ds,
+        [(StudentMethod, {"student": student, "tau": 1e-4}),
+         (StudentMethod, {"student": student, "strategy": "none"})],
+        operator="instant",
+    )  # fmt: skip
+    rows = {r["name"]: r for r in board.rows}
+    unc = rows["faultbed Student, uncertainty"]
+    static = rows["faultbed Student, none"]
+    assert unc["answered"]["mean"] > 0 and static["asked"]["mean"] == 0
+    rnd = rows["faultbed Student, uncertainty, random at equal answers"]
+    assert rnd["answered"]["mean"] == unc["answered"]["mean"]
+    assert unc["vus_pr"]["mean"] != static["vus_pr"]["mean"]  # the answers moved the head
+
+
+def test_the_student_method_scores_as_the_online_detector_does(ds, student):
+    """Driven by the runner, without questions, it gives OnlineDetector's own scores."""
+    from faultbed.detector.evaluation.online_adapters import StudentMethod
+    from faultbed.detector.online.detector import OnlineDetector
+    from faultbed.models.student import Student
+
+    d = load_dataset(ds)
+    fe = [e for e in d.split("test", twins=False) if e["seed"] == min(e["seed"] for e in
+          d.split("test", twins=False))]  # fmt: skip
+    recs = [Recording.read(d.path(e)) for e in fe]
+    m = StudentMethod(student, strategy="none")
+    det = OnlineDetector(Student.load(student), "none")
+    cols = [list(recs[0].channels).index(c) for c in STUDENT_CHANNELS]
+    mine, own = [], []
+    for i, r in enumerate(recs):
+        m.reset(list(r.channels), [""] * len(r.channels), 50.0)
+        if i:
+            det.new_mission()
+        for row in r.data:
+            mine.append(m.score_one(row))
+            own.append(det.step(row[cols]).score)
+    assert np.array_equal(np.array(mine), np.array(own), equal_nan=True)
+    with pytest.raises(ValueError, match=r"lacks the Student's channel 'battery\.current'"):
+        m.reset(["a", "b"], ["", ""], 50.0)
