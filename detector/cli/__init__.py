@@ -44,6 +44,10 @@ VERBS: dict[str, tuple[str, str]] = {
         "Build a train/validation/test dataset from a suite.",
     ),
     "eval": ("faultbed.detector.cli.eval", "Benchmark any detector (or scores) on a dataset."),
+    "explain": (
+        "faultbed.detector.cli.explain",
+        "Which channels drive a Student's score; scored against a twin's truth.",
+    ),
     "check": ("faultbed.detector.cli.check", "Gate a method on a suite for CI (exit 1 on a miss)."),
 }
 

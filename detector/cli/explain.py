@@ -1,0 +1,72 @@
+"""``faultbed explain``: a Student's top channels at given steps of a recording, or,
+with its fault-free twin, how often they name what the fault moved
+(:mod:`faultbed.models.attribution`, :mod:`faultbed.detector.evaluation.explain`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+from faultbed.detector.cli.common import quiet_option
+from faultbed.detector.console import echo
+
+
+@click.command("explain")
+@click.argument("student", type=click.Path(dir_okay=False, path_type=Path))
+@click.argument("recording", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--step", "steps", multiple=True, type=int, help="A step to explain (repeatable).")
+@click.option(
+    "--twin",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="The recording's fault-free twin: score the routes against its truth.",
+)
+@click.option("--top", "k", type=int, default=3, show_default=True, help="Channels per step.")
+@click.option("--every", type=float, default=1.0, show_default=True,
+              help="With --twin: seconds between the probe steps inside each window.")  # fmt: skip
+@quiet_option
+def command(
+    student: Path,
+    recording: Path,
+    steps: tuple[int, ...],
+    twin: Path | None,
+    k: int,
+    every: float,
+    quiet: bool,
+) -> None:
+    """Explain STUDENT's score on RECORDING: the top channels of each --step (occlusion
+    and largest z), and with --twin the hit rate of each route per fault window."""
+    from faultbed.models.attribution import occlusion, top_channels, zscore
+    from faultbed.models.student import Student
+    from faultbed.scenarios.recording import Recording
+
+    if k < 1:
+        raise ValueError(f"--top: expected at least 1 channel, got {k}")
+    if not every > 0:
+        raise ValueError(f"--every: expected a positive number of seconds, got {every}")
+    if not steps and twin is None:
+        raise click.UsageError("give --step STEP (repeatable) and/or --twin TWIN")
+    st = Student.load(student)
+    rec = Recording.read(recording)
+    missing = [c for c in st.channels if c not in rec.channels]
+    if missing:
+        raise ValueError(f"{recording}: lacks the Student's channel {missing[0]!r}")
+    x = rec.data[:, [list(rec.channels).index(c) for c in st.channels]]
+    for s in steps:
+        for route, fn in (("occlusion", occlusion), ("largest z", zscore)):
+            top = top_channels(fn(st, x, s), st.channels, k)
+            text = ", ".join(f"{c} {share:.0%}" for c, share in top)
+            click.echo(f"step {s} ({s / rec.sample_rate_hz:.2f} s), {route}: {text}")
+    if twin is not None:
+        from faultbed.detector.evaluation.explain import explain_recording
+
+        rows = explain_recording(st, rec, Recording.read(twin), k=k, every_s=every)
+        click.echo(f"| window | kind | probes | occlusion | largest z | random (top {k}) |")
+        click.echo("|---|---|---|---|---|---|")
+        for r in rows:
+            click.echo(
+                f"| {r['window']} | {r['kind']} | {r['probes']} | {r['occlusion']:.2f} | "
+                f"{r['zscore']:.2f} | {r['random']:.2f} |"
+            )
+        if not rows:
+            echo("no fault window long enough for a probe", quiet=quiet)

@@ -1,0 +1,119 @@
+"""Explanations scored against the truth: do a Student's top channels name what the
+fault moved?
+
+The twin knows which channels each fault moved (:mod:`faultbed.scenarios.truth`), so an
+attribution (:mod:`faultbed.models.attribution`) can be checked instead of judged by
+eye. At probe steps inside each fault window (every ``every_s`` seconds from the
+window's first full Student window), each route ranks the Student's channels; a probe
+is a **hit** when one of its top ``k`` channels is affected. Duplicate channels count
+as their sources (:data:`GROUPS`): blaming ``wheel.fl.current`` for a moved
+``wheel.fl.torque`` is not an error.
+
+Two references come with every route: the largest-z channel (what an operator already
+has) and a random ranking, whose hit rate is exact rather than drawn:
+``1 - C(n - a, k) / C(n, k)`` for ``a`` affected of ``n`` channels.
+
+Examples
+--------
+>>> round(random_hit_rate(47, 3, 3), 4)
+0.1832
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from math import comb
+from typing import Any
+
+import numpy as np
+
+__all__ = ["GROUPS", "ROUTES", "explain_recording", "random_hit_rate", "summarise"]
+
+_W = ("fl", "fr", "rl", "rr")
+#: Duplicate channel -> the channels it is computed from (the Teachers' duplicates list).
+GROUPS: dict[str, tuple[str, ...]] = {
+    **{f"wheel.{w}.torque": (f"wheel.{w}.current",) for w in _W},
+    "battery.power": ("battery.voltage", "battery.current"),
+    "odom.v": tuple(f"wheel.{w}.speed" for w in _W),
+    "odom.w": tuple(f"wheel.{w}.speed" for w in _W),
+}
+ROUTES = ("occlusion", "zscore")
+
+
+def random_hit_rate(n: int, affected: int, k: int) -> float:
+    """Chance that ``k`` channels drawn at random from ``n`` hold one of ``affected``."""
+    if n <= 0 or affected <= 0:
+        return 0.0
+    k = min(k, n)
+    return 1.0 - comb(n - affected, k) / comb(n, k)
+
+
+def _blamable(affected: Sequence[str]) -> set[str]:
+    out = set(affected)
+    for c in affected:
+        out.update(GROUPS.get(c, ()))
+    return out
+
+
+def explain_recording(
+    student: Any,
+    faulty: Any,
+    twin: Any,
+    *,
+    k: int = 3,
+    every_s: float = 1.0,
+) -> list[dict[str, Any]]:
+    """One row per fault window: its kind, the probes, and each route's hit rate.
+
+    ``student`` is a :class:`~faultbed.models.student.Student`; ``faulty`` and ``twin``
+    are recordings of the same mission. A window shorter than the Student's window has
+    no probe (and no row).
+    """
+    from faultbed.models.attribution import occlusion, zscore
+    from faultbed.scenarios.truth import ground_truth
+
+    truth = ground_truth(faulty, twin)
+    cols = [list(faulty.channels).index(c) for c in student.channels]
+    x = faulty.data[:, cols]
+    L = student.config.window
+    rate = float(faulty.sample_rate_hz)
+    names = list(student.channels)
+    rows = []
+    for w in truth["windows"]:
+        blame = _blamable(w["affected"])
+        a0 = max(round(w["start"] * rate) + L - 1, L - 1)
+        b0 = min(round(w["end"] * rate), faulty.n_samples)
+        probes = list(range(a0, b0, max(1, round(every_s * rate))))
+        if not probes:
+            continue
+        hits = {r: 0 for r in ROUTES}
+        for s in probes:
+            for route, fn in (("occlusion", occlusion), ("zscore", zscore)):
+                att = fn(student, x, s)
+                top = [names[i] for i in np.argsort(-np.nan_to_num(att), kind="stable")[:k]]
+                hits[route] += any(c in blame for c in top)
+        n_aff = sum(1 for c in names if c in blame)
+        rows.append(
+            {
+                "window": w["name"],
+                "kind": w["kind"],
+                "probes": len(probes),
+                "affected_student_channels": n_aff,
+                **{r: hits[r] / len(probes) for r in ROUTES},
+                "random": random_hit_rate(len(names), n_aff, k),
+            }
+        )
+    return rows
+
+
+def summarise(rows: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, float]]:
+    """Hit rates per fault kind (probe-weighted means over windows) for every route and
+    the random reference."""
+    out: dict[str, dict[str, float]] = {}
+    kinds = sorted({r["kind"] for r in rows})
+    for kind in kinds:
+        rs = [r for r in rows if r["kind"] == kind]
+        n = sum(r["probes"] for r in rs)
+        out[kind] = {key: sum(r[key] * r["probes"] for r in rs) / n for key in (*ROUTES, "random")}
+        out[kind]["windows"] = len(rs)
+    return out

@@ -1,0 +1,73 @@
+"""Which channels drive a Student's score at a step: per-channel attributions.
+
+Two routes, both from the Student alone (no twin, no label), for the operator who gets
+a question and 47 channels:
+
+- :func:`occlusion`: replace one channel's last window by its calibration mean (0
+  after the Student's scaling, the level the Student learnt as nominal) and take the
+  drop of the score; C + 1 feature evaluations of one window per step. MiniRocket's
+  multivariate kernels read random subsets of channels, so a channel's drop includes
+  what it does through the kernels it shares.
+- :func:`zscore`: the largest-z baseline an operator already has: each channel's
+  ``|x - mean| / scale`` at the step, with the Student's scaler.
+
+An attribution is a (C,) array in the Student's channel order, higher = more to
+blame; :func:`top_channels` turns it into names with shares.
+
+Examples
+--------
+>>> import numpy as np
+>>> a = np.array([0.1, 3.0, -1.0])
+>>> top_channels(a, ("x", "y", "z"), 2)
+[('y', 0.968), ('x', 0.032)]
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+__all__ = ["occlusion", "top_channels", "zscore"]
+
+
+def _window(student: Any, x: np.ndarray, step: int) -> np.ndarray:
+    L = student.config.window
+    if not L - 1 <= step < len(x):
+        raise ValueError(f"step {step}: needs a full window of {L} samples (steps {L - 1}..)")
+    return np.asarray(x[step - L + 1 : step + 1], dtype=np.float64)
+
+
+def occlusion(student: Any, x: np.ndarray, step: int) -> np.ndarray:
+    """Score drop when each channel's window is replaced by its calibration mean.
+
+    ``x`` is a (T, C) series in the Student's channel order; ``step`` the step to
+    explain (a full window must end there).
+    """
+    w = _window(student, x, step)
+    L = student.config.window
+    batch = np.repeat(w[None], w.shape[1] + 1, axis=0)
+    for c in range(w.shape[1]):
+        batch[c + 1, :, c] = student.scaler.mean[c]
+    scores = np.array(
+        [float(student.score_features(student.stream_features(b, L - 1, L))[0]) for b in batch]
+    )
+    return scores[0] - scores[1:]
+
+
+def zscore(student: Any, x: np.ndarray, step: int) -> np.ndarray:
+    """``|x - mean| / scale`` of each channel at ``step`` (the Student's scaler)."""
+    v = np.asarray(x[step], dtype=np.float64)
+    return np.nan_to_num(np.abs(v - student.scaler.mean) / student.scaler.scale)
+
+
+def top_channels(
+    attribution: np.ndarray, channels: Sequence[str], k: int = 3
+) -> list[tuple[str, float]]:
+    """The ``k`` channels with the largest positive attribution and their shares of the
+    positive total (rounded to 3 digits)."""
+    a = np.clip(np.nan_to_num(np.asarray(attribution, dtype=np.float64)), 0.0, None)
+    total = float(a.sum())
+    order = np.argsort(-a, kind="stable")[:k]
+    return [(channels[i], round(float(a[i]) / total, 3) if total else 0.0) for i in order]

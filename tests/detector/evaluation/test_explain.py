@@ -1,0 +1,104 @@
+"""Attributions of a Student's score, and their hit rates against the twin's truth."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from faultbed.detector.evaluation.explain import explain_recording, random_hit_rate, summarise
+from faultbed.models.attribution import occlusion, top_channels, zscore
+from faultbed.models.student import Student, StudentConfig
+from faultbed.scenarios.schema import load_scenario
+
+from tests.cli_helpers import run_cli
+from tests.detector.online.test_online import make_series
+
+CH4 = ("battery.current", "battery.voltage", "wheel.fl.current", "imu.gyro.z")
+
+
+def test_the_random_reference_is_the_exact_chance():
+    for n, a, k in [(6, 1, 3), (6, 2, 3), (7, 3, 2), (5, 5, 3), (5, 0, 3)]:
+        draws = list(itertools.combinations(range(n), k))
+        hit = sum(any(i < a for i in d) for d in draws) / len(draws)
+        assert random_hit_rate(n, a, k) == pytest.approx(hit)
+
+
+def test_top_channels_and_shares():
+    assert top_channels(np.array([1.0, -5.0, 3.0]), ("a", "b", "c"), 2) == [
+        ("c", 0.75), ("a", 0.25)]  # fmt: skip
+    assert top_channels(np.zeros(2), ("a", "b"), 1) == [("a", 0.0)]
+
+
+@pytest.fixture(scope="module")
+def offset_student():
+    """Trained to score |channel b| (test_online's series): a fault offsets b."""
+    x, _ = make_series(100, 800)
+    y = np.convolve(np.abs(x[:, 1]), np.ones(8) / 8, "same")
+    cfg = StudentConfig(window=16, n_kernels=84, stride=2, fit_windows=64,
+                        channels=("a", "b", "c"), level_features=True)  # fmt: skip
+    return Student.fit([x], [y], [np.ones(len(y))], cfg, seed=0)
+
+
+def test_occlusion_blames_the_channel_the_fault_moved_where_largest_z_cannot(offset_student):
+    """b is a random walk: its offset is small against its own spread, so the largest-z
+    baseline misses it, while occlusion asks the Student, which learnt to watch b."""
+    x, label = make_series(7, 1200)
+    steps = [s for s in np.flatnonzero(label) if s >= 15][10::40][:8]
+    assert len(steps) == 8
+    assert all(int(np.argmax(occlusion(offset_student, x, s))) == 1 for s in steps)
+    z_hits = sum(int(np.argmax(zscore(offset_student, x, s))) == 1 for s in steps)
+    assert z_hits < len(steps)
+    # the z route is what it says: |x - mean| / scale of the step
+    s = steps[0]
+    z = np.abs(x[s] - offset_student.scaler.mean) / offset_student.scaler.scale
+    assert np.allclose(zscore(offset_student, x, s), z)
+    with pytest.raises(ValueError, match="needs a full window of 16 samples"):
+        occlusion(offset_student, x, 3)
+
+
+@pytest.fixture(scope="module")
+def sim_student():
+    recs = [load_scenario("nominal").with_duration(30).simulate(s) for s in (21, 22)]
+    cols = [list(recs[0].channels).index(c) for c in CH4]
+    xs = [r.data[:, cols] for r in recs]
+    ys = [np.convolve(np.abs(x[:, 0] - x[:, 0].mean()), np.ones(8) / 8, "same") for x in xs]
+    cfg = StudentConfig(window=16, n_kernels=84, stride=2, fit_windows=64, channels=CH4,
+                        level_features=True)  # fmt: skip
+    return Student.fit(xs, ys, [np.ones(len(y)) for y in ys], cfg, seed=0)
+
+
+def test_hit_rates_per_window_against_the_twin(sim_student):
+    s = load_scenario("power_drain").with_duration(30)
+    f, t = s.simulate(3), s.twin().simulate(3)
+    (row,) = explain_recording(sim_student, f, t, every_s=1.0)
+    assert row["kind"] == "power_drain" and row["probes"] == 10 - 0  # 10 s window, 1 s apart
+    # the battery's two channels are affected, of the Student's four
+    assert row["affected_student_channels"] == 2
+    assert row["random"] == pytest.approx(random_hit_rate(4, 2, 3)) == 1.0
+    assert row["zscore"] == 1.0
+    (kind,) = summarise([row]).items()
+    assert kind[0] == "power_drain" and kind[1]["windows"] == 1
+
+
+def test_explain_cli_prints_the_top_channels_and_the_hit_rates(sim_student, tmp_path, capsys):
+    path = tmp_path / "student.npz"
+    sim_student.save(path)
+    code, _, err = run_cli(capsys, "generate", "-s", "power_drain", "--seed", "3", "--duration",
+                           "30", "--twin", "-o", str(tmp_path / "r"), "-q")  # fmt: skip
+    assert code == 0, err
+    rec, twin = (
+        tmp_path / "r" / "power_drain_seed3.parquet",
+        tmp_path / "r" / "power_drain_seed3_twin.parquet",
+    )
+    code, out, err = run_cli(capsys, "explain", str(path), str(rec), "--step", "700", "--twin",
+                             str(twin))  # fmt: skip
+    assert code == 0, err
+    assert "step 700 (14.00 s), occlusion:" in out and "step 700 (14.00 s), largest z:" in out
+    assert "| power_drain | power_drain | 10 |" in out
+    code, _, err = run_cli(capsys, "explain", str(path), str(rec), "--step", "1", "--top", "0")
+    assert code == 2 and "--top: expected at least 1 channel" in err
+    code, _, err = run_cli(capsys, "explain", str(path), str(rec), "--step", "3")
+    assert code == 2 and "needs a full window of 16 samples" in err
+    code, _, err = run_cli(capsys, "explain", str(path), str(rec))
+    assert code == 2 and "give --step STEP" in err
