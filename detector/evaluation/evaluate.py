@@ -59,7 +59,14 @@ from faultbed.detector.pipeline.dataset import Dataset, load_dataset
 
 __all__ = ["Leaderboard", "ScoreFiles", "evaluate", "load_detector"]
 
-_ROW_FIELDS = ("vus_pr", "twin_vus_pr", "mission_mean", "mission_mean_twin")
+_ROW_FIELDS = (
+    "vus_pr",
+    "twin_vus_pr",
+    "mission_mean",
+    "mission_mean_twin",
+    "vus_pr_observable",
+    "twin_vus_pr_observable",
+)
 _ALARM_FIELDS = ("detected", "delay_s", "false_alarms_per_h")
 
 

@@ -283,6 +283,15 @@ def method_metrics(
         per_twin.append(vus_pr(lab[m], tw[m], w, undefined="nan"))
     out["per_mission"] = per
     out["per_mission_twin"] = per_twin
+    obs = getattr(stream, "observable", None)
+    if obs is not None:
+        # Against the observable label: injected steps no channel shows are left out
+        # (neither a miss nor a false alarm), the rest is scored as before.
+        keep = sc & ~((lab > 0) & ~obs)
+        o = obs[keep].astype(np.int8)
+        out["vus_pr_observable"] = vus_pr(o, s[keep], w) if o.any() else float("nan")
+        out["twin_vus_pr_observable"] = vus_pr(o, tw[keep], w) if o.any() else float("nan")
+        out["observable_share"] = float(obs[sc].sum() / max(1, (lab[sc] > 0).sum()))
     out["mission_mean"] = float(np.nanmean(per)) if np.isfinite(per).any() else float("nan")
     out["mission_mean_twin"] = (
         float(np.nanmean(per_twin)) if np.isfinite(per_twin).any() else float("nan")

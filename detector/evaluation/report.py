@@ -221,7 +221,9 @@ def _teacher_section(kind: str, res: Mapping[str, Any], primary: bool) -> list[s
         f"Scored steps per seed: {_count(S['n_scored'])}; anomaly ratio {_ci(S['anomaly_ratio'])}. "
         "VUS-PR is pooled over a seed's scored steps; the mission mean is the mean of "
         'per-mission VUS-PR. "On twins" is the same method run on the fault-free twins, '
-        "scored against the same labels.",
+        'scored against the same labels. "Observable" is VUS-PR against the observable '
+        "label (an injected step where some channel deviates 3 nominal spreads from the "
+        "twin, docs/recording-format.md), the injected steps no channel shows left out.",
         "",
     ]
     out += [
@@ -498,13 +500,15 @@ def headline_table(S: Mapping[str, Any]) -> str:
                 METHODS[m],
                 _ci(r["vus_pr"]),
                 _ci(r["twin_vus_pr"]),
+                _ci(r.get("vus_pr_observable", {})),
                 _ci(r["mission_mean"]),
                 asks,
                 _count(r["twin_asked"]) if adaptive else "0",
                 PAPER_VUS.get(m, ""),
             ]
         )
-    header = ["method", "VUS-PR", "on twins", "mission mean", "asked / answered / dropped"]
+    header = ["method", "VUS-PR", "on twins", "observable", "mission mean"]
+    header.append("asked / answered / dropped")
     return markdown_table([*header, "asked on twins", "paper"], rows)
 
 

@@ -67,7 +67,8 @@ FIGURE_BOUNDS: dict[str, tuple[float, float]] = {
     **dict.fromkeys(
         ("vus_pr", "twin_vus_pr", "mission_mean", "mission_mean_twin", "detected",
          "anomaly_ratio", "twin", "uncertainty", "random_at_budget", "oracle_at_budget",
-         "asked_in_fault", "onset_coverage"),
+         "asked_in_fault", "onset_coverage", "vus_pr_observable", "twin_vus_pr_observable",
+         "observable_share"),
         UNIT,
     ),
     **dict.fromkeys(

@@ -115,6 +115,9 @@ class SeedStream:
     missions: list[MissionSpan]
     window: int
     rate_hz: float = SAMPLE_RATE_HZ
+    #: (T,) bool: injected steps where the fault shows in some channel against the
+    #: twin (:mod:`faultbed.scenarios.truth`); None when not computed
+    observable: np.ndarray | None = None
 
     @classmethod
     def from_recordings(
@@ -144,13 +147,19 @@ class SeedStream:
         if not label.any():
             raise ValueError("the replayed missions have no fault labels: nothing to detect")
         data = [np.asarray(r.data, dtype=np.float64) for r in faulty]
+        twin = [np.asarray(r.data, dtype=np.float64) for r in twins]
+        from faultbed.scenarios.truth import OBSERVABLE_AT, deviations
+
+        shows = np.concatenate([deviations(f, t).max(axis=1) >= OBSERVABLE_AT
+                                for f, t in zip(data, twin, strict=True)])  # fmt: skip
         return cls(
             faulty=data,
-            twin=[np.asarray(r.data, dtype=np.float64) for r in twins],
+            twin=twin,
             label=label,
             missions=spans,
             window=int(find_window(np.concatenate(data[:3]))),
             rate_hz=float(getattr(faulty[0], "sample_rate_hz", SAMPLE_RATE_HZ)),
+            observable=(label > 0) & shows,
         )
 
     @property

@@ -41,6 +41,9 @@ METHODS = {
 _FIELDS = (
     "vus_pr",
     "twin_vus_pr",
+    "vus_pr_observable",
+    "twin_vus_pr_observable",
+    "observable_share",
     "mission_mean",
     "mission_mean_twin",
     "asked",

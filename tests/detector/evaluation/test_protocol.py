@@ -415,3 +415,32 @@ def test_gain_over_random_by_hand_for_every_strategy() -> None:
     front = [p["gain_over_random"] for p in r["front"]]
     assert front[:2] == pytest.approx([0.025, 0.09]) and np.isnan(front[2])
     assert r["tau"] == 4.0 and r["front"][1]["answered"] == 20.0
+
+
+def test_vus_pr_against_the_observable_label_leaves_unseen_fault_steps_out():
+    """An overload is injected over its window but shows only where the robot drives:
+    the observable figure scores those steps as faults and leaves the others out."""
+    from faultbed.detector.evaluation.protocol import method_metrics
+    from faultbed.detector.evaluation.streams import SeedStream
+    from faultbed.detector.evaluation.vus import vus_pr
+    from faultbed.scenarios.schema import load_scenario
+    from faultbed.scenarios.truth import OBSERVABLE_AT, deviations
+
+    s = (
+        load_scenario("nominal")
+        .with_duration(40)
+        .with_faults(["overload:start=10,duration=20,mass_kg=25"])
+    )
+    f, t = s.simulate(3), s.twin().simulate(3)
+    st = SeedStream.from_recordings([f], [t], ["m"], ["overload"])
+    shows = deviations(f.data, t.data).max(axis=1) >= OBSERVABLE_AT
+    assert np.array_equal(st.observable, (f.label > 0) & shows)
+    assert 0 < st.observable.sum() < (f.label > 0).sum()  # partly unobservable
+    sc = st.scored(100)
+    score = np.random.default_rng(0).random(st.n_steps) + st.observable
+    m = method_metrics(st, sc, score, score * 0.0)
+    keep = sc & ~((st.label > 0) & ~st.observable)
+    expect = vus_pr(st.observable[keep].astype(np.int8), score[keep], st.window)
+    assert m["vus_pr_observable"] == pytest.approx(expect, rel=1e-12)
+    assert m["vus_pr_observable"] > m["vus_pr"]  # the score follows what can be seen
+    assert m["observable_share"] == pytest.approx(st.observable[sc].sum() / st.label[sc].sum())
