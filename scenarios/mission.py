@@ -95,6 +95,13 @@ class MissionSpec:
         Range of the starting state of charge, drawn uniformly per mission (0..1).
     ambient_temp_c : float
         Ambient temperature (°C): start temperature of motors and battery.
+    battery_resistance_scale : float
+        Nominal ageing of the pack: its internal resistance times this (1 to 3). A
+        condition of the mission, not a fault: the label stays 0 and the fault-free
+        twin holds it too (a stream's slow drift, docs/scenario-format.md).
+    tyre_radius_scale : float
+        Nominal tread wear: every tyre's rolling radius times this (0.9 to 1), a
+        condition like ``battery_resistance_scale``.
 
     Examples
     --------
@@ -124,6 +131,8 @@ class MissionSpec:
     payload_kg: list[float] = field(default_factory=lambda: [0.0, 20.0])
     battery_soc: list[float] = field(default_factory=lambda: [0.6, 1.0])
     ambient_temp_c: float = 20.0
+    battery_resistance_scale: float = 1.0
+    tyre_radius_scale: float = 1.0
 
     def __post_init__(self) -> None:
         self.validate()
@@ -172,6 +181,8 @@ class MissionSpec:
         number("terrain_grade_deg", -10.0, 10.0)
         number("pedestrian_rate_per_min", 0.0, 30.0)
         number("ambient_temp_c", -30.0, 50.0)
+        number("battery_resistance_scale", 1.0, 3.0)
+        number("tyre_radius_scale", 0.9, 1.0)
         number("route_turn_deg", 0.0, 180.0)
         integer("terrain_bumps", 0, MAX_BUMPS)
         integer("terrain_friction_patches", 0, MAX_FRICTION_PATCHES)
@@ -301,6 +312,10 @@ class MissionRun:
             max_yaw_rate=mission.max_yaw_rate,
             tolerance=mission.waypoint_tolerance_m,
         )
+        # Nominal wear, multiplied into the faults' effects for the physics step only:
+        # the label stays 0 and a twin (no faults) holds the same wear.
+        self._wear = (mission.battery_resistance_scale, mission.tyre_radius_scale)
+        self._worn = self._wear != (1.0, 1.0)
 
     def command(self) -> tuple[float, float]:
         """The follower's (v, w) for the robot's state now (pedestrians included)."""
@@ -316,7 +331,15 @@ class MissionRun:
         channels): :class:`~scenarios.schedule.FaultSchedule` applies those.
         """
         v, w = self.command()
-        return self.sim.step(v, w, effects, out)
+        if not self._worn:
+            return self.sim.step(v, w, effects, out)
+        r, radius = effects.battery_resistance_scale, effects.wheel_radius_scale
+        effects.battery_resistance_scale = r * self._wear[0]
+        effects.wheel_radius_scale = np.asarray(radius, dtype=np.float64) * self._wear[1]
+        try:
+            return self.sim.step(v, w, effects, out)
+        finally:
+            effects.battery_resistance_scale, effects.wheel_radius_scale = r, radius
 
     def metadata(self) -> dict[str, Any]:
         """Mission-level metadata: start state, waypoints reached, pedestrians."""

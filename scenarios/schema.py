@@ -51,7 +51,7 @@ if TYPE_CHECKING:
     from faultbed.scenarios.recording import Recording
 
 LIBRARY = Path(__file__).resolve().parent / "library"
-_TOP_KEYS = ("description", "mission", "faults", "missions")
+_TOP_KEYS = ("description", "mission", "faults", "missions", "stream")
 _MISSION_KEYS = ("name", "seed_offset", "mission", "faults")
 _FAULT_KEYS = (
     "kind",
@@ -340,11 +340,22 @@ def _parse(doc: Mapping[str, Any], *, name: str, path: Path | None) -> Scenario:
     _check_table(doc, "document")
     _check_values(doc)
     _check_keys(doc, _TOP_KEYS, "")
-    if not any(key in doc for key in ("mission", "faults", "missions")):
+    if not any(key in doc for key in ("mission", "faults", "missions", "stream")):
         raise ValueError(
-            "empty scenario: expected a [mission] table, [[faults]] or [[missions]] "
-            "(a scenario must say something; write an empty [mission] for the defaults)"
+            "empty scenario: expected a [mission] table, [[faults]], [[missions]] or "
+            "[stream] (a scenario must say something; write an empty [mission] for the "
+            "defaults)"
         )
+    raw, limit, origin = doc, MAX_MISSIONS, None
+    if "stream" in doc:
+        from faultbed.scenarios.stream import MAX_STREAM_MISSIONS, expand_stream
+
+        doc, origin = expand_stream(doc), {}
+        limit = MAX_STREAM_MISSIONS
+        # An error in a placed fault names its [[stream.faults]] entry, not the mission.
+        for k, m in enumerate(doc["missions"]):
+            for j, f in enumerate(m.get("faults", [])):
+                origin[k, j] = f.pop("_entry")
     description = doc.get("description", "")
     if not isinstance(description, str) or len(description) > MAX_TEXT:
         raise ValueError(
@@ -360,10 +371,8 @@ def _parse(doc: Mapping[str, Any], *, name: str, path: Path | None) -> Scenario:
                 "[[missions.faults]]; top-level [[faults]] is not allowed"
             )
         entries = doc["missions"]
-        if not isinstance(entries, list) or not 1 <= len(entries) <= MAX_MISSIONS:
-            raise ValueError(
-                f"missions: expected an array of 1 to {MAX_MISSIONS} tables [[missions]]"
-            )
+        if not isinstance(entries, list) or not 1 <= len(entries) <= limit:
+            raise ValueError(f"missions: expected an array of 1 to {limit} tables [[missions]]")
         missions = []
         seen: set[str] = set()
         for i, entry in enumerate(entries):
@@ -391,7 +400,11 @@ def _parse(doc: Mapping[str, Any], *, name: str, path: Path | None) -> Scenario:
             override = entry.get("mission", {})
             _check_table(override, f"{where}.mission")
             spec = MissionSpec.from_dict({**base, **override}, source=f"{where}.mission")
-            faults = _parse_faults(entry.get("faults", []), spec, f"{where}.faults")
+            locs = None
+            if origin is not None:
+                n_f = len(entry.get("faults", []))
+                locs = [f"stream.faults[{origin[i, j]}]" for j in range(n_f)]
+            faults = _parse_faults(entry.get("faults", []), spec, f"{where}.faults", locs)
             missions.append(ScenarioMission(mname, spec, faults, offset))
     else:
         spec = MissionSpec.from_dict(base, source="mission")
@@ -402,17 +415,19 @@ def _parse(doc: Mapping[str, Any], *, name: str, path: Path | None) -> Scenario:
         description=description.strip(),
         missions=tuple(missions),
         path=path,
-        raw=copy.deepcopy(dict(doc)),
+        raw=copy.deepcopy(dict(raw)),
     )
 
 
-def _parse_faults(entries: Any, spec: MissionSpec, where: str) -> tuple[Fault, ...]:
+def _parse_faults(
+    entries: Any, spec: MissionSpec, where: str, locs: Sequence[str] | None = None
+) -> tuple[Fault, ...]:
     if not isinstance(entries, list) or len(entries) > MAX_FAULTS:
         raise ValueError(f"{where}: expected an array of at most {MAX_FAULTS} tables [[faults]]")
     faults: list[Fault] = []
     names: set[str] = set()
     for i, entry in enumerate(entries):
-        fault = _parse_entry(entry, spec, f"{where}[{i}]", names)
+        fault = _parse_entry(entry, spec, locs[i] if locs else f"{where}[{i}]", names)
         names.add(fault.name)
         faults.append(fault)
     return tuple(faults)

@@ -37,9 +37,10 @@ from faultbed.detector.console import echo
     "--online",
     "online",
     multiple=True,
-    metavar="MODULE:CLASS",
+    metavar="MODULE:CLASS[(KEY=VALUE,...)]",
     help="An online method (reset/score_one/wants_label/learn_one; repeatable), replayed "
-    "with a simulated operator (docs/benchmark-your-online-method.md).",
+    "with a simulated operator (docs/benchmark-your-online-method.md); options in "
+    "parentheses are passed to its constructor.",
 )
 @click.option(
     "--operator",
@@ -60,6 +61,13 @@ from faultbed.detector.console import echo
 )
 @click.option("--budget", type=int, default=None, help="With --online: most answers per stream.")
 @click.option(
+    "--lifelong/--no-lifelong",
+    default=None,
+    help="With --online: add the lifelong figures (learning, forgetting, questions and "
+    "false alarms per hour; docs/lifelong.md) and lifelong.png. Default: when a test "
+    "stream lasts an hour or more.",
+)
+@click.option(
     "--out",
     "-o",
     required=True,
@@ -76,6 +84,7 @@ def command(
     delay: float,
     flip_prob: float,
     budget: int | None,
+    lifelong: bool | None,
     out: Path,
     quiet: bool,
 ) -> None:
@@ -87,6 +96,8 @@ def command(
     """
     from faultbed.detector.evaluation.evaluate import ScoreFiles, evaluate, load_detector
 
+    if lifelong is not None and not online:
+        raise click.UsageError("--lifelong goes with --online")
     if online:
         if specs or score_dirs:
             raise click.UsageError("--online replaces --detector and --scores: give one kind")
@@ -101,9 +112,14 @@ def command(
             budget=budget,
             out=out,
             say=lambda line: echo(line, quiet=quiet),
+            lifelong=lifelong,
         )
         click.echo(board.markdown(), nl=False)
-        echo(f"wrote {out / 'leaderboard.md'}, leaderboard.json and leaderboard.png", quiet=quiet)
+        extra = ", lifelong.png" if "lifelong" in board.info else ""
+        echo(
+            f"wrote {out / 'leaderboard.md'}, leaderboard.json, leaderboard.png{extra}",
+            quiet=quiet,
+        )
         return
     if not specs and not score_dirs:
         raise click.UsageError("give at least one --detector, --scores or --online")

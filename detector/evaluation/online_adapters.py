@@ -38,19 +38,43 @@ class StudentMethod:
     student : path
         A Student file written by ``faultbed distill``.
     strategy : str
-        A registered strategy name or ``module:Class`` (``uncertainty`` by default).
+        A registered strategy name or ``module:Class`` (``uncertainty`` by default;
+        ``none`` gives the static Student).
+    variant : str, optional
+        The RLS head's forgetting variant (``paper``, ``bounded``, ``directional``;
+        :mod:`faultbed.models.rls`); the saved Student's by default.
+    lam : float, optional
+        The head's forgetting factor in (0, 1] (1 forgets nothing); the saved
+        Student's by default.
     **options
         The strategy's options (``tau``, ``p``, ``ratio``, ...; see
         :func:`~faultbed.detector.online.strategies.make_strategy`) and ``seed``.
     """
 
-    def __init__(self, student: str | Path, strategy: str = "uncertainty", **options: Any):
+    def __init__(
+        self,
+        student: str | Path,
+        strategy: str = "uncertainty",
+        variant: str | None = None,
+        lam: float | None = None,
+        **options: Any,
+    ):
         from faultbed.detector.online.detector import OnlineDetector
         from faultbed.detector.online.strategies import make_strategy
         from faultbed.models.student import Student
 
         self.student = Student.load(Path(student))
         self.name = f"faultbed Student, {strategy}"
+        head = self.student.head
+        if variant is not None:
+            head = head.with_variant(str(variant))
+            self.name += f", {variant}"
+        if lam is not None:
+            if isinstance(lam, bool) or not isinstance(lam, int | float) or not 0 < lam <= 1:
+                raise ValueError(f"lam: expected a forgetting factor in (0, 1], got {lam!r}")
+            head.lam = float(lam)  # the Student was loaded for this instance alone
+            self.name += f", lam={lam:g}"
+        self.student.head = head
         self.warmup = int(self.student.config.window)
         seed = options.pop("seed", 0)
         self.det = OnlineDetector(

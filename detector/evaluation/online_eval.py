@@ -45,10 +45,17 @@ import importlib
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from faultbed.detector.evaluation.evaluate import Leaderboard, _aggregate, _ci
+from faultbed.detector.evaluation.lifelong import (
+    Occurrence,
+    lifelong_metrics,
+    occurrences,
+    summarise_lifelong,
+)
 from faultbed.detector.evaluation.protocol import ALARM_QUANTILE, method_metrics
 from faultbed.detector.evaluation.stats import figure_ci
 from faultbed.detector.evaluation.streams import SeedStream
@@ -56,10 +63,19 @@ from faultbed.detector.online.operators import make_operator
 from faultbed.detector.online.strategies import random_schedule
 from faultbed.detector.pipeline.dataset import Dataset, load_dataset
 
-__all__ = ["METHODS", "OnlineLeaderboard", "check_online_method", "evaluate_online", "load_method"]
+__all__ = [
+    "METHODS",
+    "OnlineLeaderboard",
+    "check_online_method",
+    "evaluate_online",
+    "load_method",
+    "parse_method",
+]
 
 #: What every online method has (the module notes).
 METHODS = ("reset", "score_one", "wants_label", "learn_one")
+#: Test streams at least this long (hours) get the lifelong figures by default.
+LIFELONG_FROM_H = 1.0
 _QUESTION_FIELDS = ("asked", "answered", "twin_asked", "question_lift", "onset_coverage")
 
 
@@ -73,6 +89,44 @@ def check_online_method(cls: Any, what: str) -> None:
             f"online method {what}: has no {', '.join(m + '()' for m in missing)} "
             f"(an online method has {', '.join(METHODS)})"
         )
+
+
+def parse_method(spec: str) -> tuple[type, dict[str, Any]]:
+    """The class and options of ``module:Class`` or ``module:Class(key=value, ...)``.
+
+    Each value is read as a TOML value (``0.999``, ``true``, ``"a b"``); one that is
+    not (a bare path such as ``runs/default/student.npz``) is kept as a string. Values
+    cannot hold commas or parentheses.
+
+    Examples
+    --------
+    >>> cls, opts = parse_method(
+    ...     "faultbed.detector.evaluation.online_adapters:StudentMethod"
+    ...     "(student=runs/s.npz, lam=0.999, strategy=none)")
+    >>> cls.__name__, opts
+    ('StudentMethod', {'student': 'runs/s.npz', 'lam': 0.999, 'strategy': 'none'})
+    """
+    import tomllib
+
+    spec = spec.strip()
+    opts: dict[str, Any] = {}
+    if spec.endswith(")") and "(" in spec:
+        head, _, body = spec[:-1].partition("(")
+        for part in (p.strip() for p in body.split(",")):
+            if not part:
+                continue
+            key, eq, value = part.partition("=")
+            key, value = key.strip(), value.strip()
+            if not eq or not key.isidentifier():
+                raise ValueError(f"--online {spec!r}: expected key=value options, got {part!r}")
+            if key in opts:
+                raise ValueError(f"--online {spec!r}: option {key!r} given twice")
+            try:
+                opts[key] = tomllib.loads(f"v = {value}")["v"]
+            except tomllib.TOMLDecodeError:
+                opts[key] = value
+        spec = head.strip()
+    return load_method(spec), opts
 
 
 def load_method(spec: str) -> type:
@@ -177,6 +231,16 @@ class _Run:
         return score, asked, delivered
 
 
+def _occurrences(st: SeedStream, rate: float) -> list[Occurrence]:
+    windows = st.fault_windows or [[] for _ in st.missions]
+    return occurrences(windows, [sp.start for sp in st.missions], rate)
+
+
+def _lifelong(occ, st, sc, f, a, tw, ta, thr, rate) -> dict[str, Any]:
+    starts = [sp.start for sp in st.missions]
+    return lifelong_metrics(occ, st.label, sc, starts, f, a, tw, ta, thr, rate, st.window)
+
+
 class OnlineLeaderboard(Leaderboard):
     """The leaderboard of online methods: ``faultbed eval``'s, with the questions."""
 
@@ -209,7 +273,86 @@ class OnlineLeaderboard(Leaderboard):
                 f"{_ci(r['question_lift'], 2)} | {_ci(r['onset_coverage'], 2)} | "
                 f"{_ci(r['delay_s'], 1)} | {_ci(r['false_alarms_per_h'], 1)} |"
             )
+        if any("lifelong" in r for r in self.rows):
+            out += _lifelong_table(self.rows)
         return "\n".join(out) + "\n"
+
+    def write(self, out: str | Path) -> dict[str, Path]:
+        """The leaderboard's files, and ``lifelong.png`` when it has lifelong figures."""
+        paths = super().write(out)
+        if any("lifelong" in r for r in self.rows):
+            paths["lifelong"] = Path(out) / "lifelong.png"
+            _lifelong_figure(self, paths["lifelong"])
+        return paths
+
+
+def _lifelong_table(rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    out = [
+        "",
+        "## Lifelong",
+        "",
+        "Per occurrence of a fault kind: recall (share of its scored steps at or above "
+        "the alarm threshold) at the kind's 1st, 2nd and 3rd occurrence. Forgetting "
+        "drop: recall over the rest of the occurrence in which the kind was first "
+        "answered, minus recall at its next occurrence (positive: forgotten). Per hour "
+        "of stream: questions, and alarm onsets on the twins (same drift, no fault), in "
+        "the first and the last hour. docs/lifelong.md says how each is computed.",
+        "",
+        "| method | recall 1st | 2nd | 3rd | forgetting drop | questions / h, first "
+        "hour | last hour | twin false alarms / h, first hour | last hour |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        ll = r.get("lifelong")
+        if not ll:
+            continue
+        name = r["name"].replace("|", "\\|")
+        cells = [_ci(ll[k], 2) for k in ("recall_1st", "recall_2nd", "recall_3rd")]
+        cells.append(_ci(ll["forgetting_drop"], 2))
+        cells += [
+            _ci(ll[k], 1)
+            for k in ("asked_first_h", "asked_last_h", "twin_alarms_first_h", "twin_alarms_last_h")
+        ]
+        out.append(f"| {name} | " + " | ".join(cells) + " |")
+    return out
+
+
+def _lifelong_figure(board: OnlineLeaderboard, path: Path) -> None:
+    """Recall per occurrence, questions per hour and twin false alarms per hour against
+    stream time, one line per method, on the first test stream."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from faultbed.files import write_bytes
+
+    rows = [r for r in board.rows if r.get("lifelong")]
+    occ = board.info.get("lifelong", {}).get("occurrences", [[]])[0]
+    rate = float(board.info.get("rate_hz", 50.0))
+    fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
+    for r in rows:
+        first = r["lifelong"]["streams"][0]
+        t = [o["start"] / rate / 3600.0 for o in first["occurrences"]]
+        axes[0].plot(t, [o["recall"] for o in first["occurrences"]], "o-", ms=3, label=r["name"])
+        hours = np.arange(len(first["asked_per_h"])) + 0.5
+        axes[1].step(hours, first["asked_per_h"], where="mid")
+        axes[2].step(hours, first["twin_alarms_per_h"], where="mid")
+    for o in occ:
+        x = o["start"] / rate / 3600.0
+        axes[0].axvline(x, color="0.85", lw=0.8, zorder=0)
+        axes[0].text(x, 1.02, o["kind"].split("_")[0][:6], rotation=90, fontsize=6, va="bottom")
+    axes[0].set(ylabel="recall per occurrence", ylim=(0, 1))
+    axes[1].set(ylabel="questions / h")
+    axes[2].set(ylabel="twin false alarms / h", xlabel="stream time (h)")
+    axes[0].legend(fontsize=7, loc="lower left")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    write_bytes(path, buf.getvalue())
 
 
 def _operator_words(op: Mapping[str, Any]) -> str:
@@ -241,6 +384,7 @@ def evaluate_online(
     out: str | None = None,
     say: Callable[[str], None] | None = None,
     seed: int = 0,
+    lifelong: bool | None = None,
 ) -> OnlineLeaderboard:
     """Replay every online method on ``dataset``'s test split; the leaderboard.
 
@@ -259,6 +403,9 @@ def evaluate_online(
         Where ``leaderboard.md`` / ``.json`` / ``.png`` go.
     seed : int
         Seeds the operators' flips and the random questions.
+    lifelong : bool, optional
+        Add the lifelong figures (:mod:`~faultbed.detector.evaluation.lifelong`) to
+        every row; by default when a test stream lasts an hour or more.
 
     Raises
     ------
@@ -272,7 +419,9 @@ def evaluate_online(
     specs: list[tuple[type, dict[str, Any]]] = []
     for m in methods:
         cls, opts = m if isinstance(m, tuple) else (m, {})
-        cls = load_method(cls) if isinstance(cls, str) else cls
+        if isinstance(cls, str):
+            cls, given = parse_method(cls)
+            opts = {**given, **opts}
         check_online_method(cls, getattr(cls, "__name__", repr(cls)))
         specs.append((cls, dict(opts)))
     if not specs:
@@ -306,6 +455,9 @@ def evaluate_online(
     units = [unit_of.get(c, "") for c in channels]
     rate = float(first.sample_rate_hz)
     delay_steps = round(delay_s * rate) if operator == "late" else 0
+    if lifelong is None:
+        lifelong = any(st.n_steps >= LIFELONG_FROM_H * 3600 * rate for _, st in streams)
+    occ = [_occurrences(st, rate) for _, st in streams] if lifelong else []
 
     # Name and warm-up may be set per instance (a Student's window): read them from one.
     probes = []
@@ -339,7 +491,7 @@ def evaluate_online(
             [np.arange(a + run.warmup - 1, a + len(v)) for a, v in zip(starts, val, strict=True)]
         )
         thr = float(np.quantile(vs[keep], ALARM_QUANTILE))
-        own, rnd = [], []
+        own, rnd, own_ll, rnd_ll = [], [], [], []
         for i, (s, st) in enumerate(streams):
             sc = st.scored(warm)
             where = f"test seed {s}"
@@ -349,6 +501,8 @@ def evaluate_online(
                 f"test seed {s} (twins)",
             )  # fmt: skip
             own.append(method_metrics(st, sc, f, tw, asked=a, twin_asked=ta, threshold=thr))
+            if lifelong:
+                own_ll.append(_lifelong(occ[i], st, sc, f, a, tw, ta, thr, rate))
             if random_rows and a.any():  # a method that never asks has no random twin row
                 n_sc = int(sc.sum())
                 p = float(a.sum()) / n_sc if n_sc else 0.0
@@ -363,14 +517,21 @@ def evaluate_online(
                     where + " (random questions, twins)", schedule=mask,
                 )  # fmt: skip
                 rnd.append(method_metrics(st, sc, rf, rt, asked=ra, twin_asked=rta, threshold=thr))
+                if lifelong:
+                    rnd_ll.append(_lifelong(occ[i], st, sc, rf, ra, rt, rta, thr, rate))
         say(f"{name}: {len(streams)} seed(s) in {time.perf_counter() - t0:.1f} s")
-        for label, ps in ((name, own), (f"{name}, random at equal answers", rnd)):
+        for label, ps, ll in (
+            (name, own, own_ll),
+            (f"{name}, random at equal answers", rnd, rnd_ll),
+        ):
             if not ps:
                 continue
             row = {"name": label, "threshold": thr, "causal": True, "causal_check": "online"}
             row.update(_aggregate(ps, [st for _, st in streams], seeds))
             for fld in _QUESTION_FIELDS:
                 row[fld] = figure_ci(fld, [float(m.get(fld, float("nan"))) for m in ps])
+            if ll:
+                row["lifelong"] = {**summarise_lifelong(ll), "streams": ll}
             rows.append(row)
     # the constant score: the chance level (no questions)
     const = []
@@ -396,6 +557,12 @@ def evaluate_online(
         "alarm_quantile": ALARM_QUANTILE,
         "protocol": "online (docs/benchmark-your-online-method.md)",
     }
+    info["rate_hz"] = rate
+    if lifelong:
+        info["lifelong"] = {
+            "hours": [st.n_steps / rate / 3600.0 for _, st in streams],
+            "occurrences": [[o.to_dict() for o in oc] for oc in occ],
+        }
     board = OnlineLeaderboard(ds.info.get("suite", {}).get("name") or ds.root.name, rows, info)
     if out is not None:
         board.write(out)

@@ -68,14 +68,17 @@ FIGURE_BOUNDS: dict[str, tuple[float, float]] = {
         ("vus_pr", "twin_vus_pr", "mission_mean", "mission_mean_twin", "detected",
          "anomaly_ratio", "twin", "uncertainty", "random_at_budget", "oracle_at_budget",
          "asked_in_fault", "onset_coverage", "vus_pr_observable", "twin_vus_pr_observable",
-         "observable_share"),
+         "observable_share", "recall", "recall_1st", "recall_2nd", "recall_3rd"),
         UNIT,
     ),
+    # recall right after learning minus recall at the next occurrence
+    "forgetting_drop": (-1.0, 1.0),
     **dict.fromkeys(
         ("asked", "answered", "dropped", "suppressed", "twin_asked", "delay_s",
          "false_alarms_per_h", "n_scored", "budget", "random_answers_to_match",
          "twin_ask_ratio", "question_lift", "first_question_delay_s",
-         "questions_per_h_fault", "questions_per_h_nominal"),
+         "questions_per_h_fault", "questions_per_h_nominal", "asked_first_h",
+         "asked_last_h", "twin_alarms_first_h", "twin_alarms_last_h"),
         NON_NEGATIVE,
     ),
 }  # fmt: skip

@@ -118,6 +118,9 @@ class SeedStream:
     #: (T,) bool: injected steps where the fault shows in some channel against the
     #: twin (:mod:`faultbed.scenarios.truth`); None when not computed
     observable: np.ndarray | None = None
+    #: each mission's fault windows (a recording's ``fault_windows``), for the
+    #: lifelong figures' occurrences
+    fault_windows: list[list[dict[str, Any]]] | None = None
 
     @classmethod
     def from_recordings(
@@ -160,6 +163,7 @@ class SeedStream:
             window=int(find_window(np.concatenate(data[:3]))),
             rate_hz=float(getattr(faulty[0], "sample_rate_hz", SAMPLE_RATE_HZ)),
             observable=(label > 0) & shows,
+            fault_windows=[list(getattr(r, "fault_windows", [])) for r in faulty],
         )
 
     @property
