@@ -47,6 +47,12 @@ def describe(scenario) -> list[str]:
     lines = [f"scenario {scenario.name}: {scenario.description}"]
     if scenario.path is not None:
         lines.append(f"  file: {scenario.path}")
+    stream = scenario.raw.get("stream")
+    if isinstance(stream, dict):
+        lines.append(f"  stream: {stream['hours']:g} h, {len(scenario.missions)} missions")
+        for d in stream.get("drift", []):
+            staged = f" in {d['steps']} stages" if d.get("steps") else ""
+            lines.append(f"    drift {d['field']}: {d['from']} -> {d['to']}{staged}")
     for m in scenario:
         title = m.name or "mission"
         lines.append(

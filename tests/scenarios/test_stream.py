@@ -157,3 +157,13 @@ def test_the_lifelong_suite_keeps_its_streams_in_their_own_split(tmp_path):
     bad.write_text(text)
     with pytest.raises(ValueError, match="share simulator seed 1500"):
         load_suite(bad)
+
+
+def test_scenarios_show_lists_a_streams_drift_and_its_placed_faults(capsys):
+    from faultbed.detector.cli import main
+
+    main(["scenarios", "show", "lifelong_1h"])
+    out = capsys.readouterr().out
+    assert "stream: 1 h, 20 missions" in out
+    assert "drift payload_kg: [0.0, 10.0] -> [10.0, 25.0] in 4 stages" in out
+    assert "overload-2 (overload): 72..142 s, ramp" in out  # 0.47 h is mission 9, 72 s in
