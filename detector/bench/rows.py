@@ -644,3 +644,65 @@ def bench_online_stream(p: BenchPlan, tmp: Path, seed: int = 0) -> dict[str, Any
         "target": TARGETS["online-stream"],
         "met": bool(est <= 300),
     }
+
+
+def bench_river(p: BenchPlan, seed: int = 0) -> list[dict[str, Any]]:
+    """Per-step time of the river adapters (``faultbed eval --online``'s river rows) on
+    a simulated nominal mission, one ``score_one`` (and for the classifier its
+    ``wants_label`` and an answer every 50th step) per call; the baseline is a plain
+    running z-score on the same samples, the cheapest online method there is."""
+    from faultbed.detector.evaluation.river_adapters import HalfSpaceTrees, LogisticOnAnswers
+    from faultbed.scenarios.schema import load_scenario
+    from faultbed.sim.channels import CHANNELS
+
+    rec = load_scenario("nominal").with_duration(min(p.sim_seconds, 60.0)).simulate(seed)
+    x = np.asarray(rec.data, dtype=np.float64)
+    units = [c.unit for c in CHANNELS]
+    n = min(len(x), 300 if p.quick else 3000)
+
+    def per_step(method: Any) -> dict[str, float]:
+        method.reset(list(rec.channels), units, 50.0)
+        it = iter(range(n))
+
+        def one() -> None:
+            k = next(it)
+            method.score_one(x[k])
+            if method.wants_label() or k % 50 == 0:
+                method.learn_one(k, int(k % 100 == 0))
+
+        return timing_stats(time_calls(one, repeats=n - 3, warmup=3))
+
+    class _Z:
+        def reset(self, *a: Any) -> None:
+            self.m, self.v, self.t = np.zeros(x.shape[1]), np.ones(x.shape[1]), 0
+
+        def score_one(self, v: np.ndarray) -> float:
+            v = np.nan_to_num(v)
+            self.t += 1
+            a = 1.0 / min(self.t, 500)
+            z = float(np.max(np.abs(v - self.m) / np.sqrt(self.v + 1e-9)))
+            self.m += a * (v - self.m)
+            self.v += a * ((v - self.m) ** 2 - self.v)
+            return z
+
+        def wants_label(self) -> bool:
+            return False
+
+        def learn_one(self, step: int, y: int) -> None:
+            pass
+
+    base = {"name": "running z-score, numpy, same samples", **per_step(_Z())}
+    rows = []
+    for cls in (HalfSpaceTrees, LogisticOnAnswers):
+        ours = per_step(cls())
+        rows.append(
+            make_row(
+                f"{cls.name} (river adapter), per step, {x.shape[1]} channels",
+                ours,
+                summary=f"{ours['median_ms']:.3f} ms per step median, p99 "
+                f"{ours['p99_ms']:.3f} ms ({1000.0 / ours['median_ms']:,.0f} steps/s; 50 Hz "
+                "needs 50)",
+                baseline=base,
+            )
+        )
+    return rows

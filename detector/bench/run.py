@@ -46,6 +46,7 @@ from faultbed.detector.bench.rows import (
     bench_pretrained,
     bench_replay,
     bench_residual,
+    bench_river,
     bench_rls,
     bench_sim,
     bench_student,
@@ -209,7 +210,7 @@ def render_markdown(res: dict[str, Any]) -> str:
 
 
 MEASUREMENTS = ("rls", "student", "teacher", "sim", "teacher-throughput", "residual")
-MEASUREMENTS += ("replay", "vus", "memory", "online-stream")
+MEASUREMENTS += ("replay", "vus", "memory", "online-stream", "river")
 #: Whole jobs (minutes each): measured only when named with ``only``; every
 #: measurement joins the history in benchmarks.json.
 JOBS = ("run-quick", "run-default", "suite")
@@ -312,6 +313,9 @@ def run_bench(
         if "residual" in only:
             say("residual Teacher: fit and scoring")
             res["other"].append(_guard("residual Teacher", lambda: bench_residual(p, seed)))
+        if "river" in only:
+            say("river adapters: step time")
+            res["other"] += _guard("river adapters", lambda: bench_river(p, seed), many=True)
         if "replay" in only:
             say("uncertainty-feedback replay, k = 2,000")
             with one_thread():

@@ -30,7 +30,7 @@ from faultbed.detector.console import echo
     multiple=True,
     metavar="NAME",
     help="Measure only this row group (repeat for more): rls, student, teacher, sim, "
-    "teacher-throughput, residual, replay, vus, memory, online-stream; or a whole job, "
+    "teacher-throughput, residual, replay, vus, memory, online-stream, river; or a whole job, "
     "never measured unless named: run-quick, run-default (faultbed run from an empty "
     "cache, minutes), suite (the default test suite, from a checkout). The rows measured "
     "replace those of the same name in an existing benchmarks.json; the others are kept, "

@@ -206,3 +206,18 @@ def test_whole_jobs_join_the_history_run_after_run(tmp_path, monkeypatch):
     assert all(h["commit"] and h["cpu"] for h in back["history"])
     text = out.read_text()
     assert "Whole jobs: history" in text and text.count("| suite |") == 2
+
+
+def test_river_rows_time_each_adapter_against_a_running_z_score(tmp_path):
+    res = run_bench(out=tmp_path / "B.md", only=("river",), bench_plan=TINY)
+    rows = res["other"]
+    assert [r["name"].split(" (")[0] for r in rows] == [
+        "river HalfSpaceTrees",
+        "river logistic regression on answers",
+    ]
+    for r in rows:
+        assert "error" not in r, r
+        assert r["n"] == 47 and r["median_ms"] > 0 and r["p99_ms"] >= r["median_ms"]
+        assert r["baseline"]["name"].startswith("running z-score")
+        assert r["ratio"] == pytest.approx(r["baseline"]["median_ms"] / r["median_ms"])
+    assert "river HalfSpaceTrees (river adapter)" in (tmp_path / "B.md").read_text()
