@@ -593,7 +593,7 @@ def build_dataset(
         _rewrite_manifest(out, [kept[j.file] for j in plan if j.file in kept])
         by_file = {j.file: j for j in plan}
         man = _Manifest(out / MANIFEST)
-        written = 0
+        written, fresh = 0, set()
         try:
             results = _run_ray(todo, ray, jobs) if ray else _run_local(todo, jobs)
             for res in results:
@@ -603,15 +603,30 @@ def build_dataset(
                 entry = _entry(j, res)
                 man.append(entry)
                 kept[j.file] = entry
+                fresh.add(j.file)
                 written += 1
                 say(f"[{len(kept)}/{len(plan)}] {j.file}")
         finally:
             man.close()
-        # Complete: the manifest in plan order, and the card.
+        # Complete: the manifest in plan order, each faulty recording's ground truth
+        # (when it has a twin and none is there yet), and the card.
         _rewrite_manifest(out, [kept[j.file] for j in plan])
+        _write_truths(out, [kept[j.file] for j in plan], fresh)
         write_bytes(out / CARD, dataset_card(s, out, [kept[j.file] for j in plan]).encode())
     dt = time.perf_counter() - t0
     return BuildReport(out, written, len(plan) - len(todo), redone, dt, len(plan))
+
+
+def _write_truths(out: Path, entries: list[dict[str, Any]], fresh: set[str]) -> None:
+    """``<stem>.truth.json`` beside every faulty recording with a twin
+    (:mod:`faultbed.scenarios.truth`): written when missing or when this build wrote
+    the recording or its twin anew (``fresh``)."""
+    from faultbed.scenarios.truth import truth_path, write_truth
+
+    for e in entries:
+        tw = e.get("twin_file")
+        if tw and (e["file"] in fresh or tw in fresh or not truth_path(out / e["file"]).is_file()):
+            write_truth(out / e["file"], out / tw)
 
 
 def _rewrite_manifest(out: Path, entries: list[dict[str, Any]]) -> None:

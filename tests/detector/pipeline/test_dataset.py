@@ -19,6 +19,8 @@ from faultbed.detector.pipeline.dataset import (
     load_suite,
     read_manifest,
 )
+from faultbed.scenarios.recording import Recording
+from faultbed.scenarios.truth import ground_truth
 
 from tests.cli_helpers import sigint_at_default
 
@@ -125,6 +127,13 @@ def test_build_manifest_card_and_resume(tmp_path: Path) -> None:
         assert tw["twin"] and tw["twin_of"] == e["file"] and tw["label"]["fault_steps"] == 0
         assert e["label"]["fault_steps"] > 0 and e["label"]["windows"] == 1
         assert e["sim_seed"] == tw["sim_seed"]
+        # the ground truth beside it, the same as from the two recordings directly
+        truth = json.loads((out / e["file"]).with_suffix(".truth.json").read_text())
+        direct = ground_truth(Recording.read(out / e["file"]), Recording.read(out / tw["file"]))
+        assert truth["twin"] == Path(tw["file"]).name
+        assert truth["windows"] == json.loads(json.dumps(direct["windows"]))
+        assert truth["observable_runs"] == direct["observable_runs"]
+    assert not list((out / "train").glob("*.truth.json"))  # no fault, no twin, no truth
     card = (out / "README.md").read_text()
     assert "| `battery.voltage` | V |" in card and "faultbed dataset: mini" in card
     assert "resistance_ohm = 4.0" in card and "| test |" in card
