@@ -69,7 +69,8 @@ def test_builtin_suites_are_valid_and_disjoint() -> None:
                     assert not set(seeds[a]) & set(seeds[b])
     small = load_suite("small").jobs()
     kinds = {j.faults for j in small if j.faults}
-    assert len(kinds) == 12  # every fault kind
+    assert len(kinds) == 15  # the 12 original kinds, the sensor fault, two actuator ones
+    assert {"sensor", "wheel_lock", "motor_saturation"} <= kinds
     assert sum(j.twin for j in small) == sum(bool(j.faults) for j in small if not j.twin)
 
 
