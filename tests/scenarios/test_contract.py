@@ -51,7 +51,17 @@ def expected_labels(windows: list[dict], n: int) -> tuple[np.ndarray, list[str]]
 
 def _cases():
     for name in list_scenarios():
-        for i, m in enumerate(load_scenario(name).missions):
+        scen = load_scenario(name)
+        seen: set[tuple[str, ...]] = set()
+        for i, m in enumerate(scen.missions):
+            # A stream's missions differ only by drift and placed faults: the first
+            # mission of each set of kinds and both ends of the drift keep the contract
+            # for the rest (tests/scenarios/test_stream.py covers the expansion).
+            kinds = tuple(f.kind for f in m.faults)
+            ends = i in (0, len(scen.missions) - 1)
+            if "stream" in scen.raw and not ends and (not kinds or kinds in seen):
+                continue
+            seen.add(kinds)
             yield pytest.param(name, i, id=f"{name}-{m.name or 0}")
 
 
