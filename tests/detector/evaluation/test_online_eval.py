@@ -322,3 +322,20 @@ def test_the_student_method_scores_as_the_online_detector_does(ds, student):
     assert np.array_equal(np.array(mine), np.array(own), equal_nan=True)
     with pytest.raises(ValueError, match=r"lacks the Student's channel 'battery\.current'"):
         m.reset(["a", "b"], ["", ""], 50.0)
+
+
+def test_method_options_in_the_spec_and_their_bad_forms():
+    from faultbed.detector.evaluation.online_eval import parse_method
+
+    spec = "faultbed.detector.evaluation.river_adapters:HalfSpaceTrees"
+    cls, opts = parse_method(f"{spec}(n_trees=5, height=3, seed=2)")
+    assert cls.__name__ == "HalfSpaceTrees" and opts == {"n_trees": 5, "height": 3, "seed": 2}
+    assert parse_method(spec) == (cls, {})
+    for bad, needle in (
+        (f"{spec}(n_trees)", "expected key=value"),
+        (f"{spec}(n_trees=1, n_trees=2)", "given twice"),
+        (f"{spec}(1x=2)", "expected key=value"),
+        ("nomodule:Nope(a=1)", "cannot import nomodule"),
+    ):
+        with pytest.raises(ValueError, match=needle):
+            parse_method(bad)
