@@ -188,3 +188,12 @@ def test_eval_online_on_a_stream_suite_reports_the_lifelong_figures(mini, tmp_pa
 def test_lifelong_is_refused_without_online(mini, tmp_path, capsys):
     code, _, err = run_cli(capsys, "eval", str(mini), "--lifelong", "--out", str(tmp_path))
     assert code == 2 and "--lifelong goes with --online" in err
+
+
+def test_short_streams_get_no_lifelong_figures_unless_asked(mini, tmp_path):
+    from faultbed.detector.evaluation.online_eval import LIFELONG_FROM_H, evaluate_online
+
+    assert LIFELONG_FROM_H == 1.0  # the mini streams last 0.06 h
+    board = evaluate_online(mini, [EveryFiftieth], out=tmp_path, random_rows=False)
+    assert all("lifelong" not in r for r in board.rows) and "lifelong" not in board.info
+    assert not (tmp_path / "lifelong.png").exists()
