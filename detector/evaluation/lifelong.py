@@ -118,6 +118,14 @@ def _bins(steps: np.ndarray, n: int, per_h: int) -> np.ndarray:
     )
 
 
+def _max_per_bin(x: np.ndarray, scored: np.ndarray, size: int) -> list[float]:
+    """The largest scored value in each bin of ``size`` steps (NaN where none)."""
+    v = np.where(scored, x, -np.inf)
+    pad = (-v.size) % size
+    m = np.max(np.r_[v, np.full(pad, -np.inf)].reshape(-1, size), axis=1)
+    return np.where(np.isfinite(m), m, np.nan).tolist()
+
+
 def _share(mask: np.ndarray, scored: np.ndarray) -> float:
     """Share of the scored steps where ``mask`` holds (NaN with none scored)."""
     return float(mask[scored].mean()) if scored.any() else float("nan")
@@ -163,9 +171,11 @@ def lifelong_metrics(
         ``occurrences`` (one dict each), ``by_index`` (means over kinds at the 1st,
         2nd, 3rd, ... occurrence), ``forgetting_curve`` (bins of hours since the kind
         was last answered: mean recall and count), ``forgetting_drop`` (NaN where no
-        kind was answered and then recurred), and per hour of stream: ``asked_per_h``,
-        ``lift_per_h``, ``twin_alarms_per_h``, ``twin_asked_per_h``, with
-        ``twin_alarms_first_h`` and ``twin_alarms_last_h``.
+        kind was answered and then recurred), ``score_max_per_min`` and
+        ``twin_score_max_per_min`` (each minute's largest score: the stream at hour
+        scale), and per hour of stream: ``asked_per_h``, ``lift_per_h``,
+        ``twin_alarms_per_h``, ``twin_asked_per_h``, with ``twin_alarms_first_h`` and
+        ``twin_alarms_last_h``.
     """
     from faultbed.detector.evaluation.vus import vus_pr
 
@@ -247,8 +257,11 @@ def lifelong_metrics(
         )
         tw_h = _bins(onsets.astype(np.int64), n, per_h) / hours
         tw_q = _bins(np.flatnonzero(twin_asked), n, per_h) / hours
+    per_min = round(60.0 * rate_hz)
     return {
         "occurrences": rows,
+        "score_max_per_min": _max_per_bin(score, scored, per_min),
+        "twin_score_max_per_min": _max_per_bin(twin_score, scored, per_min),
         "by_index": by_index,
         "forgetting_curve": curve,
         "forgetting_drop": _nanmean(drops),

@@ -318,8 +318,9 @@ def _lifelong_table(rows: Sequence[Mapping[str, Any]]) -> list[str]:
 
 
 def _lifelong_figure(board: OnlineLeaderboard, path: Path) -> None:
-    """Recall per occurrence, questions per hour and twin false alarms per hour against
-    stream time, one line per method, on the first test stream."""
+    """The first test stream at hour scale: each minute's largest score over the alarm
+    threshold (faulty and twins), recall per occurrence, questions per hour and twin
+    false alarms per hour, one line per method, the faults shaded."""
     import io
 
     import matplotlib
@@ -332,22 +333,34 @@ def _lifelong_figure(board: OnlineLeaderboard, path: Path) -> None:
     rows = [r for r in board.rows if r.get("lifelong")]
     occ = board.info.get("lifelong", {}).get("occurrences", [[]])[0]
     rate = float(board.info.get("rate_hz", 50.0))
-    fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
+    fig, axes = plt.subplots(4, 1, figsize=(10, 10), sharex=True)
     for r in rows:
         first = r["lifelong"]["streams"][0]
+        thr = float(r["threshold"]) if r.get("threshold") else 1.0
+        per_min = np.asarray(first["score_max_per_min"], dtype=float)
+        minutes = (np.arange(per_min.size) + 0.5) / 60.0
+        (line,) = axes[0].plot(minutes, per_min / thr, lw=0.8, label=r["name"])
+        twin = np.asarray(first["twin_score_max_per_min"], dtype=float) / thr
+        axes[0].plot(minutes, twin, lw=0.6, ls=":", color=line.get_color())
         t = [o["start"] / rate / 3600.0 for o in first["occurrences"]]
-        axes[0].plot(t, [o["recall"] for o in first["occurrences"]], "o-", ms=3, label=r["name"])
+        axes[1].plot(t, [o["recall"] for o in first["occurrences"]], "o-", ms=3)
         hours = np.arange(len(first["asked_per_h"])) + 0.5
-        axes[1].step(hours, first["asked_per_h"], where="mid")
-        axes[2].step(hours, first["twin_alarms_per_h"], where="mid")
+        axes[2].step(hours, first["asked_per_h"], where="mid")
+        axes[3].step(hours, first["twin_alarms_per_h"], where="mid")
     for o in occ:
-        x = o["start"] / rate / 3600.0
-        axes[0].axvline(x, color="0.85", lw=0.8, zorder=0)
-        axes[0].text(x, 1.02, o["kind"].split("_")[0][:6], rotation=90, fontsize=6, va="bottom")
-    axes[0].set(ylabel="recall per occurrence", ylim=(0, 1))
-    axes[1].set(ylabel="questions / h")
-    axes[2].set(ylabel="twin false alarms / h", xlabel="stream time (h)")
-    axes[0].legend(fontsize=7, loc="lower left")
+        a, b = o["start"] / rate / 3600.0, o["end"] / rate / 3600.0
+        for ax in axes[:2]:
+            ax.axvspan(a, max(b, a + 0.005), color="0.88", lw=0, zorder=0)
+        axes[1].text(a, 1.02, o["kind"].split("_")[0][:6], rotation=90, fontsize=6, va="bottom")
+    axes[0].axhline(1.0, color="k", lw=0.6)
+    axes[0].set(ylabel="largest score per minute\n/ alarm threshold", yscale="log")
+    axes[1].set(ylabel="recall per occurrence", ylim=(0, 1))
+    axes[2].set(ylabel="questions / h")
+    axes[3].set(ylabel="twin false alarms / h", xlabel="stream time (h)")
+    axes[0].legend(fontsize=7, loc="upper left")
+    axes[0].set_title(
+        "first test stream: faulty (solid), twins (dotted), faults shaded", fontsize=9
+    )
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)

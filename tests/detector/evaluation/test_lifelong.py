@@ -105,6 +105,17 @@ def test_questions_and_twin_alarms_per_hour():
     assert (m["twin_alarms_first_h"], m["twin_alarms_last_h"]) == pytest.approx((0.0, 2 / hour))
 
 
+def test_the_stream_at_hour_scale_is_each_minutes_largest_score():
+    _, _, _, _, m = _run()
+    per_min = m["score_max_per_min"]
+    assert len(per_min) == 120  # two hours of 60-step minutes at 1 Hz
+    ones = [i for i, v in enumerate(per_min) if v == 1.0]
+    assert ones == [2, 3, 33, 34]  # steps 150-199 and 2000-2099
+    assert set(per_min) - {1.0} == {0.0}  # every minute has a scored step here
+    twin = m["twin_score_max_per_min"]
+    assert [i for i, v in enumerate(twin) if v == 1.0] == [91, 93]  # steps 5500, 5600
+
+
 def test_an_alarm_run_across_a_seam_counts_once_per_mission():
     # alarms over the seam between missions 2 and 3 (steps 5390..5410): the twin's
     # warm-up at 5400..5408 breaks the run, so there are two onsets, not one
