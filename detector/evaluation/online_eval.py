@@ -344,19 +344,26 @@ def _lifelong_figure(board: OnlineLeaderboard, path: Path) -> None:
         axes[0].plot(minutes, twin, lw=0.6, ls=":", color=line.get_color())
         t = [o["start"] / rate / 3600.0 for o in first["occurrences"]]
         axes[1].plot(t, [o["recall"] for o in first["occurrences"]], "o-", ms=3)
-        hours = np.arange(len(first["asked_per_h"])) + 0.5
-        axes[2].step(hours, first["asked_per_h"], where="mid")
-        axes[3].step(hours, first["twin_alarms_per_h"], where="mid")
+        # per hour: a point at each hour's middle (of the part the stream covers), joined
+        hours_total = float(board.info.get("lifelong", {}).get("hours", [1.0])[0])
+        starts = np.arange(len(first["asked_per_h"]), dtype=float)
+        hours = (starts + np.minimum(starts + 1.0, hours_total)) / 2.0
+        axes[2].plot(hours, first["asked_per_h"], "o-", ms=3)
+        axes[3].plot(hours, first["twin_alarms_per_h"], "o-", ms=3)
     for o in occ:
         a, b = o["start"] / rate / 3600.0, o["end"] / rate / 3600.0
         for ax in axes[:2]:
             ax.axvspan(a, max(b, a + 0.005), color="0.88", lw=0, zorder=0)
         axes[1].text(a, 1.02, o["kind"].split("_")[0][:6], rotation=90, fontsize=6, va="bottom")
     axes[0].axhline(1.0, color="k", lw=0.6)
+    hours_total = float(board.info.get("lifelong", {}).get("hours", [1.0])[0])
+    axes[0].set_xlim(0.0, max(hours_total, 1e-3))
     axes[0].set(ylabel="largest score per minute\n/ alarm threshold", yscale="log")
     axes[1].set(ylabel="recall per occurrence", ylim=(0, 1))
-    axes[2].set(ylabel="questions / h")
-    axes[3].set(ylabel="twin false alarms / h", xlabel="stream time (h)")
+    axes[2].set(ylabel="questions / h (per hour)", ylim=(0, None))
+    axes[3].set(
+        ylabel="twin false alarms / h\n(per hour)", xlabel="stream time (h)", ylim=(0, None)
+    )
     axes[0].legend(fontsize=7, loc="upper left")
     axes[0].set_title(
         "first test stream: faulty (solid), twins (dotted), faults shaded", fontsize=9
