@@ -84,40 +84,66 @@ def main(argv: list[str] | None = None) -> None:
     (missing, unreadable or unwritable paths) with a message that names the culprit.
     Set ``FAULTBED_DEBUG=1`` to see the traceback instead.
     """
-    from faultbed.detector.processes import Terminated, terminate_on_signals
+    from faultbed.detector.processes import terminate_on_signals
 
     try:
         # SIGTERM unwinds like Ctrl-C: workers stopped, temporary files removed.
         with terminate_on_signals():
             status = cli.main(args=argv, prog_name="faultbed", standalone_mode=False)
-    except Terminated as exc:
-        click.echo(f"faultbed: terminated ({signal.Signals(exc.signum).name})", err=True)
-        sys.exit(128 + exc.signum)
-    except click.exceptions.Abort:
+    except BaseException as exc:  # every way out is decided in one place
+        _exit_on(exc)
+    # Non-standalone click returns the exit code of `ctx.exit`; success just returns.
+    if isinstance(status, int) and status != 0:
+        sys.exit(status)
+
+
+def _signal_in_chain(exc: BaseException) -> BaseException | None:
+    """The :class:`Terminated`, ``KeyboardInterrupt`` or ``click.Abort`` that ``exc``
+    is or was raised while handling, if any."""
+    from faultbed.detector.processes import Terminated
+
+    seen: set[int] = set()
+    e: BaseException | None = exc
+    while e is not None and id(e) not in seen:
+        if isinstance(e, Terminated | KeyboardInterrupt | click.exceptions.Abort):
+            return e
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return None
+
+
+def _exit_on(exc: BaseException) -> None:
+    """Exit with the status and the one line ``exc`` calls for; re-raise what is not
+    an expected error (a bug keeps its traceback)."""
+    from faultbed.detector.processes import Terminated
+
+    # A library that catches everything (dm_control's MJCF parser does) may turn a
+    # signal into its own error: the signal, found in the chain, still decides.
+    stop = _signal_in_chain(exc)
+    if isinstance(stop, Terminated):
+        click.echo(f"faultbed: terminated ({signal.Signals(stop.signum).name})", err=True)
+        sys.exit(128 + stop.signum)
+    if stop is not None:
         click.echo("faultbed: aborted", err=True)
         sys.exit(130)
-    except click.exceptions.Exit as exc:
+    if isinstance(exc, click.exceptions.Exit):
         sys.exit(exc.exit_code)
-    except click.UsageError as exc:
+    if isinstance(exc, click.UsageError):
         # One line, like every other error; the verb's --help has the rest.
         command = exc.ctx.command_path if exc.ctx else "faultbed"
         click.echo(f"faultbed: error: {exc.format_message()} (see '{command} --help')", err=True)
         sys.exit(exc.exit_code)
-    except click.ClickException as exc:
+    if isinstance(exc, click.ClickException):
         click.echo(f"faultbed: error: {exc.format_message()}", err=True)
         sys.exit(exc.exit_code)
-    except MissingExtra as exc:  # an optional extra is not installed: name it
+    if isinstance(exc, MissingExtra):  # an optional extra is not installed: name it
         click.echo(f"faultbed: error: {exc}", err=True)
         sys.exit(2)
-    except (ValueError, OSError, KeyError) as exc:
-        if os.environ.get("FAULTBED_DEBUG"):
-            raise
+    if isinstance(exc, ValueError | OSError | KeyError) and not os.environ.get("FAULTBED_DEBUG"):
         message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         click.echo(f"faultbed: error: {message}", err=True)
         sys.exit(2)
-    # Non-standalone click returns the exit code of `ctx.exit`; success just returns.
-    if isinstance(status, int) and status != 0:
-        sys.exit(status)
+    raise exc
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -220,3 +220,32 @@ def test_pool_map_orders_results_and_a_failed_task_stops_the_rest(context) -> No
         list(pool_map(_square_or_fail, range(40), 2, on_stop=stopped.append, context=context))
     (pids,) = stopped
     assert len(pids) == 2 and not any(psutil.pid_exists(p) for p in pids)
+
+
+def test_a_signal_a_library_turned_into_its_own_error_still_decides(capsys) -> None:
+    """dm_control's MJCF parser catches everything and raises its own error: SIGTERM
+    arriving while it parses must still end the run as terminated, not as an error."""
+    from faultbed.detector.cli import _exit_on
+    from faultbed.detector.processes import Terminated
+
+    def wrapped(inner: BaseException) -> BaseException:
+        try:
+            try:
+                raise inner
+            except BaseException:
+                raise ValueError("Line 88: error while parsing element <framequat>: 15")  # noqa: B904
+        except ValueError as exc:
+            return exc
+
+    for inner, code, words in (
+        (Terminated(signal.SIGTERM), 128 + signal.SIGTERM, "terminated (SIGTERM)"),
+        (KeyboardInterrupt(), 130, "aborted"),
+    ):
+        with pytest.raises(SystemExit) as ex:
+            _exit_on(wrapped(inner))
+        assert ex.value.code == code and words in capsys.readouterr().err
+    with pytest.raises(SystemExit) as ex:  # a plain error stays an error
+        _exit_on(ValueError("x.toml: bad"))
+    assert ex.value.code == 2 and "faultbed: error: x.toml: bad" in capsys.readouterr().err
+    with pytest.raises(RuntimeError):  # a bug keeps its traceback
+        _exit_on(RuntimeError("bug"))
