@@ -233,7 +233,7 @@ def test_a_signal_a_library_turned_into_its_own_error_still_decides(capsys) -> N
             try:
                 raise inner
             except BaseException:
-                raise ValueError("Line 88: error while parsing element <framequat>: 15")  # noqa: B904
+                raise ValueError("Line 88: error while parsing element <framequat>: 15")  # noqa: B904 (the library chains implicitly)
         except ValueError as exc:
             return exc
 
