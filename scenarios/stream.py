@@ -55,6 +55,8 @@ def _number(value: Any) -> bool:
 def _drift_value(start: Any, end: Any, x: float) -> Any:
     if isinstance(start, list):
         return [float(a + (b - a) * x) for a, b in zip(start, end, strict=True)]
+    if isinstance(start, int) and isinstance(end, int):  # a count (terrain_bumps) stays one
+        return round(start + (end - start) * x)
     return float(start + (end - start) * x)
 
 

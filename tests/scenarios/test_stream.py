@@ -49,6 +49,13 @@ def test_a_stream_expands_into_consecutive_missions_with_drift_and_placed_faults
     assert s.raw["stream"]["hours"] == 0.12  # the file as written, not its expansion
 
 
+def test_a_drifting_count_stays_an_integer():
+    doc = _doc()
+    doc["stream"]["drift"].append({"field": "terrain_bumps", "from": 10, "to": 60})
+    bumps = [m.spec.terrain_bumps for m in _parse(doc).missions]
+    assert bumps == [10, 20, 30, 40, 50, 60] and all(type(b) is int for b in bumps)
+
+
 def test_staged_drift_takes_equal_steps():
     doc = _doc()
     stage = {"field": "payload_kg", "from": [0, 0], "to": [20, 30], "steps": 3}
