@@ -52,12 +52,24 @@ def _number(value: Any) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
 
 
-def _drift_value(start: Any, end: Any, x: float) -> Any:
+def _integer_fields() -> set[str]:
+    """The mission fields that are counts (``terrain_bumps``): a drift of one rounds."""
+    import dataclasses
+
+    from faultbed.scenarios.mission import MissionSpec
+
+    return {
+        f.name
+        for f in dataclasses.fields(MissionSpec)
+        if "int" in str(f.type) and "float" not in str(f.type)
+    }
+
+
+def _drift_value(start: Any, end: Any, x: float, integer: bool) -> Any:
     if isinstance(start, list):
         return [float(a + (b - a) * x) for a, b in zip(start, end, strict=True)]
-    if isinstance(start, int) and isinstance(end, int):  # a count (terrain_bumps) stays one
-        return round(start + (end - start) * x)
-    return float(start + (end - start) * x)
+    v = start + (end - start) * x
+    return round(v) if integer else float(v)
 
 
 def _check_drift(entry: Any, j: int, base: Mapping[str, Any], check_mission) -> dict[str, Any]:
@@ -216,6 +228,7 @@ def expand_stream(doc: Mapping[str, Any], origin: bool = True) -> dict[str, Any]
         table.setdefault("name", f"{kind}-{counts[kind]}")
         placed[k].append(table)
 
+    counts_ = _integer_fields()
     missions = []
     for k in range(n):
         x = k / (n - 1) if n > 1 else 0.0
@@ -224,7 +237,7 @@ def expand_stream(doc: Mapping[str, Any], origin: bool = True) -> dict[str, Any]
             xs = x if not d["steps"] else min(d["steps"] - 1, math.floor(x * d["steps"]))
             if d["steps"]:
                 xs = xs / (d["steps"] - 1) if d["steps"] > 1 else 0.0
-            override[d["field"]] = _drift_value(d["from"], d["to"], xs)
+            override[d["field"]] = _drift_value(d["from"], d["to"], xs, d["field"] in counts_)
         m: dict[str, Any] = {"name": f"m{k:04d}", "seed_offset": stride * k}
         if override:
             m["mission"] = override

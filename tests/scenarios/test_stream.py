@@ -54,6 +54,10 @@ def test_a_drifting_count_stays_an_integer():
     doc["stream"]["drift"].append({"field": "terrain_bumps", "from": 10, "to": 60})
     bumps = [m.spec.terrain_bumps for m in _parse(doc).missions]
     assert bumps == [10, 20, 30, 40, 50, 60] and all(type(b) is int for b in bumps)
+    # a float field written with integers still drifts smoothly
+    doc["stream"]["drift"][0].update(**{"from": 1, "to": 2})
+    r = [m.spec.battery_resistance_scale for m in _parse(doc).missions]
+    assert r == pytest.approx([1.0, 1.2, 1.4, 1.6, 1.8, 2.0])
 
 
 def test_staged_drift_takes_equal_steps():
