@@ -72,7 +72,9 @@ def _drift_value(start: Any, end: Any, x: float, integer: bool) -> Any:
     return round(v) if integer else float(v)
 
 
-def _check_drift(entry: Any, j: int, base: Mapping[str, Any], check_mission) -> dict[str, Any]:
+def _check_drift(entry: Any, j: int, base: Mapping[str, Any]) -> dict[str, Any]:
+    from faultbed.scenarios.mission import MissionSpec
+
     loc = f"stream.drift[{j}]"
     if not isinstance(entry, dict):
         raise ValueError(f"{loc}: expected a table [[stream.drift]]")
@@ -104,7 +106,7 @@ def _check_drift(entry: Any, j: int, base: Mapping[str, Any], check_mission) -> 
         raise ValueError(f"{loc}.steps: expected an integer in [0, 1000], got {steps!r}")
     # Both ends checked as mission values: the bounds are the mission field's own.
     for key, value in (("from", a), ("to", b)):
-        check_mission({**base, name: value}, f"{loc}.{key}")
+        MissionSpec.from_dict({**base, name: value}, source=f"{loc}.{key}")
     return {"field": name, "from": a, "to": b, "steps": steps}
 
 
@@ -124,12 +126,6 @@ def expand_stream(doc: Mapping[str, Any], origin: bool = True) -> dict[str, Any]
     """
     from faultbed.scenarios.mission import MissionSpec
 
-    def check_mission(values: Mapping[str, Any], source: str) -> MissionSpec:
-        try:
-            return MissionSpec.from_dict(values, source=source)
-        except ValueError as exc:
-            raise ValueError(str(exc)) from None
-
     if "missions" in doc or "faults" in doc:
         raise ValueError(
             "stream: a file with [stream] places its faults in [[stream.faults]]; "
@@ -144,7 +140,7 @@ def expand_stream(doc: Mapping[str, Any], origin: bool = True) -> dict[str, Any]
     base = doc.get("mission", {})
     if not isinstance(base, dict):
         raise ValueError("mission: expected a table [mission]")
-    spec = check_mission(base, "mission")
+    spec = MissionSpec.from_dict(base, source="mission")
     hours = st.get("hours")
     if not _number(hours) or hours <= 0:
         raise ValueError(f"stream.hours: expected a positive number, got {hours!r}")
@@ -166,7 +162,7 @@ def expand_stream(doc: Mapping[str, Any], origin: bool = True) -> dict[str, Any]
     drifts = st.get("drift", [])
     if not isinstance(drifts, list):
         raise ValueError("stream.drift: expected an array of tables [[stream.drift]]")
-    drifts = [_check_drift(e, j, base, check_mission) for j, e in enumerate(drifts)]
+    drifts = [_check_drift(e, j, base) for j, e in enumerate(drifts)]
     fields = [d["field"] for d in drifts]
     for f in fields:
         if fields.count(f) > 1:

@@ -333,6 +333,7 @@ def _lifelong_figure(board: OnlineLeaderboard, path: Path) -> None:
     rows = [r for r in board.rows if r.get("lifelong")]
     occ = board.info.get("lifelong", {}).get("occurrences", [[]])[0]
     rate = float(board.info.get("rate_hz", 50.0))
+    hours_total = float(board.info.get("lifelong", {}).get("hours", [1.0])[0])
     fig, axes = plt.subplots(4, 1, figsize=(10, 10), sharex=True)
     for r in rows:
         first = r["lifelong"]["streams"][0]
@@ -345,7 +346,6 @@ def _lifelong_figure(board: OnlineLeaderboard, path: Path) -> None:
         t = [o["start"] / rate / 3600.0 for o in first["occurrences"]]
         axes[1].plot(t, [o["recall"] for o in first["occurrences"]], "o-", ms=3)
         # per hour: a point at each hour's middle (of the part the stream covers), joined
-        hours_total = float(board.info.get("lifelong", {}).get("hours", [1.0])[0])
         starts = np.arange(len(first["asked_per_h"]), dtype=float)
         hours = (starts + np.minimum(starts + 1.0, hours_total)) / 2.0
         axes[2].plot(hours, first["asked_per_h"], "o-", ms=3)
@@ -356,7 +356,6 @@ def _lifelong_figure(board: OnlineLeaderboard, path: Path) -> None:
             ax.axvspan(a, max(b, a + 0.005), color="0.88", lw=0, zorder=0)
         axes[1].text(a, 1.02, o["kind"].split("_")[0][:6], rotation=90, fontsize=6, va="bottom")
     axes[0].axhline(1.0, color="k", lw=0.6)
-    hours_total = float(board.info.get("lifelong", {}).get("hours", [1.0])[0])
     axes[0].set_xlim(0.0, max(hours_total, 1e-3))
     axes[0].set(ylabel="largest score per minute\n/ alarm threshold", yscale="log")
     axes[1].set(ylabel="recall per occurrence", ylim=(0, 1))

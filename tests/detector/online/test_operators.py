@@ -189,21 +189,11 @@ def _drive(strategy, u, free=None):
 
 
 def _drive_blocks(strategy, u, size):
-    """The replay's way (wants_block, advance, on_ask), with an always-free operator."""
-    asked = np.zeros(len(u), dtype=bool)
-    k = 0
-    while k < len(u):
-        w = strategy.wants_block(np.asarray(u[k : k + size]))
-        hit = np.flatnonzero(w)
-        if hit.size == 0:
-            strategy.advance(w.size)
-            k += w.size
-            continue
-        strategy.advance(int(hit[0]) + 1)
-        strategy.on_ask()
-        asked[k + int(hit[0])] = True
-        k += int(hit[0]) + 1
-    return asked
+    """The replay's way (wants_block, advance, on_ask), with an always-free operator:
+    the block driver the strategy contract check uses."""
+    from faultbed.detector.online.checks import _in_blocks
+
+    return _in_blocks(strategy, np.asarray(u), size)
 
 
 def test_relative_uncertainty_asks_at_jumps_not_at_a_slow_wind_up() -> None:
