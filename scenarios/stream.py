@@ -38,6 +38,8 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
+from faultbed.scenarios.mission import MissionSpec
+
 __all__ = ["MAX_STREAM_MISSIONS", "STREAM_KEYS", "expand_stream"]
 
 STREAM_KEYS = ("hours", "drift", "faults", "seed_stride")
@@ -56,8 +58,6 @@ def _integer_fields() -> set[str]:
     """The mission fields that are counts (``terrain_bumps``): a drift of one rounds."""
     import dataclasses
 
-    from faultbed.scenarios.mission import MissionSpec
-
     return {
         f.name
         for f in dataclasses.fields(MissionSpec)
@@ -73,8 +73,6 @@ def _drift_value(start: Any, end: Any, x: float, integer: bool) -> Any:
 
 
 def _check_drift(entry: Any, j: int, base: Mapping[str, Any]) -> dict[str, Any]:
-    from faultbed.scenarios.mission import MissionSpec
-
     loc = f"stream.drift[{j}]"
     if not isinstance(entry, dict):
         raise ValueError(f"{loc}: expected a table [[stream.drift]]")
@@ -124,8 +122,6 @@ def expand_stream(doc: Mapping[str, Any], origin: bool = True) -> dict[str, Any]
         that crosses a seam, two occurrences of one kind that overlap, a drift outside
         its mission field's bounds, or a malformed table.
     """
-    from faultbed.scenarios.mission import MissionSpec
-
     if "missions" in doc or "faults" in doc:
         raise ValueError(
             "stream: a file with [stream] places its faults in [[stream.faults]]; "
