@@ -185,23 +185,31 @@ def _replay_block(
     head, lr = det.head, det._lowrank
     Xb = np.ascontiguousarray(X[rows], dtype=np.float64)
     s = Xb @ np.asarray(head.w, dtype=np.float64)
-    n, pos, n_asked = rows.size, 0, 0
+    n, pos, n_asked, chunk = rows.size, 0, 0, _BLOCK_MIN
     while pos < n:
+        refusal = op.refusal() if op is not None else None
+        # While questions can be asked, the rows after a question are evaluated again
+        # (with the answered head, or in the next block): take the rows in chunks
+        # that double from _BLOCK_MIN, so that a question wastes less than its chunk.
+        # The decisions are the same: wants_block only reads the rows it is given.
+        stop = n if refusal is not None or lr is None else min(n, pos + chunk)
         if lr is None:
-            q = u = np.full(n - pos, np.nan)
+            q = u = np.full(stop - pos, np.nan)
         else:
-            q = lr.quadratic(rows[pos:], Xb[pos:])
+            q = lr.quadratic(rows[pos:stop], Xb[pos:stop])
             u = float(head.sigma2) * q
         wants = det.strategy.wants_block(u)
-        refusal = op.refusal() if op is not None else None
         hit = np.flatnonzero(wants)
         if refusal is not None or hit.size == 0:
-            score[rows[pos:]], unc[rows[pos:]] = s[pos:], u
-            det.strategy.advance(n - pos)
-            det.stats["scored"] += n - pos
+            score[rows[pos:stop]], unc[rows[pos:stop]] = s[pos:stop], u
+            det.strategy.advance(stop - pos)
+            det.stats["scored"] += stop - pos
             if refusal is not None:
                 det.refuse(refusal, int(hit.size))
-            return end, n_asked
+            if stop == n:
+                return end, n_asked
+            pos, chunk = stop, 2 * chunk
+            continue
         i = int(hit[0])
         j = pos + i  # the asking row, in block coordinates
         score[rows[pos : j + 1]], unc[rows[pos : j + 1]] = s[pos : j + 1], u[: i + 1]
@@ -211,7 +219,7 @@ def _replay_block(
         asked[r] = True
         n_asked += 1
         det._ask(base + r, Xb[j])
-        pos = j + 1
+        pos, chunk = j + 1, _BLOCK_MIN
         if op is None:
             continue
         a = op.query(base + r, labels[r])

@@ -344,6 +344,33 @@ def test_replay_equals_the_per_sample_loop(student_file, strategy, operator, kw,
         assert fast.interventions < (len(x) - L) / 2  # frozen stretches: blocks were used
 
 
+def test_replay_evaluates_each_row_about_once_when_every_row_wants_to_ask(
+    student_file, monkeypatch
+) -> None:
+    """With tau = 0 every free row asks: a late operator then cuts a block after each
+    question, and the rows of the block after it were evaluated for nothing. The
+    chunks that double from the first row after an answer keep that waste below one
+    small chunk per question (it was 5 times the stream in the default preset)."""
+    from faultbed.detector.online import replay as replay_module
+
+    rows_seen = []
+    original = replay_module._LowRankQuadratic.quadratic
+
+    def counted(self, rows, Xb):
+        rows_seen.append(rows.size)
+        return original(self, rows, Xb)
+
+    monkeypatch.setattr(replay_module._LowRankQuadratic, "quadratic", counted)
+    x, label = make_series(8, 3000)
+    det = OnlineDetector(Student.load(student_file), "uncertainty", tau=0.0)
+    op = make_operator("late", delay_s=0.2, seed=1, sample_rate_hz=50.0)
+    feats = det.student.stream_features(x)
+    r = replay(det, feats, label, op)
+    n_scored = int(np.isfinite(feats).all(axis=1).sum())
+    assert r.interventions > 100  # every free row asked
+    assert sum(rows_seen) <= n_scored + r.interventions * replay_module._BLOCK_MIN
+
+
 def test_replay_samples_continues_the_stream_like_steps(student_file) -> None:
     x, label = make_series(12, 1600)
     x[300:700, 1] = np.nan  # a hold that spans the switches between the two paths
