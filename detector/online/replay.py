@@ -391,7 +391,9 @@ class _LowRankQuadratic:
             if self.q0.shape != (X.shape[0],):
                 raise ValueError(f"prior_q has shape {self.q0.shape}, expected ({X.shape[0]},)")
             probe = np.flatnonzero(valid)[:: max(1, int(valid.sum()) // 4)][:4]
-            ref = quadratic_forms(P, X[probe])
+            # the plain product: a factorisation of P for four rows costs more than them
+            Xp = np.asarray(X[probe], dtype=np.float64)
+            ref = np.einsum("ij,ij->i", Xp @ P, Xp)
             if not np.allclose(self.q0[probe], ref, rtol=1e-9, atol=1e-300):
                 raise ValueError("prior_q does not hold x^T P x of this head's P")
         self.cap = max(64, k // 4)
