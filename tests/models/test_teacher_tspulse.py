@@ -262,10 +262,11 @@ def test_two_threads_two_processes_same_bytes():
     import subprocess
     import sys
 
-    runs = [
-        subprocess.run(
-            [sys.executable, "-c", _TWO_THREAD_FIT], capture_output=True, text=True, check=True
-        ).stdout
-        for _ in range(3)
+    # two processes at once: each of their two threads also competes for the cores
+    procs = [
+        subprocess.Popen([sys.executable, "-c", _TWO_THREAD_FIT], stdout=subprocess.PIPE, text=True)
+        for _ in range(2)
     ]
+    runs = [p.communicate(timeout=600)[0] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0]
     assert len(set(runs)) == 1 and len(runs[0].strip()) == 64

@@ -5,7 +5,7 @@ calibration or a selection."""
 from __future__ import annotations
 
 import dataclasses
-import inspect
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -249,6 +249,9 @@ calibration_missions = 1
 [validation]
 seeds = 1
 [test]
+# one fault mission per seed: which recordings reach which code does not depend on
+# how many (the paper's six would simulate 36 missions here)
+scenario = "power_drain"
 duration_s = 20.0
 seeds = 2
 [augment]
@@ -271,7 +274,14 @@ n_aug = []
     original = Recording.read.__func__
 
     def traced(cls, path, *a, **k):
-        names = {f.function for f in inspect.stack()[1:40]}
+        # the callers' names from the frames themselves: inspect.stack() reads every
+        # caller's source and cost 20 s over this run's reads
+        names, f = set(), sys._getframe(1)
+        for _ in range(39):  # the callers inspect.stack()[1:40] named
+            if f is None:
+                break
+            names.add(f.f_code.co_name)
+            f = f.f_back
         reads.append((str(path), names))
         return original(cls, path, *a, **k)
 
