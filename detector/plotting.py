@@ -13,6 +13,7 @@ from __future__ import annotations
 import fnmatch
 import math
 from collections import OrderedDict
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -209,6 +210,27 @@ def _select(names: list[str], channels: str | None, path: Path) -> list[str]:
     return [n for n in names if n in chosen]
 
 
+def moved_channels(rec: Any, twin: Any) -> dict[str, list[str]]:
+    """Per channel, the fault windows of ``rec`` that moved it, by the ground truth's
+    rule against its twin (:func:`faultbed.scenarios.truth.ground_truth`: a mean
+    deviation of at least one nominal spread over the window); channels no fault moved
+    are left out.
+
+    Raises
+    ------
+    ValueError
+        When ``twin`` is not this recording's fault-free twin (the ground truth's
+        message).
+    """
+    from faultbed.scenarios.truth import ground_truth
+
+    out: dict[str, list[str]] = {}
+    for w in ground_truth(rec, twin)["windows"]:
+        for c in w["affected"]:
+            out.setdefault(c, []).append(str(w["name"]))
+    return out
+
+
 def build_figure(
     rec: Any,
     *,
@@ -217,6 +239,7 @@ def build_figure(
     show_map: bool = False,
     title: str = "",
     source: Path | None = None,
+    moved: Mapping[str, Sequence[str]] | None = None,
 ) -> Any:
     """The matplotlib Figure ``faultbed plot`` draws for a recording.
 
@@ -234,6 +257,9 @@ def build_figure(
         The figure title's first part (the file name).
     source : Path, optional
         Named in error messages.
+    moved : mapping channel -> fault names, optional
+        The channels each fault moved (:func:`moved_channels`): drawn thicker, their
+        legend entry naming the faults.
 
     Raises
     ------
@@ -316,7 +342,11 @@ def build_figure(
             u = units.get(n, "")
             y, big = _plottable(rec.channel(n))
             marks.append((np.asarray(rec.channel(n), dtype=np.float64), big))
-            ax.plot(rec.t, y, lw=0.7, label=f"{n} [{u}]" if u else n, zorder=2)
+            label = f"{n} [{u}]" if u else n
+            by = list((moved or {}).get(n, ()))
+            if by:
+                label += f", moved by {', '.join(by)}"
+            ax.plot(rec.t, y, lw=1.4 if by else 0.7, label=label, zorder=2)
         _mark_off_scale(ax, rec.t, marks)
         if twin is not None:
             _mark_off_scale(ax, twin.t, twin_marks)
@@ -441,7 +471,9 @@ def plot_recording(
     ``out``); returns its path.
 
     ``channels`` is a comma-separated list of glob patterns (``wheel.*.current,imu.*``);
-    ``twin`` a fault-free twin recording drawn in grey; ``show_map`` adds a trajectory
+    ``twin`` a fault-free twin recording drawn in grey, the channels each fault moved
+    (:func:`moved_channels`) drawn thicker and named so in the legend (a ``notes``
+    line when the twin is not this recording's); ``show_map`` adds a trajectory
     map; ``dpi`` the resolution. Samples beyond :data:`OFF_SCALE` are drawn as
     markers at their panel's edge, and ``notes`` (when given) receives one line per
     such channel (:func:`off_scale`). Raises ValueError naming the pattern when it
@@ -462,6 +494,13 @@ def plot_recording(
     fmt = figure_format(out)
     if not out.parent.is_dir():
         raise OSError(f"{out}: folder {out.parent} does not exist")
+    moved = None
+    if twin_rec is not None and rec.fault_windows:
+        try:
+            moved = moved_channels(rec, twin_rec)
+        except ValueError as exc:
+            if notes is not None:
+                notes.append(f"{exc}: the channels the faults moved are not marked")
     fig = build_figure(
         rec,
         channels=channels,
@@ -469,6 +508,7 @@ def plot_recording(
         show_map=show_map,
         title=Path(path).name,
         source=Path(path),
+        moved=moved,
     )
     if notes is not None:
         drawn = _select(list(rec.channels), channels, Path(path))

@@ -122,6 +122,37 @@ def test_twin_is_drawn_in_grey_under_each_channel(recs):
         plt.close(fig)
 
 
+def test_the_channels_each_fault_moved_are_drawn_thicker_and_named(recs):
+    import matplotlib.pyplot as plt
+    from faultbed.detector.plotting import moved_channels
+    from faultbed.scenarios.truth import ground_truth
+
+    rec, twin = recs
+    moved = moved_channels(rec, twin)
+    truth = ground_truth(rec, twin)["windows"]
+    # the ground truth's affected lists, turned per channel
+    for w in truth:
+        for c in w["affected"]:
+            assert w["name"] in moved[c]
+    assert moved["battery.current"] == ["drain-a", "drain-b"]
+    assert "cmd.v" not in moved  # the planner's command does not see the battery
+    fig = build_figure(rec, channels="battery.current,cmd.v", twin=twin, moved=moved)
+    try:
+        lines = {
+            ln.get_label(): ln
+            for ax in by_label(fig, "panel:")
+            for ln in ax.lines
+            if ln.get_label()
+        }
+        hit = lines["battery.current [A], moved by drain-a, drain-b"]
+        plain = lines["cmd.v [m/s]"]
+        assert hit.get_linewidth() > plain.get_linewidth()
+    finally:
+        plt.close(fig)
+    with pytest.raises(ValueError, match="not the same mission"):
+        moved_channels(rec, simulate(MissionSpec(duration_s=6.0), 8, scenario={"name": "p"}))
+
+
 def test_map_shows_the_track_with_fault_segments_coloured(recs):
     import matplotlib.pyplot as plt
 
@@ -176,6 +207,14 @@ def test_cli_twin_map_dpi_and_their_errors(files, tmp_path, capsys):
         assert code == 2 and needle in err and len(err.strip().splitlines()) == 1, err
     code, _, err = run_cli(capsys, "plot", str(only_cmd), "--map", "--out", str(png))
     assert code == 2 and "--map" in err and "few.parquet" in err
+    # a recording of another seed as the twin: drawn, its marks refused in one line
+    other = simulate(MissionSpec(duration_s=6.0), 8, scenario={"name": "p"})
+    other_path = other.write(tmp_path / "other.parquet")
+    code, _, err = run_cli(
+        capsys, "plot", "-q", str(path), "--twin", str(other_path), "--out", str(png)
+    )
+    assert code == 0 and "not the same mission" in err and "not marked" in err
+    assert len(err.strip().splitlines()) == 1, err
 
 
 def test_a_nominal_mission_has_no_fault_timeline_or_shading(recs):
