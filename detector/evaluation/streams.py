@@ -173,9 +173,27 @@ class SeedStream:
 
     def per_mission(self, fn, which: str = "faulty") -> np.ndarray:
         """``fn(mission array)`` for each mission, rows concatenated (no window
-        crosses a seam because each call starts afresh)."""
+        crosses a seam because each call starts afresh); ``fn`` returns one row per
+        step of its mission."""
         arrays = self.faulty if which == "faulty" else self.twin
-        return np.concatenate([np.asarray(fn(x)) for x in arrays])
+        # Into one array as they come: a list and its concatenation would hold the
+        # stream twice (0.9 GB for the default preset's Student features).
+        out: np.ndarray | None = None
+        a = 0
+        for x in arrays:
+            r = np.asarray(fn(x))
+            if out is None:
+                out = np.empty((sum(len(m) for m in arrays), *r.shape[1:]), dtype=r.dtype)
+            if r.shape != (len(x), *out.shape[1:]):
+                raise ValueError(
+                    f"per_mission: {r.shape} rows from a mission of {len(x)} steps; "
+                    f"expected {(len(x), *out.shape[1:])}"
+                )
+            out[a : a + len(x)] = r
+            a += len(x)
+        if out is None:
+            raise ValueError("per_mission: the stream has no mission")
+        return out
 
     def scored(self, L: int) -> np.ndarray:
         """True on the steps with a full window of length ``L`` in their own mission

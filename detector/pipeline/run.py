@@ -298,12 +298,16 @@ class Pipeline:
 
     def _static_on_validation(self, student: Any, vals: Sequence, teacher_scores: Sequence):
         """Per validation seed: its stream, scored mask, static scores and Teacher scores."""
-        from faultbed.detector.evaluation.protocol import static_scores, student_features
+        from faultbed.detector.evaluation.protocol import static_scores
+
+        def score(x: np.ndarray) -> np.ndarray:
+            return static_scores(student, student.stream_features(x))
 
         for (_, faulty, twins), tsc in zip(vals, teacher_scores, strict=True):
             st = self.seed_stream(faulty, twins, "select")
             sc = st.scored(student.config.window)
-            yield st, sc, static_scores(student, student_features(student, st)), tsc
+            # mission by mission: the stream's features at once are 0.4 GB (default)
+            yield st, sc, st.per_mission(score), tsc
 
     # -- teacher ------------------------------------------------------------------------
     def teacher(self, kind: str, train: Missions, channels: Sequence[str]) -> tuple[str, Path]:

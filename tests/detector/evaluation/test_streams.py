@@ -146,3 +146,20 @@ def test_reading_holds_one_column_at_a_time_not_a_row_group(tmp_path) -> None:
         got += block["label"].size
     assert got == 100_000
     assert most < 6 * 2**20, f"pyarrow held {most / 2**20:.1f} MB while streaming"
+
+
+def test_per_mission_rows_land_in_stream_order_and_a_short_result_is_refused() -> None:
+    from faultbed.detector.evaluation.streams import MissionSpan, SeedStream
+
+    faulty = [np.arange(6.0).reshape(3, 2), np.arange(10.0, 18.0).reshape(4, 2)]
+    twin = [m + 100 for m in faulty]
+    spans = [MissionSpan("a", 0, 3, "power_drain"), MissionSpan("b", 3, 7, "overload")]
+    st = SeedStream(faulty, twin, np.zeros(7, np.int8), spans, 2)
+    got = st.per_mission(lambda x: (2 * x).astype(np.float32))
+    assert got.dtype == np.float32
+    assert np.array_equal(got, np.concatenate([2 * m for m in faulty]))
+    assert np.array_equal(
+        st.per_mission(lambda x: x[:, :1], "twin")[:, 0], np.r_[twin[0][:, 0], twin[1][:, 0]]
+    )
+    with pytest.raises(ValueError, match=r"mission of 4 steps"):
+        st.per_mission(lambda x: x[:3])
