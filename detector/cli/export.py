@@ -5,7 +5,9 @@ Recordings (``docs/export.md`` has the formats, topics, fields, units and conven
 - ``rosbag REC... --out DIR``: one ROS 2 bag folder per recording (MCAP storage, CDR,
   standard messages), for Foxglove, PlotJuggler and ``ros2 bag play``;
 - ``csv REC... --out DIR``: the recording's columns as CSV, metadata in a JSON sidecar;
-- ``tsb-ad REC... --out DIR``: TSB-AD's CSV layout (channels, then ``Label``).
+- ``tsb-ad REC... --out DIR``: TSB-AD's CSV layout (channels, then ``Label``);
+- ``format NAME|MODULE:CLASS REC... --out DIR``: any registered export format, or a
+  class of one's own (:mod:`faultbed.detector.export.formats`).
 
 Every output is written under a temporary name and renamed when complete; an
 existing output is refused unless ``--force``.
@@ -136,7 +138,7 @@ _force_option = click.option(
 def command(
     ctx: click.Context, student: Path | None, results: Path | None, out: Path | None, quiet: bool
 ) -> None:
-    """Export recordings (ROS 2 bag, CSV, TSB-AD CSV), a Student's arrays, or results.
+    """Export recordings (ROS 2 bag, CSV, TSB-AD, a format of your own), Student arrays, results.
 
     See docs/export.md for the formats, topics, units and conventions.
     """
@@ -146,8 +148,8 @@ def command(
         return
     if (student is None) == (results is None):
         raise click.UsageError(
-            "give a sub-command (rosbag, csv, tsb-ad, student, results), or exactly one of "
-            "--student FILE or --results RUN_DIR"
+            "give a sub-command (rosbag, csv, tsb-ad, format, student, results), or exactly "
+            "one of --student FILE or --results RUN_DIR"
         )
     if out is None:
         raise click.UsageError("--out DIR is required")
@@ -259,3 +261,23 @@ def tsb_ad_command(files: tuple[Path, ...], out: Path, force: bool, quiet: bool)
     first faulty sample), NaN replaced by the channel's last finite value.
     """
     export_tsb_ad(list(files), out, force=force, quiet=quiet, on_written=_print)
+
+
+@command.command("format")
+@click.argument("name", metavar="NAME|MODULE:CLASS")
+@_files_arg
+@_out_option
+@_force_option
+@quiet_option
+def format_command(name: str, files: tuple[Path, ...], out: Path, force: bool, quiet: bool) -> None:
+    """Each recording in the export format registered as NAME, or in a class of your
+    own ('my_pkg.formats:Lines', a RecordingFormat with a suffix and write_one).
+
+    Built in: rosbag, csv, tsb_ad (as the sub-commands, at their default options);
+    installed packages add formats through the entry point group
+    faultbed.export_formats. See docs/export.md, "A format of your own".
+    """
+    from faultbed.detector.export.formats import export_format
+
+    fmt = export_format(name)
+    fmt.export(list(files), out, force=force, quiet=quiet, on_written=_print)
