@@ -32,7 +32,14 @@ from typing import Any
 
 from faultbed.plugins import Registry
 
-__all__ = ["FORMATS", "RecordingFormat", "export_format", "format_names", "register_format"]
+__all__ = [
+    "FORMATS",
+    "RecordingFormat",
+    "check_export_format",
+    "export_format",
+    "format_names",
+    "register_format",
+]
 
 
 class RecordingFormat:
@@ -135,6 +142,72 @@ def export_format(name: str) -> Any:
             msg = f"unknown export format {name!r} (expected one of {known}, or module:Class)"
         raise ValueError(msg) from None
     return cls()
+
+
+def check_export_format(cls: type, folder: Path) -> None:
+    """Check that an export format class keeps the contract ``faultbed export`` relies
+    on, on two short recordings written into ``folder`` (created; empty):
+
+    1. it registers (a class with ``export``; a :class:`RecordingFormat` also with
+       ``write_one`` and a suffix) and builds without arguments;
+    2. ``export`` returns the paths it wrote, at least one per recording, all inside
+       the output folder and there;
+    3. a second export into the same folder is refused with ``OSError`` and leaves
+       every output as it was; with ``force`` it writes the same files again;
+    4. it leaves nothing else in the output folder (no temporary file).
+
+    Raises
+    ------
+    AssertionError
+        Naming the rule broken (one line).
+    """
+    from faultbed.scenarios.mission import MissionSpec, simulate
+
+    where = f"{cls.__module__}:{cls.__qualname__}"
+    name = getattr(cls, "name", None)
+    try:
+        FORMATS.check_class(name if isinstance(name, str) and name else "checked", cls)
+    except ValueError as exc:
+        raise AssertionError(str(exc)) from None
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    recs = [
+        simulate(MissionSpec(duration_s=2.0), seed, scenario={"name": "check"}).write(
+            folder / f"check-{seed}.parquet"
+        )
+        for seed in (1, 2)
+    ]
+    out = folder / "out"
+    fmt = cls()
+    written = [Path(p) for p in fmt.export(recs, out, force=False, quiet=True)]
+    if len(written) < len(recs) or not all(p.exists() and p.parent == out for p in written):
+        raise AssertionError(f"{where}: export must return what it wrote into the folder")
+
+    def snapshot() -> dict[str, bytes]:
+        return {
+            str(p.relative_to(out)): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()
+        }
+
+    before = snapshot()
+    try:
+        fmt.export(recs, out, force=False, quiet=True)
+    except OSError:
+        pass
+    else:
+        raise AssertionError(f"{where}: an output already there must be refused without force")
+    if snapshot() != before:
+        raise AssertionError(f"{where}: a refused export changed the outputs")
+    fmt.export(recs, out, force=True, quiet=True)
+    again = snapshot()
+    if set(again) != set(before):
+        raise AssertionError(
+            f"{where}: with force it wrote other files ({sorted(set(again) ^ set(before))})"
+        )
+    # A sidecar sharing a returned output's stem (a CSV's .meta.json) may stay.
+    stems = {p.name.split(".")[0] for p in written}
+    stray = sorted(q.name for q in out.iterdir() if q.name.split(".")[0] not in stems)
+    if stray:
+        raise AssertionError(f"{where}: left files it did not return: {stray}")
 
 
 # -- the built-in formats: the writers of `faultbed export rosbag | csv | tsb-ad` ----------

@@ -121,3 +121,35 @@ def test_a_failing_writer_leaves_no_file_and_the_earlier_outputs_whole(recs, tmp
     )
     assert code != 0 and "disk full" in err
     assert sorted(p.name for p in out.iterdir()) == []  # no half-written .bin, no temporary
+
+
+@pytest.mark.parametrize("name", format_names())
+def test_every_registered_format_keeps_the_contract(name, tmp_path):
+    from faultbed.detector.export.formats import check_export_format
+
+    check_export_format(FORMATS.get(name), tmp_path)
+
+
+def test_the_contract_check_catches_a_format_that_overwrites_or_leaves_litter(tmp_path):
+    from faultbed.detector.export.formats import check_export_format
+
+    check_export_format(JsonSummary, tmp_path / "ok")
+
+    class Overwrites:
+        def export(self, files, out, **kw):
+            out.mkdir(parents=True, exist_ok=True)
+            paths = [out / f"{f.stem}.txt" for f in files]
+            for p in paths:
+                p.write_text("again")  # no check that it was there
+            return paths
+
+    with pytest.raises(AssertionError, match="must be refused without force"):
+        check_export_format(Overwrites, tmp_path / "over")
+
+    class Litter(JsonSummary):
+        def write_one(self, recording, path):
+            super().write_one(recording, path)
+            (path.parent / ".scratch").write_text("x")
+
+    with pytest.raises(AssertionError, match=r"left files it did not return: \['.scratch'\]"):
+        check_export_format(Litter, tmp_path / "litter")
