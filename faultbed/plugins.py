@@ -112,6 +112,16 @@ class Registry:
         self.entries: dict[str, Any] = {}
         self.plugins_loaded = False
 
+    def assert_class(self, cls: Any) -> str:
+        """:meth:`check_class` for a contract check: ``AssertionError`` (one line)
+        instead of ``ValueError``; returns the class's ``"module:Class"``."""
+        own = getattr(cls, self.attr, None)
+        try:
+            self.check_class(own if isinstance(own, str) and own else "checked", cls)
+        except ValueError as exc:
+            raise AssertionError(str(exc)) from None
+        return f"{cls.__module__}:{cls.__qualname__}"
+
     # -- registering --------------------------------------------------------------------
     @staticmethod
     def where(target: Any) -> str:

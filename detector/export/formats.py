@@ -163,12 +163,7 @@ def check_export_format(cls: type, folder: Path) -> None:
     """
     from faultbed.scenarios.mission import MissionSpec, simulate
 
-    where = f"{cls.__module__}:{cls.__qualname__}"
-    name = getattr(cls, "name", None)
-    try:
-        FORMATS.check_class(name if isinstance(name, str) and name else "checked", cls)
-    except ValueError as exc:
-        raise AssertionError(str(exc)) from None
+    where = FORMATS.assert_class(cls)
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     recs = [

@@ -94,12 +94,7 @@ def check_strategy(cls: type, *, seed: int = 0, **options: Any) -> None:
     """
     from faultbed.detector.online.strategies import STRATEGIES, build_strategy
 
-    name = getattr(cls, "name", None)
-    try:
-        STRATEGIES.check_class(name if isinstance(name, str) and name else "checked", cls)
-    except ValueError as exc:
-        raise AssertionError(str(exc)) from None
-    where = f"{cls.__module__}:{cls.__qualname__}"
+    where = STRATEGIES.assert_class(cls)
 
     def build() -> Any:
         return build_strategy(cls, seed=seed, **options)

@@ -76,12 +76,8 @@ def check_teacher(
     """
     from faultbed.models.teacher.registry import TEACHERS
 
-    where = f"{cls.__module__}:{cls.__qualname__}"
+    where = TEACHERS.assert_class(cls)
     kind = getattr(cls, "kind", None)
-    try:
-        TEACHERS.check_class(kind if isinstance(kind, str) and kind else "checked", cls)
-    except ValueError as exc:
-        raise AssertionError(str(exc)) from None
     if series is None:
         series = synthetic_series(0)
     series = [np.asarray(x, dtype=np.float64) for x in series]
