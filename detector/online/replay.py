@@ -39,7 +39,8 @@ from faultbed.models.preprocess import forward_fill
 
 __all__ = ["ReplayResult", "quadratic_forms", "replay", "replay_samples", "step_with_operator"]
 
-# Replay block sizes: grow while nothing is asked, shrink back after a question.
+# Replay block sizes: grow while nothing is asked; within a block, the rows are
+# evaluated in chunks that double from _BLOCK_MIN while a question can be asked.
 _BLOCK_MIN = 16
 _BLOCK_MAX = 512
 
