@@ -216,7 +216,21 @@ class Registry:
 
     def resolve(self, name_or_path: str) -> type:
         """A registered name, or a ``"module:Class"`` path not registered (checked and
-        returned, not registered)."""
+        returned, not registered).
+
+        Raises
+        ------
+        ValueError
+            For an unknown name (listing the known ones, and saying that a path is
+            taken too), or a path that does not import or names no fitting class.
+        """
+        if isinstance(name_or_path, str) and ":" not in name_or_path:
+            names = self.names()
+            if name_or_path not in self.entries:
+                raise ValueError(
+                    f"unknown {self.noun} {name_or_path!r} (expected one of "
+                    f"{', '.join(names)}, or module:Class)"
+                )
         if isinstance(name_or_path, str) and ":" in name_or_path:
             for k, v in self.entries.items():
                 if isinstance(v, str) and v == name_or_path:

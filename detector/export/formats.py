@@ -133,15 +133,7 @@ def export_format(name: str) -> Any:
         An unknown name (listing the known ones), a path that does not import, or a
         class that is not a format (one line).
     """
-    try:
-        cls = FORMATS.resolve(name)
-    except ValueError as exc:
-        msg = str(exc)
-        if msg.startswith("unknown export format"):
-            known = ", ".join(format_names())
-            msg = f"unknown export format {name!r} (expected one of {known}, or module:Class)"
-        raise ValueError(msg) from None
-    return cls()
+    return FORMATS.resolve(name)()
 
 
 def check_export_format(cls: type, folder: Path) -> None:

@@ -532,7 +532,7 @@ def oracle_schedule(
 #: the built-in ones, entry points of ``faultbed.strategies`` and the modules of
 #: ``FAULTBED_STRATEGY_MODULES``. The scheduled ones are the protocol's, not named.
 STRATEGIES = Registry(
-    "strategy",
+    "feedback strategy",
     "register_strategy",
     group="faultbed.strategies",
     env="FAULTBED_STRATEGY_MODULES",
@@ -586,15 +586,7 @@ def make_strategy(name: str, **options: Any) -> Strategy:
         An unknown name (listing the known ones), a path that does not import, or a
         bad option value (one line naming it).
     """
-    try:
-        cls = STRATEGIES.resolve(name)
-    except ValueError as exc:
-        msg = str(exc)
-        if msg.startswith("unknown strategy"):
-            known = ", ".join(strategy_names())
-            msg = f"unknown feedback strategy {name!r} (expected one of {known}, or module:Class)"
-        raise ValueError(msg) from None
-    return build_strategy(cls, **options)
+    return build_strategy(STRATEGIES.resolve(name), **options)
 
 
 def build_strategy(cls: type, **options: Any) -> Strategy:
