@@ -135,6 +135,82 @@ def _stop(pool: cf.ProcessPoolExecutor) -> list[int]:
     return [p.pid for p in procs if p.pid is not None]
 
 
+class Workers:
+    """Worker processes kept for several maps: one start per run, not per stage.
+
+    A spawned worker costs about a second of imports before its first task; a run of
+    twenty stages that each started their own pair paid that forty times. The
+    processes start at the first :meth:`map` and are reused until :meth:`close`
+    (or the end of a ``with`` block). A map that stops early (see :func:`pool_map`)
+    stops the workers too; the next map starts new ones. Tasks must not rely on what
+    an earlier task left in a worker (the run's jobs are module-level functions of
+    their arguments).
+
+    Parameters
+    ----------
+    jobs : int
+        Worker processes.
+    context : str, optional
+        A multiprocessing start method (``"spawn"``; default the platform's).
+    """
+
+    def __init__(self, jobs: int, context: str | None = None) -> None:
+        self.jobs, self.context = int(jobs), context
+        self._pool: cf.ProcessPoolExecutor | None = None
+
+    def _executor(self) -> cf.ProcessPoolExecutor:
+        if self._pool is None:
+            import multiprocessing as mp
+
+            self._pool = cf.ProcessPoolExecutor(
+                max_workers=self.jobs,
+                mp_context=mp.get_context(self.context) if self.context else None,
+                initializer=worker_init,
+                initargs=(os.getpid(),),
+            )
+        return self._pool
+
+    def map(
+        self,
+        fn: Callable[[T], R],
+        items: Iterable[T],
+        *,
+        on_stop: Callable[[list[int]], Any] | None = None,
+        ordered: bool = False,
+    ) -> Iterator[R]:
+        """``fn`` over ``items``; results in completion order (in the order of
+        ``items`` with ``ordered``). Stops as :func:`pool_map` does."""
+        pool = self._executor()
+        try:
+            futures = [pool.submit(fn, x) for x in items]
+            for fut in futures if ordered else cf.as_completed(futures):
+                try:
+                    result = fut.result()
+                except cf.process.BrokenProcessPool:
+                    raise OSError(
+                        "a worker process died before finishing its task (killed, or out of memory)"
+                    ) from None
+                yield result
+        except BaseException:
+            self._pool = None
+            pids = _stop(pool)
+            if on_stop is not None:
+                on_stop(pids)
+            raise
+
+    def close(self) -> None:
+        """Let the workers finish and exit (nothing to do if none started)."""
+        pool, self._pool = self._pool, None
+        if pool is not None:
+            pool.shutdown(wait=True)
+
+    def __enter__(self) -> Workers:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
 def pool_map(
     fn: Callable[[T], R],
     items: Iterable[T],
@@ -152,33 +228,7 @@ def pool_map(
     ``on_stop`` with the workers' process ids (to remove what they left half-written),
     then propagates. A worker that dies by itself is reported as ``OSError``.
     ``context`` names a multiprocessing start method (``"spawn"``; default the
-    platform's).
+    platform's). One map, one set of workers: :class:`Workers` keeps them for several.
     """
-    import multiprocessing as mp
-
-    pool = cf.ProcessPoolExecutor(
-        max_workers=jobs,
-        mp_context=mp.get_context(context) if context else None,
-        initializer=worker_init,
-        initargs=(os.getpid(),),
-    )
-    stopped = False
-    try:
-        futures = [pool.submit(fn, x) for x in items]
-        for fut in futures if ordered else cf.as_completed(futures):
-            try:
-                result = fut.result()
-            except cf.process.BrokenProcessPool:
-                raise OSError(
-                    "a worker process died before finishing its task (killed, or out of memory)"
-                ) from None
-            yield result
-    except BaseException:
-        stopped = True
-        pids = _stop(pool)
-        if on_stop is not None:
-            on_stop(pids)
-        raise
-    finally:
-        if not stopped:
-            pool.shutdown(wait=True)
+    with Workers(jobs, context) as workers:
+        yield from workers.map(fn, items, on_stop=on_stop, ordered=ordered)

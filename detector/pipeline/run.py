@@ -125,6 +125,14 @@ class Pipeline:
         self.access: dict[str, set[str]] = {
             k: set() for k in ("fit", "calibrate", "select", "test", "shift")
         }
+        self._workers: Any = None  # processes.Workers, started by the first _map
+
+    def close(self) -> None:
+        """Stop the worker processes (:meth:`run` does it; stages called one by one
+        keep theirs until this, or until the interpreter exits)."""
+        if self._workers is not None:
+            self._workers.close()
+            self._workers = None
 
     # -- helpers ------------------------------------------------------------------------
     def src(self, *packages: str) -> str:
@@ -163,10 +171,13 @@ class Pipeline:
         n = min(self.cfg.run.jobs, len(tasks))
         if n <= 1:
             return map(fn, tasks)
-        from faultbed.detector.processes import pool_map
+        from faultbed.detector.processes import Workers
 
-        # Workers stop at once with a Ctrl-C or SIGTERM, and die with the parent.
-        return pool_map(fn, tasks, n, ordered=ordered, context="spawn")
+        # One set of workers for every stage: each start costs about a second of
+        # imports. They stop at once with a Ctrl-C or SIGTERM, and die with the parent.
+        if self._workers is None:
+            self._workers = Workers(self.cfg.run.jobs, context="spawn")
+        return self._workers.map(fn, tasks, ordered=ordered)
 
     def _scratch_npz(self, name: str, **arrays: np.ndarray) -> Path:
         """``arrays`` into ``<cache>/tmp-teacher/<name>.npz``, for worker processes."""
@@ -1120,6 +1131,12 @@ class Pipeline:
     # -- the whole chain ------------------------------------------------------------------
     def run(self) -> tuple[Path, dict[str, Any]]:
         """Run every stage and write the report; returns (report.md path, results)."""
+        try:
+            return self._run()
+        finally:
+            self.close()
+
+    def _run(self) -> tuple[Path, dict[str, Any]]:
         from faultbed.detector.evaluation.report import write_report
         from faultbed.detector.evaluation.summary import summarise
 

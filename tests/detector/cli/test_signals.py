@@ -222,6 +222,30 @@ def test_pool_map_orders_results_and_a_failed_task_stops_the_rest(context) -> No
     assert len(pids) == 2 and not any(psutil.pid_exists(p) for p in pids)
 
 
+def _pid(_x: int) -> int:
+    return os.getpid()
+
+
+def test_workers_serve_several_maps_and_a_failed_one_starts_afresh() -> None:
+    """The run's stages share their workers (no second start), a failed map stops them
+    as pool_map does, and the next map gets new ones; close() lets them exit."""
+    from faultbed.detector.processes import Workers
+
+    with Workers(2, context="spawn") as w:
+        first = set(w.map(_pid, range(8)))
+        second = set(w.map(_pid, range(8)))
+        assert second <= first and os.getpid() not in first
+        stopped: list[list[int]] = []
+        with pytest.raises(ValueError, match="thirteen is refused"):
+            list(w.map(_square_or_fail, range(40), on_stop=stopped.append))
+        (pids,) = stopped
+        assert set(pids) >= first and not any(psutil.pid_exists(p) for p in pids)
+        assert list(w.map(_square_or_fail, range(4), ordered=True)) == [0, 1, 4, 9]
+        third = set(w.map(_pid, range(8)))
+        assert not third & first
+    assert third and not any(psutil.pid_exists(p) for p in third)
+
+
 def test_a_signal_a_library_turned_into_its_own_error_still_decides(capsys) -> None:
     """dm_control's MJCF parser catches everything and raises its own error: SIGTERM
     arriving while it parses must still end the run as terminated, not as an error."""
