@@ -5,6 +5,10 @@ VENV := .venv
 BIN := $(VENV)/bin
 PRESET ?= default
 export NUMBA_CACHE_DIR ?= $(CURDIR)/.cache/numba
+# Some machines set PYTHONDONTWRITEBYTECODE: every process (each test worker, each
+# command a test starts) would then compile faultbed and rewrite the tests again
+# (~5 s per pytest worker). Bytecode goes to __pycache__, which git ignores.
+unexport PYTHONDONTWRITEBYTECODE
 
 .PHONY: install run test test-exact test-all lint bench clean
 

@@ -660,9 +660,9 @@ def run_seed(
         rows) and ``naive``.
     extras : mapping name -> {"variant", "setting"}, optional
         The strategies of :data:`EXTRA_STRATEGIES` to replay, each at its RLS variant
-        and setting (both chosen on validation; their fronts are validation's), on
-        the faulty stream and its twins; built by :func:`extra_strategy` from
-        ``extra_options`` and ``tau_ref``.
+        (validation's choice for uncertainty feedback) and setting (chosen on
+        validation; their fronts are validation's), on the faulty stream and its twins;
+        built by :func:`extra_strategy` from ``extra_options`` and ``tau_ref``.
     """
     from faultbed.detector.online.strategies import (
         ScheduledFeedback,
@@ -855,11 +855,13 @@ def validate_seed(
     replay random feedback with the chosen variant).
 
     ``extras`` (name -> settings) adds each strategy of :data:`EXTRA_STRATEGIES`
-    along its settings with every variant.
+    along its settings with each of ``variants`` (the pipeline passes the one chosen
+    for uncertainty feedback).
 
     Returns ``{"n_scored", "static", "fronts": {variant: [(scale, answered, vus)]},
     "random": {variant: [(p, answered, vus)]}, "extra": {name: {variant: [(setting,
-    answered, vus)]}}}``.
+    answered, vus)]}}}``, with ``fronts`` and ``random`` keyed only where ``sweep`` and
+    ``p_sweep`` are given.
     """
     from faultbed.detector.online.strategies import (
         ScheduledFeedback,
@@ -873,7 +875,8 @@ def validate_seed(
     feats = student_features(student, stream, "faulty")
     from faultbed.detector.online.replay import quadratic_forms
 
-    q0 = quadratic_forms(student.head.P, feats, scored)
+    # random feedback reads no x'Px: a task of random replays only skips the pass
+    q0 = quadratic_forms(student.head.P, feats, scored) if sweep or extras else None
     w = stream.window
     delay = 0
     if operator["name"] == "late":
@@ -886,6 +889,8 @@ def validate_seed(
         "extra": {name: {} for name in extras or {}},
     }
     n_q = int(scored.sum()) + 1
+    # A variant's fronts are keyed only where their sweep is given, so that rows of
+    # tasks that split the work can be merged (the pipeline's validation stage).
     for v in variants:
         sv = with_variant(student, v)
         rows = []
@@ -895,14 +900,16 @@ def validate_seed(
             )
             vus = vus_pr(stream.label[scored], r.score[scored], w)
             rows.append((float(scale), int(np.isfinite(r.answer).sum()), vus))
-        out["fronts"][v] = rows
+        if sweep:
+            out["fronts"][v] = rows
         rows = []
         for p in p_sweep:
             mask = ScheduledFeedback(random_schedule(scored, p, delay, seed))
             r = replay_strategy(sv, feats, lab, mask, operator, seed, max_pending=n_q)
             vus = vus_pr(stream.label[scored], r.score[scored], w)
             rows.append((float(p), int(np.isfinite(r.answer).sum()), vus))
-        out["random"][v] = rows
+        if p_sweep:
+            out["random"][v] = rows
         for name, settings in (extras or {}).items():
             rows = []
             for x in settings:
