@@ -660,9 +660,9 @@ def run_seed(
         rows) and ``naive``.
     extras : mapping name -> {"variant", "setting"}, optional
         The strategies of :data:`EXTRA_STRATEGIES` to replay, each at its RLS variant
-        (validation's choice for uncertainty feedback) and setting (chosen on
-        validation; their fronts are validation's), on the faulty stream and its twins;
-        built by :func:`extra_strategy` from ``extra_options`` and ``tau_ref``.
+        and setting (both chosen on validation; their fronts are validation's), on
+        the faulty stream and its twins; built by :func:`extra_strategy` from
+        ``extra_options`` and ``tau_ref``.
     """
     from faultbed.detector.online.strategies import (
         ScheduledFeedback,
@@ -855,13 +855,11 @@ def validate_seed(
     replay random feedback with the chosen variant).
 
     ``extras`` (name -> settings) adds each strategy of :data:`EXTRA_STRATEGIES`
-    along its settings with each of ``variants`` (the pipeline passes the one chosen
-    for uncertainty feedback).
+    along its settings with every variant.
 
     Returns ``{"n_scored", "static", "fronts": {variant: [(scale, answered, vus)]},
     "random": {variant: [(p, answered, vus)]}, "extra": {name: {variant: [(setting,
-    answered, vus)]}}}``, with ``fronts`` and ``random`` keyed only where ``sweep`` and
-    ``p_sweep`` are given.
+    answered, vus)]}}}``.
     """
     from faultbed.detector.online.strategies import (
         ScheduledFeedback,
@@ -875,8 +873,7 @@ def validate_seed(
     feats = student_features(student, stream, "faulty")
     from faultbed.detector.online.replay import quadratic_forms
 
-    # random feedback reads no x'Px: a task of random replays only skips the pass
-    q0 = quadratic_forms(student.head.P, feats, scored) if sweep or extras else None
+    q0 = quadratic_forms(student.head.P, feats, scored)
     w = stream.window
     delay = 0
     if operator["name"] == "late":
@@ -889,8 +886,6 @@ def validate_seed(
         "extra": {name: {} for name in extras or {}},
     }
     n_q = int(scored.sum()) + 1
-    # A variant's fronts are keyed only where their sweep is given, so that rows of
-    # tasks that split the work can be merged (the pipeline's validation stage).
     for v in variants:
         sv = with_variant(student, v)
         rows = []
@@ -900,16 +895,14 @@ def validate_seed(
             )
             vus = vus_pr(stream.label[scored], r.score[scored], w)
             rows.append((float(scale), int(np.isfinite(r.answer).sum()), vus))
-        if sweep:
-            out["fronts"][v] = rows
+        out["fronts"][v] = rows
         rows = []
         for p in p_sweep:
             mask = ScheduledFeedback(random_schedule(scored, p, delay, seed))
             r = replay_strategy(sv, feats, lab, mask, operator, seed, max_pending=n_q)
             vus = vus_pr(stream.label[scored], r.score[scored], w)
             rows.append((float(p), int(np.isfinite(r.answer).sum()), vus))
-        if p_sweep:
-            out["random"][v] = rows
+        out["random"][v] = rows
         for name, settings in (extras or {}).items():
             rows = []
             for x in settings:

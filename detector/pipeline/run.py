@@ -795,8 +795,7 @@ class Pipeline:
         greatest gain; a point whose answers fall outside random's front on some
         seed has no gain and cannot be chosen (the fewest answers when no point has
         one). ``budget`` (what random feedback at ``random_p`` is answered) is kept
-        for reference. The other strategies are then replayed at the chosen variant
-        only, each at its setting of greatest gain there.
+        for reference.
         """
         from faultbed.detector.evaluation.protocol import gain_over_random
         from faultbed.models.rls import VARIANTS
@@ -818,18 +817,15 @@ class Pipeline:
         }
 
         def build(tmp: Path) -> None:
-            # Two rounds of tasks, each task computing its stream's features and
-            # quadratic forms once: (1) per seed, uncertainty feedback's tau sweep with
-            # the first two variants, with the third, and random feedback's p sweep with
-            # all three (the cheap replays: no x'Px); the variant is chosen from them;
-            # (2) per seed, the other strategies at that variant in two tasks of about
-            # equal replays. Rows are merged per seed.
-            def task(variants, sweep, p_sweep, extra):
+            # Per validation seed, one task for uncertainty and random feedback and one
+            # for the other strategies (so that one seed keeps both cores busy): each
+            # computes the stream's features and quadratic forms once, then replays
+            # every variant x setting on them.
+            def task(sweep, p_sweep, extra):
                 return [
                     (
                         str(student_dir / "student.npz"),
                         _stream_files(faulty, twins),
-                        list(variants),
                         sweep,
                         self.operator_spec(),
                         c.run.seed,
@@ -841,28 +837,29 @@ class Pipeline:
                     for _, faulty, twins in streams
                 ]
 
+            # two tasks per seed of about equal replays: uncertainty and random
+            # feedback with some strategies, the other strategies
             p_sweep = list(c.online.random_p_sweep)
-            tasks = task(VARIANTS[:2], grid, [], {}) + task(VARIANTS[2:], grid, [], {})
-            tasks += task(VARIANTS, [], p_sweep, {})
-            self.say(
-                f"  {len(streams)} validation seed(s): {len(VARIANTS)} variants x {len(grid)} tau"
-                f", random feedback at {len(p_sweep)} p"
-                + "".join(f", {n} at {len(x)} settings" for n, x in extras.items())
-            )
-            rows = _merge_rows(list(self._map(_validate_job, tasks)), len(streams))
-            variant = self._chosen_variant(gain_over_random(rows, VARIANTS, grid))[0]
             parts: list[dict[str, list[float]]] = [{}, {}]
-            load = [0, 0]
+            load = [len(grid) + len(p_sweep), 0]
             for name, settings in extras.items():
                 j = int(load[1] < load[0])
                 parts[j][name] = settings
                 load[j] += len(settings)
-            tasks = [t for part in parts if part for t in task([variant], [], [], part)]
-            if tasks:
-                more = _merge_rows(list(self._map(_validate_job, tasks)), len(streams))
-                for row, m in zip(rows, more, strict=True):
-                    row["extra"] = m["extra"]
-            for row in rows:  # in the configuration's order, whichever task replayed them
+            tasks = task(grid, p_sweep, parts[0])
+            if parts[1]:
+                tasks += task([], [], parts[1])
+            self.say(
+                f"  {len(streams)} validation seed(s): {len(VARIANTS)} variants x {len(grid)} tau"
+                f", random feedback at {len(c.online.random_p_sweep)} p"
+                + "".join(f", {n} at {len(x)} settings" for n, x in extras.items())
+            )
+            done = list(self._map(_validate_job, tasks))
+            rows = done[: len(streams)]
+            for row, more in zip(rows, done[len(streams) :], strict=False):
+                row["extra"] = {**row["extra"], **more["extra"]}
+            # in the configuration's order, whichever task replayed them
+            for row in rows:
                 row["extra"] = {name: row["extra"][name] for name in extras}
             (tmp / "validation.json").write_text(json.dumps(rows))
 
@@ -872,20 +869,27 @@ class Pipeline:
         rows = json.loads((path / "validation.json").read_text())
         budget = float(np.mean([round(c.online.random_p * r["n_scored"]) for r in rows]))
         per_variant = gain_over_random(rows, VARIANTS, grid)
-        chosen, why = self._chosen_variant(per_variant)
-        # The other strategies: each at the chosen variant (validation replayed them
-        # there only), at its setting of greatest gain.
+        # The other strategies: each at its variant and setting of greatest gain.
         strategies: dict[str, Any] = {}
         for name, settings in extras.items():
-            g = gain_over_random(rows, [chosen], [(x, x) for x in settings], strategy=name)
+            g = gain_over_random(rows, VARIANTS, [(x, x) for x in settings], strategy=name)
+            v = max(VARIANTS, key=lambda v, g=g: g[v]["rank"])
             strategies[name] = {
-                "variant": chosen,
-                "setting": g[chosen]["tau"],
-                "gain_over_random": g[chosen]["gain_over_random"],
-                "rank": g[chosen]["rank"],
+                "variant": v,
+                "setting": g[v]["tau"],
+                "gain_over_random": g[v]["gain_over_random"],
+                "rank": g[v]["rank"],
                 "sweep": settings,
                 "variants": g,
             }
+        if c.online.variant == "select":
+            chosen = max(VARIANTS, key=lambda v: per_variant[v]["rank"])
+            why = (
+                "greatest mean validation gain in VUS-PR over random feedback's front at "
+                "the same number of answers"
+            )
+        else:
+            chosen, why = c.online.variant, "fixed in the configuration"
         # The strategy the headline claims test: the greatest gain of them all.
         gains = {"uncertainty": per_variant[chosen]["rank"]}
         gains |= {n: info["rank"] for n, info in strategies.items()}
@@ -899,19 +903,6 @@ class Pipeline:
             "static": [r["static"] for r in rows],
             "seeds": [s for s, _, _ in streams],
         }
-
-    def _chosen_variant(self, per_variant: Mapping[str, Any]) -> tuple[str, str]:
-        """The RLS variant of the adaptive rows and why: the configuration's, or with
-        ``variant = "select"`` the greatest validation gain (:meth:`validation`)."""
-        from faultbed.models.rls import VARIANTS
-
-        if self.cfg.online.variant != "select":
-            return self.cfg.online.variant, "fixed in the configuration"
-        chosen = max(VARIANTS, key=lambda v: per_variant[v]["rank"])
-        return chosen, (
-            "greatest mean validation gain in VUS-PR over random feedback's front at the "
-            "same number of answers"
-        )
 
     def seed_replays(
         self, batches: Sequence[tuple[str, Path, list[dict[str, Any]]]]
@@ -1251,34 +1242,23 @@ def _read_stream(files: Sequence[Sequence[str]]) -> Any:
     )
 
 
-def _merge_rows(done: Sequence[dict[str, Any]], n_seeds: int) -> list[dict[str, Any]]:
-    """Validation tasks' results (seed after seed, round after round of tasks) merged
-    into one row per seed: their fronts, random fronts and strategy fronts joined."""
-    rows = [dict(r, fronts=dict(r["fronts"]), random=dict(r["random"])) for r in done[:n_seeds]]
-    for i, r in enumerate(done[n_seeds:]):
-        row = rows[i % n_seeds]
-        row["fronts"].update(r["fronts"])
-        row["random"].update(r["random"])
-        row["extra"] = {**row["extra"], **r["extra"]}
-    return rows
-
-
 def _validate_job(arg: tuple[Any, ...]) -> dict[str, Any]:
-    """Replays of one validation seed: ``(student.npz, stream files
-    (:func:`_stream_files`), variants, sweep, operator, seed, random p sweep, the other
+    """One validation seed's variant x tau replays: ``(student.npz, stream files
+    (:func:`_stream_files`), sweep, operator, seed, random p sweep, the other
     strategies' settings, their options, tau reference)``
     (:func:`~faultbed.detector.evaluation.protocol.validate_seed`)."""
     from faultbed.detector.evaluation.protocol import validate_seed
+    from faultbed.models.rls import VARIANTS
     from faultbed.models.student import Student
     from threadpoolctl import threadpool_limits
 
-    student_npz, stream, variants, sweep, operator, seed, p_sweep, extras, options, ref = arg
+    student_npz, stream, sweep, operator, seed, p_sweep, extras, options, ref = arg
     with threadpool_limits(1, user_api="blas"):
         student = Student.load(Path(student_npz))
         return validate_seed(
             _read_stream(stream),
             student,
-            variants=variants,
+            variants=VARIANTS,
             sweep=[tuple(x) for x in sweep],
             operator=operator,
             seed=seed,

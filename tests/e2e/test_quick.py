@@ -116,12 +116,6 @@ def _check_results(out: Path, proc: subprocess.CompletedProcess) -> dict:
             assert name in verdicts
         assert r["validation"]["chosen"] in ("paper", "bounded", "directional")
         assert r["validation"]["strategy"] in ("uncertainty", *cfg["online"]["strategies"])
-        # the other strategies are validated and replayed at the variant chosen for
-        # uncertainty feedback only
-        for name, info in r["validation"]["strategies"].items():
-            assert info["variant"] == r["validation"]["chosen"], name
-            assert list(info["variants"]) == [info["variant"]], name
-            assert all(s["methods"][name]["variant"] == info["variant"] for s in per_seed)
         # every strategy of the preset replayed on each seed, within its budget
         for name in cfg["online"]["strategies"]:
             for s in per_seed:
