@@ -58,7 +58,8 @@ def bench_job(name: str, *, repo: Path | None = None, keep: Path | None = None) 
     """One whole job: ``run-quick``, ``run-default`` (``faultbed run --preset ...`` into
     a fresh cache) or ``suite`` (pytest on both cores, in the checkout ``repo``).
 
-    ``keep`` is a folder for the job's log (a temporary one otherwise, deleted).
+    ``keep`` is a folder for the job's log and, under ``keep/<job>/``, a run's output
+    and cache (a temporary folder otherwise, deleted).
     """
     load = round(os.getloadavg()[0], 2)  # before the job adds its own
     with tempfile.TemporaryDirectory(prefix="faultbed-job-") as tmp:
@@ -68,7 +69,10 @@ def bench_job(name: str, *, repo: Path | None = None, keep: Path | None = None) 
         if name in ("run-quick", "run-default"):
             preset = name.removeprefix("run-")
             argv = [sys.executable, "-m", "faultbed", "run", "--preset", preset]
-            argv += ["--out", str(Path(tmp) / "out"), "--cache", str(Path(tmp) / "cache")]
+            base = where / name if keep is not None else Path(tmp)
+            if keep is not None and base.exists():
+                raise FileExistsError(f"{base}: exists (the run must start from an empty cache)")
+            argv += ["--out", str(base / "out"), "--cache", str(base / "cache")]
             what = f"faultbed run --preset {preset}, empty cache"
             r = time_command(argv, log=log, timeout_s=3600.0)
         elif name == "suite":

@@ -225,6 +225,7 @@ def run_bench(
     command: str | None = None,
     only: tuple[str, ...] | None = None,
     bench_plan: BenchPlan | None = None,
+    keep: Path | None = None,
 ) -> dict[str, Any]:
     """Run the benchmark and write ``out`` (Markdown) and ``benchmarks.json`` beside it.
 
@@ -244,6 +245,9 @@ def run_bench(
         A subset of :data:`MEASUREMENTS` (all by default).
     bench_plan : BenchPlan, optional
         Sizes to use instead of :func:`plan` (tests use a tiny one).
+    keep : path, optional
+        Where the whole jobs keep their logs and a run its output
+        (:func:`~faultbed.detector.bench.jobs.bench_job`).
 
     Returns
     -------
@@ -333,7 +337,7 @@ def run_bench(
             )
     for job in (j for j in JOBS if j in only):
         say(f"whole job {job} (minutes)")
-        res["other"].append(_guard(f"whole job {job}", lambda job=job: bench_job(job)))
+        res["other"].append(_guard(f"whole job {job}", lambda job=job: bench_job(job, keep=keep)))
     res["seconds"] = time.perf_counter() - t_start
     previous = Path(out).with_name("benchmarks.json")
     old = json.loads(previous.read_text(encoding="utf-8")) if previous.exists() else {}

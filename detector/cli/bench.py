@@ -36,8 +36,17 @@ from faultbed.detector.console import echo
     "replace those of the same name in an existing benchmarks.json; the others are kept, "
     "and every whole job joins its history.",
 )
+@click.option(
+    "--keep",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Keep each whole job's log here, and a run's output and cache (its report and "
+    "results.json) under DIR/<job>/ (a temporary folder, deleted, otherwise).",
+)
 @quiet_option
-def command(quick: bool, out: Path, seed: int, only: tuple[str, ...], quiet: bool) -> None:
+def command(
+    quick: bool, out: Path, seed: int, only: tuple[str, ...], keep: Path | None, quiet: bool
+) -> None:
     """Measure the Student's streaming step, the RLS update against k, the Teacher,
     the simulator, VUS-PR against TSB-AD and the online process's memory."""
     from faultbed.detector.bench.run import JOBS, MEASUREMENTS, run_bench
@@ -56,6 +65,7 @@ def command(quick: bool, out: Path, seed: int, only: tuple[str, ...], quiet: boo
         progress=lambda s: echo(f"bench: {s}", quiet=quiet),
         seed=seed,
         only=only or None,
+        keep=keep,
     )
     failed = [r["name"] for sec in ("table1", "table2", "other") for r in res[sec] if "error" in r]
     for c in res["checks"]:

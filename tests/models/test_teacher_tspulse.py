@@ -248,6 +248,7 @@ import hashlib, numpy as np
 from faultbed.models.teacher import make_teacher
 rng = np.random.default_rng(0)
 x = np.cumsum(rng.normal(size=(3000, 12)), axis=0) * 0.1
+print("ready", flush=True)
 t = make_teacher("tspulse", tuple(f"c{i}" for i in range(12)), max_steps=8, context_length=128,
                  d_model=8, num_layers=2, decoder_num_layers=1, eval_every=4, threads=2)
 t.fit([x[:1500], x[1500:]], seed=0, time_budget_s=600)
@@ -259,14 +260,21 @@ print(hashlib.sha256(t.score(x).tobytes()).hexdigest())
 def test_two_threads_two_processes_same_bytes():
     # torch's multi-threaded CPU kernels may reduce in a varying order; without its
     # deterministic kernels this fit gave different bits in two processes
+    import contextlib
+    import io
     import subprocess
     import sys
 
-    # two processes at once: each of their two threads also competes for the cores
-    procs = [
-        subprocess.Popen([sys.executable, "-c", _TWO_THREAD_FIT], stdout=subprocess.PIPE, text=True)
-        for _ in range(2)
-    ]
-    runs = [p.communicate(timeout=600)[0] for p in procs]
-    assert [p.returncode for p in procs] == [0, 0]
-    assert len(set(runs)) == 1 and len(runs[0].strip()) == 64
+    # two processes at once, this one and a fresh one (torch is already imported here:
+    # a second fresh process would only add its ~8 s of imports); each of their two
+    # threads also competes for the cores
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _TWO_THREAD_FIT], stdout=subprocess.PIPE, text=True
+    )
+    assert proc.stdout.readline() == "ready\n"  # imports done: both fit at once
+    here = io.StringIO()
+    with contextlib.redirect_stdout(here):
+        exec(_TWO_THREAD_FIT, {})
+    there = "ready\n" + proc.communicate(timeout=600)[0]
+    assert proc.returncode == 0
+    assert here.getvalue() == there and len(there.split()[-1]) == 64

@@ -182,12 +182,34 @@ def test_the_suite_job_needs_a_checkout(tmp_path):
         bench_job("suite", repo=tmp_path)
 
 
+def test_a_kept_run_writes_its_output_under_keep_and_never_into_an_old_one(tmp_path, monkeypatch):
+    import faultbed.detector.bench.jobs as jobs
+
+    seen = []
+
+    def fake_time(argv, **kw):
+        seen.append((argv, kw["log"]))
+        return {"seconds": 1.0, "peak_rss_mb": 1.0}
+
+    monkeypatch.setattr(jobs, "time_command", fake_time)
+    jobs.bench_job("run-quick", keep=tmp_path / "k")
+    argv, log = seen[0]
+    assert argv[argv.index("--out") + 1] == str(tmp_path / "k" / "run-quick" / "out")
+    assert argv[argv.index("--cache") + 1] == str(tmp_path / "k" / "run-quick" / "cache")
+    assert log == tmp_path / "k" / "run-quick.log"
+    (tmp_path / "k" / "run-quick").mkdir()
+    with pytest.raises(FileExistsError, match="run-quick: exists"):
+        jobs.bench_job("run-quick", keep=tmp_path / "k")
+    assert len(seen) == 1
+
+
 def test_whole_jobs_join_the_history_run_after_run(tmp_path, monkeypatch):
     import faultbed.detector.bench.run as bench_run
 
     calls = []
 
-    def fake(job):
+    def fake(job, keep=None):
+        assert keep == tmp_path / "kept"
         calls.append(job)
         return {"name": f"whole job: {job}", "job": job, "summary": "s",
                 "seconds": 10.0 * len(calls), "peak_rss_mb": 100.0, "load_average": 0.1,
@@ -195,10 +217,11 @@ def test_whole_jobs_join_the_history_run_after_run(tmp_path, monkeypatch):
 
     monkeypatch.setattr(bench_run, "bench_job", fake)
     out = tmp_path / "BENCHMARKS.md"
-    run_bench(out=out, command="a", only=("vus",), bench_plan=TINY)  # no job: no history
+    kw = {"bench_plan": TINY, "keep": tmp_path / "kept"}
+    run_bench(out=out, command="a", only=("vus",), **kw)  # no job: no history
     assert calls == [] and json.loads((tmp_path / "benchmarks.json").read_text())["history"] == []
-    run_bench(out=out, command="b", only=("suite",), bench_plan=TINY)
-    run_bench(out=out, command="c", only=("run-quick", "suite"), bench_plan=TINY)
+    run_bench(out=out, command="b", only=("suite",), **kw)
+    run_bench(out=out, command="c", only=("run-quick", "suite"), **kw)
     back = json.loads((tmp_path / "benchmarks.json").read_text())
     assert [(h["job"], h["seconds"]) for h in back["history"]] == [
         ("suite", 10.0), ("run-quick", 20.0), ("suite", 30.0)
