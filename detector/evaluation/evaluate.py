@@ -28,7 +28,11 @@ The evaluation is ``faultbed run``'s (:mod:`faultbed.detector.evaluation.protoco
   (:func:`faultbed.detector.evaluation.protocol.alarm_metrics`);
 - every figure is a mean over test seeds with a 95 % t interval
   (:func:`faultbed.detector.evaluation.stats.mean_ci`); "above twin" is the paired difference
-  (:func:`faultbed.detector.evaluation.stats.claim`).
+  (:func:`faultbed.detector.evaluation.stats.claim`);
+- the suite's shifted test recordings (a ``condition``, docs/datasets.md) stay out of
+  those figures: per condition, false alarms per hour on the shifted twins and the
+  AUROC against the twin per fault kind, against the same seeds unshifted
+  (:mod:`faultbed.detector.evaluation.shift`, ``faultbed run``'s shift axis).
 
 Scores from elsewhere (``--scores DIR``): one file per recording, named by the
 recording's file stem: ``DIR/<stem>.npy`` (a 1-D float array) or ``DIR/<stem>.csv``
@@ -231,6 +235,9 @@ class Leaderboard:
                 out.append(
                     f"| {r['name'].replace('|', chr(92) + '|')} | " + " | ".join(cells) + " |"
                 )
+        shift = self.info.get("shift")
+        if shift and shift["summary"]:
+            out += ["", *_shift_lines(shift)]
         return "\n".join(out) + "\n"
 
     def write(self, out: str | Path) -> dict[str, Path]:
@@ -249,6 +256,37 @@ class Leaderboard:
         write_bytes(paths["json"], text.encode())
         _figure(self, paths["figure"])
         return paths
+
+
+def _shift_lines(shift: Mapping[str, Any]) -> list[str]:
+    """The leaderboard's nominal-shift section (markdown lines)."""
+    S = shift["summary"]
+    kinds = sorted({k for c in S.values() for d in c.values() for k in d["auroc"]})
+    out = [
+        "## Nominal shift",
+        "",
+        f"The test missions of {len(shift['seeds'])} seed(s) under each shifted condition "
+        "of the suite, against the same seeds unshifted ('reference'): false alarms per "
+        "hour on the twins at each detector's threshold, their ratio to the reference's "
+        "(ratio of the means; 'none' where the reference has none), and the AUROC of the "
+        "fault-window steps against the same steps of the twin, per fault kind.",
+        "",
+        "| condition | detector | false alarms / h (twins) | x reference | "
+        + " | ".join(f"AUROC {k}" for k in kinds)
+        + " |",
+        "|---|---|---|---|" + "---|" * len(kinds),
+    ]
+    for cond, dets in S.items():
+        for i, (det, d) in enumerate(dets.items()):
+            ratio = d.get("alarm_ratio", "")
+            ratio = "none" if ratio is None else (f"{ratio:.2f}" if ratio != "" else "")
+            cells = [_ci(d["auroc"].get(k, {}), 2) for k in kinds]
+            name = det.replace("|", "\\|")
+            out.append(
+                f"| {cond if i == 0 else ''} | {name} | {_ci(d['false_alarms_per_h'], 1)} | "
+                f"{ratio} | " + " | ".join(cells) + " |"
+            )
+    return out
 
 
 def _ci(d: Mapping[str, float], digits: int = 3) -> str:
@@ -362,9 +400,16 @@ def evaluate(
             raise ValueError(f"eval: two detectors are both named {nm!r}; give them names")
     train_e = ds.split("train")
     val_e = [e for e in ds.split("validation") if e["label"]["fault_steps"] == 0]
-    test_e = ds.split("test", twins=False)
+    test_all = ds.split("test", twins=False)
+    # the suite's nominal shifts (a test group's `condition`): their own axis, never
+    # pooled into the leaderboard's figures
+    test_e = [e for e in test_all if not e.get("condition")]
+    shifted: dict[str, list[Mapping[str, Any]]] = {}
+    for e in test_all:
+        if e.get("condition"):
+            shifted.setdefault(e["condition"], []).append(e)
     if not train_e or not test_e:
-        raise ValueError(f"{ds.root}: the dataset needs train and test recordings")
+        raise ValueError(f"{ds.root}: the dataset needs train and (unshifted) test recordings")
     if not val_e:
         raise ValueError(f"{ds.root}: no fault-free validation recording for the thresholds")
 
@@ -372,10 +417,9 @@ def evaluate(
         return Recording.read(ds.path(e))
 
     by_file = {e["file"]: e for e in ds.entries}
-    seeds = sorted({e["seed"] for e in test_e})
-    streams, blinds = [], []
-    for s in seeds:
-        fe = [e for e in test_e if e["seed"] == s]
+
+    def seed_stream(entries: Sequence[Mapping[str, Any]], s: int) -> tuple[Any, tuple]:
+        fe = [e for e in entries if e["seed"] == s]
         te = [by_file[e["twin_file"]] if e["twin_file"] else e for e in fe]
         faulty, twins = [read(e) for e in fe], [read(e) for e in te]
         st = SeedStream.from_recordings(
@@ -384,13 +428,28 @@ def evaluate(
             [e["mission"] or e["scenario"] for e in fe],
             [e["faults"] for e in fe],
         )
-        streams.append((s, st))
-        blinds.append(
-            (
-                [_blind(r, e) for r, e in zip(faulty, fe, strict=True)],
-                [_blind(r, e) for r, e in zip(twins, te, strict=True)],
-            )
+        blind = (
+            [_blind(r, e) for r, e in zip(faulty, fe, strict=True)],
+            [_blind(r, e) for r, e in zip(twins, te, strict=True)],
         )
+        return st, blind
+
+    seeds = sorted({e["seed"] for e in test_e})
+    streams, blinds = [], []
+    for s in seeds:
+        st, blind = seed_stream(test_e, s)
+        streams.append((s, st))
+        blinds.append(blind)
+    # each shift against the unshifted missions of the same seeds (the reference)
+    shift_seeds = sorted(
+        set(seeds).intersection(*({e["seed"] for e in g} for g in shifted.values()))
+    )
+    if shifted and not shift_seeds:
+        raise ValueError(
+            f"{ds.root}: the shifted test recordings ({', '.join(shifted)}) share no seed "
+            "with the unshifted ones, their reference"
+        )
+    shift_streams = {(c, s): seed_stream(g, s) for c, g in shifted.items() for s in shift_seeds}
     train = [_blind(read(e), e) for e in train_e]
     val = [_blind(read(e), e) for e in val_e]
     warm = max(max(int(getattr(d, "warmup", 1)), 1) for d in dets)
@@ -410,11 +469,19 @@ def evaluate(
             sf = np.concatenate([_score(d, r, warm) for r in bf])
             stw = np.concatenate([_score(d, r, warm) for r in bt])
             per_seed.append((sf, stw))
+        shift_scores = {
+            k: (
+                np.concatenate([_score(d, r, warm) for r in bf]),
+                np.concatenate([_score(d, r, warm) for r in bt]),
+            )
+            for k, (_, (bf, bt)) in shift_streams.items()
+        }
         t_score = time.perf_counter() - t1
         raw[d.name] = {
             "det": d,
             "threshold": thr,
             "scores": per_seed,
+            "shift_scores": shift_scores,
             "seconds": {"fit": round(t_fit, 2), "score": round(t_score, 2)},
             "causal_check": _causal_check(d, blinds[0][0][0]) if d.causal else "not claimed",
         }
@@ -460,10 +527,46 @@ def evaluate(
             "plan_sha256": ds.info.get("plan_sha256"),
         },
     }
+    if shifted:
+        info["shift"] = _shift_axis(raw, streams, shift_streams, shift_seeds, warm)
     board = Leaderboard(ds.info.get("suite", {}).get("name") or ds.root.name, rows, info)
     if out is not None:
         board.write(out)
     return board
+
+
+def _shift_axis(
+    raw: Mapping[str, Mapping[str, Any]],
+    streams: Sequence[tuple[int, Any]],
+    shift_streams: Mapping[tuple[str, int], tuple[Any, Any]],
+    seeds: Sequence[int],
+    warm: int,
+) -> dict[str, Any]:
+    """Each detector's false alarms on the twins and AUROC against the twin per fault
+    kind, per seed and condition, the unshifted missions of each seed as ``reference``
+    (:func:`faultbed.detector.evaluation.shift.shift_metrics`), with their summary."""
+    from faultbed.detector.evaluation.shift import shift_metrics, summarise_shift
+
+    index = {s: i for i, (s, _) in enumerate(streams)}
+    thr = {name: r["threshold"] for name, r in raw.items()}
+    conditions = sorted({c for c, _ in shift_streams})
+    per_seed = []
+    for s in seeds:
+        st = streams[index[s]][1]
+        row = {"reference": shift_metrics(
+            st, st.scored(warm), {n: r["scores"][index[s]] for n, r in raw.items()}, thr
+        )}  # fmt: skip
+        for c in conditions:
+            sst = shift_streams[(c, s)][0]
+            scores = {n: r["shift_scores"][(c, s)] for n, r in raw.items()}
+            row[c] = shift_metrics(sst, sst.scored(warm), scores, thr)
+        per_seed.append(row)
+    return {
+        "conditions": ["reference", *conditions],
+        "seeds": list(seeds),
+        "per_seed": per_seed,
+        "summary": summarise_shift(per_seed),
+    }
 
 
 def _score(d: Any, rec: Any, warm: int) -> np.ndarray:

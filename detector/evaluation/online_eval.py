@@ -447,10 +447,11 @@ def evaluate_online(
         raise ValueError("eval: no online method given (--online)")
     op_kw = {"name": operator, "delay_s": delay_s, "flip_prob": flip_prob, "budget": budget}
     make_operator(**op_kw)  # refuses a bad operator before anything runs
-    test_e = ds.split("test", twins=False)
+    # a suite's shifted test groups (`condition`) are offline eval's axis, not streamed
+    test_e = [e for e in ds.split("test", twins=False) if not e.get("condition")]
     val_e = [e for e in ds.split("validation") if e["label"]["fault_steps"] == 0]
     if not test_e:
-        raise ValueError(f"{ds.root}: the dataset has no test recordings")
+        raise ValueError(f"{ds.root}: the dataset has no (unshifted) test recordings")
     if not val_e:
         raise ValueError(f"{ds.root}: no fault-free validation recording for the thresholds")
     by_file = {e["file"]: e for e in ds.entries}

@@ -77,7 +77,7 @@ LOCK = ".lock"
 FORMAT_VERSION = 1
 _SUITE_KEYS = ("suite", "splits")
 _SUITE_TABLE_KEYS = ("name", "description", "duration_s", "twins")
-_SPLIT_KEYS = ("scenarios", "seeds", "first_seed", "count")
+_SPLIT_KEYS = ("scenarios", "seeds", "first_seed", "count", "condition", "conditions")
 MAX_SEEDS = 100_000
 
 Say = Callable[[str], None]
@@ -90,6 +90,9 @@ class SuiteScenario:
 
     ref: str
     scenario: Any  # scenarios.schema.Scenario (with the suite's duration applied)
+    #: the name of the group's nominal shift and its mission fields (None unshifted)
+    condition: str | None = None
+    fields: Mapping[str, Any] | None = None
 
 
 @dataclass(frozen=True)
@@ -154,8 +157,10 @@ class Suite:
                             doc=s.raw,
                             path=path,
                             duration_s=self.duration_s,
+                            condition=sc.condition,
                         )
-                        stem = _stem(s.name, name, seed)
+                        scen = s.name if sc.condition is None else f"{s.name}@{sc.condition}"
+                        stem = _stem(scen, name, seed)
                         own = f"{split}/{stem}.parquet"
                         twin = f"{split}/{stem}_twin.parquet" if twin_needed else None
                         out.append(Job(file=own, twin=False, twin_file=twin, **base))
@@ -169,7 +174,11 @@ class Suite:
 
     def fingerprint(self) -> str:
         """sha256 of the plan: every job's scenario document, seed and file."""
-        plan = [dataclasses.asdict(j) for j in self.jobs()]
+        # an unshifted job's plan is what it was before suites had conditions
+        plan = [
+            {k: v for k, v in dataclasses.asdict(j).items() if k != "condition" or v is not None}
+            for j in self.jobs()
+        ]
         return hashlib.sha256(json.dumps(plan, sort_keys=True).encode()).hexdigest()
 
 
@@ -190,6 +199,7 @@ class Job:
     doc: dict[str, Any]
     path: str | None
     duration_s: float | None
+    condition: str | None = None
 
 
 def _stem(scenario: str, mission: str | None, seed: int) -> str:
@@ -312,7 +322,33 @@ def _group(
                 raise type(exc)(f"{where} scenario {ref!r}: {exc}") from None
             cache[ref] = s
         scens.append(SuiteScenario(ref, cache[ref]))
+    condition, fields = _conditions(sd, where)
+    if fields:
+        label = f"{where} conditions"
+        scens = [
+            SuiteScenario(s.ref, s.scenario.with_conditions(fields, label), condition, fields)
+            for s in scens
+        ]
     return tuple(scens), _seeds(sd, where)
+
+
+def _conditions(sd: Mapping[str, Any], where: str) -> tuple[str | None, dict[str, Any]]:
+    """A group's nominal shift: ``condition`` (its name, in the file stems and the
+    manifest) and ``conditions`` (mission fields, as ``[shift.conditions]`` of a run)."""
+    name, fields = sd.get("condition"), sd.get("conditions")
+    if name is None and fields is None:
+        return None, {}
+    if not isinstance(fields, dict) or not fields:
+        raise ValueError(
+            f"{where} conditions: expected a table of mission fields, e.g. "
+            '{ battery_soc = [0.35, 0.45] }, beside condition = "<name>"'
+        )
+    if not isinstance(name, str) or not name.replace("_", "").isalnum() or name == "reference":
+        raise ValueError(
+            f"{where} condition: expected a name of letters, digits and _ (not "
+            f"'reference', the unshifted missions), got {name!r}"
+        )
+    return name, dict(fields)
 
 
 def _keys(table: Mapping[str, Any], known: Sequence[str], where: str, what: str) -> None:
@@ -654,6 +690,7 @@ def _entry(j: Job, res: Mapping[str, Any]) -> dict[str, Any]:
         "sample_rate_hz": st["sample_rate_hz"],
         "label": st["label"],
         "fault_windows": st["fault_windows"],
+        **({} if j.condition is None else {"condition": j.condition}),
     }
 
 
@@ -679,6 +716,14 @@ def _info(s: Suite, fp: str) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------------- card
+def _shown(sc: SuiteScenario) -> str:
+    """A scenario as the card names it: with its nominal shift's name and fields."""
+    if sc.condition is None:
+        return sc.scenario.name
+    fields = ", ".join(f"{k} = {v}" for k, v in (sc.fields or {}).items())
+    return f"{sc.scenario.name} @ {sc.condition} ({fields})"
+
+
 def dataset_card(s: Suite, out: Path, entries: list[dict[str, Any]]) -> str:
     """The dataset card (README.md) of a complete build."""
     from faultbed.scenarios.recording import Recording
@@ -713,7 +758,7 @@ def dataset_card(s: Suite, out: Path, entries: list[dict[str, Any]]) -> str:
         steps = sum(e["n_samples"] for e in es)
         fault = sum(e["label"]["fault_steps"] for e in es)
         lines.append(
-            f"| {split} | {', '.join(sc.scenario.name for sc in scens)} | {_ranges(seeds)} | "
+            f"| {split} | {', '.join(_shown(sc) for sc in scens)} | {_ranges(seeds)} | "
             f"{len(es)} | {sum(e['duration_s'] for e in es) / 3600:.2f} | "
             f"{fault / steps if steps else 0:.3f} |"
         )

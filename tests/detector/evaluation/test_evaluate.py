@@ -189,3 +189,90 @@ def test_the_guide_example_runs_as_written(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr[-2000:]
     assert "max \\|z\\| over channels" in r.stdout and "| ref | *Constant score* |" in r.stdout
     assert (tmp_path / "tiny-board" / "leaderboard.json").is_file()
+
+
+SHIFTED = """
+[suite]
+name = "tiny-shift"
+duration_s = 12.0
+twins = true
+[splits.train]
+scenarios = ["nominal"]
+seeds = [0, 1]
+[splits.validation]
+scenarios = ["nominal"]
+seeds = [50]
+[[splits.test]]
+scenarios = ["{tiny}"]
+seeds = [100, 101, 102]
+[[splits.test]]
+scenarios = ["{tiny}"]
+seeds = [100, 101]
+condition = "soc_low"
+conditions = {{ battery_soc = [0.35, 0.45] }}
+"""
+
+
+def test_a_suites_shifted_test_group_is_its_own_axis_of_the_leaderboard(ds, tmp_path):
+    """A test group with `condition` and `conditions` (docs/datasets.md) builds the same
+    missions under other nominal conditions, with their own twins; eval keeps them out of
+    the leaderboard's figures and reports them against the same seeds unshifted."""
+    from faultbed.scenarios.recording import Recording
+
+    tiny = ROOT / "detector" / "pipeline" / "suites" / "scenarios" / "benchmark_tiny.toml"
+    suite = tmp_path / "shift.toml"
+    suite.write_text(SHIFTED.format(tiny=tiny))
+    out = tmp_path / "ds"
+    build_dataset(suite, out)
+    d = load_dataset(out)
+    shifted = [e for e in d.split("test") if e.get("condition")]
+    assert shifted and all(e["condition"] == "soc_low" for e in shifted)
+    assert {e["seed"] for e in shifted} == {100, 101}
+    for e in shifted:
+        assert "@soc_low_" in e["file"]
+        if e["twin_file"]:  # a shifted mission's twin is shifted too
+            assert "@soc_low_" in e["twin_file"]
+        soc0 = Recording.read(d.path(e)).channel("battery.soc")[0]
+        assert 0.35 <= soc0 <= 0.45, (e["file"], soc0)
+    assert not any("condition" in e for e in d.split("test") if e not in shifted)
+    assert (
+        "benchmark_tiny @ soc_low (battery_soc = [0.35, 0.45])" in (out / "README.md").read_text()
+    )
+
+    board = evaluate(out, [Level()], out=tmp_path / "board")
+    # the leaderboard's figures are those of the unshifted missions alone (= tiny)
+    plain = evaluate(ds, [Level()])
+    assert [r["vus_pr"] for r in board.rows] == [r["vus_pr"] for r in plain.rows]
+    sh = board.info["shift"]
+    assert sh["conditions"] == ["reference", "soc_low"] and sh["seeds"] == [100, 101]
+    lvl = sh["summary"]["soc_low"]["level"]
+    assert lvl["auroc"].keys() == {"gnss_jamming", "overload", "power_drain"}
+    assert all(0 <= a["mean"] <= 1 for a in lvl["auroc"].values())
+    # the battery voltage's distance from its training mean sits above the threshold
+    # on every step of a low-charge twin: one alarm per 12 s twin mission, never ending
+    fa = lvl["false_alarms_per_h"]
+    assert fa["mean"] == pytest.approx(3600 / 12.0) and lvl["alarm_ratio"] is not None
+    md = (tmp_path / "board" / "leaderboard.md").read_text()
+    assert "## Nominal shift" in md and "| soc_low | level |" in md
+
+
+@pytest.mark.parametrize(
+    ("extra", "needle"),
+    [
+        ("conditions = { battery_soc = [0.35, 0.45] }", "condition: expected a name"),
+        ('condition = "cold"', "conditions: expected a table of mission fields"),
+        ('condition = "reference"\nconditions = { ambient_temp_c = 5.0 }', "not 'reference'"),
+        ('condition = "odd"\nconditions = { batery_soc = 0.4 }', "conditions.batery_soc"),
+    ],
+)
+def test_a_bad_shifted_group_is_one_line_naming_the_file_and_key(tmp_path, extra, needle):
+    from faultbed.detector.pipeline.dataset import load_suite
+
+    tiny = ROOT / "detector" / "pipeline" / "suites" / "scenarios" / "benchmark_tiny.toml"
+    text = SHIFTED.format(tiny=tiny).split('condition = "soc_low"')[0] + extra + "\n"
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ValueError, match=re.escape(needle)) as exc:
+        load_suite(path)
+    assert str(path) in str(exc.value) and "[splits.test] #2" in str(exc.value)
+    assert "\n" not in str(exc.value)
