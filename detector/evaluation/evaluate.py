@@ -268,13 +268,15 @@ def _shift_lines(shift: Mapping[str, Any]) -> list[str]:
         f"The test missions of {len(shift['seeds'])} seed(s) under each shifted condition "
         "of the suite, against the same seeds unshifted ('reference'): false alarms per "
         "hour on the twins at each detector's threshold, their ratio to the reference's "
-        "(ratio of the means; 'none' where the reference has none), and the AUROC of the "
-        "fault-window steps against the same steps of the twin, per fault kind.",
+        "(ratio of the means; 'none' where the reference has none), the share of the "
+        "twins' scored steps in alarm (an alarm that never ends is one onset per mission: "
+        "the share says how long it lasts), and the AUROC of the fault-window steps "
+        "against the same steps of the twin, per fault kind.",
         "",
-        "| condition | detector | false alarms / h (twins) | x reference | "
+        "| condition | detector | false alarms / h (twins) | x reference | twin steps in alarm | "
         + " | ".join(f"AUROC {k}" for k in kinds)
         + " |",
-        "|---|---|---|---|" + "---|" * len(kinds),
+        "|---|---|---|---|---|" + "---|" * len(kinds),
     ]
     for cond, dets in S.items():
         for i, (det, d) in enumerate(dets.items()):
@@ -284,7 +286,7 @@ def _shift_lines(shift: Mapping[str, Any]) -> list[str]:
             name = det.replace("|", "\\|")
             out.append(
                 f"| {cond if i == 0 else ''} | {name} | {_ci(d['false_alarms_per_h'], 1)} | "
-                f"{ratio} | " + " | ".join(cells) + " |"
+                f"{ratio} | {_ci(d['alarm_share'], 2)} | " + " | ".join(cells) + " |"
             )
     return out
 

@@ -404,8 +404,10 @@ def shift_section(shift: Mapping[str, Any]) -> list[str]:
         f"their twins, at {n} seed(s) of their own, under nominal conditions outside the "
         "training missions' ('reference': unshifted, the same routes). False alarms per "
         "hour on the twins at the calibrated threshold, their ratio to the reference's "
-        "(ratio of the means; 'none' where the reference has none), and the AUROC of the "
-        "fault-window steps against the same steps of the twin, per fault kind.",
+        "(ratio of the means; 'none' where the reference has none), the share of the "
+        "twins' scored steps in alarm (an alarm that never ends is one onset per mission: "
+        "the share says how long it lasts), and the AUROC of the fault-window steps "
+        "against the same steps of the twin, per fault kind.",
         "",
     ]
     kinds = sorted({k for c in S.values() for d in c.values() for k in d["auroc"]})
@@ -425,6 +427,7 @@ def shift_section(shift: Mapping[str, Any]) -> list[str]:
                     "Teacher" if det == "teacher" else "static Student",
                     _ci(d["false_alarms_per_h"], 1),
                     ratio,
+                    _ci(d["alarm_share"], 2) if "alarm_share" in d else "",
                     *(_ci(d["auroc"].get(k), 2) for k in kinds),
                 ]
             )
@@ -435,6 +438,7 @@ def shift_section(shift: Mapping[str, Any]) -> list[str]:
                 "detector",
                 "false alarms / h (twins)",
                 "x reference",
+                "twin steps in alarm",
                 *(f"AUROC {k}" for k in kinds),
             ],
             rows,

@@ -12,6 +12,9 @@ run's own; nothing is chosen here. Per seed, condition and detector:
   at the detector's alarm threshold from the calibration mission (as the test
   seeds' figure, :func:`~faultbed.detector.evaluation.protocol.alarm_metrics`). A
   detector that treats the shift itself as a fault alarms on the twins;
+- ``alarm_share``: the share of the twin's scored steps in alarm at that threshold.
+  Alarm onsets alone undercount a detector that the shift keeps in alarm: an alarm
+  that never ends is one onset per mission, so the share says how long it lasts;
 - ``auroc``: per fault kind, the AUROC of the scores on the fault window's scored
   steps against the twin's scores on the same steps (1: every faulty step above its
   twin; 0.5: no separation), pooled over the seed's missions of that kind.
@@ -84,7 +87,12 @@ def shift_metrics(
                 m[stream.missions[i].start : stream.missions[i].end] = True
             m &= scored
             auroc[kind] = auroc_against_twin(f[m], t[m], stream.label[m])
-        out[name] = {"false_alarms_per_h": alarms["false_alarms_per_h"], "auroc": auroc}
+        share = float(np.mean(t[scored] >= thresholds[name])) if scored.any() else math.nan
+        out[name] = {
+            "false_alarms_per_h": alarms["false_alarms_per_h"],
+            "alarm_share": share,
+            "auroc": auroc,
+        }
     return out
 
 
@@ -92,7 +100,7 @@ def summarise_shift(
     per_seed: Sequence[Mapping[str, Mapping[str, Mapping[str, Any]]]], reference: str = "reference"
 ) -> dict[str, Any]:
     """Means with intervals over the shift seeds: ``{condition: {detector:
-    {"false_alarms_per_h", "alarm_ratio", "auroc": {kind: ...}}}}``.
+    {"false_alarms_per_h", "alarm_share", "alarm_ratio", "auroc": {kind: ...}}}}``.
 
     ``alarm_ratio`` is the condition's mean false alarms per hour over the
     reference's (None where the reference has none and the condition some; 1 where
@@ -108,6 +116,8 @@ def summarise_shift(
             rows = [s[cond][det] for s in per_seed]
             fa = [r["false_alarms_per_h"] for r in rows]
             entry: dict[str, Any] = {"false_alarms_per_h": figure_ci("false_alarms_per_h", fa)}
+            if all("alarm_share" in r for r in rows):  # absent from older results
+                entry["alarm_share"] = mean_ci([r["alarm_share"] for r in rows], bounds=(0, 1))
             if cond != reference and reference in per_seed[0]:
                 ref = [s[reference][det]["false_alarms_per_h"] for s in per_seed]
                 # the ratio of the means: a seed without reference alarms has no ratio

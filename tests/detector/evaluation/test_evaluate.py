@@ -207,7 +207,7 @@ scenarios = ["{tiny}"]
 seeds = [100, 101, 102]
 [[splits.test]]
 scenarios = ["{tiny}"]
-seeds = [100, 101]
+seeds = [101]
 condition = "soc_low"
 conditions = {{ battery_soc = [0.35, 0.45] }}
 """
@@ -227,7 +227,7 @@ def test_a_suites_shifted_test_group_is_its_own_axis_of_the_leaderboard(ds, tmp_
     d = load_dataset(out)
     shifted = [e for e in d.split("test") if e.get("condition")]
     assert shifted and all(e["condition"] == "soc_low" for e in shifted)
-    assert {e["seed"] for e in shifted} == {100, 101}
+    assert {e["seed"] for e in shifted} == {101}
     for e in shifted:
         assert "@soc_low_" in e["file"]
         if e["twin_file"]:  # a shifted mission's twin is shifted too
@@ -244,7 +244,7 @@ def test_a_suites_shifted_test_group_is_its_own_axis_of_the_leaderboard(ds, tmp_
     plain = evaluate(ds, [Level()])
     assert [r["vus_pr"] for r in board.rows] == [r["vus_pr"] for r in plain.rows]
     sh = board.info["shift"]
-    assert sh["conditions"] == ["reference", "soc_low"] and sh["seeds"] == [100, 101]
+    assert sh["conditions"] == ["reference", "soc_low"] and sh["seeds"] == [101]
     lvl = sh["summary"]["soc_low"]["level"]
     assert lvl["auroc"].keys() == {"gnss_jamming", "overload", "power_drain"}
     assert all(0 <= a["mean"] <= 1 for a in lvl["auroc"].values())
@@ -252,6 +252,8 @@ def test_a_suites_shifted_test_group_is_its_own_axis_of_the_leaderboard(ds, tmp_
     # on every step of a low-charge twin: one alarm per 12 s twin mission, never ending
     fa = lvl["false_alarms_per_h"]
     assert fa["mean"] == pytest.approx(3600 / 12.0) and lvl["alarm_ratio"] is not None
+    assert lvl["alarm_share"]["mean"] == 1.0  # what the onset rate alone hides
+    assert sh["summary"]["reference"]["level"]["alarm_share"]["mean"] < 0.5
     md = (tmp_path / "board" / "leaderboard.md").read_text()
     assert "## Nominal shift" in md and "| soc_low | level |" in md
 

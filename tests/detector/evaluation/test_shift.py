@@ -44,7 +44,12 @@ def test_shift_metrics_count_twin_alarms_and_separate_per_kind() -> None:
     faulty[40:80] = 2.0  # the drain separates fully, the overload not at all
     m = shift_metrics(st, scored, {"teacher": (faulty, twin)}, {"teacher": 1.0})["teacher"]
     assert m["false_alarms_per_h"] == pytest.approx(3 / (180 / 3600))
+    assert m["alarm_share"] == pytest.approx(4 / 180)  # four scored twin steps in alarm
     assert m["auroc"] == {"overload": 0.5, "power_drain": 1.0}
+    # an alarm that never ends: one onset per mission, every scored step in alarm
+    stuck = np.full(200, 5.0)
+    s = shift_metrics(st, scored, {"t": (stuck, stuck)}, {"t": 1.0})["t"]
+    assert s["false_alarms_per_h"] == pytest.approx(2 / (180 / 3600)) and s["alarm_share"] == 1.0
 
 
 def test_summary_gives_intervals_and_the_alarm_ratio_to_the_reference() -> None:
@@ -56,6 +61,13 @@ def test_summary_gives_intervals_and_the_alarm_ratio_to_the_reference() -> None:
 
     S = summarise_shift([row(2.0, 4.0, 0.8), row(4.0, 6.0, 0.7), row(3.0, 8.0, 0.9)])
     cold = S["cold"]["teacher"]
+    assert "alarm_share" not in cold  # results written before the share had none
+    shares = [row(1.0, 1.0, 0.5) for _ in range(3)]
+    for r, x in zip(shares, (0.1, 0.2, 0.6), strict=True):
+        r["cold"]["teacher"]["alarm_share"] = x
+        r["reference"]["teacher"]["alarm_share"] = 0.0
+    share = summarise_shift(shares)["cold"]["teacher"]["alarm_share"]
+    assert share["mean"] == pytest.approx(0.3) and 0.0 <= share["lo"] and share["hi"] <= 1.0
     assert cold["false_alarms_per_h"]["mean"] == pytest.approx(6.0)
     assert cold["alarm_ratio"] == pytest.approx(2.0)  # 6 / 3
     assert cold["alarm_increase"]["mean"] == pytest.approx(3.0)
