@@ -128,6 +128,7 @@ def _check_results(out: Path, proc: subprocess.CompletedProcess) -> dict:
         for cond, dets in sh["summary"].items():
             for det in ("teacher", "static"):
                 assert dets[det]["false_alarms_per_h"]["mean"] >= 0, (cond, det)
+                assert 0 <= dets[det]["alarm_share"]["mean"] <= 1, (cond, det)
                 aurocs = dets[det]["auroc"]
                 assert set(aurocs) == {"power_drain", "overload", "gnss_jamming"}
                 assert all(_finite01(a["mean"]) for a in aurocs.values())

@@ -251,3 +251,35 @@ def test_figures_have_one_panel_per_teacher(tmp_path):
     (w1, h1), (w2, h2) = (size(tmp_path / f"{n}/cumulative.png") for n in ("one", "two"))
     assert h2 > 1.4 * h1 and abs(w2 - w1) < 0.1 * w1
     assert "Teacher `residual`" in (tmp_path / "two/report.md").read_text()
+
+
+def test_the_shift_table_shows_how_long_the_twins_stay_in_alarm():
+    """An alarm that never ends is one onset per mission: the share column tells it
+    from a detector that the shift leaves alone."""
+    from faultbed.detector.evaluation.report import shift_section
+    from faultbed.detector.evaluation.shift import summarise_shift
+
+    def det(fa, share):
+        return {"false_alarms_per_h": fa, "alarm_share": share, "auroc": {"overload": 0.9}}
+
+    rows = [
+        {"reference": {"teacher": det(10.0, 0.01)}, "hot": {"teacher": det(5.0, 1.0)}}
+        for _ in range(3)
+    ]
+    shift = {
+        "summary": summarise_shift(rows),
+        "seeds": [1, 2, 3],
+        "missions": ["overload-a"],
+        "conditions": {"reference": {}, "hot": {"ambient_temp_c": 35.0}},
+    }
+    text = "\n".join(shift_section(shift))
+    assert "twin steps in alarm" in text
+    hot = next(line for line in text.splitlines() if line.startswith("| hot"))
+    cells = [c.strip() for c in hot.strip("|").split("|")]
+    assert cells[:5] == [
+        "hot (ambient_temp_c = 35.0)",
+        "Teacher",
+        "5.0 [5.0, 5.0]",
+        "0.50",
+        "1.00 [1.00, 1.00]",
+    ]
