@@ -141,7 +141,9 @@ def alarm_metrics(
 
     Returns ``detected`` (share of fault windows with an alarm inside), ``delay_s``
     (mean delay of the detected ones, NaN if none), ``false_alarms_per_h`` (alarm
-    onsets on the twin's scored steps per hour of them) and ``threshold``.
+    onsets on the twin's scored steps per hour of them), ``alarm_share`` (the share of
+    the twin's scored steps in alarm: an alarm that never ends is one onset per
+    mission, the share says how long the alarms last) and ``threshold``.
     """
     delays, n_windows = [], 0
     for sp in missions:
@@ -153,17 +155,20 @@ def alarm_metrics(
             hit = np.flatnonzero(alarm[a:b])
             if hit.size:
                 delays.append(hit[0] / rate_hz)
-    onsets = 0
+    onsets = in_alarm = 0
     for sp in missions:
         sl = slice(sp.start, sp.end)
         alarm = (np.asarray(twin_score[sl]) >= threshold) & scored[sl]
         onsets += _segments(alarm)[0].size
-    hours = float(scored.sum()) / rate_hz / 3600.0
+        in_alarm += int(alarm.sum())
+    n = int(scored.sum())
+    hours = n / rate_hz / 3600.0
     return {
         "threshold": float(threshold),
         "detected": len(delays) / n_windows if n_windows else float("nan"),
         "delay_s": float(np.mean(delays)) if delays else float("nan"),
         "false_alarms_per_h": onsets / hours if hours > 0 else float("nan"),
+        "alarm_share": in_alarm / n if n else float("nan"),
     }
 
 

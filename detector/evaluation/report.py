@@ -271,7 +271,9 @@ def _teacher_section(kind: str, res: Mapping[str, Any], primary: bool) -> list[s
     ]
     out += [targeting_table(S, res), "", "### Alarms", ""]
     out += [
-        "Detection delay after onset and false alarms per hour on the twins, at each "
+        "Detection delay after onset, false alarms per hour on the twins (alarm onsets) "
+        "and the share of the twins' scored steps in alarm (an alarm that never ends is "
+        "one onset per mission: the share says how long the alarms last), at each "
         "method's calibrated threshold.",
         "",
     ]
@@ -286,11 +288,18 @@ def _teacher_section(kind: str, res: Mapping[str, Any], primary: bool) -> list[s
                 _ci(r["detected"]),
                 _ci(r["delay_s"], 1),
                 _ci(r["false_alarms_per_h"], 1),
+                _ci(r["alarm_share"], 3) if "alarm_share" in r else "",
             ]
         )
     out += [
         markdown_table(
-            ["method", "fault windows detected", "delay (s)", "false alarms / h (twins)"],
+            [
+                "method",
+                "fault windows detected",
+                "delay (s)",
+                "false alarms / h (twins)",
+                "twin steps in alarm",
+            ],
             rows,
         ),
         "",

@@ -87,10 +87,9 @@ def shift_metrics(
                 m[stream.missions[i].start : stream.missions[i].end] = True
             m &= scored
             auroc[kind] = auroc_against_twin(f[m], t[m], stream.label[m])
-        share = float(np.mean(t[scored] >= thresholds[name])) if scored.any() else math.nan
         out[name] = {
             "false_alarms_per_h": alarms["false_alarms_per_h"],
-            "alarm_share": share,
+            "alarm_share": alarms["alarm_share"],
             "auroc": auroc,
         }
     return out
@@ -117,7 +116,7 @@ def summarise_shift(
             fa = [r["false_alarms_per_h"] for r in rows]
             entry: dict[str, Any] = {"false_alarms_per_h": figure_ci("false_alarms_per_h", fa)}
             if all("alarm_share" in r for r in rows):  # absent from older results
-                entry["alarm_share"] = mean_ci([r["alarm_share"] for r in rows], bounds=(0, 1))
+                entry["alarm_share"] = figure_ci("alarm_share", [r["alarm_share"] for r in rows])
             if cond != reference and reference in per_seed[0]:
                 ref = [s[reference][det]["false_alarms_per_h"] for s in per_seed]
                 # the ratio of the means: a seed without reference alarms has no ratio

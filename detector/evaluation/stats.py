@@ -68,7 +68,8 @@ FIGURE_BOUNDS: dict[str, tuple[float, float]] = {
         ("vus_pr", "twin_vus_pr", "mission_mean", "mission_mean_twin", "detected",
          "anomaly_ratio", "twin", "uncertainty", "random_at_budget", "oracle_at_budget",
          "asked_in_fault", "onset_coverage", "vus_pr_observable", "twin_vus_pr_observable",
-         "observable_share", "recall", "recall_1st", "recall_2nd", "recall_3rd"),
+         "observable_share", "recall", "recall_1st", "recall_2nd", "recall_3rd",
+         "alarm_share"),
         UNIT,
     ),
     # recall right after learning minus recall at the next occurrence

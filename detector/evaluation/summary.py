@@ -64,13 +64,17 @@ _FIELDS = (
 )
 
 
+#: The figures of a method's ``alarms`` (protocol.alarm_metrics).
+ALARM_FIELDS = ("detected", "delay_s", "false_alarms_per_h", "alarm_share")
+
+
 def _col(seeds: Sequence[Mapping[str, Any]], method: str, field: str) -> list[float]:
     out = []
     for s in seeds:
         m = s["methods"].get(method)
         if m is None:
             out.append(float("nan"))
-        elif field in ("detected", "delay_s", "false_alarms_per_h"):
+        elif field in ALARM_FIELDS:
             out.append(float(m.get("alarms", {}).get(field, float("nan"))))
         else:
             out.append(float(m.get(field, float("nan"))))
@@ -91,7 +95,7 @@ def summarise(res: Mapping[str, Any], cfg: Any = None) -> dict[str, Any]:
     out["n_scored"] = figure_ci("n_scored", [s["stream"]["n_scored"] for s in seeds])
     for m in methods:
         row = {f: figure_ci(f, _col(seeds, m, f)) for f in _FIELDS}
-        for f in ("detected", "delay_s", "false_alarms_per_h"):
+        for f in ALARM_FIELDS:
             row[f] = figure_ci(f, _col(seeds, m, f))
         first = seeds[0]["methods"][m]
         for k in ("tau", "variant", "p", "setting"):

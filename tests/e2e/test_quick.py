@@ -79,6 +79,8 @@ def _check_results(out: Path, proc: subprocess.CompletedProcess) -> dict:
                 assert _finite01(M[m]["vus_pr"]) and _finite01(M[m]["twin_vus_pr"]), (kind, m)
                 assert M[m]["answered"] + M[m]["dropped"] == M[m]["asked"]
             assert M["static"]["asked"] == M["teacher"]["asked"] == 0
+            for m in ("teacher", "static", "uncertainty", "random"):
+                assert _finite01(M[m]["alarms"]["alarm_share"]), (kind, m)
             # random feedback at p: exactly p of the scored steps, all answered
             p = cfg["online"]["random_p"]
             assert M["random"]["answered"] == M["random"]["asked"] == round(p * st["n_scored"])

@@ -207,6 +207,13 @@ def test_alarm_metrics_delay_and_false_alarms_by_hand() -> None:
     assert m["detected"] == 0.5
     assert m["delay_s"] == pytest.approx(10 / 50)
     assert m["false_alarms_per_h"] == pytest.approx(3 / (1000 / 50 / 3600))
+    assert m["alarm_share"] == pytest.approx(4 / 1000)  # four twin steps in alarm
+    # an alarm that never ends: one onset, every scored step in alarm
+    scored[:100] = False
+    stuck = alarm_metrics(score, np.full(1000, 5.0), label, scored,
+                          [MissionSpan("a", 0, 1000, "x")], 1.0, 50.0)  # fmt: skip
+    assert stuck["false_alarms_per_h"] == pytest.approx(1 / (900 / 50 / 3600))
+    assert stuck["alarm_share"] == 1.0
 
 
 def test_fronts_interpolate_their_envelope() -> None:
