@@ -259,35 +259,26 @@ class Leaderboard:
 
 
 def _shift_lines(shift: Mapping[str, Any]) -> list[str]:
-    """The leaderboard's nominal-shift section (markdown lines)."""
+    """The leaderboard's nominal-shift section (markdown lines), in the report's
+    columns (:func:`faultbed.detector.evaluation.report.shift_cells`)."""
+    from faultbed.detector.evaluation.report import SHIFT_COLUMNS, SHIFT_FIGURES, shift_cells
+
     S = shift["summary"]
     kinds = sorted({k for c in S.values() for d in c.values() for k in d["auroc"]})
+    header = ["condition", "detector", *SHIFT_COLUMNS, *(f"AUROC {k}" for k in kinds)]
     out = [
         "## Nominal shift",
         "",
         f"The test missions of {len(shift['seeds'])} seed(s) under each shifted condition "
-        "of the suite, against the same seeds unshifted ('reference'): false alarms per "
-        "hour on the twins at each detector's threshold, their ratio to the reference's "
-        "(ratio of the means; 'none' where the reference has none), the share of the "
-        "twins' scored steps in alarm (an alarm that never ends is one onset per mission: "
-        "the share says how long it lasts), and the AUROC of the fault-window steps "
-        "against the same steps of the twin, per fault kind.",
+        f"of the suite, against the same seeds unshifted ('reference'). {SHIFT_FIGURES}",
         "",
-        "| condition | detector | false alarms / h (twins) | x reference | twin steps in alarm | "
-        + " | ".join(f"AUROC {k}" for k in kinds)
-        + " |",
-        "|---|---|---|---|---|" + "---|" * len(kinds),
+        "| " + " | ".join(header) + " |",
+        "|" + "---|" * len(header),
     ]
     for cond, dets in S.items():
         for i, (det, d) in enumerate(dets.items()):
-            ratio = d.get("alarm_ratio", "")
-            ratio = "none" if ratio is None else (f"{ratio:.2f}" if ratio != "" else "")
-            cells = [_ci(d["auroc"].get(k, {}), 2) for k in kinds]
-            name = det.replace("|", "\\|")
-            out.append(
-                f"| {cond if i == 0 else ''} | {name} | {_ci(d['false_alarms_per_h'], 1)} | "
-                f"{ratio} | {_ci(d['alarm_share'], 2)} | " + " | ".join(cells) + " |"
-            )
+            cells = [cond if i == 0 else "", det.replace("|", "\\|"), *shift_cells(d, kinds, _ci)]
+            out.append("| " + " | ".join(cells) + " |")
     return out
 
 

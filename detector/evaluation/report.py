@@ -17,7 +17,7 @@ import io
 import itertools
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -398,6 +398,34 @@ def _teacher_section(kind: str, res: Mapping[str, Any], primary: bool) -> list[s
     return out
 
 
+#: What the figure columns of a nominal-shift table hold (the report's and the
+#: leaderboard's of ``faultbed eval``), and their headers before the AUROC columns.
+SHIFT_FIGURES = (
+    "False alarms per hour on the twins at each detector's alarm threshold, their ratio "
+    "to the reference's (ratio of the means; 'none' where the reference has none), the "
+    "share of the twins' scored steps in alarm (an alarm that never ends is one onset "
+    "per mission: the share says how long it lasts), and the AUROC of the fault-window "
+    "steps against the same steps of the twin, per fault kind."
+)
+SHIFT_COLUMNS = ("false alarms / h (twins)", "x reference", "twin steps in alarm")
+
+
+def shift_cells(
+    d: Mapping[str, Any], kinds: Sequence[str], ci: Callable[..., str] = _ci
+) -> list[str]:
+    """One detector's figures under one condition (:func:`summarise_shift`'s entry):
+    the cells under :data:`SHIFT_COLUMNS`, then its AUROC per fault kind of ``kinds``."""
+    ratio = d.get("alarm_ratio", "")
+    ratio = "none" if ratio is None else (f"{ratio:.2f}" if ratio != "" else "")
+    share = ci(d["alarm_share"], 2) if "alarm_share" in d else ""  # older results: none
+    return [
+        ci(d["false_alarms_per_h"], 1),
+        ratio,
+        share,
+        *(ci(d["auroc"].get(k), 2) for k in kinds),
+    ]
+
+
 def shift_section(shift: Mapping[str, Any]) -> list[str]:
     """The nominal-shift axis (:mod:`faultbed.detector.evaluation.shift`): per condition,
     the Teacher's and the static Student's false alarms on the twins and their AUROC
@@ -411,12 +439,7 @@ def shift_section(shift: Mapping[str, Any]) -> list[str]:
         "",
         f"The missions {', '.join(shift['missions']) or '(all)'} of the test scenario and "
         f"their twins, at {n} seed(s) of their own, under nominal conditions outside the "
-        "training missions' ('reference': unshifted, the same routes). False alarms per "
-        "hour on the twins at the calibrated threshold, their ratio to the reference's "
-        "(ratio of the means; 'none' where the reference has none), the share of the "
-        "twins' scored steps in alarm (an alarm that never ends is one onset per mission: "
-        "the share says how long it lasts), and the AUROC of the fault-window steps "
-        "against the same steps of the twin, per fault kind.",
+        f"training missions' ('reference': unshifted, the same routes). {SHIFT_FIGURES}",
         "",
     ]
     kinds = sorted({k for c in S.values() for d in c.values() for k in d["auroc"]})
@@ -428,29 +451,16 @@ def shift_section(shift: Mapping[str, Any]) -> list[str]:
             d = dets.get(det)
             if d is None:
                 continue
-            ratio = d.get("alarm_ratio", "")
-            ratio = "none" if ratio is None else (f"{ratio:.2f}" if ratio != "" else "")
             rows.append(
                 [
                     f"{cond} ({what})" if det == "teacher" else "",
                     "Teacher" if det == "teacher" else "static Student",
-                    _ci(d["false_alarms_per_h"], 1),
-                    ratio,
-                    _ci(d["alarm_share"], 2) if "alarm_share" in d else "",
-                    *(_ci(d["auroc"].get(k), 2) for k in kinds),
+                    *shift_cells(d, kinds),
                 ]
             )
     out += [
         markdown_table(
-            [
-                "condition",
-                "detector",
-                "false alarms / h (twins)",
-                "x reference",
-                "twin steps in alarm",
-                *(f"AUROC {k}" for k in kinds),
-            ],
-            rows,
+            ["condition", "detector", *SHIFT_COLUMNS, *(f"AUROC {k}" for k in kinds)], rows
         ),
         "",
     ]
