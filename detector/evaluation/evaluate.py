@@ -393,14 +393,12 @@ def evaluate(
             raise ValueError(f"eval: two detectors are both named {nm!r}; give them names")
     train_e = ds.split("train")
     val_e = [e for e in ds.split("validation") if e["label"]["fault_steps"] == 0]
-    test_all = ds.split("test", twins=False)
     # the suite's nominal shifts (a test group's `condition`): their own axis, never
     # pooled into the leaderboard's figures
-    test_e = [e for e in test_all if not e.get("condition")]
+    test_e = ds.split("test", twins=False, shifted=False)
     shifted: dict[str, list[Mapping[str, Any]]] = {}
-    for e in test_all:
-        if e.get("condition"):
-            shifted.setdefault(e["condition"], []).append(e)
+    for e in ds.split("test", twins=False, shifted=True):
+        shifted.setdefault(e["condition"], []).append(e)
     if not train_e or not test_e:
         raise ValueError(f"{ds.root}: the dataset needs train and (unshifted) test recordings")
     if not val_e:

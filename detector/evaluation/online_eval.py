@@ -448,7 +448,7 @@ def evaluate_online(
     op_kw = {"name": operator, "delay_s": delay_s, "flip_prob": flip_prob, "budget": budget}
     make_operator(**op_kw)  # refuses a bad operator before anything runs
     # a suite's shifted test groups (`condition`) are offline eval's axis, not streamed
-    test_e = [e for e in ds.split("test", twins=False) if not e.get("condition")]
+    test_e = ds.split("test", twins=False, shifted=False)
     val_e = [e for e in ds.split("validation") if e["label"]["fault_steps"] == 0]
     if not test_e:
         raise ValueError(f"{ds.root}: the dataset has no (unshifted) test recordings")

@@ -836,10 +836,17 @@ class Dataset:
     entries: tuple[dict[str, Any], ...]
     info: dict[str, Any]
 
-    def split(self, name: str, *, twins: bool | None = None) -> list[dict[str, Any]]:
-        """Entries of one split (``twins``: only twins / only non-twins / both)."""
+    def split(
+        self, name: str, *, twins: bool | None = None, shifted: bool | None = None
+    ) -> list[dict[str, Any]]:
+        """Entries of one split (``twins``: only twins / only non-twins / both;
+        ``shifted``: only / none / also those of a table with a ``condition``)."""
         return [
-            e for e in self.entries if e["split"] == name and (twins is None or e["twin"] == twins)
+            e
+            for e in self.entries
+            if e["split"] == name
+            and (twins is None or e["twin"] == twins)
+            and (shifted is None or ("condition" in e) == shifted)
         ]
 
     def path(self, entry: Mapping[str, Any]) -> Path:

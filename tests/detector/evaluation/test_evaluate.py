@@ -225,7 +225,7 @@ def test_a_suites_shifted_test_group_is_its_own_axis_of_the_leaderboard(ds, tmp_
     out = tmp_path / "ds"
     build_dataset(suite, out)
     d = load_dataset(out)
-    shifted = [e for e in d.split("test") if e.get("condition")]
+    shifted = d.split("test", shifted=True)
     assert shifted and all(e["condition"] == "soc_low" for e in shifted)
     assert {e["seed"] for e in shifted} == {101}
     for e in shifted:
@@ -234,7 +234,8 @@ def test_a_suites_shifted_test_group_is_its_own_axis_of_the_leaderboard(ds, tmp_
             assert "@soc_low_" in e["twin_file"]
         soc0 = Recording.read(d.path(e)).channel("battery.soc")[0]
         assert 0.35 <= soc0 <= 0.45, (e["file"], soc0)
-    assert not any("condition" in e for e in d.split("test") if e not in shifted)
+    assert not any("condition" in e for e in d.split("test", shifted=False))
+    assert len(d.split("test")) == len(shifted) + len(d.split("test", shifted=False))
     assert (
         "benchmark_tiny @ soc_low (battery_soc = [0.35, 0.45])" in (out / "README.md").read_text()
     )
