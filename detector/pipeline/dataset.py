@@ -290,6 +290,15 @@ def load_suite(name_or_path: str | Path) -> Suite:
                 f"{path}: [splits.train] scenario {s.ref!r} has faults; "
                 "detectors are fitted on nominal missions only"
             )
+    test = splits["test"]
+    plain = {x for scens, seeds in test if scens[0].condition is None for x in seeds}
+    for k, (scens, seeds) in enumerate(test):
+        if scens[0].condition is not None and not set(seeds) & plain:
+            where = f"{path}: [splits.test]" + (f" #{k + 1}" if len(test) > 1 else "")
+            raise ValueError(
+                f"{where} seeds: a shifted table needs seeds of the unshifted test "
+                f"tables (its reference, the same missions unshifted); none of {list(seeds)}"
+            )
     suite = Suite(name, description, duration, twins, splits, doc, path.resolve())
     suite.simulator_seeds()
     suite.jobs()

@@ -266,13 +266,15 @@ def test_a_suites_shifted_test_group_is_its_own_axis_of_the_leaderboard(ds, tmp_
         ('condition = "cold"', "conditions: expected a table of mission fields"),
         ('condition = "reference"\nconditions = { ambient_temp_c = 5.0 }', "not 'reference'"),
         ('condition = "odd"\nconditions = { batery_soc = 0.4 }', "conditions.batery_soc"),
+        ('condition = "x"\nconditions = { ambient_temp_c = 5.0 }\nseeds = [7]', "none of [7]"),
     ],
 )
 def test_a_bad_shifted_group_is_one_line_naming_the_file_and_key(tmp_path, extra, needle):
     from faultbed.detector.pipeline.dataset import load_suite
 
     tiny = ROOT / "detector" / "pipeline" / "suites" / "scenarios" / "benchmark_tiny.toml"
-    text = SHIFTED.format(tiny=tiny).split('condition = "soc_low"')[0] + extra + "\n"
+    # the shifted table as far as its scenarios: each case adds its own keys
+    text = SHIFTED.format(tiny=tiny).split("seeds = [101]\n")[0] + extra + "\n"
     path = tmp_path / "bad.toml"
     path.write_text(text)
     with pytest.raises(ValueError, match=re.escape(needle)) as exc:
