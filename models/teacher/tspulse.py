@@ -108,6 +108,7 @@ def require_tspulse() -> None:
 
 
 HEADS = ("time", "fft")
+SCALINGS = ("auto", "corpus", "fit")
 _HEAD_KEYS = {"time": "reconstruction_outputs", "fft": "reconstructed_ts_from_fft"}
 
 
@@ -135,6 +136,16 @@ class TSPulseTeacher:
     finetune : bool
         With ``weights``, also train on the nominal data (default: only scale and
         calibrate).
+    scaling : {"auto", "corpus", "fit"}
+        The input standardisation. ``"fit"``: each channel's mean and standard
+        deviation over the training series. ``"corpus"``: the scaling the pretrained
+        model was trained under (``corpus_scaling`` in the weights' faultbed
+        ``manifest.json``). ``"auto"`` (default): ``"corpus"`` when the weights carry
+        one for every channel, else ``"fit"``. A few training missions span a narrow
+        band of a slow state such as the state of charge (0.016 against the corpus's
+        0.12), so a refitted scaling feeds the model values many times outside what
+        it saw in pretraining, and its error explodes on any mission whose charge
+        lies outside that band (docs/teachers.md, "Input scaling").
     model_config : dict or TSPulseConfig, optional
         Extra or overriding ``TSPulseConfig`` fields for a model built from scratch
         (tests build tiny models this way).
@@ -179,6 +190,7 @@ class TSPulseTeacher:
         *,
         weights: str | Path | None = None,
         finetune: bool = False,
+        scaling: str = "auto",
         model_config: Any = None,
         context_length: int = 256,
         patch_length: int = 8,
@@ -216,6 +228,9 @@ class TSPulseTeacher:
             raise ValueError(f"tspulse: unknown head(s) {bad}; choose from {HEADS}")
         if device not in ("auto", "cpu", "cuda"):
             raise ValueError(f"tspulse: device must be auto, cpu or cuda, got {device!r}")
+        if scaling not in SCALINGS:
+            raise ValueError(f"tspulse: scaling must be one of {SCALINGS}, got {scaling!r}")
+        self.scaling = scaling
         self.weights = None if weights is None else resolve_weights(weights)
         #: manifest.json of faultbed-pretrained weights (sha256-verified), else None
         self.pretrained: dict[str, Any] | None = None
@@ -277,6 +292,12 @@ class TSPulseTeacher:
                     "revin": cfg.scaling == "revin",
                 }
             )
+        if scaling == "corpus" and self.corpus_scaler() is None:
+            raise ValueError(
+                f"tspulse: scaling = 'corpus' needs faultbed-pretrained weights whose "
+                f"manifest.json holds corpus_scaling for every channel; "
+                f"{self.weights or 'a model built from scratch'} has none"
+            )
 
     # ----------------------------------------------------------------- properties
     @property
@@ -295,6 +316,24 @@ class TSPulseTeacher:
     def min_length(self) -> int:
         """Shortest series the Teacher can fit on or score."""
         return self.context_length
+
+    def corpus_scaler(self) -> ChannelScaler | None:
+        """The pretraining corpus's scaling for these channels (by name), or None when
+        the weights carry none or lack one of the channels."""
+        doc = (self.pretrained or {}).get("corpus_scaling")
+        names = (self.pretrained or {}).get("channels")
+        if not isinstance(doc, dict) or not isinstance(names, list):
+            return None
+        try:
+            mean = dict(zip(names, doc["mean"], strict=True))
+            scale = dict(zip(names, doc["scale"], strict=True))
+            m = np.array([float(mean[c]) for c in self.channels])
+            sd = np.array([float(scale[c]) for c in self.channels])
+        except (KeyError, TypeError, ValueError):
+            return None
+        if not (np.all(np.isfinite(m)) and np.all(np.isfinite(sd)) and np.all(sd > 0)):
+            return None
+        return ChannelScaler(m, sd)
 
     # ----------------------------------------------------------------- fitting
     def fit(
@@ -318,7 +357,8 @@ class TSPulseTeacher:
             for i, x in enumerate(series)
         ]
         train, held = holdout_split(series, self.holdout, length)
-        self.scaler = ChannelScaler().fit(train)
+        corpus = None if self.scaling == "fit" else self.corpus_scaler()
+        self.scaler = corpus if corpus is not None else ChannelScaler().fit(train)
         self._cache.clear()
         with self._torch_env(training=True), torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
@@ -333,6 +373,7 @@ class TSPulseTeacher:
             else:
                 self.fit_summary = {"steps": 0, "stopped": "pretrained"}
             self.model.eval()
+        self.fit_summary["scaling"] = "fit" if corpus is None else "corpus"
         errors = [self.channel_errors(x) for x in held]
         self.calibration = ErrorCalibration.fit(
             errors, quantile=self.quantile, reduce=self.reduce, k=self.topk, smooth=self.smooth

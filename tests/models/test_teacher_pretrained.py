@@ -331,3 +331,70 @@ def test_cli_cuda_without_gpu(capsys, tmp_path):
         ["teacher", "pretrain", "--out", str(tmp_path / "w"), "--device", "cuda", "-q"], capsys
     )
     assert code == 2 and "torch sees no GPU" in err and err.count("\n") == 1
+
+
+# ------------------------------------------------------------------ input scaling
+def test_builtin_scales_with_its_corpus_and_fit_refits():
+    doc = verify_pretrained(BUILTIN)
+    length = doc["model_config"]["context_length"]
+    rng = np.random.default_rng(3)
+    x = 5.0 + np.cumsum(rng.normal(size=(4 * length, len(doc["channels"]))), axis=0) * 0.01
+    auto = make_teacher("tspulse", doc["channels"], weights="builtin", device="cpu", threads=1)
+    auto.fit([x], seed=0)
+    assert auto.fit_summary["scaling"] == "corpus"
+    np.testing.assert_array_equal(auto.scaler.mean, doc["corpus_scaling"]["mean"])
+    np.testing.assert_array_equal(auto.scaler.scale, doc["corpus_scaling"]["scale"])
+    refit = make_teacher(
+        "tspulse", doc["channels"], weights="builtin", scaling="fit", device="cpu", threads=1
+    )
+    refit.fit([x], seed=0)
+    assert refit.fit_summary["scaling"] == "fit"
+    # Fitted on the training split only (the held-out part calibrates).
+    from faultbed.models.teacher.artifact import holdout_split
+
+    part, _ = holdout_split([x], refit.holdout, length)
+    np.testing.assert_allclose(refit.scaler.mean, np.concatenate(part).mean(axis=0))
+    np.testing.assert_allclose(refit.scaler.scale, np.concatenate(part).std(axis=0))
+
+
+def test_corpus_scaling_needs_weights_that_carry_one():
+    with pytest.raises(ValueError, match=r"scaling = 'corpus' needs .*from scratch has none"):
+        make_teacher("tspulse", CHANNELS, scaling="corpus", device="cpu")
+    with pytest.raises(ValueError, match=r"scaling must be one of .*'global'"):
+        make_teacher("tspulse", CHANNELS, scaling="global", device="cpu")
+
+
+def _charge_missions(scenario: str, charges, seed: int, *, twin: bool = False):
+    from faultbed.scenarios.schema import load_scenario
+
+    out = []
+    for i, soc in enumerate(charges):
+        scen = load_scenario(scenario).with_duration(30.0)
+        scen = scen.with_conditions({"battery_soc": [soc, soc]})
+        out.append((scen.twin() if twin else scen).simulate(seed + i))
+    return out
+
+
+def test_zero_shot_teacher_holds_outside_its_training_charge_band():
+    # Issue 23's report, for TSPulse: fitted on missions whose charges span 0.70-0.72,
+    # a refitted scaling put a 0.95 charge 15 standard deviations out and the twin in
+    # alarm on every step. The corpus scaling keeps the twin under the threshold
+    # and still separates a GNSS jamming window from the twin's same steps.
+    train = [r.data for r in _charge_missions("nominal", (0.70, 0.71, 0.72), 7100)]
+    calib = _charge_missions("nominal", (0.71,), 7200)[0].data
+    faulty = _charge_missions("gnss_jamming", (0.95,), 7300)[0]
+    twin = _charge_missions("gnss_jamming", (0.95,), 7300, twin=True)[0]
+    lab = faulty.label > 0
+    share = {}
+    for scaling in ("auto", "fit"):
+        t = make_teacher(
+            "tspulse", faulty.channels, weights="builtin", scaling=scaling, device="cpu"
+        ).fit(train, seed=0)
+        threshold = np.quantile(t.score(calib), 0.999)
+        tw = t.score(twin.data)
+        share[scaling] = float(np.mean(tw >= threshold))
+        if scaling == "auto":
+            assert np.median(t.score(faulty.data)[lab]) > 2 * np.quantile(tw[lab], 0.99)
+    assert share["auto"] < 0.05
+    # The same missions with the refitted scaling: the defect this guards against.
+    assert share["fit"] > 0.5
