@@ -408,6 +408,12 @@ SHIFT_FIGURES = (
     "steps against the same steps of the twin, per fault kind."
 )
 SHIFT_COLUMNS = ("false alarms / h (twins)", "x reference", "twin steps in alarm")
+#: The detectors of a run's shift axis, in the report's order, with their names there.
+SHIFT_DETECTORS = {
+    "teacher": "Teacher",
+    "static": "static Student",
+    "uncertainty": "adaptive Student (uncertainty feedback)",
+}
 
 
 def shift_cells(
@@ -428,8 +434,9 @@ def shift_cells(
 
 def shift_section(shift: Mapping[str, Any]) -> list[str]:
     """The nominal-shift axis (:mod:`faultbed.detector.evaluation.shift`): per condition,
-    the Teacher's and the static Student's false alarms on the twins and their AUROC
-    against the twin per fault kind (markdown lines)."""
+    the false alarms on the twins of the Teacher, the static Student and the adaptive
+    Student (uncertainty feedback), and their AUROC against the twin per fault kind
+    (markdown lines)."""
     S = shift["summary"]
     if not S:
         return []
@@ -447,14 +454,14 @@ def shift_section(shift: Mapping[str, Any]) -> list[str]:
     for cond, dets in S.items():
         fields = shift["conditions"].get(cond, {})
         what = ", ".join(f"{k} = {v}" for k, v in fields.items()) or "unshifted"
-        for det in ("teacher", "static"):
+        for det, name in SHIFT_DETECTORS.items():
             d = dets.get(det)
             if d is None:
                 continue
             rows.append(
                 [
                     f"{cond} ({what})" if det == "teacher" else "",
-                    "Teacher" if det == "teacher" else "static Student",
+                    name,
                     *shift_cells(d, kinds),
                 ]
             )

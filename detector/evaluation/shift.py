@@ -95,6 +95,33 @@ def shift_metrics(
     return out
 
 
+def adaptive_scores(
+    student: Any,
+    stream: Any,
+    features: tuple[np.ndarray, np.ndarray],
+    *,
+    variant: str,
+    tau: float,
+    operator: Mapping[str, Any],
+    seed: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The adaptive Student's scores under uncertainty feedback on a stream and on its
+    twins, replayed as on a test seed (:func:`~faultbed.detector.evaluation.protocol.run_seed`'s
+    ``uncertainty`` row): from the Student's offline state, at RLS ``variant`` and
+    ``tau``; the operator answers the stream's labels, and "nominal" on the twins.
+    ``features`` are the Student's features of the stream and of its twins."""
+    from faultbed.detector.evaluation.protocol import replay_strategy, with_variant
+    from faultbed.detector.online.strategies import UncertaintyFeedback
+
+    sv = with_variant(student, variant)
+    labels = (np.asarray(stream.label, np.float64), np.zeros(stream.n_steps))
+    runs = [
+        replay_strategy(sv, x, y, UncertaintyFeedback(tau), operator, seed)
+        for x, y in zip(features, labels, strict=True)
+    ]
+    return runs[0].score, runs[1].score
+
+
 def summarise_shift(
     per_seed: Sequence[Mapping[str, Mapping[str, Mapping[str, Any]]]], reference: str = "reference"
 ) -> dict[str, Any]:

@@ -312,8 +312,11 @@ class Pipeline:
         teacher_dir: Path,
         student: tuple[str, Path],
         thresholds: Mapping[str, float],
+        adaptive: Mapping[str, Any] | None = None,
     ) -> dict[str, Any] | None:
-        """The Teacher and its static Student on every ``[shift]`` condition and seed
+        """The Teacher, its static Student and (with ``adaptive``: the RLS ``variant``,
+        its ``tau``, the ``operator`` and the run's ``seed``) its adaptive Student under
+        uncertainty feedback on every ``[shift]`` condition and seed
         (:mod:`faultbed.detector.evaluation.shift`); None without conditions."""
         from faultbed.detector.evaluation.shift import summarise_shift
 
@@ -336,6 +339,7 @@ class Pipeline:
                         _stream_files(faulty, twins),
                         str(npz),
                         dict(thresholds),
+                        None if adaptive is None else dict(adaptive),
                     )
                 )
                 inputs_rows.append([seed, cond, faulty.key, hash_array(np.r_[tf, tt])])
@@ -344,6 +348,7 @@ class Pipeline:
             "student": student[0],
             "rows": inputs_rows,
             "thresholds": dict(thresholds),
+            "adaptive": None if adaptive is None else dict(adaptive),
             "src": self.src("models", "detector"),
         }
 
@@ -1112,7 +1117,13 @@ class Pipeline:
                     "teacher_npz": str(npz),
                 }
             )
-        shift = self.shift_axis(kind, t_key, t_dir, main, cal["thresholds"])
+        adaptive = {
+            "variant": chosen,
+            "tau": taus[chosen],
+            "operator": self.operator_spec(),
+            "seed": c.run.seed,
+        }
+        shift = self.shift_axis(kind, t_key, t_dir, main, cal["thresholds"], adaptive)
         return {
             "teacher": (t_key, t_dir),
             "val_t": val_t,
@@ -1286,25 +1297,29 @@ def _simulate_job(arg: tuple[Any, ...]) -> None:
 
 def _shift_job(arg: tuple[Any, ...]) -> tuple[Any, dict[str, Any]]:
     """One shift condition and seed: ``(tag, student.npz, stream files, Teacher scores
-    .npz, alarm thresholds)`` -> ``(tag, shift_metrics)`` for the Teacher and the
-    static Student (:func:`faultbed.detector.evaluation.shift.shift_metrics`)."""
+    .npz, alarm thresholds, adaptive or None)`` -> ``(tag, shift_metrics)`` for the
+    Teacher, the static Student and, with ``adaptive`` (:meth:`Pipeline.shift_axis`),
+    the adaptive Student under uncertainty feedback, replayed on the shifted stream and
+    on its twins as on a test seed
+    (:func:`faultbed.detector.evaluation.shift.shift_metrics`)."""
     from faultbed.detector.evaluation.protocol import static_scores, student_features
-    from faultbed.detector.evaluation.shift import shift_metrics
+    from faultbed.detector.evaluation.shift import adaptive_scores, shift_metrics
     from faultbed.models.student import Student
     from threadpoolctl import threadpool_limits
 
-    tag, student_npz, stream, teacher_npz, thresholds = arg
+    tag, student_npz, stream, teacher_npz, thresholds, adaptive = arg
+    t = _load_npz(Path(teacher_npz))
+    scores = {"teacher": (t["faulty"], t["twin"])}
+    thr = {"teacher": thresholds["teacher"], "static": thresholds["student"]}
     with threadpool_limits(1, user_api="blas"):
         s = Student.load(Path(student_npz))
         st = _read_stream(stream)
         scored = st.scored(s.config.window)
-        static = (
-            static_scores(s, student_features(s, st, "faulty")),
-            static_scores(s, student_features(s, st, "twin")),
-        )
-    t = _load_npz(Path(teacher_npz))
-    scores = {"teacher": (t["faulty"], t["twin"]), "static": static}
-    thr = {"teacher": thresholds["teacher"], "static": thresholds["student"]}
+        feats = tuple(student_features(s, st, side) for side in ("faulty", "twin"))
+        scores["static"] = tuple(static_scores(s, f) for f in feats)
+        if adaptive is not None:
+            scores["uncertainty"] = adaptive_scores(s, st, feats, **adaptive)
+            thr["uncertainty"] = thresholds["student"]
     return tag, shift_metrics(st, scored, scores, thr)
 
 

@@ -122,13 +122,14 @@ def _check_results(out: Path, proc: subprocess.CompletedProcess) -> dict:
         for name in cfg["online"]["strategies"]:
             for s in per_seed:
                 assert _finite01(s["methods"][name]["vus_pr"]), (kind, name)
-        # the nominal-shift axis: each condition, the Teacher and the static Student,
-        # on the first mission of each fault kind of the test set
+        # the nominal-shift axis: each condition, the Teacher, the static Student and
+        # the adaptive one, on the first mission of each fault kind of the test set
         sh = r["shift"]
         assert set(sh["summary"]) == set(cfg["shift"]["conditions"])
         assert sh["missions"] == ["power_drain-a", "overload-a", "gnss_jamming-a"]
         for cond, dets in sh["summary"].items():
-            for det in ("teacher", "static"):
+            assert set(dets) == {"teacher", "static", "uncertainty"}
+            for det in dets:
                 assert dets[det]["false_alarms_per_h"]["mean"] >= 0, (cond, det)
                 assert 0 <= dets[det]["alarm_share"]["mean"] <= 1, (cond, det)
                 aurocs = dets[det]["auroc"]
@@ -141,6 +142,7 @@ def _check_results(out: Path, proc: subprocess.CompletedProcess) -> dict:
     report = (out / "report.md").read_text()
     assert "on twins" in report and "Constant score" in report and "verdict" in report
     assert "### Nominal shift" in report and "soc_low (battery_soc = [0.35, 0.45])" in report
+    assert "adaptive Student (uncertainty feedback)" in report
     assert "report:" in proc.stdout and "Teacher tspulse" in proc.stdout
     return res
 

@@ -496,3 +496,52 @@ def test_vus_pr_against_the_observable_label_leaves_unseen_fault_steps_out():
     assert m["vus_pr_observable"] == pytest.approx(expect, rel=1e-12)
     assert m["vus_pr_observable"] > m["vus_pr"]  # the score follows what can be seen
     assert m["observable_share"] == pytest.approx(st.observable[sc].sum() / st.label[sc].sum())
+
+
+def test_the_shift_axis_replays_the_adaptive_student_as_a_test_seed_does(student) -> None:
+    # The nominal-shift axis replays uncertainty feedback on each shifted stream and its
+    # twins (shift.adaptive_scores); on the same stream it must give the test seed's
+    # uncertainty row bit for bit, and the same false alarms on the twins.
+    from faultbed.detector.evaluation.baselines import NaiveRLSStudent
+    from faultbed.detector.evaluation.shift import adaptive_scores, shift_metrics
+
+    stream = make_stream(seed=3)
+    scored = stream.scored(L)
+    x, _ = make_series(51, 800)
+    naive = NaiveRLSStudent.fit(
+        [x], [np.abs(x[:, 1])], [np.ones(800)], channels=CHANNELS, answer_to_target=lambda v: v
+    )
+    teacher = {
+        "faulty": np.concatenate([np.abs(r[:, 1]) for r in stream.faulty]),
+        "twin": np.concatenate([np.abs(r[:, 1]) for r in stream.twin]),
+    }
+    u = student.head.uncertainty_many(student_features(student, stream)[scored].astype(np.float64))
+    tau = float(np.quantile(u, 0.9))
+    operator = {"name": "late", "delay_s": 0.1}
+    res = run_seed(
+        stream,
+        student,
+        naive,
+        teacher,
+        variant="bounded",
+        taus={"bounded": tau},
+        sweep=[(1.0, tau)],
+        random_p=0.02,
+        p_sweep=[0.02],
+        operator=operator,
+        thresholds={"teacher": 1.0, "student": 0.5, "naive": 0.5},
+        seed=4,
+        every=200,
+        keep_arrays=True,
+        tau_ref=tau,
+    )
+    feats = (student_features(student, stream, "faulty"), student_features(student, stream, "twin"))
+    f, t = adaptive_scores(
+        student, stream, feats, variant="bounded", tau=tau, operator=operator, seed=4
+    )
+    np.testing.assert_array_equal(f, res["arrays"]["score"])
+    row = res["methods"]["uncertainty"]
+    assert row["answered"] > 0  # it did adapt, so the equality is not the static Student's
+    m = shift_metrics(stream, scored, {"u": (f, t)}, {"u": 0.5})["u"]
+    assert m["false_alarms_per_h"] == row["alarms"]["false_alarms_per_h"]
+    assert m["alarm_share"] == row["alarms"]["alarm_share"]
