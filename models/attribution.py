@@ -8,6 +8,14 @@ a question and 47 channels:
   drop of the score; C + 1 feature evaluations of one window per step. MiniRocket's
   multivariate kernels read random subsets of channels, so a channel's drop includes
   what it does through the kernels it shares.
+- :func:`head`: the linear head's contributions ``w_i (phi_i - phi0_i)`` against
+  ``phi0``, the features of a window that holds every channel at its calibration
+  mean, each mapped back to the channels its feature reads: a MiniRocket feature's
+  share is spread evenly over its kernel's channel combination (the kernels read
+  random subsets of up to 9 channels, so this route cannot tell those channels
+  apart), a level feature's goes to its own channel, the intercept to none. One
+  feature vector per step (the stream computes it anyway) and a sparse product:
+  microseconds, against occlusion's C + 1 windows.
 - :func:`zscore`: the largest-z baseline an operator already has: each channel's
   ``|x - mean| / scale`` at the step, with the Student's scaler.
 
@@ -29,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["occlusion", "top_channels", "zscore"]
+__all__ = ["channel_map", "head", "occlusion", "top_channels", "zscore"]
 
 
 def _window(student: Any, x: np.ndarray, step: int) -> np.ndarray:
@@ -54,6 +62,44 @@ def occlusion(student: Any, x: np.ndarray, step: int) -> np.ndarray:
         [float(student.score_features(student.stream_features(b, L - 1, L))[0]) for b in batch]
     )
     return scores[0] - scores[1:]
+
+
+def channel_map(student: Any) -> tuple[np.ndarray, np.ndarray]:
+    """``(M, phi0)``: the (n_features, C) matrix that spreads each head input over the
+    channels it reads (rows sum to 1, the intercept's to 0) and the features of the
+    all-calibration-mean window. Computed once per Student and kept on it."""
+    cached = getattr(student, "_attribution_map", None)
+    if cached is not None:
+        return cached
+    from faultbed.models.minirocket.transform import make_plan
+
+    mr, lay = student.minirocket, student.layout
+    C = len(student.channels)
+    M = np.zeros((student.n_features, C))
+    idx = np.asarray(mr.channel_indices)
+    for lo, hi, _d, _k, f0, nf, _mode in make_plan(mr):
+        chans = idx[lo:hi]
+        M[f0 : f0 + nf, chans] += 1.0 / len(chans)
+    if lay.levels:
+        for c in range(C):
+            M[lay.level_start + c, c] = 1.0  # the channel's window mean
+            M[lay.level_start + C + c, c] = 1.0  # and its standard deviation
+    L = student.config.window
+    flat = np.repeat(np.asarray(student.scaler.mean, np.float64)[None], L, axis=0)
+    phi0 = np.asarray(student.stream_features(flat, L - 1, L)[0], np.float64)
+    student._attribution_map = (M, phi0)
+    return M, phi0
+
+
+def head(student: Any, x: np.ndarray, step: int) -> np.ndarray:
+    """The head's contributions ``w_i (phi_i - phi0_i)`` at ``step``, summed per channel
+    (module notes); they add up to the score minus the score of the calibration-mean
+    window."""
+    w = _window(student, x, step)
+    L = student.config.window
+    M, phi0 = channel_map(student)
+    phi = np.asarray(student.stream_features(w, L - 1, L)[0], np.float64)
+    return (np.asarray(student.head.w, np.float64) * (phi - phi0)) @ M
 
 
 def zscore(student: Any, x: np.ndarray, step: int) -> np.ndarray:

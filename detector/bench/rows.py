@@ -33,6 +33,7 @@ TARGETS = {
     "vus": ">= 20x TSB-AD",
     "memory": "<= 250 MB, no torch",
     "online-stream": "<= 300 MB at 10 hours",
+    "explain": "median <= 1 ms per question",
 }
 
 
@@ -706,3 +707,34 @@ def bench_river(p: BenchPlan, seed: int = 0) -> list[dict[str, Any]]:
             )
         )
     return rows
+
+
+def bench_explain(p: BenchPlan, seed: int = 0) -> list[dict[str, Any]]:
+    """Per-question cost of the Student's attributions (:mod:`faultbed.models.attribution`)
+    at k = 2,000, L = 100: the head's contributions (the fast route) against occlusion
+    (C + 1 windows) on the same steps, in the same process; the issue's budget is 1 ms
+    a question for the faster route."""
+    from faultbed.models.attribution import channel_map, head, occlusion
+
+    c = _n_channels(p)
+    student, x = _bench_student(100, p.student_kernels, c, seed)
+    channel_map(student)  # once per Student, not per question
+    steps = iter(range(99, len(x)))
+    n_head, n_occ = (50, 5) if p.quick else (500, 20)
+
+    def timed(fn: Any, n: int) -> dict[str, float]:
+        return timing_stats(time_calls(lambda: fn(student, x, next(steps)), repeats=n, warmup=2))
+
+    occ = {"name": f"occlusion, {c} + 1 windows", **timed(occlusion, n_occ)}
+    ours = timed(head, n_head)
+    return [
+        make_row(
+            f"explanation of one question, head contributions (k = {student.n_features - 1}, "
+            f"L = 100, {c} channels)",
+            ours,
+            summary=f"{ours['median_ms']:.3f} ms median, p99 {ours['p99_ms']:.3f} ms",
+            baseline=occ,
+            target=TARGETS["explain"],
+            met=bool(ours["median_ms"] <= 1.0),
+        )
+    ]

@@ -41,6 +41,7 @@ from faultbed.detector.bench.jobs import bench_job
 from faultbed.detector.bench.rows import (
     TARGETS,
     BenchPlan,
+    bench_explain,
     bench_memory,
     bench_online_stream,
     bench_pretrained,
@@ -210,7 +211,7 @@ def render_markdown(res: dict[str, Any]) -> str:
 
 
 MEASUREMENTS = ("rls", "student", "teacher", "sim", "teacher-throughput", "residual")
-MEASUREMENTS += ("replay", "vus", "memory", "online-stream", "river")
+MEASUREMENTS += ("replay", "vus", "memory", "online-stream", "river", "explain")
 #: Whole jobs (minutes each): measured only when named with ``only``; every
 #: measurement joins the history in benchmarks.json.
 JOBS = ("run-quick", "run-default", "suite")
@@ -320,6 +321,9 @@ def run_bench(
         if "river" in only:
             say("river adapters: step time")
             res["other"] += _guard("river adapters", lambda: bench_river(p, seed), many=True)
+        if "explain" in only:
+            say("explanations: the head's contributions against occlusion")
+            res["other"] += _guard("explanations", lambda: bench_explain(p, seed), many=True)
         if "replay" in only:
             say("uncertainty-feedback replay, k = 2,000")
             with one_thread():

@@ -34,9 +34,10 @@ def command(
     every: float,
     quiet: bool,
 ) -> None:
-    """Explain STUDENT's score on RECORDING: the top channels of each --step (occlusion
-    and largest z), and with --twin the hit rate of each route per fault window."""
-    from faultbed.models.attribution import occlusion, top_channels, zscore
+    """Explain STUDENT's score on RECORDING: the top channels of each --step (occlusion,
+    the head's contributions and largest z), and with --twin the hit rate of each route
+    per fault window."""
+    from faultbed.models.attribution import head, occlusion, top_channels, zscore
     from faultbed.models.student import Student
     from faultbed.scenarios.recording import Recording
 
@@ -53,7 +54,7 @@ def command(
         raise ValueError(f"{recording}: lacks the Student's channel {missing[0]!r}")
     x = rec.data[:, [list(rec.channels).index(c) for c in st.channels]]
     for s in steps:
-        for route, fn in (("occlusion", occlusion), ("largest z", zscore)):
+        for route, fn in (("occlusion", occlusion), ("head", head), ("largest z", zscore)):
             top = top_channels(fn(st, x, s), st.channels, k)
             text = ", ".join(f"{c} {share:.0%}" for c, share in top)
             click.echo(f"step {s} ({s / rec.sample_rate_hz:.2f} s), {route}: {text}")
@@ -61,12 +62,12 @@ def command(
         from faultbed.detector.evaluation.explain import explain_recording
 
         rows = explain_recording(st, rec, Recording.read(twin), k=k, every_s=every)
-        click.echo(f"| window | kind | probes | occlusion | largest z | random (top {k}) |")
-        click.echo("|---|---|---|---|---|---|")
+        click.echo(f"| window | kind | probes | occlusion | head | largest z | random (top {k}) |")
+        click.echo("|---|---|---|---|---|---|---|")
         for r in rows:
             click.echo(
                 f"| {r['window']} | {r['kind']} | {r['probes']} | {r['occlusion']:.2f} | "
-                f"{r['zscore']:.2f} | {r['random']:.2f} |"
+                f"{r['head']:.2f} | {r['zscore']:.2f} | {r['random']:.2f} |"
             )
         if not rows:
             echo("no fault window long enough for a probe", quiet=quiet)

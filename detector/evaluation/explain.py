@@ -37,7 +37,7 @@ GROUPS: dict[str, tuple[str, ...]] = {
     "odom.v": tuple(f"wheel.{w}.speed" for w in _W),
     "odom.w": tuple(f"wheel.{w}.speed" for w in _W),
 }
-ROUTES = ("occlusion", "zscore")
+ROUTES = ("occlusion", "head", "zscore")
 
 
 def random_hit_rate(n: int, affected: int, k: int) -> float:
@@ -69,7 +69,7 @@ def explain_recording(
     are recordings of the same mission. A window shorter than the Student's window has
     no probe (and no row).
     """
-    from faultbed.models.attribution import occlusion, zscore
+    from faultbed.models.attribution import head, occlusion, zscore
     from faultbed.scenarios.truth import ground_truth
 
     truth = ground_truth(faulty, twin)
@@ -88,7 +88,7 @@ def explain_recording(
             continue
         hits = {r: 0 for r in ROUTES}
         for s in probes:
-            for route, fn in (("occlusion", occlusion), ("zscore", zscore)):
+            for route, fn in (("occlusion", occlusion), ("head", head), ("zscore", zscore)):
                 att = fn(student, x, s)
                 top = [names[i] for i in np.argsort(-np.nan_to_num(att), kind="stable")[:k]]
                 hits[route] += any(c in blame for c in top)

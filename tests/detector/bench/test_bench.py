@@ -244,3 +244,16 @@ def test_river_rows_time_each_adapter_against_a_running_z_score(tmp_path):
         assert r["baseline"]["name"].startswith("running z-score")
         assert r["ratio"] == pytest.approx(r["baseline"]["median_ms"] / r["median_ms"])
     assert "river HalfSpaceTrees (river adapter)" in (tmp_path / "B.md").read_text()
+
+
+def test_explain_row_times_the_head_route_against_occlusion(tmp_path):
+    res = run_bench(out=tmp_path / "B.md", only=("explain",), bench_plan=TINY)
+    (row,) = res["other"]
+    assert "error" not in row, row
+    assert row["name"].startswith("explanation of one question, head contributions")
+    assert row["baseline"]["name"] == "occlusion, 4 + 1 windows"
+    assert row["median_ms"] > 0 and row["ratio"] == pytest.approx(
+        row["baseline"]["median_ms"] / row["median_ms"]
+    )
+    assert isinstance(row["met"], bool) and row["target"] == "median <= 1 ms per question"
+    assert any(c["what"].startswith("explanation of one question") for c in res["checks"])

@@ -95,6 +95,7 @@ def test_explain_cli_prints_the_top_channels_and_the_hit_rates(sim_student, tmp_
                              str(twin))  # fmt: skip
     assert code == 0, err
     assert "step 700 (14.00 s), occlusion:" in out and "step 700 (14.00 s), largest z:" in out
+    assert "step 700 (14.00 s), head:" in out and "| occlusion | head | largest z |" in out
     assert "| power_drain | power_drain | 10 |" in out
     code, _, err = run_cli(capsys, "explain", str(path), str(rec), "--step", "1", "--top", "0")
     assert code == 2 and "--top: expected at least 1 channel" in err
@@ -102,3 +103,40 @@ def test_explain_cli_prints_the_top_channels_and_the_hit_rates(sim_student, tmp_
     assert code == 2 and "needs a full window of 16 samples" in err
     code, _, err = run_cli(capsys, "explain", str(path), str(rec))
     assert code == 2 and "give --step STEP" in err
+
+
+def test_head_route_sums_to_the_score_and_maps_features_to_the_channels_they_read(
+    offset_student,
+):
+    from faultbed.models.attribution import channel_map, head
+
+    st = offset_student
+    x, _ = make_series(8, 600)
+    L = st.config.window
+    M, phi0 = channel_map(st)
+    # every input spread over its channels, the intercept over none
+    rows = M.sum(axis=1)
+    assert np.allclose(rows[: st.layout.constant_index], 1.0) and rows[-1] == 0.0
+    for s in (40, 300, 555):
+        a = head(st, x, s)
+        score = st.score_features(st.stream_features(x[s - L + 1 : s + 1], L - 1, L))[0]
+        base = st.score_features(phi0[None].astype(np.float32))[0]
+        assert a.sum() == pytest.approx(score - base, rel=1e-6, abs=1e-9)
+    # a feature that does not read a channel does not move when only that channel moves
+    w = x[100 : 100 + L].copy()
+    f0 = st.stream_features(w, L - 1, L)[0]
+    for c in range(3):
+        moved = w.copy()
+        moved[:, c] += np.random.default_rng(c).normal(0, 2.0, L)
+        changed = st.stream_features(moved, L - 1, L)[0] != f0
+        assert changed.any() and not (changed & (M[:, c] == 0)).any(), c
+
+
+def test_head_route_blames_the_channel_the_fault_moved(offset_student):
+    from faultbed.models.attribution import head
+
+    x, label = make_series(7, 1200)
+    steps = [s for s in np.flatnonzero(label) if s >= 15][10::40][:8]
+    hits = sum(int(np.argmax(head(offset_student, x, s))) == 1 for s in steps)
+    z_hits = sum(int(np.argmax(zscore(offset_student, x, s))) == 1 for s in steps)
+    assert hits > z_hits
