@@ -21,6 +21,13 @@ from faultbed.detector.console import echo
     default=None,
     help="The recording's fault-free twin: score the routes against its truth.",
 )
+@click.option(
+    "--teacher",
+    "teacher_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="With --twin: also score this Teacher's own channel attribution.",
+)
 @click.option("--top", "k", type=int, default=3, show_default=True, help="Channels per step.")
 @click.option("--every", type=float, default=1.0, show_default=True,
               help="With --twin: seconds between the probe steps inside each window.")  # fmt: skip
@@ -30,6 +37,7 @@ def command(
     recording: Path,
     steps: tuple[int, ...],
     twin: Path | None,
+    teacher_dir: Path | None,
     k: int,
     every: float,
     quiet: bool,
@@ -47,6 +55,8 @@ def command(
         raise ValueError(f"--every: expected a positive number of seconds, got {every}")
     if not steps and twin is None:
         raise click.UsageError("give --step STEP (repeatable) and/or --twin TWIN")
+    if teacher_dir is not None and twin is None:
+        raise click.UsageError("--teacher scores the Teacher against the truth: give --twin TWIN")
     st = Student.load(student)
     rec = Recording.read(recording)
     missing = [c for c in st.channels if c not in rec.channels]
@@ -61,13 +71,22 @@ def command(
     if twin is not None:
         from faultbed.detector.evaluation.explain import explain_recording
 
-        rows = explain_recording(st, rec, Recording.read(twin), k=k, every_s=every)
-        click.echo(f"| window | kind | probes | occlusion | head | largest z | random (top {k}) |")
-        click.echo("|---|---|---|---|---|---|---|")
+        teacher = None
+        if teacher_dir is not None:
+            from faultbed.models.teacher import load_teacher
+
+            teacher = load_teacher(teacher_dir)
+            if tuple(teacher.channels) != tuple(rec.channels):
+                raise ValueError(f"{teacher_dir}: the Teacher's channels are not {recording}'s")
+        rows = explain_recording(st, rec, Recording.read(twin), k=k, every_s=every, teacher=teacher)
+        extra = ["Teacher", "random (Teacher's channels)"] if teacher is not None else []
+        cols = ["window", "kind", "probes", "occlusion", "head", "largest z", f"random (top {k})"]
+        click.echo("| " + " | ".join([*cols, *extra]) + " |")
+        click.echo("|" + "---|" * (len(cols) + len(extra)))
+        keys = ["occlusion", "head", "zscore", "random"]
+        keys += ["teacher", "teacher_random"] if teacher is not None else []
         for r in rows:
-            click.echo(
-                f"| {r['window']} | {r['kind']} | {r['probes']} | {r['occlusion']:.2f} | "
-                f"{r['head']:.2f} | {r['zscore']:.2f} | {r['random']:.2f} |"
-            )
+            cells = [r["window"], r["kind"], str(r["probes"])] + [f"{r[q]:.2f}" for q in keys]
+            click.echo("| " + " | ".join(cells) + " |")
         if not rows:
             echo("no fault window long enough for a probe", quiet=quiet)

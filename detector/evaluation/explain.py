@@ -13,6 +13,11 @@ Two references come with every route: the largest-z channel (what an operator al
 has) and a random ranking, whose hit rate is exact rather than drawn:
 ``1 - C(n - a, k) / C(n, k)`` for ``a`` affected of ``n`` channels.
 
+With a Teacher, its own attribution (``channel_attribution``: the residuals'
+exceedances spread over the channels each reads, or a reconstruction Teacher's
+calibrated error per channel) is scored at the same probes, over the recording's
+channels, with the random reference for that many channels (``teacher_random``).
+
 Examples
 --------
 >>> round(random_hit_rate(47, 3, 3), 4)
@@ -62,12 +67,14 @@ def explain_recording(
     *,
     k: int = 3,
     every_s: float = 1.0,
+    teacher: Any = None,
 ) -> list[dict[str, Any]]:
     """One row per fault window: its kind, the probes, and each route's hit rate.
 
     ``student`` is a :class:`~faultbed.models.student.Student`; ``faulty`` and ``twin``
-    are recordings of the same mission. A window shorter than the Student's window has
-    no probe (and no row).
+    are recordings of the same mission; ``teacher``, optional, a Teacher fitted on
+    the recording's channels with a ``channel_attribution`` method. A window shorter
+    than the Student's window has no probe (and no row).
     """
     from faultbed.models.attribution import head, occlusion, zscore
     from faultbed.scenarios.truth import ground_truth
@@ -78,6 +85,12 @@ def explain_recording(
     L = student.config.window
     rate = float(faulty.sample_rate_hz)
     names = list(student.channels)
+    t_att = None
+    if teacher is not None:
+        if not hasattr(teacher, "channel_attribution"):
+            raise ValueError(f"a {teacher.kind} Teacher has no channel attribution")
+        t_att = np.asarray(teacher.channel_attribution(faulty.data), np.float64)
+        t_names = list(faulty.channels)
     rows = []
     for w in truth["windows"]:
         blame = _blamable(w["affected"])
@@ -87,23 +100,33 @@ def explain_recording(
         if not probes:
             continue
         hits = {r: 0 for r in ROUTES}
+        t_hits = 0
         for s in probes:
             for route, fn in (("occlusion", occlusion), ("head", head), ("zscore", zscore)):
-                att = fn(student, x, s)
-                top = [names[i] for i in np.argsort(-np.nan_to_num(att), kind="stable")[:k]]
-                hits[route] += any(c in blame for c in top)
+                hits[route] += _hit(fn(student, x, s), names, blame, k)
+            if t_att is not None:
+                t_hits += _hit(t_att[s], t_names, blame, k)
         n_aff = sum(1 for c in names if c in blame)
-        rows.append(
-            {
-                "window": w["name"],
-                "kind": w["kind"],
-                "probes": len(probes),
-                "affected_student_channels": n_aff,
-                **{r: hits[r] / len(probes) for r in ROUTES},
-                "random": random_hit_rate(len(names), n_aff, k),
-            }
-        )
+        row = {
+            "window": w["name"],
+            "kind": w["kind"],
+            "probes": len(probes),
+            "affected_student_channels": n_aff,
+            **{r: hits[r] / len(probes) for r in ROUTES},
+            "random": random_hit_rate(len(names), n_aff, k),
+        }
+        if t_att is not None:
+            row["teacher"] = t_hits / len(probes)
+            n_t = sum(1 for c in t_names if c in blame)
+            row["teacher_random"] = random_hit_rate(len(t_names), n_t, k)
+        rows.append(row)
     return rows
+
+
+def _hit(attribution: np.ndarray, names: Sequence[str], blame: set[str], k: int) -> bool:
+    """Whether one of the ``k`` channels with the largest attribution is to blame."""
+    order = np.argsort(-np.nan_to_num(np.asarray(attribution, np.float64)), kind="stable")
+    return any(names[i] in blame for i in order[:k])
 
 
 def summarise(rows: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, float]]:
@@ -114,6 +137,7 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, float]]:
     for kind in kinds:
         rs = [r for r in rows if r["kind"] == kind]
         n = sum(r["probes"] for r in rs)
-        out[kind] = {key: sum(r[key] * r["probes"] for r in rs) / n for key in (*ROUTES, "random")}
+        keys = (*ROUTES, "random", *(("teacher", "teacher_random") if "teacher" in rs[0] else ()))
+        out[kind] = {key: sum(r[key] * r["probes"] for r in rs) / n for key in keys}
         out[kind]["windows"] = len(rs)
     return out

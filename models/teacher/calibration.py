@@ -79,9 +79,13 @@ class ErrorCalibration:
         cal.nominal_std = std if std > 1e-12 else 1.0
         return cal
 
+    def calibrated(self, errors: np.ndarray) -> np.ndarray:
+        """(T, C) errors -> (T, C) smoothed errors over each channel's nominal scale."""
+        return _smooth(errors, self.smooth) / self.scale
+
     def combine(self, errors: np.ndarray) -> np.ndarray:
         """(T, C) errors -> (T,) calibrated score."""
-        z = _smooth(errors, self.smooth) / self.scale
+        z = self.calibrated(errors)
         if self.reduce == "mean":
             return z.mean(axis=1)
         if self.reduce == "max":

@@ -124,6 +124,14 @@ class WithoutDuplicates:
         self.inner.fit(cols, seed=seed, time_budget_s=time_budget_s, progress=progress)
         return self
 
+    def channel_attribution(self, x: np.ndarray, **options: Any) -> np.ndarray:
+        """(T, C) the inner Teacher's attribution on the whole recording's channels; a
+        duplicate channel, which it never reads, gets 0."""
+        inner = self.inner.channel_attribution(self._select(x, "series"), **options)
+        out = np.zeros((inner.shape[0], len(self.channels)))
+        out[:, self._keep] = inner
+        return out
+
     def score(self, x: np.ndarray) -> np.ndarray:
         """The inner Teacher's (T,) score of the independent columns of ``x``."""
         return self.inner.score(self._select(x, "series"))

@@ -173,6 +173,13 @@ class PCATeacher:
                 count[a + j : b + j] += 1
         return err / count[:, None]
 
+    def channel_attribution(self, x: np.ndarray) -> np.ndarray:
+        """(T, C) per step and channel: the smoothed reconstruction error over the
+        channel's calibration scale, the values the score combines."""
+        if self.calibration is None:
+            raise ValueError("pca: the Teacher is not fitted")
+        return self.calibration.calibrated(self.channel_errors(x))
+
     def score(self, x: np.ndarray) -> np.ndarray:
         """(T,) anomaly score, one finite value per step; higher is more anomalous."""
         if self.calibration is None:

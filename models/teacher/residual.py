@@ -105,6 +105,8 @@ from faultbed.clock import SAMPLE_PERIOD_S
 ARRAYS = "residual.npz"
 WHEELS = ("fl", "fr", "rl", "rr")
 SIDE = {"fl": -1.0, "fr": 1.0, "rl": -1.0, "rr": 1.0}
+#: How :meth:`ResidualTeacher.channel_attribution` blames a residual on channels.
+BLAMES = ("measured", "needs", "both")
 COMBINES = ("max", "rms", "sumsq")
 GNSS_NAN_OK = frozenset({"gnss.east", "gnss.north", "gnss.up", "gnss.speed", "gnss.course"})
 
@@ -210,6 +212,10 @@ class ResidualSpec:
         a causal window: ``EMA(r phi) / (EMA(phi^2) + eps)``. It reads as "the load
         this part of the model predicts is off by this fraction" (a heavier robot, a
         dragging bearing) and averages away what does not scale with ``phi``.
+    measured : tuple of str
+        The channels ``y`` is computed from, the quantity the relation predicts; empty
+        when it is every channel of ``needs``. :meth:`ResidualTeacher.channel_attribution`
+        may blame a residual on these alone.
     """
 
     name: str
@@ -219,6 +225,7 @@ class ResidualSpec:
     floor: float
     build: Callable[[_Signals], tuple[np.ndarray, np.ndarray]]
     ratio: tuple[int, ...] = ()
+    measured: tuple[str, ...] = ()
 
 
 def _wheel_channels(*kinds: str) -> tuple[str, ...]:
@@ -405,6 +412,7 @@ def _specs() -> tuple[ResidualSpec, ...]:
             0,
             1e-3,
             _power_balance,
+            measured=("battery.voltage", "battery.current"),
         ),
         ResidualSpec(
             "battery_voltage",
@@ -415,6 +423,7 @@ def _specs() -> tuple[ResidualSpec, ...]:
             # its training missions says nothing about the next mission's model error
             0.01,
             _battery_voltage,
+            measured=("battery.voltage",),
         ),
     ]
     motion = ("imu.accel.x", "imu.gyro.z")
@@ -427,6 +436,7 @@ def _specs() -> tuple[ResidualSpec, ...]:
                 0,
                 1e-4,
                 _electrical(w),
+                measured=(f"wheel.{w}.current",),
             )
         )
     for w in WHEELS:
@@ -438,6 +448,7 @@ def _specs() -> tuple[ResidualSpec, ...]:
                 0,
                 1e-4,
                 _load(w),
+                measured=(f"wheel.{w}.current",),
             )
         )
     for w in WHEELS:
@@ -451,6 +462,7 @@ def _specs() -> tuple[ResidualSpec, ...]:
                 1e-4,
                 _load(w),
                 ratio=(1, 2),
+                measured=(f"wheel.{w}.current",),
             )
         )
     for side, (front, rear) in (("left", ("fl", "rl")), ("right", ("fr", "rr"))):
@@ -463,6 +475,7 @@ def _specs() -> tuple[ResidualSpec, ...]:
                 0,
                 1e-4,
                 _side_load(front, rear),
+                measured=tuple(c for c in needs if c.endswith(".current")),
             )
         )
     out += [
@@ -473,6 +486,7 @@ def _specs() -> tuple[ResidualSpec, ...]:
             0,
             1e-4,
             _drive_load,
+            measured=_wheel_channels("current"),
         ),
         # The mass-proportional part (rolling, inertia, slope): the robot's load ratio.
         ResidualSpec(
@@ -483,6 +497,7 @@ def _specs() -> tuple[ResidualSpec, ...]:
             1e-3,
             _drive_load,
             ratio=(1, 3, 4),
+            measured=_wheel_channels("current"),
         ),
         ResidualSpec(
             "odometry.yaw_gyro",
@@ -491,6 +506,7 @@ def _specs() -> tuple[ResidualSpec, ...]:
             0,
             1e-5,
             _yaw,
+            measured=("imu.gyro.z",),
         ),
         ResidualSpec(
             "wheels.left_pair",
@@ -515,6 +531,7 @@ def _specs() -> tuple[ResidualSpec, ...]:
             0,
             1e-4,
             _gnss_speed,
+            measured=("gnss.speed",),
         ),
         ResidualSpec("gnss.cn0", ("gnss.cn0",), ("1",), -1, 0.05, _level("gnss.cn0")),
         # Two satellites: another mission's sky has a couple more or fewer in view than
@@ -814,13 +831,42 @@ class ResidualTeacher:
         z = np.stack([self._smoothed(r, j) for j, r in enumerate(raw)], 1)
         return (z - self.centre_) / self.scale_
 
+    def _exceedance(self, z: np.ndarray) -> np.ndarray:
+        """(T, R) what each residual adds to the score: ``|z|``, or only its side."""
+        side = np.array([s.side for s in self.specs], dtype=np.float64)
+        e = np.where(side == 0, np.abs(z), np.clip(z * np.where(side == 0, 1.0, side), 0, None))
+        return np.where(np.isfinite(e), e, 0.0)
+
+    def channel_attribution(self, x: np.ndarray, *, blame: str = "needs") -> np.ndarray:
+        """(T, C) per step and channel: each residual's exceedance (what it adds to the
+        score) spread evenly over the channels it is blamed on.
+
+        ``blame = "needs"`` (default): every channel the residual reads.
+        ``"measured"``: the channels of the quantity the relation predicts
+        (``ResidualSpec.measured``: the battery's power for the power balance, a
+        wheel's current for its load); a fault in a predicting channel (an encoder's
+        speed, the gyro in a load's motion terms) is then blamed on the predicted one.
+        ``"both"``: half each. A residual reads its channels together and cannot say
+        which of them moved. The default was chosen on validation missions
+        (docs/method.md, "Which channels: explanations").
+        """
+        if blame not in BLAMES:
+            raise ValueError(f"residual Teacher: blame must be one of {BLAMES}, got {blame!r}")
+        e = self._exceedance(self.residuals(x))
+        M = np.zeros((len(self.specs), len(self.channels)))
+        for j, spec in enumerate(self.specs):
+            parts = {"measured": [spec.measured or spec.needs], "needs": [spec.needs]}
+            parts["both"] = parts["measured"] + parts["needs"]
+            for chans in parts[blame]:
+                for c in chans:
+                    M[j, self._index[c]] += 1.0 / len(chans) / len(parts[blame])
+        return e @ M
+
     def score(self, x: np.ndarray) -> np.ndarray:
         """(T,) anomaly score, one finite value per step; higher is more anomalous."""
         t0 = time.perf_counter()
         z = self.residuals(x)
-        side = np.array([s.side for s in self.specs], dtype=np.float64)
-        e = np.where(side == 0, np.abs(z), np.clip(z * np.where(side == 0, 1.0, side), 0, None))
-        e = np.where(np.isfinite(e), e, 0.0)
+        e = self._exceedance(z)
         if self.combine == "max":
             s = e.max(axis=1)
         elif self.combine == "rms":

@@ -679,6 +679,15 @@ class TSPulseTeacher:
                     out[head][a : a + nb] = rec[:, gidx, steps, :].double().cpu().numpy()
         return out
 
+    def channel_attribution(self, x: np.ndarray) -> np.ndarray:
+        """(T, C) per step and channel: the smoothed reconstruction error over the
+        channel's calibration scale, the values the score combines (a channel-mixing
+        model reconstructs each channel from all of them, so a fault on one channel
+        can raise another's error too)."""
+        if self.calibration is None:
+            raise ValueError("tspulse: the Teacher is not fitted")
+        return self.calibration.calibrated(self.channel_errors(x))
+
     def score(self, x: np.ndarray) -> np.ndarray:
         """(T,) anomaly score, one finite value per step; higher is more anomalous."""
         if self.calibration is None:

@@ -6,7 +6,12 @@ import itertools
 
 import numpy as np
 import pytest
-from faultbed.detector.evaluation.explain import explain_recording, random_hit_rate, summarise
+from faultbed.detector.evaluation.explain import (
+    GROUPS,
+    explain_recording,
+    random_hit_rate,
+    summarise,
+)
 from faultbed.models.attribution import occlusion, top_channels, zscore
 from faultbed.models.student import Student, StudentConfig
 from faultbed.scenarios.schema import load_scenario
@@ -140,3 +145,85 @@ def test_head_route_blames_the_channel_the_fault_moved(offset_student):
     hits = sum(int(np.argmax(head(offset_student, x, s))) == 1 for s in steps)
     z_hits = sum(int(np.argmax(zscore(offset_student, x, s))) == 1 for s in steps)
     assert hits > z_hits
+
+
+@pytest.fixture(scope="module")
+def residual_teacher():
+    from faultbed.models.teacher import make_teacher
+
+    recs = [load_scenario("nominal").with_duration(30).simulate(s) for s in (21, 22)]
+    return make_teacher("residual", recs[0].channels).fit([r.data for r in recs], seed=0)
+
+
+def test_residual_teacher_attribution_spreads_each_residual_over_its_channels(
+    residual_teacher,
+):
+    s = load_scenario("power_drain").with_duration(30)
+    rec = s.simulate(3)
+    t = residual_teacher
+    inner = t.inner
+    e = inner._exceedance(inner.residuals(rec.data[:, t._keep]))
+    names = list(rec.channels)
+    step = int(20 * rec.sample_rate_hz)  # inside the drain's window (10-20 s of 30)
+    for blame in ("needs", "measured", "both"):
+        a = t.channel_attribution(rec.data, blame=blame)
+        assert a.shape == (rec.n_samples, len(names))
+        np.testing.assert_allclose(a.sum(axis=1), e.sum(axis=1), rtol=1e-12)
+        # the Teacher never reads a duplicate channel, so it never blames one
+        assert not a[:, [names.index(c) for c in GROUPS]].any()
+    # the drain sets off the power balance: blamed on the battery's own channels when
+    # the predicted side takes the blame, shared with the eight wheel channels otherwise
+    top = names[int(np.argmax(t.channel_attribution(rec.data, blame="measured")[step]))]
+    assert top in ("battery.current", "battery.voltage")
+    spread = t.channel_attribution(rec.data, blame="needs")[step]
+    assert spread[names.index("battery.current")] == pytest.approx(
+        spread[names.index("wheel.fl.voltage")], rel=0.2
+    )
+    with pytest.raises(ValueError, match="blame must be one of"):
+        t.channel_attribution(rec.data, blame="all")
+
+
+def test_the_teachers_attribution_is_scored_at_the_same_probes(sim_student, residual_teacher):
+    s = load_scenario("gnss_jamming").with_duration(30)
+    f, tw = s.simulate(3), s.twin().simulate(3)
+    from faultbed.scenarios.truth import ground_truth
+
+    (row,) = explain_recording(sim_student, f, tw, teacher=residual_teacher)
+    (window,) = ground_truth(f, tw)["windows"]
+    blame = set(window["affected"]) | {s for c in window["affected"] for s in GROUPS.get(c, ())}
+    n = sum(1 for c in f.channels if c in blame)
+    assert row["teacher_random"] == pytest.approx(random_hit_rate(len(f.channels), n, 3))
+    # none of the Student's four channels is a GNSS one; the Teacher reads them
+    assert row["affected_student_channels"] == 0 and row["teacher"] > row["teacher_random"]
+    assert set(summarise([row])["gnss_jamming"]) >= {"teacher", "teacher_random"}
+
+
+def test_reconstruction_teachers_attribute_the_values_their_score_combines():
+    from faultbed.models.teacher import make_teacher
+
+    x = np.random.default_rng(0).normal(size=(600, 3))
+    x[300:340, 2] += 4.0
+    t = make_teacher("pca", ("a", "b", "c"), window=8, reduce="max").fit([x[:300]], seed=0)
+    a = t.channel_attribution(x)
+    np.testing.assert_allclose(a.max(axis=1), t.score(x))
+
+
+def test_explain_cli_scores_a_teacher_beside_the_student(
+    sim_student, residual_teacher, tmp_path, capsys
+):
+    student, teacher = tmp_path / "student.npz", tmp_path / "teacher"
+    sim_student.save(student)
+    residual_teacher.save(teacher)
+    gen = ["generate", "-s", "gnss_jamming", "--seed", "3", "--duration", "30", "--twin"]
+    code, _, err = run_cli(capsys, *gen, "-o", str(tmp_path / "r"), "-q")
+    assert code == 0, err
+    rec = tmp_path / "r" / "gnss_jamming_seed3.parquet"
+    twin = tmp_path / "r" / "gnss_jamming_seed3_twin.parquet"
+    code, out, err = run_cli(capsys, "explain", str(student), str(rec), "--twin", str(twin),
+                             "--teacher", str(teacher))  # fmt: skip
+    assert code == 0, err
+    assert "| Teacher | random (Teacher's channels) |" in out
+    assert "| gnss_jamming | gnss_jamming | 14 |" in out
+    code, _, err = run_cli(capsys, "explain", str(student), str(rec), "--step", "700",
+                           "--teacher", str(teacher))  # fmt: skip
+    assert code == 2 and "--teacher scores the Teacher against the truth" in err
