@@ -342,7 +342,7 @@ n_aug = []
     shift = res["shift"]
     assert set(shift["summary"]) == {"reference", "cold"} and shift["seeds"] == [5_000_000]
     cold = shift["summary"]["cold"]
-    assert set(cold) == {"teacher", "static"}
+    assert set(cold) == {"teacher", "static", "uncertainty"}
     assert 0 <= cold["static"]["auroc"]["power_drain"]["mean"] <= 1
     assert res["summary"]["n_seeds"] == 2
     r = res["summary"]["methods"]["random"]
