@@ -96,12 +96,12 @@ def test_random_schedule_asks_exactly_p_of_the_scored_steps_in_time() -> None:
     assert np.array_equal(s.mask, m)
 
 
-def test_run_seed_reports_every_method_with_exact_budgets(student) -> None:
-    stream = make_stream(seed=1)
-    scored = stream.scored(L)
+def _naive_and_teacher(stream: SeedStream, seed: int) -> tuple[object, dict[str, np.ndarray]]:
+    """A naive RLS baseline fitted on a series of its own, and a Teacher's scores (the
+    second channel's magnitude) on the stream and its twins."""
     from faultbed.detector.evaluation.baselines import NaiveRLSStudent
 
-    x, _ = make_series(50, 800)
+    x, _ = make_series(seed, 800)
     naive = NaiveRLSStudent.fit(
         [x], [np.abs(x[:, 1])], [np.ones(800)], channels=CHANNELS, answer_to_target=lambda v: v
     )
@@ -109,6 +109,13 @@ def test_run_seed_reports_every_method_with_exact_budgets(student) -> None:
         "faulty": np.concatenate([np.abs(r[:, 1]) for r in stream.faulty]),
         "twin": np.concatenate([np.abs(r[:, 1]) for r in stream.twin]),
     }
+    return naive, teacher
+
+
+def test_run_seed_reports_every_method_with_exact_budgets(student) -> None:
+    stream = make_stream(seed=1)
+    scored = stream.scored(L)
+    naive, teacher = _naive_and_teacher(stream, 50)
     from faultbed.detector.evaluation.protocol import static_scores
 
     u = student.head.uncertainty_many(student_features(student, stream)[scored].astype(np.float64))
@@ -502,19 +509,11 @@ def test_the_shift_axis_replays_the_adaptive_student_as_a_test_seed_does(student
     # The nominal-shift axis replays uncertainty feedback on each shifted stream and its
     # twins (shift.adaptive_scores); on the same stream it must give the test seed's
     # uncertainty row bit for bit, and the same false alarms on the twins.
-    from faultbed.detector.evaluation.baselines import NaiveRLSStudent
     from faultbed.detector.evaluation.shift import adaptive_scores, shift_metrics
 
     stream = make_stream(seed=3)
     scored = stream.scored(L)
-    x, _ = make_series(51, 800)
-    naive = NaiveRLSStudent.fit(
-        [x], [np.abs(x[:, 1])], [np.ones(800)], channels=CHANNELS, answer_to_target=lambda v: v
-    )
-    teacher = {
-        "faulty": np.concatenate([np.abs(r[:, 1]) for r in stream.faulty]),
-        "twin": np.concatenate([np.abs(r[:, 1]) for r in stream.twin]),
-    }
+    naive, teacher = _naive_and_teacher(stream, 51)
     u = student.head.uncertainty_many(student_features(student, stream)[scored].astype(np.float64))
     tau = float(np.quantile(u, 0.9))
     operator = {"name": "late", "delay_s": 0.1}
