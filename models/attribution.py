@@ -91,15 +91,19 @@ def channel_map(student: Any) -> tuple[np.ndarray, np.ndarray]:
     return M, phi0
 
 
-def head(student: Any, x: np.ndarray, step: int) -> np.ndarray:
+def head(
+    student: Any, x: np.ndarray, step: int, weights: np.ndarray | None = None
+) -> np.ndarray:
     """The head's contributions ``w_i (phi_i - phi0_i)`` at ``step``, summed per channel
     (module notes); they add up to the score minus the score of the calibration-mean
-    window."""
-    w = _window(student, x, step)
+    window. ``weights`` replaces the head's current ``w`` (an online run explains with
+    the Student's weights as loaded, whatever the head has learnt since)."""
+    win = _window(student, x, step)
     L = student.config.window
     M, phi0 = channel_map(student)
-    phi = np.asarray(student.stream_features(w, L - 1, L)[0], np.float64)
-    return (np.asarray(student.head.w, np.float64) * (phi - phi0)) @ M
+    phi = np.asarray(student.stream_features(win, L - 1, L)[0], np.float64)
+    w = np.asarray(student.head.w if weights is None else weights, np.float64)
+    return (w * (phi - phi0)) @ M
 
 
 def zscore(student: Any, x: np.ndarray, step: int) -> np.ndarray:

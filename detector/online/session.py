@@ -11,7 +11,10 @@ operator stays outside the detector: this loop asks it and feeds its answers bac
 
 - ``scores.parquet``: one row per step: ``step``, ``t`` (the mission's own time),
   ``mission`` (the recording's file stem), ``score``, ``uncertainty``, ``asked``,
-  ``answer`` (the answer to that step's question, NaN if none), ``label``;
+  ``answer`` (the answer to that step's question, NaN if none), ``label``, ``hint``
+  (at an asked step, the channels that drive the Student's score there with their
+  shares, :mod:`faultbed.detector.online.hints`; null elsewhere; the first few are
+  printed too);
 - ``summary.json``: final VUS-PR (TSB-AD's rule; the window from the stream's first
   channel), VUS-PR of a constant score beside it, interventions, answers, refusals,
   the options, and a SHA-256 of the final head;
@@ -292,6 +295,8 @@ def _run_online(
     if not Path(student_file).is_file():
         raise OSError(f"{student_file}: no such Student file")
     student = Student.load(student_file)
+    # The questions' hints explain with the head as loaded (online/hints.py).
+    hint_weights = np.array(student.head.w, dtype=np.float64, copy=True)
     # Checks every recording in one bounded pass; the data is read again in batches.
     stream = RecordingStream([Path(r) for r in recordings], tuple(student.channels))
     window_len = int(student.config.window)
@@ -505,7 +510,21 @@ def _run_online(
         stats, L = det.stats, det.window
         # The detector (P alone is 8 k^2 bytes) is not needed past here: freed before
         # the final VUS-PR, whose inputs are the only arrays as long as the stream.
-        det = student = None
+        det = None
+        give_back_freed_memory()
+        from faultbed.detector.online.hints import format_hint, question_hints
+
+        hints = {
+            q: format_hint(top)
+            for q, top in question_hints(
+                student, hint_weights, stream, steps.column("asked")
+            ).items()
+        }
+        for q in sorted(hints)[:HINT_LINES]:
+            echo(f"question at step {q:,}: {hints[q]}", quiet=quiet)
+        if len(hints) > HINT_LINES:
+            echo(f"... {len(hints) - HINT_LINES:,} more (scores.parquet, column hint)", quiet=quiet)
+        student = None
         give_back_freed_memory()
         if on_loop_end is not None:
             on_loop_end()
@@ -548,7 +567,7 @@ def _run_online(
         }
         with atomic_path(out / SCORES, what="the scores", durable=True) as tmp:
             with open(tmp, "wb") as f:
-                write_scores(f, steps, stream, answers)
+                write_scores(f, steps, stream, answers, hints)
         text = json.dumps(_no_nan(summary), indent=2, allow_nan=False) + "\n"
         write_text(out / SUMMARY, text, what="the summary")
         return summary
@@ -595,11 +614,18 @@ def vus_inputs(
     return lab_s, sc_s, counts
 
 
-def write_scores(f: Any, steps: Any, stream: Any, answers: dict[int, float]) -> None:
+def write_scores(
+    f: Any,
+    steps: Any,
+    stream: Any,
+    answers: dict[int, float],
+    hints: dict[int, str] | None = None,
+) -> None:
     """Write scores.parquet from the step log, one row group per block of steps.
 
     ``stream`` needs ``rate``, ``sizes`` and ``missions()``; ``answers`` maps an asked
-    step to the operator's answer."""
+    step to the operator's answer, ``hints`` an asked step to its top channels
+    (:mod:`faultbed.detector.online.hints`; null elsewhere)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -615,8 +641,11 @@ def write_scores(f: Any, steps: Any, stream: Any, answers: dict[int, float]) -> 
             ("asked", pa.bool_()),
             ("answer", pa.float64()),
             ("label", pa.int8()),
+            ("hint", pa.string()),
         ]
     )
+    hints = hints or {}
+    hint_steps = np.array(sorted(hints), dtype=np.int64)
     queries = np.array(sorted(answers), dtype=np.int64)
     values = np.array([answers[q] for q in queries.tolist()], dtype=np.float64)
     sink = pa.PythonFile(f, mode="w")
@@ -643,6 +672,7 @@ def write_scores(f: Any, steps: Any, stream: Any, answers: dict[int, float]) -> 
                         "asked": from_numpy(rec["asked"].astype(bool)),
                         "answer": from_numpy(answer),
                         "label": from_numpy(rec["label"]),
+                        "hint": _hint_column(hints, hint_steps, k, m),
                     },
                     schema=schema,
                 )
@@ -652,6 +682,21 @@ def write_scores(f: Any, steps: Any, stream: Any, answers: dict[int, float]) -> 
                 k += m
 
 
+def _hint_column(hints: dict[int, str], steps: np.ndarray, k: int, m: int) -> Any:
+    """The ``hint`` column of steps ``k .. k + m - 1``: null except at hinted steps."""
+    import pyarrow as pa
+
+    lo, hi = np.searchsorted(steps, [k, k + m])
+    if lo == hi:
+        return pa.nulls(m, pa.string())
+    col: list[str | None] = [None] * m
+    for q in steps[lo:hi].tolist():
+        col[q - k] = hints[q]
+    return pa.array(col, pa.string())
+
+
+#: Questions whose hints the verb prints (the rest are in scores.parquet).
+HINT_LINES = 5
 #: Rows per row group of scores.parquet, and per block read back from the step log
 #: (bounded memory when writing a long stream: ~14 MB at any length; 65,536 rows took
 #: ~20 MB).

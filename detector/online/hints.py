@@ -1,0 +1,90 @@
+"""Hints for the operator: the channels that drive the Student's score at each question.
+
+``faultbed online`` asks about a step; the operator faces every channel. After the
+replay, :func:`question_hints` explains each asked step by the head's contributions
+(:func:`faultbed.models.attribution.head`, about half a millisecond a question at
+k = 2,000) and names its top channels with their shares, for the ``hint`` column of
+``scores.parquet`` and the lines the verb prints.
+
+The hints are computed from the recordings and the step log alone, in one more
+sequential pass, with the Student's head weights as loaded: the same in the per-step
+and the ``--fast`` mode, and after a resume (nothing of them is in a checkpoint). A
+hint therefore says what drives the offline Student's score, not what the head has
+learnt since; each window is taken from its own L samples (a GNSS gap is filled within
+the window only). docs/method.md, "Which channels: explanations", measures the route.
+
+Examples
+--------
+>>> format_hint([("battery.current", 0.62), ("battery.voltage", 0.3)])
+'battery.current 62%, battery.voltage 30%'
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+__all__ = ["format_hint", "question_hints"]
+
+#: Rows per block of the hints' pass over the stream (small: it runs beside the rest
+#: of the session's memory, and a block of 4,096 rows of 47 channels is 1.5 MB).
+HINT_ROWS = 4096
+
+
+def format_hint(top: Sequence[tuple[str, float]]) -> str:
+    """``name share%`` of each top channel, comma-separated."""
+    return ", ".join(f"{c} {share:.0%}" for c, share in top)
+
+
+def question_hints(
+    student: Any,
+    weights: np.ndarray,
+    stream: Any,
+    asked: np.ndarray,
+    *,
+    k: int = 3,
+) -> dict[int, list[tuple[str, float]]]:
+    """The top ``k`` channels of every asked step of ``stream`` (a
+    :class:`~faultbed.detector.evaluation.streams.RecordingStream` in the Student's
+    channel order), by the head's contributions with ``weights``.
+
+    ``asked`` is the (n_steps,) flag of the step log. A step without a full window in
+    its own mission (never asked by the evaluation's rule) gets no hint.
+    """
+    from faultbed.models.attribution import channel_map, head, top_channels
+
+    queries = np.flatnonzero(np.asarray(asked, bool))
+    if queries.size == 0:
+        return {}
+    channel_map(student)  # once, not per question
+    L = int(student.config.window)
+    starts = np.cumsum([0, *stream.sizes])
+    out: dict[int, list[tuple[str, float]]] = {}
+    tail = np.empty((0, len(student.channels)))
+    k0 = 0
+    mission = 0
+    pending = iter(queries.tolist())
+    q = next(pending, None)
+    for block in stream.batches(0, HINT_ROWS):
+        x = np.asarray(block["data"], np.float64)
+        # Cut at mission starts: a window never reaches into the previous mission.
+        cuts = [c - k0 for c in starts[1:-1] if k0 < c < k0 + len(x)]
+        for a, b in zip([0, *cuts], [*cuts, len(x)], strict=True):
+            if k0 + a == starts[mission + 1]:
+                mission += 1
+                tail = tail[:0]
+            part = np.concatenate([tail, x[a:b]])
+            first = k0 + a - len(tail)  # global step of part[0]
+            while q is not None and q < k0 + b:
+                i = q - first
+                if i >= L - 1:
+                    att = head(student, part, i, weights)
+                    out[q] = top_channels(att, student.channels, k)
+                q = next(pending, None)
+            tail = part[-(L - 1) :] if L > 1 else part[:0]
+        k0 += len(x)
+        if q is None:
+            break
+    return out

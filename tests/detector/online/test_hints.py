@@ -1,0 +1,63 @@
+"""The operator's hints: the top channels of each question of `faultbed online`."""
+
+from __future__ import annotations
+
+import numpy as np
+import pyarrow.parquet as pq
+from faultbed.detector.online.hints import format_hint, question_hints
+from faultbed.models.attribution import head, top_channels
+from faultbed.models.student import Student
+
+from tests import cli_helpers
+from tests.detector.online.test_online import build_student, make_series
+from tests.detector.online.test_resume import OPTIONS, write_recordings
+
+
+class _Blocks:
+    """A stream of two missions served in blocks of 37 rows, so that windows cross
+    block boundaries and a mission starts inside a block."""
+
+    def __init__(self, missions: list[np.ndarray]):
+        self.sizes = [len(m) for m in missions]
+        self.data = np.concatenate(missions)
+
+    def batches(self, start: int = 0):
+        for a in range(start, len(self.data), 37):
+            yield {"data": self.data[a : a + 37], "label": np.zeros(len(self.data[a : a + 37]))}
+
+
+def test_each_question_is_explained_within_its_own_mission(tmp_path):
+    st = Student.load(build_student(tmp_path / "s.npz"))
+    L = st.config.window
+    missions = [make_series(1, 300)[0], make_series(2, 250)[0]]
+    w = np.array(st.head.w, copy=True)
+    w[:5] *= -3.0  # hints use the weights given, not the head's
+    asked = np.zeros(550, bool)
+    queries = [L - 2, L - 1, 36, 37, 299, 300, 300 + L - 2, 300 + L - 1, 549]
+    asked[queries] = True
+    got = question_hints(st, w, _Blocks(missions), asked)
+    # a step without a full window in its own mission has none (not even from the
+    # previous mission's samples)
+    assert set(got) == {L - 1, 36, 37, 299, 300 + L - 1, 549}
+    for q, top in got.items():
+        m, i = (0, q) if q < 300 else (1, q - 300)
+        assert top == top_channels(head(st, missions[m], i, w), st.channels, 3), q
+    assert question_hints(st, w, _Blocks(missions), np.zeros(550, bool)) == {}
+
+
+def test_online_writes_a_hint_at_every_question_and_prints_the_first(tmp_path, capsys):
+    student = build_student(tmp_path / "student.npz")
+    recs = write_recordings(tmp_path, (1500, 900))
+    out = tmp_path / "run"
+    args = ["--student", str(student), "--out", str(out), *OPTIONS, *map(str, recs)]
+    args.remove("--quiet")
+    code, stdout, err = cli_helpers.run_cli(capsys, "online", *args)
+    assert code == 0, err
+    t = pq.read_table(out / "scores.parquet").to_pydict()
+    asked = [s for s, a in zip(t["step"], t["asked"], strict=True) if a]
+    hinted = [s for s, h in zip(t["step"], t["hint"], strict=True) if h is not None]
+    assert asked and hinted == asked
+    first = t["hint"][asked[0]]
+    assert first.count("%") == 3 and first.split(" ")[0] in ("a", "b", "c")
+    assert f"question at step {asked[0]:,}: {first}" in stdout + err
+    assert format_hint([("a", 0.5), ("b", 0.25)]) == "a 50%, b 25%"
