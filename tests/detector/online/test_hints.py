@@ -21,7 +21,8 @@ class _Blocks:
         self.sizes = [len(m) for m in missions]
         self.data = np.concatenate(missions)
 
-    def batches(self, start: int = 0):
+    def batches(self, start: int = 0, size: int = 37):
+        # blocks of 37 rows, whatever size the caller asks for
         for a in range(start, len(self.data), 37):
             yield {"data": self.data[a : a + 37], "label": np.zeros(len(self.data[a : a + 37]))}
 
