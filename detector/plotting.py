@@ -522,3 +522,66 @@ def plot_recording(
     finally:
         plt.close(fig)
     return out
+
+
+class QuestionFigures:
+    """The figures of ``faultbed online --explain-dir``, one per question: its top
+    channels over the last seconds, each against its nominal band (``band``: per-channel
+    low and high, the Student's training mean plus and minus three standard
+    deviations), the share of the score it drives in its panel's title, and the
+    Student's window (the last ``window`` samples, what the score reads) shaded. One
+    figure is drawn over and over: ~0.14 s a question (a new figure each time: 0.2 s)."""
+
+    def __init__(
+        self,
+        channels: Sequence[str],
+        band: tuple[np.ndarray, np.ndarray],
+        rate_hz: float,
+        window: int,
+    ):
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        self._plt = plt
+        self.channels = list(channels)
+        self.lo, self.hi = band
+        self.rate_hz = float(rate_hz)
+        self.window = int(window)
+        self._figs: dict[int, Any] = {}
+
+    def write(
+        self, path: Path, recent: np.ndarray, top: Sequence[tuple[str, float]], title: str
+    ) -> Path:
+        """One question's figure (``recent``: (n, C) raw samples ending at the asked
+        step), written atomically; returns ``path``."""
+        n_p = len(top)
+        if n_p not in self._figs:
+            fig, axes = self._plt.subplots(n_p, 1, figsize=(6.0, 1.5 * n_p + 0.8), sharex=True)
+            fig.subplots_adjust(left=0.12, right=0.97, top=0.86, bottom=0.1, hspace=0.45)
+            self._figs[n_p] = (fig, np.atleast_1d(axes))
+        fig, axes = self._figs[n_p]
+        n = recent.shape[0]
+        t = (np.arange(n) - (n - 1)) / self.rate_hz  # seconds before the question
+        for ax, (name, share) in zip(axes, top, strict=True):
+            ax.clear()
+            c = self.channels.index(name)
+            ax.axhspan(self.lo[c], self.hi[c], color="0.88", label="training mean ± 3 sd")
+            w0 = -(self.window - 1) / self.rate_hz
+            ax.axvspan(w0, 0.0, color="C0", alpha=0.08, label="the Student's window")
+            ax.plot(t, recent[:, c], color="C3", lw=1.2)
+            ax.set_title(f"{name}: {share:.0%} of the score", fontsize=9, loc="left")
+            ax.tick_params(labelsize=8)
+        axes[0].legend(fontsize=7, loc="upper left")
+        axes[-1].set_xlabel("seconds before the question", fontsize=8)
+        fig.suptitle(title, fontsize=9)
+        with atomic_path(path, what="the question figure") as tmp:
+            fig.savefig(tmp, format="png", dpi=90)
+        return path
+
+    def close(self) -> None:
+        """Free the figures."""
+        for fig, _ in self._figs.values():
+            self._plt.close(fig)
+        self._figs.clear()

@@ -144,6 +144,13 @@ from faultbed.detector.online.strategies import strategy_names
     show_default=True,
     help="Seed of random feedback and of the noisy operator.",
 )
+@click.option(
+    "--explain-dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Write one figure per question into this folder: its top channels over the "
+    "last 5 s against their nominal band.",
+)
 @quiet_option
 @click.argument(
     "recordings", nargs=-1, required=True, type=click.Path(dir_okay=False, path_type=Path)
@@ -169,6 +176,7 @@ def command(
     fast: bool,
     resume: bool,
     seed: int,
+    explain_dir: Path | None,
     quiet: bool,
     recordings: tuple[Path, ...],
 ) -> None:
@@ -209,6 +217,7 @@ def command(
         resume=resume,
         quiet=quiet,
         calibration=list(calibration),
+        explain_dir=explain_dir,
     )
     click.echo(
         f"VUS-PR {summary['vus_pr']:.4f} (constant score {summary['vus_pr_constant']:.4f}), "

@@ -21,7 +21,7 @@ Examples
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -45,13 +45,19 @@ def question_hints(
     asked: np.ndarray,
     *,
     k: int = 3,
+    span: int = 0,
+    on_question: Callable[[int, list[tuple[str, float]], np.ndarray], None] | None = None,
 ) -> dict[int, list[tuple[str, float]]]:
     """The top ``k`` channels of every asked step of ``stream`` (a
     :class:`~faultbed.detector.evaluation.streams.RecordingStream` in the Student's
     channel order), by the head's contributions with ``weights``.
 
     ``asked`` is the (n_steps,) flag of the step log. A step without a full window in
-    its own mission (never asked by the evaluation's rule) gets no hint.
+    its own mission (never asked by the evaluation's rule) gets no hint. With
+    ``on_question``, each hinted step also calls ``on_question(step, top, recent)``,
+    ``recent`` the raw samples of its mission's last ``span`` steps up to it (fewer
+    near the mission's start), in the Student's channel order (for the figures of
+    ``faultbed online --explain-dir``).
     """
     from faultbed.models.attribution import channel_map, head, top_channels
 
@@ -60,6 +66,7 @@ def question_hints(
         return {}
     channel_map(student)  # once, not per question
     L = int(student.config.window)
+    keep = max(L, int(span))  # samples a question looks back on, its own included
     starts = np.cumsum([0, *stream.sizes])
     out: dict[int, list[tuple[str, float]]] = {}
     tail = np.empty((0, len(student.channels)))
@@ -82,8 +89,10 @@ def question_hints(
                 if i >= L - 1:
                     att = head(student, part, i, weights)
                     out[q] = top_channels(att, student.channels, k)
+                    if on_question is not None:
+                        on_question(q, out[q], part[max(0, i - span + 1) : i + 1])
                 q = next(pending, None)
-            tail = part[-(L - 1) :] if L > 1 else part[:0]
+            tail = part[-(keep - 1) :] if keep > 1 else part[:0]
         k0 += len(x)
         if q is None:
             break

@@ -227,8 +227,13 @@ def run_online(
     calibration: list[Path] | None = None,
     on_checkpoint: Callable[[int], None] | None = None,
     on_loop_end: Callable[[], None] | None = None,
+    explain_dir: Path | None = None,
 ) -> dict[str, Any]:
     """The body of ``faultbed online`` (see the module docstring); returns the summary.
+
+    ``explain_dir``, optional: a folder that gets one figure per question
+    (``question-<step>.png``: its top channels over the last :data:`EXPLAIN_SPAN_S`
+    seconds against their nominal band); not part of the run's identity.
 
     ``on_checkpoint(step)`` is called before each checkpoint is written, and
     ``on_loop_end()`` once the loop is over and the detector freed, before the final
@@ -260,9 +265,12 @@ def run_online(
             calibration,
             on_checkpoint,
             on_loop_end,
+            None if explain_dir is None else Path(explain_dir),
         )
 
 
+#: Seconds before a question that its figure shows (``--explain-dir``).
+EXPLAIN_SPAN_S = 5.0
 #: BLAS threads the online loop runs with (part of the run's fingerprint).
 BLAS_THREADS = 1
 
@@ -277,6 +285,7 @@ def _run_online(
     calibration: list[Path],
     on_checkpoint: Callable[[int], None] | None,
     on_loop_end: Callable[[], None] | None,
+    explain_dir: Path | None,
 ) -> dict[str, Any]:
     from faultbed.detector.evaluation.vus import find_window, vus_pr
     from faultbed.detector.online.detector import OnlineDetector
@@ -391,6 +400,8 @@ def _run_online(
     # Everything is checked: only now is anything created.
     created = not out.exists()
     out = ensure_writable_dir(out)
+    if explain_dir is not None:
+        explain_dir = ensure_writable_dir(explain_dir)
     ckpt_path, journal_path, steps_path = out / CHECKPOINT, out / JOURNAL, out / STEPS
     made: list[Path] = []
     lock = FolderLock(out / LOCK)
@@ -514,12 +525,37 @@ def _run_online(
         give_back_freed_memory()
         from faultbed.detector.online.hints import format_hint, question_hints
 
-        hints = {
-            q: format_hint(top)
-            for q, top in question_hints(
-                student, hint_weights, stream, steps.column("asked")
-            ).items()
-        }
+        draw, figures = None, None
+        if explain_dir is not None:
+            from faultbed.detector.plotting import QuestionFigures
+
+            mean, scale = student.scaler.mean, student.scaler.scale
+            figures = QuestionFigures(
+                student.channels,
+                (mean - 3.0 * scale, mean + 3.0 * scale),
+                stream.rate,
+                int(student.config.window),
+            )
+
+            def draw(q: int, top: list[tuple[str, float]], recent: np.ndarray) -> None:
+                title = f"question at step {q:,}: {format_hint(top)}"
+                figures.write(explain_dir / f"question-{q:09d}.png", recent, top, title)
+
+        try:
+            found = question_hints(
+                student,
+                hint_weights,
+                stream,
+                steps.column("asked"),
+                span=round(EXPLAIN_SPAN_S * stream.rate),
+                on_question=draw,
+            )
+        finally:
+            if figures is not None:
+                figures.close()
+        hints = {q: format_hint(top) for q, top in found.items()}
+        if figures is not None:
+            echo(f"{len(hints):,} question figures -> {explain_dir}", quiet=quiet)
         for q in sorted(hints)[:HINT_LINES]:
             echo(f"question at step {q:,}: {hints[q]}", quiet=quiet)
         if len(hints) > HINT_LINES:

@@ -62,3 +62,26 @@ def test_online_writes_a_hint_at_every_question_and_prints_the_first(tmp_path, c
     assert first.count("%") == 3 and first.split(" ")[0] in ("a", "b", "c")
     assert f"question at step {asked[0]:,}: {first}" in stdout + err
     assert format_hint([("a", 0.5), ("b", 0.25)]) == "a 50%, b 25%"
+
+
+def test_explain_dir_gets_one_figure_per_question(tmp_path, capsys):
+    student = build_student(tmp_path / "student.npz")
+    recs = write_recordings(tmp_path, (1500, 900))
+    out, figs = tmp_path / "run", tmp_path / "figs"
+    args = ["--student", str(student), "--out", str(out), "--explain-dir", str(figs)]
+    # random questions at 0.5 % of the steps (the last option given counts): a dozen
+    few = [*OPTIONS, "--strategy", "random", "--p", "0.005"]
+    code, _, err = cli_helpers.run_cli(capsys, "online", *args, *few, *map(str, recs))
+    assert code == 0, err
+    t = pq.read_table(out / "scores.parquet").to_pydict()
+    asked = [s for s, a in zip(t["step"], t["asked"], strict=True) if a]
+    files = sorted(figs.iterdir())
+    assert 0 < len(asked) < 60
+    assert [f.name for f in files] == [f"question-{s:09d}.png" for s in asked]
+    assert all(f.read_bytes().startswith(b"\x89PNG") for f in files)
+    # an explain folder that cannot be a folder is refused before the run starts
+    (tmp_path / "file").write_text("x")
+    bad = ["--student", str(student), "--out", str(tmp_path / "run2"),
+           "--explain-dir", str(tmp_path / "file")]  # fmt: skip
+    code, _, err = cli_helpers.run_cli(capsys, "online", *bad, *few, *map(str, recs))
+    assert code == 2 and "file" in err and not (tmp_path / "run2" / "scores.parquet").exists()
