@@ -76,8 +76,9 @@ def command(
             from faultbed.models.teacher import load_teacher
 
             teacher = load_teacher(teacher_dir)
-            if tuple(teacher.channels) != tuple(rec.channels):
-                raise ValueError(f"{teacher_dir}: the Teacher's channels are not {recording}'s")
+            missing = [c for c in teacher.channels if c not in rec.channels]
+            if missing:
+                raise ValueError(f"{recording}: lacks the Teacher's channel {missing[0]!r}")
         rows = explain_recording(st, rec, Recording.read(twin), k=k, every_s=every, teacher=teacher)
         extra = ["Teacher", "random (Teacher's channels)"] if teacher is not None else []
         cols = ["window", "kind", "probes", "occlusion", "head", "largest z", f"random (top {k})"]

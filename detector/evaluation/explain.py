@@ -89,8 +89,12 @@ def explain_recording(
     if teacher is not None:
         if not hasattr(teacher, "channel_attribution"):
             raise ValueError(f"a {teacher.kind} Teacher has no channel attribution")
-        t_att = np.asarray(teacher.channel_attribution(faulty.data), np.float64)
-        t_names = list(faulty.channels)
+        t_names = list(teacher.channels)
+        lacking = [c for c in t_names if c not in faulty.channels]
+        if lacking:
+            raise ValueError(f"the recording lacks the Teacher's channel {lacking[0]!r}")
+        t_cols = [list(faulty.channels).index(c) for c in t_names]
+        t_att = np.asarray(teacher.channel_attribution(faulty.data[:, t_cols]), np.float64)
     rows = []
     for w in truth["windows"]:
         blame = _blamable(w["affected"])
