@@ -32,7 +32,14 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["GROUPS", "ROUTES", "explain_recording", "random_hit_rate", "summarise"]
+__all__ = [
+    "GROUPS",
+    "ROUTES",
+    "explain_recording",
+    "random_hit_rate",
+    "summarise",
+    "summarise_seeds",
+]
 
 _W = ("fl", "fr", "rl", "rr")
 #: Duplicate channel -> the channels it is computed from (the Teachers' duplicates list).
@@ -68,14 +75,22 @@ def explain_recording(
     k: int = 3,
     every_s: float = 1.0,
     teacher: Any = None,
+    teacher_ranks: np.ndarray | None = None,
+    routes: Sequence[str] = ROUTES,
 ) -> list[dict[str, Any]]:
     """One row per fault window: its kind, the probes, and each route's hit rate.
 
     ``student`` is a :class:`~faultbed.models.student.Student`; ``faulty`` and ``twin``
     are recordings of the same mission; ``teacher``, optional, a Teacher fitted on
-    the recording's channels with a ``channel_attribution`` method. A window shorter
-    than the Student's window has no probe (and no row).
+    the recording's channels with a ``channel_attribution`` method, or instead
+    ``teacher_ranks``, its channels ranked best first at every step ((T, >= k) indices
+    into the recording's channels, as ``faultbed run`` stores them); ``routes`` the
+    Student's routes to score (a subset of :data:`ROUTES`). A window shorter than the
+    Student's window has no probe (and no row).
     """
+    bad = [r for r in routes if r not in ROUTES]
+    if bad:
+        raise ValueError(f"unknown attribution route {bad[0]!r}; choose from {ROUTES}")
     from faultbed.models.attribution import head, occlusion, zscore
     from faultbed.scenarios.truth import ground_truth
 
@@ -86,6 +101,15 @@ def explain_recording(
     rate = float(faulty.sample_rate_hz)
     names = list(student.channels)
     t_att = None
+    if teacher is not None and teacher_ranks is not None:
+        raise ValueError("give a teacher or its ranks, not both")
+    if teacher_ranks is not None:
+        t_names = list(faulty.channels)
+        t_ranks = np.asarray(teacher_ranks)
+        if t_ranks.shape[0] != faulty.n_samples or t_ranks.shape[1] < k:
+            raise ValueError(
+                f"teacher_ranks: expected ({faulty.n_samples}, >= {k}), got {t_ranks.shape}"
+            )
     if teacher is not None:
         if not hasattr(teacher, "channel_attribution"):
             raise ValueError(f"a {teacher.kind} Teacher has no channel attribution")
@@ -103,23 +127,26 @@ def explain_recording(
         probes = list(range(a0, b0, max(1, round(every_s * rate))))
         if not probes:
             continue
-        hits = {r: 0 for r in ROUTES}
+        hits = {r: 0 for r in routes}
         t_hits = 0
+        fns = {"occlusion": occlusion, "head": head, "zscore": zscore}
         for s in probes:
-            for route, fn in (("occlusion", occlusion), ("head", head), ("zscore", zscore)):
-                hits[route] += _hit(fn(student, x, s), names, blame, k)
+            for route in routes:
+                hits[route] += _hit(fns[route](student, x, s), names, blame, k)
             if t_att is not None:
                 t_hits += _hit(t_att[s], t_names, blame, k)
+            elif teacher_ranks is not None:
+                t_hits += any(t_names[i] in blame for i in t_ranks[s, :k])
         n_aff = sum(1 for c in names if c in blame)
         row = {
             "window": w["name"],
             "kind": w["kind"],
             "probes": len(probes),
             "affected_student_channels": n_aff,
-            **{r: hits[r] / len(probes) for r in ROUTES},
+            **{r: hits[r] / len(probes) for r in routes},
             "random": random_hit_rate(len(names), n_aff, k),
         }
-        if t_att is not None:
+        if t_att is not None or teacher_ranks is not None:
             row["teacher"] = t_hits / len(probes)
             n_t = sum(1 for c in t_names if c in blame)
             row["teacher_random"] = random_hit_rate(len(t_names), n_t, k)
@@ -141,7 +168,26 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, float]]:
     for kind in kinds:
         rs = [r for r in rows if r["kind"] == kind]
         n = sum(r["probes"] for r in rs)
-        keys = (*ROUTES, "random", *(("teacher", "teacher_random") if "teacher" in rs[0] else ()))
+        keys = [r for r in (*ROUTES, "random", "teacher", "teacher_random") if r in rs[0]]
         out[kind] = {key: sum(r[key] * r["probes"] for r in rs) / n for key in keys}
         out[kind]["windows"] = len(rs)
+    return out
+
+
+def summarise_seeds(per_seed: Sequence[Mapping[str, Mapping[str, float]]]) -> dict[str, Any]:
+    """Means with intervals over seeds of :func:`summarise`'s hit rates: ``{kind:
+    {route: mean_ci, ..., "windows": total}}`` (a kind absent from a seed counts as
+    missing there, not as 0)."""
+    from faultbed.detector.evaluation.stats import mean_ci
+
+    kinds = sorted({k for s in per_seed for k in s})
+    out: dict[str, Any] = {}
+    for kind in kinds:
+        rows = [s[kind] for s in per_seed if kind in s]
+        keys = [key for key in rows[0] if key != "windows"]
+        out[kind] = {
+            key: mean_ci([r.get(key, float("nan")) for r in rows], bounds=(0.0, 1.0))
+            for key in keys
+        }
+        out[kind]["windows"] = int(sum(r["windows"] for r in rows))
     return out

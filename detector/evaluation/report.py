@@ -395,7 +395,46 @@ def _teacher_section(kind: str, res: Mapping[str, Any], primary: bool) -> list[s
         ]
     if res.get("shift"):
         out += shift_section(res["shift"])
+    if res.get("explain"):
+        out += explain_section(res["explain"])
     return out
+
+
+#: The columns of the explanations table: (key in the summary, header).
+EXPLAIN_COLUMNS = (
+    ("head", "Student, head contributions"),
+    ("zscore", "largest z"),
+    ("random", "random"),
+    ("teacher", "Teacher's attribution"),
+    ("teacher_random", "random (all channels)"),
+)
+
+
+def explain_section(explain: Mapping[str, Any]) -> list[str]:
+    """Which channels the explanations name in the test seeds' fault windows
+    (:mod:`faultbed.detector.evaluation.explain`), per fault kind (markdown lines)."""
+    S = explain["summary"]
+    if not S:
+        return []
+    cols = [(k, h) for k, h in EXPLAIN_COLUMNS if any(k in d for d in S.values())]
+    rows = [
+        [kind, str(d["windows"]), *(_ci(d[k], 2) if k in d else "" for k, _ in cols)]
+        for kind, d in S.items()
+    ]
+    return [
+        "### Which channels: explanations",
+        "",
+        f"At a probe every {explain['every_s']:g} s inside each fault window of the test "
+        f"seeds, each attribution ranks the channels; a hit is a top-{explain['top']} "
+        "channel the fault moved (the twin's truth; a duplicate channel counts as its "
+        "sources). Share of probes that hit, mean over the seeds with its interval. The "
+        "Student's routes rank its own channels, the Teacher's every channel of the "
+        "recording, each beside a random ranking of as many channels (exact chance). "
+        "Occlusion is left to `faultbed explain` (50x the head route's cost).",
+        "",
+        markdown_table(["fault kind", "windows", *(h for _, h in cols)], rows),
+        "",
+    ]
 
 
 #: What the figure columns of a nominal-shift table hold (the report's and the

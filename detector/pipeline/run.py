@@ -372,6 +372,58 @@ class Pipeline:
             "summary": summarise_shift(per_seed),
         }
 
+    def explanations(
+        self,
+        kind: str,
+        teacher_key: str,
+        teacher_dir: Path,
+        student: tuple[str, Path],
+        tests: Sequence[tuple[int, Missions, Missions]],
+    ) -> dict[str, Any]:
+        """Which channels the Student's head route, the largest z and the Teacher's own
+        attribution name in each test seed's fault windows, scored against the twins'
+        truth (:mod:`faultbed.detector.evaluation.explain`): hit rates per fault kind,
+        per seed and with intervals over the seeds."""
+        from faultbed.detector.evaluation.explain import summarise_seeds
+
+        every = EXPLAIN_EVERY_S
+        jobs = []
+        for s, f, t in tests:
+            top = self.teacher_ranks(teacher_key, f)
+            npz = None
+            if top is not None:
+                npz = str(self._scratch_npz(f"{teacher_key[:16]}-{f.key[:16]}-top", top=top))
+            jobs.append(
+                (s, str(student[1] / "student.npz"), npz,
+                 [str(q) for q in f.paths], [str(q) for q in t.paths], every)
+            )  # fmt: skip
+        inputs = {
+            "student": student[0],
+            "teacher": teacher_key,
+            "missions": [f.key for _, f, _ in tests],
+            "routes": list(EXPLAIN_ROUTES),
+            "every_s": every,
+            "src": self.src("models", "detector"),
+        }
+
+        def build(tmp: Path) -> None:
+            done = dict(self._map(_explain_job, jobs))
+            (tmp / "explain.json").write_text(json.dumps([done[s] for s, _, _ in tests]))
+
+        _, path = self.stage(
+            "explain", f"explanations ({kind} Teacher): {len(tests)} test seeds", inputs, build
+        )
+        for _, f, t in tests:
+            self.access["test"].update(str(q) for q in (*f.paths, *t.paths))
+        per_seed = json.loads((path / "explain.json").read_text())
+        return {
+            "routes": list(EXPLAIN_ROUTES),
+            "every_s": every,
+            "top": EXPLAIN_TOP,
+            "per_seed": per_seed,
+            "summary": summarise_seeds(per_seed),
+        }
+
     def fault_missions(self, seed: int, split: str) -> tuple[Missions, Missions]:
         """The test scenario's missions and their twins at ``seed``."""
         c = self.cfg
@@ -499,11 +551,20 @@ class Pipeline:
         from faultbed.models.teacher import load_teacher
 
         inputs = {"teacher": teacher_key, "missions": missions.key, "src": self.src("models")}
+        # The test missions' explanations need the Teacher's top channels at each step:
+        # taken right after the score, while a TSPulse Teacher's errors are in its cache.
+        ranks = use == "test" and not missions.key.endswith("-twin")
 
         def build(tmp: Path) -> None:
             t = load_teacher(teacher_dir / "teacher")
-            s = np.concatenate([t.score(r.data) for r in self._load(missions, use)])
-            _save_npz(tmp / "scores.npz", score=s)
+            scores, tops = [], []
+            for r in self._load(missions, use):
+                scores.append(t.score(r.data))
+                if ranks and hasattr(t, "channel_attribution"):
+                    a = np.nan_to_num(t.channel_attribution(r.data))
+                    tops.append(np.argsort(-a, axis=1, kind="stable")[:, :EXPLAIN_TOP])
+            extra = {"top": np.concatenate(tops).astype(np.int16)} if tops else {}
+            _save_npz(tmp / "scores.npz", score=np.concatenate(scores), **extra)
 
         split = {"calibrate": "calibration", "select": "validation"}.get(use, use)
         what = f"{split} {'twins' if missions.key.endswith('-twin') else 'missions'}"
@@ -512,6 +573,17 @@ class Pipeline:
         )
         self.access[use].update(str(p) for p in missions.paths)
         return _load_npz(path / "scores.npz")["score"]
+
+    def teacher_ranks(self, teacher_key: str, missions: Missions) -> np.ndarray | None:
+        """The Teacher's top :data:`EXPLAIN_TOP` channels at every step of test
+        ``missions`` (indices into the recording's channels, best first), stored beside
+        its scores; None for a Teacher without a channel attribution."""
+        inputs = {"teacher": teacher_key, "missions": missions.key, "src": self.src("models")}
+        path = self.cache.get("teacher-scores", self.cache.key("teacher-scores", inputs))
+        if path is None:  # scored by teacher_scores(..., "test") first, always
+            raise RuntimeError(f"the Teacher's scores of {missions.key} are not cached")
+        top = _load_npz(path / "scores.npz").get("top")
+        return None if top is None else np.asarray(top)
 
     # -- student, naive baseline ----------------------------------------------------------
     def physical_missions(self, train: Missions) -> Missions:
@@ -1124,6 +1196,7 @@ class Pipeline:
             "seed": c.run.seed,
         }
         shift = self.shift_axis(kind, t_key, t_dir, main, cal["thresholds"], adaptive)
+        explain = self.explanations(kind, t_key, t_dir, main, tests)
         return {
             "teacher": (t_key, t_dir),
             "val_t": val_t,
@@ -1136,6 +1209,7 @@ class Pipeline:
                 "variant": chosen,
                 "taus": taus,
                 **({"shift": shift} if shift is not None else {}),
+                "explain": explain,
             },
         }
 
@@ -1321,6 +1395,44 @@ def _shift_job(arg: tuple[Any, ...]) -> tuple[Any, dict[str, Any]]:
             scores["uncertainty"] = adaptive_scores(s, st, feats, **adaptive)
             thr["uncertainty"] = thresholds["student"]
     return tag, shift_metrics(st, scored, scores, thr)
+
+
+#: The Student's routes scored on the test seeds (occlusion, 50x slower, is left to
+#: ``faultbed explain``), and the seconds between probes in a fault window.
+EXPLAIN_ROUTES = ("head", "zscore")
+EXPLAIN_EVERY_S = 2.0
+#: Channels an explanation names (a hit: one of them moved).
+EXPLAIN_TOP = 3
+
+
+def _explain_job(arg: tuple[Any, ...]) -> tuple[Any, dict[str, Any]]:
+    """One test seed's explanations: ``(seed, student.npz, the Teacher's top channels
+    .npz or None, faulty files, twin files, seconds between probes)`` -> ``(seed, hit
+    rates per fault kind)``."""
+    from faultbed.detector.evaluation.explain import explain_recording, summarise
+    from faultbed.models.student import Student
+    from faultbed.scenarios.recording import Recording
+    from threadpoolctl import threadpool_limits
+
+    seed, student_npz, top_npz, faulty, twins, every = arg
+    top = None if top_npz is None else _load_npz(Path(top_npz))["top"]
+    with threadpool_limits(1, user_api="blas"):
+        student = Student.load(Path(student_npz))
+        rows, k0 = [], 0
+        for f, t in zip(faulty, twins, strict=True):
+            rec = Recording.read(f)
+            ranks = None if top is None else top[k0 : k0 + rec.n_samples]
+            rows += explain_recording(
+                student,
+                rec,
+                Recording.read(t),
+                k=EXPLAIN_TOP,
+                every_s=every,
+                teacher_ranks=ranks,
+                routes=EXPLAIN_ROUTES,
+            )
+            k0 += rec.n_samples
+    return seed, summarise(rows)
 
 
 def _physical_job(arg: tuple[str, float, int, int, int, list[str], list[str]]) -> None:

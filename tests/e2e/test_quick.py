@@ -135,6 +135,14 @@ def _check_results(out: Path, proc: subprocess.CompletedProcess) -> dict:
                 aurocs = dets[det]["auroc"]
                 assert set(aurocs) == {"power_drain", "overload", "gnss_jamming"}
                 assert all(_finite01(a["mean"]) for a in aurocs.values())
+        # the explanations: per fault kind of the test set, the Student's head route,
+        # the largest z, the Teacher's own attribution and their random references
+        ex = r["explain"]["summary"]
+        assert set(ex) == {"power_drain", "overload", "gnss_jamming"}
+        for kind, d in ex.items():
+            assert {"head", "zscore", "random", "teacher", "teacher_random"} <= set(d), kind
+            assert all(_finite01(d[k]["mean"]) for k in d if k != "windows"), kind
+            assert d["windows"] == 2 * len(seeds["test"])
         assert r["validation"]["seeds"] == seeds["validation"]
         assert [a["n_aug"] for a in r.get("ablation", [])] in ([], [0, 2])
     for f in FIGURES:
@@ -143,6 +151,7 @@ def _check_results(out: Path, proc: subprocess.CompletedProcess) -> dict:
     assert "on twins" in report and "Constant score" in report and "verdict" in report
     assert "### Nominal shift" in report and "soc_low (battery_soc = [0.35, 0.45])" in report
     assert "adaptive Student (uncertainty feedback)" in report
+    assert "### Which channels: explanations" in report
     assert "report:" in proc.stdout and "Teacher tspulse" in proc.stdout
     return res
 

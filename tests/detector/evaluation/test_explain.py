@@ -227,3 +227,19 @@ def test_explain_cli_scores_a_teacher_beside_the_student(
     code, _, err = run_cli(capsys, "explain", str(student), str(rec), "--step", "700",
                            "--teacher", str(teacher))  # fmt: skip
     assert code == 2 and "--teacher scores the Teacher against the truth" in err
+
+
+def test_a_teachers_stored_ranks_score_as_the_teacher_itself(sim_student, residual_teacher):
+    # faultbed run stores the Teacher's top channels beside its scores and scores the
+    # explanations from them, without loading the Teacher again
+    s = load_scenario("power_drain").with_duration(30)
+    f, tw = s.simulate(4), s.twin().simulate(4)
+    a = np.nan_to_num(residual_teacher.channel_attribution(f.data))
+    ranks = np.argsort(-a, axis=1, kind="stable")[:, :3]
+    direct = explain_recording(sim_student, f, tw, teacher=residual_teacher, routes=("head",))
+    stored = explain_recording(sim_student, f, tw, teacher_ranks=ranks, routes=("head",))
+    assert stored == direct and "occlusion" not in stored[0]
+    with pytest.raises(ValueError, match="teacher_ranks: expected"):
+        explain_recording(sim_student, f, tw, teacher_ranks=ranks[:10])
+    with pytest.raises(ValueError, match="unknown attribution route 'lime'"):
+        explain_recording(sim_student, f, tw, routes=("lime",))
