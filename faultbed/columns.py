@@ -7,7 +7,8 @@ detector's process runs within a memory budget (docs/command-line.md, "Long onli
 runs"), so the columns it reads and writes are converted here, through the Arrow
 buffers themselves. Only what faultbed's streams carry is handled: fixed-width numbers
 and booleans (missing values refused, or read as NaN in floating point where asked),
-and a string column holding one repeated value. The values are the buffers' own
+a string column holding one repeated value, and a string column that is null except
+at a few rows. The values are the buffers' own
 bytes; the tests compare every conversion with pyarrow's. This module imports pyarrow
 only inside its functions.
 
@@ -29,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["from_numpy", "repeated_string", "to_numpy"]
+__all__ = ["from_numpy", "repeated_string", "sparse_strings", "to_numpy"]
 
 
 def _numpy_dtype(arrow_type: Any) -> np.dtype:
@@ -117,4 +118,38 @@ def repeated_string(value: str, n: int) -> Any:
     offsets = np.arange(n + 1, dtype=np.int32) * np.int32(len(raw))
     return pa.Array.from_buffers(
         pa.string(), n, [None, pa.py_buffer(offsets), pa.py_buffer(raw * n)]
+    )
+
+
+def sparse_strings(values: dict[int, str], n: int) -> Any:
+    """An Arrow string array of ``n`` rows, null except at the rows ``values`` names.
+
+    Examples
+    --------
+    >>> sparse_strings({1: "b", 3: "dd"}, 4).to_pylist()
+    [None, 'b', None, 'dd']
+    """
+    import pyarrow as pa
+
+    rows = sorted(values)
+    if rows and not (0 <= rows[0] and rows[-1] < n):
+        raise ValueError(f"sparse_strings: rows must lie in 0..{n - 1}, got {rows[0]}..{rows[-1]}")
+    valid = np.zeros(n, dtype=bool)
+    valid[rows] = True
+    lengths = np.zeros(n, dtype=np.int64)
+    encoded = [values[r].encode() for r in rows]
+    lengths[rows] = [len(b) for b in encoded]
+    offsets = np.concatenate([[0], np.cumsum(lengths)])
+    if offsets[-1] >= 2**31:
+        raise ValueError("sparse_strings: the strings exceed an Arrow string array")
+    bits = np.packbits(valid, bitorder="little")
+    return pa.Array.from_buffers(
+        pa.string(),
+        n,
+        [
+            pa.py_buffer(bits),
+            pa.py_buffer(offsets.astype(np.int32)),
+            pa.py_buffer(b"".join(encoded)),
+        ],
+        null_count=n - len(rows),
     )

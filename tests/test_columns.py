@@ -101,3 +101,14 @@ print("pandas" in sys.modules)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip().splitlines()[-1] == "False"
+
+
+def test_sparse_strings_match_pyarrow() -> None:
+    from faultbed.columns import sparse_strings
+
+    for values, n in (({}, 3), ({0: "a"}, 1), ({1: "é b", 4: "", 5: "xyz"}, 6), ({}, 0)):
+        want = pa.array([values.get(i) for i in range(n)], type=pa.string())
+        got = sparse_strings(values, n)
+        assert got.equals(want) and got.null_count == n - len(values)
+    with pytest.raises(ValueError, match=r"rows must lie in 0\.\.2"):
+        sparse_strings({3: "x"}, 3)

@@ -719,16 +719,12 @@ def write_scores(
 
 
 def _hint_column(hints: dict[int, str], steps: np.ndarray, k: int, m: int) -> Any:
-    """The ``hint`` column of steps ``k .. k + m - 1``: null except at hinted steps."""
-    import pyarrow as pa
+    """The ``hint`` column of steps ``k .. k + m - 1``: null except at hinted steps
+    (built from buffers: ``pa.array`` of Python strings would import pandas)."""
+    from faultbed.columns import sparse_strings
 
     lo, hi = np.searchsorted(steps, [k, k + m])
-    if lo == hi:
-        return pa.nulls(m, pa.string())
-    col: list[str | None] = [None] * m
-    for q in steps[lo:hi].tolist():
-        col[q - k] = hints[q]
-    return pa.array(col, pa.string())
+    return sparse_strings({q - k: hints[q] for q in steps[lo:hi].tolist()}, m)
 
 
 #: Questions whose hints the verb prints (the rest are in scores.parquet).
