@@ -91,9 +91,7 @@ def channel_map(student: Any) -> tuple[np.ndarray, np.ndarray]:
     return M, phi0
 
 
-def head(
-    student: Any, x: np.ndarray, step: int, weights: np.ndarray | None = None
-) -> np.ndarray:
+def head(student: Any, x: np.ndarray, step: int, weights: np.ndarray | None = None) -> np.ndarray:
     """The head's contributions ``w_i (phi_i - phi0_i)`` at ``step``, summed per channel
     (module notes); they add up to the score minus the score of the calibration-mean
     window. ``weights`` replaces the head's current ``w`` (an online run explains with
