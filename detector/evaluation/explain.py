@@ -136,7 +136,7 @@ def explain_recording(
             if t_att is not None:
                 t_hits += _hit(t_att[s], t_names, blame, k)
             elif teacher_ranks is not None:
-                t_hits += any(t_names[i] in blame for i in t_ranks[s, :k])
+                t_hits += _blamed(t_ranks[s, :k], t_names, blame)
         n_aff = sum(1 for c in names if c in blame)
         row = {
             "window": w["name"],
@@ -157,7 +157,12 @@ def explain_recording(
 def _hit(attribution: np.ndarray, names: Sequence[str], blame: set[str], k: int) -> bool:
     """Whether one of the ``k`` channels with the largest attribution is to blame."""
     order = np.argsort(-np.nan_to_num(np.asarray(attribution, np.float64)), kind="stable")
-    return any(names[i] in blame for i in order[:k])
+    return _blamed(order[:k], names, blame)
+
+
+def _blamed(top: Sequence[int], names: Sequence[str], blame: set[str]) -> bool:
+    """Whether one of the channels ``top`` (indices into ``names``) is to blame."""
+    return any(names[i] in blame for i in top)
 
 
 def summarise(rows: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, float]]:

@@ -389,12 +389,12 @@ class Pipeline:
         every = EXPLAIN_EVERY_S
         jobs = []
         for s, f, t in tests:
-            top = self.teacher_ranks(teacher_key, f)
-            npz = None
-            if top is not None:
-                npz = str(self._scratch_npz(f"{teacher_key[:16]}-{f.key[:16]}-top", top=top))
+            # the Teacher's ranks are read by the worker from its cached scores
+            scores = self.teacher_scores_file(teacher_key, f)
+            with np.load(scores, allow_pickle=False) as z:
+                top = str(scores) if "top" in z.files else None
             jobs.append(
-                (s, str(student[1] / "student.npz"), npz,
+                (s, str(student[1] / "student.npz"), top,
                  [str(q) for q in f.paths], [str(q) for q in t.paths], every)
             )  # fmt: skip
         inputs = {
@@ -550,7 +550,7 @@ class Pipeline:
         """The Teacher's scores of ``missions``, mission by mission, concatenated."""
         from faultbed.models.teacher import load_teacher
 
-        inputs = {"teacher": teacher_key, "missions": missions.key, "src": self.src("models")}
+        inputs = self._teacher_scores_inputs(teacher_key, missions)
         # The test missions' explanations need the Teacher's top channels at each step:
         # taken right after the score, while a TSPulse Teacher's errors are in its cache.
         ranks = use == "test" and not missions.key.endswith("-twin")
@@ -574,16 +574,20 @@ class Pipeline:
         self.access[use].update(str(p) for p in missions.paths)
         return _load_npz(path / "scores.npz")["score"]
 
-    def teacher_ranks(self, teacher_key: str, missions: Missions) -> np.ndarray | None:
-        """The Teacher's top :data:`EXPLAIN_TOP` channels at every step of test
-        ``missions`` (indices into the recording's channels, best first), stored beside
-        its scores; None for a Teacher without a channel attribution."""
-        inputs = {"teacher": teacher_key, "missions": missions.key, "src": self.src("models")}
+    def _teacher_scores_inputs(self, teacher_key: str, missions: Missions) -> dict[str, Any]:
+        """The cache inputs of a Teacher's scores of ``missions``."""
+        return {"teacher": teacher_key, "missions": missions.key, "src": self.src("models")}
+
+    def teacher_scores_file(self, teacher_key: str, missions: Missions) -> Path:
+        """The cached ``scores.npz`` of :meth:`teacher_scores` (built before): ``score``
+        and, for test missions, ``top``, the Teacher's top :data:`EXPLAIN_TOP` channels
+        at every step (indices into the recording's channels, best first) where the
+        Teacher has a channel attribution."""
+        inputs = self._teacher_scores_inputs(teacher_key, missions)
         path = self.cache.get("teacher-scores", self.cache.key("teacher-scores", inputs))
         if path is None:  # scored by teacher_scores(..., "test") first, always
             raise RuntimeError(f"the Teacher's scores of {missions.key} are not cached")
-        top = _load_npz(path / "scores.npz").get("top")
-        return None if top is None else np.asarray(top)
+        return path / "scores.npz"
 
     # -- student, naive baseline ----------------------------------------------------------
     def physical_missions(self, train: Missions) -> Missions:
@@ -1406,9 +1410,9 @@ EXPLAIN_TOP = 3
 
 
 def _explain_job(arg: tuple[Any, ...]) -> tuple[Any, dict[str, Any]]:
-    """One test seed's explanations: ``(seed, student.npz, the Teacher's top channels
-    .npz or None, faulty files, twin files, seconds between probes)`` -> ``(seed, hit
-    rates per fault kind)``."""
+    """One test seed's explanations: ``(seed, student.npz, the Teacher's cached scores
+    .npz holding its top channels, or None, faulty files, twin files, seconds between
+    probes)`` -> ``(seed, hit rates per fault kind)``."""
     from faultbed.detector.evaluation.explain import explain_recording, summarise
     from faultbed.models.student import Student
     from faultbed.scenarios.recording import Recording
