@@ -22,11 +22,15 @@ Examples
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["format_hint", "question_hints"]
+__all__ = ["EXPLAIN_SPAN_S", "format_hint", "question_hint_texts", "question_hints"]
+
+#: Seconds before a question that its figure shows (``faultbed online --explain-dir``).
+EXPLAIN_SPAN_S = 5.0
 
 #: Rows per block of the hints' pass over the stream (small: it runs beside the rest
 #: of the session's memory, and a block of 4,096 rows of 47 channels is 1.5 MB).
@@ -97,3 +101,37 @@ def question_hints(
         if q is None:
             break
     return out
+
+
+def question_hint_texts(
+    student: Any,
+    weights: np.ndarray,
+    stream: Any,
+    asked: np.ndarray,
+    *,
+    explain_dir: Path | None = None,
+) -> dict[int, str]:
+    """:func:`question_hints` as the text of ``scores.parquet``'s ``hint`` column, and,
+    with ``explain_dir`` (an existing folder), one figure per question there,
+    ``question-<step>.png``: its top channels over the last :data:`EXPLAIN_SPAN_S`
+    seconds against the Student's training band, mean plus and minus three standard
+    deviations (:class:`faultbed.detector.plotting.QuestionFigures`)."""
+    draw, figures = None, None
+    if explain_dir is not None:
+        from faultbed.detector.plotting import QuestionFigures
+
+        mean, scale = student.scaler.mean, student.scaler.scale
+        band = (mean - 3.0 * scale, mean + 3.0 * scale)
+        figures = QuestionFigures(student.channels, band, stream.rate, student.config.window)
+
+        def draw(q: int, top: list[tuple[str, float]], recent: np.ndarray) -> None:
+            title = f"question at step {q:,}: {format_hint(top)}"
+            figures.write(Path(explain_dir) / f"question-{q:09d}.png", recent, top, title)
+
+    try:
+        span = round(EXPLAIN_SPAN_S * stream.rate)
+        found = question_hints(student, weights, stream, asked, span=span, on_question=draw)
+    finally:
+        if figures is not None:
+            figures.close()
+    return {q: format_hint(top) for q, top in found.items()}

@@ -232,8 +232,9 @@ def run_online(
     """The body of ``faultbed online`` (see the module docstring); returns the summary.
 
     ``explain_dir``, optional: a folder that gets one figure per question
-    (``question-<step>.png``: its top channels over the last :data:`EXPLAIN_SPAN_S`
-    seconds against their nominal band); not part of the run's identity.
+    (``question-<step>.png``: its top channels over the last seconds against their
+    nominal band, :func:`faultbed.detector.online.hints.question_hint_texts`); not part
+    of the run's identity.
 
     ``on_checkpoint(step)`` is called before each checkpoint is written, and
     ``on_loop_end()`` once the loop is over and the detector freed, before the final
@@ -269,8 +270,6 @@ def run_online(
         )
 
 
-#: Seconds before a question that its figure shows (``--explain-dir``).
-EXPLAIN_SPAN_S = 5.0
 #: BLAS threads the online loop runs with (part of the run's fingerprint).
 BLAS_THREADS = 1
 
@@ -523,38 +522,12 @@ def _run_online(
         # the final VUS-PR, whose inputs are the only arrays as long as the stream.
         det = None
         give_back_freed_memory()
-        from faultbed.detector.online.hints import format_hint, question_hints
+        from faultbed.detector.online.hints import question_hint_texts
 
-        draw, figures = None, None
+        hints = question_hint_texts(
+            student, hint_weights, stream, steps.column("asked"), explain_dir=explain_dir
+        )
         if explain_dir is not None:
-            from faultbed.detector.plotting import QuestionFigures
-
-            mean, scale = student.scaler.mean, student.scaler.scale
-            figures = QuestionFigures(
-                student.channels,
-                (mean - 3.0 * scale, mean + 3.0 * scale),
-                stream.rate,
-                int(student.config.window),
-            )
-
-            def draw(q: int, top: list[tuple[str, float]], recent: np.ndarray) -> None:
-                title = f"question at step {q:,}: {format_hint(top)}"
-                figures.write(explain_dir / f"question-{q:09d}.png", recent, top, title)
-
-        try:
-            found = question_hints(
-                student,
-                hint_weights,
-                stream,
-                steps.column("asked"),
-                span=round(EXPLAIN_SPAN_S * stream.rate),
-                on_question=draw,
-            )
-        finally:
-            if figures is not None:
-                figures.close()
-        hints = {q: format_hint(top) for q, top in found.items()}
-        if figures is not None:
             echo(f"{len(hints):,} question figures -> {explain_dir}", quiet=quiet)
         for q in sorted(hints)[:HINT_LINES]:
             echo(f"question at step {q:,}: {hints[q]}", quiet=quiet)
