@@ -243,3 +243,19 @@ def test_a_teachers_stored_ranks_score_as_the_teacher_itself(sim_student, residu
         explain_recording(sim_student, f, tw, teacher_ranks=ranks[:10])
     with pytest.raises(ValueError, match="unknown attribution route 'lime'"):
         explain_recording(sim_student, f, tw, routes=("lime",))
+
+
+def test_a_teacher_reading_a_channel_the_recording_lacks_is_refused(sim_student):
+    class Elsewhere:
+        kind = "other"
+        channels = ("battery.current", "lidar.range")
+
+        def channel_attribution(self, x):  # pragma: no cover - refused before
+            raise AssertionError("never called")
+
+    s = load_scenario("power_drain").with_duration(30)
+    f, tw = s.simulate(3), s.twin().simulate(3)
+    with pytest.raises(ValueError, match=r"lacks the Teacher's channel 'lidar\.range'"):
+        explain_recording(sim_student, f, tw, teacher=Elsewhere())
+    with pytest.raises(ValueError, match="a teacher or its ranks, not both"):
+        explain_recording(sim_student, f, tw, teacher=Elsewhere(), teacher_ranks=np.zeros((1, 3)))

@@ -505,6 +505,7 @@ def test_vus_pr_against_the_observable_label_leaves_unseen_fault_steps_out():
     assert m["observable_share"] == pytest.approx(st.observable[sc].sum() / st.label[sc].sum())
 
 
+@pytest.mark.exact
 def test_the_shift_axis_replays_the_adaptive_student_as_a_test_seed_does(student) -> None:
     # The nominal-shift axis replays uncertainty feedback on each shifted stream and its
     # twins (shift.adaptive_scores); on the same stream it must give the test seed's
