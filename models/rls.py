@@ -457,6 +457,17 @@ class RLSHead:
             _scale_upper(self._Q, self._c)
             self._c = 1.0
 
+    def settle(self) -> None:
+        """Apply the deferred updates and fold the internal scale now, as
+        :meth:`to_arrays` does first.
+
+        When that happens moves the head's last bits, so a caller that may checkpoint
+        at chosen points (an evaluation's mission seams) settles at every such point,
+        whether it checkpoints there or not: a run with checkpoints and one without
+        then carry the same bits.
+        """
+        self._fold()
+
     # ------------------------------------------------------------------ storage
     def to_arrays(self, prefix: str = "rls.", *, copy: bool = True) -> dict[str, Any]:
         """Arrays that restore this head exactly (P full and symmetric, float64).

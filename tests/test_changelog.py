@@ -11,6 +11,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _versions() -> dict[str, int]:
+    from faultbed.detector.evaluation import online_checkpoints
     from faultbed.detector.evaluation.report import SCHEMA_VERSION
     from faultbed.detector.export.jobs import EXPORT_VERSION
     from faultbed.detector.online.journal import CHECKPOINT_VERSION
@@ -30,6 +31,7 @@ def _versions() -> dict[str, int]:
         "Student (`.npz`)": student.VERSION,
         "Student export (`manifest.json`)": EXPORT_VERSION,
         "online checkpoint": CHECKPOINT_VERSION,
+        "online evaluation checkpoints (`OUT/checkpoints/`)": online_checkpoints.VERSION,
         "stage cache entry": CACHE_VERSION,
         "ground truth (`<stem>.truth.json`)": truth.VERSION,
     }

@@ -68,6 +68,12 @@ from faultbed.detector.console import echo
     "stream lasts an hour or more.",
 )
 @click.option(
+    "--resume",
+    is_flag=True,
+    help="With --online: continue an interrupted evaluation from the checkpoints it "
+    "left in --out (OUT/checkpoints; removed when the leaderboard is written).",
+)
+@click.option(
     "--out",
     "-o",
     required=True,
@@ -85,19 +91,23 @@ def command(
     flip_prob: float,
     budget: int | None,
     lifelong: bool | None,
+    resume: bool,
     out: Path,
     quiet: bool,
 ) -> None:
     """Fit each detector on DATASET's train split, score its test split, write a leaderboard.
 
     DATASET is a folder written by `faultbed dataset build`. With --online, replay online
-    methods instead, asking a simulated operator. The leaderboard's table is printed on
-    stdout.
+    methods instead, asking a simulated operator; every replay is kept in OUT/checkpoints
+    as it goes, so --resume continues an interrupted one. The leaderboard's table is
+    printed on stdout.
     """
     from faultbed.detector.evaluation.evaluate import ScoreFiles, evaluate, load_detector
 
     if lifelong is not None and not online:
         raise click.UsageError("--lifelong goes with --online")
+    if resume and not online:
+        raise click.UsageError("--resume goes with --online")
     if online:
         if specs or score_dirs:
             raise click.UsageError("--online replaces --detector and --scores: give one kind")
@@ -113,6 +123,8 @@ def command(
             out=out,
             say=lambda line: echo(line, quiet=quiet),
             lifelong=lifelong,
+            checkpoint=out / "checkpoints",
+            resume=resume,
         )
         click.echo(board.markdown(), nl=False)
         extra = ", lifelong.png" if "lifelong" in board.info else ""

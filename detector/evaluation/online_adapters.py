@@ -5,6 +5,9 @@ online method protocol (:mod:`faultbed.detector.evaluation.online_eval`), with a
 registered feedback strategy, so it is a row of the same leaderboard as a user's
 method and river's learners: the protocol carries faultbed's own method unchanged.
 
+It has the protocol's optional ``state_dict`` / ``load_state_dict``, so an interrupted
+evaluation resumes it inside a stream, at the last mission seam checkpointed.
+
 It mirrors the one-question-at-a-time operator the protocol's default is: while its
 question waits for an answer it asks no other (as ``faultbed online`` does), and its
 strategy is told of every question taken, its own or a random run's.
@@ -21,7 +24,8 @@ arguments)::
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import json
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -90,6 +94,10 @@ class StudentMethod:
         if missing:
             raise ValueError(f"the stream lacks the Student's channel {missing[0]!r}")
         self._idx = np.array([list(channels).index(c) for c in self.student.channels])
+        # A seam is where the evaluation may checkpoint, and taking the state settles
+        # the head's deferred updates: settled at every seam, a checkpointed run and an
+        # uninterrupted one carry the same bits.
+        self.student.head.settle()
         if self._started:
             self.det.new_mission()
         self._started = True
@@ -119,3 +127,22 @@ class StudentMethod:
         """The operator's answer about ``step`` updates the head."""
         if step in self.det.pending_steps:
             self.det.feedback(float(y), step=step)
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        """The detector's whole state (head, window, strategy, pending question), for a
+        checkpoint of the evaluation; arrays only, so it is written without pickle."""
+        arrays, meta = self.det.get_state()
+        state = {f"det.{k}": np.asarray(v) for k, v in arrays.items()}
+        own = {"det": meta, "started": self._started, "wished": self._wished}
+        state["meta"] = np.array(json.dumps(own, sort_keys=True))
+        if self._idx is not None:
+            state["idx"] = self._idx
+        return state
+
+    def load_state_dict(self, state: Mapping[str, np.ndarray]) -> None:
+        """Continue from :meth:`state_dict`'s output (this instance built with the same
+        Student and options)."""
+        own = json.loads(str(state["meta"]))
+        self.det.set_state({k[4:]: v for k, v in state.items() if k.startswith("det.")}, own["det"])
+        self._started, self._wished = bool(own["started"]), bool(own["wished"])
+        self._idx = np.asarray(state["idx"]) if "idx" in state else None

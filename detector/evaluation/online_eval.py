@@ -13,7 +13,11 @@ names no faultbed class, so a pure-numpy class implements it
 Optional: ``name`` (the leaderboard's row), ``warmup`` (steps at the start of each
 mission whose score may be NaN; default 1) and ``on_question(step)``, called when the
 operator takes a question about ``step`` (the method's own wish, or a random-questions
-run's schedule, for which ``wants_label`` is not called). The runner, per test seed:
+run's schedule, for which ``wants_label`` is not called), and the pair
+``state_dict() -> {name: array}`` / ``load_state_dict(state)``, with which an
+interrupted evaluation resumes the method inside a stream
+(:mod:`~faultbed.detector.evaluation.online_checkpoints`; without it, from its last
+finished stream). The runner, per test seed:
 
 - builds a fresh instance (``cls(**options)``) for each stream: the faulty stream,
   its fault-free twins, and the validation split's fault-free recordings;
@@ -41,6 +45,7 @@ number, a NaN score past the warm-up, an exception mid-stream.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import math
 import time
@@ -56,6 +61,13 @@ from faultbed.detector.evaluation.lifelong import (
     occurrences,
     summarise_lifelong,
 )
+from faultbed.detector.evaluation.online_checkpoints import (
+    STATE_METHODS,
+    CheckpointFolder,
+    Slot,
+    method_state,
+    source_sha256,
+)
 from faultbed.detector.evaluation.protocol import ALARM_QUANTILE, method_metrics
 from faultbed.detector.evaluation.stats import figure_ci
 from faultbed.detector.evaluation.streams import SeedStream
@@ -67,6 +79,7 @@ __all__ = [
     "METHODS",
     "OnlineLeaderboard",
     "check_online_method",
+    "check_resumable",
     "evaluate_online",
     "load_method",
     "parse_method",
@@ -88,6 +101,13 @@ def check_online_method(cls: Any, what: str) -> None:
         raise ValueError(
             f"online method {what}: has no {', '.join(m + '()' for m in missing)} "
             f"(an online method has {', '.join(METHODS)})"
+        )
+    has = [m for m in STATE_METHODS if callable(getattr(cls, m, None))]
+    if len(has) == 1:
+        other = next(m for m in STATE_METHODS if m not in has)
+        raise ValueError(
+            f"online method {what}: has {has[0]}() but no {other}() (a method that can be "
+            "checkpointed has both)"
         )
 
 
@@ -169,14 +189,17 @@ class _Run:
         seed: int,
         where: str,
         schedule: np.ndarray | None = None,
+        slot: Slot | None = None,
     ) -> tuple[np.ndarray, np.ndarray, int]:
-        """Scores (T,), the asked mask (T,) and the number of answers delivered."""
-        try:
-            m = self.cls(**self.options)
-        except Exception as exc:  # a user's constructor failing: one line
-            raise ValueError(
-                f"online method {self.name}: cannot be built ({type(exc).__name__}: {exc})"
-            ) from None
+        """Scores (T,), the asked mask (T,) and the number of answers delivered.
+
+        With a ``slot`` (:mod:`~faultbed.detector.evaluation.online_checkpoints`), a
+        finished replay is read back, one cut at a seam goes on from there, and the
+        replay is kept as it goes.
+        """
+        if slot is not None and (kept := slot.done()) is not None:
+            return kept
+        m = self._build()
         # Scheduled questions are all answered, as faultbed run's random feedback is: the
         # operator holds as many as the schedule asks (each still answered late).
         pending = max(1, int(schedule.sum())) if schedule is not None else 1
@@ -186,6 +209,20 @@ class _Run:
         asked = np.zeros(n, dtype=bool)
         delivered = 0
         k = 0
+        first = 0
+        resumable = all(callable(getattr(m, a, None)) for a in STATE_METHODS)
+        if slot is not None and resumable and (cut := slot.part()) is not None:
+            state, arrays, meta = cut
+            try:
+                m.load_state_dict(state)
+            except Exception as exc:  # a user's method failing: one line
+                raise ValueError(
+                    f"online method {self.name}: load_state_dict() raised on the checkpoint "
+                    f"{slot.part_path} ({type(exc).__name__}: {exc})"
+                ) from None
+            op.set_state(meta["operator"])
+            score[:], asked[:] = arrays["score"], arrays["asked"]
+            k, first, delivered = int(meta["step"]), int(meta["mission"]), int(meta["delivered"])
 
         def call(fn: Callable[..., Any], *args: Any) -> Any:
             try:
@@ -197,7 +234,13 @@ class _Run:
                 ) from None
 
         on_question = getattr(m, "on_question", None)
-        for x in missions:
+        for j in range(first, len(missions)):
+            x = missions[j]
+            if slot is not None and resumable and j > first and slot.due():
+                state = method_state(call(m.state_dict), self.name)
+                meta = {"step": k, "mission": j, "delivered": delivered,
+                        "operator": op.get_state()}  # fmt: skip
+                slot.save_part(state, {"score": score, "asked": asked}, meta)
             call(m.reset, list(channels), list(units), float(rate_hz))
             for i in range(len(x)):
                 for a in op.due(k):
@@ -228,7 +271,119 @@ class _Run:
                         call(m.learn_one, a.query_step, int(a.value))
                         delivered += 1
                 k += 1
+        if slot is not None:
+            slot.save_done(score, asked, delivered)
         return score, asked, delivered
+
+    def _build(self) -> Any:
+        try:
+            return self.cls(**self.options)
+        except Exception as exc:  # a user's constructor failing: one line
+            raise ValueError(
+                f"online method {self.name}: cannot be built ({type(exc).__name__}: {exc})"
+            ) from None
+
+
+def check_resumable(
+    cls: type,
+    options: Mapping[str, Any] | None = None,
+    *,
+    missions: Sequence[np.ndarray] | None = None,
+    label: np.ndarray | None = None,
+    channels: Sequence[str] | None = None,
+    operator: str = "late",
+    delay_s: float = 2.0,
+    rate_hz: float = 50.0,
+    seed: int = 0,
+) -> None:
+    """ValueError unless ``cls`` resumed from a checkpoint goes on as if never cut.
+
+    The contract check of the protocol's ``state_dict`` / ``load_state_dict``: the
+    missions are replayed once straight, then again stopped right after the checkpoint
+    at the second mission's seam and resumed from it in a fresh instance. The scores,
+    the questions and the answers must be equal bit for bit.
+
+    Parameters
+    ----------
+    cls, options
+        The method and its constructor options.
+    missions, label, channels
+        At least two ``(T_i, C)`` missions, the stream's labels (answers' values) and
+        the channel names; by default three seeded random-walk missions of four
+        channels, with a fault in the middle one.
+    operator, delay_s, rate_hz, seed
+        The simulated operator, as in :func:`evaluate_online`.
+
+    Examples
+    --------
+    >>> class Counter:
+    ...     def __init__(self): self.n = 0
+    ...     def reset(self, channels, units, rate_hz): pass
+    ...     def score_one(self, x): self.n += 1; return float(self.n % 7)
+    ...     def wants_label(self): return self.n % 50 == 0
+    ...     def learn_one(self, step, y): self.n += 3 * y
+    ...     def state_dict(self): return {"n": self.n}
+    ...     def load_state_dict(self, state): self.n = int(state["n"])
+    >>> check_resumable(Counter)
+    >>> class Forgetful(Counter):
+    ...     def load_state_dict(self, state): pass
+    >>> check_resumable(Forgetful)
+    Traceback (most recent call last):
+    ...
+    ValueError: online method Forgetful: resumed from its checkpoint at step 300, its ...
+    """
+    import tempfile
+
+    from faultbed.detector.evaluation.online_checkpoints import Halted
+
+    name = getattr(cls, "__name__", repr(cls))
+    check_online_method(cls, name)
+    if not all(callable(getattr(cls, a, None)) for a in STATE_METHODS):
+        raise ValueError(f"online method {name}: has no state_dict() / load_state_dict()")
+    if missions is None:
+        rng = np.random.default_rng(seed)
+        missions = [np.cumsum(rng.normal(size=(300, 4)), axis=0) for _ in range(3)]
+        label = np.zeros(900)
+        label[400:500] = 1.0
+        channels = [f"c{i}" for i in range(4)]
+    if len(missions) < 2:
+        raise ValueError("check_resumable: needs at least two missions (a seam to cut at)")
+    n = sum(len(x) for x in missions)
+    label = np.zeros(n) if label is None else np.asarray(label, dtype=np.float64)
+    channels = (
+        list(channels) if channels is not None else [f"c{i}" for i in range(missions[0].shape[1])]
+    )
+    units = [""] * len(channels)
+    op = {"name": operator, "delay_s": delay_s, "flip_prob": 0.0, "budget": None}
+    run = _Run(cls, dict(options or {}), name, 1)
+    run.warmup = max(1, int(getattr(run._build(), "warmup", 1)))  # may be set per instance
+    args = (missions, label, channels, units, rate_hz, op, seed, "the check's stream")
+    straight = run.replay(*args)
+    with tempfile.TemporaryDirectory() as d:
+        folder = CheckpointFolder(d + "/c", {"check": name}, every_s=0.0)
+        cut = folder.slot(0, name, "stream")
+        cut.halt = True
+        try:
+            run.replay(*args, slot=cut)
+        except Halted:
+            pass
+        at = int(cut.part()[2]["step"])
+        again = run.replay(*args, slot=folder.slot(0, name, "stream"))
+    for what, a, b in (("scores", straight[0], again[0]), ("questions", straight[1], again[1])):
+        if not np.array_equal(a, b, equal_nan=True):
+            diff = a != b
+            if a.dtype.kind == "f":
+                diff &= ~(np.isnan(a) & np.isnan(b))
+            bad = int(np.flatnonzero(diff)[0])
+            raise ValueError(
+                f"online method {name}: resumed from its checkpoint at step {at}, its "
+                f"{what} differ from an uninterrupted run's from step {bad}"
+            )
+    if straight[2] != again[2]:
+        raise ValueError(
+            f"online method {name}: resumed from its checkpoint at step {at}, it received "
+            f"{again[2]} answers, an uninterrupted run {straight[2]}"
+        )
 
 
 def _occurrences(st: SeedStream, rate: float) -> list[Occurrence]:
@@ -404,6 +559,9 @@ def evaluate_online(
     say: Callable[[str], None] | None = None,
     seed: int = 0,
     lifelong: bool | None = None,
+    checkpoint: str | Path | None = None,
+    resume: bool = False,
+    checkpoint_every_s: float = 60.0,
 ) -> OnlineLeaderboard:
     """Replay every online method on ``dataset``'s test split; the leaderboard.
 
@@ -425,6 +583,15 @@ def evaluate_online(
     lifelong : bool, optional
         Add the lifelong figures (:mod:`~faultbed.detector.evaluation.lifelong`) to
         every row; by default when a test stream lasts an hour or more.
+    checkpoint : path, optional
+        Keep every replay in this folder as it goes
+        (:mod:`~faultbed.detector.evaluation.online_checkpoints`), and remove it once the
+        leaderboard is written; the command line's is ``<out>/checkpoints``.
+    resume : bool
+        Go on from the checkpoints an interrupted evaluation left in ``checkpoint``.
+    checkpoint_every_s : float
+        Seconds between two mission-seam checkpoints of one replay (methods with
+        ``state_dict`` / ``load_state_dict``).
 
     Raises
     ------
@@ -468,6 +635,19 @@ def evaluate_online(
             (s, SeedStream.from_recordings(faulty, twins, names, [e["faults"] for e in fe]))
         )
     val = [Recording.read(ds.path(e)).data for e in val_e]
+    store = None
+    if checkpoint is not None:
+        used = [*test_e, *(by_file[e["twin_file"]] for e in test_e if e["twin_file"]), *val_e]
+        fingerprint = {
+            "recordings": sorted([e["file"], e["sha256"]] for e in used),
+            "methods": [
+                [f"{c.__module__}:{c.__qualname__}", o, source_sha256(c)] for c, o in specs
+            ],
+            "operator": op_kw,
+            "seed": seed,
+        }
+    elif resume:
+        raise ValueError("--resume needs the checkpoint folder of the evaluation to continue")
     channels = list(first.channels)
     from faultbed.sim.channels import CHANNELS
 
@@ -499,60 +679,80 @@ def evaluate_online(
     # The same scored steps for every row, the constant score's included (as in eval).
     warm = max(p[3] for p in probes)
     rows: list[dict[str, Any]] = []
-    for cls, opts, name, warmup in probes:
-        run = _Run(cls, opts, name, warmup)
-        t0 = time.perf_counter()
-        vs, _, _ = run.replay(
-            val, np.zeros(sum(len(v) for v in val)), channels, units, rate, op_kw, seed,
-            "the validation recordings",
-        )  # fmt: skip
-        starts = np.cumsum([0, *[len(v) for v in val[:-1]]])
-        keep = np.concatenate(
-            [np.arange(a + run.warmup - 1, a + len(v)) for a, v in zip(starts, val, strict=True)]
-        )
-        thr = float(np.quantile(vs[keep], ALARM_QUANTILE))
-        own, rnd, own_ll, rnd_ll = [], [], [], []
-        for i, (s, st) in enumerate(streams):
-            sc = st.scored(warm)
-            where = f"test seed {s}"
-            f, a, _ = run.replay(st.faulty, st.label, channels, units, rate, op_kw, seed + i, where)
-            tw, ta, _ = run.replay(
-                st.twin, np.zeros_like(st.label), channels, units, rate, op_kw, seed + i,
-                f"test seed {s} (twins)",
+    # A method's error is no interruption: resuming it would replay kept results of
+    # the code that failed, so its checkpoints go with the error.
+    if checkpoint is not None:
+        store = CheckpointFolder(checkpoint, fingerprint, resume=resume, every_s=checkpoint_every_s)
+        say(f"checkpoints in {store.root} (--resume continues an interrupted evaluation)")
+    with store.held(discard_on=ValueError) if store is not None else contextlib.nullcontext():
+        for row_i, (cls, opts, name, warmup) in enumerate(probes):
+            run = _Run(cls, opts, name, warmup)
+
+            def slot(where: str, row_i: int = row_i, name: str = name) -> Slot | None:
+                return store.slot(row_i, name, where) if store is not None else None
+
+            t0 = time.perf_counter()
+            vs, _, _ = run.replay(
+                val, np.zeros(sum(len(v) for v in val)), channels, units, rate, op_kw, seed,
+                "the validation recordings", slot=slot("the validation recordings"),
             )  # fmt: skip
-            own.append(method_metrics(st, sc, f, tw, asked=a, twin_asked=ta, threshold=thr))
-            if lifelong:
-                own_ll.append(_lifelong(occ[i], st, sc, f, a, tw, ta, thr, rate))
-            if random_rows and a.any():  # a method that never asks has no random twin row
-                n_sc = int(sc.sum())
-                p = float(a.sum()) / n_sc if n_sc else 0.0
-                mask = np.zeros(st.n_steps, dtype=bool)
-                mask[sc] = random_schedule(sc, p, delay_steps, seed=[seed, i])
-                rf, ra, _ = run.replay(
-                    st.faulty, st.label, channels, units, rate, op_kw, seed + i,
-                    where + " (random questions)", schedule=mask,
+            starts = np.cumsum([0, *[len(v) for v in val[:-1]]])
+            keep = np.concatenate(
+                [
+                    np.arange(a + run.warmup - 1, a + len(v))
+                    for a, v in zip(starts, val, strict=True)
+                ]
+            )
+            thr = float(np.quantile(vs[keep], ALARM_QUANTILE))
+            own, rnd, own_ll, rnd_ll = [], [], [], []
+            for i, (s, st) in enumerate(streams):
+                sc = st.scored(warm)
+                where = f"test seed {s}"
+                f, a, _ = run.replay(
+                    st.faulty, st.label, channels, units, rate, op_kw, seed + i, where,
+                    slot=slot(where),
                 )  # fmt: skip
-                rt, rta, _ = run.replay(
+                tw, ta, _ = run.replay(
                     st.twin, np.zeros_like(st.label), channels, units, rate, op_kw, seed + i,
-                    where + " (random questions, twins)", schedule=mask,
+                    f"test seed {s} (twins)", slot=slot(f"test seed {s} (twins)"),
                 )  # fmt: skip
-                rnd.append(method_metrics(st, sc, rf, rt, asked=ra, twin_asked=rta, threshold=thr))
+                own.append(method_metrics(st, sc, f, tw, asked=a, twin_asked=ta, threshold=thr))
                 if lifelong:
-                    rnd_ll.append(_lifelong(occ[i], st, sc, rf, ra, rt, rta, thr, rate))
-        say(f"{name}: {len(streams)} seed(s) in {time.perf_counter() - t0:.1f} s")
-        for label, ps, ll in (
-            (name, own, own_ll),
-            (f"{name}, random at equal answers", rnd, rnd_ll),
-        ):
-            if not ps:
-                continue
-            row = {"name": label, "threshold": thr, "causal": True, "causal_check": "online"}
-            row.update(_aggregate(ps, [st for _, st in streams], seeds))
-            for fld in _QUESTION_FIELDS:
-                row[fld] = figure_ci(fld, [float(m.get(fld, float("nan"))) for m in ps])
-            if ll:
-                row["lifelong"] = {**summarise_lifelong(ll), "streams": ll}
-            rows.append(row)
+                    own_ll.append(_lifelong(occ[i], st, sc, f, a, tw, ta, thr, rate))
+                if random_rows and a.any():  # a method that never asks has no random twin row
+                    n_sc = int(sc.sum())
+                    p = float(a.sum()) / n_sc if n_sc else 0.0
+                    mask = np.zeros(st.n_steps, dtype=bool)
+                    mask[sc] = random_schedule(sc, p, delay_steps, seed=[seed, i])
+                    rf, ra, _ = run.replay(
+                        st.faulty, st.label, channels, units, rate, op_kw, seed + i,
+                        where + " (random questions)", schedule=mask,
+                        slot=slot(where + " (random questions)"),
+                    )  # fmt: skip
+                    rt, rta, _ = run.replay(
+                        st.twin, np.zeros_like(st.label), channels, units, rate, op_kw, seed + i,
+                        where + " (random questions, twins)", schedule=mask,
+                        slot=slot(where + " (random questions, twins)"),
+                    )  # fmt: skip
+                    rnd.append(
+                        method_metrics(st, sc, rf, rt, asked=ra, twin_asked=rta, threshold=thr)
+                    )
+                    if lifelong:
+                        rnd_ll.append(_lifelong(occ[i], st, sc, rf, ra, rt, rta, thr, rate))
+            say(f"{name}: {len(streams)} seed(s) in {time.perf_counter() - t0:.1f} s")
+            for label, ps, ll in (
+                (name, own, own_ll),
+                (f"{name}, random at equal answers", rnd, rnd_ll),
+            ):
+                if not ps:
+                    continue
+                row = {"name": label, "threshold": thr, "causal": True, "causal_check": "online"}
+                row.update(_aggregate(ps, [st for _, st in streams], seeds))
+                for fld in _QUESTION_FIELDS:
+                    row[fld] = figure_ci(fld, [float(m.get(fld, float("nan"))) for m in ps])
+                if ll:
+                    row["lifelong"] = {**summarise_lifelong(ll), "streams": ll}
+                rows.append(row)
     # the constant score: the chance level (no questions)
     const = []
     for _, st in streams:
@@ -586,4 +786,6 @@ def evaluate_online(
     board = OnlineLeaderboard(ds.info.get("suite", {}).get("name") or ds.root.name, rows, info)
     if out is not None:
         board.write(out)
+    if store is not None:
+        store.remove()
     return board

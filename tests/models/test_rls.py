@@ -354,3 +354,26 @@ def test_nothing_writes_below_the_diagonal_and_views_match_the_copy():
         copy = __import__("copy").deepcopy(head)
         assert not np.tril(copy._Q, -1).any()
         np.testing.assert_array_equal(copy.to_arrays(prefix="")["P"], full)
+
+
+@pytest.mark.exact
+def test_settle_is_what_taking_the_state_does_and_nothing_more():
+    """Settled at the same step, a head whose state was taken there and one whose was
+    not go on bit for bit alike; not settled, they part (what settle is for)."""
+    rng = np.random.default_rng(11)
+    k = 9
+    X, y = rng.random((90, k)), rng.normal(size=90)
+    a, b, c = (RLSHead.from_prior(k, lam=0.97, p0=0.5) for _ in range(3))
+    for i in range(45):
+        for h in (a, b, c):
+            h.update(X[i], y[i])
+    w_before = a.w.copy()
+    a.to_arrays()  # takes the state: applies what waits, folds the scale
+    b.settle()
+    np.testing.assert_allclose(b.P, c.P, rtol=1e-12, atol=1e-15)
+    assert np.array_equal(b.w, w_before)  # w is exact; only P's waiting terms move
+    for i in range(45, 90):
+        for h in (a, b, c):
+            h.update(X[i], y[i])
+    assert np.array_equal(a.w, b.w) and np.array_equal(a.P, b.P)
+    assert not np.array_equal(a.P, c.P)

@@ -339,3 +339,142 @@ def test_method_options_in_the_spec_and_their_bad_forms():
     ):
         with pytest.raises(ValueError, match=needle):
             parse_method(bad)
+
+
+class Stateless(Recorder):
+    """No state_dict: resumed from its last finished replay; counts its scores."""
+
+    name = "stateless"
+    scored: ClassVar[int] = 0
+
+    def score_one(self, x):
+        Stateless.scored += 1
+        return super().score_one(x)
+
+
+def _crashing_student():
+    from faultbed.detector.evaluation.online_adapters import StudentMethod
+
+    class CrashOnce(StudentMethod):
+        """The Student, with a process-wide count of its scores and a Ctrl-C at one."""
+
+        scored: ClassVar[int] = 0
+        crash_at: ClassVar[int | None] = None
+
+        def score_one(self, x):
+            CrashOnce.scored += 1
+            if CrashOnce.scored == CrashOnce.crash_at:
+                raise KeyboardInterrupt
+            return super().score_one(x)
+
+    return CrashOnce
+
+
+def test_the_guides_checkpoint_methods_pass_the_contract_check():
+    """The guide's state_dict / load_state_dict, added to its RunningZ, resume it bit for
+    bit; a state that forgets the learnt offset is caught by the check."""
+    from faultbed.detector.evaluation.online_eval import check_resumable
+
+    text = GUIDE.read_text()
+    code = re.search(r"```python\n(.*?)```", text, re.S).group(1)
+    cls = code[code.index("class RunningZ") : code.index("\n\nbuild_dataset")]
+    section = text[text.index("## Checkpoints") :]
+    state = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    space: dict = {"np": np}
+    exec(cls + "\n" + state, space)
+    check_resumable(space["RunningZ"])
+    exec(cls + "\n" + state.replace('float(state["offset"])', "0.0"), space)
+    with pytest.raises(ValueError, match="scores differ from an uninterrupted run's"):
+        check_resumable(space["RunningZ"])
+
+
+def test_an_interrupted_evaluation_resumes_to_the_same_leaderboard(ds, student, tmp_path):
+    """Ctrl-C half-way, then resume: the rows an uninterrupted run gives, the finished
+    replays read back (the stateless method scores nothing again), the Student resumed
+    at its last mission seam (at most one mission scored twice), and no checkpoints
+    left once the leaderboard is written."""
+    crash = _crashing_student()
+    methods = [Stateless, (crash, {"student": student, "tau": 1e-4})]
+    kw = {"operator": "late", "delay_s": 0.5}
+    whole = evaluate_online(ds, methods, **kw)
+    n, n_stateless = crash.scored, Stateless.scored
+    longest = max(
+        len(Recording.read(load_dataset(ds).path(e)).data) for e in load_dataset(ds).entries
+    )
+    folder = tmp_path / "checkpoints"
+    crash.scored, crash.crash_at, Stateless.scored = 0, n // 2, 0
+    with pytest.raises(KeyboardInterrupt):
+        evaluate_online(ds, methods, **kw, checkpoint=folder, checkpoint_every_s=0)
+    assert (folder / "run.json").is_file()
+    assert list(folder.glob("1-*/*.part.npz")) and list(folder.glob("0-*/*.done.npz"))
+    with pytest.raises(ValueError, match="holds the checkpoints of an interrupted evaluation"):
+        evaluate_online(ds, methods, **kw, checkpoint=folder)
+    with pytest.raises(ValueError, match="checkpoints are of another evaluation"):
+        evaluate_online(ds, methods, **kw, seed=1, checkpoint=folder, resume=True)
+    from faultbed.files import FolderLock
+
+    with FolderLock(folder / ".lock"), pytest.raises(ValueError, match="in use by another"):
+        evaluate_online(ds, methods, **kw, checkpoint=folder, resume=True)
+    crash.scored, crash.crash_at, Stateless.scored = 0, None, 0
+    again = evaluate_online(ds, methods, **kw, checkpoint=folder, resume=True)
+    assert json.dumps(again.rows, sort_keys=True) == json.dumps(whole.rows, sort_keys=True)
+    assert Stateless.scored == 0 < n_stateless
+    assert n - n // 2 < crash.scored + 1 <= n - n // 2 + longest
+    assert not folder.exists()
+
+
+def test_the_student_method_checkpoints_and_the_checks_bad_forms(ds, student):
+    from faultbed.detector.evaluation.online_adapters import StudentMethod
+    from faultbed.detector.evaluation.online_eval import check_online_method, check_resumable
+
+    d = load_dataset(ds)
+    seed = min(e["seed"] for e in d.split("test", twins=False))
+    recs = [Recording.read(d.path(e)) for e in d.split("test", twins=False) if e["seed"] == seed]
+    check_resumable(
+        StudentMethod, {"student": student, "tau": 1e-4},
+        missions=[r.data for r in recs], label=np.concatenate([r.label for r in recs]),
+        channels=recs[0].channels, operator="late", delay_s=0.5,
+    )  # fmt: skip
+
+    class LosesItsHead(StudentMethod):
+        def load_state_dict(self, state):
+            super().load_state_dict({k: v for k, v in state.items() if "head.w" not in k})
+
+    with pytest.raises(ValueError) as err:
+        check_resumable(LosesItsHead, {"student": student},
+                        missions=[r.data for r in recs], channels=recs[0].channels)  # fmt: skip
+    assert "load_state_dict() raised on the checkpoint" in str(err.value)
+
+    class HalfPair(Recorder):
+        def state_dict(self):
+            return {}
+
+    with pytest.raises(ValueError, match=r"has state_dict\(\) but no load_state_dict\(\)"):
+        check_online_method(HalfPair, "HalfPair")
+
+    class Pickly(Recorder):
+        name = "pickly"
+
+        def state_dict(self):
+            return {"model": object()}
+
+        def load_state_dict(self, state):
+            pass
+
+    with pytest.raises(ValueError, match=r"state_dict\(\)\['model'\] is not an array"):
+        check_resumable(Pickly)
+
+
+def test_eval_online_resume_from_the_command_line(ds, tmp_path, capsys, monkeypatch):
+    monkeypatch.syspath_prepend(str(ROOT / "tests" / "data"))
+    out = tmp_path / "board"
+    base = ["eval", str(ds), "--online", "running_z:RunningZ", "--out", str(out)]
+    code, _, err = run_cli(capsys, *base, "--resume")
+    assert code == 2 and "--resume: no checkpoints of an evaluation in" in err
+    assert len(err.strip().splitlines()) == 1
+    code, _, err = run_cli(capsys, *base)
+    assert code == 0, err
+    assert (out / "leaderboard.json").is_file() and not (out / "checkpoints").exists()
+    code, _, err = run_cli(capsys, "eval", str(ds), "--detector", "x:Y", "--resume",
+                           "--out", str(out))  # fmt: skip
+    assert code == 2 and "--resume goes with --online" in err
