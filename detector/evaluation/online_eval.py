@@ -705,6 +705,7 @@ def evaluate_online(
             )
             thr = float(np.quantile(vs[keep], ALARM_QUANTILE))
             own, rnd, own_ll, rnd_ll = [], [], [], []
+            asked_on: list[np.ndarray] = []
             for i, (s, st) in enumerate(streams):
                 sc = st.scored(warm)
                 where = f"test seed {s}"
@@ -717,28 +718,33 @@ def evaluate_online(
                     f"test seed {s} (twins)", slot=slot(f"test seed {s} (twins)"),
                 )  # fmt: skip
                 own.append(method_metrics(st, sc, f, tw, asked=a, twin_asked=ta, threshold=thr))
+                asked_on.append(a)
                 if lifelong:
                     own_ll.append(_lifelong(occ[i], st, sc, f, a, tw, ta, thr, rate))
-                if random_rows and a.any():  # a method that never asks has no random twin row
-                    n_sc = int(sc.sum())
-                    p = float(a.sum()) / n_sc if n_sc else 0.0
-                    mask = np.zeros(st.n_steps, dtype=bool)
-                    mask[sc] = random_schedule(sc, p, delay_steps, seed=[seed, i])
-                    rf, ra, _ = run.replay(
-                        st.faulty, st.label, channels, units, rate, op_kw, seed + i,
-                        where + " (random questions)", schedule=mask,
-                        slot=slot(where + " (random questions)"),
-                    )  # fmt: skip
-                    rt, rta, _ = run.replay(
-                        st.twin, np.zeros_like(st.label), channels, units, rate, op_kw, seed + i,
-                        where + " (random questions, twins)", schedule=mask,
-                        slot=slot(where + " (random questions, twins)"),
-                    )  # fmt: skip
-                    rnd.append(
-                        method_metrics(st, sc, rf, rt, asked=ra, twin_asked=rta, threshold=thr)
-                    )
-                    if lifelong:
-                        rnd_ll.append(_lifelong(occ[i], st, sc, rf, ra, rt, rta, thr, rate))
+            # A method that never asks has no random row; one that asks on some seeds has
+            # one on every seed (none asked on the others), so its seeds pair up.
+            for i, (s, st) in enumerate(streams):
+                if not random_rows or not any(a.any() for a in asked_on):
+                    break
+                sc = st.scored(warm)
+                where = f"test seed {s}"
+                n_sc = int(sc.sum())
+                p = float(asked_on[i].sum()) / n_sc if n_sc else 0.0
+                mask = np.zeros(st.n_steps, dtype=bool)
+                mask[sc] = random_schedule(sc, p, delay_steps, seed=[seed, i])
+                rf, ra, _ = run.replay(
+                    st.faulty, st.label, channels, units, rate, op_kw, seed + i,
+                    where + " (random questions)", schedule=mask,
+                    slot=slot(where + " (random questions)"),
+                )  # fmt: skip
+                rt, rta, _ = run.replay(
+                    st.twin, np.zeros_like(st.label), channels, units, rate, op_kw, seed + i,
+                    where + " (random questions, twins)", schedule=mask,
+                    slot=slot(where + " (random questions, twins)"),
+                )  # fmt: skip
+                rnd.append(method_metrics(st, sc, rf, rt, asked=ra, twin_asked=rta, threshold=thr))
+                if lifelong:
+                    rnd_ll.append(_lifelong(occ[i], st, sc, rf, ra, rt, rta, thr, rate))
             say(f"{name}: {len(streams)} seed(s) in {time.perf_counter() - t0:.1f} s")
             for label, ps, ll in (
                 (name, own, own_ll),

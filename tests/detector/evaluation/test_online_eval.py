@@ -478,3 +478,29 @@ def test_eval_online_resume_from_the_command_line(ds, tmp_path, capsys, monkeypa
     code, _, err = run_cli(capsys, "eval", str(ds), "--detector", "x:Y", "--resume",
                            "--out", str(out))  # fmt: skip
     assert code == 2 and "--resume goes with --online" in err
+
+
+class AsksOnOneSeed(Recorder):
+    """Asks once, in the first test seed's faulty stream only (the third instance
+    built: the name probe, the validation recordings, then that stream)."""
+
+    name = "asks once"
+    built: ClassVar[int] = 0
+
+    def __init__(self):
+        AsksOnOneSeed.built += 1
+        self.mine = AsksOnOneSeed.built == 3
+
+    def wants_label(self):
+        return self.mine and self.k == 100
+
+
+def test_a_method_asking_on_some_seeds_only_has_a_random_row_on_every_seed(ds):
+    AsksOnOneSeed.built = 0
+    board = evaluate_online(ds, [AsksOnOneSeed], operator="instant")
+    rows = {r["name"]: r for r in board.rows}
+    own, rnd = rows["asks once"], rows["asks once, random at equal answers"]
+    seeds = board.info["test_seeds"]
+    assert len(seeds) > 1
+    assert [p["seed"] for p in own["per_seed"]] == [p["seed"] for p in rnd["per_seed"]] == seeds
+    assert own["answered"]["mean"] == rnd["answered"]["mean"] == 1 / len(seeds)
