@@ -1,5 +1,6 @@
-"""Whole jobs timed end to end: ``faultbed run`` on a preset from an empty cache, and
-the default test suite (``make test``'s pytest command), each in a child process.
+"""Whole jobs timed end to end: ``faultbed run`` on a preset from an empty cache, the
+default test suite (``make test``'s pytest command), and ``faultbed check`` on the tiny
+suite with the quick run's Student, each in a child process.
 
 One measurement per call (a run of the default preset takes minutes): the row gives
 its wall time and the peak resident memory of its largest process (``ru_maxrss`` of
@@ -10,6 +11,7 @@ such measurement in a history, so BENCHMARKS.md shows how the budgets moved.
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -22,6 +24,7 @@ from typing import Any
 JOB_TARGETS = {
     "run-default": (300.0, 1500.0),
     "suite": (180.0, None),
+    "check-student": (60.0, None),
 }
 
 
@@ -82,8 +85,26 @@ def bench_job(name: str, *, repo: Path | None = None, keep: Path | None = None) 
             argv = [sys.executable, "-m", "pytest", "-q", "-n", "2", "--dist", "load"]
             what = "pytest -q -n 2 --dist load (make test)"
             r = time_command(argv, cwd=root, log=log, timeout_s=3600.0)
+        elif name == "check-student":
+            # The Student comes from a quick run (not timed); the check is timed from an
+            # empty cache, the tiny suite's build included, as a CI job meets it.
+            base = where / name if keep is not None else Path(tmp)
+            if keep is not None and base.exists():
+                raise FileExistsError(f"{base}: exists (the check must start from an empty cache)")
+            run = [sys.executable, "-m", "faultbed", "run", "--preset", "quick", "-q",
+                   "--out", str(base / "quick"), "--cache", str(base / "quick-cache")]  # fmt: skip
+            time_command(run, log=where / f"{name}-quick.log", timeout_s=3600.0)
+            res = json.loads((base / "quick" / "results.json").read_text())
+            spec = json.loads((base / "quick" / "students" / f"{res['primary']}.json").read_text())
+            gates = base / "gates.toml"
+            gates.write_text("[gates]\nvus_pr = { min = 0.0 }\n")
+            argv = [sys.executable, "-m", "faultbed", "check", "tiny", "--online", spec["online"],
+                    "--gates", str(gates), "--out", str(base / "check"),
+                    "--cache", str(base / "check-cache"), "-q"]  # fmt: skip
+            what = f"faultbed check tiny with the quick run's {res['primary']} Student, empty cache"
+            r = time_command(argv, log=log, timeout_s=3600.0)
         else:
-            raise ValueError(f"unknown job {name!r} (run-quick, run-default, suite)")
+            raise ValueError(f"unknown job {name!r} (run-quick, run-default, suite, check-student)")
     target = JOB_TARGETS.get(name)
     met = None
     if target is not None:

@@ -191,7 +191,8 @@ def render_markdown(res: dict[str, Any]) -> str:
     if hist:
         lines += ["", "## Whole jobs: history", ""]
         lines += [
-            "Every measurement of `faultbed bench --only run-quick / run-default / suite`, "
+            "Every measurement of `faultbed bench --only run-quick / run-default / suite / "
+            "check-student`, "
             "oldest first: wall time from an empty cache (the run) or of the default test "
             "suite on both cores, and the peak memory of the largest process.",
             "",
@@ -214,7 +215,7 @@ MEASUREMENTS = ("rls", "student", "teacher", "sim", "teacher-throughput", "resid
 MEASUREMENTS += ("replay", "vus", "memory", "online-stream", "river", "explain")
 #: Whole jobs (minutes each): measured only when named with ``only``; every
 #: measurement joins the history in benchmarks.json.
-JOBS = ("run-quick", "run-default", "suite")
+JOBS = ("run-quick", "run-default", "suite", "check-student")
 
 
 def run_bench(

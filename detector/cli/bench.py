@@ -32,7 +32,8 @@ from faultbed.detector.console import echo
     help="Measure only this row group (repeat for more): rls, student, teacher, sim, "
     "teacher-throughput, residual, replay, vus, memory, online-stream, river; or a whole job, "
     "never measured unless named: run-quick, run-default (faultbed run from an empty "
-    "cache, minutes), suite (the default test suite, from a checkout). The rows measured "
+    "cache, minutes), suite (the default test suite, from a checkout), check-student "
+    "(faultbed check on the tiny suite with a quick run's Student). The rows measured "
     "replace those of the same name in an existing benchmarks.json; the others are kept, "
     "and every whole job joins its history.",
 )

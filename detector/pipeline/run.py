@@ -1217,6 +1217,27 @@ class Pipeline:
             },
         }
 
+    def _publish_student(self, kind: str, student_dir: Path, res: Mapping[str, Any]) -> None:
+        """``out/students/<kind>.npz``, the Teacher's Student as the replays start it, and
+        ``<kind>.json`` with its validated RLS variant and tau, so ``faultbed online``,
+        ``faultbed eval --online`` and ``faultbed check`` can run the run's own Student."""
+        folder = self.out / "students"
+        folder.mkdir(parents=True, exist_ok=True)
+        npz = folder / f"{kind}.npz"
+        write_bytes(npz, (student_dir / "student.npz").read_bytes())
+        variant, tau = res["variant"], float(res["taus"][res["variant"]])
+        info = {
+            "teacher": kind,
+            "student": npz.name,
+            "strategy": "uncertainty",
+            "variant": variant,
+            "tau": tau,
+            "online": "faultbed.detector.evaluation.online_adapters:StudentMethod("
+            f"student={npz}, strategy=uncertainty, variant={variant}, tau={tau!r})",
+            "chosen_on": "the validation seeds (results.json: teachers.<kind>.validation)",
+        }
+        write_bytes(folder / f"{kind}.json", (json.dumps(info, indent=1) + "\n").encode())
+
     # -- the whole chain ------------------------------------------------------------------
     def run(self) -> tuple[Path, dict[str, Any]]:
         """Run every stage and write the report; returns (report.md path, results)."""
@@ -1269,6 +1290,8 @@ class Pipeline:
             results["teachers"][kind] = res
             if kind == c.teachers[0] and npz:
                 stream_arrays = _load_npz(Path(npz))
+        for kind, p in zip(c.teachers, prepared, strict=True):
+            self._publish_student(kind, p["student"][1], results["teachers"][kind])
         results["timings"] = self.timer.entries
         results["seconds"] = round(time.perf_counter() - t_start, 1)
         self.say("writing the report")

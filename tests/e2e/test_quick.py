@@ -153,6 +153,17 @@ def _check_results(out: Path, proc: subprocess.CompletedProcess) -> dict:
     assert "adaptive Student (uncertainty feedback)" in report
     assert "### Which channels: explanations" in report
     assert "report:" in proc.stdout and "Teacher tspulse" in proc.stdout
+    # Each Teacher's Student, published with its validated variant and tau, runs as an
+    # online method from the spec the run wrote.
+    from faultbed.detector.evaluation.online_eval import parse_method
+
+    for kind, r in res["teachers"].items():
+        spec = json.loads((out / "students" / f"{kind}.json").read_text())
+        assert spec["variant"] == r["variant"] and spec["tau"] == r["taus"][r["variant"]]
+        cls, opts = parse_method(spec["online"])
+        assert opts["student"] == str(out / "students" / f"{kind}.npz")
+        method = cls(**opts)
+        assert method.student.head.variant == r["variant"]
     return res
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -201,6 +202,33 @@ def test_a_kept_run_writes_its_output_under_keep_and_never_into_an_old_one(tmp_p
     with pytest.raises(FileExistsError, match="run-quick: exists"):
         jobs.bench_job("run-quick", keep=tmp_path / "k")
     assert len(seen) == 1
+
+
+def test_the_check_job_gates_the_quick_runs_primary_student_from_an_empty_cache(
+    tmp_path, monkeypatch
+):
+    import faultbed.detector.bench.jobs as jobs
+
+    seen = []
+
+    def fake_time(argv, **kw):
+        seen.append(argv)
+        if "run" in argv:  # the quick run: what faultbed run writes for the next step
+            out = Path(argv[argv.index("--out") + 1])
+            (out / "students").mkdir(parents=True)
+            (out / "results.json").write_text('{"primary": "tspulse"}')
+            (out / "students" / "tspulse.json").write_text('{"online": "m:C(student=s.npz)"}')
+        return {"seconds": 1.0, "peak_rss_mb": 1.0}
+
+    monkeypatch.setattr(jobs, "time_command", fake_time)
+    row = jobs.bench_job("check-student", keep=tmp_path / "k")
+    run, check = seen
+    assert run[run.index("--preset") + 1] == "quick"
+    assert check[check.index("check") + 1] == "tiny"
+    assert check[check.index("--online") + 1] == "m:C(student=s.npz)"
+    assert not Path(check[check.index("--cache") + 1]).exists()  # the build is timed too
+    assert row["job"] == "check-student" and row["target"] == "<= 60 s" and row["met"] is True
+    assert "tspulse Student" in row["name"]
 
 
 def test_whole_jobs_join_the_history_run_after_run(tmp_path, monkeypatch):
