@@ -13,6 +13,12 @@ Two references come with every route: the largest-z channel (what an operator al
 has) and a random ranking, whose hit rate is exact rather than drawn:
 ``1 - C(n - a, k) / C(n, k)`` for ``a`` affected of ``n`` channels.
 
+Beside the hit rate, each route's **attribution AUROC** at every probe
+(:func:`channel_auroc`): the chance that an affected channel is ranked above an
+unaffected one (ties count half), so the whole ranking counts, not its top ``k``. A
+random ranking's is 0.5 exactly. A probe where every channel, or none, is affected
+has no AUROC and is left out of the mean.
+
 With a Teacher, its own attribution (``channel_attribution``: the residuals'
 exceedances spread over the channels each reads, or a reconstruction Teacher's
 calibrated error per channel) is scored at the same probes, over the recording's
@@ -22,6 +28,8 @@ Examples
 --------
 >>> round(random_hit_rate(47, 3, 3), 4)
 0.1832
+>>> channel_auroc(np.array([0.9, 0.1, 0.5, 0.5]), ["a", "b", "c", "d"], {"a", "c"})
+0.875
 """
 
 from __future__ import annotations
@@ -35,6 +43,7 @@ import numpy as np
 __all__ = [
     "GROUPS",
     "ROUTES",
+    "channel_auroc",
     "explain_recording",
     "random_hit_rate",
     "summarise",
@@ -60,6 +69,20 @@ def random_hit_rate(n: int, affected: int, k: int) -> float:
     return 1.0 - comb(n - affected, k) / comb(n, k)
 
 
+def channel_auroc(attribution: np.ndarray, names: Sequence[str], blame: set[str]) -> float:
+    """AUROC of one attribution over ``names`` against the channels to blame: the chance
+    that a blamed channel outranks an unblamed one, ties half (NaN when all or none are
+    to blame). NaN attributions rank as 0, as in the top-``k`` test."""
+    from scipy.stats import rankdata
+
+    pos = np.array([n in blame for n in names])
+    n_pos, n_neg = int(pos.sum()), int((~pos).sum())
+    if not n_pos or not n_neg:
+        return float("nan")
+    r = rankdata(np.nan_to_num(np.asarray(attribution, np.float64)))
+    return float((r[pos].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
+
+
 def _blamable(affected: Sequence[str]) -> set[str]:
     out = set(affected)
     for c in affected:
@@ -75,7 +98,7 @@ def explain_recording(
     k: int = 3,
     every_s: float = 1.0,
     teacher: Any = None,
-    teacher_ranks: np.ndarray | None = None,
+    teacher_rank: np.ndarray | None = None,
     routes: Sequence[str] = ROUTES,
 ) -> list[dict[str, Any]]:
     """One row per fault window: its kind, the probes, and each route's hit rate.
@@ -83,8 +106,9 @@ def explain_recording(
     ``student`` is a :class:`~faultbed.models.student.Student`; ``faulty`` and ``twin``
     are recordings of the same mission; ``teacher``, optional, a Teacher fitted on
     the recording's channels with a ``channel_attribution`` method, or instead
-    ``teacher_ranks``, its channels ranked best first at every step ((T, >= k) indices
-    into the recording's channels, as ``faultbed run`` stores them); ``routes`` the
+    ``teacher_rank``, the rank of each of the recording's channels in its attribution at
+    every step ((T, channels): 1 for the most blamed, tied attributions share a rank, as
+    ``faultbed run`` stores them); ``routes`` the
     Student's routes to score (a subset of :data:`ROUTES`). A window shorter than the
     Student's window has no probe (and no row).
     """
@@ -101,14 +125,14 @@ def explain_recording(
     rate = float(faulty.sample_rate_hz)
     names = list(student.channels)
     t_att = None
-    if teacher is not None and teacher_ranks is not None:
+    if teacher is not None and teacher_rank is not None:
         raise ValueError("give a teacher or its ranks, not both")
-    if teacher_ranks is not None:
+    if teacher_rank is not None:
         t_names = list(faulty.channels)
-        t_ranks = np.asarray(teacher_ranks)
-        if t_ranks.shape[0] != faulty.n_samples or t_ranks.shape[1] < k:
+        t_rank = np.asarray(teacher_rank)
+        if t_rank.shape != (faulty.n_samples, len(t_names)):
             raise ValueError(
-                f"teacher_ranks: expected ({faulty.n_samples}, >= {k}), got {t_ranks.shape}"
+                f"teacher_rank: expected ({faulty.n_samples}, {len(t_names)}), got {t_rank.shape}"
             )
     if teacher is not None:
         if not hasattr(teacher, "channel_attribution"):
@@ -128,15 +152,22 @@ def explain_recording(
         if not probes:
             continue
         hits = {r: 0 for r in routes}
+        aucs: dict[str, list[float]] = {r: [] for r in (*routes, "teacher")}
         t_hits = 0
         fns = {"occlusion": occlusion, "head": head, "zscore": zscore}
         for s in probes:
             for route in routes:
-                hits[route] += _hit(fns[route](student, x, s), names, blame, k)
+                a = fns[route](student, x, s)
+                hits[route] += _hit(a, names, blame, k)
+                aucs[route].append(channel_auroc(a, names, blame))
             if t_att is not None:
                 t_hits += _hit(t_att[s], t_names, blame, k)
-            elif teacher_ranks is not None:
-                t_hits += _blamed(t_ranks[s, :k], t_names, blame)
+                aucs["teacher"].append(channel_auroc(t_att[s], t_names, blame))
+            elif teacher_rank is not None:
+                # ties broken by channel order, as the attribution's own top k would be
+                top = np.argsort(t_rank[s], kind="stable")[:k]
+                t_hits += _blamed(top, t_names, blame)
+                aucs["teacher"].append(channel_auroc(-t_rank[s], t_names, blame))
         n_aff = sum(1 for c in names if c in blame)
         row = {
             "window": w["name"],
@@ -145,13 +176,22 @@ def explain_recording(
             "affected_student_channels": n_aff,
             **{r: hits[r] / len(probes) for r in routes},
             "random": random_hit_rate(len(names), n_aff, k),
+            **{f"{r}_auroc": _mean(aucs[r]) for r in routes},
         }
-        if t_att is not None or teacher_ranks is not None:
+        if t_att is not None or teacher_rank is not None:
             row["teacher"] = t_hits / len(probes)
             n_t = sum(1 for c in t_names if c in blame)
             row["teacher_random"] = random_hit_rate(len(t_names), n_t, k)
+            if aucs["teacher"]:
+                row["teacher_auroc"] = _mean(aucs["teacher"])
         rows.append(row)
     return rows
+
+
+def _mean(values: Sequence[float]) -> float:
+    """The mean of the defined values (NaN when none is)."""
+    v = [x for x in values if x == x]
+    return float(np.mean(v)) if v else float("nan")
 
 
 def _hit(attribution: np.ndarray, names: Sequence[str], blame: set[str], k: int) -> bool:
@@ -165,16 +205,25 @@ def _blamed(top: Sequence[int], names: Sequence[str], blame: set[str]) -> bool:
     return any(names[i] in blame for i in top)
 
 
+#: The figures of a row, in the order the report shows them.
+FIGURES = (
+    *ROUTES, "random", "teacher", "teacher_random", *(f"{r}_auroc" for r in (*ROUTES, "teacher"))
+)  # fmt: skip
+
+
 def summarise(rows: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, float]]:
-    """Hit rates per fault kind (probe-weighted means over windows) for every route and
-    the random reference."""
+    """Hit rates and AUROCs per fault kind (probe-weighted means over the windows where
+    each is defined) for every route and the references."""
     out: dict[str, dict[str, float]] = {}
     kinds = sorted({r["kind"] for r in rows})
     for kind in kinds:
         rs = [r for r in rows if r["kind"] == kind]
-        n = sum(r["probes"] for r in rs)
-        keys = [r for r in (*ROUTES, "random", "teacher", "teacher_random") if r in rs[0]]
-        out[kind] = {key: sum(r[key] * r["probes"] for r in rs) / n for key in keys}
+        keys = [key for key in FIGURES if key in rs[0]]
+        out[kind] = {}
+        for key in keys:
+            ws = [(r[key], r["probes"]) for r in rs if r.get(key, float("nan")) == r.get(key)]
+            n = sum(p for _, p in ws)
+            out[kind][key] = sum(v * p for v, p in ws) / n if n else float("nan")
         out[kind]["windows"] = len(rs)
     return out
 

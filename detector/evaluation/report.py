@@ -402,6 +402,7 @@ def _teacher_section(kind: str, res: Mapping[str, Any], primary: bool) -> list[s
 
 #: The columns of the explanations table: (key in the summary, header).
 EXPLAIN_COLUMNS = (
+    ("occlusion", "Student, occlusion"),
     ("head", "Student, head contributions"),
     ("zscore", "largest z"),
     ("random", "random"),
@@ -421,7 +422,7 @@ def explain_section(explain: Mapping[str, Any]) -> list[str]:
         [kind, str(d["windows"]), *(_ci(d[k], 2) if k in d else "" for k, _ in cols)]
         for kind, d in S.items()
     ]
-    return [
+    out = [
         "### Which channels: explanations",
         "",
         f"At a probe every {explain['every_s']:g} s inside each fault window of the test "
@@ -429,12 +430,26 @@ def explain_section(explain: Mapping[str, Any]) -> list[str]:
         "channel the fault moved (the twin's truth; a duplicate channel counts as its "
         "sources). Share of probes that hit, mean over the seeds with its interval. The "
         "Student's routes rank its own channels, the Teacher's every channel of the "
-        "recording, each beside a random ranking of as many channels (exact chance). "
-        "Occlusion is left to `faultbed explain` (50x the head route's cost).",
+        "recording, each beside a random ranking of as many channels (exact chance).",
         "",
         markdown_table(["fault kind", "windows", *(h for _, h in cols)], rows),
         "",
     ]
+    auc = [(k, h) for k, h in EXPLAIN_COLUMNS if any(f"{k}_auroc" in d for d in S.values())]
+    if auc:
+        rows = [
+            [kind, *(_ci(d[f"{k}_auroc"], 2) if f"{k}_auroc" in d else "" for k, _ in auc)]
+            for kind, d in S.items()
+        ]
+        out += [
+            "Attribution AUROC at the same probes: the chance that a channel the fault moved "
+            "is ranked above one it did not (0.5 for a random ranking; a probe where every "
+            "channel, or none, moved is left out).",
+            "",
+            markdown_table(["fault kind", *(h for _, h in auc)], rows),
+            "",
+        ]
+    return out
 
 
 #: What the figure columns of a nominal-shift table hold (the report's and the

@@ -392,7 +392,7 @@ class Pipeline:
             # the Teacher's ranks are read by the worker from its cached scores
             scores = self.teacher_scores_file(teacher_key, f)
             with np.load(scores, allow_pickle=False) as z:
-                top = str(scores) if "top" in z.files else None
+                top = str(scores) if "rank" in z.files else None
             jobs.append(
                 (s, str(student[1] / "student.npz"), top,
                  [str(q) for q in f.paths], [str(q) for q in t.paths], every)
@@ -550,20 +550,22 @@ class Pipeline:
         """The Teacher's scores of ``missions``, mission by mission, concatenated."""
         from faultbed.models.teacher import load_teacher
 
-        inputs = self._teacher_scores_inputs(teacher_key, missions)
-        # The test missions' explanations need the Teacher's top channels at each step:
-        # taken right after the score, while a TSPulse Teacher's errors are in its cache.
+        # The test missions' explanations need the Teacher's channel ranking at each
+        # step: taken right after the score, while a TSPulse Teacher's errors are cached.
         ranks = use == "test" and not missions.key.endswith("-twin")
+        inputs = self._teacher_scores_inputs(teacher_key, missions, ranks)
 
         def build(tmp: Path) -> None:
+            from scipy.stats import rankdata
+
             t = load_teacher(teacher_dir / "teacher")
-            scores, tops = [], []
+            scores, orders = [], []
             for r in self._load(missions, use):
                 scores.append(t.score(r.data))
                 if ranks and hasattr(t, "channel_attribution"):
                     a = np.nan_to_num(t.channel_attribution(r.data))
-                    tops.append(np.argsort(-a, axis=1, kind="stable")[:, :EXPLAIN_TOP])
-            extra = {"top": np.concatenate(tops).astype(np.int16)} if tops else {}
+                    orders.append(rankdata(-a, method="min", axis=1).astype(np.int16))
+            extra = {"rank": np.concatenate(orders)} if orders else {}
             _save_npz(tmp / "scores.npz", score=np.concatenate(scores), **extra)
 
         split = {"calibrate": "calibration", "select": "validation"}.get(use, use)
@@ -574,16 +576,20 @@ class Pipeline:
         self.access[use].update(str(p) for p in missions.paths)
         return _load_npz(path / "scores.npz")["score"]
 
-    def _teacher_scores_inputs(self, teacher_key: str, missions: Missions) -> dict[str, Any]:
-        """The cache inputs of a Teacher's scores of ``missions``."""
-        return {"teacher": teacher_key, "missions": missions.key, "src": self.src("models")}
+    def _teacher_scores_inputs(
+        self, teacher_key: str, missions: Missions, ranks: bool
+    ) -> dict[str, Any]:
+        """The cache inputs of a Teacher's scores of ``missions`` (``ranks``: with its
+        channel ranking at every step)."""
+        inputs = {"teacher": teacher_key, "missions": missions.key, "src": self.src("models")}
+        return {**inputs, "ranks": "rank"} if ranks else inputs
 
     def teacher_scores_file(self, teacher_key: str, missions: Missions) -> Path:
         """The cached ``scores.npz`` of :meth:`teacher_scores` (built before): ``score``
-        and, for test missions, ``top``, the Teacher's top :data:`EXPLAIN_TOP` channels
-        at every step (indices into the recording's channels, best first) where the
-        Teacher has a channel attribution."""
-        inputs = self._teacher_scores_inputs(teacher_key, missions)
+        and, for test missions, ``rank``, the Teacher's rank of each channel at every
+        step (1 for the most blamed; tied attributions share a rank) where the Teacher
+        has a channel attribution."""
+        inputs = self._teacher_scores_inputs(teacher_key, missions, True)
         path = self.cache.get("teacher-scores", self.cache.key("teacher-scores", inputs))
         if path is None:  # scored by teacher_scores(..., "test") first, always
             raise RuntimeError(f"the Teacher's scores of {missions.key} are not cached")
@@ -1424,9 +1430,9 @@ def _shift_job(arg: tuple[Any, ...]) -> tuple[Any, dict[str, Any]]:
     return tag, shift_metrics(st, scored, scores, thr)
 
 
-#: The Student's routes scored on the test seeds (occlusion, 50x slower, is left to
-#: ``faultbed explain``), and the seconds between probes in a fault window.
-EXPLAIN_ROUTES = ("head", "zscore")
+#: The Student's routes scored on the test seeds (occlusion costs about 50x the head
+#: route a probe, a few seconds of the default run), and the seconds between probes.
+EXPLAIN_ROUTES = ("occlusion", "head", "zscore")
 EXPLAIN_EVERY_S = 2.0
 #: Channels an explanation names (a hit: one of them moved).
 EXPLAIN_TOP = 3
@@ -1434,7 +1440,7 @@ EXPLAIN_TOP = 3
 
 def _explain_job(arg: tuple[Any, ...]) -> tuple[Any, dict[str, Any]]:
     """One test seed's explanations: ``(seed, student.npz, the Teacher's cached scores
-    .npz holding its top channels, or None, faulty files, twin files, seconds between
+    .npz holding its channel ranking, or None, faulty files, twin files, seconds between
     probes)`` -> ``(seed, hit rates per fault kind)``."""
     from faultbed.detector.evaluation.explain import explain_recording, summarise
     from faultbed.models.student import Student
@@ -1442,7 +1448,7 @@ def _explain_job(arg: tuple[Any, ...]) -> tuple[Any, dict[str, Any]]:
     from threadpoolctl import threadpool_limits
 
     seed, student_npz, top_npz, faulty, twins, every = arg
-    top = None if top_npz is None else _load_npz(Path(top_npz))["top"]
+    top = None if top_npz is None else _load_npz(Path(top_npz))["rank"]
     with threadpool_limits(1, user_api="blas"):
         student = Student.load(Path(student_npz))
         rows, k0 = [], 0
@@ -1455,7 +1461,7 @@ def _explain_job(arg: tuple[Any, ...]) -> tuple[Any, dict[str, Any]]:
                 Recording.read(t),
                 k=EXPLAIN_TOP,
                 every_s=every,
-                teacher_ranks=ranks,
+                teacher_rank=ranks,
                 routes=EXPLAIN_ROUTES,
             )
             k0 += rec.n_samples

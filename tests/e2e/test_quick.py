@@ -135,12 +135,15 @@ def _check_results(out: Path, proc: subprocess.CompletedProcess) -> dict:
                 aurocs = dets[det]["auroc"]
                 assert set(aurocs) == {"power_drain", "overload", "gnss_jamming"}
                 assert all(_finite01(a["mean"]) for a in aurocs.values())
-        # the explanations: per fault kind of the test set, the Student's head route,
-        # the largest z, the Teacher's own attribution and their random references
+        # the explanations: per fault kind of the test set, the Student's occlusion and
+        # head routes, the largest z, the Teacher's own attribution and their random
+        # references, each with its hit rate and its attribution AUROC
         ex = r["explain"]["summary"]
         assert set(ex) == {"power_drain", "overload", "gnss_jamming"}
+        routes = ("occlusion", "head", "zscore", "teacher")
         for kind, d in ex.items():
-            assert {"head", "zscore", "random", "teacher", "teacher_random"} <= set(d), kind
+            assert {*routes, "random", "teacher_random"} <= set(d), kind
+            assert {f"{x}_auroc" for x in routes} <= set(d), kind
             assert all(_finite01(d[k]["mean"]) for k in d if k != "windows"), kind
             assert d["windows"] == 2 * len(seeds["test"])
         assert r["validation"]["seeds"] == seeds["validation"]
@@ -152,6 +155,7 @@ def _check_results(out: Path, proc: subprocess.CompletedProcess) -> dict:
     assert "### Nominal shift" in report and "soc_low (battery_soc = [0.35, 0.45])" in report
     assert "adaptive Student (uncertainty feedback)" in report
     assert "### Which channels: explanations" in report
+    assert "Attribution AUROC at the same probes" in report and "| Student, occlusion |" in report
     assert "report:" in proc.stdout and "Teacher tspulse" in proc.stdout
     # Each Teacher's Student, published with its validated variant and tau, runs as an
     # online method from the spec the run wrote.

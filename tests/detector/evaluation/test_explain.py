@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from faultbed.detector.evaluation.explain import (
     GROUPS,
+    channel_auroc,
     explain_recording,
     random_hit_rate,
     summarise,
@@ -27,6 +28,25 @@ def test_the_random_reference_is_the_exact_chance():
         draws = list(itertools.combinations(range(n), k))
         hit = sum(any(i < a for i in d) for d in draws) / len(draws)
         assert random_hit_rate(n, a, k) == pytest.approx(hit)
+
+
+def test_attribution_auroc_is_the_pairwise_chance_with_ties_half():
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        n = int(rng.integers(2, 12))
+        a = rng.integers(0, 4, size=n).astype(float)  # ties on purpose
+        names = [f"c{i}" for i in range(n)]
+        blame = {c for c in names if rng.random() < 0.4}
+        pos = [a[i] for i, c in enumerate(names) if c in blame]
+        neg = [a[i] for i, c in enumerate(names) if c not in blame]
+        got = channel_auroc(a, names, blame)
+        if not pos or not neg:
+            assert np.isnan(got)
+            continue
+        pairs = [(p > q) + 0.5 * (p == q) for p in pos for q in neg]
+        assert got == pytest.approx(np.mean(pairs))
+    # NaN attributions rank as 0; a reversed ranking is 0
+    assert channel_auroc(np.array([np.nan, 1.0]), ["a", "b"], {"a"}) == 0.0
 
 
 def test_top_channels_and_shares():
@@ -82,8 +102,11 @@ def test_hit_rates_per_window_against_the_twin(sim_student):
     assert row["affected_student_channels"] == 2
     assert row["random"] == pytest.approx(random_hit_rate(4, 2, 3)) == 1.0
     assert row["zscore"] == 1.0
+    assert {"occlusion_auroc", "head_auroc", "zscore_auroc"} <= set(row)
+    assert all(0 <= row[f"{r}_auroc"] <= 1 for r in ("occlusion", "head", "zscore"))
     (kind,) = summarise([row]).items()
     assert kind[0] == "power_drain" and kind[1]["windows"] == 1
+    assert kind[1]["zscore_auroc"] == pytest.approx(row["zscore_auroc"])
 
 
 def test_explain_cli_prints_the_top_channels_and_the_hit_rates(sim_student, tmp_path, capsys):
@@ -230,17 +253,22 @@ def test_explain_cli_scores_a_teacher_beside_the_student(
 
 
 def test_a_teachers_stored_ranks_score_as_the_teacher_itself(sim_student, residual_teacher):
-    # faultbed run stores the Teacher's top channels beside its scores and scores the
-    # explanations from them, without loading the Teacher again
+    # faultbed run stores the Teacher's rank of every channel beside its scores and
+    # scores the explanations from them, without loading the Teacher again: the same
+    # hit rates and, ties shared as the ranks keep them, the same AUROC
+    from scipy.stats import rankdata
+
     s = load_scenario("power_drain").with_duration(30)
     f, tw = s.simulate(4), s.twin().simulate(4)
     a = np.nan_to_num(residual_teacher.channel_attribution(f.data))
-    ranks = np.argsort(-a, axis=1, kind="stable")[:, :3]
+    assert (np.diff(np.sort(a, axis=1), axis=1) == 0).any()  # ties to keep
+    ranks = rankdata(-a, method="min", axis=1).astype(np.int16)
     direct = explain_recording(sim_student, f, tw, teacher=residual_teacher, routes=("head",))
-    stored = explain_recording(sim_student, f, tw, teacher_ranks=ranks, routes=("head",))
+    stored = explain_recording(sim_student, f, tw, teacher_rank=ranks, routes=("head",))
     assert stored == direct and "occlusion" not in stored[0]
-    with pytest.raises(ValueError, match="teacher_ranks: expected"):
-        explain_recording(sim_student, f, tw, teacher_ranks=ranks[:10])
+    assert 0.5 < stored[0]["teacher_auroc"] <= 1
+    with pytest.raises(ValueError, match="teacher_rank: expected"):
+        explain_recording(sim_student, f, tw, teacher_rank=ranks[:, :3])
     with pytest.raises(ValueError, match="unknown attribution route 'lime'"):
         explain_recording(sim_student, f, tw, routes=("lime",))
 
@@ -258,4 +286,4 @@ def test_a_teacher_reading_a_channel_the_recording_lacks_is_refused(sim_student)
     with pytest.raises(ValueError, match=r"lacks the Teacher's channel 'lidar\.range'"):
         explain_recording(sim_student, f, tw, teacher=Elsewhere())
     with pytest.raises(ValueError, match="a teacher or its ranks, not both"):
-        explain_recording(sim_student, f, tw, teacher=Elsewhere(), teacher_ranks=np.zeros((1, 3)))
+        explain_recording(sim_student, f, tw, teacher=Elsewhere(), teacher_rank=np.zeros((1, 3)))
