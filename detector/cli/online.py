@@ -100,8 +100,9 @@ from faultbed.detector.online.strategies import strategy_names
     "--threshold",
     type=float,
     default=None,
-    help="Score margin: the Student's alarm threshold (default: the 99.9 % quantile of "
-    "its score on --calibration).",
+    help="The Student's alarm threshold: scores.parquet's alarm column, a hint at each "
+    "alarm's first step, and the score margin's threshold (default: the 99.9 % quantile "
+    "of its score on --calibration; no alarms without either).",
 )
 @click.option(
     "--operator",

@@ -1,4 +1,5 @@
-"""Hints for the operator: the channels that drive the Student's score at each question.
+"""Hints for the operator: the channels that drive the Student's score at each question
+and at each alarm's first step.
 
 ``faultbed online`` asks about a step; the operator faces every channel. After the
 replay, :func:`question_hints` explains each asked step by the head's contributions
@@ -110,12 +111,15 @@ def question_hint_texts(
     asked: np.ndarray,
     *,
     explain_dir: Path | None = None,
+    alarms: set[int] | None = None,
 ) -> dict[int, str]:
     """:func:`question_hints` as the text of ``scores.parquet``'s ``hint`` column, and,
-    with ``explain_dir`` (an existing folder), one figure per question there,
-    ``question-<step>.png``: its top channels over the last :data:`EXPLAIN_SPAN_S`
-    seconds against the Student's training band, mean plus and minus three standard
-    deviations (:class:`faultbed.detector.plotting.QuestionFigures`)."""
+    with ``explain_dir`` (an existing folder), one figure per flagged step there,
+    ``question-<step>.png`` (``alarm-<step>.png`` for a step of ``alarms`` that is no
+    question): its top channels over the last :data:`EXPLAIN_SPAN_S` seconds against
+    the Student's training band, mean plus and minus three standard deviations
+    (:class:`faultbed.detector.plotting.QuestionFigures`)."""
+    alarms = alarms or set()
     draw, figures = None, None
     if explain_dir is not None:
         from faultbed.detector.plotting import QuestionFigures
@@ -125,8 +129,9 @@ def question_hint_texts(
         figures = QuestionFigures(student.channels, band, stream.rate, student.config.window)
 
         def draw(q: int, top: list[tuple[str, float]], recent: np.ndarray) -> None:
-            title = f"question at step {q:,}: {format_hint(top)}"
-            figures.write(Path(explain_dir) / f"question-{q:09d}.png", recent, top, title)
+            what = "alarm" if q in alarms and not asked[q] else "question"
+            title = f"{what} at step {q:,}: {format_hint(top)}"
+            figures.write(Path(explain_dir) / f"{what}-{q:09d}.png", recent, top, title)
 
     try:
         span = round(EXPLAIN_SPAN_S * stream.rate)

@@ -11,7 +11,8 @@ Two files in the run's output directory:
   file is either the previous checkpoint or the new one, never a torn mix. Loaded
   with ``allow_pickle=False``; a file of another format version is refused.
 - ``answers.sqlite``: every operator answer, written *before* it is applied to the
-  head (write-ahead), one transaction per answer, SQLite in WAL mode with
+  head (write-ahead), one transaction per answer, and, once the stream has ended, the
+  channels each question and alarm pointed at (table ``hints``), SQLite in WAL mode with
   ``synchronous=FULL`` (each commit is fsync'ed). SQLite was chosen over a hand-made
   log because a torn last record after a kill is handled by SQLite itself (the
   uncommitted transaction is discarded) and a lookup by step is an indexed query.
@@ -221,6 +222,34 @@ class AnswerJournal:
             "SELECT query_step, arrive_step, value FROM answers ORDER BY query_step"
         ).fetchall()
         return [Answer(int(q), int(a), float(v)) for q, a, v in rows]
+
+    def record_hints(self, rows: list[tuple[int, str, str]]) -> None:
+        """Keep what each question and alarm pointed at: rows ``(step, event, hint)``,
+        ``event`` ``"question"`` or ``"alarm"``, in the ``hints`` table; a rerun of the
+        end of a resumed run writes the same rows again."""
+        self._db.execute(
+            "CREATE TABLE IF NOT EXISTS hints ("
+            "step INTEGER NOT NULL, event TEXT NOT NULL, hint TEXT NOT NULL, "
+            "PRIMARY KEY (step, event))"
+        )
+        self._db.execute("BEGIN")  # one transaction (one fsync) for the lot
+        try:
+            self._db.executemany(
+                "INSERT OR REPLACE INTO hints (step, event, hint) VALUES (?, ?, ?)",
+                [(int(q), str(e), str(h)) for q, e, h in rows],
+            )
+        except BaseException:
+            self._db.execute("ROLLBACK")
+            raise
+        self._db.execute("COMMIT")
+
+    def hints(self) -> list[tuple[int, str, str]]:
+        """Every kept hint ``(step, event, hint)``, in step order (none before the end)."""
+        try:
+            rows = self._db.execute("SELECT step, event, hint FROM hints ORDER BY step, event")
+        except sqlite3.OperationalError:  # no table: the run has not ended yet
+            return []
+        return [(int(q), str(e), str(h)) for q, e, h in rows.fetchall()]
 
     def __len__(self) -> int:
         return int(self._db.execute("SELECT COUNT(*) FROM answers").fetchone()[0])

@@ -11,10 +11,13 @@ operator stays outside the detector: this loop asks it and feeds its answers bac
 
 - ``scores.parquet``: one row per step: ``step``, ``t`` (the mission's own time),
   ``mission`` (the recording's file stem), ``score``, ``uncertainty``, ``asked``,
-  ``answer`` (the answer to that step's question, NaN if none), ``label``, ``hint``
-  (at an asked step, the channels that drive the Student's score there with their
-  shares, :mod:`faultbed.detector.online.hints`; null elsewhere; the first few are
-  printed too);
+  ``answer`` (the answer to that step's question, NaN if none), ``label``, ``alarm``
+  (the score at or above the alarm threshold: ``--threshold``, or the 99.9 % quantile
+  of the Student's score on the ``--calibration`` recordings, ``faultbed run``'s rule;
+  null without either), ``hint`` (at an asked step and at each alarm's first step, the
+  channels that drive the Student's score there with their shares,
+  :mod:`faultbed.detector.online.hints`; null elsewhere; the first few of each are
+  printed too, and all are kept in the answer journal's ``hints`` table);
 - ``summary.json``: final VUS-PR (TSB-AD's rule; the window from the stream's first
   channel), VUS-PR of a constant score beside it, interventions, answers, refusals,
   the options, and a SHA-256 of the final head;
@@ -357,8 +360,13 @@ def _run_online(
         return a
 
     threshold = options.get("threshold")
+    # The alarm threshold (--threshold, or the calibration's, faultbed run's rule): the
+    # alarms of scores.parquet and their hints. Without either there are no alarms.
+    alarm_threshold = threshold
+    if threshold is None and calibration:
+        alarm_threshold = calibrated_threshold(student, calibration)
     if options["strategy"] == "margin" and threshold is None:
-        threshold = calibrated_threshold(student, calibration)
+        threshold = alarm_threshold
         tau_rule = {**(tau_rule or {}), "alarm_threshold": threshold}
     threshold = 0.0 if threshold is None else float(threshold)
     strategy = make_strategy(
@@ -524,15 +532,33 @@ def _run_online(
         give_back_freed_memory()
         from faultbed.detector.online.hints import question_hint_texts
 
+        asked = steps.column("asked").astype(bool)
+        onsets = (
+            alarm_onsets(steps, stream.sizes, float(alarm_threshold), L)
+            if alarm_threshold is not None
+            else np.zeros(0, dtype=np.int64)
+        )
+        events = asked.copy()
+        events[onsets] = True
         hints = question_hint_texts(
-            student, hint_weights, stream, steps.column("asked"), explain_dir=explain_dir
+            student, hint_weights, stream, events, explain_dir=explain_dir,
+            alarms=set(onsets.tolist()),
+        )  # fmt: skip
+        questions = [q for q in sorted(hints) if asked[q]]
+        alarms = [q for q in onsets.tolist() if q in hints]
+        del asked, events
+        journal.record_hints(
+            [(q, "question", hints[q]) for q in questions]
+            + [(q, "alarm", hints[q]) for q in alarms]
         )
         if explain_dir is not None:
-            echo(f"{len(hints):,} question figures -> {explain_dir}", quiet=quiet)
-        for q in sorted(hints)[:HINT_LINES]:
-            echo(f"question at step {q:,}: {hints[q]}", quiet=quiet)
-        if len(hints) > HINT_LINES:
-            echo(f"... {len(hints) - HINT_LINES:,} more (scores.parquet, column hint)", quiet=quiet)
+            echo(f"{len(hints):,} question and alarm figures -> {explain_dir}", quiet=quiet)
+        for what, found in (("question", questions), ("alarm", alarms)):
+            for q in found[:HINT_LINES]:
+                echo(f"{what} at step {q:,}: {hints[q]}", quiet=quiet)
+            if len(found) > HINT_LINES:
+                more = len(found) - HINT_LINES
+                echo(f"... {more:,} more {what}s (scores.parquet, column hint)", quiet=quiet)
         student = None
         give_back_freed_memory()
         if on_loop_end is not None:
@@ -569,6 +595,8 @@ def _run_online(
             "options": options,
             "tau": tau_used if np.isfinite(tau_used) else None,
             "tau_rule": tau_rule,
+            "alarm_threshold": None if alarm_threshold is None else float(alarm_threshold),
+            "alarms": int(onsets.size) if alarm_threshold is not None else None,
             "blas_threads": BLAS_THREADS,
             "stats": stats,
             "head_sha256": head_sha,
@@ -576,7 +604,7 @@ def _run_online(
         }
         with atomic_path(out / SCORES, what="the scores", durable=True) as tmp:
             with open(tmp, "wb") as f:
-                write_scores(f, steps, stream, answers, hints)
+                write_scores(f, steps, stream, answers, hints, alarm_threshold, L)
         text = json.dumps(_no_nan(summary), indent=2, allow_nan=False) + "\n"
         write_text(out / SUMMARY, text, what="the summary")
         return summary
@@ -623,18 +651,42 @@ def vus_inputs(
     return lab_s, sc_s, counts
 
 
+def alarm_onsets(steps: StepLog, sizes: list[int], threshold: float, window: int) -> np.ndarray:
+    """The steps where an alarm starts: a scored step (the evaluation's rule) whose score
+    reaches ``threshold`` while the step before it in its mission did not (or was not
+    scored). Read from the step log in blocks; returns the sorted steps (int64)."""
+    starts = np.cumsum([0, *sizes[:-1]]).astype(np.int64)
+    n = int(sum(sizes))
+    out = []
+    before = False  # the previous step's alarm state
+    for a in range(0, n, SCORE_ROWS):
+        b = min(n, a + SCORE_ROWS)
+        score = steps.read(a, b)["score"]
+        k = np.arange(a, b, dtype=np.int64)
+        off = k - starts[np.searchsorted(starts, k, side="right") - 1]
+        on = (off >= window - 1) & np.isfinite(score) & (score >= threshold)
+        prev = np.r_[before, on[:-1]] & (off > 0)  # a mission starts with no alarm before
+        out.append(k[on & ~prev])
+        before = bool(on[-1])
+    return np.concatenate(out) if out else np.zeros(0, dtype=np.int64)
+
+
 def write_scores(
     f: Any,
     steps: Any,
     stream: Any,
     answers: dict[int, float],
     hints: dict[int, str] | None = None,
+    alarm_threshold: float | None = None,
+    window: int = 1,
 ) -> None:
     """Write scores.parquet from the step log, one row group per block of steps.
 
     ``stream`` needs ``rate``, ``sizes`` and ``missions()``; ``answers`` maps an asked
-    step to the operator's answer, ``hints`` an asked step to its top channels
-    (:mod:`faultbed.detector.online.hints`; null elsewhere)."""
+    step to the operator's answer, ``hints`` an asked step or an alarm's first step to
+    its top channels (:mod:`faultbed.detector.online.hints`; null elsewhere). With an
+    ``alarm_threshold``, ``alarm`` says whether each scored step's score reaches it
+    (each mission's first ``window - 1`` steps are not scored); null without one."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -650,6 +702,7 @@ def write_scores(
             ("asked", pa.bool_()),
             ("answer", pa.float64()),
             ("label", pa.int8()),
+            ("alarm", pa.bool_()),
             ("hint", pa.string()),
         ]
     )
@@ -671,6 +724,12 @@ def write_scores(
                 lo, hi = np.searchsorted(queries, [k, k + m])
                 answer[queries[lo:hi] - k] = values[lo:hi]
                 t = np.arange(j, j + m, dtype=np.float64) / stream.rate
+                if alarm_threshold is None:
+                    alarm = pa.nulls(m, pa.bool_())
+                else:
+                    sc = rec["score"]
+                    on = (np.arange(j, j + m) >= window - 1) & np.isfinite(sc)
+                    alarm = from_numpy(on & (sc >= alarm_threshold))
                 table = pa.table(
                     {
                         "step": from_numpy(step),
@@ -681,6 +740,7 @@ def write_scores(
                         "asked": from_numpy(rec["asked"].astype(bool)),
                         "answer": from_numpy(answer),
                         "label": from_numpy(rec["label"]),
+                        "alarm": alarm,
                         "hint": _hint_column(hints, hint_steps, k, m),
                     },
                     schema=schema,

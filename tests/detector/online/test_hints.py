@@ -85,3 +85,50 @@ def test_explain_dir_gets_one_figure_per_question(tmp_path, capsys):
            "--explain-dir", str(tmp_path / "file")]  # fmt: skip
     code, _, err = cli_helpers.run_cli(capsys, "online", *bad, *few, *map(str, recs))
     assert code == 2 and "file" in err and not (tmp_path / "run2" / "scores.parquet").exists()
+
+
+def test_every_alarm_gets_a_hint_and_every_hint_is_in_the_journal(tmp_path, capsys):
+    """With an alarm threshold, scores.parquet's alarm column is the scored steps at or
+    above it, each alarm's first step (within its mission) is hinted beside the
+    questions, the journal keeps every hint, and the summary counts the alarms."""
+    import json
+    import sqlite3
+
+    student = build_student(tmp_path / "student.npz")
+    recs = write_recordings(tmp_path, (1500, 900))
+    base = ["--student", str(student), *OPTIONS, *map(str, recs)]
+    code, _, err = cli_helpers.run_cli(capsys, "online", "--out", str(tmp_path / "a"), *base)
+    assert code == 0, err
+    plain = pq.read_table(tmp_path / "a" / "scores.parquet").to_pydict()
+    assert all(a is None for a in plain["alarm"])  # no threshold, no alarms
+    assert json.loads((tmp_path / "a" / "summary.json").read_text())["alarms"] is None
+    thr = float(np.nanquantile(np.array(plain["score"], float), 0.97))
+    out = tmp_path / "b"
+    args = ["online", "--out", str(out), "--threshold", str(thr), *base]
+    args.remove("--quiet")
+    code, stdout, err = cli_helpers.run_cli(capsys, *args)
+    assert code == 0, err
+    t = pq.read_table(out / "scores.parquet").to_pydict()
+    score = np.array(t["score"], float)
+    L = Student.load(student).config.window
+    t_in = np.array(t["t"]) * 50.0
+    scored = (np.round(t_in) >= L - 1) & np.isfinite(score)
+    alarm = scored & (score >= thr)
+    assert t["alarm"] == alarm.tolist()
+    starts = np.round(t_in) == 0
+    onsets = alarm & ~(np.r_[False, alarm[:-1]] & ~starts)
+    assert 0 < onsets.sum() < alarm.sum()
+    asked = np.array(t["asked"])
+    hinted = np.array([h is not None for h in t["hint"]])
+    assert (hinted == (asked | onsets)).all()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["alarms"] == int(onsets.sum()) and summary["alarm_threshold"] == thr
+    first = int(np.flatnonzero(onsets & ~asked)[0])
+    assert f"alarm at step {first:,}: {t['hint'][first]}" in stdout + err
+    with sqlite3.connect(out / "answers.sqlite") as db:
+        rows = db.execute("SELECT step, event, hint FROM hints ORDER BY step, event").fetchall()
+    want = sorted(
+        [(int(q), "question", t["hint"][q]) for q in np.flatnonzero(asked)]
+        + [(int(q), "alarm", t["hint"][q]) for q in np.flatnonzero(onsets)]
+    )
+    assert rows == want
