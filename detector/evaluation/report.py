@@ -435,6 +435,17 @@ def explain_section(explain: Mapping[str, Any]) -> list[str]:
         markdown_table(["fault kind", "windows", *(h for _, h in cols)], rows),
         "",
     ]
+    verdicts = explain_verdicts(S)
+    if verdicts:
+        out += [
+            "Against the references an operator already has (the largest z, and a random "
+            "ranking of as many channels), by hit rate: *beats* when the route's interval "
+            "lies above both references' intervals, *above* when its mean is above both "
+            "means but an interval overlaps, *does not beat* otherwise.",
+            "",
+            *(f"- {line}" for line in verdicts),
+            "",
+        ]
     auc = [(k, h) for k, h in EXPLAIN_COLUMNS if any(f"{k}_auroc" in d for d in S.values())]
     if auc:
         rows = [
@@ -450,6 +461,42 @@ def explain_section(explain: Mapping[str, Any]) -> list[str]:
             "",
         ]
     return out
+
+
+#: The routes judged against the references, with the random reference each is drawn
+#: against (the Student's routes rank its channels; the Teacher's every channel).
+EXPLAIN_JUDGED = (
+    ("occlusion", "random"),
+    ("head", "random"),
+    ("teacher", "teacher_random"),
+)
+
+
+def explain_verdicts(summary: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """Per fault kind, whether each judged route beats both references by hit rate
+    (the report's words: ``beats``, ``above``, ``does not beat``), as one line each."""
+    names = dict(EXPLAIN_COLUMNS)
+
+    def word(route: Mapping[str, Any], refs: list[Mapping[str, Any]]) -> str:
+        m, lo = route.get("mean", math.nan), route.get("lo", math.nan)
+        if not all(math.isfinite(r.get("mean", math.nan)) for r in refs) or not math.isfinite(m):
+            return "n/a"
+        if all(m > r["mean"] for r in refs):
+            his = [r.get("hi", math.nan) for r in refs]
+            if math.isfinite(lo) and all(math.isfinite(h) and lo > h for h in his):
+                return "beats"
+            return "above"
+        return "does not beat"
+
+    lines = []
+    for kind, d in summary.items():
+        parts = []
+        for route, rnd in EXPLAIN_JUDGED:
+            if route in d and "zscore" in d and rnd in d:
+                parts.append(f"{names[route]} {word(d[route], [d['zscore'], d[rnd]])}")
+        if parts:
+            lines.append(f"{kind}: " + "; ".join(parts))
+    return lines
 
 
 #: What the figure columns of a nominal-shift table hold (the report's and the

@@ -283,3 +283,27 @@ def test_the_shift_table_shows_how_long_the_twins_stay_in_alarm():
         "0.50",
         "1.00 [1.00, 1.00]",
     ]
+
+
+def test_the_explanations_say_per_kind_whether_each_route_beats_both_references():
+    from faultbed.detector.evaluation.report import explain_section, explain_verdicts
+
+    def ci(mean, lo, hi):
+        return {"mean": mean, "lo": lo, "hi": hi, "sd": 0.1, "n": 5}
+
+    summary = {
+        "power_drain": {
+            "occlusion": ci(0.9, 0.85, 0.95), "head": ci(0.5, 0.3, 0.7),
+            "zscore": ci(0.6, 0.5, 0.7), "random": ci(0.2, 0.2, 0.2),
+            "teacher": ci(0.65, 0.4, 0.9), "teacher_random": ci(0.1, 0.1, 0.1),
+            "head_auroc": ci(0.7, 0.6, 0.8), "windows": 10,
+        },
+    }  # fmt: skip
+    (line,) = explain_verdicts(summary)
+    assert line == (
+        "power_drain: Student, occlusion beats; Student, head contributions does not beat; "
+        "Teacher's attribution above"
+    )
+    text = "\n".join(explain_section({"summary": summary, "every_s": 2, "top": 3}))
+    assert "- " + line in text
+    assert "Attribution AUROC at the same probes" in text and "0.70 [0.60, 0.80]" in text
