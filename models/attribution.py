@@ -1,6 +1,7 @@
-"""Which channels drive a Student's score at a step: per-channel attributions.
+"""Which channels drive a Student's score (and its uncertainty) at a step:
+per-channel attributions.
 
-Two routes, both from the Student alone (no twin, no label), for the operator who gets
+Two routes for the score, both from the Student alone (no twin, no label), for the operator who gets
 a question and 47 channels:
 
 - :func:`occlusion`: replace one channel's last window by its calibration mean (0
@@ -16,6 +17,11 @@ a question and 47 channels:
   apart), a level feature's goes to its own channel, the intercept to none. One
   feature vector per step (the stream computes it anyway) and a sparse product:
   microseconds, against occlusion's C + 1 windows.
+- :func:`uncertainty`: the same split for the uncertainty a question is asked on,
+  ``u(phi) - u(phi0) = sigma2 (phi - phi0)' P (phi + phi0)``, feature by feature, mapped
+  to the channels as the head route is. P is symmetric, so the terms add up to the
+  uncertainty minus the calibration-mean window's; a term may be negative (P's
+  off-diagonal). One P-times-vector product: a few milliseconds at k = 2,000.
 - :func:`zscore`: the largest-z baseline an operator already has: each channel's
   ``|x - mean| / scale`` at the step, with the Student's scaler.
 
@@ -37,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["channel_map", "head", "occlusion", "top_channels", "zscore"]
+__all__ = ["channel_map", "head", "occlusion", "top_channels", "uncertainty", "zscore"]
 
 
 def _window(student: Any, x: np.ndarray, step: int) -> np.ndarray:
@@ -102,6 +108,19 @@ def head(student: Any, x: np.ndarray, step: int, weights: np.ndarray | None = No
     phi = np.asarray(student.stream_features(win, L - 1, L)[0], np.float64)
     w = np.asarray(student.head.w if weights is None else weights, np.float64)
     return (w * (phi - phi0)) @ M
+
+
+def uncertainty(student: Any, x: np.ndarray, step: int) -> np.ndarray:
+    """The uncertainty's terms ``(phi_i - phi0_i) [sigma2 P (phi + phi0)]_i`` at ``step``,
+    summed per channel (module notes); they add up to the uncertainty minus that of the
+    calibration-mean window, with the head as it is now."""
+    win = _window(student, x, step)
+    L = student.config.window
+    M, phi0 = channel_map(student)
+    phi = np.asarray(student.stream_features(win, L - 1, L)[0], np.float64)
+    h = student.head
+    q = float(h.sigma2) * np.asarray(h.times(phi + phi0), np.float64)
+    return ((phi - phi0) * q) @ M
 
 
 def zscore(student: Any, x: np.ndarray, step: int) -> np.ndarray:

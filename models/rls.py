@@ -337,6 +337,10 @@ class RLSHead:
             u += self._d * v
         return u
 
+    def times(self, x: np.ndarray) -> np.ndarray:
+        """``P x`` of one feature vector with the current state (one dsymv, no copy of P)."""
+        return self._c * self._qx(self._vec(x))
+
     def uncertainty(self, x: np.ndarray) -> float:
         """``sigma2 * x^T P x`` of one feature vector (one dsymv)."""
         v = self._vec(x)

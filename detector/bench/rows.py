@@ -714,7 +714,7 @@ def bench_explain(p: BenchPlan, seed: int = 0) -> list[dict[str, Any]]:
     at k = 2,000, L = 100: the head's contributions (the fast route) against occlusion
     (C + 1 windows) on the same steps, in the same process; the issue's budget is 1 ms
     a question for the faster route."""
-    from faultbed.models.attribution import channel_map, head, occlusion
+    from faultbed.models.attribution import channel_map, head, occlusion, uncertainty
 
     c = _n_channels(p)
     student, x = _bench_student(100, p.student_kernels, c, seed)
@@ -727,14 +727,23 @@ def bench_explain(p: BenchPlan, seed: int = 0) -> list[dict[str, Any]]:
 
     occ = {"name": f"occlusion, {c} + 1 windows", **timed(occlusion, n_occ)}
     ours = timed(head, n_head)
+    unc = timed(uncertainty, n_head)
+    k = student.n_features - 1
     return [
         make_row(
-            f"explanation of one question, head contributions (k = {student.n_features - 1}, "
-            f"L = 100, {c} channels)",
+            f"explanation of one question, head contributions (k = {k}, L = 100, {c} channels)",
             ours,
             summary=f"{ours['median_ms']:.3f} ms median, p99 {ours['p99_ms']:.3f} ms",
             baseline=occ,
             target=TARGETS["explain"],
             met=bool(ours["median_ms"] <= 1.0),
-        )
+        ),
+        make_row(
+            f"explanation of one question, the uncertainty's terms (k = {k}, L = 100, "
+            f"{c} channels)",
+            unc,
+            summary=f"{unc['median_ms']:.3f} ms median, p99 {unc['p99_ms']:.3f} ms "
+            "(one P-times-vector product more than the head route)",
+            baseline=occ,
+        ),
     ]

@@ -43,9 +43,9 @@ def command(
     quiet: bool,
 ) -> None:
     """Explain STUDENT's score on RECORDING: the top channels of each --step (occlusion,
-    the head's contributions and largest z), and with --twin the hit rate of each route
-    per fault window."""
-    from faultbed.models.attribution import head, occlusion, top_channels, zscore
+    the head's contributions, the uncertainty's and largest z), and with --twin the hit
+    rate of each route per fault window."""
+    from faultbed.models.attribution import head, occlusion, top_channels, uncertainty, zscore
     from faultbed.models.student import Student
     from faultbed.scenarios.recording import Recording
 
@@ -64,7 +64,9 @@ def command(
         raise ValueError(f"{recording}: lacks the Student's channel {missing[0]!r}")
     x = rec.data[:, [list(rec.channels).index(c) for c in st.channels]]
     for s in steps:
-        for route, fn in (("occlusion", occlusion), ("head", head), ("largest z", zscore)):
+        routes = (("occlusion", occlusion), ("head", head), ("uncertainty", uncertainty),
+                  ("largest z", zscore))  # fmt: skip
+        for route, fn in routes:
             top = top_channels(fn(st, x, s), st.channels, k)
             text = ", ".join(f"{c} {share:.0%}" for c, share in top)
             click.echo(f"step {s} ({s / rec.sample_rate_hz:.2f} s), {route}: {text}")
@@ -81,10 +83,11 @@ def command(
                 raise ValueError(f"{recording}: lacks the Teacher's channel {missing[0]!r}")
         rows = explain_recording(st, rec, Recording.read(twin), k=k, every_s=every, teacher=teacher)
         extra = ["Teacher", "random (Teacher's channels)"] if teacher is not None else []
-        cols = ["window", "kind", "probes", "occlusion", "head", "largest z", f"random (top {k})"]
+        cols = ["window", "kind", "probes", "occlusion", "head", "uncertainty", "largest z",
+                f"random (top {k})"]  # fmt: skip
         click.echo("| " + " | ".join([*cols, *extra]) + " |")
         click.echo("|" + "---|" * (len(cols) + len(extra)))
-        keys = ["occlusion", "head", "zscore", "random"]
+        keys = ["occlusion", "head", "uncertainty", "zscore", "random"]
         keys += ["teacher", "teacher_random"] if teacher is not None else []
         for r in rows:
             cells = [r["window"], r["kind"], str(r["probes"])] + [f"{r[q]:.2f}" for q in keys]

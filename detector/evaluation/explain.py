@@ -58,7 +58,7 @@ GROUPS: dict[str, tuple[str, ...]] = {
     "odom.v": tuple(f"wheel.{w}.speed" for w in _W),
     "odom.w": tuple(f"wheel.{w}.speed" for w in _W),
 }
-ROUTES = ("occlusion", "head", "zscore")
+ROUTES = ("occlusion", "head", "uncertainty", "zscore")
 
 
 def random_hit_rate(n: int, affected: int, k: int) -> float:
@@ -115,7 +115,7 @@ def explain_recording(
     bad = [r for r in routes if r not in ROUTES]
     if bad:
         raise ValueError(f"unknown attribution route {bad[0]!r}; choose from {ROUTES}")
-    from faultbed.models.attribution import head, occlusion, zscore
+    from faultbed.models.attribution import head, occlusion, uncertainty, zscore
     from faultbed.scenarios.truth import ground_truth
 
     truth = ground_truth(faulty, twin)
@@ -154,7 +154,7 @@ def explain_recording(
         hits = {r: 0 for r in routes}
         aucs: dict[str, list[float]] = {r: [] for r in (*routes, "teacher")}
         t_hits = 0
-        fns = {"occlusion": occlusion, "head": head, "zscore": zscore}
+        fns = {"occlusion": occlusion, "head": head, "uncertainty": uncertainty, "zscore": zscore}
         for s in probes:
             for route in routes:
                 a = fns[route](student, x, s)

@@ -404,6 +404,7 @@ def _teacher_section(kind: str, res: Mapping[str, Any], primary: bool) -> list[s
 EXPLAIN_COLUMNS = (
     ("occlusion", "Student, occlusion"),
     ("head", "Student, head contributions"),
+    ("uncertainty", "Student, uncertainty"),
     ("zscore", "largest z"),
     ("random", "random"),
     ("teacher", "Teacher's attribution"),
@@ -468,6 +469,7 @@ def explain_section(explain: Mapping[str, Any]) -> list[str]:
 EXPLAIN_JUDGED = (
     ("occlusion", "random"),
     ("head", "random"),
+    ("uncertainty", "random"),
     ("teacher", "teacher_random"),
 )
 

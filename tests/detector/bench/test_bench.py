@@ -276,8 +276,10 @@ def test_river_rows_time_each_adapter_against_a_running_z_score(tmp_path):
 
 def test_explain_row_times_the_head_route_against_occlusion(tmp_path):
     res = run_bench(out=tmp_path / "B.md", only=("explain",), bench_plan=TINY)
-    (row,) = res["other"]
+    row, unc = res["other"]
     assert "error" not in row, row
+    assert unc["name"].startswith("explanation of one question, the uncertainty's terms")
+    assert unc["median_ms"] > 0 and unc["baseline"]["name"] == "occlusion, 4 + 1 windows"
     assert row["name"].startswith("explanation of one question, head contributions")
     assert row["baseline"]["name"] == "occlusion, 4 + 1 windows"
     assert row["median_ms"] > 0 and row["ratio"] == pytest.approx(

@@ -123,7 +123,8 @@ def test_explain_cli_prints_the_top_channels_and_the_hit_rates(sim_student, tmp_
                              str(twin))  # fmt: skip
     assert code == 0, err
     assert "step 700 (14.00 s), occlusion:" in out and "step 700 (14.00 s), largest z:" in out
-    assert "step 700 (14.00 s), head:" in out and "| occlusion | head | largest z |" in out
+    assert "step 700 (14.00 s), head:" in out and "step 700 (14.00 s), uncertainty:" in out
+    assert "| occlusion | head | uncertainty | largest z |" in out
     assert "| power_drain | power_drain | 10 |" in out
     code, _, err = run_cli(capsys, "explain", str(path), str(rec), "--step", "1", "--top", "0")
     assert code == 2 and "--top: expected at least 1 channel" in err
@@ -287,3 +288,25 @@ def test_a_teacher_reading_a_channel_the_recording_lacks_is_refused(sim_student)
         explain_recording(sim_student, f, tw, teacher=Elsewhere())
     with pytest.raises(ValueError, match="a teacher or its ranks, not both"):
         explain_recording(sim_student, f, tw, teacher=Elsewhere(), teacher_rank=np.zeros((1, 3)))
+
+
+def test_uncertainty_route_sums_to_the_uncertainty_above_the_calibration_window(
+    sim_student,
+):
+    from faultbed.models.attribution import channel_map, uncertainty
+
+    s = load_scenario("power_drain").with_duration(30)
+    rec = s.simulate(5)
+    cols = [list(rec.channels).index(c) for c in sim_student.channels]
+    x = rec.data[:, cols]
+    L = sim_student.config.window
+    _, phi0 = channel_map(sim_student)
+    for step in (L - 1, 700, 1200):
+        att = uncertainty(sim_student, x, step)
+        phi = sim_student.stream_features(x[step - L + 1 : step + 1], L - 1, L)[0]
+        want = sim_student.head.uncertainty(phi) - sim_student.head.uncertainty(phi0)
+        assert att.shape == (len(sim_student.channels),)
+        assert att.sum() == pytest.approx(want, rel=1e-8, abs=1e-14)
+    # P x is the head's own product: the closed form on the full P
+    v = np.random.default_rng(1).normal(size=sim_student.head.k)
+    np.testing.assert_allclose(sim_student.head.times(v), sim_student.head.P @ v, rtol=1e-10)
