@@ -30,7 +30,7 @@ finished stream). The runner, per test seed:
   :mod:`faultbed.detector.online.operators`), asks about step ``k``. An immediate
   answer is delivered right after that step was scored; a late one before the step
   it arrives at is scored;
-- runs the same class again with its questions at random steps, as many as it asked
+- runs the same class again with its questions at random steps, as many as it had answers
   on that seed (**random at equal answers**), so a method is compared with random
   feedback at its own budget, as in ``faultbed run``;
 - scores everything with ``faultbed run``'s figures (:func:`~faultbed.detector.
@@ -89,7 +89,9 @@ __all__ = [
 METHODS = ("reset", "score_one", "wants_label", "learn_one")
 #: Test streams at least this long (hours) get the lifelong figures by default.
 LIFELONG_FROM_H = 1.0
-_QUESTION_FIELDS = ("asked", "answered", "twin_asked", "question_lift", "onset_coverage")
+_QUESTION_FIELDS = (
+    "asked", "answered", "dropped", "twin_asked", "question_lift", "onset_coverage"
+)  # fmt: skip
 
 
 def check_online_method(cls: Any, what: str) -> None:
@@ -386,6 +388,14 @@ def check_resumable(
         )
 
 
+def _answered(metrics: dict[str, Any], delivered: int) -> dict[str, Any]:
+    """``metrics`` with the answers the method received: a late answer due after the
+    stream's end is never delivered, and its question is counted as dropped."""
+    metrics["answered"] = int(delivered)
+    metrics["dropped"] = int(metrics["asked"]) - int(delivered)
+    return metrics
+
+
 def _occurrences(st: SeedStream, rate: float) -> list[Occurrence]:
     windows = st.fault_windows or [[] for _ in st.missions]
     return occurrences(windows, [sp.start for sp in st.missions], rate)
@@ -408,13 +418,13 @@ class OnlineLeaderboard(Leaderboard):
             "",
             f"{n} test seeds; mean [95 % interval]. Operator: {_operator_words(op)}, one "
             "question at a time. *random at equal answers*: the same method asking at "
-            "random steps, as many as it asked. Question lift: share of questions in "
+            "random steps, as many as it had answers. Question lift: share of questions in "
             "fault windows over the anomaly ratio (random questions have 1). Alarms at "
             f"the {ALARM_QUANTILE:.1%} quantile of the validation split's fault-free scores.",
             "",
-            "| rank | method | VUS-PR | twin VUS-PR | above twin | asked | answered "
+            "| rank | method | VUS-PR | twin VUS-PR | above twin | asked | answered | dropped "
             "| asked on twins | question lift | onsets covered | delay (s) | false alarms / h |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         ranked = [r for r in self.rows if not r.get("constant")]
         ref = [r for r in self.rows if r.get("constant")]
@@ -424,7 +434,8 @@ class OnlineLeaderboard(Leaderboard):
             out.append(
                 f"| {rank} | {name} | {_ci(r['vus_pr'])} | {_ci(r['twin_vus_pr'])} | "
                 f"{r['above_twin']['verdict']} | {_ci(r['asked'], 1)} | "
-                f"{_ci(r['answered'], 1)} | {_ci(r['twin_asked'], 1)} | "
+                f"{_ci(r['answered'], 1)} | {_ci(r.get('dropped'), 1)} | "
+                f"{_ci(r['twin_asked'], 1)} | "
                 f"{_ci(r['question_lift'], 2)} | {_ci(r['onset_coverage'], 2)} | "
                 f"{_ci(r['delay_s'], 1)} | {_ci(r['false_alarms_per_h'], 1)} |"
             )
@@ -706,10 +717,11 @@ def evaluate_online(
             thr = float(np.quantile(vs[keep], ALARM_QUANTILE))
             own, rnd, own_ll, rnd_ll = [], [], [], []
             asked_on: list[np.ndarray] = []
+            delivered_on: list[int] = []
             for i, (s, st) in enumerate(streams):
                 sc = st.scored(warm)
                 where = f"test seed {s}"
-                f, a, _ = run.replay(
+                f, a, got = run.replay(
                     st.faulty, st.label, channels, units, rate, op_kw, seed + i, where,
                     slot=slot(where),
                 )  # fmt: skip
@@ -717,8 +729,11 @@ def evaluate_online(
                     st.twin, np.zeros_like(st.label), channels, units, rate, op_kw, seed + i,
                     f"test seed {s} (twins)", slot=slot(f"test seed {s} (twins)"),
                 )  # fmt: skip
-                own.append(method_metrics(st, sc, f, tw, asked=a, twin_asked=ta, threshold=thr))
+                own.append(_answered(
+                    method_metrics(st, sc, f, tw, asked=a, twin_asked=ta, threshold=thr), got
+                ))  # fmt: skip
                 asked_on.append(a)
+                delivered_on.append(got)
                 if lifelong:
                     own_ll.append(_lifelong(occ[i], st, sc, f, a, tw, ta, thr, rate))
             # A method that never asks has no random row; one that asks on some seeds has
@@ -729,10 +744,12 @@ def evaluate_online(
                 sc = st.scored(warm)
                 where = f"test seed {s}"
                 n_sc = int(sc.sum())
-                p = float(asked_on[i].sum()) / n_sc if n_sc else 0.0
+                # as many questions as the method had answers (one asked too late to be
+                # answered is dropped): random's are all answered
+                p = float(delivered_on[i]) / n_sc if n_sc else 0.0
                 mask = np.zeros(st.n_steps, dtype=bool)
                 mask[sc] = random_schedule(sc, p, delay_steps, seed=[seed, i])
-                rf, ra, _ = run.replay(
+                rf, ra, rgot = run.replay(
                     st.faulty, st.label, channels, units, rate, op_kw, seed + i,
                     where + " (random questions)", schedule=mask,
                     slot=slot(where + " (random questions)"),
@@ -742,7 +759,9 @@ def evaluate_online(
                     where + " (random questions, twins)", schedule=mask,
                     slot=slot(where + " (random questions, twins)"),
                 )  # fmt: skip
-                rnd.append(method_metrics(st, sc, rf, rt, asked=ra, twin_asked=rta, threshold=thr))
+                rnd.append(_answered(
+                    method_metrics(st, sc, rf, rt, asked=ra, twin_asked=rta, threshold=thr), rgot
+                ))  # fmt: skip
                 if lifelong:
                     rnd_ll.append(_lifelong(occ[i], st, sc, rf, ra, rt, rta, thr, rate))
             say(f"{name}: {len(streams)} seed(s) in {time.perf_counter() - t0:.1f} s")

@@ -504,3 +504,16 @@ def test_a_method_asking_on_some_seeds_only_has_a_random_row_on_every_seed(ds):
     assert len(seeds) > 1
     assert [p["seed"] for p in own["per_seed"]] == [p["seed"] for p in rnd["per_seed"]] == seeds
     assert own["answered"]["mean"] == rnd["answered"]["mean"] == 1 / len(seeds)
+
+
+def test_a_question_whose_late_answer_is_due_after_the_stream_is_dropped(ds):
+    """The recorder asks every 25th step, one question at a time; with answers 2 s late
+    its last question of a stream comes too late: dropped, not answered. Random at
+    equal answers asks as many questions as it had answers."""
+    board = evaluate_online(ds, [Recorder], operator="late", delay_s=2.0)
+    rows = {r["name"]: r for r in board.rows}
+    own, rnd = rows["recorder"], rows["recorder, random at equal answers"]
+    assert own["answered"]["mean"] + own["dropped"]["mean"] == own["asked"]["mean"]
+    assert own["dropped"]["mean"] > 0
+    assert rnd["answered"]["mean"] == own["answered"]["mean"] and rnd["dropped"]["mean"] == 0
+    assert "| dropped |" in board.markdown()
