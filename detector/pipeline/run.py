@@ -1431,8 +1431,9 @@ def _shift_job(arg: tuple[Any, ...]) -> tuple[Any, dict[str, Any]]:
 
 
 #: The Student's routes scored on the test seeds (occlusion costs about 50x the head
-#: route a probe, a few seconds of the default run), and the seconds between probes.
-EXPLAIN_ROUTES = ("occlusion", "head", "zscore")
+#: route a probe: most of the stage's minute in the default run), and the seconds
+#: between probes.
+EXPLAIN_ROUTES = ("occlusion", "head", "uncertainty", "zscore")
 EXPLAIN_EVERY_S = 2.0
 #: Channels an explanation names (a hit: one of them moved).
 EXPLAIN_TOP = 3

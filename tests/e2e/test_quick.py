@@ -140,7 +140,7 @@ def _check_results(out: Path, proc: subprocess.CompletedProcess) -> dict:
         # references, each with its hit rate and its attribution AUROC
         ex = r["explain"]["summary"]
         assert set(ex) == {"power_drain", "overload", "gnss_jamming"}
-        routes = ("occlusion", "head", "zscore", "teacher")
+        routes = ("occlusion", "head", "uncertainty", "zscore", "teacher")
         for kind, d in ex.items():
             assert {*routes, "random", "teacher_random"} <= set(d), kind
             assert {f"{x}_auroc" for x in routes} <= set(d), kind
