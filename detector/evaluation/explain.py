@@ -34,6 +34,7 @@ Examples
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from math import comb
 from typing import Any
@@ -190,7 +191,7 @@ def explain_recording(
 
 def _mean(values: Sequence[float]) -> float:
     """The mean of the defined values (NaN when none is)."""
-    v = [x for x in values if x == x]
+    v = [x for x in values if not math.isnan(x)]
     return float(np.mean(v)) if v else float("nan")
 
 
@@ -221,7 +222,7 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, float]]:
         keys = [key for key in FIGURES if key in rs[0]]
         out[kind] = {}
         for key in keys:
-            ws = [(r[key], r["probes"]) for r in rs if r.get(key, float("nan")) == r.get(key)]
+            ws = [(r[key], r["probes"]) for r in rs if key in r and not math.isnan(r[key])]
             n = sum(p for _, p in ws)
             out[kind][key] = sum(v * p for v, p in ws) / n if n else float("nan")
         out[kind]["windows"] = len(rs)

@@ -46,7 +46,15 @@ from faultbed.detector.online.journal import load_checkpoint, save_checkpoint
 
 from faultbed.files import FolderLock, write_text
 
-__all__ = ["STATE_METHODS", "CheckpointFolder", "Halted", "Slot", "method_state", "source_sha256"]
+__all__ = [
+    "STATE_METHODS",
+    "CheckpointFolder",
+    "Halted",
+    "Slot",
+    "can_resume",
+    "method_state",
+    "source_sha256",
+]
 
 #: The protocol's optional pair: a method with both can be resumed inside a stream.
 STATE_METHODS = ("state_dict", "load_state_dict")
@@ -54,6 +62,11 @@ FORMAT = "faultbed.online-eval-checkpoints"
 #: The checkpoint folder's version (CHANGELOG.md); ``run.json`` records it.
 VERSION = 1
 _METHOD = "method."
+
+
+def can_resume(method: Any) -> bool:
+    """Whether ``method`` (a class or an instance) has the protocol's optional pair."""
+    return all(callable(getattr(method, a, None)) for a in STATE_METHODS)
 
 
 class Halted(Exception):
@@ -236,7 +249,6 @@ class CheckpointFolder:
         try:
             yield self
         except discard_on:
-            lock.release()
             self.remove()
             raise
         finally:

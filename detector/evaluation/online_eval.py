@@ -65,6 +65,7 @@ from faultbed.detector.evaluation.online_checkpoints import (
     STATE_METHODS,
     CheckpointFolder,
     Slot,
+    can_resume,
     method_state,
     source_sha256,
 )
@@ -212,7 +213,7 @@ class _Run:
         delivered = 0
         k = 0
         first = 0
-        resumable = all(callable(getattr(m, a, None)) for a in STATE_METHODS)
+        resumable = can_resume(m)
         if slot is not None and resumable and (cut := slot.part()) is not None:
             state, arrays, meta = cut
             try:
@@ -285,6 +286,17 @@ class _Run:
                 f"online method {self.name}: cannot be built ({type(exc).__name__}: {exc})"
             ) from None
 
+    @classmethod
+    def probed(cls, method: type, options: Mapping[str, Any], label: str) -> _Run:
+        """A run whose name and warm-up are read from one instance (a Student's window
+        is set per instance): its own ``name`` if it has one, else ``label``."""
+        run = cls(method, options, label, 1)
+        probe = run._build()
+        own = getattr(probe, "name", None)
+        run.name = own if isinstance(own, str) and own else label
+        run.warmup = max(1, int(getattr(probe, "warmup", 1)))
+        return run
+
 
 def check_resumable(
     cls: type,
@@ -340,7 +352,7 @@ def check_resumable(
 
     name = getattr(cls, "__name__", repr(cls))
     check_online_method(cls, name)
-    if not all(callable(getattr(cls, a, None)) for a in STATE_METHODS):
+    if not can_resume(cls):
         raise ValueError(f"online method {name}: has no state_dict() / load_state_dict()")
     if missions is None:
         rng = np.random.default_rng(seed)
@@ -357,8 +369,7 @@ def check_resumable(
     )
     units = [""] * len(channels)
     op = {"name": operator, "delay_s": delay_s, "flip_prob": 0.0, "budget": None}
-    run = _Run(cls, dict(options or {}), name, 1)
-    run.warmup = max(1, int(getattr(run._build(), "warmup", 1)))  # may be set per instance
+    run = _Run.probed(cls, dict(options or {}), name)
     args = (missions, label, channels, units, rate_hz, op, seed, "the check's stream")
     straight = run.replay(*args)
     with tempfile.TemporaryDirectory() as d:
@@ -386,14 +397,6 @@ def check_resumable(
             f"online method {name}: resumed from its checkpoint at step {at}, it received "
             f"{again[2]} answers, an uninterrupted run {straight[2]}"
         )
-
-
-def _answered(metrics: dict[str, Any], delivered: int) -> dict[str, Any]:
-    """``metrics`` with the answers the method received: a late answer due after the
-    stream's end is never delivered, and its question is counted as dropped."""
-    metrics["answered"] = int(delivered)
-    metrics["dropped"] = int(metrics["asked"]) - int(delivered)
-    return metrics
 
 
 def _occurrences(st: SeedStream, rate: float) -> list[Occurrence]:
@@ -646,18 +649,7 @@ def evaluate_online(
             (s, SeedStream.from_recordings(faulty, twins, names, [e["faults"] for e in fe]))
         )
     val = [Recording.read(ds.path(e)).data for e in val_e]
-    store = None
-    if checkpoint is not None:
-        used = [*test_e, *(by_file[e["twin_file"]] for e in test_e if e["twin_file"]), *val_e]
-        fingerprint = {
-            "recordings": sorted([e["file"], e["sha256"]] for e in used),
-            "methods": [
-                [f"{c.__module__}:{c.__qualname__}", o, source_sha256(c)] for c, o in specs
-            ],
-            "operator": op_kw,
-            "seed": seed,
-        }
-    elif resume:
+    if resume and checkpoint is None:
         raise ValueError("--resume needs the checkpoint folder of the evaluation to continue")
     channels = list(first.channels)
     from faultbed.sim.channels import CHANNELS
@@ -670,34 +662,32 @@ def evaluate_online(
         lifelong = any(st.n_steps >= LIFELONG_FROM_H * 3600 * rate for _, st in streams)
     occ = [_occurrences(st, rate) for _, st in streams] if lifelong else []
 
-    # Name and warm-up may be set per instance (a Student's window): read them from one.
-    probes = []
-    for cls, opts in specs:
-        label = _options_name(cls, opts)
-        try:
-            probe = cls(**opts)
-        except Exception as exc:  # a user's constructor failing: one line
-            raise ValueError(
-                f"online method {label}: cannot be built ({type(exc).__name__}: {exc})"
-            ) from None
-        own = getattr(probe, "name", None)
-        name = own if isinstance(own, str) and own else label
-        probes.append((cls, opts, name, max(1, int(getattr(probe, "warmup", 1)))))
-    names = [p[2] for p in probes]
+    runs = [_Run.probed(cls, opts, _options_name(cls, opts)) for cls, opts in specs]
+    names = [r.name for r in runs]
     for nm in names:
         if names.count(nm) > 1:
             raise ValueError(f"eval: two online methods are both named {nm!r}; give them names")
     # The same scored steps for every row, the constant score's included (as in eval).
-    warm = max(p[3] for p in probes)
+    warm = max(r.warmup for r in runs)
     rows: list[dict[str, Any]] = []
-    # A method's error is no interruption: resuming it would replay kept results of
-    # the code that failed, so its checkpoints go with the error.
-    if checkpoint is not None:
+    store = None
+    if checkpoint is not None:  # made last: nothing before the replays may fail past it
+        used = [*test_e, *(by_file[e["twin_file"]] for e in test_e if e["twin_file"]), *val_e]
+        fingerprint = {
+            "recordings": sorted([e["file"], e["sha256"]] for e in used),
+            "methods": [
+                [f"{c.__module__}:{c.__qualname__}", o, source_sha256(c)] for c, o in specs
+            ],
+            "operator": op_kw,
+            "seed": seed,
+        }
         store = CheckpointFolder(checkpoint, fingerprint, resume=resume, every_s=checkpoint_every_s)
         say(f"checkpoints in {store.root} (--resume continues an interrupted evaluation)")
+    # A method's error is no interruption: resuming it would replay kept results of
+    # the code that failed, so its checkpoints go with the error.
     with store.held(discard_on=ValueError) if store is not None else contextlib.nullcontext():
-        for row_i, (cls, opts, name, warmup) in enumerate(probes):
-            run = _Run(cls, opts, name, warmup)
+        for row_i, run in enumerate(runs):
+            name = run.name
 
             def slot(where: str, row_i: int = row_i, name: str = name) -> Slot | None:
                 return store.slot(row_i, name, where) if store is not None else None
@@ -716,7 +706,6 @@ def evaluate_online(
             )
             thr = float(np.quantile(vs[keep], ALARM_QUANTILE))
             own, rnd, own_ll, rnd_ll = [], [], [], []
-            asked_on: list[np.ndarray] = []
             delivered_on: list[int] = []
             for i, (s, st) in enumerate(streams):
                 sc = st.scored(warm)
@@ -729,18 +718,15 @@ def evaluate_online(
                     st.twin, np.zeros_like(st.label), channels, units, rate, op_kw, seed + i,
                     f"test seed {s} (twins)", slot=slot(f"test seed {s} (twins)"),
                 )  # fmt: skip
-                own.append(_answered(
-                    method_metrics(st, sc, f, tw, asked=a, twin_asked=ta, threshold=thr), got
-                ))  # fmt: skip
-                asked_on.append(a)
+                own.append(method_metrics(st, sc, f, tw, asked=a, answered=got, twin_asked=ta,
+                                          threshold=thr))  # fmt: skip
                 delivered_on.append(got)
                 if lifelong:
                     own_ll.append(_lifelong(occ[i], st, sc, f, a, tw, ta, thr, rate))
             # A method that never asks has no random row; one that asks on some seeds has
             # one on every seed (none asked on the others), so its seeds pair up.
-            for i, (s, st) in enumerate(streams):
-                if not random_rows or not any(a.any() for a in asked_on):
-                    break
+            asks = any(m["asked"] for m in own)
+            for i, (s, st) in enumerate(streams if random_rows and asks else []):
                 sc = st.scored(warm)
                 where = f"test seed {s}"
                 n_sc = int(sc.sum())
@@ -759,9 +745,8 @@ def evaluate_online(
                     where + " (random questions, twins)", schedule=mask,
                     slot=slot(where + " (random questions, twins)"),
                 )  # fmt: skip
-                rnd.append(_answered(
-                    method_metrics(st, sc, rf, rt, asked=ra, twin_asked=rta, threshold=thr), rgot
-                ))  # fmt: skip
+                rnd.append(method_metrics(st, sc, rf, rt, asked=ra, answered=rgot, twin_asked=rta,
+                                          threshold=thr))  # fmt: skip
                 if lifelong:
                     rnd_ll.append(_lifelong(occ[i], st, sc, rf, ra, rt, rta, thr, rate))
             say(f"{name}: {len(streams)} seed(s) in {time.perf_counter() - t0:.1f} s")

@@ -261,6 +261,7 @@ def method_metrics(
     *,
     asked: np.ndarray | None = None,
     answer: np.ndarray | None = None,
+    answered: int | None = None,
     twin_asked: np.ndarray | None = None,
     suppressed: int = 0,
     threshold: float | None = None,
@@ -268,7 +269,9 @@ def method_metrics(
 ) -> dict[str, Any]:
     """Everything reported for one method on one seed.
 
-    ``score`` / ``twin_score`` are (T,) with finite values on every scored step.
+    ``score`` / ``twin_score`` are (T,) with finite values on every scored step. The
+    questions answered are ``answered`` when given (what the method received), else the
+    finite entries of ``answer``, else every asked step; the rest are dropped.
     """
     lab = stream.label
     sc = scored
@@ -306,9 +309,10 @@ def method_metrics(
     )
     if asked is not None:
         a = np.asarray(asked, dtype=bool)
-        answered = int(np.isfinite(answer).sum()) if answer is not None else int(a.sum())
+        if answered is None:
+            answered = int(np.isfinite(answer).sum()) if answer is not None else int(a.sum())
         out["asked"] = int(a.sum())
-        out["answered"] = answered
+        out["answered"] = int(answered)
         out["dropped"] = int(a.sum()) - answered
         out["suppressed"] = int(suppressed)
         out["twin_asked"] = int(np.count_nonzero(twin_asked)) if twin_asked is not None else 0

@@ -418,11 +418,20 @@ def explain_section(explain: Mapping[str, Any]) -> list[str]:
     S = explain["summary"]
     if not S:
         return []
-    cols = [(k, h) for k, h in EXPLAIN_COLUMNS if any(k in d for d in S.values())]
-    rows = [
-        [kind, str(d["windows"]), *(_ci(d[k], 2) if k in d else "" for k, _ in cols)]
-        for kind, d in S.items()
-    ]
+
+    def table(suffix: str, lead: list[str]) -> str | None:
+        """The figure ``<route><suffix>`` of every route present, a row per kind."""
+        cols = [(k + suffix, h) for k, h in EXPLAIN_COLUMNS]
+        cols = [(k, h) for k, h in cols if any(k in d for d in S.values())]
+        if not cols:
+            return None
+        rows = [
+            [kind, *([str(d["windows"])] if lead else []),
+             *(_ci(d[k], 2) if k in d else "" for k, _ in cols)]
+            for kind, d in S.items()
+        ]  # fmt: skip
+        return markdown_table(["fault kind", *lead, *(h for _, h in cols)], rows)
+
     out = [
         "### Which channels: explanations",
         "",
@@ -433,7 +442,7 @@ def explain_section(explain: Mapping[str, Any]) -> list[str]:
         "Student's routes rank its own channels, the Teacher's every channel of the "
         "recording, each beside a random ranking of as many channels (exact chance).",
         "",
-        markdown_table(["fault kind", "windows", *(h for _, h in cols)], rows),
+        table("", ["windows"]),
         "",
     ]
     verdicts = explain_verdicts(S)
@@ -447,18 +456,14 @@ def explain_section(explain: Mapping[str, Any]) -> list[str]:
             *(f"- {line}" for line in verdicts),
             "",
         ]
-    auc = [(k, h) for k, h in EXPLAIN_COLUMNS if any(f"{k}_auroc" in d for d in S.values())]
-    if auc:
-        rows = [
-            [kind, *(_ci(d[f"{k}_auroc"], 2) if f"{k}_auroc" in d else "" for k, _ in auc)]
-            for kind, d in S.items()
-        ]
+    auc = table("_auroc", [])
+    if auc is not None:
         out += [
             "Attribution AUROC at the same probes: the chance that a channel the fault moved "
             "is ranked above one it did not (0.5 for a random ranking; a probe where every "
             "channel, or none, moved is left out).",
             "",
-            markdown_table(["fault kind", *(h for _, h in auc)], rows),
+            auc,
             "",
         ]
     return out

@@ -392,9 +392,9 @@ class Pipeline:
             # the Teacher's ranks are read by the worker from its cached scores
             scores = self.teacher_scores_file(teacher_key, f)
             with np.load(scores, allow_pickle=False) as z:
-                top = str(scores) if "rank" in z.files else None
+                rank_npz = str(scores) if "rank" in z.files else None
             jobs.append(
-                (s, str(student[1] / "student.npz"), top,
+                (s, str(student[1] / "student.npz"), rank_npz,
                  [str(q) for q in f.paths], [str(q) for q in t.paths], every)
             )  # fmt: skip
         inputs = {
@@ -552,20 +552,20 @@ class Pipeline:
 
         # The test missions' explanations need the Teacher's channel ranking at each
         # step: taken right after the score, while a TSPulse Teacher's errors are cached.
-        ranks = use == "test" and not missions.key.endswith("-twin")
-        inputs = self._teacher_scores_inputs(teacher_key, missions, ranks)
+        with_ranks = use == "test" and not missions.key.endswith("-twin")
+        inputs = self._teacher_scores_inputs(teacher_key, missions, with_ranks)
 
         def build(tmp: Path) -> None:
             from scipy.stats import rankdata
 
             t = load_teacher(teacher_dir / "teacher")
-            scores, orders = [], []
+            scores, ranks = [], []
             for r in self._load(missions, use):
                 scores.append(t.score(r.data))
-                if ranks and hasattr(t, "channel_attribution"):
+                if with_ranks and hasattr(t, "channel_attribution"):
                     a = np.nan_to_num(t.channel_attribution(r.data))
-                    orders.append(rankdata(-a, method="min", axis=1).astype(np.int16))
-            extra = {"rank": np.concatenate(orders)} if orders else {}
+                    ranks.append(rankdata(-a, method="min", axis=1).astype(np.int16))
+            extra = {"rank": np.concatenate(ranks)} if ranks else {}
             _save_npz(tmp / "scores.npz", score=np.concatenate(scores), **extra)
 
         split = {"calibrate": "calibration", "select": "validation"}.get(use, use)
@@ -1448,21 +1448,21 @@ def _explain_job(arg: tuple[Any, ...]) -> tuple[Any, dict[str, Any]]:
     from faultbed.scenarios.recording import Recording
     from threadpoolctl import threadpool_limits
 
-    seed, student_npz, top_npz, faulty, twins, every = arg
-    top = None if top_npz is None else _load_npz(Path(top_npz))["rank"]
+    seed, student_npz, rank_npz, faulty, twins, every = arg
+    rank = None if rank_npz is None else _load_npz(Path(rank_npz))["rank"]
     with threadpool_limits(1, user_api="blas"):
         student = Student.load(Path(student_npz))
         rows, k0 = [], 0
         for f, t in zip(faulty, twins, strict=True):
             rec = Recording.read(f)
-            ranks = None if top is None else top[k0 : k0 + rec.n_samples]
+            mission_rank = None if rank is None else rank[k0 : k0 + rec.n_samples]
             rows += explain_recording(
                 student,
                 rec,
                 Recording.read(t),
                 k=EXPLAIN_TOP,
                 every_s=every,
-                teacher_rank=ranks,
+                teacher_rank=mission_rank,
                 routes=EXPLAIN_ROUTES,
             )
             k0 += rec.n_samples
